@@ -1,0 +1,62 @@
+# One command each: `make demo`, `make test`, `make lab`. Everything runs in .venv, created when missing.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+# Pins torch to the CPU build (2.13.0) so pip never pulls a multi-GB CUDA wheel; `make ... PIP_CONSTRAINT=` lifts it.
+PIP_CONSTRAINT ?= $(CURDIR)/.ci/constraints.txt
+export PIP_CONSTRAINT
+STAMP := $(VENV)/.installed
+SAMPLES_STAMP := data_samples/generated/.complete
+PYTEST_OPTS ?=
+
+.PHONY: all demo test lint unit notebooks lab samples checkpoints bench clean strip
+
+all: test
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): pyproject.toml .ci/constraints.txt | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+# Renders the sample videos from their seeds; a no-op when they exist for the current mode.
+samples: $(STAMP)
+	$(BIN)/python -m helpers samples
+
+demo: $(STAMP)
+	$(BIN)/python -m helpers samples
+	$(BIN)/python -m helpers demo
+
+lint: $(STAMP)
+	$(BIN)/ruff check helpers tests bench
+
+test: $(STAMP) lint
+	WORKBOOK_QUICK=1 $(BIN)/python -m helpers samples
+	WORKBOOK_QUICK=1 $(BIN)/python -m pytest --nbmake --nbmake-timeout=900 tests notebooks --durations=10 $(PYTEST_OPTS)
+
+unit: $(STAMP)
+	WORKBOOK_QUICK=1 $(BIN)/python -m pytest tests --durations=10 $(PYTEST_OPTS)
+
+notebooks: $(STAMP)
+	WORKBOOK_QUICK=1 $(BIN)/python -m helpers samples
+	WORKBOOK_QUICK=1 $(BIN)/python -m pytest --nbmake --nbmake-timeout=900 notebooks --durations=10
+
+lab: $(STAMP)
+	$(BIN)/jupyter lab notebooks
+
+checkpoints: $(STAMP)
+	$(BIN)/python -m helpers samples
+	$(BIN)/python -m helpers train --preset samples --out data_samples/checkpoints
+
+bench: $(STAMP)
+	$(BIN)/python bench/run_all.py
+
+strip: $(STAMP)
+	$(BIN)/nbstripout notebooks/*.ipynb
+
+clean:
+	rm -rf results .pytest_cache

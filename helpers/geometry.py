@@ -1,0 +1,398 @@
+"""Rigid transforms, rotations and the pinhole camera: the geometry every stage shares.
+
+Conventions (GUIDE section 2):
+
+* ``T_a_b`` is a 4x4 homogeneous matrix with ``p_a = T_a_b @ p_b``.
+* Metres and radians in memory.
+* Pixels are (u, v) = (right, down), arrays of shape (N, 2); points are (N, 3).
+* Roll-pitch-yaw: ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
+* Quaternions are (w, x, y, z), scalar first, unit norm, ``w >= 0``.
+
+Every function checks its inputs and raises ``ValueError`` naming the argument, never broadcasting silently
+and never returning NaN.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "as_points",
+    "as_pixels",
+    "as_rotation",
+    "as_transform",
+    "as_camera_matrix",
+    "as_dist",
+    "make_T",
+    "split_T",
+    "invert_T",
+    "transform_points",
+    "R_x",
+    "R_y",
+    "R_z",
+    "R_from_rpy",
+    "rpy_from_R",
+    "quat_from_R",
+    "R_from_quat",
+    "rvec_from_R",
+    "R_from_rvec",
+    "T_from_rvec_tvec",
+    "rvec_tvec_from_T",
+    "rotation_error_deg",
+    "project_points",
+    "backproject",
+    "undistort_pixels",
+    "pixel_rays",
+    "look_at",
+]
+
+ORTHONORMAL_TOL = 1e-5
+
+
+# --------------------------------------------------------------------------- input checks
+
+
+def _finite(a: np.ndarray, name: str) -> np.ndarray:
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite; it contains NaN or inf")
+    return a
+
+
+def as_points(P, name: str = "P", dim: int = 3) -> np.ndarray:
+    """Return ``P`` as a float64 array of shape (N, dim); a single point (dim,) becomes (1, dim)."""
+    a = np.asarray(P, dtype=np.float64)
+    if a.ndim == 1 and a.shape[0] == dim:
+        a = a[None, :]
+    if a.ndim != 2 or a.shape[1] != dim:
+        raise ValueError(f"{name} must have shape (N, {dim}); got {a.shape}")
+    return _finite(a, name)
+
+
+def as_pixels(uv, name: str = "uv") -> np.ndarray:
+    """Return ``uv`` as a float64 array of shape (N, 2). OpenCV's (N, 1, 2) is accepted and flattened."""
+    a = np.asarray(uv, dtype=np.float64)
+    if a.ndim == 3 and a.shape[1:] == (1, 2):
+        a = a.reshape(-1, 2)
+    return as_points(a, name, dim=2)
+
+
+def as_rotation(R, name: str = "R", tol: float = ORTHONORMAL_TOL) -> np.ndarray:
+    """Return ``R`` as a (3, 3) float64 proper rotation, or raise if it is not orthonormal with det +1."""
+    a = np.asarray(R, dtype=np.float64)
+    if a.shape != (3, 3):
+        raise ValueError(f"{name} must have shape (3, 3); got {a.shape}")
+    _finite(a, name)
+    err = np.abs(a.T @ a - np.eye(3)).max()
+    if err > tol:
+        raise ValueError(f"{name} is not orthonormal: max |R^T R - I| = {err:.3g} > {tol:g}")
+    det = np.linalg.det(a)
+    if det < 0:
+        raise ValueError(f"{name} is a reflection (det = {det:.3f}), not a rotation")
+    return a
+
+
+def as_transform(T, name: str = "T", tol: float = ORTHONORMAL_TOL) -> np.ndarray:
+    """Return ``T`` as a (4, 4) float64 rigid transform, or raise naming ``name``."""
+    a = np.asarray(T, dtype=np.float64)
+    if a.shape != (4, 4):
+        raise ValueError(f"{name} must have shape (4, 4); got {a.shape}")
+    _finite(a, name)
+    if np.abs(a[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-9:
+        raise ValueError(f"{name} must have last row [0, 0, 0, 1]; got {a[3].tolist()}")
+    as_rotation(a[:3, :3], f"{name}[:3, :3]", tol)
+    return a
+
+
+def as_camera_matrix(K, name: str = "K") -> np.ndarray:
+    """Return ``K`` as a (3, 3) float64 pinhole matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0."""
+    a = np.asarray(K, dtype=np.float64)
+    if a.shape == (9,):
+        a = a.reshape(3, 3)
+    if a.shape != (3, 3):
+        raise ValueError(f"{name} must have shape (3, 3) or (9,); got {a.shape}")
+    _finite(a, name)
+    if a[0, 0] <= 0 or a[1, 1] <= 0:
+        raise ValueError(f"{name} must have positive focal lengths; got fx={a[0, 0]}, fy={a[1, 1]}")
+    if np.abs(a[2] - [0.0, 0.0, 1.0]).max() > 1e-9 or abs(a[1, 0]) > 1e-9:
+        raise ValueError(f"{name} must be upper triangular with last row [0, 0, 1]; got {a.tolist()}")
+    return a
+
+
+def as_dist(dist, name: str = "dist") -> np.ndarray | None:
+    """Return OpenCV distortion coefficients as a flat float64 array (4, 5, 8, 12 or 14 long), or None."""
+    if dist is None:
+        return None
+    a = np.asarray(dist, dtype=np.float64).reshape(-1)
+    if a.size == 0:
+        return None
+    if a.size not in (4, 5, 8, 12, 14):
+        raise ValueError(f"{name} must have 4, 5, 8, 12 or 14 coefficients (OpenCV's model); got {a.size}")
+    _finite(a, name)
+    if not np.any(a):
+        return None
+    return a
+
+
+# --------------------------------------------------------------------------- transforms
+
+
+def make_T(R, t) -> np.ndarray:
+    """Build a 4x4 transform from a rotation ``R`` (3, 3) and a translation ``t`` (3,) in metres."""
+    R = as_rotation(R, "R")
+    t = np.asarray(t, dtype=np.float64).reshape(-1)
+    if t.shape != (3,):
+        raise ValueError(f"t must have 3 elements; got shape {np.shape(t)}")
+    _finite(t, "t")
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def split_T(T) -> tuple[np.ndarray, np.ndarray]:
+    """Return (R (3, 3), t (3,)) of a 4x4 transform."""
+    T = as_transform(T)
+    return T[:3, :3].copy(), T[:3, 3].copy()
+
+
+def invert_T(T) -> np.ndarray:
+    """Invert a rigid transform: ``invert_T(T_a_b) == T_b_a``, using R^T rather than a general inverse."""
+    R, t = split_T(T)
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ t
+    return out
+
+
+def transform_points(T, P) -> np.ndarray:
+    """Map points ``P`` (N, 3) in frame b into frame a with ``T`` = T_a_b; returns (N, 3)."""
+    T = as_transform(T)
+    P = as_points(P)
+    return P @ T[:3, :3].T + T[:3, 3]
+
+
+# --------------------------------------------------------------------------- rotations
+
+
+def R_x(angle: float) -> np.ndarray:
+    """Rotation about x by ``angle`` radians."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def R_y(angle: float) -> np.ndarray:
+    """Rotation about y by ``angle`` radians."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def R_z(angle: float) -> np.ndarray:
+    """Rotation about z by ``angle`` radians."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _scalar(x, name: str) -> float:
+    a = np.asarray(x, dtype=np.float64)
+    if a.shape != ():
+        raise ValueError(f"{name} must be a scalar (radians); got shape {a.shape}")
+    if not np.isfinite(a):
+        raise ValueError(f"{name} must be finite; got {float(a)}")
+    return float(a)
+
+
+def R_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Rotation ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` from angles in radians."""
+    roll, pitch, yaw = _scalar(roll, "roll"), _scalar(pitch, "pitch"), _scalar(yaw, "yaw")
+    return R_z(yaw) @ R_y(pitch) @ R_x(roll)
+
+
+def rpy_from_R(R) -> np.ndarray:
+    """Roll, pitch, yaw (radians, shape (3,)) with ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
+
+    pitch lies in [-pi/2, pi/2]; at the gimbal lock (|pitch| = pi/2) roll is set to 0.
+    """
+    R = as_rotation(R)
+    sp = -R[2, 0]
+    pitch = np.arcsin(np.clip(sp, -1.0, 1.0))
+    if abs(sp) > 1.0 - 1e-12:
+        roll = 0.0
+        yaw = np.arctan2(-R[0, 1], R[1, 1])
+    else:
+        roll = np.arctan2(R[2, 1], R[2, 2])
+        yaw = np.arctan2(R[1, 0], R[0, 0])
+    return np.array([roll, pitch, yaw])
+
+
+def quat_from_R(R) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (Shepperd's method)."""
+    R = as_rotation(R)
+    tr = np.trace(R)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
+    q = np.asarray(q)
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+def R_from_quat(q) -> np.ndarray:
+    """Rotation matrix of a quaternion (w, x, y, z); it is normalised first and must not be zero."""
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape != (4,):
+        raise ValueError(f"q must have shape (4,) as (w, x, y, z); got {q.shape}")
+    _finite(q, "q")
+    n = np.linalg.norm(q)
+    if n < 1e-12:
+        raise ValueError("q must not be the zero quaternion")
+    w, x, y, z = q / n
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def R_from_rvec(rvec) -> np.ndarray:
+    """Rotation matrix of a Rodrigues vector (3,) (axis times angle in radians), as cv2.Rodrigues."""
+    r = np.asarray(rvec, dtype=np.float64).reshape(-1)
+    if r.shape != (3,):
+        raise ValueError(f"rvec must have 3 elements; got shape {np.shape(rvec)}")
+    _finite(r, "rvec")
+    theta = np.linalg.norm(r)
+    if theta < 1e-12:
+        return np.eye(3)
+    k = r / theta
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(theta) * Kx + (1 - np.cos(theta)) * Kx @ Kx
+
+
+def rvec_from_R(R) -> np.ndarray:
+    """Rodrigues vector (3,) of a rotation matrix; angle in [0, pi]."""
+    R = as_rotation(R)
+    rvec, _ = cv2.Rodrigues(R)
+    return rvec.reshape(3)
+
+
+def T_from_rvec_tvec(rvec, tvec) -> np.ndarray:
+    """4x4 transform from OpenCV's (rvec, tvec) pair, as returned by solvePnP (tvec in the caller's units)."""
+    return make_T(R_from_rvec(rvec), np.asarray(tvec, dtype=np.float64).reshape(-1))
+
+
+def rvec_tvec_from_T(T) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's (rvec (3,), tvec (3,)) of a 4x4 transform."""
+    R, t = split_T(T)
+    return rvec_from_R(R), t
+
+
+def rotation_error_deg(R_a, R_b) -> float:
+    """Geodesic angle in degrees between two rotations: the angle of ``R_a.T @ R_b``."""
+    R_a = as_rotation(R_a, "R_a")
+    R_b = as_rotation(R_b, "R_b")
+    c = (np.trace(R_a.T @ R_b) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """``T_world_cam`` of an OpenCV camera (x right, y down, z forward) at ``eye`` looking at ``target``.
+
+    ``up`` is the world direction that should appear upward in the image.
+    """
+    eye = as_points(eye, "eye")[0]
+    target = as_points(target, "target")[0]
+    up = as_points(up, "up")[0]
+    z = target - eye
+    if np.linalg.norm(z) < 1e-12:
+        raise ValueError("eye and target must differ")
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:
+        raise ValueError("up must not be parallel to the viewing direction")
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return make_T(np.stack([x, y, z], axis=1), eye)
+
+
+# --------------------------------------------------------------------------- camera
+
+
+def project_points(P_cam, K, dist=None) -> np.ndarray:
+    """Project points in the camera frame (N, 3), metres, to pixels (N, 2) with OpenCV's distortion model.
+
+    Points must lie in front of the camera (z > 0); ``dist`` is OpenCV's (k1, k2, p1, p2[, k3, ...]) or None.
+    """
+    P = as_points(P_cam, "P_cam")
+    K = as_camera_matrix(K)
+    dist = as_dist(dist)
+    if P.shape[0] == 0:
+        return np.zeros((0, 2))
+    if np.any(P[:, 2] <= 0):
+        bad = np.flatnonzero(P[:, 2] <= 0)
+        raise ValueError(f"P_cam has {bad.size} points with z <= 0 (behind the camera), e.g. index {bad[0]}")
+    if dist is None:
+        uvw = P @ K.T
+        return uvw[:, :2] / uvw[:, 2:3]
+    uv, _ = cv2.projectPoints(P.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
+    return uv.reshape(-1, 2)
+
+
+def backproject(uv, depth, K) -> np.ndarray:
+    """Back-project pixels to camera-frame points: the paper's Eq. 1-2, vectorised.
+
+    ``X = Z (u - cx) / fx``, ``Y = Z (v - cy) / fy`` for pixels ``uv`` (N, 2) of an undistorted image and
+    depths ``depth`` (N,) in metres along the optical axis. Returns (N, 3) metres.
+    """
+    uv = as_pixels(uv)
+    K = as_camera_matrix(K)
+    z = np.asarray(depth, dtype=np.float64).reshape(-1)
+    if z.shape[0] != uv.shape[0]:
+        raise ValueError(f"depth must have one value per pixel ({uv.shape[0]}); got {z.shape[0]}")
+    if not np.all(np.isfinite(z)) or np.any(z <= 0):
+        bad = np.flatnonzero(~np.isfinite(z) | (z <= 0))
+        raise ValueError(f"depth must be finite and > 0; {bad.size} invalid, e.g. depth[{bad[0]}] = {z[bad[0]]}")
+    fx, fy, cx, cy, s = K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1]
+    y = (uv[:, 1] - cy) / fy
+    x = (uv[:, 0] - cx - s * y) / fx
+    return np.stack([x * z, y * z, z], axis=1)
+
+
+def undistort_pixels(uv, K, dist) -> np.ndarray:
+    """Normalised image coordinates (N, 2) (x/z, y/z) of distorted pixels ``uv`` (N, 2)."""
+    uv = as_pixels(uv)
+    K = as_camera_matrix(K)
+    dist = as_dist(dist)
+    if uv.shape[0] == 0:
+        return np.zeros((0, 2))
+    if dist is None:
+        fx, fy, cx, cy, s = K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1]
+        y = (uv[:, 1] - cy) / fy
+        return np.stack([(uv[:, 0] - cx - s * y) / fx, y], axis=1)
+    # Iterative undistortion; more iterations than the default 5 so strong lens distortion converges.
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+    xy = cv2.undistortPointsIter(uv.reshape(-1, 1, 2), K, dist, None, None, crit)
+    return xy.reshape(-1, 2)
+
+
+def pixel_rays(uv, K, dist=None, T_world_cam=None) -> tuple[np.ndarray, np.ndarray]:
+    """Rays through pixels ``uv`` (N, 2): origins (N, 3) and unit directions (N, 3) in the world frame.
+
+    The pixels are undistorted with ``dist`` first. Without ``T_world_cam`` the world is the camera frame.
+    """
+    xy = undistort_pixels(uv, K, dist)
+    d = np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=1)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    T = np.eye(4) if T_world_cam is None else as_transform(T_world_cam, "T_world_cam")
+    origins = np.repeat(T[:3, 3][None, :], d.shape[0], axis=0)
+    return origins, d @ T[:3, :3].T

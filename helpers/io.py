@@ -1,0 +1,750 @@
+"""File formats of the workbook (GUIDE section 3): BOP scenes, keypoints, clicks, intrinsics, MeshLab .pp.
+
+Millimetres on disk, metres in memory: this module is the only place that converts. Frame ids are kept as the
+files have them (ints, not assumed contiguous). Writes are atomic (a temporary file, then a rename) and refuse
+to replace an existing file unless ``overwrite=True``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .geometry import as_camera_matrix, as_dist, as_pixels, as_points, as_transform, make_T
+
+MM_PER_M = 1000.0
+
+__all__ = [
+    "FrameCamera",
+    "GTInstance",
+    "Keypoints",
+    "Clicks",
+    "Intrinsics",
+    "Marker",
+    "BopScene",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "read_json",
+    "write_json",
+    "read_scene_camera",
+    "write_scene_camera",
+    "read_scene_gt",
+    "write_scene_gt",
+    "read_scene_gt_info",
+    "write_scene_gt_info",
+    "read_scene_kpts",
+    "write_scene_kpts",
+    "read_keypoints",
+    "write_keypoints",
+    "read_pp",
+    "write_pp",
+    "read_clicks",
+    "write_clicks",
+    "read_intrinsics",
+    "write_intrinsics",
+    "read_marker",
+    "write_marker",
+    "read_models_info",
+    "read_mesh",
+    "read_image",
+    "write_image",
+    "read_depth",
+    "write_depth",
+]
+
+
+# --------------------------------------------------------------------------- atomic writes
+
+
+def _check_target(path: Path, overwrite: bool) -> Path:
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def atomic_write_bytes(path, data: bytes, overwrite: bool = False) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = _check_target(Path(path), overwrite)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_text(path, text: str, overwrite: bool = False) -> Path:
+    """Write ``text`` (UTF-8) atomically to ``path``."""
+    return atomic_write_bytes(path, text.encode("utf-8"), overwrite)
+
+
+def read_json(path):
+    """Parse a JSON file; a missing file raises FileNotFoundError and bad JSON a ValueError naming the path."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path} is not valid JSON: {e}") from e
+
+
+def write_json(path, obj, overwrite: bool = False, indent: int | None = 1) -> Path:
+    """Write ``obj`` as JSON atomically."""
+    return atomic_write_text(path, json.dumps(obj, indent=indent) + "\n", overwrite)
+
+
+def _key(d: dict, key: str, path: Path, where: str):
+    if not isinstance(d, dict) or key not in d:
+        raise ValueError(f"{path}: {where} is missing the key '{key}'")
+    return d[key]
+
+
+def _floats(x, n: int, path: Path, where: str) -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64).reshape(-1)
+    if a.size != n:
+        raise ValueError(f"{path}: {where} must have {n} numbers; got {a.size}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{path}: {where} contains NaN or inf")
+    return a
+
+
+def _frame_id(k, path: Path) -> int:
+    try:
+        return int(k)
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}: frame id '{k}' is not an integer") from None
+
+
+def _bop_pose(d: dict, r_key: str, t_key: str, path: Path, where: str) -> np.ndarray:
+    R = _floats(_key(d, r_key, path, where), 9, path, f"{where}.{r_key}").reshape(3, 3)
+    t = _floats(_key(d, t_key, path, where), 3, path, f"{where}.{t_key}") / MM_PER_M
+    # BOP rotations are stored with ~6 decimals: re-orthonormalise so downstream checks hold.
+    u, _, vt = np.linalg.svd(R)
+    R_ortho = u @ vt
+    if np.abs(R_ortho - R).max() > 1e-3 or np.linalg.det(R_ortho) < 0:
+        raise ValueError(f"{path}: {where}.{r_key} is not a rotation matrix")
+    return make_T(R_ortho, t)
+
+
+def _pose_lists(T: np.ndarray) -> tuple[list, list]:
+    T = as_transform(T)
+    return T[:3, :3].reshape(-1).tolist(), (T[:3, 3] * MM_PER_M).tolist()
+
+
+# --------------------------------------------------------------------------- scene_camera.json
+
+
+@dataclass
+class FrameCamera:
+    """One frame's camera: ``K`` (3, 3) px, ``depth_scale`` (mm per depth unit), ``T_cam_marker`` (4, 4) m
+    or None, ``dist`` OpenCV coefficients or None, and any other keys of the file in ``extra``."""
+
+    K: np.ndarray
+    depth_scale: float = 1.0
+    T_cam_marker: np.ndarray | None = None
+    dist: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def read_scene_camera(path) -> dict[int, FrameCamera]:
+    """Read a BOP ``scene_camera.json``: frame id -> FrameCamera (cam_R_w2c/cam_t_w2c become T_cam_marker)."""
+    path = Path(path)
+    data = read_json(path)
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected an object of frame id -> camera")
+    out = {}
+    for k, d in data.items():
+        fid = _frame_id(k, path)
+        where = f"frame {k}"
+        K = as_camera_matrix(_floats(_key(d, "cam_K", path, where), 9, path, f"{where}.cam_K"), f"{path} {where}.cam_K")
+        scale = float(d.get("depth_scale", 1.0))
+        if not scale > 0:
+            raise ValueError(f"{path}: {where}.depth_scale must be > 0; got {scale}")
+        T = None
+        if "cam_R_w2c" in d or "cam_t_w2c" in d:
+            T = _bop_pose(d, "cam_R_w2c", "cam_t_w2c", path, where)
+        dist = None
+        if "cam_dist" in d:
+            dist = as_dist(d["cam_dist"], f"{path} {where}.cam_dist")
+        extra = {k2: v for k2, v in d.items() if k2 not in ("cam_K", "depth_scale", "cam_R_w2c", "cam_t_w2c", "cam_dist")}
+        out[fid] = FrameCamera(K=K, depth_scale=scale, T_cam_marker=T, dist=dist, extra=extra)
+    return dict(sorted(out.items()))
+
+
+def write_scene_camera(path, cameras: dict[int, FrameCamera], overwrite: bool = False) -> Path:
+    """Write ``scene_camera.json`` from frame id -> FrameCamera (T_cam_marker in metres, stored in mm)."""
+    data = {}
+    for fid, cam in sorted(cameras.items()):
+        d = {"cam_K": as_camera_matrix(cam.K).reshape(-1).tolist(), "depth_scale": float(cam.depth_scale)}
+        if cam.T_cam_marker is not None:
+            d["cam_R_w2c"], d["cam_t_w2c"] = _pose_lists(cam.T_cam_marker)
+        dist = as_dist(cam.dist)
+        if dist is not None:
+            d["cam_dist"] = dist.tolist()
+        d.update(cam.extra)
+        data[str(int(fid))] = d
+    return write_json(path, data, overwrite)
+
+
+# --------------------------------------------------------------------------- scene_gt.json / scene_gt_info.json
+
+
+@dataclass
+class GTInstance:
+    """One object instance in one frame: ``obj_id`` and ``T_cam_obj`` (4, 4), metres."""
+
+    obj_id: int
+    T_cam_obj: np.ndarray
+
+
+def read_scene_gt(path) -> dict[int, list[GTInstance]]:
+    """Read BOP ``scene_gt.json``: frame id -> list of GTInstance, in file order (the instance index)."""
+    path = Path(path)
+    data = read_json(path)
+    out = {}
+    for k, insts in data.items():
+        fid = _frame_id(k, path)
+        if not isinstance(insts, list):
+            raise ValueError(f"{path}: frame {k} must hold a list of instances")
+        out[fid] = [
+            GTInstance(
+                obj_id=int(_key(d, "obj_id", path, f"frame {k} instance {i}")),
+                T_cam_obj=_bop_pose(d, "cam_R_m2c", "cam_t_m2c", path, f"frame {k} instance {i}"),
+            )
+            for i, d in enumerate(insts)
+        ]
+    return dict(sorted(out.items()))
+
+
+def write_scene_gt(path, gt: dict[int, list[GTInstance]], overwrite: bool = False) -> Path:
+    """Write BOP ``scene_gt.json`` (translations in mm)."""
+    data = {}
+    for fid, insts in sorted(gt.items()):
+        rows = []
+        for inst in insts:
+            R, t = _pose_lists(inst.T_cam_obj)
+            rows.append({"cam_R_m2c": R, "cam_t_m2c": t, "obj_id": int(inst.obj_id)})
+        data[str(int(fid))] = rows
+    return write_json(path, data, overwrite)
+
+
+def read_scene_gt_info(path) -> dict[int, list[dict]]:
+    """Read BOP ``scene_gt_info.json``: frame id -> list of dicts (bbox_obj, bbox_visib as x, y, w, h px; ...)."""
+    path = Path(path)
+    data = read_json(path)
+    out = {}
+    for k, insts in data.items():
+        fid = _frame_id(k, path)
+        rows = []
+        for i, d in enumerate(insts):
+            for key in ("bbox_obj", "bbox_visib"):
+                _floats(_key(d, key, path, f"frame {k} instance {i}"), 4, path, f"frame {k} instance {i}.{key}")
+            rows.append(dict(d))
+        out[fid] = rows
+    return dict(sorted(out.items()))
+
+
+def write_scene_gt_info(path, info: dict[int, list[dict]], overwrite: bool = False) -> Path:
+    """Write BOP ``scene_gt_info.json``; each dict needs bbox_obj and bbox_visib (x, y, w, h)."""
+    data = {}
+    for fid, rows in sorted(info.items()):
+        out_rows = []
+        for i, d in enumerate(rows):
+            for key in ("bbox_obj", "bbox_visib"):
+                if key not in d:
+                    raise ValueError(f"scene_gt_info frame {fid} instance {i} is missing '{key}'")
+            out_rows.append({k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()})
+        data[str(int(fid))] = out_rows
+    return write_json(path, data, overwrite)
+
+
+# --------------------------------------------------------------------------- scene_kpts.json
+
+
+def read_scene_kpts(path) -> dict[int, list[dict]]:
+    """Read ``scene_kpts.json``: frame id -> list of {"obj_id": int, "keypoints": (K, 3) array of u, v, visible}."""
+    path = Path(path)
+    data = read_json(path)
+    out = {}
+    for k, insts in data.items():
+        fid = _frame_id(k, path)
+        rows = []
+        for i, d in enumerate(insts):
+            where = f"frame {k} instance {i}"
+            kp = np.asarray(_key(d, "keypoints", path, where), dtype=np.float64)
+            if kp.ndim != 2 or kp.shape[1] != 3:
+                raise ValueError(f"{path}: {where}.keypoints must be a list of [u, v, visible]; got shape {kp.shape}")
+            row = dict(d)
+            row["obj_id"] = int(_key(d, "obj_id", path, where))
+            row["keypoints"] = kp
+            rows.append(row)
+        out[fid] = rows
+    return dict(sorted(out.items()))
+
+
+def write_scene_kpts(path, kpts: dict[int, list[dict]], overwrite: bool = False) -> Path:
+    """Write ``scene_kpts.json``; keypoints rows are (u, v, visible) with visible in {0, 1}."""
+    data = {}
+    for fid, rows in sorted(kpts.items()):
+        out_rows = []
+        for d in rows:
+            kp = np.asarray(d["keypoints"], dtype=np.float64)
+            if kp.ndim != 2 or kp.shape[1] != 3:
+                raise ValueError(f"frame {fid}: keypoints must have shape (K, 3); got {kp.shape}")
+            row = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items() if k != "keypoints"}
+            row["obj_id"] = int(d["obj_id"])
+            row["keypoints"] = [[float(u), float(v), int(vis)] for u, v, vis in kp]
+            out_rows.append(row)
+        data[str(int(fid))] = out_rows
+    return write_json(path, data, overwrite)
+
+
+# --------------------------------------------------------------------------- keypoints files and MeshLab .pp
+
+
+@dataclass
+class Keypoints:
+    """3D keypoints of one object: ``points`` (N, 3) metres in the model frame, ``names`` (N,), ``obj_id``."""
+
+    points: np.ndarray
+    names: list[str]
+    obj_id: int = 1
+
+
+def read_keypoints(path, obj_id: int | None = None) -> Keypoints:
+    """Read a keypoints file (JSON, mm) or a MeshLab ``.pp`` file (mm).
+
+    Two JSON layouts are read: the workbook's ``{"units": "mm", "obj_id": 1, "keypoints": [[x, y, z], ...],
+    "names": [...]}`` and a per-object map ``{"keypoints": {"1": [[x, y, z], ...], ...}}`` (then ``obj_id``
+    picks the object).
+    """
+    path = Path(path)
+    if path.suffix.lower() == ".pp":
+        return read_pp(path, obj_id if obj_id is not None else 1)
+    data = read_json(path)
+    units = data.get("units", "mm")
+    if units not in ("mm", "m"):
+        raise ValueError(f"{path}: units must be 'mm' or 'm'; got {units!r}")
+    scale = MM_PER_M if units == "mm" else 1.0
+    kps = _key(data, "keypoints", path, "the file")
+    names = data.get("names")
+    if isinstance(kps, dict):
+        if obj_id is None:
+            if len(kps) != 1:
+                raise ValueError(f"{path} holds keypoints of objects {sorted(kps)}; pass obj_id to choose one")
+            obj_id = int(next(iter(kps)))
+        if str(obj_id) not in kps:
+            raise ValueError(f"{path} has no keypoints for obj_id {obj_id}; it has {sorted(kps, key=int)}")
+        kps = kps[str(obj_id)]
+        if isinstance(names, dict):
+            names = names.get(str(obj_id))
+    else:
+        file_obj = int(data.get("obj_id", obj_id if obj_id is not None else 1))
+        if obj_id is not None and file_obj != obj_id:
+            raise ValueError(f"{path} holds keypoints of obj_id {file_obj}, not {obj_id}")
+        obj_id = file_obj
+    pts = np.asarray(kps, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] == 0:
+        raise ValueError(f"{path}: keypoints must be a non-empty list of [x, y, z]; got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError(f"{path}: keypoints contain NaN or inf")
+    if names is None:
+        names = [f"kp{i:02d}" for i in range(len(pts))]
+    if len(names) != len(pts):
+        raise ValueError(f"{path}: {len(names)} names for {len(pts)} keypoints")
+    return Keypoints(points=pts / scale, names=[str(n) for n in names], obj_id=int(obj_id))
+
+
+def write_keypoints(path, kp: Keypoints, overwrite: bool = False) -> Path:
+    """Write a keypoints file in mm; a ``.pp`` suffix writes MeshLab's picked-points format instead."""
+    path = Path(path)
+    if path.suffix.lower() == ".pp":
+        return write_pp(path, kp, overwrite)
+    pts = as_points(kp.points, "kp.points")
+    if len(kp.names) != len(pts):
+        raise ValueError(f"kp.names has {len(kp.names)} entries for {len(pts)} points")
+    data = {"units": "mm", "obj_id": int(kp.obj_id), "keypoints": (pts * MM_PER_M).tolist(), "names": list(kp.names)}
+    return write_json(path, data, overwrite)
+
+
+def read_pp(path, obj_id: int = 1) -> Keypoints:
+    """Read a MeshLab picked-points ``.pp`` file (points in the mesh's units, taken as mm)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise ValueError(f"{path} is not a valid MeshLab .pp (XML) file: {e}") from e
+    pts, names = [], []
+    for i, p in enumerate(root.iter("point")):
+        try:
+            xyz = [float(p.attrib[a]) for a in ("x", "y", "z")]
+        except (KeyError, ValueError) as e:
+            raise ValueError(f"{path}: point {i} lacks a numeric x, y or z attribute") from e
+        if p.attrib.get("active", "1") == "0":
+            continue
+        pts.append(xyz)
+        names.append(p.attrib.get("name", f"kp{i:02d}"))
+    if not pts:
+        raise ValueError(f"{path} holds no active <point> entries")
+    a = np.asarray(pts)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{path}: points contain NaN or inf")
+    return Keypoints(points=a / MM_PER_M, names=names, obj_id=obj_id)
+
+
+def write_pp(path, kp: Keypoints, overwrite: bool = False, mesh_name: str = "") -> Path:
+    """Write keypoints as a MeshLab picked-points ``.pp`` file, in mm."""
+    pts = as_points(kp.points, "kp.points") * MM_PER_M
+    lines = [
+        "<!DOCTYPE PickedPoints>",
+        "<PickedPoints>",
+        " <DocumentData>",
+        f'  <DataFileName name="{mesh_name}"/>',
+        '  <templateName name=""/>',
+        " </DocumentData>",
+    ]
+    for (x, y, z), name in zip(pts, kp.names):
+        lines.append(f' <point x="{x:.6f}" y="{y:.6f}" z="{z:.6f}" name="{name}" active="1"/>')
+    lines.append("</PickedPoints>")
+    return atomic_write_text(path, "\n".join(lines) + "\n", overwrite)
+
+
+# --------------------------------------------------------------------------- clicks
+
+
+@dataclass
+class Clicks:
+    """Manual annotation: ``frames`` maps frame id -> keypoint index -> pixel (u, v) as a (2,) array."""
+
+    obj_id: int
+    frames: dict[int, dict[int, np.ndarray]]
+
+    def n_clicks(self) -> int:
+        return sum(len(f) for f in self.frames.values())
+
+
+def read_clicks(path) -> Clicks:
+    """Read a click file ``{"obj_id": 1, "frames": {"12": {"0": [u, v], ...}, ...}}``."""
+    path = Path(path)
+    data = read_json(path)
+    frames_raw = _key(data, "frames", path, "the click file")
+    if not isinstance(frames_raw, dict):
+        raise ValueError(f"{path}: 'frames' must map frame id -> {{keypoint index: [u, v]}}")
+    frames = {}
+    for fk, kps in frames_raw.items():
+        fid = _frame_id(fk, path)
+        if not isinstance(kps, dict):
+            raise ValueError(f"{path}: frame {fk} must map keypoint index -> [u, v]")
+        row = {}
+        for kk, uv in kps.items():
+            try:
+                ki = int(kk)
+            except ValueError:
+                raise ValueError(f"{path}: frame {fk} keypoint index '{kk}' is not an integer") from None
+            row[ki] = _floats(uv, 2, path, f"frame {fk} keypoint {kk}")
+        frames[fid] = dict(sorted(row.items()))
+    return Clicks(obj_id=int(data.get("obj_id", 1)), frames=dict(sorted(frames.items())))
+
+
+def write_clicks(path, clicks: Clicks, overwrite: bool = False) -> Path:
+    """Write a click file."""
+    frames = {}
+    for fid, kps in sorted(clicks.frames.items()):
+        frames[str(int(fid))] = {str(int(k)): as_pixels(uv, f"frame {fid} keypoint {k}")[0].tolist() for k, uv in sorted(kps.items())}
+    return write_json(path, {"obj_id": int(clicks.obj_id), "frames": frames}, overwrite)
+
+
+# --------------------------------------------------------------------------- intrinsics (OpenCV YAML)
+
+
+@dataclass
+class Intrinsics:
+    """Camera intrinsics: ``K`` (3, 3), ``dist`` (OpenCV coefficients, 5 or more), image size in px, and the
+    calibration's average reprojection error (px) when known. ``extra`` holds more matrices or numbers."""
+
+    K: np.ndarray
+    dist: np.ndarray
+    width: int
+    height: int
+    rms: float | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def read_intrinsics(path) -> Intrinsics:
+    """Read an OpenCV FileStorage YAML with OpenCV's sample keys (camera_matrix, distortion_coefficients, ...)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist")
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    try:
+        if not fs.isOpened():
+            raise ValueError(f"{path} is not an OpenCV FileStorage file")
+        K_node = fs.getNode("camera_matrix")
+        if K_node.empty():
+            raise ValueError(f"{path} is missing the key 'camera_matrix'")
+        K = as_camera_matrix(K_node.mat(), f"{path} camera_matrix")
+        d_node = fs.getNode("distortion_coefficients")
+        if d_node.empty():
+            raise ValueError(f"{path} is missing the key 'distortion_coefficients'")
+        dist = np.asarray(d_node.mat(), dtype=np.float64).reshape(-1)
+        as_dist(dist, f"{path} distortion_coefficients")
+        w, h = fs.getNode("image_width"), fs.getNode("image_height")
+        if w.empty() or h.empty():
+            raise ValueError(f"{path} is missing the key 'image_width' or 'image_height'")
+        rms_node = fs.getNode("avg_reprojection_error")
+        rms = None if rms_node.empty() else float(rms_node.real())
+        extra = {}
+        for key in fs.root().keys():
+            if key in ("camera_matrix", "distortion_coefficients", "image_width", "image_height", "avg_reprojection_error"):
+                continue
+            node = fs.getNode(key)
+            if node.isMap() or node.isSeq():
+                m = node.mat()
+                if m is not None:
+                    extra[key] = np.asarray(m)
+            elif node.isReal() or node.isInt():
+                extra[key] = node.real()
+            elif node.isString():
+                extra[key] = node.string()
+        return Intrinsics(K=K, dist=dist, width=int(w.real()), height=int(h.real()), rms=rms, extra=extra)
+    finally:
+        fs.release()
+
+
+def write_intrinsics(path, intr: Intrinsics, overwrite: bool = False) -> Path:
+    """Write intrinsics as OpenCV FileStorage YAML (readable by cv2.FileStorage and OpenCV's samples)."""
+    path = _check_target(Path(path), overwrite)
+    K = as_camera_matrix(intr.K)
+    dist = np.asarray(intr.dist, dtype=np.float64).reshape(1, -1)
+    if int(intr.width) <= 0 or int(intr.height) <= 0:
+        raise ValueError(f"image size must be positive; got {intr.width}x{intr.height}")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".yml", dir=path.parent)
+    os.close(fd)
+    try:
+        fs = cv2.FileStorage(tmp, cv2.FILE_STORAGE_WRITE)
+        fs.write("image_width", int(intr.width))
+        fs.write("image_height", int(intr.height))
+        fs.write("camera_matrix", K)
+        fs.write("distortion_coefficients", dist)
+        if intr.rms is not None:
+            fs.write("avg_reprojection_error", float(intr.rms))
+        for key, value in intr.extra.items():
+            if isinstance(value, np.ndarray):
+                fs.write(key, np.asarray(value, dtype=np.float64))
+            elif isinstance(value, str):
+                fs.write(key, value)
+            else:
+                fs.write(key, float(value))
+        fs.release()
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+# --------------------------------------------------------------------------- marker.json, models
+
+
+@dataclass
+class Marker:
+    """A checkerboard marker: ``inner_corners`` (cols, rows) and ``square`` side in metres."""
+
+    inner_corners: tuple[int, int] = (9, 6)
+    square: float = 0.025
+    type: str = "checkerboard"
+    extra: dict = field(default_factory=dict)
+
+    def object_points(self) -> np.ndarray:
+        """Inner corners in the marker frame (N, 3), metres, in OpenCV's detection order (row-major)."""
+        cols, rows = self.inner_corners
+        grid = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2).astype(np.float64)
+        return np.concatenate([grid * self.square, np.zeros((grid.shape[0], 1))], axis=1)
+
+
+def read_marker(path) -> Marker:
+    """Read ``marker.json`` ``{"type": "checkerboard", "inner_corners": [9, 6], "square_mm": 25.0}``."""
+    path = Path(path)
+    d = read_json(path)
+    kind = d.get("type", "checkerboard")
+    ic = _key(d, "inner_corners", path, "marker.json")
+    if len(ic) != 2 or min(int(x) for x in ic) < 2:
+        raise ValueError(f"{path}: inner_corners must be two integers >= 2; got {ic}")
+    sq = float(_key(d, "square_mm", path, "marker.json"))
+    if not sq > 0:
+        raise ValueError(f"{path}: square_mm must be > 0; got {sq}")
+    extra = {k: v for k, v in d.items() if k not in ("type", "inner_corners", "square_mm")}
+    return Marker(inner_corners=(int(ic[0]), int(ic[1])), square=sq / MM_PER_M, type=kind, extra=extra)
+
+
+def write_marker(path, marker: Marker, overwrite: bool = False) -> Path:
+    """Write ``marker.json`` (square side in mm)."""
+    d = {"type": marker.type, "inner_corners": list(marker.inner_corners), "square_mm": marker.square * MM_PER_M}
+    d.update(marker.extra)
+    return write_json(path, d, overwrite)
+
+
+def read_models_info(path) -> dict[int, dict]:
+    """Read BOP ``models_info.json``: obj id -> dict with lengths converted to metres (diameter, min_*, size_*)."""
+    path = Path(path)
+    data = read_json(path)
+    out = {}
+    for k, d in data.items():
+        oid = _frame_id(k, path)
+        _key(d, "diameter", path, f"object {k}")
+        row = dict(d)
+        for key in ("diameter", "min_x", "min_y", "min_z", "size_x", "size_y", "size_z", "max_x", "max_y", "max_z"):
+            if key in row:
+                row[key] = float(row[key]) / MM_PER_M
+        out[oid] = row
+    return out
+
+
+def read_mesh(path, units: str = "mm"):
+    """Load a mesh (PLY/OBJ/...) with trimesh and return it in metres (files are in mm by BOP convention)."""
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist")
+    if units not in ("mm", "m"):
+        raise ValueError(f"units must be 'mm' or 'm'; got {units!r}")
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as e:
+        raise ValueError(f"{path} could not be loaded as a mesh: {e}") from e
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"{path} holds no triangles")
+    if units == "mm":
+        mesh.apply_scale(1.0 / MM_PER_M)
+    return mesh
+
+
+# --------------------------------------------------------------------------- images and depth
+
+
+def read_image(path, color: bool = True) -> np.ndarray:
+    """Read an image as RGB uint8 (H, W, 3), or grayscale (H, W) with ``color=False``."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist")
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise ValueError(f"{path} could not be decoded as an image")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if color else img
+
+
+def write_image(path, img: np.ndarray, overwrite: bool = False) -> Path:
+    """Write an RGB (H, W, 3) or single-channel image (uint8 or uint16) atomically; format from the suffix."""
+    path = Path(path)
+    img = np.asarray(img)
+    if img.ndim == 3 and img.shape[2] == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    elif img.ndim != 2:
+        raise ValueError(f"img must be (H, W) or (H, W, 3); got {img.shape}")
+    ok, buf = cv2.imencode(path.suffix or ".png", img)
+    if not ok:
+        raise ValueError(f"could not encode an image for {path}")
+    return atomic_write_bytes(path, buf.tobytes(), overwrite)
+
+
+def read_depth(path, depth_scale: float = 1.0) -> np.ndarray:
+    """Read a BOP depth PNG (uint16, ``depth_scale`` mm per unit) as float32 metres (H, W); 0 means no depth."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist")
+    d = cv2.imread(str(path), cv2.IMREAD_ANYDEPTH)
+    if d is None:
+        raise ValueError(f"{path} could not be decoded as a depth image")
+    if d.dtype != np.uint16:
+        raise ValueError(f"{path} must be a 16-bit depth image; got {d.dtype}")
+    return d.astype(np.float32) * np.float32(depth_scale / MM_PER_M)
+
+
+def write_depth(path, depth_m: np.ndarray, depth_scale: float = 1.0, overwrite: bool = False) -> Path:
+    """Write float depth in metres (H, W; 0 or NaN = none) as a BOP uint16 PNG with ``depth_scale`` mm per unit."""
+    d = np.asarray(depth_m, dtype=np.float64)
+    if d.ndim != 2:
+        raise ValueError(f"depth_m must be (H, W); got {d.shape}")
+    units = np.where(np.isfinite(d) & (d > 0), np.round(d * MM_PER_M / depth_scale), 0)
+    if units.max(initial=0) > 65535:
+        raise ValueError(f"depth up to {d[np.isfinite(d)].max():.2f} m overflows uint16 at depth_scale {depth_scale}")
+    return write_image(path, units.astype(np.uint16), overwrite)
+
+
+# --------------------------------------------------------------------------- a whole scene
+
+
+class BopScene:
+    """A BOP scene folder: cameras, optional ground truth and labels, and image paths by frame id.
+
+    ``scene.frame_ids`` lists the frames of scene_camera.json in order; ``scene.cameras[fid]`` is a
+    FrameCamera; ``scene.gt`` / ``scene.gt_info`` / ``scene.kpts`` are None where the file is absent.
+    """
+
+    def __init__(self, root):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise FileNotFoundError(f"scene folder {self.root} does not exist")
+        cam_path = self.root / "scene_camera.json"
+        if not cam_path.is_file():
+            raise FileNotFoundError(f"{cam_path} does not exist: not a BOP scene folder")
+        self.cameras = read_scene_camera(cam_path)
+        self.frame_ids = list(self.cameras)
+        self.gt = read_scene_gt(self.root / "scene_gt.json") if (self.root / "scene_gt.json").is_file() else None
+        p = self.root / "scene_gt_info.json"
+        self.gt_info = read_scene_gt_info(p) if p.is_file() else None
+        p = self.root / "scene_kpts.json"
+        self.kpts = read_scene_kpts(p) if p.is_file() else None
+        p = self.root / "marker.json"
+        self.marker = read_marker(p) if p.is_file() else None
+
+    def __repr__(self) -> str:
+        return f"BopScene({str(self.root)!r}, {len(self.frame_ids)} frames)"
+
+    def _image_path(self, sub: str, fid: int) -> Path:
+        for ext in (".png", ".jpg", ".jpeg", ".tif"):
+            p = self.root / sub / f"{int(fid):06d}{ext}"
+            if p.is_file():
+                return p
+        return self.root / sub / f"{int(fid):06d}.png"
+
+    def rgb_path(self, fid: int) -> Path:
+        return self._image_path("rgb", fid)
+
+    def depth_path(self, fid: int) -> Path:
+        return self._image_path("depth", fid)
+
+    def mask_path(self, fid: int, inst: int = 0, visible: bool = False) -> Path:
+        return self.root / ("mask_visib" if visible else "mask") / f"{int(fid):06d}_{int(inst):06d}.png"
+
+    def rgb(self, fid: int) -> np.ndarray:
+        """RGB uint8 (H, W, 3) of frame ``fid``."""
+        return read_image(self.rgb_path(fid))
+
+    def depth(self, fid: int) -> np.ndarray:
+        """Depth in metres (H, W), 0 = none, of frame ``fid``."""
+        return read_depth(self.depth_path(fid), self.cameras[fid].depth_scale)
+
+    def has_depth(self, fid: int) -> bool:
+        return self.depth_path(fid).is_file()
+
+    def mask(self, fid: int, inst: int = 0, visible: bool = False) -> np.ndarray:
+        """Boolean mask (H, W) of instance ``inst`` in frame ``fid``."""
+        return read_image(self.mask_path(fid, inst, visible), color=False) > 127
