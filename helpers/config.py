@@ -22,8 +22,8 @@ QUICK: bool = is_quick()
 REPO_ROOT: Path = Path(__file__).resolve().parent.parent
 #: Small committed inputs (models, click files, checkpoints).
 DATA_SAMPLES: Path = Path(os.environ.get("WORKBOOK_DATA_SAMPLES", REPO_ROOT / "data_samples"))
-#: Rendered sample videos (git-ignored), made by ``make samples``.
-GENERATED: Path = DATA_SAMPLES / "generated"
+#: Rendered sample videos (git-ignored), made by ``make samples``; quick and full renders live side by side.
+GENERATED: Path = DATA_SAMPLES / "generated" / ("quick" if QUICK else "full")
 #: Where the demo and notebooks write their outputs.
 RESULTS: Path = Path(os.environ.get("WORKBOOK_RESULTS", REPO_ROOT / "results"))
 #: Real data with published answers, kept outside the repository (may be absent).

@@ -57,6 +57,7 @@ __all__ = [
     "write_image",
     "read_depth",
     "write_depth",
+    "link_scene_images",
 ]
 
 
@@ -748,3 +749,25 @@ class BopScene:
     def mask(self, fid: int, inst: int = 0, visible: bool = False) -> np.ndarray:
         """Boolean mask (H, W) of instance ``inst`` in frame ``fid``."""
         return read_image(self.mask_path(fid, inst, visible), color=False) > 127
+
+
+def link_scene_images(src, dst, subdirs=("rgb", "depth")) -> list[Path]:
+    """Make ``dst`` a scene that shares ``src``'s images: symlink each of ``subdirs`` that ``src`` has.
+
+    Used when a stage writes new labels or camera poses for existing frames, so images are never copied or
+    overwritten. An existing ``dst/<sub>`` is left as it is. Returns the links made.
+    """
+    src, dst = Path(src).resolve(), Path(dst)
+    if not src.is_dir():
+        raise FileNotFoundError(f"scene folder {src} does not exist")
+    dst.mkdir(parents=True, exist_ok=True)
+    made = []
+    for sub in subdirs:
+        target = src / sub
+        link = dst / sub
+        if target.is_dir() and not link.exists() and not link.is_symlink():
+            if target.is_symlink():
+                target = target.resolve()
+            link.symlink_to(target, target_is_directory=True)
+            made.append(link)
+    return made
