@@ -381,7 +381,11 @@ def undistort_pixels(uv, K, dist) -> np.ndarray:
         return np.stack([(uv[:, 0] - cx - s * y) / fx, y], axis=1)
     # Iterative undistortion; more iterations than the default 5 so strong lens distortion converges.
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-    xy = cv2.undistortPointsIter(uv.reshape(-1, 1, 2), K, dist, None, None, crit)
+    src = uv.reshape(-1, 1, 2)
+    if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x
+        xy = cv2.undistortPointsIter(src, K, dist, None, None, crit)
+    else:  # OpenCV 5.x folded the criteria into undistortPoints
+        xy = cv2.undistortPoints(src, K, dist, R=None, P=None, criteria=crit)
     return xy.reshape(-1, 2)
 
 

@@ -1,0 +1,806 @@
+"""The object pose from 2D keypoints (Section III-B): PnP-RANSAC, or back-projection + spectral outlier
+rejection + Horn's method, optionally refined by ICP.
+
+Two routes from the keypoints ``uv`` (N, 2) predicted in an image to ``T_cam_obj`` (4, 4):
+
+* ``pose_pnp``: EPnP inside OpenCV's RANSAC (``cv2.solvePnPRansac``), then Levenberg-Marquardt on the inliers.
+* ``pose_horn``: where a depth image exists, each keypoint is lifted to 3D (Eq. 1-2, ``backproject_keypoints``),
+  points that break the rigid-body distances are rejected (``spectral_inliers``), and Horn's closed form
+  (``helpers.procrustes.horn``) aligns the model keypoints to the rest.
+
+``refine_icp`` optionally aligns the model surface to the depth points around the estimate.
+
+No solver raises on bad data: each returns a ``PoseResult`` whose ``ok`` is False and whose ``reason`` says why
+(too few keypoints, NaN keypoints, all depths invalid, collinear inliers, a model with another number of
+keypoints). A ``PoseResult`` unpacks as ``T_cam_obj, inliers = pose_pnp(...)``; ``T_cam_obj`` is None on failure.
+Only programming errors (a K that is not a camera matrix, say) raise ``ValueError``.
+
+The command line ``python -m helpers estimate`` runs a whole scene and writes a BOP19 results CSV.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from . import io as bio
+from .config import DATA_SAMPLES
+from .geometry import (
+    T_from_rvec_tvec,
+    as_camera_matrix,
+    as_dist,
+    as_transform,
+    invert_T,
+    transform_points,
+    undistort_pixels,
+)
+from .procrustes import horn
+
+__all__ = [
+    "PoseResult",
+    "IcpResult",
+    "PNP_METHODS",
+    "pose_pnp",
+    "backproject_keypoints",
+    "consistency_affinity",
+    "spectral_inliers",
+    "pose_horn",
+    "surface_points",
+    "depth_points_near",
+    "refine_icp",
+    "estimate_pose",
+    "perturb_keypoints",
+    "add_occluder",
+    "write_bop_results",
+    "main",
+]
+
+#: PnP solvers by name; OpenCV's flags, never their numbers.
+PNP_METHODS: dict[str, int] = {
+    "epnp": cv2.SOLVEPNP_EPNP,
+    "sqpnp": cv2.SOLVEPNP_SQPNP,
+    "ippe": cv2.SOLVEPNP_IPPE,
+    "iterative": cv2.SOLVEPNP_ITERATIVE,
+}
+
+#: Smallest ratio of the second to the first singular value of centred inlier points before they count as
+#: collinear (a rotation about that line would be undetermined).
+DEGENERATE_RATIO = 1e-3
+
+
+@dataclass
+class PoseResult:
+    """What a solver found: ``T_cam_obj`` (4, 4) metres or None, ``inliers`` (N,) bool, ``ok``, ``reason``.
+
+    ``info`` holds figures such as ``rms_px`` (PnP reprojection RMS on inliers) or ``rms_m`` (Horn residual),
+    ``n_usable`` and ``n_inliers``. Iterating gives ``(T_cam_obj, inliers)``.
+    """
+
+    T_cam_obj: np.ndarray | None
+    inliers: np.ndarray
+    ok: bool
+    reason: str = ""
+    method: str = ""
+    info: dict = field(default_factory=dict)
+
+    def __iter__(self):
+        return iter((self.T_cam_obj, self.inliers))
+
+    @property
+    def n_inliers(self) -> int:
+        return int(np.count_nonzero(self.inliers))
+
+
+def _fail(n: int, reason: str, method: str, **info) -> PoseResult:
+    return PoseResult(None, np.zeros(n, dtype=bool), False, reason, method, dict(info))
+
+
+def _as_uv(uv) -> np.ndarray:
+    """Pixels (N, 2) float64 that may hold NaN (missing keypoints); OpenCV's (N, 1, 2) is flattened."""
+    a = np.asarray(uv, dtype=np.float64)
+    if a.ndim == 3 and a.shape[1:] == (1, 2):
+        a = a.reshape(-1, 2)
+    if a.ndim != 2 or a.shape[1] not in (2, 3):
+        raise ValueError(f"uv must have shape (N, 2) (or (N, 3) as u, v, visible); got {a.shape}")
+    return a[:, :2]
+
+
+def _as_model(model_kp) -> np.ndarray:
+    a = np.asarray(getattr(model_kp, "points", model_kp), dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"model_kp must have shape (N, 3) (metres, object frame); got {a.shape}")
+    return a
+
+
+def _usable(uv: np.ndarray, model: np.ndarray, conf, min_conf: float) -> np.ndarray:
+    ok = np.all(np.isfinite(uv), axis=1) & np.all(np.isfinite(model), axis=1)
+    if conf is not None:
+        c = np.asarray(conf, dtype=np.float64).reshape(-1)
+        if c.shape[0] != uv.shape[0]:
+            raise ValueError(f"conf must have one value per keypoint ({uv.shape[0]}); got {c.shape[0]}")
+        ok &= np.isfinite(c) & (c >= min_conf)
+    return ok
+
+
+def _degenerate(P: np.ndarray) -> bool:
+    """True when points (M, 3) are (nearly) collinear or coincident."""
+    if P.shape[0] < 3:
+        return True
+    s = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
+    return bool(s[0] < 1e-9 or s[1] / s[0] < DEGENERATE_RATIO)
+
+
+# --------------------------------------------------------------------------- PnP
+
+
+def pose_pnp(
+    uv,
+    model_kp,
+    K,
+    dist=None,
+    conf=None,
+    method: str = "epnp",
+    refine: bool = True,
+    reprojection_error: float = 6.0,
+    iterations: int = 200,
+    confidence: float = 0.999,
+    min_conf: float = 0.0,
+    seed: int = 0,
+) -> PoseResult:
+    """The pose by PnP inside RANSAC (Section III-B, "PnP approach based on 2D keypoints").
+
+    Parameters
+    ----------
+    uv : (N, 2) keypoint pixels as captured (distorted); NaN rows are missing keypoints.
+    model_kp : (N, 3) model keypoints, metres, object frame (or a ``helpers.io.Keypoints``).
+    K : (3, 3) camera matrix; dist : OpenCV distortion coefficients or None.
+    conf : (N,) per-keypoint confidences or None; keypoints below ``min_conf`` are not used.
+    method : "epnp" (default, the paper's), "sqpnp", "ippe" (planar models only) or "iterative".
+    refine : Levenberg-Marquardt (``cv2.solvePnPRefineLM``) on the RANSAC inliers.
+    reprojection_error : RANSAC inlier threshold, px.
+    seed : seeds OpenCV's RNG so RANSAC is reproducible.
+
+    Returns
+    -------
+    PoseResult with ``T_cam_obj`` (4, 4) and ``inliers`` (N,) bool; ``info["rms_px"]`` on the inliers.
+    """
+    name = f"pnp-{method}"
+    if method not in PNP_METHODS:
+        raise ValueError(f"method must be one of {sorted(PNP_METHODS)}; got {method!r}")
+    K = as_camera_matrix(K)
+    dist = as_dist(dist)
+    uv = _as_uv(uv)
+    model = _as_model(model_kp)
+    n = uv.shape[0]
+    if model.shape[0] != n:
+        return _fail(n, f"mismatched model: {n} keypoints in the image but {model.shape[0]} on the model", name)
+    use = _usable(uv, model, conf, min_conf)
+    idx = np.flatnonzero(use)
+    if idx.size < 4:
+        why = "NaN keypoints" if np.any(~np.isfinite(uv)) else "low confidence"
+        return _fail(n, f"fewer than 4 usable keypoints ({idx.size}; {why})", name, n_usable=int(idx.size))
+    obj = np.ascontiguousarray(model[idx])
+    img = np.ascontiguousarray(uv[idx])
+    if _degenerate(obj):
+        return _fail(n, "degenerate model keypoints: collinear", name, n_usable=int(idx.size))
+    dist_cv = np.zeros(5) if dist is None else dist
+    cv2.setRNGSeed(int(seed))
+    try:
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(
+            obj, img, K, dist_cv, iterationsCount=int(iterations), reprojectionError=float(reprojection_error),
+            confidence=float(confidence), flags=PNP_METHODS[method],
+        )
+    except cv2.error as e:
+        return _fail(n, f"solvePnPRansac failed: {str(e).strip().splitlines()[-1]}", name, n_usable=int(idx.size))
+    if not ok or inl is None or len(inl) < 4:
+        return _fail(n, "RANSAC found no consensus of >= 4 keypoints", name, n_usable=int(idx.size))
+    inl = np.asarray(inl).reshape(-1)
+    if _degenerate(obj[inl]):
+        return _fail(n, "collinear inliers", name, n_usable=int(idx.size))
+    rvec, tvec = rvec.reshape(3, 1).astype(np.float64), tvec.reshape(3, 1).astype(np.float64)
+    if refine:
+        rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], K, dist_cv, rvec, tvec)
+    try:
+        T = T_from_rvec_tvec(rvec.reshape(3), tvec.reshape(3))
+    except ValueError as e:
+        return _fail(n, f"PnP returned an invalid pose: {e}", name)
+    z = transform_points(T, obj[inl])[:, 2]
+    if np.any(z <= 0):
+        return _fail(n, "PnP solution puts inlier keypoints behind the camera", name, n_usable=int(idx.size))
+    proj, _ = cv2.projectPoints(obj[inl], rvec, tvec, K, dist_cv)
+    rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - img[inl]) ** 2, axis=1))))
+    inliers = np.zeros(n, dtype=bool)
+    inliers[idx[inl]] = True
+    info = {"rms_px": rms, "n_usable": int(idx.size), "n_inliers": int(inl.size)}
+    return PoseResult(T, inliers, True, "", name, info)
+
+
+# --------------------------------------------------------------------------- back-projection (Eq. 1-2)
+
+
+def backproject_keypoints(
+    uv,
+    depth,
+    K,
+    dist=None,
+    window: int = 2,
+    agg: str = "median",
+    min_valid_fraction: float = 0.3,
+    depth_range: tuple[float, float] = (0.05, 10.0),
+) -> tuple[np.ndarray, np.ndarray]:
+    """3D keypoints in the camera frame from pixels and a depth image (Eq. 1-2).
+
+    The depth at each keypoint is the median (``agg="median"``), the nearest (``"min"``) or the centre value
+    (``"center"``) of the valid depths in a (2 window + 1)^2 pixel window; a keypoint whose window has fewer than
+    ``min_valid_fraction`` valid depths, or that lies outside the image, is marked invalid (its point is NaN),
+    never zero-filled. Then ``X = Z x``, ``Y = Z y`` with (x, y) the undistorted normalised coordinates, i.e.
+    ``X = Z (u - cx) / fx``, ``Y = Z (v - cy) / fy`` for an ideal camera (Eq. 1-2; the depth image must be
+    registered to the colour image, as BOP's are).
+
+    Parameters
+    ----------
+    uv : (N, 2) pixels (NaN = missing); depth : (H, W) metres along the optical axis, 0 or NaN = none.
+    K : (3, 3); dist : distortion of the image the pixels were found in, or None.
+
+    Returns
+    -------
+    points : (N, 3) metres, NaN where invalid; valid : (N,) bool.
+    """
+    uv = _as_uv(uv)
+    K = as_camera_matrix(K)
+    D = np.asarray(depth, dtype=np.float64)
+    if D.ndim != 2:
+        raise ValueError(f"depth must be an (H, W) image in metres; got shape {D.shape}")
+    if agg not in ("median", "min", "center"):
+        raise ValueError(f"agg must be 'median', 'min' or 'center'; got {agg!r}")
+    n = uv.shape[0]
+    H, W = D.shape
+    pts = np.full((n, 3), np.nan)
+    finite = np.all(np.isfinite(uv), axis=1)
+    if not np.any(finite):
+        return pts, np.zeros(n, dtype=bool)
+    col = np.full(n, -1, dtype=np.int64)
+    row = np.full(n, -1, dtype=np.int64)
+    col[finite] = np.rint(uv[finite, 0]).astype(np.int64)
+    row[finite] = np.rint(uv[finite, 1]).astype(np.int64)
+    inside = finite & (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    w = int(window)
+    offs = np.arange(-w, w + 1)
+    rr = np.clip(row[:, None, None] + offs[None, :, None], 0, H - 1)
+    cc = np.clip(col[:, None, None] + offs[None, None, :], 0, W - 1)
+    patch = D[rr, cc].reshape(n, -1)
+    # Window pixels that fall off the image count as invalid, not as the clipped edge value.
+    off = ((row[:, None, None] + offs[None, :, None] < 0) | (row[:, None, None] + offs[None, :, None] >= H)
+           | (col[:, None, None] + offs[None, None, :] < 0) | (col[:, None, None] + offs[None, None, :] >= W))
+    good = np.isfinite(patch) & (patch >= depth_range[0]) & (patch <= depth_range[1]) & ~off.reshape(n, -1)
+    frac = good.mean(axis=1)
+    z = np.full(n, np.nan)
+    if agg == "center":
+        c = patch.shape[1] // 2
+        sel = inside & good[:, c]
+        z[sel] = patch[sel, c]
+    else:
+        sel = inside & (frac >= min_valid_fraction) & np.any(good, axis=1)
+        vals = np.where(good, patch, np.nan)[sel]
+        if vals.size:
+            z[sel] = np.nanmedian(vals, axis=1) if agg == "median" else np.nanmin(vals, axis=1)
+    valid = np.isfinite(z)
+    if np.any(valid):
+        xy = undistort_pixels(uv[valid], K, as_dist(dist))
+        pts[valid] = np.column_stack([xy * z[valid, None], z[valid]])
+    return pts, valid
+
+
+# --------------------------------------------------------------------------- spectral outlier rejection
+
+
+def consistency_affinity(obs, model, sigma: float = 0.01) -> np.ndarray:
+    """Pairwise rigid-consistency affinity (M, M): ``A_ij = exp(-(|d_obs_ij - d_model_ij| / sigma)^2)``.
+
+    ``d_obs_ij`` is the distance between observed points i and j (M, 3), ``d_model_ij`` between the matching
+    model keypoints, both metres. A rigid motion keeps every distance, so correct matches are mutually
+    consistent (A near 1) while a wrong point disagrees with almost all others. The diagonal is 0.
+    """
+    P = np.asarray(obs, dtype=np.float64)
+    Q = np.asarray(model, dtype=np.float64)
+    if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"obs and model must be matching (M, 3) arrays; got {P.shape} and {Q.shape}")
+    if not sigma > 0:
+        raise ValueError(f"sigma must be > 0 metres; got {sigma}")
+    d_obs = np.linalg.norm(P[:, None] - P[None], axis=2)
+    d_mod = np.linalg.norm(Q[:, None] - Q[None], axis=2)
+    A = np.exp(-(((d_obs - d_mod) / sigma) ** 2))
+    np.fill_diagonal(A, 0.0)
+    return A
+
+
+def _greedy_consistent(order, dd: np.ndarray, gate: float, agree: float) -> list[int]:
+    """Leordeanu-Hebert style selection: walk candidates in order, keep one that is distance-consistent with
+    at least ``agree`` of those already kept (|d_obs - d_model| < gate)."""
+    kept: list[int] = []
+    for i in order:
+        if not kept or np.mean(dd[i, kept] < gate) >= agree:
+            kept.append(int(i))
+    return kept
+
+
+def spectral_inliers(
+    obs,
+    model,
+    valid=None,
+    sigma: float = 0.01,
+    gate: float | None = None,
+    agree: float = 0.8,
+    method: str = "eigen",
+    seed: int = 0,
+) -> np.ndarray:
+    """Inlier mask (N,) of 3D keypoint matches that agree with one rigid motion.
+
+    The affinity matrix of ``consistency_affinity`` is clustered either by its principal eigenvector
+    (``method="eigen"``, Leordeanu & Hebert 2005: the eigenvector's large entries mark the dominant mutually
+    consistent set) or by scikit-learn's ``SpectralClustering(affinity="precomputed")`` into two groups,
+    keeping the one with the larger total affinity (``method="sklearn"``). Either way, a greedy pass then keeps
+    a point only if its distances to the points kept so far agree with the model's to within ``gate`` metres
+    (default ``2 * sigma``) for at least a fraction ``agree`` of them.
+
+    Parameters
+    ----------
+    obs : (N, 3) observed points (camera frame), NaN where unknown; model : (N, 3) model keypoints.
+    valid : (N,) bool or None (finite rows).
+    """
+    P = np.asarray(obs, dtype=np.float64)
+    Q = np.asarray(model, dtype=np.float64)
+    if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"obs and model must be matching (N, 3) arrays; got {P.shape} and {Q.shape}")
+    if method not in ("eigen", "sklearn"):
+        raise ValueError(f"method must be 'eigen' or 'sklearn'; got {method!r}")
+    n = P.shape[0]
+    ok = np.all(np.isfinite(P), axis=1) & np.all(np.isfinite(Q), axis=1)
+    if valid is not None:
+        ok &= np.asarray(valid, dtype=bool).reshape(-1)
+    idx = np.flatnonzero(ok)
+    mask = np.zeros(n, dtype=bool)
+    if idx.size < 3:
+        mask[idx] = True
+        return mask
+    gate = 2.0 * sigma if gate is None else float(gate)
+    Pv, Qv = P[idx], Q[idx]
+    A = consistency_affinity(Pv, Qv, sigma)
+    dd = np.abs(np.linalg.norm(Pv[:, None] - Pv[None], axis=2) - np.linalg.norm(Qv[:, None] - Qv[None], axis=2))
+    if method == "eigen":
+        _, vecs = np.linalg.eigh(A)
+        x = np.abs(vecs[:, -1])
+        order = np.argsort(-x, kind="stable")
+    else:
+        from sklearn.cluster import SpectralClustering
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "graph is not fully connected" is expected when outliers exist
+            labels = SpectralClustering(
+                n_clusters=2, affinity="precomputed", random_state=seed, assign_labels="discretize"
+            ).fit_predict(A + np.eye(len(A)) + 1e-6)
+        scores = [A[np.ix_(labels == c, labels == c)].sum() for c in (0, 1)]
+        members = np.flatnonzero(labels == int(np.argmax(scores)))
+        degree = A[np.ix_(members, members)].sum(axis=1)
+        order = members[np.argsort(-degree, kind="stable")]
+    kept = _greedy_consistent(order, dd, gate, agree)
+    mask[idx[kept]] = True
+    return mask
+
+
+# --------------------------------------------------------------------------- Horn
+
+
+def pose_horn(
+    uv,
+    depth,
+    K,
+    model_kp,
+    dist=None,
+    conf=None,
+    reject: str | None = "eigen",
+    sigma: float = 0.01,
+    refit_threshold: float = 0.015,
+    window: int = 2,
+    min_conf: float = 0.0,
+    seed: int = 0,
+) -> PoseResult:
+    """The pose by back-projection, outlier rejection and Horn's method (Section III-B, "Orthogonal Procrustes
+    analysis based on 3D keypoints").
+
+    Parameters
+    ----------
+    uv : (N, 2) keypoint pixels (NaN = missing); depth : (H, W) metres registered to the image (0 = none).
+    K, dist : the image's camera; model_kp : (N, 3) metres.
+    conf : (N,) confidences or None: below ``min_conf`` unused, otherwise Horn's weights.
+    reject : "eigen" (principal eigenvector), "sklearn" (SpectralClustering) or None (Horn on every point
+        with a depth, the ablation without rejection).
+    sigma : affinity scale of ``spectral_inliers``, metres.
+    refit_threshold : after the first fit, points within this distance (m) of the fitted model form the final
+        inlier set and Horn is run again (None: no refit).
+
+    Returns
+    -------
+    PoseResult; ``info["rms_m"]`` is the RMS 3D residual of the inliers.
+    """
+    name = "horn" + (f"+{reject}" if reject else "")
+    K = as_camera_matrix(K)
+    uv = _as_uv(uv)
+    model = _as_model(model_kp)
+    n = uv.shape[0]
+    if model.shape[0] != n:
+        return _fail(n, f"mismatched model: {n} keypoints in the image but {model.shape[0]} on the model", name)
+    if reject not in (None, "eigen", "sklearn"):
+        raise ValueError(f"reject must be 'eigen', 'sklearn' or None; got {reject!r}")
+    use = _usable(uv, model, conf, min_conf)
+    if np.count_nonzero(use) < 3:
+        return _fail(n, f"fewer than 3 usable keypoints ({int(use.sum())})", name, n_usable=int(use.sum()))
+    uv_use = np.where(use[:, None], uv, np.nan)
+    obs, valid = backproject_keypoints(uv_use, depth, K, dist, window=window)
+    valid &= use
+    if not np.any(valid):
+        return _fail(n, "all depths invalid at the keypoints", name, n_usable=int(use.sum()), n_depth=0)
+    if np.count_nonzero(valid) < 3:
+        return _fail(n, f"fewer than 3 keypoints with a valid depth ({int(valid.sum())})", name,
+                     n_usable=int(use.sum()), n_depth=int(valid.sum()))
+    w_all = np.ones(n) if conf is None else np.clip(np.nan_to_num(np.asarray(conf, float).reshape(-1)), 1e-6, None)
+    inl = valid if reject is None else spectral_inliers(obs, model, valid, sigma=sigma, method=reject, seed=seed)
+
+    def fit(mask):
+        if np.count_nonzero(mask) < 3:
+            return None, f"fewer than 3 inliers ({int(mask.sum())})"
+        if _degenerate(model[mask]) or _degenerate(obs[mask]):
+            return None, "collinear inliers"
+        try:
+            return horn(model[mask], obs[mask], w_all[mask]), ""
+        except ValueError as e:
+            return None, f"Horn failed: {e}"
+
+    T, why = fit(inl)
+    if T is None:
+        return _fail(n, why, name, n_usable=int(use.sum()), n_depth=int(valid.sum()))
+    if refit_threshold is not None and reject is not None:
+        for _ in range(2):
+            res = np.full(n, np.inf)
+            res[valid] = np.linalg.norm(transform_points(T, model[valid]) - obs[valid], axis=1)
+            new = valid & (res < refit_threshold)
+            if np.array_equal(new, inl):
+                break
+            T_new, _ = fit(new)
+            if T_new is None:
+                break
+            T, inl = T_new, new
+    if T[2, 3] <= 0:
+        return _fail(n, "Horn solution puts the object behind the camera", name)
+    rms = float(np.sqrt(np.mean(np.sum((transform_points(T, model[inl]) - obs[inl]) ** 2, axis=1))))
+    return PoseResult(T, inl.copy(), True, "", name, {"rms_m": rms, "n_usable": int(use.sum()),
+                                                      "n_depth": int(valid.sum()), "n_inliers": int(inl.sum())})
+
+
+# --------------------------------------------------------------------------- ICP
+
+
+@dataclass
+class IcpResult:
+    """ICP outcome: ``T_cam_obj`` (the input pose where it failed), ``cost`` (mean squared distance, m^2, of
+    the last iteration), ``n_points`` scene points used, ``ok``, ``reason``."""
+
+    T_cam_obj: np.ndarray
+    cost: float
+    n_points: int
+    ok: bool
+    reason: str = ""
+
+
+def surface_points(mesh, n: int = 2000, seed: int = 0) -> np.ndarray:
+    """(n, 3) points spread over a trimesh mesh's surface (metres, object frame), reproducibly."""
+    import trimesh
+
+    pts, _ = trimesh.sample.sample_surface(mesh, int(n), seed=int(seed))
+    return np.asarray(pts, dtype=np.float64)
+
+
+def depth_points_near(depth, K, T_cam_obj, model_points, dist=None, margin_px: int = 8, max_dist: float = 0.02,
+                      stride: int = 2) -> np.ndarray:
+    """Back-projected depth pixels (M, 3), camera frame, within ``max_dist`` metres of the posed model.
+
+    Pixels come from the model's projected bounding box grown by ``margin_px`` (every ``stride``-th pixel);
+    this is "the object's neighbourhood" ICP aligns to.
+    """
+    from scipy.spatial import cKDTree
+
+    K = as_camera_matrix(K)
+    D = np.asarray(depth, dtype=np.float64)
+    Pm = transform_points(as_transform(T_cam_obj, "T_cam_obj"), model_points)
+    Pm = Pm[Pm[:, 2] > 1e-3]
+    if Pm.shape[0] == 0:
+        return np.zeros((0, 3))
+    uvm = Pm[:, :2] / Pm[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+    H, W = D.shape
+    u0, v0 = np.clip(np.floor(uvm.min(axis=0)) - margin_px, 0, [W - 1, H - 1]).astype(int)
+    u1, v1 = np.clip(np.ceil(uvm.max(axis=0)) + margin_px, 0, [W - 1, H - 1]).astype(int)
+    vv, uu = np.mgrid[v0:v1 + 1:stride, u0:u1 + 1:stride]
+    z = D[vv, uu].reshape(-1)
+    good = np.isfinite(z) & (z > 0)
+    if not np.any(good):
+        return np.zeros((0, 3))
+    uv = np.column_stack([uu.reshape(-1)[good], vv.reshape(-1)[good]]).astype(np.float64)
+    xy = undistort_pixels(uv, K, as_dist(dist))
+    P = np.column_stack([xy * z[good, None], z[good]])
+    d, _ = cKDTree(Pm).query(P, distance_upper_bound=max_dist)
+    return P[np.isfinite(d)]
+
+
+def refine_icp(T_cam_obj, model_points, scene_points, max_dist: float = 0.01, max_iterations: int = 30,
+               threshold: float = 1e-7, min_points: int = 30) -> IcpResult:
+    """Refine ``T_cam_obj`` by ICP (``trimesh.registration.icp``) of the scene points to the model points.
+
+    The scene points (M, 3, camera frame; e.g. from ``depth_points_near``) are the partial view, so they are
+    registered onto the full model (every scene point has a true match on the model, not vice versa). Scene
+    points farther than ``max_dist`` metres from the posed model are dropped first (trimesh's ICP has no
+    rejection of its own); rotation and translation only (no scale, no reflection).
+    """
+    import trimesh
+
+    T0 = as_transform(T_cam_obj, "T_cam_obj")
+    M = np.asarray(model_points, dtype=np.float64)
+    S = np.asarray(scene_points, dtype=np.float64).reshape(-1, 3)
+    if S.shape[0] < min_points:
+        return IcpResult(T0, float("nan"), int(S.shape[0]), False, f"only {S.shape[0]} scene points near the object")
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(transform_points(T0, M)).query(S, distance_upper_bound=max_dist)
+    S = S[np.isfinite(d)]
+    if S.shape[0] < min_points:
+        return IcpResult(T0, float("nan"), int(S.shape[0]), False,
+                         f"only {S.shape[0]} scene points within {max_dist} m of the posed model")
+    try:
+        T_obj_cam, _, cost = trimesh.registration.icp(
+            S, M, initial=invert_T(T0), threshold=threshold, max_iterations=max_iterations,
+            reflection=False, translation=True, scale=False,
+        )
+        T = invert_T(np.asarray(T_obj_cam, dtype=np.float64))
+    except (ValueError, np.linalg.LinAlgError) as e:
+        return IcpResult(T0, float("nan"), int(S.shape[0]), False, f"ICP failed: {e}")
+    return IcpResult(T, float(cost), int(S.shape[0]), True, "")
+
+
+# --------------------------------------------------------------------------- one frame, both routes
+
+
+def estimate_pose(uv, K, model_kp, method: str = "pnp", depth=None, dist=None, conf=None, icp: bool = False,
+                  model_points=None, reject: str | None = "eigen", seed: int = 0, **kwargs) -> PoseResult:
+    """One frame: ``method`` "pnp" or "horn" (needs ``depth``), optionally + ICP (needs depth and
+    ``model_points`` (M, 3), object frame). ICP's outcome is in ``info["icp"]``; a failed ICP keeps the pose.
+    ``info["time_s"]`` is the solver's time, ``info["icp_time_s"]`` ICP's."""
+    t0 = time.perf_counter()
+    if method == "pnp":
+        res = pose_pnp(uv, model_kp, K, dist, conf, seed=seed, **kwargs)
+    elif method == "horn":
+        if depth is None:
+            return _fail(len(_as_uv(uv)), "no depth image for Horn's method", "horn")
+        res = pose_horn(uv, depth, K, model_kp, dist, conf, reject=reject, seed=seed, **kwargs)
+    else:
+        raise ValueError(f"method must be 'pnp' or 'horn'; got {method!r}")
+    res.info["time_s"] = time.perf_counter() - t0
+    if icp and res.ok:
+        if depth is None or model_points is None:
+            raise ValueError("icp=True needs depth and model_points")
+        t1 = time.perf_counter()
+        scene_pts = depth_points_near(depth, K, res.T_cam_obj, model_points, dist)
+        r = refine_icp(res.T_cam_obj, model_points, scene_pts)
+        res.info["icp"] = {"ok": r.ok, "reason": r.reason, "cost": r.cost, "n_points": r.n_points}
+        res.info["icp_time_s"] = time.perf_counter() - t1
+        if r.ok:
+            res.T_cam_obj = r.T_cam_obj
+            res.method += "+icp"
+    return res
+
+
+# --------------------------------------------------------------------------- controlled perturbations
+
+
+def perturb_keypoints(uv, rng: np.random.Generator, noise_px: float = 0.0, outlier_fraction: float = 0.0,
+                      missing_fraction: float = 0.0, image_size=(640, 480), outlier_px: tuple = (15.0, 80.0)):
+    """Corrupt keypoints (N, 2) for the controlled experiments.
+
+    Gaussian noise of ``noise_px`` px (per axis) on every keypoint; a fraction ``outlier_fraction`` moved by a
+    random offset of ``outlier_px`` (min, max) px (a wrong heatmap peak, kept inside the image); a fraction
+    ``missing_fraction`` set to NaN (a keypoint the detector did not report). Returns (uv (N, 2), outlier mask,
+    missing mask).
+    """
+    uv = _as_uv(uv).copy()
+    n = uv.shape[0]
+    uv += rng.normal(scale=noise_px, size=uv.shape) if noise_px > 0 else 0.0
+    perm = rng.permutation(n)
+    n_out = int(round(outlier_fraction * n))
+    n_miss = int(round(missing_fraction * n))
+    out = np.zeros(n, dtype=bool)
+    miss = np.zeros(n, dtype=bool)
+    out[perm[:n_out]] = True
+    miss[perm[n_out:n_out + n_miss]] = True
+    if n_out:
+        ang = rng.uniform(0, 2 * np.pi, n_out)
+        r = rng.uniform(*outlier_px, n_out)
+        uv[out] += np.column_stack([np.cos(ang), np.sin(ang)]) * r[:, None]
+        uv[out] = np.clip(uv[out], 0, np.asarray(image_size, dtype=float) - 1)
+    uv[miss] = np.nan
+    return uv, out, miss
+
+
+def add_occluder(depth, uv, fraction: float, rng: np.random.Generator, gap: float = 0.08, radius_px: int = 6):
+    """Put a thin occluder ``gap`` metres in front of a fraction of the keypoints in a depth image copy.
+
+    Each chosen keypoint gets a disc of ``radius_px`` px whose depth is the local depth minus ``gap``: the ray
+    through it now hits something in front of the object (a hand, a cable), the case where back-projection
+    yields a wrong 3D keypoint even though the 2D keypoint is right. Returns (depth copy, occluded mask (N,)).
+    """
+    D = np.asarray(depth, dtype=np.float32).copy()
+    uv = _as_uv(uv)
+    n = uv.shape[0]
+    cand = np.flatnonzero(np.all(np.isfinite(uv), axis=1))
+    k = int(round(fraction * n))
+    chosen = rng.permutation(cand)[: min(k, cand.size)]
+    occ = np.zeros(n, dtype=bool)
+    H, W = D.shape
+    yy, xx = np.mgrid[-radius_px:radius_px + 1, -radius_px:radius_px + 1]
+    disc = yy ** 2 + xx ** 2 <= radius_px ** 2
+    for i in chosen:
+        c, r = int(round(uv[i, 0])), int(round(uv[i, 1]))
+        rs, cs = r + yy[disc], c + xx[disc]
+        keep = (rs >= 0) & (rs < H) & (cs >= 0) & (cs < W)
+        rs, cs = rs[keep], cs[keep]
+        if rs.size == 0:
+            continue
+        local = D[rs, cs]
+        local = local[local > 0]
+        z0 = float(np.median(local)) if local.size else 1.0
+        D[rs, cs] = max(z0 - gap, 0.05)
+        occ[i] = True
+    return D, occ
+
+
+# --------------------------------------------------------------------------- BOP19 results CSV
+
+
+def write_bop_results(path, rows, overwrite: bool = False) -> Path:
+    """Write a BOP19 results CSV ``scene_id,im_id,obj_id,score,R,t,time`` (R row-major, t in mm, time s).
+
+    ``rows``: iterable of dicts with scene_id, im_id, obj_id, score, T_cam_obj (4, 4, metres), time (s; the
+    BOP toolkit wants the same time for every estimate of one image, -1 if unknown). Frames without a pose are
+    simply absent, as BOP expects; the evaluator counts them as failures.
+    """
+    lines = ["scene_id,im_id,obj_id,score,R,t,time"]
+    for r in rows:
+        T = as_transform(r["T_cam_obj"], f"T_cam_obj of image {r['im_id']}")
+        R_list = " ".join(f"{x:.8f}" for x in T[:3, :3].reshape(-1))
+        t = " ".join(f"{x:.4f}" for x in T[:3, 3] * bio.MM_PER_M)
+        lines.append(f"{int(r['scene_id'])},{int(r['im_id'])},{int(r['obj_id'])},{float(r['score']):.6f},"
+                     f"{R_list},{t},{float(r.get('time', -1.0)):.6f}")
+    return bio.atomic_write_text(path, "\n".join(lines) + "\n", overwrite)
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def _frame_keypoints(rows, obj_id: int):
+    for r in rows or []:
+        if int(r["obj_id"]) == obj_id:
+            kp = np.asarray(r["keypoints"], dtype=np.float64)
+            conf = r.get("confidence")
+            return kp, (None if conf is None else np.asarray(conf, dtype=np.float64).reshape(-1))
+    return None, None
+
+
+def _load_predictions(args, scene) -> dict:
+    """frame id -> list of keypoint rows (scene_kpts format, optional "confidence")."""
+    if args.keypoints_from is not None:
+        return bio.read_scene_kpts(args.keypoints_from)
+    if args.checkpoint is not None:
+        try:
+            from .training import predict_scene  # lazy: the networks are optional for this module
+        except ImportError as e:
+            raise ValueError(f"the predict stage is not built yet (helpers.training.predict_scene: {e}); "
+                             "use --keypoints-from PREDICTIONS.json or --gt-keypoints-noise PX") from None
+        pred = predict_scene(scene, args.checkpoint)
+        if isinstance(pred, (str, Path)):
+            return bio.read_scene_kpts(pred)
+        return {int(k): v for k, v in pred.items()}
+    if scene.kpts is None:
+        raise FileNotFoundError(f"{scene.root / 'scene_kpts.json'} does not exist: --gt-keypoints-noise needs it")
+    rng = np.random.default_rng(args.seed)
+    out = {}
+    for fid, rows in scene.kpts.items():
+        new = []
+        for r in rows:
+            kp = np.asarray(r["keypoints"], dtype=np.float64).copy()
+            kp[:, :2] += rng.normal(scale=args.gt_keypoints_noise, size=(kp.shape[0], 2))
+            new.append({"obj_id": r["obj_id"], "keypoints": kp})
+        out[fid] = new
+    return out
+
+
+def _scene_id(scene_root: Path, given: int | None) -> int:
+    if given is not None:
+        return int(given)
+    try:
+        return int(scene_root.name)
+    except ValueError:
+        return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m helpers estimate",
+                                description="Object poses from 2D keypoints (PnP-RANSAC or Horn) -> BOP19 CSV.")
+    p.add_argument("scene", type=Path, help="BOP scene folder (rgb/, depth/, scene_camera.json)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", type=Path, help="trained networks (folder or file): run helpers.training")
+    src.add_argument("--keypoints-from", type=Path, help="predicted keypoints, scene_kpts.json format")
+    src.add_argument("--gt-keypoints-noise", type=float, metavar="PX",
+                     help="controlled run: the scene's own scene_kpts.json plus Gaussian noise of PX pixels")
+    p.add_argument("--keypoints", type=Path, default=None,
+                   help="3D model keypoints (default data_samples/models/obj_<id>_keypoints.json)")
+    p.add_argument("--mesh", type=Path, default=None, help="model mesh for --icp (default data_samples/models)")
+    p.add_argument("--method", choices=("pnp", "horn", "both"), default="pnp")
+    p.add_argument("--reject", choices=("eigen", "sklearn", "none"), default="eigen",
+                   help="Horn's outlier rejection (default: principal eigenvector)")
+    p.add_argument("--icp", action="store_true", help="refine each pose by ICP on the depth image")
+    p.add_argument("--obj-id", type=int, default=1)
+    p.add_argument("--scene-id", type=int, default=None, help="BOP scene id in the CSV (default: folder name or 0)")
+    p.add_argument("--min-conf", type=float, default=0.0, help="ignore keypoints with a lower confidence")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="results CSV (with --method both: _pnp/_horn suffixes)")
+    p.add_argument("--overwrite", action="store_true")
+    args = p.parse_args(argv)
+
+    scene = bio.BopScene(args.scene)
+    kp_path = args.keypoints or DATA_SAMPLES / "models" / f"obj_{args.obj_id:06d}_keypoints.json"
+    model_kp = bio.read_keypoints(kp_path, obj_id=args.obj_id).points
+    model_points = None
+    if args.icp:
+        mesh_path = args.mesh or DATA_SAMPLES / "models" / f"obj_{args.obj_id:06d}.ply"
+        model_points = surface_points(bio.read_mesh(mesh_path), 3000, seed=args.seed)
+    methods = ["pnp", "horn"] if args.method == "both" else [args.method]
+    outs = {m: (args.out.with_name(f"{args.out.stem}_{m}{args.out.suffix}") if len(methods) > 1 else args.out)
+            for m in methods}
+    for o in outs.values():
+        if o.exists() and not args.overwrite:
+            raise FileExistsError(f"{o} exists; pass --overwrite to replace it")
+    preds = _load_predictions(args, scene)
+    scene_id = _scene_id(scene.root, args.scene_id)
+    reject = None if args.reject == "none" else args.reject
+    rows = {m: [] for m in methods}
+    failures = {m: {} for m in methods}
+    for fid in scene.frame_ids:
+        kp, conf = _frame_keypoints(preds.get(fid), args.obj_id)
+        cam = scene.cameras[fid]
+        need_depth = "horn" in methods or args.icp
+        depth = scene.depth(fid) if need_depth and scene.has_depth(fid) else None
+        for m in methods:
+            if kp is None:
+                failures[m][fid] = "no keypoints for this frame"
+                continue
+            kw = {"min_conf": args.min_conf}
+            res = estimate_pose(kp[:, :2], cam.K, model_kp, m, depth, cam.dist, conf, args.icp and depth is not None,
+                                model_points, reject=reject, seed=args.seed + fid, **kw)
+            if not res.ok:
+                failures[m][fid] = res.reason
+                continue
+            t = res.info.get("time_s", -1.0) + res.info.get("icp_time_s", 0.0)
+            rows[m].append({"scene_id": scene_id, "im_id": fid, "obj_id": args.obj_id,
+                            "score": res.n_inliers / len(model_kp), "T_cam_obj": res.T_cam_obj, "time": t})
+    for m in methods:
+        bio_path = write_bop_results(outs[m], rows[m], overwrite=args.overwrite)
+        print(f"{m}: {len(rows[m])}/{len(scene.frame_ids)} frames with a pose -> {bio_path}")
+        if failures[m]:
+            reasons: dict[str, int] = {}
+            for r in failures[m].values():
+                reasons[r] = reasons.get(r, 0) + 1
+            print(f"  {len(failures[m])} failures: " + "; ".join(f"{c} x {r}" for r, c in sorted(reasons.items())))
+    return 0

@@ -1,0 +1,251 @@
+"""Triangulate clicked keypoints from known camera poses: the closest point to N rays (the paper's Eq. 3).
+
+Section III-C of the paper: a keypoint clicked in several frames of a video whose camera poses ``T_cam_marker``
+are known defines one ray per frame, from the camera centre through the (undistorted) click. The rays never
+meet exactly (click noise, pose and intrinsics errors), so the keypoint is the point closest to all of them in
+the least-squares sense::
+
+    Q = (sum_l (I - v_l v_l^T))^-1  sum_l (I - v_l v_l^T) T_l                                  (Eq. 3)
+
+with ``T_l`` the camera centres and ``v_l`` the unit ray directions, all in the marker frame.
+
+This module also gives the point's covariance from the click noise (first order) and refuses ill-conditioned
+cases: fewer than two rays, or rays so close to parallel that the depth along them is undetermined.
+
+Imports from helpers: ``geometry`` only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .geometry import (
+    as_camera_matrix,
+    as_points,
+    as_transform,
+    invert_T,
+    pixel_rays,
+    project_points,
+    transform_points,
+)
+
+__all__ = [
+    "MIN_RAY_ANGLE_DEG",
+    "TriangulatedKeypoint",
+    "ClickTriangulation",
+    "ray_angles_deg",
+    "triangulate_rays",
+    "triangulation_covariance",
+    "triangulate_clicks",
+]
+
+#: Default conditioning limit: rays whose widest pairwise angle is below this are "near-parallel".
+MIN_RAY_ANGLE_DEG = 2.0
+
+
+def ray_angles_deg(directions) -> np.ndarray:
+    """Pairwise angles (N, N) in degrees between ray directions (N, 3) (normalised here)."""
+    d = as_points(directions, "directions")
+    n = np.linalg.norm(d, axis=1)
+    if np.any(n < 1e-12):
+        raise ValueError(f"directions must be non-zero; direction {int(np.argmin(n))} has zero length")
+    d = d / n[:, None]
+    return np.degrees(np.arccos(np.clip(d @ d.T, -1.0, 1.0)))
+
+
+def _check_rays(origins, directions, min_angle_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    o = as_points(origins, "origins")
+    d = as_points(directions, "directions")
+    if o.shape != d.shape:
+        raise ValueError(f"origins and directions must have the same shape; got {o.shape} and {d.shape}")
+    if o.shape[0] < 2:
+        raise ValueError(f"at least 2 rays are needed to triangulate a point; got {o.shape[0]}")
+    ang = ray_angles_deg(d)
+    widest = float(ang.max())
+    if widest < min_angle_deg:
+        i, j = np.unravel_index(int(np.argmax(ang)), ang.shape)
+        raise ValueError(
+            f"rays are (near-)parallel: the widest angle between any two rays is {widest:.3g} deg "
+            f"(rays {i} and {j}) < min_angle_deg = {min_angle_deg:g}; the depth along them is undetermined — "
+            "annotate frames with more distinct viewpoints"
+        )
+    return o, d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def triangulate_rays(origins, directions, weights=None, min_angle_deg: float = MIN_RAY_ANGLE_DEG):
+    """The point closest to N rays in the least-squares sense (Eq. 3) and its distance to each ray.
+
+    Parameters
+    ----------
+    origins : (N, 3) ray origins (camera centres ``T_l``), metres, N >= 2.
+    directions : (N, 3) ray directions ``v_l`` (normalised here).
+    weights : (N,) optional non-negative weights (e.g. 1 / sigma_l^2); None reproduces Eq. 3 exactly.
+    min_angle_deg : conditioning check: raise if the widest angle between any two rays is below this.
+
+    Returns
+    -------
+    Q : (3,) the closest point, metres.
+    distances : (N,) perpendicular distance (m) from ``Q`` to each ray.
+    """
+    o, d = _check_rays(origins, directions, min_angle_deg)
+    w = np.ones(o.shape[0]) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
+    if w.shape != (o.shape[0],) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
+        raise ValueError(f"weights must be {o.shape[0]} finite non-negative numbers, not all zero")
+    # P_l = I - v_l v_l^T projects onto the plane perpendicular to ray l.
+    P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+    A = np.einsum("n,nij->ij", w, P)
+    b = np.einsum("n,nij,nj->i", w, P, o)
+    Q = np.linalg.solve(A, b)
+    r = np.einsum("nij,nj->ni", P, Q[None] - o)
+    return Q, np.linalg.norm(r, axis=1)
+
+
+def triangulation_covariance(origins, directions, point, sigma_perp=None, sigma_px=None, focal_px=None) -> np.ndarray:
+    """First-order covariance (3, 3), m^2, of the Eq. 3 point from independent errors across each ray.
+
+    Each ray l is displaced perpendicular to itself by isotropic noise of standard deviation ``sigma_perp[l]``
+    (m, at the point). For a click with pixel noise ``sigma_px`` and focal length ``focal_px`` at range
+    ``r_l`` this is ``sigma_px * r_l / focal_px`` (pass ``sigma_px`` and ``focal_px`` instead). The unweighted
+    estimator of Eq. 3 then has the sandwich covariance ``A^-1 (sum_l sigma_l^2 P_l) A^-1`` with
+    ``A = sum_l P_l`` and ``P_l = I - v_l v_l^T``.
+    """
+    o = as_points(origins, "origins")
+    d = as_points(directions, "directions")
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    Q = as_points(point, "point")[0]
+    if sigma_perp is None:
+        if sigma_px is None or focal_px is None:
+            raise ValueError("pass sigma_perp (m), or sigma_px and focal_px")
+        rng_m = np.linalg.norm(Q[None] - o, axis=1)
+        sigma_perp = float(sigma_px) * rng_m / float(focal_px)
+    s = np.broadcast_to(np.asarray(sigma_perp, dtype=np.float64), (o.shape[0],))
+    P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+    A_inv = np.linalg.inv(P.sum(axis=0))
+    B = np.einsum("n,nij->ij", s**2, P)
+    return A_inv @ B @ A_inv
+
+
+@dataclass
+class TriangulatedKeypoint:
+    """One keypoint triangulated from clicks.
+
+    ``point`` (3,) and ``covariance`` (3, 3) in the marker frame (m, m^2); ``frames`` the clicked frame ids,
+    ``ray_distances`` (n,) m and ``reprojection_px`` (n,) the residual of each click against ``point``.
+    """
+
+    index: int
+    point: np.ndarray
+    covariance: np.ndarray
+    frames: list[int]
+    ray_distances: np.ndarray
+    reprojection_px: np.ndarray
+    widest_angle_deg: float
+
+
+@dataclass
+class ClickTriangulation:
+    """``points``: keypoint index -> TriangulatedKeypoint; ``skipped``: keypoint index -> why it was not."""
+
+    points: dict[int, TriangulatedKeypoint] = field(default_factory=dict)
+    skipped: dict[int, str] = field(default_factory=dict)
+
+    def indices(self) -> np.ndarray:
+        return np.array(sorted(self.points), dtype=int)
+
+    def stacked(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(indices (M,), points (M, 3), covariances (M, 3, 3)) in index order."""
+        idx = self.indices()
+        if idx.size == 0:
+            return idx, np.zeros((0, 3)), np.zeros((0, 3, 3))
+        return idx, np.stack([self.points[i].point for i in idx]), np.stack([self.points[i].covariance for i in idx])
+
+
+def _per_frame(value, fid: int, what: str):
+    if isinstance(value, Mapping):
+        if fid not in value:
+            raise ValueError(f"frame {fid} has clicks but no {what}")
+        return value[fid]
+    return value
+
+
+def triangulate_clicks(
+    clicks,
+    T_cam_marker_by_frame: Mapping,
+    K,
+    dist=None,
+    sigma_px: float = 2.0,
+    min_angle_deg: float = MIN_RAY_ANGLE_DEG,
+    image_size: tuple[int, int] | None = None,
+    strict: bool = True,
+) -> ClickTriangulation:
+    """Triangulate every clicked keypoint in the marker frame.
+
+    Parameters
+    ----------
+    clicks : ``helpers.io.Clicks`` or a mapping frame id -> {keypoint index: (u, v) pixel}.
+    T_cam_marker_by_frame : mapping frame id -> (4, 4) ``T_cam_marker`` (m) or None (no pose).
+    K : (3, 3) camera matrix, or a mapping frame id -> K.
+    dist : OpenCV distortion coefficients (or a mapping frame id -> coefficients, or None); clicks are on the
+        images as captured and are undistorted here.
+    sigma_px : click noise (px, standard deviation per axis) for the covariance.
+    min_angle_deg : conditioning limit passed to :func:`triangulate_rays`.
+    image_size : (width, height); when given, clicks outside the image raise.
+    strict : raise on a keypoint with fewer than 2 views or near-parallel rays; else record it in ``skipped``.
+
+    Returns
+    -------
+    ClickTriangulation
+    """
+    frames = clicks.frames if hasattr(clicks, "frames") else clicks
+    if not isinstance(frames, Mapping) or not frames:
+        raise ValueError("clicks hold no frames")
+    rays: dict[int, list] = {}
+    for fid, kps in sorted(frames.items()):
+        fid = int(fid)
+        T = T_cam_marker_by_frame.get(fid) if isinstance(T_cam_marker_by_frame, Mapping) else None
+        if T is None:
+            raise ValueError(f"clicks on frame {fid}, which has no camera pose (T_cam_marker); remove them or "
+                             "estimate that frame's marker pose")
+        T_marker_cam = invert_T(as_transform(T, f"T_cam_marker of frame {fid}"))
+        Kf = as_camera_matrix(_per_frame(K, fid, "camera matrix K"), f"K of frame {fid}")
+        df = _per_frame(dist, fid, "distortion") if dist is not None else None
+        for k, uv in sorted(kps.items()):
+            uv = np.asarray(uv, dtype=np.float64).reshape(-1)
+            if uv.shape != (2,) or not np.all(np.isfinite(uv)):
+                raise ValueError(f"frame {fid} keypoint {k}: click must be a finite (u, v) pair; got {uv.tolist()}")
+            if image_size is not None:
+                w, h = image_size
+                if not (-0.5 <= uv[0] <= w - 0.5 and -0.5 <= uv[1] <= h - 0.5):
+                    raise ValueError(f"frame {fid} keypoint {k}: click ({uv[0]:.1f}, {uv[1]:.1f}) is outside the "
+                                     f"{w}x{h} image")
+            o, d = pixel_rays(uv[None], Kf, df, T_marker_cam)
+            rays.setdefault(int(k), []).append((fid, o[0], d[0], uv, Kf, df, T))
+    out = ClickTriangulation()
+    for k, rs in sorted(rays.items()):
+        fids = [r[0] for r in rs]
+        if len(rs) < 2:
+            msg = f"keypoint {k} is clicked in only {len(rs)} frame ({fids[0]}); it needs at least 2 views"
+            if strict:
+                raise ValueError(msg)
+            out.skipped[k] = msg
+            continue
+        O = np.stack([r[1] for r in rs])
+        D = np.stack([r[2] for r in rs])
+        try:
+            Q, dists = triangulate_rays(O, D, min_angle_deg=min_angle_deg)
+        except ValueError as e:
+            if strict:
+                raise ValueError(f"keypoint {k} (frames {fids}): {e}") from None
+            out.skipped[k] = f"keypoint {k} (frames {fids}): {e}"
+            continue
+        focal = np.mean([0.5 * (r[4][0, 0] + r[4][1, 1]) for r in rs])
+        cov = triangulation_covariance(O, D, Q, sigma_px=sigma_px, focal_px=focal)
+        reproj = np.array([np.linalg.norm(project_points(transform_points(r[6], Q), r[4], r[5])[0] - r[3]) for r in rs])
+        out.points[k] = TriangulatedKeypoint(
+            index=k, point=Q, covariance=cov, frames=fids, ray_distances=dists, reprojection_px=reproj,
+            widest_angle_deg=float(ray_angles_deg(D).max()),
+        )
+    return out

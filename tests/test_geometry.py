@@ -1,0 +1,210 @@
+"""Tests of helpers.geometry: hand-computed cases, property round trips, and bad input."""
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from helpers import geometry as g
+
+angles = st.floats(-np.pi, np.pi, allow_nan=False)
+pitches = st.floats(-np.pi / 2 + 1e-3, np.pi / 2 - 1e-3, allow_nan=False)
+coords = st.floats(-5, 5, allow_nan=False)
+quats = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 4).filter(lambda q: np.linalg.norm(q) > 0.1)
+
+K = np.array([[600.0, 0.0, 320.0], [0.0, 605.0, 240.0], [0.0, 0.0, 1.0]])
+DIST = np.array([-0.15, 0.05, 0.001, -0.0005, -0.01])
+
+
+def random_T(rng):
+    return g.make_T(g.R_from_rpy(*rng.uniform(-np.pi, np.pi, 3)), rng.normal(size=3))
+
+
+# ---------------------------------------------------------------- hand-computed cases
+
+
+def test_R_from_rpy_hand_cases():
+    # yaw of +90 deg takes x to y; pitch of +90 deg takes z to x; roll of +90 deg takes y to z.
+    assert np.allclose(g.R_from_rpy(0, 0, np.pi / 2) @ [1, 0, 0], [0, 1, 0])
+    assert np.allclose(g.R_from_rpy(0, np.pi / 2, 0) @ [0, 0, 1], [1, 0, 0])
+    assert np.allclose(g.R_from_rpy(np.pi / 2, 0, 0) @ [0, 1, 0], [0, 0, 1])
+    # The order is Rz @ Ry @ Rx.
+    r, p, y = 0.1, -0.4, 1.2
+    assert np.allclose(g.R_from_rpy(r, p, y), g.R_z(y) @ g.R_y(p) @ g.R_x(r))
+
+
+def test_transform_composition_follows_frame_names():
+    T_cam_marker = g.make_T(g.R_z(np.pi / 2), [0.0, 0.0, 1.0])
+    T_marker_obj = g.make_T(np.eye(3), [0.1, 0.0, 0.0])
+    p_obj = np.array([[0.0, 0.0, 0.0]])
+    # object origin sits at x = 0.1 in the marker, which the 90-degree yaw turns into y = 0.1 in the camera.
+    assert np.allclose(g.transform_points(T_cam_marker @ T_marker_obj, p_obj), [[0.0, 0.1, 1.0]])
+    assert np.allclose(g.invert_T(T_cam_marker) @ T_cam_marker, np.eye(4))
+
+
+def test_quaternion_hand_case():
+    # 90 degrees about z: q = (cos 45, 0, 0, sin 45).
+    q = g.quat_from_R(g.R_z(np.pi / 2))
+    assert np.allclose(q, [np.sqrt(0.5), 0, 0, np.sqrt(0.5)])
+    assert np.allclose(g.R_from_quat([1, 0, 0, 0]), np.eye(3))
+
+
+def test_rotation_error_hand_case():
+    assert g.rotation_error_deg(np.eye(3), g.R_x(np.radians(30))) == pytest.approx(30.0)
+    assert g.rotation_error_deg(g.R_z(0.2), g.R_z(0.2)) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_project_hand_case():
+    uv = g.project_points([[0.1, -0.05, 2.0]], K)
+    assert np.allclose(uv, [[320 + 600 * 0.05, 240 - 605 * 0.025]])
+    assert uv.shape == (1, 2)
+
+
+def test_backproject_hand_case():
+    P = g.backproject([[350.0, 240.0]], [2.0], K)
+    assert np.allclose(P, [[2.0 * 30 / 600, 0.0, 2.0]])
+
+
+def test_pixel_rays_principal_point_looks_along_z():
+    o, d = g.pixel_rays([[320.0, 240.0]], K)
+    assert np.allclose(o, 0) and np.allclose(d, [[0, 0, 1]])
+
+
+def test_look_at_points_the_optical_axis():
+    T_world_cam = g.look_at([1.0, 0.0, 0.5], [0.0, 0.0, 0.0])
+    z_world = T_world_cam[:3, 2]
+    assert np.allclose(z_world, -np.array([1.0, 0.0, 0.5]) / np.linalg.norm([1.0, 0.0, 0.5]))
+    # world up (+z) projects upward in the image, i.e. along -y of the camera
+    assert T_world_cam[:3, 1] @ [0, 0, 1] < 0
+
+
+def test_project_matches_opencv_with_distortion():
+    rng = np.random.default_rng(3)
+    P = np.c_[rng.uniform(-0.3, 0.3, (20, 2)), rng.uniform(0.5, 2.0, 20)]
+    ours = g.project_points(P, K, DIST)
+    ref, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), K, DIST)
+    assert np.allclose(ours, ref.reshape(-1, 2))
+
+
+# ---------------------------------------------------------------- property tests
+
+
+@settings(max_examples=60, deadline=None)
+@given(angles, pitches, angles)
+def test_rpy_round_trip(roll, pitch, yaw):
+    R = g.R_from_rpy(roll, pitch, yaw)
+    assert np.allclose(g.rpy_from_R(R), [roll, pitch, yaw], atol=1e-7) or np.allclose(
+        g.R_from_rpy(*g.rpy_from_R(R)), R, atol=1e-9
+    )
+
+
+@settings(max_examples=60, deadline=None)
+@given(quats)
+def test_quaternion_round_trip(q):
+    q = np.asarray(q) / np.linalg.norm(q)
+    R = g.R_from_quat(q)
+    q2 = g.quat_from_R(R)
+    assert np.allclose(q2, q if q[0] >= 0 else -q, atol=1e-7) or np.allclose(g.R_from_quat(q2), R, atol=1e-9)
+    assert np.isclose(np.linalg.det(R), 1.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(angles, pitches, angles, coords, coords, coords)
+def test_T_rvec_round_trip(roll, pitch, yaw, x, y, z):
+    T = g.make_T(g.R_from_rpy(roll, pitch, yaw), [x, y, z])
+    rvec, tvec = g.rvec_tvec_from_T(T)
+    assert np.allclose(g.T_from_rvec_tvec(rvec, tvec), T, atol=1e-9)
+    assert np.allclose(g.R_from_rvec(rvec), cv2.Rodrigues(rvec)[0], atol=1e-9)
+    R, t = g.split_T(T)
+    assert np.allclose(g.make_T(R, t), T)
+    assert np.allclose(g.invert_T(g.invert_T(T)), T)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.booleans())
+def test_project_then_backproject(seed, with_dist):
+    rng = np.random.default_rng(seed)
+    P = np.c_[rng.uniform(-0.4, 0.4, (10, 2)), rng.uniform(0.3, 3.0, 10)]
+    uv = g.project_points(P, K, DIST if with_dist else None)
+    if with_dist:
+        xy = g.undistort_pixels(uv, K, DIST)
+        P2 = np.c_[xy * P[:, 2:3], P[:, 2]]
+    else:
+        P2 = g.backproject(uv, P[:, 2], K)
+    assert np.allclose(P2, P, atol=1e-7)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.booleans())
+def test_pixel_rays_pass_through_known_points(seed, with_dist):
+    rng = np.random.default_rng(seed)
+    T_world_cam = random_T(rng)
+    P_cam = np.c_[rng.uniform(-0.4, 0.4, (8, 2)), rng.uniform(0.3, 3.0, 8)]
+    dist = DIST if with_dist else None
+    uv = g.project_points(P_cam, K, dist)
+    origins, dirs = g.pixel_rays(uv, K, dist, T_world_cam)
+    P_world = g.transform_points(T_world_cam, P_cam)
+    v = P_world - origins
+    off_ray = v - np.sum(v * dirs, axis=1, keepdims=True) * dirs
+    assert np.allclose(np.linalg.norm(dirs, axis=1), 1.0)
+    assert np.abs(off_ray).max() < 1e-7
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_rotation_error_is_symmetric_and_matches_rvec(seed):
+    rng = np.random.default_rng(seed)
+    Ra, Rb = random_T(rng)[:3, :3], random_T(rng)[:3, :3]
+    e = g.rotation_error_deg(Ra, Rb)
+    assert e == pytest.approx(g.rotation_error_deg(Rb, Ra), abs=1e-6)
+    assert e == pytest.approx(np.degrees(np.linalg.norm(g.rvec_from_R(Ra.T @ Rb))), abs=1e-5)
+
+
+# ---------------------------------------------------------------- bad input
+
+
+def test_bad_shapes_raise_naming_the_argument():
+    with pytest.raises(ValueError, match=r"P must have shape \(N, 3\)"):
+        g.transform_points(np.eye(4), np.zeros((4, 2)))
+    with pytest.raises(ValueError, match=r"T must have shape \(4, 4\)"):
+        g.transform_points(np.eye(3), np.zeros((4, 3)))
+    with pytest.raises(ValueError, match=r"uv must have shape \(N, 2\)"):
+        g.backproject(np.zeros((3, 3)), np.ones(3), K)
+    with pytest.raises(ValueError, match="one value per pixel"):
+        g.backproject(np.zeros((3, 2)), np.ones(2), K)
+    with pytest.raises(ValueError, match="K must have shape"):
+        g.project_points(np.ones((1, 3)), np.eye(2))
+
+
+def test_non_finite_and_bad_depth_raise():
+    with pytest.raises(ValueError, match="P_cam must be finite"):
+        g.project_points([[0.0, np.nan, 1.0]], K)
+    with pytest.raises(ValueError, match=r"depth must be finite and > 0.*depth\[1\]"):
+        g.backproject([[1.0, 2.0], [3.0, 4.0]], [1.0, 0.0], K)
+    with pytest.raises(ValueError, match="depth must be finite"):
+        g.backproject([[1.0, 2.0]], [np.nan], K)
+    with pytest.raises(ValueError, match="z <= 0"):
+        g.project_points([[0.0, 0.0, -1.0]], K)
+
+
+def test_non_orthonormal_rotations_raise():
+    with pytest.raises(ValueError, match="R is not orthonormal"):
+        g.make_T(np.eye(3) * 1.1, np.zeros(3))
+    with pytest.raises(ValueError, match="reflection"):
+        g.make_T(np.diag([1.0, 1.0, -1.0]), np.zeros(3))
+    T = np.eye(4)
+    T[3, 0] = 1.0
+    with pytest.raises(ValueError, match="last row"):
+        g.invert_T(T)
+    with pytest.raises(ValueError, match="zero quaternion"):
+        g.R_from_quat([0, 0, 0, 0])
+    with pytest.raises(ValueError, match="roll must be finite"):
+        g.R_from_rpy(np.inf, 0, 0)
+
+
+def test_opencv_shapes_are_flattened():
+    uv = np.zeros((5, 1, 2))
+    assert g.as_pixels(uv).shape == (5, 2)
+    with pytest.raises(ValueError, match="dist must have 4, 5, 8, 12 or 14"):
+        g.project_points([[0.0, 0.0, 1.0]], K, [0.1, 0.2, 0.3])
