@@ -230,14 +230,18 @@ def backproject_keypoints(
     K,
     dist=None,
     window: int = 2,
-    agg: str = "median",
+    agg: str = "plane",
     min_valid_fraction: float = 0.3,
     depth_range: tuple[float, float] = (0.05, 10.0),
+    edge_tol: float = 0.01,
 ) -> tuple[np.ndarray, np.ndarray]:
     """3D keypoints in the camera frame from pixels and a depth image (Eq. 1-2).
 
-    The depth at each keypoint is the median (``agg="median"``), the nearest (``"min"``) or the centre value
-    (``"center"``) of the valid depths in a (2 window + 1)^2 pixel window; a keypoint whose window has fewer than
+    The depth at each keypoint comes from the valid depths in a (2 window + 1)^2 pixel window: by default
+    (``agg="plane"``) a plane ``z = a + b du + c dv`` fitted to the window pixels within ``edge_tol`` metres of
+    the window's median (so a depth edge does not bend it) and evaluated at the keypoint's sub-pixel position;
+    or the median (``"median"``), the nearest (``"min"``) or the centre value (``"center"``). A keypoint whose
+    window has fewer than
     ``min_valid_fraction`` valid depths, or that lies outside the image, is marked invalid (its point is NaN),
     never zero-filled. Then ``X = Z x``, ``Y = Z y`` with (x, y) the undistorted normalised coordinates, i.e.
     ``X = Z (u - cx) / fx``, ``Y = Z (v - cy) / fy`` for an ideal camera (Eq. 1-2; the depth image must be
@@ -252,19 +256,27 @@ def backproject_keypoints(
     -------
     points : (N, 3) metres, NaN where invalid; valid : (N,) bool.
     """
+    pts, valid, _ = _backproject(uv, depth, K, dist, window, agg, min_valid_fraction, depth_range, edge_tol)
+    return pts, valid
+
+
+def _backproject(uv, depth, K, dist, window, agg="plane", min_valid_fraction=0.3, depth_range=(0.05, 10.0),
+                 edge_tol=0.01):
+    """``backproject_keypoints`` plus each keypoint's depth slope (N,), metres of depth per pixel of shift."""
     uv = _as_uv(uv)
     K = as_camera_matrix(K)
-    D = np.asarray(depth, dtype=np.float64)
+    D = np.asarray(depth)  # no float64 copy of the whole image: only the windows are read
     if D.ndim != 2:
         raise ValueError(f"depth must be an (H, W) image in metres; got shape {D.shape}")
-    if agg not in ("median", "min", "center"):
-        raise ValueError(f"agg must be 'median', 'min' or 'center'; got {agg!r}")
+    if agg not in ("plane", "median", "min", "center"):
+        raise ValueError(f"agg must be 'plane', 'median', 'min' or 'center'; got {agg!r}")
     n = uv.shape[0]
     H, W = D.shape
     pts = np.full((n, 3), np.nan)
     finite = np.all(np.isfinite(uv), axis=1)
+    slope = np.zeros(n)
     if not np.any(finite):
-        return pts, np.zeros(n, dtype=bool)
+        return pts, np.zeros(n, dtype=bool), slope
     col = np.full(n, -1, dtype=np.int64)
     row = np.full(n, -1, dtype=np.int64)
     col[finite] = np.rint(uv[finite, 0]).astype(np.int64)
@@ -274,11 +286,13 @@ def backproject_keypoints(
     offs = np.arange(-w, w + 1)
     rr = np.clip(row[:, None, None] + offs[None, :, None], 0, H - 1)
     cc = np.clip(col[:, None, None] + offs[None, None, :], 0, W - 1)
-    patch = D[rr, cc].reshape(n, -1)
+    patch = D[rr, cc].reshape(n, -1).astype(np.float64)
     # Window pixels that fall off the image count as invalid, not as the clipped edge value.
-    off = ((row[:, None, None] + offs[None, :, None] < 0) | (row[:, None, None] + offs[None, :, None] >= H)
-           | (col[:, None, None] + offs[None, None, :] < 0) | (col[:, None, None] + offs[None, None, :] >= W))
-    good = np.isfinite(patch) & (patch >= depth_range[0]) & (patch <= depth_range[1]) & ~off.reshape(n, -1)
+    r_in = (row[:, None] + offs >= 0) & (row[:, None] + offs < H)
+    c_in = (col[:, None] + offs >= 0) & (col[:, None] + offs < W)
+    on = (r_in[:, :, None] & c_in[:, None, :]).reshape(n, -1)
+    with np.errstate(invalid="ignore"):
+        good = (patch >= depth_range[0]) & (patch <= depth_range[1]) & on  # NaN compares False
     frac = good.mean(axis=1)
     z = np.full(n, np.nan)
     if agg == "center":
@@ -287,21 +301,66 @@ def backproject_keypoints(
         z[sel] = patch[sel, c]
     else:
         sel = inside & (frac >= min_valid_fraction) & np.any(good, axis=1)
-        vals = np.where(good, patch, np.nan)[sel]
-        if vals.size:
-            z[sel] = np.nanmedian(vals, axis=1) if agg == "median" else np.nanmin(vals, axis=1)
+        if np.any(sel):
+            vals = np.sort(np.where(good[sel], patch[sel], np.inf), axis=1)
+            k = good[sel].sum(axis=1)
+            rows_ = np.arange(k.size)
+            z[sel] = vals[:, 0] if agg == "min" else 0.5 * (vals[rows_, (k - 1) // 2] + vals[rows_, k // 2])
+        if np.any(sel):
+            z[sel], slope[sel] = _plane_depth(patch[sel], good[sel], z[sel], offs,
+                                              uv[sel] - np.column_stack([col, row])[sel], edge_tol, agg == "plane")
     valid = np.isfinite(z)
     if np.any(valid):
-        xy = undistort_pixels(uv[valid], K, as_dist(dist))
+        dist = as_dist(dist)
+        if dist is None:  # Eq. 1-2 directly
+            y = (uv[valid, 1] - K[1, 2]) / K[1, 1]
+            xy = np.column_stack([(uv[valid, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0], y])
+        else:
+            xy = undistort_pixels(uv[valid], K, dist)
         pts[valid] = np.column_stack([xy * z[valid, None], z[valid]])
-    return pts, valid
+    return pts, valid, slope
+
+
+def _plane_depth(patch, good, z_med, offs, frac_uv, edge_tol, use_plane=True):
+    """Depth at sub-pixel offsets ``frac_uv`` (M, 2) from a least-squares plane over each window (M, P), and
+    the plane's slope |grad z| (M,) in metres per pixel (0 where no plane fits). ``use_plane=False`` keeps
+    ``z_med`` and only measures the slope."""
+    dv, du = np.meshgrid(offs, offs, indexing="ij")
+    A = np.column_stack([np.ones(du.size), du.reshape(-1), dv.reshape(-1)])  # (P, 3)
+    w = (good & (np.abs(np.nan_to_num(patch) - z_med[:, None]) <= edge_tol)).astype(np.float64)  # (M, P)
+    zz = np.where(w > 0, patch, 0.0)
+    AtA = (w @ (A[:, :, None] * A[:, None, :]).reshape(-1, 9)).reshape(-1, 3, 3)
+    Atz = (w * zz) @ A
+    out = z_med.copy()
+    slope = np.zeros(len(z_med))
+    # A plane needs pixels spread in both directions: a well-conditioned normal matrix (det relative to the
+    # pixel count cubed).
+    ok = (w.sum(axis=1) >= 6) & (np.linalg.det(AtA) > 1e-3 * w.sum(axis=1) ** 3)
+    if np.any(ok):
+        coef = np.linalg.solve(AtA[ok], Atz[ok][..., None])[..., 0]
+        if use_plane:
+            out[ok] = coef[:, 0] + coef[:, 1] * frac_uv[ok, 0] + coef[:, 2] * frac_uv[ok, 1]
+        slope[ok] = np.hypot(coef[:, 1], coef[:, 2])
+    return out, slope
 
 
 # --------------------------------------------------------------------------- spectral outlier rejection
 
 
-def consistency_affinity(obs, model, sigma: float = 0.01) -> np.ndarray:
+def _pair_sigma(sigma: float, point_sigma, m: int) -> np.ndarray:
+    if point_sigma is None:
+        return np.full((m, m), float(sigma))
+    s = np.asarray(point_sigma, dtype=np.float64).reshape(-1)
+    if s.shape[0] != m:
+        raise ValueError(f"point_sigma must have one value per point ({m}); got {s.shape[0]}")
+    return np.sqrt(sigma**2 + s[:, None] ** 2 + s[None, :] ** 2)
+
+
+def consistency_affinity(obs, model, sigma: float = 0.01, point_sigma=None) -> np.ndarray:
     """Pairwise rigid-consistency affinity (M, M): ``A_ij = exp(-(|d_obs_ij - d_model_ij| / sigma)^2)``.
+
+    With ``point_sigma`` (M,) (each observed point's own uncertainty, m) the scale of pair (i, j) becomes
+    ``sqrt(sigma^2 + point_sigma_i^2 + point_sigma_j^2)``.
 
     ``d_obs_ij`` is the distance between observed points i and j (M, 3), ``d_model_ij`` between the matching
     model keypoints, both metres. A rigid motion keeps every distance, so correct matches are mutually
@@ -315,18 +374,21 @@ def consistency_affinity(obs, model, sigma: float = 0.01) -> np.ndarray:
         raise ValueError(f"sigma must be > 0 metres; got {sigma}")
     d_obs = np.linalg.norm(P[:, None] - P[None], axis=2)
     d_mod = np.linalg.norm(Q[:, None] - Q[None], axis=2)
-    A = np.exp(-(((d_obs - d_mod) / sigma) ** 2))
+    A = np.exp(-(((d_obs - d_mod) / _pair_sigma(sigma, point_sigma, P.shape[0])) ** 2))
     np.fill_diagonal(A, 0.0)
     return A
 
 
-def _greedy_consistent(order, dd: np.ndarray, gate: float, agree: float) -> list[int]:
+def _greedy_consistent(order, dd: np.ndarray, gate: np.ndarray, agree: float) -> list[int]:
     """Leordeanu-Hebert style selection: walk candidates in order, keep one that is distance-consistent with
-    at least ``agree`` of those already kept (|d_obs - d_model| < gate)."""
+    at least ``agree`` of those already kept (|d_obs - d_model| < gate, (M, M))."""
+    C = (dd < gate).astype(np.int64)
+    count = np.zeros(dd.shape[0], dtype=np.int64)  # agreements of each candidate with the kept points
     kept: list[int] = []
     for i in order:
-        if not kept or np.mean(dd[i, kept] < gate) >= agree:
+        if not kept or count[i] >= agree * len(kept):
             kept.append(int(i))
+            count += C[:, i]
     return kept
 
 
@@ -334,11 +396,12 @@ def spectral_inliers(
     obs,
     model,
     valid=None,
-    sigma: float = 0.01,
+    sigma: float = 0.005,
     gate: float | None = None,
     agree: float = 0.8,
     method: str = "eigen",
     seed: int = 0,
+    point_sigma=None,
 ) -> np.ndarray:
     """Inlier mask (N,) of 3D keypoint matches that agree with one rigid motion.
 
@@ -347,12 +410,13 @@ def spectral_inliers(
     consistent set) or by scikit-learn's ``SpectralClustering(affinity="precomputed")`` into two groups,
     keeping the one with the larger total affinity (``method="sklearn"``). Either way, a greedy pass then keeps
     a point only if its distances to the points kept so far agree with the model's to within ``gate`` metres
-    (default ``2 * sigma``) for at least a fraction ``agree`` of them.
+    (default twice the pair's sigma) for at least a fraction ``agree`` of them.
 
     Parameters
     ----------
     obs : (N, 3) observed points (camera frame), NaN where unknown; model : (N, 3) model keypoints.
     valid : (N,) bool or None (finite rows).
+    sigma : affinity scale, metres. point_sigma : (N,) extra per-point uncertainty (m) or None.
     """
     P = np.asarray(obs, dtype=np.float64)
     Q = np.asarray(model, dtype=np.float64)
@@ -369,9 +433,11 @@ def spectral_inliers(
     if idx.size < 3:
         mask[idx] = True
         return mask
-    gate = 2.0 * sigma if gate is None else float(gate)
     Pv, Qv = P[idx], Q[idx]
-    A = consistency_affinity(Pv, Qv, sigma)
+    ps = None if point_sigma is None else np.asarray(point_sigma, dtype=np.float64).reshape(-1)[idx]
+    S = _pair_sigma(sigma, ps, idx.size)
+    gate_m = 2.0 * S if gate is None else S * (float(gate) / sigma)
+    A = consistency_affinity(Pv, Qv, sigma, ps)
     dd = np.abs(np.linalg.norm(Pv[:, None] - Pv[None], axis=2) - np.linalg.norm(Qv[:, None] - Qv[None], axis=2))
     if method == "eigen":
         _, vecs = np.linalg.eigh(A)
@@ -389,7 +455,7 @@ def spectral_inliers(
         members = np.flatnonzero(labels == int(np.argmax(scores)))
         degree = A[np.ix_(members, members)].sum(axis=1)
         order = members[np.argsort(-degree, kind="stable")]
-    kept = _greedy_consistent(order, dd, gate, agree)
+    kept = _greedy_consistent(order, dd, gate_m, agree)
     mask[idx[kept]] = True
     return mask
 
@@ -405,8 +471,10 @@ def pose_horn(
     dist=None,
     conf=None,
     reject: str | None = "eigen",
-    sigma: float = 0.01,
-    refit_threshold: float = 0.015,
+    sigma: float = 0.005,
+    refit_threshold: float | None = 0.008,
+    refit_floor: float = 0.003,
+    px_noise: float = 1.0,
     window: int = 2,
     min_conf: float = 0.0,
     seed: int = 0,
@@ -422,8 +490,12 @@ def pose_horn(
     reject : "eigen" (principal eigenvector), "sklearn" (SpectralClustering) or None (Horn on every point
         with a depth, the ablation without rejection).
     sigma : affinity scale of ``spectral_inliers``, metres.
-    refit_threshold : after the first fit, points within this distance (m) of the fitted model form the final
-        inlier set and Horn is run again (None: no refit).
+    refit_threshold, refit_floor : after the first fit, the points closer to the fitted model than three
+        robust standard deviations of the inliers' residuals, clipped to [refit_floor, refit_threshold] metres,
+        become the inliers and Horn is run again, up to twice (``refit_threshold=None``: no refit).
+    px_noise : expected keypoint error, px. Each 3D keypoint gets an uncertainty
+        ``px_noise * hypot(z / fx, depth slope per px)``, which widens its affinity scale and thresholds and
+        lowers its Horn weight (with rejection on).
 
     Returns
     -------
@@ -442,7 +514,7 @@ def pose_horn(
     if np.count_nonzero(use) < 3:
         return _fail(n, f"fewer than 3 usable keypoints ({int(use.sum())})", name, n_usable=int(use.sum()))
     uv_use = np.where(use[:, None], uv, np.nan)
-    obs, valid = backproject_keypoints(uv_use, depth, K, dist, window=window)
+    obs, valid, slope = _backproject(uv_use, depth, K, dist, window)
     valid &= use
     if not np.any(valid):
         return _fail(n, "all depths invalid at the keypoints", name, n_usable=int(use.sum()), n_depth=0)
@@ -450,12 +522,20 @@ def pose_horn(
         return _fail(n, f"fewer than 3 keypoints with a valid depth ({int(valid.sum())})", name,
                      n_usable=int(use.sum()), n_depth=int(valid.sum()))
     w_all = np.ones(n) if conf is None else np.clip(np.nan_to_num(np.asarray(conf, float).reshape(-1)), 1e-6, None)
-    inl = valid if reject is None else spectral_inliers(obs, model, valid, sigma=sigma, method=reject, seed=seed)
+    # Each 3D keypoint's own uncertainty from a pixel error of px_noise: sideways z px / f, and along the ray
+    # the depth slope of the surface under it (a grazing surface turns a pixel into centimetres).
+    zz = np.nan_to_num(obs[:, 2])
+    s_pt = px_noise * np.hypot(zz / K[0, 0], slope)
+    if reject is not None:
+        w_all = w_all / (sigma**2 + s_pt**2)
+        inl = spectral_inliers(obs, model, valid, sigma=sigma, method=reject, seed=seed, point_sigma=s_pt)
+    else:
+        inl = valid
 
     def fit(mask):
         if np.count_nonzero(mask) < 3:
             return None, f"fewer than 3 inliers ({int(mask.sum())})"
-        if _degenerate(model[mask]) or _degenerate(obs[mask]):
+        if _degenerate(model[mask]):  # horn() itself rejects collinear observed points
             return None, "collinear inliers"
         try:
             return horn(model[mask], obs[mask], w_all[mask]), ""
@@ -468,8 +548,10 @@ def pose_horn(
     if refit_threshold is not None and reject is not None:
         for _ in range(2):
             res = np.full(n, np.inf)
-            res[valid] = np.linalg.norm(transform_points(T, model[valid]) - obs[valid], axis=1)
-            new = valid & (res < refit_threshold)
+            res[valid] = np.linalg.norm(model[valid] @ T[:3, :3].T + T[:3, 3] - obs[valid], axis=1)
+            # Adaptive: 3 robust standard deviations of the current inliers' residuals, within [floor, ceiling].
+            thr = float(np.clip(3.0 * 1.4826 * np.median(res[inl]), refit_floor, refit_threshold))
+            new = valid & (res < np.sqrt(thr**2 + (3.0 * s_pt) ** 2))
             if np.array_equal(new, inl):
                 break
             T_new, _ = fit(new)
@@ -478,7 +560,7 @@ def pose_horn(
             T, inl = T_new, new
     if T[2, 3] <= 0:
         return _fail(n, "Horn solution puts the object behind the camera", name)
-    rms = float(np.sqrt(np.mean(np.sum((transform_points(T, model[inl]) - obs[inl]) ** 2, axis=1))))
+    rms = float(np.sqrt(np.mean(np.sum((model[inl] @ T[:3, :3].T + T[:3, 3] - obs[inl]) ** 2, axis=1))))
     return PoseResult(T, inl.copy(), True, "", name, {"rms_m": rms, "n_usable": int(use.sum()),
                                                       "n_depth": int(valid.sum()), "n_inliers": int(inl.sum())})
 
@@ -507,16 +589,16 @@ def surface_points(mesh, n: int = 2000, seed: int = 0) -> np.ndarray:
 
 
 def depth_points_near(depth, K, T_cam_obj, model_points, dist=None, margin_px: int = 8, max_dist: float = 0.02,
-                      stride: int = 2) -> np.ndarray:
+                      stride: int = 2, max_points: int = 2000) -> np.ndarray:
     """Back-projected depth pixels (M, 3), camera frame, within ``max_dist`` metres of the posed model.
 
     Pixels come from the model's projected bounding box grown by ``margin_px`` (every ``stride``-th pixel);
-    this is "the object's neighbourhood" ICP aligns to.
+    this is "the object's neighbourhood" ICP aligns to. At most ``max_points`` are kept (evenly strided).
     """
     from scipy.spatial import cKDTree
 
     K = as_camera_matrix(K)
-    D = np.asarray(depth, dtype=np.float64)
+    D = np.asarray(depth)
     Pm = transform_points(as_transform(T_cam_obj, "T_cam_obj"), model_points)
     Pm = Pm[Pm[:, 2] > 1e-3]
     if Pm.shape[0] == 0:
@@ -526,7 +608,7 @@ def depth_points_near(depth, K, T_cam_obj, model_points, dist=None, margin_px: i
     u0, v0 = np.clip(np.floor(uvm.min(axis=0)) - margin_px, 0, [W - 1, H - 1]).astype(int)
     u1, v1 = np.clip(np.ceil(uvm.max(axis=0)) + margin_px, 0, [W - 1, H - 1]).astype(int)
     vv, uu = np.mgrid[v0:v1 + 1:stride, u0:u1 + 1:stride]
-    z = D[vv, uu].reshape(-1)
+    z = D[vv, uu].reshape(-1).astype(np.float64)
     good = np.isfinite(z) & (z > 0)
     if not np.any(good):
         return np.zeros((0, 3))
@@ -534,7 +616,9 @@ def depth_points_near(depth, K, T_cam_obj, model_points, dist=None, margin_px: i
     xy = undistort_pixels(uv, K, as_dist(dist))
     P = np.column_stack([xy * z[good, None], z[good]])
     d, _ = cKDTree(Pm).query(P, distance_upper_bound=max_dist)
-    return P[np.isfinite(d)]
+    P = P[np.isfinite(d)]
+    step = int(np.ceil(P.shape[0] / max_points)) if P.shape[0] > max_points else 1
+    return P[::step]
 
 
 def refine_icp(T_cam_obj, model_points, scene_points, max_dist: float = 0.01, max_iterations: int = 30,

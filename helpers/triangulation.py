@@ -64,11 +64,12 @@ def _check_rays(origins, directions, min_angle_deg: float) -> tuple[np.ndarray, 
     if o.shape[0] < 2:
         raise ValueError(f"at least 2 rays are needed to triangulate a point; got {o.shape[0]}")
     ang = ray_angles_deg(d)
+    np.fill_diagonal(ang, -1.0)
     widest = float(ang.max())
     if widest < min_angle_deg:
         i, j = np.unravel_index(int(np.argmax(ang)), ang.shape)
         raise ValueError(
-            f"rays are (near-)parallel: the widest angle between any two rays is {widest:.3g} deg "
+            f"rays are (near-)parallel: the widest angle between any two rays is {widest:.3f} deg "
             f"(rays {i} and {j}) < min_angle_deg = {min_angle_deg:g}; the depth along them is undetermined — "
             "annotate frames with more distinct viewpoints"
         )

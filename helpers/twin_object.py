@@ -1,0 +1,373 @@
+"""The synthetic twin's object: a procedural hand tool, its 20 surface keypoints, and the model files.
+
+The default object is a hand tool in the spirit of the paper's drywall cutout tool (Section IV): a lathe-turned
+motor body with a bit, collet and rear cap, plus a switch block, a depth-guide plate and a cord that break its
+rotational symmetry. Any PLY/OBJ mesh can replace it (:func:`load_object`).
+
+Keypoints are chosen by farthest-point sampling on the surface ("evenly distributed on all faces", Section
+III-A), among surface points that can be seen from outside and whose neighbourhood is locally flat, so that a
+keypoint never sits on a crease or a hidden, embedded face.
+
+Units: metres in memory; the files written by :func:`write_model_files` are in millimetres (BOP).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from . import io as hio
+
+__all__ = [
+    "TwinObject",
+    "make_tool_mesh",
+    "face_albedo",
+    "surface_keypoints",
+    "models_info_entry",
+    "load_object",
+    "default_object",
+    "write_model_files",
+    "MODEL_FILES",
+]
+
+#: The model files of object ``obj_id`` inside a models folder.
+MODEL_FILES = ("obj_{:06d}.ply", "models_info.json", "obj_{:06d}_keypoints.json", "obj_{:06d}.pp")
+
+N_KEYPOINTS = 20
+
+
+@dataclass
+class TwinObject:
+    """An object the twin can render.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh
+        Triangles in the object frame, metres.
+    albedo : (F, 3) float32
+        Linear reflectance of each face in [0, 1].
+    keypoints : (K, 3) float
+        Keypoints in the object frame, metres.
+    keypoint_normals : (K, 3) float
+        Outward unit surface normals at the keypoints.
+    names : list of str
+        Keypoint names (kp00, kp01, ...).
+    obj_id : int
+        BOP object id.
+    """
+
+    mesh: trimesh.Trimesh
+    albedo: np.ndarray
+    keypoints: np.ndarray
+    keypoint_normals: np.ndarray
+    names: list
+    obj_id: int = 1
+
+
+# --------------------------------------------------------------------------- the procedural tool
+
+_YELLOW = (0.92, 0.62, 0.03)
+_BLACK = (0.035, 0.035, 0.04)
+_DARK = (0.10, 0.10, 0.11)
+_STEEL = (0.62, 0.63, 0.66)
+_GREY = (0.30, 0.30, 0.32)
+
+
+def _srgb8(rgb) -> np.ndarray:
+    """Linear reflectance (3,) -> sRGB uint8 (4,) RGBA, for the PLY's vertex colours."""
+    c = np.clip(np.asarray(rgb, dtype=np.float64), 0, 1) ** (1 / 2.2)
+    return np.append(np.round(c * 255), 255).astype(np.uint8)
+
+
+def _coloured(mesh: trimesh.Trimesh, face_rgb: np.ndarray) -> trimesh.Trimesh:
+    """Unmerge vertices so each face carries its own colour exactly (BOP PLYs store vertex colours)."""
+    mesh = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    v = mesh.vertices[mesh.faces].reshape(-1, 3)
+    f = np.arange(len(v)).reshape(-1, 3)
+    cols = np.repeat(np.asarray(face_rgb, dtype=np.uint8), 3, axis=0)
+    return trimesh.Trimesh(v, f, vertex_colors=cols, process=False)
+
+
+def make_tool_mesh(sections: int = 96) -> trimesh.Trimesh:
+    """The default object: a procedural drywall-cutout-style hand tool, about 27 cm long, metres.
+
+    The body axis is the object's z axis (bit towards -z), the switch block sits on +x, the depth-guide plate on
+    -x; the origin is the centre of the bounding box. Faces carry colours as vertex colours (sRGB).
+
+    Parameters
+    ----------
+    sections : int
+        Facets around the axis of the lathe-turned parts.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        About 3000 faces, vertices unmerged so that colours change sharply between parts.
+    """
+    if int(sections) < 8:
+        raise ValueError(f"sections must be >= 8; got {sections}")
+    # (radius, z) profile from the bit tip to the rear cap, metres.
+    profile = np.array(
+        [
+            [0.0, -0.136],
+            [0.0016, -0.136],
+            [0.0016, -0.112],  # bit
+            [0.0070, -0.112],
+            [0.0070, -0.098],  # collet nut
+            [0.0120, -0.097],
+            [0.0230, -0.084],  # nose taper
+            [0.0300, -0.082],
+            [0.0300, -0.064],  # collar
+            [0.0360, -0.062],
+            [0.0360, 0.040],  # motor body, front half
+            [0.0355, 0.046],  # a groove between the two shells
+            [0.0360, 0.052],
+            [0.0360, 0.094],  # motor body, rear half
+            [0.0330, 0.098],
+            [0.0330, 0.118],  # rear cap
+            [0.0200, 0.124],
+            [0.0, 0.125],
+        ]
+    )
+    lathe = trimesh.creation.revolve(profile, sections=int(sections))
+    c = lathe.triangles_center
+    z, ang = c[:, 2], np.arctan2(c[:, 1], c[:, 0])
+    rgb = np.empty((len(c), 3))
+    rgb[:] = _YELLOW
+    rgb[z < -0.097] = _STEEL
+    rgb[(z >= -0.097) & (z < -0.062)] = _BLACK
+    rgb[z > 0.096] = _BLACK
+    # a dark label on the body's -y side and a dark grip band: texture that breaks the symmetry of the shading
+    rgb[(np.abs(ang + np.pi / 2) < 0.45) & (z > -0.035) & (z < 0.030)] = _DARK
+    rgb[(z > 0.062) & (z < 0.080)] = _DARK
+    parts = [_coloured(lathe, np.array([_srgb8(x) for x in rgb]))]
+
+    def box(extents, centre, colour):
+        b = trimesh.creation.box(extents=extents)
+        b.apply_translation(centre)
+        return _coloured(b, np.tile(_srgb8(colour), (len(b.faces), 1)))
+
+    # switch block on +x, embedded 4 mm into the body
+    parts.append(box((0.024, 0.022, 0.072), (0.036 + 0.012 - 0.004, 0.0, 0.010), _DARK))
+    # the switch slider on top of the block
+    parts.append(box((0.006, 0.012, 0.020), (0.036 + 0.024 - 0.004 + 0.0025, 0.0, 0.022), _YELLOW))
+    # depth-guide plate on -x, through the collar
+    parts.append(box((0.060, 0.016, 0.005), (-0.022, 0.0, -0.072), _STEEL))
+    # cord leaving the rear cap at an angle towards -x
+    cord = trimesh.creation.cylinder(radius=0.0065, height=0.036, sections=24)
+    cord.apply_transform(trimesh.transformations.rotation_matrix(-0.5, [0, 1, 0]))
+    cord.apply_translation((-0.008, 0.0, 0.133))
+    parts.append(_coloured(cord, np.tile(_srgb8(_GREY), (len(cord.faces), 1))))
+    mesh = trimesh.util.concatenate(parts)
+    mesh.apply_translation(-mesh.bounds.mean(axis=0))
+    return mesh
+
+
+def face_albedo(mesh: trimesh.Trimesh) -> np.ndarray:
+    """Linear reflectance (F, 3) of each face from the mesh's colours; grey where it has none."""
+    try:
+        kind = mesh.visual.kind
+    except AttributeError:
+        kind = None
+    if kind in ("vertex", "face"):
+        fc = np.asarray(mesh.visual.face_colors, dtype=np.float64)[:, :3] / 255.0
+        return (fc**2.2).astype(np.float32)
+    if kind == "texture":
+        try:
+            vc = mesh.visual.to_color().vertex_colors
+            fc = np.asarray(vc, dtype=np.float64)[mesh.faces, :3].mean(axis=1) / 255.0
+            return (fc**2.2).astype(np.float32)
+        except Exception:  # a texture trimesh cannot bake: fall back to grey
+            pass
+    return np.full((len(mesh.faces), 3), 0.45, dtype=np.float32)
+
+
+# --------------------------------------------------------------------------- keypoints
+
+
+def _tangent_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    a = np.cross(n, helper)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    return a, np.cross(n, a)
+
+
+def _first_hit(mesh: trimesh.Trimesh, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """Distance to the first hit along each ray (inf for a miss), with embree when it is installed."""
+    try:
+        from embreex import mesh_construction, rtcore_scene
+
+        scene = rtcore_scene.EmbreeScene()
+        mesh_construction.TriangleMesh(scene, mesh.triangles.astype(np.float32))
+        res = scene.run(origins.astype(np.float32), dirs.astype(np.float32), output=1)
+        t = res["tfar"].astype(np.float64)
+        t[res["geomID"] < 0] = np.inf
+        return t
+    except ImportError:
+        from trimesh.ray.ray_triangle import RayMeshIntersector
+
+        loc, idx_ray, _ = RayMeshIntersector(mesh).intersects_location(origins, dirs, multiple_hits=False)
+        t = np.full(len(origins), np.inf)
+        t[idx_ray] = np.linalg.norm(loc - origins[idx_ray], axis=1)
+        return t
+
+
+def surface_keypoints(
+    mesh: trimesh.Trimesh, n: int = N_KEYPOINTS, seed: int = 0, n_candidates: int = 12000, flat_radius: float = 0.003
+) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` keypoints spread evenly over the visible surface by farthest-point sampling.
+
+    Candidates are random surface points (seeded) that (a) can be seen from outside the object (a ray from the
+    point escapes in some direction of its normal's hemisphere; points on faces buried inside another part do
+    not) and (b) lie on a locally flat patch of radius ``flat_radius`` (no crease, edge or part junction
+    within it), so that their depth and visibility are well defined in any image. The first keypoint is the
+    candidate farthest from the centroid; each next one is the candidate farthest from those chosen.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Object mesh, metres.
+    n : int
+        Number of keypoints.
+    seed : int
+        Seed of the candidate sampling (the result is deterministic).
+    n_candidates : int
+        Surface points sampled before filtering.
+    flat_radius : float
+        Radius in metres of the neighbourhood that must be flat.
+
+    Returns
+    -------
+    points : (n, 3) float
+        Keypoints, metres, object frame.
+    normals : (n, 3) float
+        Outward unit normals at the keypoints.
+    """
+    if int(n) <= 0:
+        raise ValueError(f"n (number of keypoints) must be positive; got {n}")
+    if int(n_candidates) < int(n):
+        raise ValueError(f"n_candidates must be >= n ({n}); got {n_candidates}")
+    rng = np.random.default_rng(seed)
+    areas = mesh.area_faces
+    if areas.sum() <= 0:
+        raise ValueError("mesh has zero surface area")
+    fid = rng.choice(len(areas), size=int(n_candidates), p=areas / areas.sum())
+    r1, r2 = rng.random(int(n_candidates)), rng.random(int(n_candidates))
+    s = np.sqrt(r1)
+    tri = mesh.triangles[fid]
+    pts = tri[:, 0] * (1 - s)[:, None] + tri[:, 1] * (s * (1 - r2))[:, None] + tri[:, 2] * (s * r2)[:, None]
+    nrm = mesh.face_normals[fid]
+    scale = float(mesh.scale)
+    eps = 1e-5 * max(scale, 1e-3)
+    # (a) seen from outside: some ray within the normal's hemisphere escapes the mesh
+    a, b = _tangent_basis(nrm)
+    dirs = [nrm]
+    for k in range(8):
+        th = 2 * np.pi * k / 8
+        dirs.append(0.6 * nrm + 0.8 * (np.cos(th) * a + np.sin(th) * b))
+    escapes = np.zeros(len(pts), dtype=bool)
+    for d in dirs:
+        escapes |= ~np.isfinite(_first_hit(mesh, pts + eps * nrm, d))
+    # (b) locally flat: rays cast back along -n from a ring around the point all hit its tangent plane
+    lift = 2.0 * flat_radius
+    flat = np.ones(len(pts), dtype=bool)
+    for k in range(8):
+        th = 2 * np.pi * k / 8
+        o = pts + flat_radius * (np.cos(th) * a + np.sin(th) * b) + lift * nrm
+        t = _first_hit(mesh, o, -nrm)
+        flat &= np.abs(t - lift) < 0.1 * flat_radius
+    ok = escapes & flat
+    if ok.sum() < n:
+        ok = escapes if escapes.sum() >= n else np.ones(len(pts), dtype=bool)
+    pts, nrm = pts[ok], nrm[ok]
+    chosen = [int(np.argmax(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))]
+    dmin = np.linalg.norm(pts - pts[chosen[0]], axis=1)
+    for _ in range(int(n) - 1):
+        nxt = int(np.argmax(dmin))
+        chosen.append(nxt)
+        dmin = np.minimum(dmin, np.linalg.norm(pts - pts[nxt], axis=1))
+    return pts[chosen].copy(), nrm[chosen].copy()
+
+
+def _keypoint_normals(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """Normals of the faces nearest to ``points`` (N, 3)."""
+    _, _, tri = trimesh.proximity.closest_point(mesh, points)
+    return mesh.face_normals[tri]
+
+
+# --------------------------------------------------------------------------- model files
+
+
+def models_info_entry(mesh: trimesh.Trimesh) -> dict:
+    """BOP models_info.json entry of a mesh in metres, written in mm: diameter, min_*, size_*."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    try:
+        hull = mesh.convex_hull.vertices
+    except Exception:  # a degenerate mesh: fall back to all vertices
+        hull = v
+    if len(hull) > 4000:
+        hull = hull[:: int(np.ceil(len(hull) / 4000))]
+    d = np.sqrt(((hull[:, None, :] - hull[None, :, :]) ** 2).sum(-1)).max()
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    mm = hio.MM_PER_M
+    return {
+        "diameter": float(d * mm),
+        "min_x": float(lo[0] * mm),
+        "min_y": float(lo[1] * mm),
+        "min_z": float(lo[2] * mm),
+        "size_x": float((hi - lo)[0] * mm),
+        "size_y": float((hi - lo)[1] * mm),
+        "size_z": float((hi - lo)[2] * mm),
+    }
+
+
+def write_model_files(folder, obj: TwinObject, overwrite: bool = False) -> list[Path]:
+    """Write a BOP models folder for ``obj``: PLY (mm, vertex colours), models_info.json, keypoints JSON, .pp.
+
+    Returns the paths written.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    oid = int(obj.obj_id)
+    ply, info, kp_json, pp = (folder / f.format(oid) if "{" in f else folder / f for f in MODEL_FILES)
+    mesh_mm = obj.mesh.copy()
+    mesh_mm.apply_scale(hio.MM_PER_M)
+    data = mesh_mm.export(file_type="ply", encoding="binary")
+    hio.atomic_write_bytes(ply, data, overwrite=overwrite)
+    hio.write_json(info, {str(oid): models_info_entry(obj.mesh)}, overwrite=overwrite)
+    kp = hio.Keypoints(points=obj.keypoints, names=list(obj.names), obj_id=oid)
+    hio.write_keypoints(kp_json, kp, overwrite=overwrite)
+    hio.write_pp(pp, kp, overwrite=overwrite, mesh_name=ply.name)
+    return [ply, info, kp_json, pp]
+
+
+def default_object(seed: int = 0) -> TwinObject:
+    """The procedural tool (obj_id 1) with its 20 farthest-point keypoints, computed from scratch."""
+    mesh = make_tool_mesh()
+    pts, nrm = surface_keypoints(mesh, N_KEYPOINTS, seed=seed)
+    names = [f"kp{i:02d}" for i in range(len(pts))]
+    return TwinObject(mesh=mesh, albedo=face_albedo(mesh), keypoints=pts, keypoint_normals=nrm, names=names, obj_id=1)
+
+
+def load_object(mesh_path, keypoints_path=None, obj_id: int = 1, units: str = "mm", seed: int = 0) -> TwinObject:
+    """Load any PLY/OBJ mesh (``units`` on disk, BOP: mm) as a twin object.
+
+    Keypoints come from ``keypoints_path`` (a keypoints JSON or MeshLab .pp, mm) when given, else from
+    :func:`surface_keypoints`. A file that fails to load raises ValueError naming it.
+    """
+    mesh_path = Path(mesh_path)
+    mesh = hio.read_mesh(mesh_path, units=units)
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise ValueError(f"{mesh_path} has non-finite vertices")
+    if keypoints_path is not None:
+        kp = hio.read_keypoints(keypoints_path)
+        pts = kp.points
+        names = list(kp.names)
+        nrm = _keypoint_normals(mesh, pts)
+    else:
+        pts, nrm = surface_keypoints(mesh, N_KEYPOINTS, seed=seed)
+        names = [f"kp{i:02d}" for i in range(len(pts))]
+    return TwinObject(mesh=mesh, albedo=face_albedo(mesh), keypoints=pts, keypoint_normals=nrm, names=names, obj_id=obj_id)

@@ -1,0 +1,208 @@
+"""Tests of helpers.training: label reading and its errors, datasets' coordinate chain, the loop, checkpoints,
+DDP on two CPU processes, prediction and the command lines. Scenes are tiny toy scenes written in tmp_path."""
+
+import functools
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from helpers import io
+from helpers.detector import DetectorConfig, decode_detection
+from helpers.hourglass import HourglassConfig, decode_heatmaps, heatmap_to_crop
+from helpers.training import (
+    DetectionDataset,
+    KeypointDataset,
+    TrainConfig,
+    evaluate_scene,
+    load_checkpoint,
+    main,
+    main_predict,
+    make_toy_scene,
+    mix_items,
+    pck,
+    predict_scene,
+    read_curves,
+    read_labelled_frames,
+    save_checkpoint,
+    train_distributed,
+    train_model,
+)
+from helpers.detector import crop_to_frame
+
+HC = dict(n_keypoints=20, features=16, depth=2, in_size=64, stride=4, sigma=1.0)
+DC = dict(width=8, in_w=80, in_h=64)
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("toy")
+    return make_toy_scene(root / "train", 10, seed=1), make_toy_scene(root / "val", 4, seed=2)
+
+
+def test_read_labelled_frames(scenes):
+    items = read_labelled_frames([scenes[0]])
+    assert len(items) == 10 and items[0].keypoints.shape == (20, 3)
+    assert items[0].rgb_path.is_file() and items[0].bbox.shape == (4,)
+
+
+def test_label_errors(tmp_path, scenes):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        read_labelled_frames([tmp_path / "nope"])
+    s = make_toy_scene(tmp_path / "s", 2, n_keypoints=8, seed=3)
+    with pytest.raises(ValueError, match=r"scene_kpts.json: frame 0 has 8 keypoints; expected 20"):
+        read_labelled_frames([scenes[0], s])
+    with pytest.raises(ValueError, match="has 8 keypoints; the model has 20"):
+        KeypointDataset(read_labelled_frames([s]), HourglassConfig(**HC))
+    (s / "rgb" / "000001.png").unlink()
+    with pytest.raises(FileNotFoundError, match=r"000001.png does not exist: .* labels frame 1"):
+        read_labelled_frames([s])
+    io.write_scene_kpts(s / "scene_kpts.json", {}, overwrite=True)
+    with pytest.raises(ValueError, match="the dataset is empty"):
+        read_labelled_frames([s])
+
+
+def test_mix_items():
+    real, dr = list(range(10)), list(range(100, 105))
+    assert mix_items(real, dr) == real + dr
+    m = mix_items(real, dr, dr_fraction=0.25, n_total=20, seed=0)
+    assert len(m) == 20 and sum(x >= 100 for x in m) == 5
+    assert sorted(x for x in m if x < 100) == sorted(real + real[:0] + [x for x in m if x < 100][10:])
+    assert set(mix_items(real, dr, 1.0, 12)) <= set(dr)  # DR drawn with replacement beyond its 5
+    with pytest.raises(ValueError, match="there are none"):
+        mix_items(real, [], 0.5, 10)
+    with pytest.raises(ValueError, match=r"dr_fraction must be in \[0, 1\]"):
+        mix_items(real, dr, 1.5)
+
+
+@pytest.mark.parametrize("augment", [False, True])
+def test_keypoint_targets_land_on_the_labels(scenes, augment):
+    """Crop affine -> heatmap target -> decode -> back to the frame gives the labels (the coordinate chain)."""
+    cfg = HourglassConfig(**dict(HC, sigma=1.5))
+    ds = KeypointDataset(read_labelled_frames([scenes[0]]), cfg, augment=augment, seed=4)
+    for i in range(3):
+        s = ds[i]
+        assert s["image"].shape == (3, 64, 64) and s["target"].shape == (20, 16, 16)
+        assert 0.0 <= float(s["image"].min()) and float(s["image"].max()) <= 1.0
+        xyc = decode_heatmaps(s["target"])
+        uv = crop_to_frame(heatmap_to_crop(xyc[:, :2], cfg.stride), s["A"].numpy())
+        kp = s["keypoints"].numpy()
+        # keypoints whose peak lies inside the map, away from its border (where decoding keeps the argmax)
+        ok = (xyc[:, 2] > 0.8) & (xyc[:, :2] >= 1).all(1) & (xyc[:, :2] <= 14).all(1)
+        assert ok.sum() >= 10
+        assert np.abs(uv[ok] - kp[ok, :2]).max() < 0.02
+
+
+def test_detection_targets_decode_to_the_box(scenes):
+    cfg = DetectorConfig(**DC)
+    ds = DetectionDataset(read_labelled_frames([scenes[0]]), cfg, augment=False)
+    s = ds[0]
+    out = torch.full((1, 5, cfg.out_h, cfg.out_w), -20.0)
+    ix, iy = s["index"].tolist()
+    out[0, 0, iy, ix] = 5.0
+    out[0, 1:3, iy, ix] = s["size"]
+    off = s["offset"].clamp(1e-6, 1 - 1e-6)
+    out[0, 3:5, iy, ix] = torch.log(off / (1 - off))
+    det = decode_detection(out, cfg, tuple(s["scale"].tolist()))[0]
+    assert np.allclose(det["bbox"], s["bbox"].numpy(), atol=1e-3)
+    aug = DetectionDataset(read_labelled_frames([scenes[0]]), cfg, augment=True, seed=0)
+    assert aug[0]["image"].shape == (3, 64, 80)
+    assert torch.equal(aug[0]["image"], aug[0]["image"])  # seeded: the same sample twice
+
+
+@pytest.mark.parametrize("kind", ["hourglass", "detector"])
+def test_short_training_lowers_the_loss(scenes, tmp_path, kind):
+    items = read_labelled_frames([scenes[0]])
+    if kind == "hourglass":
+        ds = KeypointDataset(items, HourglassConfig(**HC), augment=False)
+    else:
+        ds = DetectionDataset(items, DetectorConfig(**DC), augment=False)
+    cfg = TrainConfig(steps=30, batch_size=5, lr=3e-3, val_every=5, threads=1)
+    res = train_model(kind, ds, ds, cfg, out_dir=tmp_path, progress=False)
+    h = res["history"]
+    assert h[-1]["train_loss"] < 0.6 * h[0]["train_loss"]
+    assert h[-1]["val_loss"] < h[0]["val_loss"]
+    assert (tmp_path / f"{kind}.pt").is_file()
+    rows = read_curves(tmp_path / f"{kind}_curves.csv")
+    assert [r["step"] for r in rows] == [5, 10, 15, 20, 25, 30]
+    with pytest.raises(FileExistsError, match="overwrite"):
+        train_model(kind, ds, ds, TrainConfig(steps=1, batch_size=2), out_dir=tmp_path, progress=False)
+
+
+def test_checkpoint_round_trip_and_errors(tmp_path):
+    torch.manual_seed(0)
+    from helpers.hourglass import StackedHourglass
+
+    net = StackedHourglass(HourglassConfig(**HC)).eval()
+    p = save_checkpoint(tmp_path / "hourglass.pt", net, "hourglass", meta={"best": {"val_pck5": 0.5}})
+    model, meta = load_checkpoint(p, kind="hourglass", expect={"n_keypoints": 20})
+    x = torch.rand(1, 3, 64, 64)
+    assert torch.equal(model(x), net(x)) and meta["best"]["val_pck5"] == 0.5
+    raw = torch.load(p, weights_only=True)
+    assert raw["config"]["features"] == 16
+    with pytest.raises(ValueError, match=r"hourglass.pt: checkpoint has n_keypoints=20, expected n_keypoints=8"):
+        load_checkpoint(p, expect={"n_keypoints": 8})
+    with pytest.raises(ValueError, match="holds a hourglass checkpoint; expected a detector"):
+        load_checkpoint(p, kind="detector")
+    raw["config"]["features"] = 32  # another configuration than the weights
+    torch.save(raw, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match=r"bad.pt: weight .* has shape"):
+        load_checkpoint(tmp_path / "bad.pt")
+
+    class Evil:
+        def __reduce__(self):
+            return (print, ("unpickled code ran",))
+
+    torch.save({"kind": "hourglass", "x": Evil()}, tmp_path / "evil.pt")
+    with pytest.raises(ValueError, match="weights_only=True"):
+        load_checkpoint(tmp_path / "evil.pt")
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_checkpoint(tmp_path / "none.pt")
+    with pytest.raises(FileExistsError):
+        save_checkpoint(p, net, "hourglass")
+
+
+def test_ddp_two_cpu_processes_end_identical(scenes, tmp_path):
+    items = read_labelled_frames([scenes[0]])
+    factory = functools.partial(KeypointDataset, items, HourglassConfig(**HC), True, 0)
+    cfg = TrainConfig(steps=3, batch_size=4, val_every=100, threads=1)
+    train_distributed(2, "hourglass", factory, port=29611, config=cfg, progress=False,
+                      rank_state_out=str(tmp_path / "rank{rank}.pt"))
+    a = torch.load(tmp_path / "rank0.pt", weights_only=True)
+    b = torch.load(tmp_path / "rank1.pt", weights_only=True)
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    from helpers.hourglass import StackedHourglass
+
+    torch.manual_seed(0)
+    init = StackedHourglass(HourglassConfig(**HC)).state_dict()
+    assert not torch.equal(init["outs.1.weight"], a["outs.1.weight"])  # they trained
+
+
+def test_cli_train_predict_evaluate(scenes, tmp_path, capsys):
+    out = tmp_path / "ckpt"
+    rc = main(["--train", str(scenes[0]), "--val", str(scenes[1]), "--out", str(out), "--steps", "4",
+               "--batch-size", "4", "--val-every", "2", "--threads", "1"])
+    assert rc == 0 and {"detector.pt", "hourglass.pt", "detector_curves.csv", "hourglass_curves.csv"} <= {
+        p.name for p in out.iterdir()}
+    preds = predict_scene(scenes[1], out)
+    assert sorted(preds) == [0, 1, 2, 3]
+    p0 = preds[0]
+    assert p0["keypoints"].shape == (20, 3) and len(p0["bbox"]) == 4 and 0 <= p0["score"] <= 1
+    ev = evaluate_scene(scenes[1], preds)
+    assert ev["iou"].shape == (4,) and 0 <= ev["pck5"] <= 1
+    assert main_predict([str(scenes[1]), "--checkpoint", str(out / "hourglass.pt"), "--out", str(tmp_path)]) == 0
+    kp = io.read_scene_kpts(tmp_path / "scene_kpts.json")
+    assert sorted(kp) == [0, 1, 2, 3] and kp[0][0]["keypoints"].shape == (20, 3)
+    raw = json.loads((tmp_path / "scene_kpts.json").read_text())["0"][0]
+    assert len(raw["confidence"]) == 20 and len(raw["bbox"]) == 4 and "score" in raw
+    with pytest.raises(FileExistsError):
+        main_predict([str(scenes[1]), "--checkpoint", str(out), "--out", str(tmp_path)])
+    with pytest.raises(ValueError, match="--train"):
+        main(["--out", str(tmp_path / "x")])
+
+
+def test_pck_hand_case():
+    assert np.allclose(pck([0.5, 2.0, 6.0, 10.0], [1, 5, 10]), [0.25, 0.5, 1.0])
+    assert np.allclose(pck([], [5]), [0.0])
