@@ -181,7 +181,8 @@ def read_scene_camera(path) -> dict[int, FrameCamera]:
         dist = None
         if "cam_dist" in d:
             dist = as_dist(d["cam_dist"], f"{path} {where}.cam_dist")
-        extra = {k2: v for k2, v in d.items() if k2 not in ("cam_K", "depth_scale", "cam_R_w2c", "cam_t_w2c", "cam_dist")}
+        known = ("cam_K", "depth_scale", "cam_R_w2c", "cam_t_w2c", "cam_dist")
+        extra = {k2: v for k2, v in d.items() if k2 not in known}
         out[fid] = FrameCamera(K=K, depth_scale=scale, T_cam_marker=T, dist=dist, extra=extra)
     return dict(sorted(out.items()))
 
@@ -467,7 +468,9 @@ def write_clicks(path, clicks: Clicks, overwrite: bool = False) -> Path:
     """Write a click file."""
     frames = {}
     for fid, kps in sorted(clicks.frames.items()):
-        frames[str(int(fid))] = {str(int(k)): as_pixels(uv, f"frame {fid} keypoint {k}")[0].tolist() for k, uv in sorted(kps.items())}
+        frames[str(int(fid))] = {
+            str(int(k)): as_pixels(uv, f"frame {fid} keypoint {k}")[0].tolist() for k, uv in sorted(kps.items())
+        }
     return write_json(path, {"obj_id": int(clicks.obj_id), "frames": frames}, overwrite)
 
 
@@ -512,7 +515,8 @@ def read_intrinsics(path) -> Intrinsics:
         rms = None if rms_node.empty() else float(rms_node.real())
         extra = {}
         for key in fs.root().keys():
-            if key in ("camera_matrix", "distortion_coefficients", "image_width", "image_height", "avg_reprojection_error"):
+            if key in ("camera_matrix", "distortion_coefficients", "image_width", "image_height",
+                       "avg_reprojection_error"):
                 continue
             node = fs.getNode(key)
             if node.isMap() or node.isSeq():

@@ -753,12 +753,28 @@ class _Casters:
 
 def _ray_box(origins, direction, lo, hi) -> np.ndarray:
     """Rays from ``origins`` (N, 3) along one ``direction`` (3,) that pass through the box [lo, hi]."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / np.where(np.abs(direction) > 1e-12, direction, 1e-12)
-        t0, t1 = (lo - origins) * inv, (hi - origins) * inv
-    tmin = np.minimum(t0, t1).max(1)
-    tmax = np.maximum(t0, t1).min(1)
-    return tmax >= np.maximum(tmin, 0)
+    tmin = np.zeros(len(origins))
+    tmax = np.full(len(origins), np.inf)
+    for k in range(3):
+        dk = direction[k]
+        if abs(dk) < 1e-12:
+            inside = (origins[:, k] >= lo[k]) & (origins[:, k] <= hi[k])
+            tmax = np.where(inside, tmax, -1.0)
+            continue
+        t0 = (lo[k] - origins[:, k]) / dk
+        t1 = (hi[k] - origins[:, k]) / dk
+        tmin = np.maximum(tmin, np.minimum(t0, t1))
+        tmax = np.minimum(tmax, np.maximum(t0, t1))
+    return tmax >= tmin
+
+
+def _shadow_rect(lo, hi, light_dir) -> tuple[float, float, float, float]:
+    """(x0, x1, y0, y1) on the table (z = 0) holding every point the box [lo, hi] can shadow."""
+    c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    s = c[:, 2] / light_dir[2] if abs(light_dir[2]) > 1e-9 else np.zeros(8)
+    q = c - np.maximum(s, 0)[:, None] * light_dir[None]
+    q = np.concatenate([q, c])
+    return q[:, 0].min(), q[:, 0].max(), q[:, 1].min(), q[:, 1].max()
 
 
 @lru_cache(maxsize=4)
@@ -835,14 +851,15 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0) -> Frame:
         ndl = np.float32(max(-light_dir[2], 0.0))
         lit = np.ones(len(ti), dtype=bool)
         if casters.parts:
-            P = np.stack([X[ti], Y[ti], np.zeros(len(ti), np.float32)], 1).astype(np.float64)
-            P[:, 2] = -2e-5  # just above the table
+            xt, yt = X[ti], Y[ti]
             maybe = np.zeros(len(ti), dtype=bool)
             for _, lo, hi, _, _ in casters.parts:
-                maybe |= _ray_box(P, light_dir, lo, hi)
+                rx0, rx1, ry0, ry1 = _shadow_rect(lo, hi, light_dir)
+                maybe |= (xt >= rx0) & (xt <= rx1) & (yt >= ry0) & (yt <= ry1)
             mi = np.flatnonzero(maybe)
             if len(mi):
-                lit[mi] = ~casters.occluded(P[mi], np.broadcast_to(light_dir, (len(mi), 3)), light_dir)
+                P = np.stack([xt[mi], yt[mi], np.full(len(mi), -2e-5, np.float32)], 1).astype(np.float64)
+                lit[mi] = ~casters.occluded(P, np.broadcast_to(light_dir, (len(mi), 3)), light_dir)
         rad[ti] = alb * (amb + np.where(lit, ndl, 0)[:, None] * light_col)
 
     # the object and the strays

@@ -262,17 +262,19 @@ def test_cli_calibrate(tmp_path, synthetic_folder, capsys):
 # --------------------------------------------------------------------------- ChArUco
 
 
-def _charuco_view(board, T, K=K_SYN, size=(640, 480), px_per_m=4000.0):
-    """Warp generateImage's board picture into a pinhole camera at T_cam_marker (marker frame = inner corner 0)."""
+def _charuco_view(board, T, K=K_SYN, size=(640, 480), px_per_m=4000.0, ss=4):
+    """Warp generateImage's board picture into a pinhole camera at T_cam_marker (marker frame = inner corner 0),
+    rendered ``ss`` times larger and averaged down so the edges are anti-aliased."""
     sx, sy = board.getChessboardSize()
     sq = board.getSquareLength()
     wpx, hpx = int(round(sx * sq * px_per_m)), int(round(sy * sq * px_per_m))
     pic = board.generateImage((wpx, hpx), marginSize=0, borderBits=1)
-    # board picture pixel (x, y) -> board-corner frame (x, y) / px_per_m -> marker frame (shift by one square)
-    # (pixel centres sit half a pixel inside the picture's edge)
+    # picture pixel (x, y) -> marker frame; pixel centres sit half a pixel inside the picture's edge
     S = np.array([[1 / px_per_m, 0, 0.5 / px_per_m - sq], [0, 1 / px_per_m, 0.5 / px_per_m - sq], [0, 0, 1]])
-    H = K @ np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]]) @ S
-    return cv2.warpPerspective(pic, H, size, flags=cv2.INTER_AREA, borderValue=200)
+    A = np.array([[ss, 0, (ss - 1) / 2], [0, ss, (ss - 1) / 2], [0, 0, 1]])  # camera px -> supersampled px
+    H = A @ K @ np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]]) @ S
+    big = cv2.warpPerspective(pic, H, (size[0] * ss, size[1] * ss), flags=cv2.INTER_LINEAR, borderValue=200)
+    return cv2.resize(big, size, interpolation=cv2.INTER_AREA)
 
 
 def test_charuco_detection_partial_board_and_calibration():

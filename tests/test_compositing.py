@@ -259,19 +259,22 @@ def test_deterministic_for_a_seed_and_independent_of_n(tmp_path, cutouts):
 
 
 def test_memory_flat_in_n(tmp_path, cutouts):
-    def peak(n):
+    def traced(n):
         out = tmp_path / f"m{n}"
-        # a fixed background, so the peak measures the writer (labels, images) and not which photo was largest
+        # a fixed background, so the figures measure the writer (labels, images) and not which photo was largest
         comp = C.Compositor(cutouts, flat_background(size=(96, 96)), C.DRConfig(size=(96, 96)), seed=0)
         tracemalloc.start()
         C.write_composite_scene(out, comp, None, n, seed=0)
-        _, p = tracemalloc.get_traced_memory()
+        cur, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         shutil.rmtree(out)
-        return p
+        return cur, peak
 
-    small, big = peak(10), peak(80)
-    assert big < small * 1.1 + 32 * 1024, f"peak traced memory grew from {small} to {big} bytes"
+    # the peak is a max over per-image transients (it rises a little while larger pastes turn up), so compare N
+    # with 4 N once both have seen many; what is kept after a run must not grow with N at all
+    (cur1, peak1), (cur4, peak4) = traced(60), traced(240)
+    assert peak4 < peak1 + 64 * 1024, f"peak traced memory grew from {peak1} to {peak4} bytes"
+    assert cur4 < cur1 + 32 * 1024, f"memory kept after the run grew from {cur1} to {cur4} bytes"
 
 
 # --------------------------------------------------------------------------- cut-outs and bad input

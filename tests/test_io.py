@@ -83,7 +83,8 @@ def test_keypoints_json_and_pp_round_trip(tmp_path):
 def test_meshlab_pp_from_meshlab(tmp_path):
     # A file as MeshLab 2022 writes it (inactive points are skipped).
     (tmp_path / "m.pp").write_text(
-        "<!DOCTYPE PickedPoints>\n<PickedPoints>\n <DocumentData>\n  <DateTime time=\"10:00:00\" date=\"2023-01-01\"/>\n"
+        "<!DOCTYPE PickedPoints>\n<PickedPoints>\n <DocumentData>\n"
+        "  <DateTime time=\"10:00:00\" date=\"2023-01-01\"/>\n"
         "  <User name=\"me\"/>\n  <DataFileName name=\"tool.ply\"/>\n  <templateName name=\"\"/>\n </DocumentData>\n"
         " <point x=\"1.5\" y=\"-2\" z=\"30\" active=\"1\" name=\"0\"/>\n"
         " <point x=\"9\" y=\"9\" z=\"9\" active=\"0\" name=\"1\"/>\n"

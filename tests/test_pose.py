@@ -1,0 +1,458 @@
+"""Tests for helpers.pose: PnP-RANSAC, back-projection (Eq. 1-2), spectral outlier rejection, Horn, ICP, CLI.
+
+Synthetic problems are numpy/trimesh-generated with known poses: a tool-sized box (29 x 11 x 7 cm) with 20
+keypoints on its faces (away from the edges, like the twin's keypoints), seen from 0.5-0.8 m, its depth image
+ray-cast. Real data: the LM-O frame with depth in ../shared/data (skipped where absent).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from helpers import geometry as g
+from helpers import io as bio
+from helpers import metrics, pose
+from helpers.config import GENERATED, SHARED_DATA
+
+K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+EXTENTS = (0.29, 0.11, 0.07)
+BACKGROUND_M = 1.5
+
+
+def make_problem(rng, n=20, margin=0.01):
+    """(box mesh, model keypoints (n, 3) m, T_cam_obj) with keypoints on the faces >= margin from an edge."""
+    ext = np.asarray(EXTENTS)
+    box = trimesh.creation.box(extents=ext)
+    pts = []
+    while len(pts) < n:
+        p, _ = trimesh.sample.sample_surface(box, 200, seed=int(rng.integers(2**31)))
+        d_edge = np.sort(ext / 2 - np.abs(p), axis=1)[:, 1]
+        pts.extend(p[d_edge > margin])
+    R = g.R_from_rpy(*rng.uniform(-np.pi, np.pi, 3))
+    t = np.r_[rng.uniform(-0.05, 0.05, 2), rng.uniform(0.5, 0.8)]
+    return box, np.asarray(pts[:n]), g.make_T(R, t)
+
+
+def render_depth(mesh, T_cam_obj, K, shape=(480, 640)):
+    """Ray-cast z-depth (H, W) metres of ``mesh`` posed by ``T_cam_obj``; background at BACKGROUND_M."""
+    m = mesh.copy()
+    m.apply_transform(T_cam_obj)
+    H, W = shape
+    pr = g.project_points(m.vertices, K)
+    u0, v0 = np.maximum(np.floor(pr.min(0)).astype(int) - 2, 0)
+    u1, v1 = np.minimum(np.ceil(pr.max(0)).astype(int) + 2, [W - 1, H - 1])
+    vv, uu = np.mgrid[v0:v1 + 1, u0:u1 + 1]
+    uv = np.c_[uu.ravel(), vv.ravel()].astype(float)
+    o, d = g.pixel_rays(uv, K)
+    loc, idx, _ = m.ray.intersects_location(o, d, multiple_hits=False)
+    D = np.full((H, W), BACKGROUND_M, dtype=np.float32)
+    D[vv.ravel()[idx], uu.ravel()[idx]] = loc[:, 2]
+    return D
+
+
+@pytest.fixture(scope="module")
+def problems():
+    rng = np.random.default_rng(7)
+    out = []
+    for _ in range(24):
+        box, kp, T = make_problem(rng)
+        out.append((box, kp, T, render_depth(box, T, K)))
+    return out
+
+
+def errs(res, T):
+    if not res.ok:
+        return np.inf, np.inf
+    return metrics.translation_error(res.T_cam_obj, T), metrics.rotation_error(res.T_cam_obj, T)
+
+
+def uv_of(kp, T):
+    return g.project_points(g.transform_points(T, kp), K)
+
+
+# --------------------------------------------------------------------------- PnP
+
+
+def test_pnp_noise_free_recovers_pose_exactly(problems):
+    _, kp, T, _ = problems[0]
+    res = pose.pose_pnp(uv_of(kp, T), kp, K)
+    assert res.ok and res.reason == ""
+    t_err, r_err = errs(res, T)
+    assert t_err < 1e-6 and r_err < 1e-4
+    assert res.inliers.all() and res.info["rms_px"] < 1e-4
+
+
+def test_result_unpacks_as_pose_and_inliers(problems):
+    _, kp, T, _ = problems[0]
+    T_est, inliers = pose.pose_pnp(uv_of(kp, T), kp, K)
+    assert T_est.shape == (4, 4) and inliers.shape == (20,) and inliers.dtype == bool
+
+
+def test_pnp_with_distortion(problems):
+    _, kp, T, _ = problems[1]
+    dist = np.array([-0.2, 0.05, 0.001, -0.001, 0.0])
+    uv = g.project_points(g.transform_points(T, kp), K, dist)
+    res = pose.pose_pnp(uv, kp, K, dist)
+    assert res.ok
+    t_err, r_err = errs(res, T)
+    assert t_err < 1e-5 and r_err < 1e-3
+
+
+@pytest.mark.parametrize("method", ["epnp", "sqpnp", "iterative"])
+def test_pnp_methods_by_name(problems, method):
+    _, kp, T, _ = problems[2]
+    res = pose.pose_pnp(uv_of(kp, T), kp, K, method=method)
+    assert res.ok and res.method == f"pnp-{method}"
+    assert errs(res, T)[0] < 1e-4
+
+
+def test_pnp_unknown_method_is_a_value_error(problems):
+    _, kp, T, _ = problems[0]
+    with pytest.raises(ValueError, match="method must be one of"):
+        pose.pose_pnp(uv_of(kp, T), kp, K, method="p5p")
+
+
+def test_pnp_is_reproducible_with_outliers(problems):
+    _, kp, T, _ = problems[3]
+    uv, _, _ = pose.perturb_keypoints(uv_of(kp, T), np.random.default_rng(0), 1.0, 0.4)
+    a = pose.pose_pnp(uv, kp, K, seed=3)
+    b = pose.pose_pnp(uv, kp, K, seed=3)
+    assert a.ok and np.array_equal(a.T_cam_obj, b.T_cam_obj) and np.array_equal(a.inliers, b.inliers)
+
+
+def test_pnp_ransac_rejects_outliers(problems):
+    rng = np.random.default_rng(1)
+    t_errs = []
+    for _, kp, T, _ in problems[:12]:
+        uv, out, _ = pose.perturb_keypoints(uv_of(kp, T), rng, 1.0, 0.3)
+        res = pose.pose_pnp(uv, kp, K)
+        t_errs.append(errs(res, T)[0])
+        if res.ok:
+            assert not np.any(res.inliers & out), "an outlier moved by >= 15 px was kept as an inlier"
+    assert np.median(t_errs) < 0.005
+
+
+def test_pnp_confidence_threshold_drops_keypoints(problems):
+    _, kp, T, _ = problems[0]
+    conf = np.linspace(0, 1, 20)
+    res = pose.pose_pnp(uv_of(kp, T), kp, K, conf=conf, min_conf=0.5)
+    assert res.ok and not res.inliers[conf < 0.5].any() and res.info["n_usable"] == int((conf >= 0.5).sum())
+
+
+# --------------------------------------------------------------------------- back-projection (Eq. 1-2)
+
+
+def test_backproject_eq_1_2_by_hand():
+    depth = np.full((480, 640), 2.0, dtype=np.float32)
+    uv = np.array([[320.0, 240.0], [620.0, 40.0], [20.5, 470.0]])
+    pts, valid = pose.backproject_keypoints(uv, depth, K)
+    assert valid.all()
+    # X = Z (u - cx) / fx, Y = Z (v - cy) / fy
+    expected = np.array([[0.0, 0.0, 2.0], [2 * 300 / 600, 2 * -200 / 600, 2.0], [2 * -299.5 / 600, 2 * 230 / 600, 2.0]])
+    np.testing.assert_allclose(pts, expected, atol=1e-6)
+
+
+def test_backproject_marks_invalid_depth_not_zero():
+    depth = np.full((480, 640), 1.0, dtype=np.float32)
+    depth[100:120, 100:120] = 0.0  # a hole
+    depth[300:310, 300:310] = np.nan
+    uv = np.array([[110.0, 110.0], [305.0, 305.0], [-5.0, 10.0], [np.nan, 3.0], [400.0, 400.0]])
+    pts, valid = pose.backproject_keypoints(uv, depth, K)
+    assert valid.tolist() == [False, False, False, False, True]
+    assert np.isnan(pts[:4]).all() and np.isfinite(pts[4]).all()
+
+
+def test_backproject_window_is_robust_to_a_few_missing_pixels():
+    depth = np.full((480, 640), 0.8, dtype=np.float32)
+    depth[200, 200] = 0.0  # the keypoint's own pixel has no depth
+    depth[201, 199] = 0.0
+    pts, valid = pose.backproject_keypoints([[200.0, 200.0]], depth, K, agg="median")
+    assert valid[0] and pts[0, 2] == pytest.approx(0.8)
+
+
+def test_backproject_plane_fit_is_subpixel_on_a_slanted_surface():
+    # z = 0.5 + 0.002 * u (a plane slanted along u); the keypoint sits between pixel centres.
+    vv, uu = np.mgrid[0:480, 0:640]
+    depth = (0.5 + 0.002 * (uu - 300)).astype(np.float64)
+    uv = np.array([[300.4, 200.0]])
+    pts_plane, _ = pose.backproject_keypoints(uv, depth, K, agg="plane")
+    pts_med, _ = pose.backproject_keypoints(uv, depth, K, agg="median")
+    z_true = 0.5 + 0.002 * 0.4
+    assert abs(pts_plane[0, 2] - z_true) < 1e-6
+    assert abs(pts_med[0, 2] - z_true) > 5e-4
+
+
+def test_backproject_with_distortion_undistorts_the_pixel(problems):
+    dist = np.array([-0.25, 0.08, 0.0, 0.0, 0.0])
+    P = np.array([[0.1, -0.05, 0.9]])
+    uv = g.project_points(P, K, dist)
+    depth = np.full((480, 640), 0.9)
+    pts, valid = pose.backproject_keypoints(uv, depth, K, dist)
+    np.testing.assert_allclose(pts, P, atol=1e-6)
+
+
+# --------------------------------------------------------------------------- spectral rejection
+
+
+def test_consistency_affinity_by_hand():
+    model = np.array([[0.0, 0, 0], [0.1, 0, 0], [0, 0.2, 0]])
+    obs = model.copy()
+    obs[2] = [0.0, 0.21, 0.0]  # distances to point 2 grow by 1 cm and by about 0.9 cm
+    A = pose.consistency_affinity(obs, model, sigma=0.01)
+    assert A[0, 0] == 0 and A[0, 1] == pytest.approx(1.0)
+    assert A[0, 2] == pytest.approx(np.exp(-1.0))
+    d_obs, d_mod = np.hypot(0.1, 0.21), np.hypot(0.1, 0.2)
+    assert A[1, 2] == pytest.approx(np.exp(-(((d_obs - d_mod) / 0.01) ** 2)))
+    np.testing.assert_allclose(A, A.T)
+
+
+@pytest.mark.parametrize("method", ["eigen", "sklearn"])
+def test_spectral_inliers_finds_the_rigid_set(method):
+    rng = np.random.default_rng(2)
+    model = rng.uniform(-0.1, 0.1, (12, 3))
+    T = g.make_T(g.R_from_rpy(0.3, -0.5, 1.0), [0.05, 0.0, 0.7])
+    obs = g.transform_points(T, model) + rng.normal(scale=0.0005, size=(12, 3))
+    bad = [2, 5, 9]
+    obs[bad] += rng.normal(scale=0.05, size=(3, 3))
+    obs[7] = np.nan
+    mask = pose.spectral_inliers(obs, model, method=method)
+    expected = np.ones(12, bool)
+    expected[bad + [7]] = False
+    assert mask.tolist() == expected.tolist()
+
+
+def test_spectral_inliers_bad_method():
+    with pytest.raises(ValueError, match="method must be"):
+        pose.spectral_inliers(np.zeros((3, 3)), np.zeros((3, 3)), method="kmeans")
+
+
+# --------------------------------------------------------------------------- the issue's targets
+
+
+def test_target_gt_keypoints_1px_both_methods_under_5mm_and_1deg(problems):
+    """Target: with GT keypoints + 1 px noise, PnP and Horn both < 5 mm and < 1 degree (median)."""
+    rng = np.random.default_rng(3)
+    e = {"pnp": [], "horn": []}
+    for _, kp, T, D in problems:
+        uv = uv_of(kp, T) + rng.normal(scale=1.0, size=(20, 2))
+        e["pnp"].append(errs(pose.pose_pnp(uv, kp, K), T))
+        e["horn"].append(errs(pose.pose_horn(uv, D, K, kp), T))
+    for name, v in e.items():
+        med_t, med_r = np.median(np.array(v), axis=0)
+        assert med_t < 0.005, f"{name}: median translation error {med_t * 1000:.2f} mm"
+        assert med_r < 1.0, f"{name}: median rotation error {med_r:.2f} deg"
+
+
+def test_spectral_rejection_beats_horn_without_rejection_under_outliers(problems):
+    rng = np.random.default_rng(4)
+    for frac in (0.2, 0.4):
+        with_rej, without = [], []
+        for _, kp, T, D in problems:
+            uv, _, _ = pose.perturb_keypoints(uv_of(kp, T), rng, 1.0, frac)
+            with_rej.append(errs(pose.pose_horn(uv, D, K, kp, reject="eigen"), T))
+            without.append(errs(pose.pose_horn(uv, D, K, kp, reject=None), T))
+        w, wo = np.median(np.array(with_rej), axis=0), np.median(np.array(without), axis=0)
+        assert w[0] < 0.01 and w[0] < 0.25 * wo[0], f"{frac:.0%} outliers: {w[0]:.4f} m vs {wo[0]:.4f} m"
+        assert w[1] < 0.25 * wo[1], f"{frac:.0%} outliers: {w[1]:.2f} deg vs {wo[1]:.2f} deg"
+
+
+def test_sklearn_spectral_clustering_also_rejects(problems):
+    rng = np.random.default_rng(5)
+    t = []
+    for _, kp, T, D in problems[:8]:
+        uv, _, _ = pose.perturb_keypoints(uv_of(kp, T), rng, 1.0, 0.3)
+        t.append(errs(pose.pose_horn(uv, D, K, kp, reject="sklearn"), T)[0])
+    assert np.median(t) < 0.01
+
+
+def test_occluder_in_front_breaks_horn_without_rejection_only(problems):
+    rng = np.random.default_rng(6)
+    e_rej, e_none, e_pnp = [], [], []
+    for _, kp, T, D in problems:
+        uv = uv_of(kp, T) + rng.normal(scale=0.5, size=(20, 2))
+        D_occ, occ = pose.add_occluder(D, uv, 0.3, rng)
+        assert occ.sum() == 6 and (D_occ <= D + 1e-6).all()
+        e_rej.append(errs(pose.pose_horn(uv, D_occ, K, kp), T)[0])
+        e_none.append(errs(pose.pose_horn(uv, D_occ, K, kp, reject=None), T)[0])
+        e_pnp.append(errs(pose.pose_pnp(uv, kp, K), T)[0])
+    assert np.median(e_rej) < 0.01 < np.median(e_none)
+    assert np.median(e_pnp) < 0.005  # PnP never looks at the depth
+
+
+# --------------------------------------------------------------------------- failures are results, not exceptions
+
+
+def test_bad_inputs_give_failed_results_with_reasons(problems):
+    _, kp, T, D = problems[0]
+    uv = uv_of(kp, T)
+    few = uv.copy()
+    few[3:] = np.nan
+    r = pose.pose_pnp(few, kp, K)
+    assert not r.ok and r.T_cam_obj is None and "fewer than 4" in r.reason and not r.inliers.any()
+    r = pose.pose_horn(np.where(np.arange(20)[:, None] < 2, uv, np.nan), D, K, kp)
+    assert not r.ok and "fewer than 3" in r.reason
+    r = pose.pose_horn(uv, np.zeros_like(D), K, kp)
+    assert not r.ok and "all depths invalid" in r.reason
+    r = pose.pose_pnp(uv[:15], kp, K)
+    assert not r.ok and "mismatched model" in r.reason
+    r = pose.pose_horn(uv, D, K, kp[:10])
+    assert not r.ok and "mismatched model" in r.reason
+    r = pose.pose_pnp(np.full((20, 2), np.nan), kp, K)
+    assert not r.ok and "NaN" in r.reason
+    r = pose.estimate_pose(uv, K, kp, "horn", depth=None)
+    assert not r.ok and "no depth" in r.reason
+
+
+def test_collinear_inliers_fail_cleanly():
+    # every model keypoint on one line: the rotation about it is undetermined
+    kp = np.c_[np.linspace(-0.1, 0.1, 8), np.zeros(8), np.zeros(8)]
+    T = g.make_T(g.R_from_rpy(0.2, 0.1, 0.3), [0, 0, 0.6])
+    uv = uv_of(kp, T)
+    D = np.full((480, 640), 0.6, dtype=np.float32)
+    r1, r2 = pose.pose_pnp(uv, kp, K), pose.pose_horn(uv, D, K, kp)
+    assert not r1.ok and "collinear" in r1.reason
+    assert not r2.ok and "collinear" in r2.reason
+
+
+def test_video_loop_never_raises_on_garbage():
+    rng = np.random.default_rng(8)
+    kp = rng.uniform(-0.1, 0.1, (20, 3))
+    for _ in range(30):
+        uv = rng.uniform(-100, 800, (20, 2))
+        uv[rng.random(20) < 0.3] = np.nan
+        D = np.where(rng.random((480, 640)) < 0.5, rng.uniform(0.3, 2.0, (480, 640)), 0.0)
+        for m in ("pnp", "horn"):
+            res = pose.estimate_pose(uv, K, kp, m, D)
+            assert isinstance(res, pose.PoseResult)
+            assert (res.T_cam_obj is None) == (not res.ok)
+
+
+# --------------------------------------------------------------------------- ICP
+
+
+def test_icp_refines_a_perturbed_pose(problems):
+    box, kp, T, D = problems[4]
+    rng = np.random.default_rng(9)
+    Dn = np.where(D < BACKGROUND_M, D + rng.normal(scale=0.001, size=D.shape), D).astype(np.float32)
+    T0 = g.make_T(T[:3, :3] @ g.R_from_rpy(0.03, -0.02, 0.03), T[:3, 3] + [0.006, -0.004, 0.005])
+    model_pts = pose.surface_points(box, 3000)
+    scene = pose.depth_points_near(Dn, K, T0, model_pts)
+    assert 200 < len(scene) <= 2000
+    r = pose.refine_icp(T0, model_pts, scene)
+    assert r.ok and np.isfinite(r.cost)
+    before = (metrics.translation_error(T0, T), metrics.rotation_error(T0, T))
+    after = (metrics.translation_error(r.T_cam_obj, T), metrics.rotation_error(r.T_cam_obj, T))
+    assert after[0] < 0.5 * before[0] and after[1] < 0.5 * before[1], (before, after)
+
+
+def test_icp_without_scene_points_reports_failure(problems):
+    box, _, T, _ = problems[0]
+    r = pose.refine_icp(T, pose.surface_points(box, 500), np.zeros((3, 3)))
+    assert not r.ok and "scene points" in r.reason and np.array_equal(r.T_cam_obj, T)
+
+
+# --------------------------------------------------------------------------- real data (LM-O)
+
+
+LMO = SHARED_DATA / "lmo_scene2_dev"
+
+
+def test_real_lmo_depth_horn_with_rejection_beats_without():
+    if not (LMO / "depth" / "000003.png").is_file():
+        pytest.skip(f"real LM-O frame {LMO / 'depth' / '000003.png'} absent")
+    scene = bio.BopScene(LMO)
+    D, cam = scene.depth(3), scene.cameras[3]
+    t_rej, t_none = [], []
+    for oid in (5, 8, 9, 12):  # the well-visible objects of frame 3
+        kp = bio.read_keypoints(LMO / "keypoints_lmo.json", obj_id=oid).points
+        T = next(x.T_cam_obj for x in scene.gt[3] if x.obj_id == oid)
+        uv = g.project_points(g.transform_points(T, kp), cam.K)
+        assert errs(pose.pose_pnp(uv, kp, cam.K), T)[0] < 1e-5
+        t_rej.append(errs(pose.pose_horn(uv, D, cam.K, kp), T)[0])
+        t_none.append(errs(pose.pose_horn(uv, D, cam.K, kp, reject=None), T)[0])
+    # The published poses are themselves off by a few mm, so the bar is 1 cm.
+    assert np.median(t_rej) < 0.01 and np.median(t_rej) < np.median(t_none)
+
+
+# --------------------------------------------------------------------------- BOP CSV and the command line
+
+
+def _write_scene(root, problems, n=6, depth=True):
+    """A small BOP scene of the synthetic problems: scene_camera, scene_gt, scene_kpts, depth."""
+    cams, gt, kpts = {}, {}, {}
+    box, kp = problems[0][0], problems[0][1]
+    for i, (_, _, T, _) in enumerate(problems[:n]):
+        fid = 3 * i  # ids are not contiguous
+        cams[fid] = bio.FrameCamera(K=K)
+        gt[fid] = [bio.GTInstance(1, T)]
+        uv = uv_of(kp, T)
+        kpts[fid] = [{"obj_id": 1, "keypoints": np.c_[uv, np.ones(20)]}]
+        if depth:
+            bio.write_depth(root / "depth" / f"{fid:06d}.png", render_depth(box, T, K))
+    bio.write_scene_camera(root / "scene_camera.json", cams)
+    bio.write_scene_gt(root / "scene_gt.json", gt)
+    bio.write_scene_kpts(root / "scene_kpts.json", kpts)
+    bio.write_keypoints(root / "kp.json", bio.Keypoints(kp, [f"kp{i:02d}" for i in range(20)]))
+    mesh_mm = box.copy()
+    mesh_mm.apply_scale(1000.0)
+    mesh_mm.export(root / "box.ply")
+    return sorted(cams)
+
+
+def test_write_bop_results_round_trip(tmp_path, problems):
+    rows = [{"scene_id": 2, "im_id": 5, "obj_id": 1, "score": 0.9, "T_cam_obj": problems[0][2], "time": 0.01}]
+    path = pose.write_bop_results(tmp_path / "r.csv", rows)
+    assert path.read_text().splitlines()[0] == "scene_id,im_id,obj_id,score,R,t,time"
+    back = metrics.read_bop_results(path)
+    assert back[0]["im_id"] == 5 and np.allclose(back[0]["T_cam_obj"], problems[0][2], atol=1e-6)
+    with pytest.raises(FileExistsError):
+        pose.write_bop_results(tmp_path / "r.csv", rows)
+
+
+def test_cli_estimate_and_evaluate_on_a_synthetic_scene(tmp_path, problems, capsys):
+    root = tmp_path / "scene"
+    fids = _write_scene(root, problems)
+    out = tmp_path / "res.csv"
+    rc = pose.main([str(root), "--gt-keypoints-noise", "1", "--keypoints", str(root / "kp.json"),
+                    "--method", "both", "--out", str(out), "--icp", "--mesh", str(root / "box.ply")])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "pnp:" in text and "horn:" in text
+    for m in ("pnp", "horn"):
+        rows = metrics.read_bop_results(tmp_path / f"res_{m}.csv")
+        assert {r["im_id"] for r in rows} <= set(fids) and len(rows) >= len(fids) - 1
+        assert metrics.main([str(tmp_path / f"res_{m}.csv"), str(root), "--mesh", str(root / "box.ply")]) == 0
+        table = capsys.readouterr().out
+        assert "Table I" in table and "Table II" in table and "ADD" in table
+
+
+def test_cli_keypoints_from_predictions_with_confidence(tmp_path, problems):
+    root = tmp_path / "scene"
+    fids = _write_scene(root, problems, n=3, depth=False)
+    preds = {fid: [{"obj_id": 1, "keypoints": r[0]["keypoints"], "confidence": [0.9] * 20}]
+             for fid, r in bio.read_scene_kpts(root / "scene_kpts.json").items()}
+    bio.write_scene_kpts(tmp_path / "pred.json", preds)
+    out = tmp_path / "p.csv"
+    assert pose.main([str(root), "--keypoints-from", str(tmp_path / "pred.json"), "--keypoints",
+                      str(root / "kp.json"), "--out", str(out), "--min-conf", "0.5"]) == 0
+    assert len(metrics.read_bop_results(out)) == len(fids)
+    with pytest.raises(FileExistsError):
+        pose.main([str(root), "--keypoints-from", str(tmp_path / "pred.json"), "--keypoints",
+                   str(root / "kp.json"), "--out", str(out)])
+
+
+def test_cli_on_data_samples_val_bg1(tmp_path):
+    scene_dir = GENERATED / "val_bg1"
+    kp = GENERATED.parent.parent / "models" / "obj_000001_keypoints.json"
+    if not (GENERATED / ".complete").is_file() or not kp.is_file():
+        pytest.skip(f"rendered samples {GENERATED / '.complete'} or {kp} absent (make samples)")
+    out = tmp_path / "bg1.csv"
+    assert pose.main([str(scene_dir), "--gt-keypoints-noise", "1", "--method", "both", "--out", str(out)]) == 0
+    for m in ("pnp", "horn"):
+        rows = metrics.read_bop_results(tmp_path / f"bg1_{m}.csv")
+        scene = bio.BopScene(scene_dir)
+        pts = metrics.model_points(bio.read_mesh(kp.parent / "obj_000001.ply"))
+        s = metrics.summarize(metrics.evaluate_scene(rows, scene, pts), metrics.model_diameter(pts))
+        assert s["n_failed"] <= 0.1 * s["n_frames"] and s["median_t"] < 0.01, (m, s)
