@@ -61,6 +61,7 @@ __all__ = [
     "cutouts_from_scenes",
     "paste_affine",
     "transform_keypoints",
+    "affine_label_error",
     "color_matrix",
     "apply_color",
     "procedural_background",
@@ -189,9 +190,54 @@ def transform_keypoints(uv, A) -> np.ndarray:
     return out
 
 
+def affine_label_error(uv_src, A, out_size, sigma: float = 2.0) -> np.ndarray:
+    """How far each transformed keypoint is from where ``cv2.warpAffine`` moves its pixels (px, (N,)).
+
+    A Gaussian spot (``sigma`` px) is drawn at each source keypoint ``uv_src`` (N, 2), warped by ``A`` (2x3) into
+    an ``out_size`` = (W, H) image exactly as the compositor warps the cut-out, and its centroid compared with
+    ``A`` applied to the keypoint. Keypoints whose spot leaves the image get NaN. A check of the convention
+    (pixel centres at integers) that any paste pipeline can run on its own matrices.
+    """
+    uv = np.asarray(uv_src, dtype=np.float64).reshape(-1, 2)
+    A = np.asarray(A, dtype=np.float64)
+    W, H = int(out_size[0]), int(out_size[1])
+    uv_dst = transform_keypoints(uv, A)
+    r = int(np.ceil(4 * sigma))
+    lin = np.abs(np.linalg.det(A[:, :2])) ** 0.5
+    R = int(np.ceil(4 * sigma * lin)) + 2
+    out = np.full(len(uv), np.nan)
+    for j, ((u, v), (ud, vd)) in enumerate(zip(uv, uv_dst, strict=True)):
+        x0, y0 = int(np.floor(u)) - r, int(np.floor(v)) - r
+        ys, xs = np.mgrid[y0:y0 + 2 * r + 2, x0:x0 + 2 * r + 2]
+        spot = np.exp(-((xs - u) ** 2 + (ys - v) ** 2) / (2 * sigma**2)).astype(np.float32)
+        X0, Y0 = int(np.floor(ud)) - R, int(np.floor(vd)) - R
+        if X0 < 0 or Y0 < 0 or X0 + 2 * R + 2 > W or Y0 + 2 * R + 2 > H:
+            continue
+        # spot patch at (x0, y0) -> output patch at (X0, Y0): the same matrix with both offsets folded in
+        Ap = A.copy()
+        Ap[:, 2] = A[:, :2] @ (x0, y0) + A[:, 2] - (X0, Y0)
+        w = cv2.warpAffine(spot, Ap, (2 * R + 2, 2 * R + 2), flags=cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        yy, xx = np.mgrid[0:2 * R + 2, 0:2 * R + 2]
+        cu, cv = (w * xx).sum() / w.sum() + X0, (w * yy).sum() / w.sum() + Y0
+        out[j] = float(np.hypot(cu - ud, cv - vd))
+    return out
+
+
 def _compose(A2, A1) -> np.ndarray:
     """2x3 affine of ``A2 after A1``."""
     return np.concatenate([A2[:, :2] @ A1[:, :2], (A2[:, :2] @ A1[:, 2] + A2[:, 2])[:, None]], axis=1)
+
+
+# Scalar draws from rng.random(): Generator.uniform / .integers cost ~10x more per call, and a composite makes
+# dozens of them.
+def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
+    return lo + (hi - lo) * rng.random()
+
+
+def _i(rng: np.random.Generator, lo: int, hi: int) -> int:
+    """An integer in [lo, hi)."""
+    return min(hi - 1, lo + int((hi - lo) * rng.random()))
 
 
 # --------------------------------------------------------------------------- colour
@@ -208,14 +254,14 @@ class ColorJitter:
 
     def sample(self, rng: np.random.Generator) -> dict:
         return {
-            "hue_deg": float(rng.uniform(-self.hue_deg, self.hue_deg)),
-            "saturation": float(rng.uniform(*self.saturation)),
-            "brightness": float(rng.uniform(*self.brightness)),
-            "contrast": float(rng.uniform(*self.contrast)),
+            "hue_deg": _u(rng, -self.hue_deg, self.hue_deg),
+            "saturation": _u(rng, *self.saturation),
+            "brightness": _u(rng, *self.brightness),
+            "contrast": _u(rng, *self.contrast),
         }
 
 
-_LUMA = np.array([0.299, 0.587, 0.114])
+_LUMA_T = (0.299, 0.587, 0.114)
 
 
 def color_matrix(hue_deg: float = 0.0, saturation: float = 1.0, brightness: float = 1.0, contrast: float = 1.0):
@@ -223,16 +269,15 @@ def color_matrix(hue_deg: float = 0.0, saturation: float = 1.0, brightness: floa
     rotation about the grey axis, a saturation change about the luma, a contrast change about mid-grey (128) and
     a brightness gain. One ``cv2.transform`` applies it to a uint8 image with saturation.
     """
-    # Rodrigues rotation about the grey axis k = (1, 1, 1) / sqrt(3): R = c I + s [k]x + (1 - c) k k^T
+    # Rodrigues rotation about the grey axis k = (1, 1, 1) / sqrt(3): R = c I + s [k]x + (1 - c) k k^T. It keeps
+    # grey, so R @ S = sat R + (1 - sat) 1 luma^T for S = sat I + (1 - sat) 1 luma^T.
     th = math.radians(hue_deg)
     c, s = math.cos(th), math.sin(th) / math.sqrt(3.0)
     d, o = c + (1 - c) / 3.0, (1 - c) / 3.0
-    H = np.array([[d, o - s, o + s], [o + s, d, o - s], [o - s, o + s, d]])
-    S = saturation * np.eye(3) + (1 - saturation) * _LUMA[None, :]
-    M = np.empty((3, 4))
-    M[:, :3] = (brightness * contrast) * (H @ S)
-    M[:, 3] = brightness * 128.0 * (1 - contrast)
-    return M
+    R = ((d, o - s, o + s), (o + s, d, o - s), (o - s, o + s, d))
+    g, sat = brightness * contrast, saturation
+    off = brightness * 128.0 * (1 - contrast)
+    return np.array([[g * (sat * R[i][j] + (1 - sat) * _LUMA_T[j]) for j in range(3)] + [off] for i in range(3)])
 
 
 def apply_color(img: np.ndarray, M) -> np.ndarray:
@@ -360,7 +405,8 @@ def load_cutout(scene, fid: int, mask: str = "hull", inst: int = 0, vertices=Non
         obj_id=int(kp_row["obj_id"]),
         visib=None if visib is None else np.ascontiguousarray(visib[crop]),
         K=scene.cameras[fid].K.copy(),
-        source={"scene": str(scene.root), "frame": fid, "inst": int(inst), "mask": mask, "hull_from": hull_from},
+        source={"scene": str(scene.root), "frame": fid, "inst": int(inst), "mask": mask, "hull_from": hull_from,
+                "frame_size": [int(W), int(H)]},
     )
 
 
@@ -600,7 +646,7 @@ class BackgroundPool:
             if self._i % self.reuse == 0:
                 k = (self._i // self.reuse - 1) % len(self.slots)
                 self.slots[k] = next(self.stream)
-        return self.slots[int(rng.integers(len(self.slots)))]
+        return self.slots[_i(rng, 0, len(self.slots))]
 
 
 # --------------------------------------------------------------------------- compositing
@@ -743,17 +789,18 @@ class Compositor:
 
     # -- geometry of one paste
     def _draw_affine(self, k: int, rng, size_frac=None) -> tuple[np.ndarray, dict]:
-        """Affine (crop pixels -> canvas) for cut-out ``k`` and its record; ``size_frac`` pins the size."""
+        """Affine (crop pixels -> canvas) for cut-out ``k`` and its record; ``size_frac`` pins the size (px) of an
+        occluder, whose clamping is not counted."""
         cfg = self.config
         W, H = (int(s) for s in cfg.size)
         _, _, bw, bh = self._boxes[k]
-        angle = float(rng.uniform(*cfg.rotation_deg))
+        angle = _u(rng, *cfg.rotation_deg)
         if size_frac is not None:
             s = size_frac / self._sizes[k]
         elif cfg.scale_mode == "canvas":
-            s = float(rng.uniform(*cfg.size_range)) * min(W, H) / self._sizes[k]
+            s = _u(rng, *cfg.size_range) * min(W, H) / self._sizes[k]
         else:
-            s = float(rng.uniform(*cfg.scale_range))
+            s = _u(rng, *cfg.scale_range)
         flip = cfg.flip_perm is not None and rng.random() < cfg.p_flip
         c, si = abs(np.cos(np.deg2rad(angle))), abs(np.sin(np.deg2rad(angle)))
         ext = np.array([bw * c + bh * si, bw * si + bh * c])
@@ -761,11 +808,12 @@ class Compositor:
         clamped = fit < 1
         if clamped:  # the cut-out would not fit the canvas: scale it down (policy, counted)
             s *= fit * 0.999
-            self.stats.add("scale_clamped")
+            if size_frac is None:
+                self.stats.add("scale_clamped")
         ext = ext * s
         lo = ext * (0.5 - cfg.max_outside) - 0.5
         hi = np.array([W, H]) - 0.5 - ext * (0.5 - cfg.max_outside)
-        dst = rng.uniform(lo, np.maximum(lo, hi))
+        dst = np.array([_u(rng, lo[0], max(lo[0], hi[0])), _u(rng, lo[1], max(lo[1], hi[1]))])
         A = paste_affine(angle, s, self._centers[k], dst, flip=flip)
         rec = {"rotation_deg": angle, "scale": float(s), "flip": bool(flip), "center": dst.tolist(),
                "scale_clamped": bool(clamped)}
@@ -798,10 +846,12 @@ class Compositor:
         x0, y0, x1, y1 = roi
         view = canvas[y0:y1, x0:x1]
         if edge:  # feathered alpha: the label stays the hard mask (alpha >= 50%)
-            sigma = float(rng.uniform(*self.config.edge_sigma))
-            a = cv2.GaussianBlur(m, (0, 0), sigma).astype(np.float32) * np.float32(1 / 255)
-            a = np.maximum(a, (m > 0).astype(np.float32) * 0.5)
-            view[...] = cv2.blendLinear(rgb, np.ascontiguousarray(view), a, 1 - a)
+            sigma = _u(rng, *self.config.edge_sigma)
+            a = cv2.max(cv2.GaussianBlur(m, (0, 0), sigma), cv2.min(m, 128))
+            a3 = cv2.merge((a, a, a))
+            fg = cv2.multiply(rgb, a3, scale=1 / 255)
+            bgw = cv2.multiply(view, cv2.bitwise_not(a3), scale=1 / 255)
+            cv2.add(fg, bgw, dst=view)
             return sigma
         cv2.copyTo(rgb, m, view)
         return 0.0
@@ -813,19 +863,26 @@ class Compositor:
         # background: a random crop of a pooled photo, flipped at random, colour-jittered
         bg_name, bg = self.pool.draw(int(i), rng)
         bh, bw = bg.shape[:2]
-        oy, ox = int(rng.integers(0, bh - H + 1)), int(rng.integers(0, bw - W + 1))
+        oy, ox = _i(rng, 0, bh - H + 1), _i(rng, 0, bw - W + 1)
         bgj = cfg.bg_jitter.sample(rng)
         canvas = cv2.transform(bg[oy:oy + H, ox:ox + W], color_matrix(**bgj).astype(np.float32))
         bg_flip = bool(rng.random() < 0.5)
         if bg_flip:
             canvas = cv2.flip(canvas, 1)
         # the object
-        k = int(rng.integers(len(self.cutouts)))
+        k = _i(rng, 0, len(self.cutouts))
         co = self.cutouts[k]
-        A, rec = self._draw_affine(k, rng)
         edge = rng.random() < cfg.p_edge_blend
         pad = 4 if edge else 0
-        roi, rgb, m = self._warp(co, A, pad)
+        for _ in range(8):  # a paste that leaves no pixel (a sliver of a cut-out) is drawn again, never labelled
+            A, rec = self._draw_affine(k, rng)
+            got = self._warp(co, A, pad)
+            if got is not None and cv2.countNonZero(got[2]) > 0:
+                break
+            self.stats.add("empty_paste_redrawn")
+        else:
+            raise ValueError(f"cut-out {k} ({co.source}) leaves no pixel on a {W}x{H} canvas in 8 draws")
+        roi, rgb, m = got
         objj = cfg.obj_jitter.sample(rng)
         rgb = cv2.transform(rgb, color_matrix(**objj).astype(np.float32))
         edge_sigma = self._paste(canvas, roi, rgb, m, rng, edge)
@@ -834,18 +891,18 @@ class Compositor:
         occ = np.zeros_like(m)
         # occluders: shapes or other cut-outs over the object, kept only if enough of the object stays visible
         occ_rec = []
-        n_occ = int(rng.integers(1, cfg.max_occluders + 1)) if rng.random() < cfg.p_occluder else 0
+        n_occ = _i(rng, 1, cfg.max_occluders + 1) if rng.random() < cfg.p_occluder else 0
         n_mask = max(1, int(np.count_nonzero(m)))
         obj_size = self._sizes[k] * rec["scale"]
         for _ in range(n_occ):
-            r = float(rng.uniform(*cfg.occluder_size)) * obj_size
+            r = _u(rng, *cfg.occluder_size) * obj_size
             # centre on the object: rejection-sample a pixel of the pasted mask (box of the ROI)
             for _ in range(32):
-                cx, cy = int(rng.integers(x0, x1)), int(rng.integers(y0, y1))
+                cx, cy = _i(rng, x0, x1), _i(rng, y0, y1)
                 if m[cy - y0, cx - x0]:
                     break
             if len(self.cutouts) > 1 and rng.random() < cfg.p_occluder_cutout:
-                k2 = int(rng.integers(len(self.cutouts) - 1))
+                k2 = _i(rng, 0, len(self.cutouts) - 1)
                 k2 += k2 >= k
                 A2, _ = self._draw_affine(k2, rng, size_frac=2 * r)
                 A2[:, 2] += np.array([cx, cy]) - (A2[:, :2] @ self._centers[k2] + A2[:, 2])
@@ -863,7 +920,7 @@ class Compositor:
                 occ |= new
                 occ_rec.append({"kind": "cutout", "source": self.cutouts[k2].source.get("frame")})
             else:
-                nv = int(rng.integers(3, 8))
+                nv = _i(rng, 3, 8)
                 ang = np.sort(rng.uniform(0, 2 * np.pi, nv))
                 rad = r * rng.uniform(0.5, 1.0, nv)
                 pts = np.round(np.c_[cx + rad * np.cos(ang), cy + rad * np.sin(ang)]).astype(np.int32)
@@ -877,12 +934,12 @@ class Compositor:
                 occ_rec.append({"kind": "shape", "vertices": nv})
         visib = mask & ~(occ > 0)
         # sensor effects on the whole frame (they move no label)
-        blur = float(rng.uniform(*cfg.blur_sigma)) if rng.random() < cfg.p_blur else 0.0
+        blur = _u(rng, *cfg.blur_sigma) if rng.random() < cfg.p_blur else 0.0
         if blur > 0:
             cv2.GaussianBlur(canvas, (0, 0), blur, dst=canvas)
-        noise = float(rng.uniform(*cfg.noise_sigma)) if rng.random() < cfg.p_noise else 0.0
+        noise = _u(rng, *cfg.noise_sigma) if rng.random() < cfg.p_noise else 0.0
         if noise > 0:
-            ny, nx = int(rng.integers(0, 65)), int(rng.integers(0, 65))
+            ny, nx = _i(rng, 0, 65), _i(rng, 0, 65)
             g = noise / 32.0
             canvas = cv2.addWeighted(canvas, 1.0, self._noise[ny:ny + H, nx:nx + W], g, -128.0 * g)
         # labels: the paste's affine from source-frame pixels, visibility from source, border and occluders
@@ -894,8 +951,11 @@ class Compositor:
         inside = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
         in_roi = inside & (ui >= x0) & (ui < x1) & (vi >= y0) & (vi < y1)
         occluded = np.zeros(len(kp), bool)
+        on_obj = np.zeros(len(kp), bool)
         occluded[in_roi] = occ[vi[in_roi] - y0, ui[in_roi] - x0] > 0
-        kp[:, 2] = ((kp[:, 2] > 0) & inside & ~occluded).astype(np.float64)
+        on_obj[in_roi] = m[vi[in_roi] - y0, ui[in_roi] - x0] > 0
+        # visible: visible at the source, inside the canvas, on the pasted pixels, under no occluder
+        kp[:, 2] = ((kp[:, 2] > 0) & in_roi & on_obj & ~occluded).astype(np.float64)
         # bbox_obj: the whole transformed object (it may reach past the border), and at least the pasted mask
         bx, by, bw_, bh_ = mask_bbox(m)
         lo_, hi_ = np.array([bx + x0, by + y0]), np.array([bx + x0 + bw_ - 1, by + y0 + bh_ - 1])
@@ -1154,8 +1214,7 @@ def main(argv: list[str] | None = None) -> int:
     stats = Stats()
     cutouts = cutouts_from_scenes(a.scenes, mask=a.mask, max_cutouts=a.max_cutouts, stats=stats)
     if a.size is None:
-        W, H = bio.BopScene(a.scenes[0]).rgb(cutouts[0].source["frame"]).shape[1::-1]
-        size = (int(W), int(H))
+        size = tuple(int(x) for x in cutouts[0].source["frame_size"])
     else:
         size = (int(a.size[0]), int(a.size[1]))
     cfg = DRConfig(size=size, p_occluder=0.0 if a.no_occluders else DRConfig.p_occluder)

@@ -32,6 +32,7 @@ __all__ = [
     "heatmap_loss",
     "count_flops",
     "fuse_conv_bn",
+    "layer_table",
 ]
 
 #: Per-channel mean / std of RGB in [0, 1] the network subtracts (ImageNet statistics, a neutral choice).
@@ -342,3 +343,31 @@ def count_flops(model: nn.Module, x: torch.Tensor) -> int:
         for h in hooks:
             h.remove()
     return int(total[0])
+
+
+def layer_table(model: nn.Module, x: torch.Tensor, max_depth: int = 2) -> list[dict]:
+    """The network layer by layer: one row per module up to ``max_depth`` levels of nesting, in call order.
+
+    Each row: {"name", "type", "out_shape" (tuple), "params" (int, the module's own subtree)}; for printing the
+    architecture with the tensor shapes it produces on input ``x``.
+    """
+    rows, hooks = [], []
+    for name, m in model.named_modules():
+        depth = name.count(".") + 1 if name else 0
+        if not name or depth > max_depth:
+            continue
+
+        def hook(mod, inp, out, name=name):
+            shape = tuple(out.shape) if isinstance(out, torch.Tensor) else None
+            rows.append({"name": name, "type": type(mod).__name__, "out_shape": shape,
+                         "params": sum(p.numel() for p in mod.parameters())})
+
+        hooks.append(m.register_forward_hook(hook))
+    try:
+        with torch.no_grad():
+            model(x)
+    finally:
+        for h in hooks:
+            h.remove()
+    # a hook fires when its module finishes: parents after children; order rows by name path as called
+    return rows

@@ -48,6 +48,7 @@ from .geometry import (
     project_points,
     rotation_error_deg,
     transform_points,
+    undistort_pixels,
 )
 from .procrustes import horn
 from .triangulation import MIN_RAY_ANGLE_DEG, ClickTriangulation, triangulate_clicks
@@ -71,6 +72,7 @@ __all__ = [
     "write_labels",
     "simulate_clicks",
     "choose_click_frames",
+    "write_sample_clicks",
     "scene_with_object_as_marker",
     "labels_box_corners",
     "label_errors",
@@ -254,13 +256,7 @@ def _pixel_directions(K: np.ndarray, dist, image_size: tuple[int, int]) -> np.nd
         w, h = image_size
         uu, vv = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         uv = np.stack([uu.ravel(), vv.ravel()], axis=1)
-        d12 = as_dist(dist)
-        if d12 is None:
-            xy = np.stack([(uv[:, 0] - K[0, 2] - K[0, 1] * (uv[:, 1] - K[1, 2]) / K[1, 1]) / K[0, 0],
-                           (uv[:, 1] - K[1, 2]) / K[1, 1]], axis=1)
-        else:
-            crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-            xy = cv2.undistortPointsIter(uv.reshape(-1, 1, 2), K, d12, None, None, crit).reshape(-1, 2)
+        xy = undistort_pixels(uv, K, dist)
         d = np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=1)
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         if len(_RAY_CACHE) > 4:
@@ -541,25 +537,107 @@ def simulate_clicks(scene, keypoints: io.Keypoints, frames: Sequence[int], kp_in
     return io.Clicks(obj_id=obj_id, frames=out)
 
 
+def _predicted_error(A: np.ndarray, B: np.ndarray, P: np.ndarray, ks: list[int], T_cam_obj, Ks) -> float:
+    """Predicted mean label error (px) over frames ``T_cam_obj`` of a Horn fit to triangulated keypoints ``ks``.
+
+    ``A``/``B`` (K, 3, 3) are the summed ray projectors and noise-weighted projectors of each keypoint (the
+    sandwich of :func:`helpers.triangulation.triangulation_covariance`); the marker frame is the object frame.
+    """
+    Ai = np.linalg.inv(A[ks])
+    cov6 = linear_pose_covariance(np.eye(4), P[ks], Ai @ B[ks] @ Ai)
+    return float(np.mean(_pixel_sigma_linear(T_cam_obj, Ks, np.eye(4), P, cov6)))
+
+
+def _choose_by_uncertainty(centres, focal, vis, P, n, n_kp, sigma_px, max_combos, T_cam_obj, Ks):
+    """Exhaustive search for the frames and keypoints with the smallest predicted label error, or None."""
+    import itertools
+    import math
+
+    m = len(centres)
+    if math.comb(m, n) > max_combos:
+        return None
+    d = P[None] - centres[:, None]  # (m, K, 3) rays from each camera to each keypoint, object frame
+    r = np.linalg.norm(d, axis=2)
+    u = d / r[..., None]
+    proj = np.eye(3) - u[..., :, None] * u[..., None, :]
+    wproj = (sigma_px * r / focal[:, None])[..., None, None] ** 2 * proj
+    best, best_err = None, np.inf
+    for combo in itertools.combinations(range(m), n):
+        c = list(combo)
+        common = np.flatnonzero(np.logical_and.reduce(vis[c]))
+        if common.size < n_kp:
+            continue
+        A, B = proj[c].sum(axis=0), wproj[c].sum(axis=0)
+        if math.comb(common.size, n_kp) <= 30:
+            subsets = [list(s) for s in itertools.combinations(common.tolist(), n_kp)]
+        else:
+            subsets = [_farthest(P, common, n_kp)]
+        for ks in subsets:
+            try:
+                e = _predicted_error(A, B, P, ks, T_cam_obj, Ks)
+            except np.linalg.LinAlgError:
+                continue
+            if e < best_err:
+                best, best_err = (c, ks), e
+    return best
+
+
+def _farthest(P: np.ndarray, idx: np.ndarray, n: int) -> list[int]:
+    """``n`` of the keypoints ``idx`` spread out in 3D (farthest-point sampling from the most outlying)."""
+    pts = P[idx]
+    pick = [int(np.argmax(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))]
+    while len(pick) < n:
+        dmin = np.linalg.norm(pts[:, None] - pts[pick][None], axis=2).min(axis=1)
+        pick.append(int(np.argmax(dmin)))
+    return [int(idx[i]) for i in pick]
+
+
+def _spread_frames(ang: np.ndarray, vis: np.ndarray, n: int, n_kp: int):
+    """Greedy farthest-point choice of n frames by view angle sharing >= n_kp visible keypoints (or None)."""
+    m = len(ang)
+    best, best_score = None, -1.0
+    for start in range(m):
+        chosen = [start]
+        common = vis[start].copy()
+        while len(chosen) < n:
+            ok = (vis & common).sum(axis=1) >= n_kp
+            ok[chosen] = False
+            if not ok.any():
+                break
+            nxt = int(np.argmax(np.where(ok, ang[:, chosen].min(axis=1), -1.0)))
+            chosen.append(nxt)
+            common &= vis[nxt]
+        if len(chosen) == n:
+            sc = ang[np.ix_(chosen, chosen)][np.triu_indices(n, 1)].min()
+            if sc > best_score:
+                best, best_score = chosen, sc
+    return best
+
+
 def choose_click_frames(scene, keypoints: io.Keypoints, mesh=None, n_frames: int = 5, n_keypoints: int = 6,
                         candidates: Sequence[int] | None = None, obj_id: int | None = None,
-                        min_visib_fract: float = 0.3) -> tuple[list[int], list[int]]:
-    """Pick frames with distinct viewpoints and keypoints visible in all of them (the paper's advice, IV-A).
+                        min_visib_fract: float = 0.3, image_size: tuple[int, int] | None = None,
+                        sigma_px: float = 2.0, max_combos: int = 20000) -> tuple[list[int], list[int]]:
+    """Pick the frames and keypoints to click: distinct viewpoints, keypoints visible in all (paper, IV-A).
 
-    Greedy farthest-point selection of the viewing direction in the object frame (ground-truth poses), keeping
-    at least ``n_keypoints`` keypoints visible (in the image, not self-occluded, and not occluded per the
-    scene's scene_kpts.json where it exists) in every chosen frame; then the keypoints farthest apart in 3D.
-    Frames with ``visib_fract`` < ``min_visib_fract`` in scene_gt_info.json are not candidates.
+    With at most ``max_combos`` frame combinations, every combination (and every keypoint subset of up to 30)
+    is scored by the label error it predicts — the first-order pixel error of all model keypoints over the
+    candidate frames, for Horn's fit to keypoints triangulated with ``sigma_px`` click noise (ground-truth
+    poses) — and the best is kept: widely spread views and keypoints that pin the rotation. With more
+    combinations, a greedy farthest-point choice of viewing directions, then keypoints spread out in 3D.
+    Chosen keypoints are visible in every chosen frame: in the image, not self-occluded, and not occluded
+    per the scene's scene_kpts.json where it exists. Frames with ``visib_fract`` < ``min_visib_fract``
+    (scene_gt_info.json) are not candidates.
 
     Returns (frame ids, keypoint indices), both sorted.
     """
     if not isinstance(scene, io.BopScene):
         scene = io.BopScene(scene)
     obj_id = int(keypoints.obj_id if obj_id is None else obj_id)
-    size = _image_size(scene, None)
+    size = _image_size(scene, image_size)
     caster = MeshCaster(mesh) if mesh is not None else None
     P = np.asarray(keypoints.points)
-    cand, views, vis_sets = [], [], []
+    cand, centres, focal, vis_sets, T_co, Ks = [], [], [], [], [], []
     for fid in (scene.frame_ids if candidates is None else candidates):
         T = _gt_pose(scene, fid, obj_id)
         if T is None or scene.cameras[int(fid)].T_cam_marker is None:
@@ -576,32 +654,51 @@ def choose_click_frames(scene, keypoints: io.Keypoints, mesh=None, n_frames: int
             rows = [r for r in scene.kpts[int(fid)] if r["obj_id"] == obj_id]
             if rows and rows[0]["keypoints"].shape[0] == len(P):
                 vis &= rows[0]["keypoints"][:, 2] > 0
-        c_obj = invert_T(T)[:3, 3]
         cand.append(int(fid))
-        views.append(c_obj / np.linalg.norm(c_obj))
+        centres.append(invert_T(T)[:3, 3])
+        focal.append(0.5 * (cam.K[0, 0] + cam.K[1, 1]))
         vis_sets.append(vis)
+        T_co.append(T)
+        Ks.append(cam.K)
     if len(cand) < n_frames:
         raise ValueError(f"only {len(cand)} candidate frames show obj_id {obj_id}; {n_frames} requested")
-    views, vis_sets = np.array(views), np.array(vis_sets)
-    chosen = [int(np.argmax(vis_sets.sum(axis=1)))]
-    common = vis_sets[chosen[0]].copy()
-    while len(chosen) < n_frames:
-        ang = np.degrees(np.arccos(np.clip(views @ views[chosen].T, -1, 1))).min(axis=1)
-        ok = (vis_sets & common).sum(axis=1) >= n_keypoints
-        ok[chosen] = False
-        if not ok.any():
-            raise ValueError(f"no {n_frames} frames share {n_keypoints} visible keypoints (stopped at "
-                             f"{[cand[i] for i in chosen]})")
-        nxt = int(np.argmax(np.where(ok, ang, -1.0)))
-        chosen.append(nxt)
-        common &= vis_sets[nxt]
-    idx = np.flatnonzero(common)
-    pts = P[idx]
-    pick = [int(np.argmax(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))]
-    while len(pick) < n_keypoints:
-        dmin = np.linalg.norm(pts[:, None] - pts[pick][None], axis=2).min(axis=1)
-        pick.append(int(np.argmax(dmin)))
-    return sorted(cand[i] for i in chosen), sorted(int(idx[i]) for i in pick)
+    centres, vis_sets = np.array(centres), np.array(vis_sets)
+    pick = _choose_by_uncertainty(centres, np.array(focal), vis_sets, P, n_frames, n_keypoints, sigma_px, max_combos,
+                                  np.array(T_co), np.array(Ks))
+    if pick is None:
+        views = centres / np.linalg.norm(centres, axis=1, keepdims=True)
+        ang = np.degrees(np.arccos(np.clip(views @ views.T, -1, 1)))
+        chosen = _spread_frames(ang, vis_sets, n_frames, n_keypoints)
+        if chosen is not None:
+            pick = (chosen, _farthest(P, np.flatnonzero(np.logical_and.reduce(vis_sets[chosen])), n_keypoints))
+    if pick is None:
+        raise ValueError(f"no {n_frames} of the {len(cand)} candidate frames share {n_keypoints} visible keypoints; "
+                         "ask for fewer frames or keypoints")
+    return sorted(cand[i] for i in pick[0]), sorted(pick[1])
+
+
+def write_sample_clicks(scene, keypoints: io.Keypoints, mesh, out, n_frames: int = 5, n_keypoints: int = 6,
+                        noise_px: float = 2.0, seed: int = 0, overwrite: bool = False) -> Path:
+    """Write a simulated click file for a sample video (how data_samples/clicks/*.json were made).
+
+    Frames and keypoints come from :func:`choose_click_frames` over the frames of ``scene`` (use the quick
+    render: its frame ids exist in the full render too), the clicks from :func:`simulate_clicks` (ground-truth
+    projection + ``noise_px`` Gaussian noise, ``seed``). The file is a normal click file with a ``note``
+    saying that it was simulated and how.
+    """
+    if not isinstance(scene, io.BopScene):
+        scene = io.BopScene(scene)
+    frames, ks = choose_click_frames(scene, keypoints, mesh, n_frames=n_frames, n_keypoints=n_keypoints)
+    clicks = simulate_clicks(scene, keypoints, frames, ks, noise_px=noise_px, seed=seed)
+    data = {
+        "note": (f"simulated clicks, not a human's: ground-truth projection of keypoints {ks} in frames {frames} of "
+                 f"the rendered twin scene '{scene.root.name}' plus {noise_px:g} px Gaussian noise (seed {seed}); made "
+                 "by helpers.labeling.write_sample_clicks"),
+        "obj_id": int(clicks.obj_id),
+        "frames": {str(f): {str(k): [round(float(x), 3) for x in uv] for k, uv in kps.items()}
+                   for f, kps in clicks.frames.items()},
+    }
+    return io.write_json(out, data, overwrite=overwrite)
 
 
 def scene_with_object_as_marker(src, marker_obj_id: int, out, keep_obj_ids: Sequence[int] | None = None,
@@ -982,32 +1079,39 @@ def _moved_frames(labels: LabelSet, app: dict, p_confirm_in: float = 0.6, p_conf
 # --------------------------------------------------------------------------- the report
 
 
-def _read_marker_status(root: Path) -> dict[int, dict]:
-    """Per-frame marker status written by the marker-poses step (``marker_status.json``), if present.
+def _read_marker_status(scene) -> dict[int, dict]:
+    """Per-frame marker status: ``marker_status.json`` of the marker-poses step, else scene_camera's extra key.
 
-    Accepted: ``{"<fid>": {...}}`` or ``{"frames": {"<fid>": {...}}}``; entries are dicts or booleans.
+    Accepted: ``{"frames": {"<fid>": {"status": "found" | "partial" | "rejected", "reprojection_rms_px": ...}}}``
+    (what :mod:`helpers.markers` writes), a plain ``{"<fid>": {...}}``, or ``"marker_status"`` per frame in
+    scene_camera.json. Absent: no frame is known to be unreliable.
     """
-    p = Path(root) / "marker_status.json"
-    if not p.is_file():
-        return {}
-    data = io.read_json(p)
-    data = data.get("frames", data) if isinstance(data, dict) else {}
-    out = {}
-    for k, v in data.items():
-        try:
-            out[int(k)] = v if isinstance(v, dict) else {"ok": bool(v)}
-        except (TypeError, ValueError):
-            continue
+    p = Path(scene.root) / "marker_status.json"
+    out: dict[int, dict] = {}
+    if p.is_file():
+        data = io.read_json(p)
+        data = data.get("frames", data) if isinstance(data, dict) else {}
+        for k, v in data.items():
+            try:
+                out[int(k)] = v if isinstance(v, dict) else {"status": str(v)}
+            except (TypeError, ValueError):
+                continue
+    for f, cam in scene.cameras.items():
+        if f not in out and "marker_status" in cam.extra:
+            out[f] = {"status": str(cam.extra["marker_status"])}
     return out
 
 
+#: Marker statuses that count as reliable (helpers.markers: "found"; "partial" boards are flagged).
+RELIABLE_MARKER_STATUS = ("found", "ok", "good", "detected")
+
+
 def _marker_unreliable(entry: dict, max_reproj_px: float) -> str | None:
-    if entry.get("ok") is False or entry.get("detected") is False:
-        return "marker not detected / status not ok"
     st = entry.get("status")
-    if isinstance(st, str) and st.lower() not in ("ok", "good", "detected"):
-        return f"marker status {st!r}"
-    for key in ("reprojection_px", "reproj_px", "rms_px", "reprojection_error_px", "reproj_rms_px"):
+    if isinstance(st, str) and st.lower() not in RELIABLE_MARKER_STATUS:
+        reason = entry.get("reason")
+        return f"marker status {st!r}" + (f" ({reason})" if reason else "")
+    for key in ("reprojection_rms_px", "rms_px", "reprojection_px"):
         v = entry.get(key)
         if isinstance(v, (int, float)) and v > max_reproj_px:
             return f"marker reprojection {v:.2f} px > {max_reproj_px:g} px"
@@ -1096,7 +1200,7 @@ def label_report(labels: LabelSet, scene, mesh=None, *, sigma_px: float = 2.0, m
                 "note": "chi-square of the Horn residuals against the triangulation covariances (click noise only)"}
     mc = monte_carlo_uncertainty(labels, cams, sigma_px, marker_sigma_deg, marker_sigma_mm, n_mc, seed, min_angle_deg)
     loo = _leave_one_out(labels, cams, sigma_px, min_angle_deg)
-    status = _read_marker_status(scene.root)
+    status = _read_marker_status(scene)
     F = len(labels.frame_ids)
     if check_appearance and mesh is not None:
         app = appearance_scores(scene, labels, mesh, seed=seed)
@@ -1205,12 +1309,16 @@ def labels_box_corners(b) -> np.ndarray:
 
 
 def write_labels(labels: LabelSet, scene, out, mesh=None, *, report: dict | None = None, names=None,
-                 masks: bool = True, overwrite: bool = False, caster: MeshCaster | None = None) -> Path:
+                 masks: bool = True, overwrite: bool = False, caster: MeshCaster | None = None,
+                 drop_flagged: bool = False) -> Path:
     """Write the labels as a complete BOP scene under ``out`` (see the module docstring for the layout).
 
-    Existing label files are refused (FileExistsError naming them) unless ``overwrite``; ``rgb/`` and
-    ``depth/`` are symlinks to the source scene's (``io.link_scene_images``). Without a mesh no masks are
-    written and scene_gt_info's boxes are those of the projected keypoints.
+    Every frame with a camera pose is written; each scene_gt_info.json row carries ``label_flags`` (the
+    report's flags for that frame, e.g. ``object_moved``) so a trainer can drop doubtful frames, or pass
+    ``drop_flagged=True`` to leave flagged frames out here. Existing label files are refused
+    (FileExistsError naming them) unless ``overwrite``; ``rgb/`` and ``depth/`` are symlinks to the source
+    scene's (``io.link_scene_images``). Without a mesh no masks are written and scene_gt_info's boxes are those
+    of the projected keypoints.
     """
     if not isinstance(scene, io.BopScene):
         scene = io.BopScene(scene)
@@ -1226,15 +1334,20 @@ def write_labels(labels: LabelSet, scene, out, mesh=None, *, report: dict | None
     w, h = size
     cams, gt, info, kpts = {}, {}, {}, {}
     areas = np.zeros(len(labels.frame_ids))
+    rep = report if report is not None else labels.report
+    frame_flags = {int(k): v.get("flags", []) for k, v in rep.get("frames", {}).items()}
+    keep = np.array([not (drop_flagged and frame_flags.get(int(f))) for f in labels.frame_ids], dtype=bool)
     for i, f in enumerate(labels.frame_ids):
         f = int(f)
+        if not keep[i]:
+            continue
         cam = scene.cameras[f]
         cams[f] = io.FrameCamera(K=cam.K, depth_scale=cam.depth_scale, T_cam_marker=labels.T_cam_marker[i],
                                  dist=cam.dist, extra=dict(cam.extra))
         gt[f] = [io.GTInstance(labels.obj_id, labels.T_cam_obj[i])]
         kp = np.concatenate([labels.keypoints[i], labels.visible[i][:, None].astype(float)], axis=1)
         kpts[f] = [{"obj_id": labels.obj_id, "keypoints": np.nan_to_num(kp, nan=-1.0)}]
-        row = {"bbox_obj": [float(v) for v in labels.bbox_obj[i]]}
+        row = {"bbox_obj": [float(v) for v in labels.bbox_obj[i]], "label_flags": list(frame_flags.get(f, []))}
         if caster is not None and masks:
             uv_hull = project_batch(transform_points(labels.T_cam_obj[i], caster.hull_vertices)[None], cam.K,
                                     cam.dist)[0]
@@ -1263,11 +1376,20 @@ def write_labels(labels: LabelSet, scene, out, mesh=None, *, report: dict | None
     io.write_scene_gt_info(out / "scene_gt_info.json", info, overwrite=overwrite)
     io.write_scene_kpts(out / "scene_kpts.json", kpts, overwrite=overwrite)
     names = list(names) if names is not None else [f"kp{k:02d}" for k in range(labels.keypoints.shape[1])]
-    io.write_json(out / "coco_keypoints.json", coco_keypoints(labels, names, areas if areas.any() else None),
+    kept = labels if keep.all() else _subset(labels, keep)
+    io.write_json(out / "coco_keypoints.json", coco_keypoints(kept, names, areas[keep] if areas.any() else None),
                   overwrite=overwrite, indent=None)
-    io.write_json(out / "label_report.json", report if report is not None else labels.report, overwrite=overwrite)
+    io.write_json(out / "label_report.json", rep, overwrite=overwrite)
     io.link_scene_images(scene.root, out)
     return out
+
+
+def _subset(labels: LabelSet, keep: np.ndarray) -> LabelSet:
+    import dataclasses
+
+    return dataclasses.replace(labels, frame_ids=labels.frame_ids[keep], T_cam_marker=labels.T_cam_marker[keep],
+                               T_cam_obj=labels.T_cam_obj[keep], keypoints=labels.keypoints[keep],
+                               visible=labels.visible[keep], bbox_obj=labels.bbox_obj[keep])
 
 
 # --------------------------------------------------------------------------- command line
@@ -1300,6 +1422,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-occlusion", action="store_true", help="skip the visibility tests")
     ap.add_argument("--no-appearance", action="store_true", help="skip the image check for a moved object")
+    ap.add_argument("--drop-flagged", action="store_true", help="leave frames the report flags out of the labels")
     ap.add_argument("--overwrite", action="store_true", help="replace existing labels in OUT")
     a = ap.parse_args(argv)
     scene = io.BopScene(a.scene)
@@ -1317,7 +1440,8 @@ def main(argv: list[str] | None = None) -> int:
     report = label_report(labels, scene, mesh, sigma_px=a.sigma_px, marker_sigma_deg=a.marker_sigma_deg,
                           marker_sigma_mm=a.marker_sigma_mm, n_mc=a.mc_samples, seed=a.seed,
                           check_appearance=not a.no_appearance)
-    write_labels(labels, scene, out, mesh, report=report, names=kp.names, overwrite=a.overwrite, caster=caster)
+    write_labels(labels, scene, out, mesh, report=report, names=kp.names, overwrite=a.overwrite, caster=caster,
+                 drop_flagged=a.drop_flagged)
     fl = report["flagged"]
     print(f"labelled {len(labels.frame_ids)} frames of {scene.root} -> {out}")
     print(f"  T_marker_obj from {len(labels.triangulation.points)} keypoints, {labels.clicks.n_clicks()} clicks; "

@@ -258,9 +258,11 @@ def resolve_orientations(poses: list[MarkerPose], marker: Marker) -> list[Marker
                 p.corners = p.corners[::-1].copy()
                 p.flipped = not p.flipped
             p.orientation = "neighbours"
-            p.status = "partial"
             why = "orientation from the neighbouring frames (board colours undecided)"
-            p.reason = why if p.n_corners == n_all else f"{p.reason}; {why}"
+        else:
+            why = "orientation as detected: neither the board colours nor a neighbouring frame decide it"
+        p.status = "partial"
+        p.reason = why if p.n_corners == n_all else f"{p.reason}; {why}"
         prev = p.T_cam_marker
     return poses
 

@@ -40,7 +40,7 @@ from .geometry import (
     transform_points,
     undistort_pixels,
 )
-from .procrustes import horn
+from .procrustes import horn_quaternion_matrix
 
 __all__ = [
     "PoseResult",
@@ -57,6 +57,12 @@ __all__ = [
     "estimate_pose",
     "perturb_keypoints",
     "add_occluder",
+    "SOLVERS",
+    "scene_frames",
+    "controlled_trials",
+    "keypoint_rows",
+    "noisy_gt_keypoints",
+    "estimate_scene",
     "write_bop_results",
     "main",
 ]
@@ -463,6 +469,24 @@ def spectral_inliers(
 # --------------------------------------------------------------------------- Horn
 
 
+def _horn(P: np.ndarray, Q: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``helpers.procrustes.horn`` without its input checks (the caller has made them): the same closed form,
+    the top eigenvector of Horn's matrix of the weighted cross-covariance, for the inner loop of ``pose_horn``."""
+    w = w / w.sum()
+    p0, q0 = w @ P, w @ Q
+    evals, evecs = np.linalg.eigh(horn_quaternion_matrix((P - p0).T @ ((Q - q0) * w[:, None])))
+    qw, qx, qy, qz = evecs[:, np.argmax(evals)]
+    R = np.array([
+        [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],
+        [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)],
+        [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)],
+    ])
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = q0 - R @ p0
+    return T
+
+
 def pose_horn(
     uv,
     depth,
@@ -475,6 +499,7 @@ def pose_horn(
     refit_threshold: float | None = 0.008,
     refit_floor: float = 0.003,
     px_noise: float = 1.0,
+    depth_noise: float = 0.001,
     window: int = 2,
     min_conf: float = 0.0,
     seed: int = 0,
@@ -495,7 +520,7 @@ def pose_horn(
         become the inliers and Horn is run again, up to twice (``refit_threshold=None``: no refit).
     px_noise : expected keypoint error, px. Each 3D keypoint gets an uncertainty
         ``px_noise * hypot(z / fx, depth slope per px)``, which widens its affinity scale and thresholds and
-        lowers its Horn weight (with rejection on).
+        lowers its Horn weight ``1 / (depth_noise^2 + uncertainty^2)`` (with rejection on; metres).
 
     Returns
     -------
@@ -527,7 +552,7 @@ def pose_horn(
     zz = np.nan_to_num(obs[:, 2])
     s_pt = px_noise * np.hypot(zz / K[0, 0], slope)
     if reject is not None:
-        w_all = w_all / (sigma**2 + s_pt**2)
+        w_all = w_all / (depth_noise**2 + s_pt**2)
         inl = spectral_inliers(obs, model, valid, sigma=sigma, method=reject, seed=seed, point_sigma=s_pt)
     else:
         inl = valid
@@ -535,12 +560,9 @@ def pose_horn(
     def fit(mask):
         if np.count_nonzero(mask) < 3:
             return None, f"fewer than 3 inliers ({int(mask.sum())})"
-        if _degenerate(model[mask]):  # horn() itself rejects collinear observed points
+        if _degenerate(model[mask]) or _degenerate(obs[mask]):
             return None, "collinear inliers"
-        try:
-            return horn(model[mask], obs[mask], w_all[mask]), ""
-        except ValueError as e:
-            return None, f"Horn failed: {e}"
+        return _horn(model[mask], obs[mask], w_all[mask]), ""
 
     T, why = fit(inl)
     if T is None:
@@ -621,38 +643,47 @@ def depth_points_near(depth, K, T_cam_obj, model_points, dist=None, margin_px: i
     return P[::step]
 
 
-def refine_icp(T_cam_obj, model_points, scene_points, max_dist: float = 0.01, max_iterations: int = 30,
+def refine_icp(T_cam_obj, model_points, scene_points, max_dist=(0.02, 0.01, 0.005), max_iterations: int = 30,
                threshold: float = 1e-7, min_points: int = 30) -> IcpResult:
     """Refine ``T_cam_obj`` by ICP (``trimesh.registration.icp``) of the scene points to the model points.
 
     The scene points (M, 3, camera frame; e.g. from ``depth_points_near``) are the partial view, so they are
-    registered onto the full model (every scene point has a true match on the model, not vice versa). Scene
-    points farther than ``max_dist`` metres from the posed model are dropped first (trimesh's ICP has no
-    rejection of its own); rotation and translation only (no scale, no reflection).
+    registered onto the full model (every scene point has a true match on the model, not vice versa).
+    trimesh's ICP has no outlier rejection of its own, so it runs in stages: before each stage the scene
+    points farther than that stage's ``max_dist`` (metres; a float or a decreasing sequence) from the posed
+    model are dropped, which sheds the table under the object and the clutter around it coarse to fine.
+    ``max_iterations`` is shared among the stages. Rotation and translation only (no scale, no reflection).
     """
     import trimesh
-
-    T0 = as_transform(T_cam_obj, "T_cam_obj")
-    M = np.asarray(model_points, dtype=np.float64)
-    S = np.asarray(scene_points, dtype=np.float64).reshape(-1, 3)
-    if S.shape[0] < min_points:
-        return IcpResult(T0, float("nan"), int(S.shape[0]), False, f"only {S.shape[0]} scene points near the object")
     from scipy.spatial import cKDTree
 
-    d, _ = cKDTree(transform_points(T0, M)).query(S, distance_upper_bound=max_dist)
-    S = S[np.isfinite(d)]
-    if S.shape[0] < min_points:
-        return IcpResult(T0, float("nan"), int(S.shape[0]), False,
-                         f"only {S.shape[0]} scene points within {max_dist} m of the posed model")
-    try:
-        T_obj_cam, _, cost = trimesh.registration.icp(
-            S, M, initial=invert_T(T0), threshold=threshold, max_iterations=max_iterations,
-            reflection=False, translation=True, scale=False,
-        )
-        T = invert_T(np.asarray(T_obj_cam, dtype=np.float64))
-    except (ValueError, np.linalg.LinAlgError) as e:
-        return IcpResult(T0, float("nan"), int(S.shape[0]), False, f"ICP failed: {e}")
-    return IcpResult(T, float(cost), int(S.shape[0]), True, "")
+    T = as_transform(T_cam_obj, "T_cam_obj")
+    M = np.asarray(model_points, dtype=np.float64)
+    S_all = np.asarray(scene_points, dtype=np.float64).reshape(-1, 3)
+    stages = [float(max_dist)] if np.isscalar(max_dist) else [float(d) for d in max_dist]
+    if S_all.shape[0] < min_points:
+        return IcpResult(T, float("nan"), int(S_all.shape[0]), False,
+                         f"only {S_all.shape[0]} scene points near the object")
+    n_it = max(1, int(max_iterations) // len(stages))
+    cost, n_used = float("nan"), 0
+    for md in stages:
+        d, _ = cKDTree(transform_points(T, M)).query(S_all, distance_upper_bound=md)
+        S = S_all[np.isfinite(d)]
+        if S.shape[0] < min_points:
+            if n_used == 0:
+                return IcpResult(T, float("nan"), int(S.shape[0]), False,
+                                 f"only {S.shape[0]} scene points within {md} m of the posed model")
+            break
+        try:
+            T_obj_cam, _, cost = trimesh.registration.icp(
+                S, M, initial=invert_T(T), threshold=threshold, max_iterations=n_it,
+                reflection=False, translation=True, scale=False,
+            )
+            T = invert_T(np.asarray(T_obj_cam, dtype=np.float64))
+        except (ValueError, np.linalg.LinAlgError) as e:
+            return IcpResult(as_transform(T_cam_obj), float("nan"), int(S.shape[0]), False, f"ICP failed: {e}")
+        n_used = int(S.shape[0])
+    return IcpResult(T, float(cost), n_used, True, "")
 
 
 # --------------------------------------------------------------------------- one frame, both routes
@@ -721,7 +752,7 @@ def perturb_keypoints(uv, rng: np.random.Generator, noise_px: float = 0.0, outli
 def add_occluder(depth, uv, fraction: float, rng: np.random.Generator, gap: float = 0.08, radius_px: int = 6):
     """Put a thin occluder ``gap`` metres in front of a fraction of the keypoints in a depth image copy.
 
-    Each chosen keypoint gets a disc of ``radius_px`` px whose depth is the local depth minus ``gap``: the ray
+    Each chosen keypoint gets a disc of ``radius_px`` px at ``gap`` in front of the nearest surface under it: the ray
     through it now hits something in front of the object (a hand, a cable), the case where back-projection
     yields a wrong 3D keypoint even though the 2D keypoint is right. Returns (depth copy, occluded mask (N,)).
     """
@@ -744,10 +775,97 @@ def add_occluder(depth, uv, fraction: float, rng: np.random.Generator, gap: floa
             continue
         local = D[rs, cs]
         local = local[local > 0]
-        z0 = float(np.median(local)) if local.size else 1.0
+        z0 = float(local.min()) if local.size else 1.0
         D[rs, cs] = max(z0 - gap, 0.05)
         occ[i] = True
     return D, occ
+
+
+def estimate_scene(scene, keypoints: dict, model_kp, method: str = "pnp", icp: bool = False, model_points=None,
+                   reject: str | None = "eigen", obj_id: int = 1, seed: int = 0, frame_ids=None,
+                   **kwargs) -> dict[int, PoseResult]:
+    """``estimate_pose`` on every frame of a ``helpers.io.BopScene``.
+
+    ``keypoints``: {frame id: rows} as ``keypoint_rows`` / ``noisy_gt_keypoints`` give. Returns {frame id:
+    PoseResult} for every frame, failures included (a frame without keypoints fails with that reason).
+    """
+    model = _as_model(model_kp)
+    out = {}
+    for fid in scene.frame_ids if frame_ids is None else frame_ids:
+        kp, conf = _frame_keypoints(keypoints.get(fid), obj_id)
+        if kp is None:
+            out[fid] = _fail(len(model), "no keypoints for this frame", method)
+            continue
+        cam = scene.cameras[fid]
+        need_depth = method == "horn" or icp
+        depth = scene.depth(fid) if need_depth and scene.has_depth(fid) else None
+        out[fid] = estimate_pose(kp[:, :2], cam.K, model, method, depth, cam.dist, conf, icp and depth is not None,
+                                 model_points, reject=reject, seed=seed + int(fid), **kwargs)
+    return out
+
+
+#: Solvers of the controlled experiments by name: (method, reject).
+SOLVERS: dict[str, tuple[str, str | None]] = {
+    "pnp": ("pnp", None),
+    "horn": ("horn", None),
+    "horn+spectral": ("horn", "eigen"),
+    "horn+sklearn": ("horn", "sklearn"),
+}
+
+
+def scene_frames(scene, frame_ids=None, obj_id: int = 1) -> list[dict]:
+    """Frames of a labelled scene for the controlled experiments: dicts with fid, uv (K, 2) exact keypoint
+    labels, visible (K,), depth (H, W) m, K, dist and T_gt (4, 4)."""
+    if scene.kpts is None or scene.gt is None:
+        raise FileNotFoundError(f"{scene.root} needs scene_kpts.json and scene_gt.json")
+    out = []
+    for fid in scene.frame_ids if frame_ids is None else frame_ids:
+        rows = [r for r in scene.kpts.get(fid, []) if r["obj_id"] == obj_id]
+        gts = [x for x in scene.gt.get(fid, []) if x.obj_id == obj_id]
+        if not rows or not gts or not scene.has_depth(fid):
+            continue
+        cam = scene.cameras[fid]
+        kp = np.asarray(rows[0]["keypoints"], dtype=np.float64)
+        out.append({"fid": fid, "uv": kp[:, :2], "visible": kp[:, 2] > 0, "depth": scene.depth(fid), "K": cam.K,
+                    "dist": cam.dist, "T_gt": gts[0].T_cam_obj})
+    return out
+
+
+def controlled_trials(frames: list[dict], model_kp, rng: np.random.Generator, n_trials: int,
+                      noise_px: float = 0.0, outlier_fraction: float = 0.0, missing_fraction: float = 0.0,
+                      occluder_fraction: float = 0.0, solvers=("pnp", "horn", "horn+spectral"), icp: bool = False,
+                      model_points=None) -> dict[str, list]:
+    """Run the solvers on ``n_trials`` corrupted copies of ``frames`` (cycled; see ``scene_frames``).
+
+    Each trial corrupts one frame once (``perturb_keypoints`` then ``add_occluder``) and gives every solver the
+    same input. Returns {solver name: [T_cam_obj or None per trial]} (with ``icp``, also "<name>+icp": the
+    same solve refined by ICP, None where the solve failed) and "T_gt": the trials' ground truth.
+    """
+    out: dict[str, list] = {name: [] for name in solvers}
+    if icp:
+        out.update({f"{name}+icp": [] for name in solvers})
+    out["T_gt"] = []
+    model = _as_model(model_kp)
+    for i in range(int(n_trials)):
+        f = frames[i % len(frames)]
+        H, W = f["depth"].shape
+        uv, _, _ = perturb_keypoints(f["uv"], rng, noise_px, outlier_fraction, missing_fraction, (W, H))
+        depth = f["depth"]
+        if occluder_fraction > 0:
+            depth, _ = add_occluder(depth, uv, occluder_fraction, rng)
+        out["T_gt"].append(f["T_gt"])
+        for name in solvers:
+            method, reject = SOLVERS[name]
+            res = estimate_pose(uv, f["K"], model, method, depth, f["dist"], reject=reject, seed=i)
+            out[name].append(res.T_cam_obj)
+            if icp:
+                T = None
+                if res.ok:
+                    r = refine_icp(res.T_cam_obj, model_points,
+                                   depth_points_near(depth, f["K"], res.T_cam_obj, model_points, f["dist"]))
+                    T = r.T_cam_obj
+                out[f"{name}+icp"].append(T)
+    return out
 
 
 # --------------------------------------------------------------------------- BOP19 results CSV
@@ -792,19 +910,39 @@ def _load_predictions(args, scene) -> dict:
         except ImportError as e:
             raise ValueError(f"the predict stage is not built yet (helpers.training.predict_scene: {e}); "
                              "use --keypoints-from PREDICTIONS.json or --gt-keypoints-noise PX") from None
-        pred = predict_scene(scene, args.checkpoint)
-        if isinstance(pred, (str, Path)):
-            return bio.read_scene_kpts(pred)
-        return {int(k): v for k, v in pred.items()}
+        return keypoint_rows(predict_scene(scene.root, args.checkpoint))
+    return noisy_gt_keypoints(scene, args.gt_keypoints_noise, np.random.default_rng(args.seed))
+
+
+def keypoint_rows(predictions) -> dict:
+    """Predicted keypoints in one layout: {frame id: [{"obj_id", "keypoints" (K, 3), "confidence" (K,)}]}.
+
+    Accepts a scene_kpts.json path, its parsed form, or ``helpers.training.predict_scene``'s
+    {frame id: {"obj_id", "keypoints" (K, 3) as u, v, confidence, ...}}.
+    """
+    if isinstance(predictions, (str, Path)):
+        return bio.read_scene_kpts(predictions)
+    out = {}
+    for fid, v in predictions.items():
+        if isinstance(v, dict):
+            kp = np.asarray(v["keypoints"], dtype=np.float64)
+            conf = v.get("confidence", kp[:, 2] if kp.shape[1] > 2 else None)
+            v = [{"obj_id": int(v.get("obj_id", 1)), "keypoints": kp, "confidence": conf}]
+        out[int(fid)] = v
+    return out
+
+
+def noisy_gt_keypoints(scene, noise_px: float, rng: np.random.Generator) -> dict:
+    """The scene's exact keypoint labels (scene_kpts.json) plus Gaussian pixel noise of ``noise_px`` per axis,
+    in the layout of ``keypoint_rows`` (no confidences): a controlled stand-in for the networks."""
     if scene.kpts is None:
-        raise FileNotFoundError(f"{scene.root / 'scene_kpts.json'} does not exist: --gt-keypoints-noise needs it")
-    rng = np.random.default_rng(args.seed)
+        raise FileNotFoundError(f"{scene.root / 'scene_kpts.json'} does not exist: GT keypoints need it")
     out = {}
     for fid, rows in scene.kpts.items():
         new = []
         for r in rows:
             kp = np.asarray(r["keypoints"], dtype=np.float64).copy()
-            kp[:, :2] += rng.normal(scale=args.gt_keypoints_noise, size=(kp.shape[0], 2))
+            kp[:, :2] += rng.normal(scale=noise_px, size=(kp.shape[0], 2))
             new.append({"obj_id": r["obj_id"], "keypoints": kp})
         out[fid] = new
     return out
@@ -859,32 +997,18 @@ def main(argv: list[str] | None = None) -> int:
     preds = _load_predictions(args, scene)
     scene_id = _scene_id(scene.root, args.scene_id)
     reject = None if args.reject == "none" else args.reject
-    rows = {m: [] for m in methods}
-    failures = {m: {} for m in methods}
-    for fid in scene.frame_ids:
-        kp, conf = _frame_keypoints(preds.get(fid), args.obj_id)
-        cam = scene.cameras[fid]
-        need_depth = "horn" in methods or args.icp
-        depth = scene.depth(fid) if need_depth and scene.has_depth(fid) else None
-        for m in methods:
-            if kp is None:
-                failures[m][fid] = "no keypoints for this frame"
-                continue
-            kw = {"min_conf": args.min_conf}
-            res = estimate_pose(kp[:, :2], cam.K, model_kp, m, depth, cam.dist, conf, args.icp and depth is not None,
-                                model_points, reject=reject, seed=args.seed + fid, **kw)
-            if not res.ok:
-                failures[m][fid] = res.reason
-                continue
-            t = res.info.get("time_s", -1.0) + res.info.get("icp_time_s", 0.0)
-            rows[m].append({"scene_id": scene_id, "im_id": fid, "obj_id": args.obj_id,
-                            "score": res.n_inliers / len(model_kp), "T_cam_obj": res.T_cam_obj, "time": t})
     for m in methods:
-        bio_path = write_bop_results(outs[m], rows[m], overwrite=args.overwrite)
-        print(f"{m}: {len(rows[m])}/{len(scene.frame_ids)} frames with a pose -> {bio_path}")
-        if failures[m]:
-            reasons: dict[str, int] = {}
-            for r in failures[m].values():
-                reasons[r] = reasons.get(r, 0) + 1
-            print(f"  {len(failures[m])} failures: " + "; ".join(f"{c} x {r}" for r, c in sorted(reasons.items())))
+        results = estimate_scene(scene, preds, model_kp, m, icp=args.icp, model_points=model_points, reject=reject,
+                                 obj_id=args.obj_id, seed=args.seed, min_conf=args.min_conf)
+        rows = [{"scene_id": scene_id, "im_id": fid, "obj_id": args.obj_id, "score": r.n_inliers / len(model_kp),
+                 "T_cam_obj": r.T_cam_obj, "time": r.info.get("time_s", -1.0) + r.info.get("icp_time_s", 0.0)}
+                for fid, r in results.items() if r.ok]
+        path = write_bop_results(outs[m], rows, overwrite=args.overwrite)
+        print(f"{m}: {len(rows)}/{len(results)} frames with a pose -> {path}")
+        reasons: dict[str, int] = {}
+        for r in results.values():
+            if not r.ok:
+                reasons[r.reason] = reasons.get(r.reason, 0) + 1
+        if reasons:
+            print(f"  {sum(reasons.values())} failures: " + "; ".join(f"{c} x {r}" for r, c in sorted(reasons.items())))
     return 0

@@ -821,13 +821,15 @@ def plot_curves(rows: list[dict], ax=None, metric: str | None = None):
 
 #: Settings of the shipped checkpoints (``--preset samples``); quick mode shrinks the step counts only.
 SAMPLE_PRESET = {
-    "hourglass": {"model": {"features": 64, "depth": 3, "stride": 4, "in_size": 128, "sigma": 1.0},
+    "hourglass": {"model": {"features": 48, "depth": 4, "stride": 2, "in_size": 128, "sigma": 1.5, "margin": 1.25},
                   "train": {"steps": 1500, "batch_size": 16, "lr": 2e-3, "val_every": 100}},
     "detector": {"model": {"width": 16, "stride": 4, "in_w": 160, "in_h": 120},
                  "train": {"steps": 1200, "batch_size": 16, "lr": 2e-3, "val_every": 100}},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
     "val_scenes": ["val_bg1", "val_bg2"],
+    # composites (python -m helpers composite): count, background source
+    "composites": {"n": 600, "n_quick": 24, "backgrounds": "skimage"},
 }
 
 
@@ -920,17 +922,21 @@ def _sample_composites(train_scenes) -> list[Path]:
     The composite step runs as its own command line (``python -m helpers composite``), so this module does not
     import it; when that step is not available the preset trains on the real frames alone and says so.
     """
-    out = GENERATED / "composites"
-    if (out / "scene_kpts.json").is_file():
+    c = SAMPLE_PRESET["composites"]
+    n = c["n_quick"] if QUICK else c["n"]
+    out = GENERATED.parent / f"composites_{GENERATED.name}"  # beside the rendered videos, also git-ignored
+    if (out / "scene_kpts.json").is_file() and len(io.read_scene_kpts(out / "scene_kpts.json")) == n:
         return [out]
-    cmd = [sys.executable, "-m", "helpers", "composite", *map(str, train_scenes), "--out", str(out)]
+    cmd = [sys.executable, "-m", "helpers", "composite", *map(str, train_scenes), "--backgrounds", c["backgrounds"],
+           "--n", str(n), "--seed", "0", "--out", str(out), "--overwrite"]
+    print("making composites: " + " ".join(cmd[1:]))
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
     except (OSError, subprocess.TimeoutExpired) as e:
         print(f"composites not made ({e}); training on real frames only")
         return []
     if r.returncode != 0 or not (out / "scene_kpts.json").is_file():
-        print(f"composites not made (`{' '.join(cmd)}` exited {r.returncode}: {r.stderr.strip()[-300:]}); "
+        print(f"composites not made (`{' '.join(cmd[1:])}` exited {r.returncode}: {r.stderr.strip()[-300:]}); "
               "training on real frames only")
         return []
     return [out]

@@ -68,7 +68,7 @@ __all__ = [
 ]
 
 #: Bump when the renderer's output changes, so `make samples` re-renders.
-RENDER_VERSION = 1
+RENDER_VERSION = 2
 IMAGE_SIZE = (640, 480)
 
 
@@ -129,7 +129,7 @@ class Setting:
     table: str = "wood"
     surround: str = "coffee"
     light: Light = field(default_factory=Light)
-    orbit_radius: tuple = (0.58, 0.80)
+    orbit_radius: tuple = (0.68, 0.92)
     orbit_elevation_deg: tuple = (42.0, 68.0)
     orbit_sweep_deg: float = 230.0
     n_strays: int = 3
@@ -144,7 +144,7 @@ SETTINGS: dict[str, Setting] = {
     ),
     "standing": Setting(
         "standing", pose="standing", yaw_deg=-30.0, table="brick", surround="chelsea",
-        light=Light(150.0, 48.0, 0.75, (0.90, 0.95, 1.0), 0.36), orbit_radius=(0.62, 0.85),
+        light=Light(150.0, 48.0, 0.75, (0.90, 0.95, 1.0), 0.36), orbit_radius=(0.75, 0.95),
     ),
     "side": Setting(
         "side", pose="side", yaw_deg=20.0, table="cloth", surround="rocket",
@@ -415,11 +415,13 @@ class TwinScene:
     table_tile: float = 0.45  # metres per texture tile on the table
     table_half: float = 0.9  # the table is a square of this half side around the board, metres
     paper_margin: float = 0.025  # white border around the squares, metres
+    first_square_black: bool = True  # square (-1, -1), diagonal to corner (0, 0), is black
     backend: str = "auto"
     _obj_tris: np.ndarray | None = None
     _obj_normals: np.ndarray | None = None
     _obj_caster: RayCaster | None = None
     _table_tex2: np.ndarray | None = None  # the table texture mirrored into a 2 x 2 tile, for wrapped lookups
+    _noise_bank: np.ndarray | None = None
 
     def paper_rect(self) -> tuple[float, float, float, float]:
         """(x0, x1, y0, y1) of the printed sheet in the marker frame, metres."""
@@ -580,7 +582,9 @@ def make_scene(
         sc._obj_caster = RayCaster([tris], backend=backend)
         lo, hi = tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)
         keep_out.append((lo[0] - 0.05, hi[0] + 0.05, lo[1] - 0.05, hi[1] + 0.05))
+        # orbit a point between the board and the object, lifted towards a tall object's middle
         centre = 0.5 * (centre + np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0]))
+        centre[2] = 0.5 * lo[2]
     sc.target = centre
     sc.strays = _make_strays(rng, setting.n_strays, keep_out, centre)
     return sc
@@ -683,9 +687,10 @@ def _board_reflectance(sc: TwinScene, x: np.ndarray, y: np.ndarray) -> tuple[np.
     on = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
     i, j = np.floor(x / s), np.floor(y / s)
     in_sq = (i >= -1) & (i <= cols - 1) & (j >= -1) & (j <= rows - 1)
-    # Square (-1, -1), the one before corner (0, 0), is black: OpenCV then starts from corner (0, 0)
-    # (tests/test_twin.py checks the order in every orientation).
-    black = in_sq & ((i + j).astype(np.int64) % 2 == 0)
+    # With square (-1, -1) (diagonal to corner (0, 0)) black, OpenCV reports corner (0, 0) first whatever the
+    # board's orientation in the image; the other colouring makes it start from the opposite end
+    # (tests/test_twin.py checks both).
+    black = in_sq & ((i + j).astype(np.int64) % 2 == (0 if sc.first_square_black else 1))
     return np.where(black, _INK, _PAPER), on
 
 
@@ -798,121 +803,107 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0) -> Frame:
     d = d_cam @ R_mc.T.astype(np.float32)  # marker frame, float32 like embree
     n_pix = len(d)
 
-    # geometry: the object (static caster) and the strays (one caster per frame)
+    # geometry: the object (a caster built once) and each stray (a small caster per frame)
     parts = []
     if sc._obj_caster is not None:
         v = sc._obj_tris.reshape(-1, 3)
         parts.append((sc._obj_caster, v.min(0) - 1e-4, v.max(0) + 1e-4, sc._obj_normals, sc.obj.albedo))
-    if sc.strays:
-        tris, nrms, albs = [], [], []
-        for s in sc.strays:
-            T = _stray_pose(s, t_video)
-            tris.append(s.tris @ T[:3, :3].T + T[:3, 3])
-            nrms.append(s.normals @ T[:3, :3].T)
-            albs.append(np.tile(s.albedo, (len(s.tris), 1)))
-        tris = np.concatenate(tris)
+    for s in sc.strays:
+        T = _stray_pose(s, t_video)
+        tris = s.tris @ T[:3, :3].T + T[:3, 3]
         v = tris.reshape(-1, 3)
         parts.append((RayCaster([tris], backend=sc.backend), v.min(0) - 1e-4, v.max(0) + 1e-4,
-                      np.concatenate(nrms), np.concatenate(albs).astype(np.float32)))
+                      s.normals @ T[:3, :3].T, np.tile(s.albedo, (len(s.tris), 1)).astype(np.float32)))
     casters = _Casters(parts)
     obj_k = 0 if sc._obj_caster is not None else -2
     t_mesh, part, prim = casters.cast(o, d, T_cam_marker=T_cam_marker, camera=cam)
 
-    # the table: the plane z = 0, intersected exactly
+    # the table: the plane z = 0, intersected exactly (t_pl finite everywhere so the texture lookup needs no mask)
     dz = d[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_pl = np.where(dz > 1e-6, np.float32(-o[2]) / dz, np.float32(np.inf))
+    valid = dz > 1e-6
+    t_pl = np.float32(-o[2]) / np.maximum(dz, np.float32(1e-6))
     X = np.float32(o[0]) + t_pl * d[:, 0]
     Y = np.float32(o[1]) + t_pl * d[:, 1]
     half = sc.table_half
-    on_table = np.isfinite(t_pl) & (np.abs(X - sc.target[0]) < half) & (np.abs(Y - sc.target[1]) < half)
+    on_table = valid & (np.abs(X - np.float32(sc.target[0])) < half) & (np.abs(Y - np.float32(sc.target[1])) < half)
     t_tab = np.where(on_table, t_pl, np.float32(np.inf))
     use_mesh = t_mesh < t_tab
     t_hit = np.where(use_mesh, t_mesh, t_tab)
-    hit = np.isfinite(t_hit)
-    tab = hit & ~use_mesh
-    rad = np.zeros((n_pix, 3), dtype=np.float32)
+    hit = use_mesh | on_table
     light_dir = sc.light.direction()
     light_col = (np.asarray(sc.light.colour) * sc.light.intensity).astype(np.float32)
     amb = (np.asarray(sc.light.ambient_colour) * sc.light.ambient).astype(np.float32)
 
-    # the table and the sheet: albedo, then direct light where no caster shadows it
-    ti = np.flatnonzero(tab)
-    if len(ti):
-        tex = sc._table_tex2
-        k = np.float32(sc.table_texture.shape[1] / sc.table_tile)
-        tw, th = tex.shape[1], tex.shape[0]
-        mu = np.mod(np.where(on_table, X, 0) * k, tw).astype(np.float32).reshape(H, W)
-        mv = np.mod(np.where(on_table, Y, 0) * k, th).astype(np.float32).reshape(H, W)
-        alb_all = cv2.remap(tex, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP).reshape(-1, 3)
-        alb = alb_all[ti]
-        sel, refl, cover = _board_sheet(sc, X, Y, ti, W, H)
-        alb[sel] = refl[:, None] + (1 - cover)[:, None] * alb[sel]
-        ndl = np.float32(max(-light_dir[2], 0.0))
-        lit = np.ones(len(ti), dtype=bool)
-        if casters.parts:
-            xt, yt = X[ti], Y[ti]
-            maybe = np.zeros(len(ti), dtype=bool)
-            for _, lo, hi, _, _ in casters.parts:
-                rx0, rx1, ry0, ry1 = _shadow_rect(lo, hi, light_dir)
-                maybe |= (xt >= rx0) & (xt <= rx1) & (yt >= ry0) & (yt <= ry1)
-            mi = np.flatnonzero(maybe)
-            if len(mi):
-                P = np.stack([xt[mi], yt[mi], np.full(len(mi), -2e-5, np.float32)], 1).astype(np.float64)
-                lit[mi] = ~casters.occluded(P, np.broadcast_to(light_dir, (len(mi), 3)), light_dir)
-        rad[ti] = alb * (amb + np.where(lit, ndl, 0)[:, None] * light_col)
+    # the table and the sheet, shaded over the whole image (most pixels are table); the rest overwrite it
+    tex = sc._table_tex2
+    k = np.float32(sc.table_texture.shape[1] / sc.table_tile)
+    mu = np.clip(X * k, -3e4, 3e4).reshape(H, W)
+    mv = np.clip(Y * k, -3e4, 3e4).reshape(H, W)
+    alb = cv2.remap(tex, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP).reshape(-1, 3)
+    _board_sheet(sc, X, Y, on_table & ~use_mesh, alb, T_cam_marker)
+    lit = on_table.copy()
+    if casters.parts:
+        maybe = np.zeros(n_pix, dtype=bool)
+        for _, lo, hi, _, _ in casters.parts:
+            rx0, rx1, ry0, ry1 = _shadow_rect(lo, hi, light_dir)
+            maybe |= (X >= rx0) & (X <= rx1) & (Y >= ry0) & (Y <= ry1)
+        mi = np.flatnonzero(maybe & on_table & ~use_mesh)
+        if len(mi):
+            P = np.stack([X[mi], Y[mi], np.full(len(mi), -2e-5, np.float32)], 1).astype(np.float64)
+            lit[mi] = ~casters.occluded(P, np.broadcast_to(light_dir, (len(mi), 3)), light_dir)
+    ndl_tab = np.float32(max(-light_dir[2], 0.0))
+    shade = amb[None, :] + (lit.astype(np.float32) * ndl_tab)[:, None] * light_col[None, :]
+    rad = alb * shade
 
     # the object and the strays
     mi = np.flatnonzero(use_mesh)
     if len(mi):
         nm = np.empty((len(mi), 3))
-        alb = np.empty((len(mi), 3), dtype=np.float32)
-        for k, (_, _, _, normals, albedo) in enumerate(casters.parts):
-            sk = part[mi] == k
-            nm[sk] = normals[prim[mi[sk]]]
-            alb[sk] = albedo[prim[mi[sk]]]
+        albm = np.empty((len(mi), 3), dtype=np.float32)
+        pm, qm = part[mi], prim[mi]
+        for kk, (_, _, _, normals, albedo) in enumerate(casters.parts):
+            sk = pm == kk
+            nm[sk] = normals[qm[sk]]
+            albm[sk] = albedo[qm[sk]]
         dm = d[mi].astype(np.float64)
         flip = np.einsum("ij,ij->i", nm, dm) > 0
         nm[flip] *= -1
         ndl = nm @ light_dir
-        lit = ndl > 0
-        li = np.flatnonzero(lit)
+        litm = ndl > 0
+        li = np.flatnonzero(litm)
         if len(li):
             P = o + t_hit[mi[li]].astype(np.float64)[:, None] * dm[li] + 5e-5 * nm[li]
-            lit[li] = ~casters.occluded(P, np.broadcast_to(light_dir, (len(li), 3)), light_dir)
-        diff = np.where(lit, ndl, 0.0).astype(np.float32)
+            litm[li] = ~casters.occluded(P, np.broadcast_to(light_dir, (len(li), 3)), light_dir)
+        diff = np.where(litm, ndl, 0.0).astype(np.float32)
         h = light_dir - dm
         h /= np.linalg.norm(h, axis=1, keepdims=True)
-        spec = (np.clip(np.einsum("ij,ij->i", nm, h), 0, 1) ** 40 * 0.25 * lit).astype(np.float32)
-        rad[mi] = alb * (amb + diff[:, None] * light_col) + spec[:, None] * light_col
+        spec = (np.clip(np.einsum("ij,ij->i", nm, h), 0, 1) ** 40 * 0.25 * litm).astype(np.float32)
+        rad[mi] = albm * (amb + diff[:, None] * light_col) + spec[:, None] * light_col
 
     # what the rays miss: the surroundings, a photo wrapped around the scene
     ms = np.flatnonzero(~hit)
     if len(ms):
-        tex = sc.surround_texture
+        stex = sc.surround_texture
         dm = d[ms].astype(np.float64)
         az = np.arctan2(dm[:, 1], dm[:, 0])
         el = np.arcsin(np.clip(-dm[:, 2], -1, 1))
-        th, tw = tex.shape[:2]
-        rad[ms] = 0.8 * _sample_texture(tex, (az / np.pi + 1) * tw, (0.5 - el / np.pi) * 2 * th)
+        th, tw = stex.shape[:2]
+        rad[ms] = 0.8 * _sample_texture(stex, (az / np.pi + 1) * tw, (0.5 - el / np.pi) * 2 * th)
 
-    lut = _gamma_lut()
-    img = lut[(np.clip(rad, 0, 1) * 4096).astype(np.int32)].reshape(H, W, 3)
+    img = cv2.pow(np.clip(rad, 0, 1), 1 / 2.2).reshape(H, W, 3) * np.float32(255.0)
     if sc.setting.motion_blur > 0:
         img = _motion_blur(sc, img, int(fid))
     if sc.setting.noise > 0:
-        rng = np.random.default_rng([sc.seed, int(fid), 0x5E45])
-        noise = rng.standard_normal(img.shape, dtype=np.float32)
-        img = img + np.float32(sc.setting.noise) * np.sqrt(np.float32(1.5) + np.float32(0.02) * img) * noise
+        img = img + np.float32(sc.setting.noise) * np.sqrt(np.float32(1.5) + np.float32(0.02) * img) * _noise(sc, fid)
     rgb = np.clip(img + np.float32(0.5), 0, 255).astype(np.uint8)
 
-    depth = np.where(hit, t_hit * d_cam[:, 2], 0).astype(np.float32).reshape(H, W)
+    depth = np.where(hit, t_hit * d_cam[:, 2], np.float32(0)).astype(np.float32).reshape(H, W)
     is_obj = part == obj_k
     mask_visib = (use_mesh & is_obj).reshape(H, W)
     mask = mask_visib.copy()
     if sc._obj_caster is not None and len(casters.parts) > 1:
         # pixels where a stray hides the object: cast against the object alone
-        occl = np.flatnonzero(use_mesh & (part == 1))
+        occl = np.flatnonzero(use_mesh & (part >= 1))
         if len(occl):
             t_o, _, _ = sc._obj_caster.cast(o, d[occl])
             mask.reshape(-1)[occl[np.isfinite(t_o)]] = True
@@ -921,58 +912,69 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0) -> Frame:
                  T_cam_obj=T_cam_obj, info={"casters": casters})
 
 
+def _noise(sc: TwinScene, fid: int) -> np.ndarray:
+    """Unit Gaussian sensor noise (H, W, 3) float32 of frame ``fid``: a window of the scene's noise bank at an
+    offset drawn from (seed, fid), so it costs no generation per frame and depends only on the seed and fid."""
+    H, W = sc.camera.height, sc.camera.width
+    if sc._noise_bank is None:
+        rng = np.random.default_rng([sc.seed, 0x5E45])
+        sc._noise_bank = rng.standard_normal((H + 64, W + 64, 3), dtype=np.float32)
+    rng = np.random.default_rng([sc.seed, int(fid), 0x5E45])
+    dy, dx = rng.integers(0, 64, 2)
+    n = sc._noise_bank[dy : dy + H, dx : dx + W]
+    return n if rng.random() < 0.5 else -n
+
+
 _EDGE_SUB = 8  # samples per side of a pixel footprint that a checker edge crosses
 
 
-def _board_sheet(sc: TwinScene, X, Y, ti, W, H):
-    """Box-filtered reflectance of the sheet at table pixels ``ti`` near it.
+def _board_sheet(sc: TwinScene, X, Y, table_px, alb, T_cam_marker) -> None:
+    """Write the box-filtered reflectance of the printed sheet into ``alb`` (N, 3) at table pixels.
 
-    Each pixel's footprint on the table is the parallelogram spanned by the exact plane hits of its neighbours'
-    rays. Where its four corners and centre fall on one colour the pixel takes it; where a checker or sheet edge
-    crosses it, ``_EDGE_SUB`` x ``_EDGE_SUB`` samples over the footprint average the reflectance.
-
-    Returns the indices into ``ti``, the sheet's reflectance weighted by coverage, and the coverage in [0, 1].
+    Pixels whose 3 x 3 neighbourhood shows one colour take it. Where a checker or sheet edge passes, the pixel
+    averages ``_EDGE_SUB`` x ``_EDGE_SUB`` samples over its footprint on the table, the parallelogram spanned by
+    the exact plane hits of its neighbours' rays, and the sheet's coverage mixes with the table beneath.
     """
+    cam = sc.camera
+    W, H = cam.width, cam.height
     x0, x1, y0, y1 = sc.paper_rect()
-    px, py = X[ti], Y[ti]
-    reach = 0.02
-    near = np.flatnonzero((px > x0 - reach) & (px < x1 + reach) & (py > y0 - reach) & (py < y1 + reach))
-    if len(near) == 0:
-        return near, np.zeros(0, np.float32), np.zeros(0, np.float32)
-    idx = ti[near]
-    r, c = idx // W, idx % W
-    gx, gy = X.reshape(H, W), Y.reshape(H, W)
-    cl, cr = np.maximum(c - 1, 0), np.minimum(c + 1, W - 1)
-    ru, rd = np.maximum(r - 1, 0), np.minimum(r + 1, H - 1)
-    du = (cr - cl).astype(np.float64)
-    dv = (rd - ru).astype(np.float64)
-    xu = (gx[r, cr] - gx[r, cl]) / du
-    yu = (gy[r, cr] - gy[r, cl]) / du
-    xv = (gx[rd, c] - gx[ru, c]) / dv
-    yv = (gy[rd, c] - gy[ru, c]) / dv
-    ok = np.isfinite(xu) & np.isfinite(yu) & np.isfinite(xv) & np.isfinite(yv)
-    xu, yu, xv, yv = (np.where(ok, a, 0.0) for a in (xu, yu, xv, yv))
-    pxn, pyn = px[near].astype(np.float64), py[near].astype(np.float64)
-    vals, ons = [], []
-    for ou, ov in ((0, 0), (-0.5, -0.5), (0.5, -0.5), (-0.5, 0.5), (0.5, 0.5)):
-        rr, on = _board_reflectance(sc, pxn + ou * xu + ov * xv, pyn + ou * yu + ov * yv)
-        vals.append(rr)
-        ons.append(on)
-    vals, ons = np.stack(vals, 1), np.stack(ons, 1)
-    uniform = (vals == vals[:, :1]).all(1) & (ons == ons[:, :1]).all(1)
-    acc = np.where(ons[:, 0], vals[:, 0], 0.0)
-    cover = ons[:, 0].astype(np.float64)
-    e = np.flatnonzero(~uniform)
-    if len(e):
-        offs = (np.arange(_EDGE_SUB) + 0.5) / _EDGE_SUB - 0.5
-        ou, ov = (a.ravel() for a in np.meshgrid(offs, offs))
-        xs = pxn[e, None] + ou[None] * xu[e, None] + ov[None] * xv[e, None]
-        ys = pyn[e, None] + ou[None] * yu[e, None] + ov[None] * yv[e, None]
-        rr, on = _board_reflectance(sc, xs, ys)
-        acc[e] = np.where(on, rr, 0.0).mean(1)
-        cover[e] = on.mean(1)
-    keep = cover > 0
-    return near[keep], acc[keep].astype(np.float32), cover[keep].astype(np.float32)
+    pix = _box_pixels(np.array([x0, y0, -1e-4]), np.array([x1, y1, 1e-4]), T_cam_marker, cam, pad=3)
+    if pix is None:
+        pix = np.arange(W * H)
+    if len(pix) == 0:
+        return
+    r0, r1 = pix[0] // W, pix[-1] // W
+    c0, c1 = pix[0] % W, pix[-1] % W
+    gx = X.reshape(H, W)[r0 : r1 + 1, c0 : c1 + 1].astype(np.float64)
+    gy = Y.reshape(H, W)[r0 : r1 + 1, c0 : c1 + 1].astype(np.float64)
+    tp = table_px.reshape(H, W)[r0 : r1 + 1, c0 : c1 + 1]
+    refl, on = _board_reflectance(sc, gx, gy)
+    label = np.where(on, np.where(refl > 0.5 * (_PAPER + _INK), 1, 2), 0).astype(np.uint8)
+    kernel = np.ones((3, 3), np.uint8)
+    edge = cv2.dilate(label, kernel) != cv2.erode(label, kernel)
+    h, w = gx.shape
+    rows, cols = np.mgrid[r0 : r1 + 1, c0 : c1 + 1]
+    flat = (rows * W + cols).ravel()
+    uni = (on & ~edge & tp).ravel()
+    alb[flat[uni]] = refl.ravel()[uni][:, None]
+    er, ec = np.nonzero(edge & tp)
+    if len(er) == 0:
+        return
+    # footprint axes from the neighbours' plane hits (central differences, one-sided at the border)
+    cl, cr = np.maximum(ec - 1, 0), np.minimum(ec + 1, w - 1)
+    ru, rd = np.maximum(er - 1, 0), np.minimum(er + 1, h - 1)
+    du, dv = (cr - cl).astype(np.float64), (rd - ru).astype(np.float64)
+    xu, yu = (gx[er, cr] - gx[er, cl]) / du, (gy[er, cr] - gy[er, cl]) / du
+    xv, yv = (gx[rd, ec] - gx[ru, ec]) / dv, (gy[rd, ec] - gy[ru, ec]) / dv
+    offs = (np.arange(_EDGE_SUB) + 0.5) / _EDGE_SUB - 0.5
+    ou, ov = (a.ravel()[None] for a in np.meshgrid(offs, offs))
+    xs = gx[er, ec][:, None] + ou * xu[:, None] + ov * xv[:, None]
+    ys = gy[er, ec][:, None] + ou * yu[:, None] + ov * yv[:, None]
+    rr, onn = _board_reflectance(sc, xs, ys)
+    acc = np.where(onn, rr, 0.0).mean(1)
+    cover = onn.mean(1)
+    fi = (er + r0) * W + (ec + c0)
+    alb[fi] = (acc[:, None] + (1 - cover)[:, None] * alb[fi]).astype(np.float32)
 
 
 def _motion_blur(sc: TwinScene, img: np.ndarray, fid: int) -> np.ndarray:
@@ -1025,8 +1027,8 @@ def board_visible(sc: TwinScene, T_cam_marker, casters=None, margin_px: float = 
 def frame_labels(sc: TwinScene, frame: Frame) -> dict:
     """Exact labels of a rendered frame: keypoints (K, 3) u, v, visible; BOP gt_info; the board flag.
 
-    A keypoint is visible when it projects into the image, faces the camera, and the ray from the camera
-    reaches it before anything else.
+    A keypoint is visible when it projects into the image, faces the camera, the ray from the camera reaches
+    it before anything else, and its pixel shows it (the pixel's ray meets the keypoint's surface).
     """
     out = {"board_visible": board_visible(sc, frame.T_cam_marker, frame.info.get("casters"))}
     if sc.obj is None:
@@ -1047,6 +1049,18 @@ def frame_labels(sc: TwinScene, frame: Frame) -> dict:
     n_m = sc.obj.keypoint_normals @ sc.T_marker_obj[:3, :3].T
     facing = np.einsum("ij,ij->i", n_m, dirs) < -0.15
     vis = in_img & unocc & facing
+    # ... and seen at its pixel: the nearest pixel's ray meets the keypoint's own surface (its tangent plane,
+    # within 1 mm), not an edge in front of it that the exact ray to the keypoint just clears
+    d_pix = _pixel_directions(cam)
+    n_c = sc.obj.keypoint_normals @ T_cam_obj[:3, :3].T
+    for k in np.flatnonzero(vis):
+        c, r = int(round(uv[k, 0])), int(round(uv[k, 1]))
+        c, r = min(max(c, 0), cam.width - 1), min(max(r, 0), cam.height - 1)
+        ray = d_pix[r * cam.width + c].astype(np.float64)
+        den = float(n_c[k] @ ray)
+        z_plane = (n_c[k] @ kp_cam[k]) / den * ray[2] if abs(den) > 1e-9 else np.inf
+        if not (frame.mask_visib[r, c] and abs(frame.depth[r, c] - z_plane) < 1e-3):
+            vis[k] = False
     out["keypoints"] = np.concatenate([uv, vis[:, None].astype(np.float64)], 1)
     # BOP gt_info
     V_cam = transform_points(T_cam_obj, sc.obj.mesh.vertices)
@@ -1118,7 +1132,7 @@ def render_scene(
         try:
             from tqdm.auto import tqdm
 
-            it = tqdm(list(it), desc=f"render {out.name}", leave=False)
+            it = tqdm(list(it), desc=f"render {out.name}", leave=False, disable=None)
         except ImportError:
             pass
     for fid, T in it:
@@ -1304,16 +1318,17 @@ def ensure_models(folder=None, overwrite: bool = False) -> Path:
     return folder
 
 
-def render_samples(out=None, quick: bool | None = None, force: bool = False, progress: bool = True) -> Path:
+def render_samples(out=None, quick: bool | None = None, force: bool = False, progress: bool = True,
+                   plan: dict | None = None) -> Path:
     """Render the workbook's sample data into ``out`` (default helpers.config.GENERATED, for the mode).
 
     A no-op when ``out/.complete`` matches the plan. Otherwise everything is rendered into a temporary sibling
     folder, the manifest is written last, and the folder is swapped in, so a half-written folder never looks
-    complete."""
+    complete. ``plan`` (default :func:`sample_plan`) lists what to render."""
     quick = config.QUICK if quick is None else bool(quick)
     out = Path(out) if out is not None else (config.DATA_SAMPLES / "generated" / ("quick" if quick else "full"))
     ensure_models()
-    plan = sample_plan(quick)
+    plan = dict(sample_plan(quick) if plan is None else plan)
     plan["model"] = _model_digest()
     manifest = out / ".complete"
     if not force and manifest.is_file():

@@ -122,10 +122,14 @@ def make_tool_mesh(sections: int = 96) -> trimesh.Trimesh:
             [0.0300, -0.082],
             [0.0300, -0.064],  # collar
             [0.0360, -0.062],
-            [0.0360, 0.040],  # motor body, front half
+            [0.0360, -0.035],
+            [0.0360, 0.030],  # motor body, front half (the label between -35 and +30 mm)
+            [0.0360, 0.040],
             [0.0355, 0.046],  # a groove between the two shells
             [0.0360, 0.052],
-            [0.0360, 0.094],  # motor body, rear half
+            [0.0360, 0.062],
+            [0.0360, 0.080],  # motor body, rear half (the grip band between 62 and 80 mm)
+            [0.0360, 0.094],
             [0.0330, 0.098],
             [0.0330, 0.118],  # rear cap
             [0.0200, 0.124],
@@ -292,10 +296,42 @@ def surface_keypoints(
     return pts[chosen].copy(), nrm[chosen].copy()
 
 
+def _closest_points_on_triangles(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Closest point to ``p`` (3,) on each triangle (T, 3, 3) (Ericson, Real-Time Collision Detection 5.1.5)."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = (ab * ap).sum(1), (ac * ap).sum(1)
+    bp = p - b
+    d3, d4 = (ab * bp).sum(1), (ac * bp).sum(1)
+    cp = p - c
+    d5, d6 = (ab * cp).sum(1), (ac * cp).sum(1)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    denom = va + vb + vc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.where(np.abs(denom) > 1e-30, vb / denom, 0.0)
+        w = np.where(np.abs(denom) > 1e-30, vc / denom, 0.0)
+        out = a + ab * v[:, None] + ac * w[:, None]  # inside the face
+        # regions of the vertices and edges
+        e_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+        out = np.where(e_ab[:, None], a + ab * (d1 / (d1 - d3))[:, None], out)
+        e_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+        out = np.where(e_ac[:, None], a + ac * (d2 / (d2 - d6))[:, None], out)
+        e_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+        out = np.where(e_bc[:, None], b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None], out)
+    out = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, out)
+    out = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, out)
+    out = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, out)
+    return out
+
+
 def _keypoint_normals(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
-    """Normals of the faces nearest to ``points`` (N, 3)."""
-    _, _, tri = trimesh.proximity.closest_point(mesh, points)
-    return mesh.face_normals[tri]
+    """Normals (N, 3) of the faces nearest to ``points`` (N, 3), by brute force (no spatial index needed)."""
+    tri = mesh.triangles
+    out = np.empty((len(points), 3))
+    for i, p in enumerate(np.asarray(points, dtype=np.float64)):
+        q = _closest_points_on_triangles(p, tri)
+        out[i] = mesh.face_normals[int(np.argmin(((q - p) ** 2).sum(1)))]
+    return out
 
 
 # --------------------------------------------------------------------------- model files

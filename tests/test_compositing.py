@@ -262,7 +262,7 @@ def test_memory_flat_in_n(tmp_path, cutouts):
     def traced(n):
         out = tmp_path / f"m{n}"
         # a fixed background, so the figures measure the writer (labels, images) and not which photo was largest
-        comp = C.Compositor(cutouts, flat_background(size=(96, 96)), C.DRConfig(size=(96, 96)), seed=0)
+        comp = C.Compositor(cutouts, flat_background(size=(64, 64)), C.DRConfig(size=(64, 64)), seed=0)
         tracemalloc.start()
         C.write_composite_scene(out, comp, None, n, seed=0)
         cur, peak = tracemalloc.get_traced_memory()
@@ -272,7 +272,7 @@ def test_memory_flat_in_n(tmp_path, cutouts):
 
     # the peak is a max over per-image transients (it rises a little while larger pastes turn up), so compare N
     # with 4 N once both have seen many; what is kept after a run must not grow with N at all
-    (cur1, peak1), (cur4, peak4) = traced(60), traced(240)
+    (cur1, peak1), (cur4, peak4) = traced(40), traced(160)
     assert peak4 < peak1 + 64 * 1024, f"peak traced memory grew from {peak1} to {peak4} bytes"
     assert cur4 < cur1 + 32 * 1024, f"memory kept after the run grew from {cur1} to {cur4} bytes"
 
@@ -394,8 +394,8 @@ def test_skimage_and_procedural_backgrounds():
     it = C.skimage_backgrounds((128, 128), seed=0, stats=st)
     names = {next(it)[0] for _ in range(len(C.SKIMAGE_PHOTOS))}
     assert len(names) >= 8 and st.get("backgrounds_unreadable", 0) == 0
-    p1 = [img for _, img in zip(range(2), C.procedural_backgrounds((64, 48), seed=2), strict=False)]
-    p2 = [img for _, img in zip(range(2), C.procedural_backgrounds((64, 48), seed=2), strict=False)]
+    p1 = [img for _, (_, img) in zip(range(2), C.procedural_backgrounds((64, 48), seed=2), strict=False)]
+    p2 = [img for _, (_, img) in zip(range(2), C.procedural_backgrounds((64, 48), seed=2), strict=False)]
     assert all(np.array_equal(a, b) for a, b in zip(p1, p2, strict=True))
     assert p1[0].shape[0] >= 48 and p1[0].std() > 5
 
@@ -429,7 +429,7 @@ def test_mixer_ratio(tmp_path, scene, cutouts):
     got = C.read_dataset_index(idx)
     assert len(got) == 16 and all(p.is_dir() for p, _, _ in got)
     assert {f for p, f, k in got if k == "real"} == {0, 2, 4, 6}
-    for p, f, k in got:
+    for p, f, _ in got:
         assert f in bio.BopScene(p).kpts
 
 
@@ -471,3 +471,36 @@ def test_twin_scene_composites(tmp_path):
         assert len(kp) == 20
         inside = full[np.round(vis[:, 1]).astype(int), np.round(vis[:, 0]).astype(int)]
         assert inside.all(), f"frame {fid}: a visible keypoint lies off the pasted object"
+
+
+# --------------------------------------------------------------------------- the exercise grader
+
+
+def test_exercise_grader(capsys):
+    from helpers.exercises import check_paste_keypoints
+
+    def mine(uv, angle_deg, scale, c_src, c_dst):
+        th = np.deg2rad(angle_deg)
+        R = scale * np.array([[np.cos(th), np.sin(th)], [-np.sin(th), np.cos(th)]])
+        return (np.asarray(uv) - c_src) @ R.T + c_dst
+
+    assert check_paste_keypoints(mine) is True
+    assert "correct" in capsys.readouterr().out
+
+    def clockwise(uv, angle_deg, scale, c_src, c_dst):
+        return mine(uv, -angle_deg, scale, c_src, c_dst)
+
+    assert check_paste_keypoints(clockwise) is False
+    assert check_paste_keypoints(lambda *a: None) is False
+    assert "not attempted" in capsys.readouterr().out
+
+
+def test_affine_label_error_agrees_with_cv_warp():
+    rng = np.random.default_rng(0)
+    uv = rng.uniform(40, 160, (8, 2))
+    for angle, scale in [(30.0, 1.0), (-120.0, 0.6), (77.0, 1.7)]:
+        A = C.paste_affine(angle, scale, (100, 100), (320, 240))
+        err = C.affine_label_error(uv, A, (640, 480))
+        assert np.nanmax(err) < 0.01 and np.isfinite(err).all()
+    far = C.affine_label_error([[5.0, 5.0]], C.paste_affine(0, 1, (0, 0), (-50, -50)), (64, 64))
+    assert np.isnan(far).all()

@@ -7,8 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from helpers.hourglass import (
-    HourglassConfig,
     Hourglass,
+    HourglassConfig,
     Residual,
     StackedHourglass,
     count_flops,

@@ -456,3 +456,13 @@ def test_cli_on_data_samples_val_bg1(tmp_path):
         pts = metrics.model_points(bio.read_mesh(kp.parent / "obj_000001.ply"))
         s = metrics.summarize(metrics.evaluate_scene(rows, scene, pts), metrics.model_diameter(pts))
         assert s["n_failed"] <= 0.1 * s["n_frames"] and s["median_t"] < 0.01, (m, s)
+
+
+def test_inner_horn_equals_procrustes_horn():
+    from helpers.procrustes import horn
+
+    rng = np.random.default_rng(11)
+    P = rng.uniform(-0.1, 0.1, (9, 3))
+    Q = g.transform_points(g.make_T(g.R_from_rpy(1.0, -0.4, 2.5), [0.1, 0.2, 0.7]), P) + rng.normal(0, 1e-3, (9, 3))
+    w = rng.uniform(0.2, 1.0, 9)
+    np.testing.assert_allclose(pose._horn(P, Q, w), horn(P, Q, w), atol=1e-12)

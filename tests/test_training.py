@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from helpers import io
-from helpers.detector import DetectorConfig, decode_detection
+from helpers.detector import DetectorConfig, crop_to_frame, decode_detection
 from helpers.hourglass import HourglassConfig, decode_heatmaps, heatmap_to_crop
 from helpers.training import (
     DetectionDataset,
@@ -29,7 +29,6 @@ from helpers.training import (
     train_distributed,
     train_model,
 )
-from helpers.detector import crop_to_frame
 
 HC = dict(n_keypoints=20, features=16, depth=2, in_size=64, stride=4, sigma=1.0)
 DC = dict(width=8, in_w=80, in_h=64)

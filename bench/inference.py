@@ -1,0 +1,103 @@
+"""Inference speed of detector + hourglass on one CPU: ms per stage, frames/s, FLOPs against the CPU's peak.
+
+Run: ``python bench/inference.py [--checkpoint data_samples/checkpoints] [--threads 2] [--frames 100]``.
+Uses the shipped checkpoints when present (otherwise untrained networks of the shipped configuration: the
+speed is the same) and twin validation frames when rendered (otherwise a random 640 x 480 frame).
+
+Peak: this machine's 2 AMD EPYC (Zen 1) cores at 2.0 GHz, each 2 x 128-bit FMA pipes = 16 FP32 FLOP/cycle,
+i.e. 2 x 2.0e9 x 16 = 64 GFLOP/s. Pass --peak-gflops for another CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from helpers import io
+from helpers.config import DATA_SAMPLES, GENERATED
+from helpers.detector import (
+    CenterNet,
+    DetectorConfig,
+    crop_image,
+    crop_to_frame,
+    decode_detection,
+    detector_input,
+    square_crop,
+)
+from helpers.hourglass import (
+    HourglassConfig,
+    StackedHourglass,
+    count_flops,
+    decode_heatmaps,
+    fuse_conv_bn,
+    heatmap_to_crop,
+)
+from helpers.training import SAMPLE_PRESET, _to_tensor, load_models
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", type=Path, default=DATA_SAMPLES / "checkpoints")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--peak-gflops", type=float, default=64.0)
+    a = ap.parse_args()
+    torch.set_num_threads(a.threads)
+    if (a.checkpoint / "detector.pt").is_file() and (a.checkpoint / "hourglass.pt").is_file():
+        det, hg = load_models(a.checkpoint)
+        source = str(a.checkpoint)
+    else:
+        det = CenterNet(DetectorConfig(**SAMPLE_PRESET["detector"]["model"])).eval()
+        hg = StackedHourglass(HourglassConfig(**SAMPLE_PRESET["hourglass"]["model"])).eval()
+        source = "untrained networks of the shipped configuration"
+    det, hg = fuse_conv_bn(det.eval()), fuse_conv_bn(hg.eval())
+    dc, hc = det.config, hg.config
+    val = GENERATED / "val_bg1" / "rgb"
+    paths = sorted(val.glob("*.png"))[: a.frames] if val.is_dir() else []
+    frames = [io.read_image(p) for p in paths] or [np.random.default_rng(0).integers(0, 255, (480, 640, 3), np.uint8)]
+    H, W = frames[0].shape[:2]
+    f_det = count_flops(det, torch.rand(1, 3, dc.in_h, dc.in_w))
+    f_hg = count_flops(hg, torch.rand(1, 3, hc.in_size, hc.in_size))
+    stages = ["resize", "detector", "decode box", "crop", "hourglass", "decode keypoints"]
+    times = {s: [] for s in stages}
+    with torch.no_grad():
+        for i in range(a.frames + 5):
+            img = frames[i % len(frames)]
+            t = [time.perf_counter()]
+            small, scale = detector_input(img, dc)
+            x = _to_tensor(small)[None]
+            t.append(time.perf_counter())
+            out = det(x)
+            t.append(time.perf_counter())
+            box = decode_detection(out, dc, scale)[0]["bbox"]
+            t.append(time.perf_counter())
+            A = square_crop(box, hc.in_size, hc.margin)
+            xc = _to_tensor(crop_image(img, A, hc.in_size))[None]
+            t.append(time.perf_counter())
+            hm = hg(xc)[0, -1]
+            t.append(time.perf_counter())
+            xyc = decode_heatmaps(hm, blur_sigma=1.0)
+            crop_to_frame(heatmap_to_crop(xyc[:, :2], hc.stride), A)
+            t.append(time.perf_counter())
+            if i >= 5:  # warm-up frames excluded
+                for s, a0, a1 in zip(stages, t[:-1], t[1:], strict=True):
+                    times[s].append((a1 - a0) * 1000)
+    med = {s: float(np.median(v)) for s, v in times.items()}
+    total = sum(med.values())
+    print(f"models: {source}; frames {W}x{H} ({len(frames)} distinct), {a.threads} torch threads")
+    for s in stages:
+        print(f"  {s:<17} {med[s]:7.2f} ms")
+    print(f"  {'total':<17} {total:7.2f} ms  -> {1000 / total:.1f} frames/s (median per stage)")
+    for name, fl, ms in (("detector", f_det, med["detector"]), ("hourglass", f_hg, med["hourglass"])):
+        g = fl / ms / 1e6
+        print(f"  {name}: {fl / 1e9:.3f} GFLOP/forward, {g:.1f} GFLOP/s achieved = {100 * g / a.peak_gflops:.0f} % "
+              f"of the {a.peak_gflops:.0f} GFLOP/s peak")
+    print(f"  target >= 20 frames/s: {'met' if 1000 / total >= 20 else 'NOT met'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,421 @@
+"""Tests of helpers.labeling: projection, visibility, masks, clicks -> labels, the report, COCO, the CLI.
+
+Three kinds of data: numpy/trimesh-synthetic scenes built here (exact answers), the real LM-O frames in
+../shared/data (skipped where absent) and the rendered twin in data_samples/generated (skipped until rendered).
+"""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from helpers import config, io
+from helpers import geometry as g
+from helpers import labeling as L
+from helpers.__main__ import main as cli
+
+K = np.array([[300.0, 0.0, 160.0], [0.0, 300.0, 120.0], [0.0, 0.0, 1.0]])
+DIST = np.array([-0.05, 0.01, 0.0005, -0.0003, 0.0])
+SIZE = (320, 240)
+LMO = config.SHARED_DATA / "lmo_scene2_dev"
+TWIN_COMPLETE = config.GENERATED / ".complete"
+
+
+# --------------------------------------------------------------------------- a synthetic textured scene
+
+
+def textured_box():
+    """A 12 x 8 x 5 cm box, subdivided, each face a random colour (texture for the appearance check)."""
+    m = trimesh.creation.box(extents=(0.12, 0.08, 0.05))
+    for _ in range(3):
+        m = m.subdivide()
+    rng = np.random.default_rng(5)
+    m.visual.face_colors = np.c_[rng.integers(30, 255, (len(m.faces), 3)), np.full(len(m.faces), 255)]
+    return m
+
+
+def box_keypoints():
+    c = np.array([[x, y, z] for x in (-0.06, 0.06) for y in (-0.04, 0.04) for z in (-0.025, 0.025)])
+    extra = np.array([[0.0, 0.0, 0.025], [0.0, 0.0, -0.025], [0.06, 0.0, 0.0], [0.0, 0.04, 0.0]])
+    pts = np.vstack([c, extra])
+    return io.Keypoints(points=pts, names=[f"k{i}" for i in range(len(pts))], obj_id=3)
+
+
+T_MARKER_OBJ = g.make_T(g.R_from_rpy(0.1, -0.2, 0.7), [0.05, -0.03, 0.025])
+
+
+def render_rgb(mesh, T_cam_obj, rng):
+    """RGB (H, W, 3) uint8: the face colours where the box is, smooth noise elsewhere (ray casting)."""
+    caster = L.MeshCaster(mesh)
+    d = L._pixel_directions(K, DIST, SIZE).reshape(-1, 3)
+    R, t = T_cam_obj[:3, :3], T_cam_obj[:3, 3]
+    c = -R.T @ t
+    tri, ray = caster._ray.intersects_id(np.repeat(c[None], len(d), 0), d @ R, multiple_hits=False)[:2]
+    bg = rng.integers(0, 255, (SIZE[1] // 8, SIZE[0] // 8, 3)).astype(np.uint8)
+    img = np.kron(bg, np.ones((8, 8, 1), dtype=np.uint8)).reshape(-1, 3)
+    img[ray] = mesh.visual.face_colors[tri, :3]
+    return img.reshape(SIZE[1], SIZE[0], 3)
+
+
+def make_scene(root, n=16, moved_from=None, with_rgb=True, no_pose=()):
+    """A BOP scene: cameras on an arc around the marker, the box at T_MARKER_OBJ (or moved from a frame on)."""
+    mesh = textured_box()
+    cams, gt = {}, {}
+    rng = np.random.default_rng(0)
+    T_moved = g.make_T(g.R_z(0.5), [0.03, 0.02, 0.0]) @ T_MARKER_OBJ
+    for f in range(n):
+        a = np.radians(-80 + 160 * f / (n - 1))
+        eye = np.array([0.45 * np.cos(a), 0.45 * np.sin(a), 0.3 + 0.05 * np.sin(3 * a)])
+        T_cm = g.invert_T(g.look_at(eye, [0.0, 0.0, 0.0]))
+        fid = 3 * f  # ids not contiguous
+        T_mo = T_moved if moved_from is not None and f >= moved_from else T_MARKER_OBJ
+        cams[fid] = io.FrameCamera(K=K, T_cam_marker=None if fid in no_pose else T_cm, dist=DIST)
+        gt[fid] = [io.GTInstance(3, T_cm @ T_mo)]
+        if with_rgb:
+            io.write_image(root / "rgb" / f"{fid:06d}.png", render_rgb(mesh, T_cm @ T_mo, rng))
+    io.write_scene_camera(root / "scene_camera.json", cams)
+    io.write_scene_gt(root / "scene_gt.json", gt)
+    return io.BopScene(root), mesh
+
+
+@pytest.fixture(scope="module")
+def synth(tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth")
+    scene, mesh = make_scene(root)
+    kp = box_keypoints()
+    frames, ks = L.choose_click_frames(scene, kp, mesh, n_frames=5, n_keypoints=6)
+    clicks = L.simulate_clicks(scene, kp, frames, ks, noise_px=1.0, seed=1)
+    return scene, mesh, kp, clicks
+
+
+# --------------------------------------------------------------------------- projection, visibility, masks
+
+
+def test_project_batch_matches_geometry():
+    rng = np.random.default_rng(0)
+    P = np.c_[rng.uniform(-0.3, 0.3, (4, 50, 2)), rng.uniform(0.4, 2.0, (4, 50, 1))]
+    Ks = np.stack([K * [[1 + 0.1 * i, 1, 1], [1, 1, 1], [1, 1, 1]] for i in range(4)])
+    for dist in (None, DIST, np.r_[DIST, 0.01, -0.002, 0.003]):
+        uv = L.project_batch(P, Ks, None if dist is None else np.tile(L._dist12(dist), (4, 1)))
+        for f in range(4):
+            np.testing.assert_allclose(uv[f], g.project_points(P[f], Ks[f], dist), atol=1e-6)
+    with pytest.raises(ValueError, match=r"P_cam must have shape \(F, N, 3\)"):
+        L.project_batch(P[0], K)
+
+
+def test_keypoint_visibility_self_and_scene_occlusion():
+    mesh = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    caster = L.MeshCaster(mesh)
+    T = g.make_T(np.eye(3), [0.0, 0.0, 0.5])  # camera looks along +z at the cube
+    pts = np.array([[0, 0, -0.05], [0, 0, 0.05], [0.5, 0, 0]])  # near face, far face, off to the side
+    uv = L.project_batch(g.transform_points(T, pts)[None], K)
+    vis = L.keypoint_visibility(caster, T[None], pts, uv, SIZE)
+    np.testing.assert_array_equal(vis[0], [True, False, False])  # far face hidden, third outside the image
+    wall = np.full((SIZE[1], SIZE[0]), 0.3, np.float32)  # something 0.3 m away hides everything
+    vis = L.keypoint_visibility(caster, T[None], pts, uv, SIZE, depths={0: wall})
+    np.testing.assert_array_equal(vis[0], [False, False, False])
+    behind = np.full((SIZE[1], SIZE[0]), 0.9, np.float32)
+    vis = L.keypoint_visibility(None, T[None], pts, uv, SIZE, depths={0: behind})
+    np.testing.assert_array_equal(vis[0], [True, True, False])  # without the mesh: no self-occlusion
+
+
+def test_rendered_silhouette_matches_the_convex_hull_of_a_box():
+    mesh = trimesh.creation.box(extents=(0.1, 0.06, 0.04))
+    caster = L.MeshCaster(mesh)
+    T = g.make_T(g.R_from_rpy(0.4, 0.3, 0.2), [0.01, 0.0, 0.4])
+    depth = L.render_object(caster, T, K, None, SIZE)
+    full = depth > 0
+    uv = L.project_batch(g.transform_points(T, mesh.vertices)[None], K)[0]
+    hull = L.hull_mask(uv, SIZE)
+    iou = (full & hull).sum() / (full | hull).sum()
+    assert iou > 0.95, iou  # a box is convex: its silhouette is the hull of its vertices
+    # The depth is that of the surface: the nearest vertex's depth bounds it from below.
+    z = g.transform_points(T, mesh.vertices)[:, 2]
+    assert depth[full].min() >= z.min() - 1e-6 and depth[full].max() <= z.max() + 1e-6
+    assert L._mask_bbox(full) == L._mask_bbox(full)  # deterministic
+    assert not (L.render_object(caster, g.make_T(np.eye(3), [5.0, 0, 0.4]), K, None, SIZE) > 0).any()
+
+
+# --------------------------------------------------------------------------- clicks -> labels on a synthetic scene
+
+
+def test_synthetic_labels_are_accurate(synth):
+    scene, mesh, kp, clicks = synth
+    assert len(clicks.frames) == 5 and all(len(v) == 6 for v in clicks.frames.values())
+    labels = L.label_scene(scene, clicks, kp, mesh, sigma_px=1.0)
+    err = L.label_errors(labels, scene)
+    assert np.median(err["px"]) < 1.0 and np.percentile(err["px"], 95) < 2.0
+    dT = g.invert_T(T_MARKER_OBJ) @ labels.T_marker_obj
+    # The pose error is what the first-order covariance predicts (1 px here is 1.5 mm at the object).
+    idx, _, covs = labels.triangulation.stacked()
+    cov6 = L.linear_pose_covariance(labels.T_marker_obj, kp.points[idx], covs)
+    sig_deg, sig_mm = np.degrees(np.sqrt(np.trace(cov6[:3, :3]))), 1000 * np.sqrt(np.trace(cov6[3:, 3:]))
+    assert g.rotation_error_deg(np.eye(3), dT[:3, :3]) < 3 * sig_deg < 3.0
+    assert 1000 * np.linalg.norm(T_MARKER_OBJ[:3, :3].T @ (labels.T_marker_obj[:3, 3] - T_MARKER_OBJ[:3, 3])) < 2.0
+    assert 1000 * np.linalg.norm(labels.T_marker_obj[:3, 3] - T_MARKER_OBJ[:3, 3]) < 3 * sig_mm
+    assert labels.visible.shape == labels.keypoints.shape[:2] and 0.2 < labels.visible.mean() < 1.0
+    # Noise-free clicks give the exact pose.
+    exact = L.simulate_clicks(scene, kp, list(clicks.frames), list(next(iter(clicks.frames.values()))), 0.0)
+    T0 = L.label_scene(scene, exact, kp, mesh).T_marker_obj
+    np.testing.assert_allclose(T0, T_MARKER_OBJ, atol=1e-7)
+
+
+def test_report_uncertainty_next_frame_and_loo(synth):
+    scene, mesh, kp, clicks = synth
+    labels = L.label_scene(scene, clicks, kp, mesh, sigma_px=1.0)
+    rep = L.label_report(labels, scene, mesh, sigma_px=1.0, marker_sigma_deg=0.0, marker_sigma_mm=0.0, n_mc=60)
+    json.dumps(rep)  # serialisable as it stands
+    assert rep["horn"]["consistent"] and not rep["flagged"]["object_moved"]
+    assert not rep["flagged"]["clicked_frame_inconsistent"]
+    assert all(v["testable"] for v in rep["leave_one_out"].values())
+    # Monte Carlo and the first-order propagation agree on the label spread (click noise only).
+    idx, _, covs = labels.triangulation.stacked()
+    cov6 = L.linear_pose_covariance(labels.T_marker_obj, kp.points[idx], covs)
+    lin = L._pixel_sigma_linear(labels.T_cam_marker, K, labels.T_marker_obj, kp.points, cov6)
+    mc = np.array([rep["frames"][str(f)]["predicted_sigma_px"] for f in labels.frame_ids])
+    assert 0.6 < np.median(mc) / np.median(lin) < 1.6
+    # The predicted spread is the right size for the actual error (a calibrated report).
+    err = L.label_errors(labels, scene)
+    assert 0.3 < np.sqrt(np.mean(err["px"] ** 2)) / np.median(mc) < 3.0
+    nxt = rep["next_frame"]
+    assert nxt["frame"] not in clicks.frames and nxt["ranking"][0]["reduction_px"] > 0
+    # Adding the recommended frame does reduce the predicted uncertainty.
+    more = io.Clicks(clicks.obj_id, dict(clicks.frames))
+    more.frames[nxt["frame"]] = L.simulate_clicks(scene, kp, [nxt["frame"]], sorted(idx), 1.0, seed=9).frames[nxt["frame"]]
+    lab2 = L.label_scene(scene, more, kp, mesh, sigma_px=1.0)
+    mc2 = L.monte_carlo_uncertainty(lab2, scene.cameras, 1.0, 0.0, 0.0, n_samples=60)
+    assert np.mean(mc2["sigma_px"]) < np.mean(mc)
+
+
+def test_write_labels_bop_layout_and_overwrite(synth, tmp_path):
+    scene, mesh, kp, clicks = synth
+    labels = L.label_scene(scene, clicks, kp, mesh, sigma_px=1.0)
+    rep = L.label_report(labels, scene, mesh, n_mc=10, check_appearance=False)
+    out = tmp_path / "labels"
+    L.write_labels(labels, scene, out, mesh, report=rep, names=kp.names)
+    s = io.BopScene(out)
+    assert s.frame_ids == labels.frame_ids.tolist() and (out / "rgb").is_symlink()
+    f0 = s.frame_ids[0]
+    np.testing.assert_allclose(s.gt[f0][0].T_cam_obj, labels.T_cam_obj[0], atol=1e-6)
+    np.testing.assert_allclose(s.cameras[f0].T_cam_marker, scene.cameras[f0].T_cam_marker, atol=1e-6)
+    np.testing.assert_allclose(s.kpts[f0][0]["keypoints"][:, :2], labels.keypoints[0], atol=1e-6)
+    full, visib = s.mask(f0), s.mask(f0, visible=True)
+    hull = io.read_image(out / "mask_hull" / f"{f0:06d}_000000.png", color=False) > 127
+    assert full.sum() > 500 and (visib == full).all()  # no depth: nothing hides the object
+    assert (full & hull).sum() / full.sum() > 0.97  # the silhouette lies inside the hull
+    info = s.gt_info[f0][0]
+    assert info["px_count_all"] == full.sum() and info["visib_fract"] == 1.0 and info["label_flags"] == []
+    x, y, w, h = info["bbox_obj"]
+    ys, xs = np.nonzero(full)
+    assert abs(xs.min() - x) <= 1.5 and abs(xs.max() - (x + w)) <= 1.5 and abs(ys.max() - (y + h)) <= 1.5
+    with pytest.raises(FileExistsError, match="labels exist"):
+        L.write_labels(labels, scene, out, mesh, report=rep)
+    L.write_labels(labels, scene, out, mesh, report=rep, overwrite=True)
+
+
+def test_coco_export_evaluates_with_pycocotools(synth, tmp_path):
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    scene, mesh, kp, clicks = synth
+    labels = L.label_scene(scene, clicks, kp, mesh)
+    coco = L.coco_keypoints(labels, kp.names)
+    path = tmp_path / "coco.json"
+    path.write_text(json.dumps(coco))
+    gt = COCO(str(path))
+    assert len(gt.getImgIds()) == len(labels.frame_ids) and gt.loadCats(3)[0]["keypoints"] == kp.names
+    dets = [{"image_id": a["image_id"], "category_id": a["category_id"], "keypoints": a["keypoints"], "score": 1.0}
+            for a in coco["annotations"]]
+    ev = COCOeval(gt, gt.loadRes(dets), iouType="keypoints")
+    ev.params.kpt_oks_sigmas = np.full(len(kp.names), 0.05)  # per-keypoint sigmas: all 0.05 (a rigid object)
+    ev.evaluate()
+    ev.accumulate()
+    ev.summarize()
+    assert ev.stats[0] == pytest.approx(1.0)
+    # A detection 15 px off everywhere is no longer perfect.
+    off = [dict(d, keypoints=[v + (15.0 if i % 3 < 2 else 0) for i, v in enumerate(d["keypoints"])]) for d in dets]
+    ev2 = COCOeval(gt, gt.loadRes(off), iouType="keypoints")
+    ev2.params.kpt_oks_sigmas = np.full(len(kp.names), 0.05)
+    ev2.evaluate()
+    ev2.accumulate()
+    ev2.summarize()
+    assert ev2.stats[0] < 0.9
+    v = np.array(coco["annotations"][0]["keypoints"]).reshape(-1, 3)[:, 2]
+    assert set(v.tolist()) <= {0, 1, 2} and (v == 2).sum() == labels.visible[0].sum()
+
+
+def test_moved_object_is_flagged(tmp_path):
+    scene, mesh = make_scene(tmp_path / "moved", n=16, moved_from=11)
+    kp = box_keypoints()
+    frames, ks = L.choose_click_frames(scene, kp, mesh, candidates=[0, 6, 12, 18, 24, 30], n_frames=5, n_keypoints=6)
+    clicks = L.simulate_clicks(scene, kp, frames, ks, 1.0, seed=0)
+    labels = L.label_scene(scene, clicks, kp, mesh, sigma_px=1.0)
+    rep = L.label_report(labels, scene, mesh, sigma_px=1.0, n_mc=10)
+    err = L.label_errors(labels, scene)
+    truly_moved = err["frame_ids"][np.median(err["px"], axis=1) > 5]
+    assert truly_moved.tolist() == [3 * f for f in range(11, 16)]
+    assert rep["flagged"]["object_moved"] == truly_moved.tolist()
+    assert rep["next_frame"]["frame"] not in truly_moved
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_bad_input_names_the_frame_or_keypoint(synth, tmp_path):
+    scene, mesh, kp, clicks = synth
+    f0, f1 = sorted(clicks.frames)[:2]
+
+    def edited(fn):
+        c = io.Clicks(clicks.obj_id, {f: dict(v) for f, v in clicks.frames.items()})
+        fn(c.frames)
+        return c
+
+    with pytest.raises(ValueError, match="clicks on frame 1000, which is not in the scene"):
+        L.label_scene(scene, edited(lambda fr: fr.__setitem__(1000, {0: np.array([10.0, 10.0])})), kp, mesh)
+    with pytest.raises(ValueError, match=rf"frame {f0}: keypoint index 99 is outside the model's 12 keypoints"):
+        L.label_scene(scene, edited(lambda fr: fr[f0].__setitem__(99, np.array([10.0, 10.0]))), kp, mesh)
+    with pytest.raises(ValueError, match=rf"frame {f1} keypoint \d+: click .* outside the 320x240 image"):
+        L.label_scene(scene, edited(lambda fr: fr[f1].__setitem__(next(iter(fr[f1])), np.array([400.0, 5.0]))), kp)
+    two = io.Clicks(3, {f: dict(list(v.items())[:2]) for f, v in clicks.frames.items()})
+    with pytest.raises(ValueError, match=r"only 2 keypoints could be triangulated .* at least 3 non-collinear"):
+        L.label_scene(scene, two, kp, mesh)
+    # Collinear keypoints: 0, 1 and a point on the segment between them.
+    kp_line = io.Keypoints(np.vstack([kp.points, (kp.points[0] + kp.points[1]) / 2]), kp.names + ["mid"], 3)
+    line = L.simulate_clicks(scene, kp_line, sorted(clicks.frames), [0, 1, 12], 0.0)
+    with pytest.raises(ValueError, match="collinear"):
+        L.label_scene(scene, line, kp_line, mesh)
+    # A keypoint seen once is reported, not used.
+    one = edited(lambda fr: fr[f0].__setitem__(11, np.array([100.0, 100.0])))
+    labels = L.label_scene(scene, one, kp, mesh)
+    assert 11 in labels.triangulation.skipped and "only 1 frame" in labels.triangulation.skipped[11]
+    # A frame without a pose.
+    root = tmp_path / "nopose"
+    s2, _ = make_scene(root, n=16, with_rgb=False, no_pose=(f0,))
+    with pytest.raises(ValueError, match=rf"clicks on frame {f0}, which has no camera pose"):
+        L.label_scene(s2, clicks, kp, mesh, image_size=SIZE)
+    lab2 = L.label_scene(s2, edited(lambda fr: fr.pop(f0)), kp, mesh, image_size=SIZE)
+    assert lab2.no_pose == [f0] and f0 not in lab2.frame_ids
+
+
+def test_cli_on_a_synthetic_scene(synth, tmp_path, capsys):
+    scene, mesh, kp, clicks = synth
+    io.write_keypoints(tmp_path / "kp.json", kp)
+    mesh_mm = mesh.copy()
+    mesh_mm.apply_scale(1000.0)
+    mesh_mm.export(tmp_path / "obj_000003.ply")
+    io.write_clicks(tmp_path / "clicks.json", clicks)
+    args = ["label", str(scene.root), "--clicks", str(tmp_path / "clicks.json"), "--keypoints",
+            str(tmp_path / "kp.json"), "--out", str(tmp_path / "out"), "--mc-samples", "10"]
+    assert cli(args) == 0  # the mesh is found beside the keypoints
+    assert "labelled 16 frames" in capsys.readouterr().out
+    assert (tmp_path / "out" / "mask_hull").is_dir() and (tmp_path / "out" / "coco_keypoints.json").is_file()
+    assert cli(args) == 1
+    assert "pass --overwrite" in capsys.readouterr().err
+    assert cli(args + ["--overwrite"]) == 0
+    (tmp_path / "bad.json").write_text("{not json")
+    assert cli(["label", str(scene.root), "--clicks", str(tmp_path / "bad.json"), "--keypoints",
+                str(tmp_path / "kp.json"), "--out", str(tmp_path / "o2")]) == 1
+    assert "bad.json is not valid JSON" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- real frames: LM-O
+
+
+@pytest.fixture(scope="module")
+def lmo(tmp_path_factory):
+    if not (LMO / "scene_gt.json").is_file():
+        pytest.skip(f"real LM-O frames {LMO} absent")
+    root = tmp_path_factory.mktemp("lmo")
+    scene = L.scene_with_object_as_marker(LMO, 6, root / "scene", keep_obj_ids=[10])
+    kp = io.read_keypoints(LMO / "keypoints_lmo.json", obj_id=10)
+    mesh = io.read_mesh(LMO / "models" / "obj_000010.ply")
+    frames, ks = L.choose_click_frames(scene, kp, mesh, candidates=[f for f in scene.frame_ids if 3 <= f <= 387])
+    return scene, kp, mesh, frames, ks, root
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lmo_label_accuracy_target(lmo, seed):
+    scene, kp, mesh, frames, ks, _ = lmo
+    clicks = L.simulate_clicks(scene, kp, frames, ks, noise_px=2.0, seed=seed)
+    labels = L.label_scene(scene, clicks, kp, mesh)
+    err = L.label_errors(labels, scene)
+    sel = (err["frame_ids"] >= 3) & (err["frame_ids"] <= 387)
+    e = err["px"][sel]
+    print(f"LM-O seed {seed}: median {np.median(e):.2f} px, p95 {np.percentile(e, 95):.2f} px over {sel.sum()} frames")
+    assert np.median(e) < 1.5 and np.percentile(e, 95) < 4.5
+
+
+def test_lmo_report_flags_the_rearrangement(lmo):
+    scene, kp, mesh, frames, ks, root = lmo
+    clicks = L.simulate_clicks(scene, kp, frames, ks, noise_px=2.0, seed=0)
+    labels = L.label_scene(scene, clicks, kp, mesh)
+    rep = L.label_report(labels, scene, mesh, marker_sigma_deg=0.0, marker_sigma_mm=0.0, n_mc=30)
+    # Ground truth of the object relative to the "marker": where the labels are really wrong.
+    err = L.label_errors(labels, scene)
+    wrong = set(err["frame_ids"][np.median(err["px"], axis=1) > 10].tolist())
+    assert wrong and min(wrong) > 387  # the rearrangement happens after frame 387
+    flagged = set(rep["flagged"]["object_moved"])
+    assert wrong <= flagged, sorted(wrong - flagged)  # every wrong frame with ground truth is flagged
+    assert not {f for f in flagged if f <= 387}, sorted(f for f in flagged if f <= 387)  # no false alarm before
+    assert rep["flagged"]["no_camera_pose"] == [178]  # the marker object (obj 6) is not in that frame
+    assert rep["next_frame"]["frame"] not in flagged
+
+
+def test_lmo_cli(lmo, capsys):
+    scene, kp, mesh, frames, ks, root = lmo
+    clicks = L.simulate_clicks(scene, kp, frames, ks, noise_px=2.0, seed=0)
+    io.write_clicks(root / "clicks.json", clicks)
+    out = root / "labels_cli"
+    assert cli(["label", str(scene.root), "--clicks", str(root / "clicks.json"), "--keypoints",
+                str(LMO / "keypoints_lmo.json"), "--mesh", str(LMO / "models" / "obj_000010.ply"), "--out", str(out),
+                "--mc-samples", "20"]) == 0
+    rep = io.read_json(out / "label_report.json")
+    assert rep["obj_id"] == 10 and len(rep["flagged"]["object_moved"]) > 30
+    assert io.BopScene(out).kpts[3][0]["keypoints"].shape == (len(kp.points), 3)
+
+
+# --------------------------------------------------------------------------- the rendered twin
+
+
+def _twin(name="train_a"):
+    if not TWIN_COMPLETE.is_file():
+        pytest.skip(f"twin samples not rendered: {TWIN_COMPLETE} absent (run `python -m helpers samples`)")
+    return io.BopScene(config.GENERATED / name)
+
+
+@pytest.mark.parametrize("name", ["train_a", "train_b", "train_c"])
+def test_twin_committed_clicks_meet_the_target(name):
+    scene = _twin(name)
+    clicks_path = config.DATA_SAMPLES / "clicks" / f"{name}.json"
+    assert clicks_path.is_file(), f"{clicks_path} is missing (see labeling.simulate_clicks)"
+    clicks = io.read_clicks(clicks_path)
+    assert len(clicks.frames) == 5 and all(len(v) == 6 for v in clicks.frames.values())
+    assert set(clicks.frames) <= set(scene.frame_ids), "click frames must exist in the quick render too"
+    kp = io.read_keypoints(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json")
+    mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
+    labels = L.label_scene(scene, clicks, kp, mesh)
+    err = L.label_errors(labels, scene)
+    T_true = np.asarray(io.read_json(scene.root / "twin_gt.json")["T_marker_obj"], dtype=float)
+    dT = g.invert_T(T_true) @ labels.T_marker_obj
+    t_mm, r_deg = 1000 * np.linalg.norm(dT[:3, 3]), g.rotation_error_deg(np.eye(3), dT[:3, :3])
+    print(f"twin {name}: median {np.median(err['px']):.2f} px, p95 {np.percentile(err['px'], 95):.2f} px, "
+          f"pose {t_mm:.2f} mm {r_deg:.3f} deg")
+    assert np.median(err["px"]) < 1.0 and np.percentile(err["px"], 95) < 3.0
+    assert t_mm < 2.0 and r_deg < 0.3
+
+
+def test_twin_cli_and_no_false_alarm(tmp_path):
+    scene = _twin("train_a")
+    out = tmp_path / "labels"
+    assert cli(["label", str(scene.root), "--clicks", str(config.DATA_SAMPLES / "clicks" / "train_a.json"),
+                "--keypoints", str(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json"),
+                "--mesh", str(config.DATA_SAMPLES / "models" / "obj_000001.ply"), "--out", str(out),
+                "--mc-samples", "20"]) == 0
+    rep = io.read_json(out / "label_report.json")
+    assert rep["flagged"]["object_moved"] == []
+    s = io.BopScene(out)
+    # Visible silhouettes against the twin's own masks (depth exists in the twin, so scene occlusion counts).
+    f = s.frame_ids[0]
+    ours, theirs = s.mask(f, visible=True), scene.mask(f, visible=True)
+    assert (ours & theirs).sum() / max((ours | theirs).sum(), 1) > 0.85

@@ -1,0 +1,270 @@
+"""Tests of helpers.markers: T_cam_marker per frame, statuses, the 180-degree flip, scene files, the targets."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from helpers import calibration as C
+from helpers import markers as M
+from helpers.config import GENERATED, SHARED_DATA
+from helpers.geometry import R_x, R_z, T_from_rvec_tvec, invert_T, look_at, make_T, rotation_error_deg
+from helpers.io import (
+    FrameCamera,
+    Intrinsics,
+    Marker,
+    read_intrinsics,
+    read_marker,
+    read_scene_camera,
+    write_image,
+    write_intrinsics,
+    write_marker,
+    write_scene_camera,
+)
+
+K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+DIST = np.array([-0.2, 0.05, 0.0, 0.0, 0.0])
+MARKER = Marker((9, 6), 0.025)
+OPENCV = SHARED_DATA / "opencv_chessboard_left"
+
+
+def orbit_poses(n: int, pattern=(9, 6), square=0.025, radius=0.45, sweep_deg=120.0) -> list[np.ndarray]:
+    """T_cam_marker of a camera circling the board from above, as in a capture video."""
+    cols, rows = pattern
+    centre = np.array([(cols - 1) * square / 2, (rows - 1) * square / 2, 0.0])
+    poses = []
+    for a in np.radians(np.linspace(-sweep_deg / 2, sweep_deg / 2, n)):
+        eye = centre + radius * np.array([0.6 * np.sin(a), 0.6 * np.cos(a), -0.8])
+        poses.append(invert_T(look_at(eye, centre, up=(0.0, 0.0, -1.0))))
+    return poses
+
+
+def errors(T_est, T_gt):
+    return np.linalg.norm(T_est[:3, 3] - T_gt[:3, 3]), rotation_error_deg(T_gt[:3, :3], T_est[:3, :3])
+
+
+def test_flip_transform_is_the_corner_reversal():
+    F = M.flip_transform((9, 6), 0.025)
+    np.testing.assert_allclose(F @ F, np.eye(4), atol=1e-12)
+    P = C.board_object_points((9, 6), 0.025)
+    P_h = np.c_[P, np.ones(len(P))]
+    np.testing.assert_allclose((P_h @ F.T)[:, :3], P[::-1], atol=1e-12)  # corner k -> corner N-1-k
+
+
+def test_board_pose_exact_on_perfect_projections():
+    T = make_T(R_x(0.4) @ R_z(0.3), [-0.1, -0.05, 0.5])
+    P = C.board_object_points((9, 6), 0.025)
+    rvec, _ = cv2.Rodrigues(T[:3, :3])
+    uv = cv2.projectPoints(P, rvec, T[:3, 3], K, DIST)[0].reshape(-1, 2)
+    T_est, rms = M.board_pose(uv, P, K, DIST)
+    np.testing.assert_allclose(T_est, T, atol=1e-8)
+    assert rms < 1e-6
+    with pytest.raises(ValueError, match=">= 4 matching points"):
+        M.board_pose(uv[:3], P[:3], K)
+    with pytest.raises(ValueError, match="z = 0"):
+        M.board_pose(uv, P + [0, 0, 0.01], K)
+
+
+def test_frame_pose_in_every_roll_and_flip_guard():
+    # Whatever order a detector returns, the pose must be the true one (the colour test undoes reversals).
+    truth = orbit_poses(1)[0]
+    flipped_seen = False
+    for roll in (0.0, 90.0, 180.0, 270.0):
+        T = make_T(R_z(np.radians(roll)), [0, 0, 0]) @ truth
+        img = C.render_board_image(K, T, (9, 6), 0.025, dist=DIST, supersample=2)
+        for method in ("sb", "classic"):
+            p = M.estimate_frame_pose(img, MARKER, K, DIST, method=method)
+            assert p.status == "found" and p.orientation == "colour", (roll, method, p.reason)
+            dt, dr = errors(p.T_cam_marker, T)
+            assert dt < 1e-3 and dr < 0.1, (roll, method, dt, dr)
+            flipped_seen |= p.flipped
+    assert flipped_seen, "no detector returned a reversed order: the guard was not exercised"
+
+
+def test_rejected_frames_have_reasons():
+    blank = np.full((480, 640), 128, np.uint8)
+    p = M.estimate_frame_pose(blank, MARKER, K, DIST, frame_id=7)
+    assert (p.frame_id, p.status, p.reason, p.T_cam_marker) == (7, "rejected", "board not detected", None)
+    img = C.render_board_image(K, orbit_poses(1)[0], dist=DIST, supersample=2)
+    wrong = np.array([0.8, 0.0, 0.0, 0.0, 0.0])  # a badly wrong lens model: large residuals
+    p = M.estimate_frame_pose(img, MARKER, K, wrong, max_rms_px=0.5)
+    assert p.status == "rejected" and "reprojection RMS" in p.reason and p.T_cam_marker is None
+    assert p.to_json()["reprojection_rms_px"] > 0.5
+
+
+def _pose(fid, T, orientation="colour"):
+    return M.MarkerPose(fid, "found", "", T, 0.1, 54, 54, np.zeros((54, 2)), None, False, orientation)
+
+
+def test_temporal_guard_rejects_a_flip_and_orients_undecided_frames():
+    poses = orbit_poses(5)
+    F = M.flip_transform((9, 6), 0.025)
+    seq = [_pose(i, T) for i, T in enumerate(poses)]
+    seq[2].T_cam_marker = poses[2] @ F  # a flip that slipped past the colour test
+    seq[3] = _pose(3, poses[3] @ F, orientation="as detected")  # undecided, reversed
+    M.resolve_orientations(seq, MARKER)
+    assert seq[2].status == "rejected" and "180-degree" in seq[2].reason and seq[2].T_cam_marker is None
+    assert seq[3].status == "partial" and seq[3].orientation == "neighbours" and seq[3].flipped
+    np.testing.assert_allclose(seq[3].T_cam_marker, poses[3], atol=1e-9)
+    assert [p.status for p in seq] == ["found", "found", "rejected", "partial", "found"]
+
+
+def test_symmetric_board_video_follows_its_first_frame():
+    # A 7x5 board looks the same turned by 180 degrees: the colours cannot decide, the video can.
+    marker = Marker((7, 5), 0.025)
+    poses = orbit_poses(4, (7, 5), sweep_deg=60)
+    frames = [(i * 3, C.render_board_image(K, T, (7, 5), 0.025, dist=DIST, supersample=2))
+              for i, T in enumerate(poses)]
+    est = M.estimate_poses(frames, marker, K, DIST)
+    assert list(est) == [0, 3, 6, 9]  # ids kept, not assumed contiguous
+    F = M.flip_transform((7, 5), 0.025)
+    first = est[0].T_cam_marker
+    ref = poses[0] if errors(first, poses[0])[1] < 1 else poses[0] @ F  # the first frame fixes the order
+    k = 0 if ref is poses[0] else 1
+    for i, T in enumerate(poses):
+        p = est[i * 3]
+        assert p.status == "partial" and p.orientation == ("as detected" if i == 0 else "neighbours")
+        want = T if k == 0 else T @ F
+        assert errors(p.T_cam_marker, want)[1] < 0.1
+
+
+def test_charuco_frame_pose_and_partial_status():
+    board = C.make_charuco_board((7, 5), 0.03, 0.022)
+    marker = Marker((6, 4), 0.03, "charuco", {"marker_mm": 22.0, "dictionary": "DICT_4X4_50", "squares": [7, 5]})
+    T = orbit_poses(1, (6, 4), 0.03, radius=0.4)[0]
+    sx, sy = board.getChessboardSize()
+    ppm, ss = 4000.0, 4
+    pic = board.generateImage((int(sx * 0.03 * ppm), int(sy * 0.03 * ppm)), marginSize=0, borderBits=1)
+    S = np.array([[1 / ppm, 0, 0.5 / ppm - 0.03], [0, 1 / ppm, 0.5 / ppm - 0.03], [0, 0, 1]])
+    A = np.array([[ss, 0, (ss - 1) / 2], [0, ss, (ss - 1) / 2], [0, 0, 1]])
+    H = A @ K @ np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]]) @ S
+    img = cv2.resize(cv2.warpPerspective(pic, H, (640 * ss, 480 * ss), borderValue=200), (640, 480),
+                     interpolation=cv2.INTER_AREA)
+    p = M.estimate_frame_pose(img, marker, K, None)
+    assert p.status == "found" and p.orientation == "ids" and p.n_corners == 24
+    dt, dr = errors(p.T_cam_marker, T)
+    assert dt < 2e-3 and dr < 0.3
+    half = img.copy()
+    half[:, :300] = 200
+    q = M.estimate_frame_pose(half, marker, K, None)
+    assert q.status == "partial" and "of 24 corners" in q.reason
+    assert errors(q.T_cam_marker, T)[0] < 3e-3
+
+
+@pytest.fixture(scope="module")
+def tiny_scene(tmp_path_factory):
+    """A 4-frame scene (ids 0, 5, 10, 15; frame 10 without the board) with GT in scene_camera.json."""
+    root = tmp_path_factory.mktemp("scene")
+    poses = orbit_poses(4)
+    cams = {}
+    for fid, T in zip((0, 5, 10, 15), poses, strict=True):
+        img = C.render_board_image(K, T, dist=DIST, supersample=2)
+        if fid == 10:
+            img[:] = 128
+        write_image(root / "rgb" / f"{fid:06d}.png", np.dstack([img] * 3))
+        write_image(root / "depth" / f"{fid:06d}.png", np.zeros((480, 640), np.uint16))
+        cams[fid] = FrameCamera(K=K, T_cam_marker=T, dist=DIST)
+    write_scene_camera(root / "scene_camera.json", cams)
+    write_marker(root / "marker.json", MARKER)
+    write_intrinsics(root.parent / "intr.yml", Intrinsics(K, DIST, 640, 480, 0.1))
+    return root, dict(zip((0, 5, 10, 15), poses, strict=True))
+
+
+def test_cli_marker_poses(tiny_scene, tmp_path, capsys):
+    scene, gt = tiny_scene
+    intr = scene.parent / "intr.yml"
+    out = tmp_path / "poses"
+    assert M.main([str(scene), "--intrinsics", str(intr), "--out", str(out)]) == 0
+    assert "3 found, 0 partial, 1 rejected" in capsys.readouterr().out
+    cams = read_scene_camera(out / "scene_camera.json")
+    assert list(cams) == [0, 5, 10, 15]
+    assert cams[10].T_cam_marker is None and cams[10].extra["marker_status"] == "rejected"
+    for fid in (0, 5, 15):
+        dt, dr = errors(cams[fid].T_cam_marker, gt[fid])
+        assert dt < 1e-3 and dr < 0.1
+        np.testing.assert_allclose(cams[fid].K, K)
+        np.testing.assert_allclose(cams[fid].dist, DIST)
+    status = json.loads((out / "marker_status.json").read_text())
+    assert status["frames"]["10"]["status"] == "rejected" and status["frames"]["10"]["reason"] == "board not detected"
+    assert status["frames"]["0"]["reprojection_rms_px"] < 0.3
+    assert (out / "rgb").is_symlink() and (out / "depth").is_symlink() and (out / "marker.json").is_file()
+    assert read_marker(out / "marker.json") == MARKER
+    with pytest.raises(FileExistsError, match="--overwrite"):
+        M.main([str(scene), "--intrinsics", str(intr), "--out", str(out)])
+    with pytest.raises(FileExistsError, match="scene_camera.json exists.*--out"):
+        M.main([str(scene), "--intrinsics", str(intr)])  # never silently replaces the source's poses
+    assert M.main([str(scene), "--intrinsics", str(intr), "--out", str(out), "--overwrite"]) == 0
+
+
+def test_cli_bad_input(tmp_path, tiny_scene):
+    scene, _ = tiny_scene
+    intr = scene.parent / "intr.yml"
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        M.main([str(tmp_path / "nope"), "--intrinsics", str(intr)])
+    bare = tmp_path / "bare"
+    (bare / "rgb").mkdir(parents=True)
+    with pytest.raises(ValueError, match="marker.json does not exist; give --pattern"):
+        M.main([str(bare), "--intrinsics", str(intr)])
+    with pytest.raises(FileNotFoundError, match="holds no images"):
+        M.main([str(bare), "--intrinsics", str(intr), "--pattern", "9x6", "--square-mm", "25"])
+    small = tmp_path / "small"
+    write_intrinsics(small / "intr.yml", Intrinsics(K, DIST, 320, 240))
+    with pytest.raises(ValueError, match="calibrated at 320x240"):
+        M.main([str(scene), "--intrinsics", str(small / "intr.yml"), "--out", str(tmp_path / "o")])
+
+
+def test_pose_errors():
+    a = make_T(np.eye(3), [0, 0, 1.0])
+    b = make_T(R_z(np.radians(2.0)), [0.001, 0, 1.0])
+    e = M.pose_errors({3: b, 4: None}, {3: a, 4: a})
+    assert list(e["frame_ids"]) == [3]
+    assert e["t_err_m"][0] == pytest.approx(0.001) and e["r_err_deg"][0] == pytest.approx(2.0)
+
+
+# --------------------------------------------------------------------------- OpenCV's published extrinsics
+
+
+def test_opencv_reference_extrinsics():
+    ref = OPENCV / "reference" / "left_intrinsics.yml"
+    if not ref.is_file():
+        pytest.skip(f"OpenCV reference {ref} absent")
+    fs = cv2.FileStorage(str(ref), cv2.FILE_STORAGE_READ)
+    K_ref, d_ref = fs.getNode("camera_matrix").mat(), fs.getNode("distortion_coefficients").mat().reshape(-1)
+    ext = fs.getNode("extrinsic_parameters").mat()
+    fs.release()
+    names = [f"left{i:02d}.jpg" for i in (1, 2, 3, 4, 5, 6, 7, 8, 9, 11, 12, 13, 14)]
+    P = C.board_object_points((9, 6), 0.025)
+    for k, name in enumerate(names):
+        img = cv2.imread(str(OPENCV / "images" / name), cv2.IMREAD_GRAYSCALE)
+        # OpenCV's sample detection (classic, 11 px cornerSubPix window) gave the reference
+        c, _ = C.detect_chessboard(img, (9, 6), "classic", 11, clamp_window=False)
+        T, _ = M.board_pose(c, P, K_ref, d_ref)
+        dt, dr = errors(T, T_from_rvec_tvec(ext[k, :3], ext[k, 3:]))
+        assert dt < 1e-3 and np.radians(dr) < 2e-3, (name, dt, dr)
+        p = M.estimate_frame_pose(img, MARKER, K_ref, d_ref)  # default detector: same frame, same order
+        assert p.status == "found" and errors(p.T_cam_marker, T)[0] < 2e-3
+
+
+# --------------------------------------------------------------------------- the twin
+
+
+def _twin_scenes():
+    if not (GENERATED / ".complete").is_file():
+        pytest.skip(f"twin samples {GENERATED} absent (run `python -m helpers samples`)")
+    return sorted(p for p in GENERATED.iterdir() if (p / "scene_camera.json").is_file() and (p / "rgb").is_dir())
+
+
+def test_twin_marker_poses_against_ground_truth():
+    scenes = _twin_scenes()
+    assert scenes, f"no scenes in {GENERATED}"
+    intr = read_intrinsics(GENERATED / "calibration" / "intrinsics_gt.yml")
+    for scene in scenes[:1]:
+        gt = read_scene_camera(scene / "scene_camera.json")
+        est = M.estimate_scene_poses(scene, intr.K, intr.dist)
+        e = M.pose_errors(est, gt)
+        assert len(e["frame_ids"]) >= 0.5 * len(gt), f"{scene.name}: poses in only {len(e['frame_ids'])} frames"
+        assert np.median(e["t_err_m"]) < 1e-3 and np.median(e["r_err_deg"]) < 0.1, scene.name
+        assert e["r_err_deg"].max() < 5.0, f"{scene.name}: a flipped pose survived"
