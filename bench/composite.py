@@ -86,18 +86,20 @@ def naive_composite(comp: C.Compositor, i: int) -> np.ndarray:
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
-def rate(fn, n: int, repeats: int) -> float:
-    """Best of ``repeats`` runs of n calls fn(i) (i increasing across runs), in calls per second."""
-    best, i0 = 0.0, 0
-    fn(i0)
-    i0 += 1
+def rate(fn, n: int, repeats: int) -> tuple[float, float]:
+    """Best of ``repeats`` runs of n calls fn(i) (i increasing across runs): calls per CPU second of this
+    process (what one core does, even on a shared machine) and per wall-clock second."""
+    best_cpu = best_wall = 0.0
+    fn(0)
+    i0 = 1
     for _ in range(repeats):
-        t = time.perf_counter()
+        c, t = time.process_time(), time.perf_counter()
         for i in range(i0, i0 + n):
             fn(i)
-        best = max(best, n / (time.perf_counter() - t))
+        best_cpu = max(best_cpu, n / max(time.process_time() - c, 1e-9))
+        best_wall = max(best_wall, n / (time.perf_counter() - t))
         i0 += n
-    return best
+    return best_cpu, best_wall
 
 
 def pool_of(size, seed=0):
@@ -105,12 +107,21 @@ def pool_of(size, seed=0):
 
 
 def traced_write(cutouts, size, n: int) -> tuple[float, float]:
+    """Peak traced memory (MiB) of writing ``n`` composites (photos streamed from disk, compositor included), and
+    what is still allocated once the compositor is gone."""
+    import gc
+
+    import skimage.data  # noqa: F401  (imported before tracing: a module import is no cost of N)
+
     out = tempfile.mkdtemp(prefix="bench_composite_")
     try:
-        cfg = C.DRConfig(size=size)
-        comp = C.Compositor(cutouts, C.BackgroundPool(C.skimage_backgrounds(size, seed=0)), cfg, seed=0)
+        gc.collect()
         tracemalloc.start()
+        comp = C.Compositor(cutouts, C.BackgroundPool(C.skimage_backgrounds(size, seed=0)), C.DRConfig(size=size),
+                            seed=0)
         C.write_composite_scene(os.path.join(out, "dr"), comp, None, n, seed=0)
+        del comp
+        gc.collect()
         cur, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
     finally:
@@ -122,11 +133,13 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--n", type=int, default=1000, help="composites per timing run at 256x256 (a third at 640x480)")
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--mem-n", type=int, nargs=2, default=(100, 400))
+    p.add_argument("--mem-n", type=int, nargs=2, default=(200, 800))
     a = p.parse_args(argv)
     cutouts, where = load_cutouts()
     print(f"cut-outs: {len(cutouts)} from the {where}; one core (cv2 threads {cv2.getNumThreads()})")
-    print(f"{'size':>9} {'fast/s':>8} {'naive/s':>8} {'ratio':>6} {'stream/s':>9} {'write/s':>8}")
+    print("rates in composites per second: CPU time of this process / wall clock (load average now "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+    print(f"{'size':>9} {'fast':>11} {'naive':>11} {'ratio':>6} {'stream':>11} {'write':>9}")
     for size, n in (((256, 256), a.n), ((640, 480), max(50, a.n // 3))):
         cfg = C.DRConfig(size=size)
         fast = rate(C.Compositor(cutouts, pool_of(size), cfg, seed=1), n, a.repeats)
@@ -137,16 +150,18 @@ def main(argv=None) -> int:
         tmp = tempfile.mkdtemp(prefix="bench_composite_")
         try:
             nw = max(20, n // 10)
-            t = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             C.write_composite_scene(os.path.join(tmp, "dr"), cutouts, pool_of(size), nw, seed=1, config=cfg)
-            write = nw / (time.perf_counter() - t)
+            write = (nw / (time.process_time() - c0), nw / (time.perf_counter() - t0))
         finally:
             shutil.rmtree(tmp)
-        print(f"{size[0]:>4}x{size[1]:<4} {fast:8.0f} {naive:8.0f} {fast / naive:5.1f}x {stream:9.0f} {write:8.0f}")
+        f2 = "{:5.0f}/{:<5.0f}".format
+        print(f"{size[0]:>4}x{size[1]:<4} {f2(*fast)} {f2(*naive)} {fast[0] / naive[0]:5.1f}x {f2(*stream)} "
+              f"{f2(*write)}")
     n1, n2 = a.mem_n
     for n in (n1, n2):
         cur, peak = traced_write(cutouts, (256, 256), n)
-        print(f"write_composite_scene N={n:<5} 256x256: traced peak {peak:6.2f} MiB, kept after {cur:5.2f} MiB")
+        print(f"write_composite_scene N={n:<5} 256x256: traced peak {peak:6.2f} MiB, left allocated {cur:5.2f} MiB")
     return 0
 
 

@@ -338,20 +338,29 @@ def list_images(images) -> list[Path]:
 
 
 def detect_views(images, pattern=(9, 6), square: float = 0.025, charuco=None, method: str = "auto",
-                 subpix_win: int | None = 11, first_square: str = "black", clamp_window: bool = True):
+                 subpix_win: int | None = 11, first_square: str = "black", clamp_window: bool = True,
+                 progress: bool = False):
     """Detect the board in every image; returns (views: list[ViewDetection], image_size (w, h)).
 
     ``images`` is a folder or a list of paths. The first readable image fixes the size; an unreadable file or
     one of another size gets a status naming it instead of stopping the run. ``charuco`` is a
     cv2.aruco.CharucoBoard (then ``pattern``/``square`` are ignored); the detector options are those of
-    :func:`detect_chessboard`. Raises ValueError when no image can be
+    :func:`detect_chessboard`; ``progress`` shows a tqdm bar. Raises ValueError when no image can be
     read or the board is found in none of them.
     """
     paths = list_images(images)
     if charuco is None:
         obj = board_object_points(pattern, square)
     views, size = [], None
-    for p in paths:
+    items = paths
+    if progress:
+        try:
+            from tqdm.auto import tqdm
+
+            items = tqdm(paths, desc="board detection")
+        except ImportError:
+            pass
+    for p in items:
         img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) if p.is_file() else None
         if img is None:
             views.append(ViewDetection(p.name, "unreadable", f"{p} could not be read as an image"))
@@ -717,8 +726,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     if out.exists() and not a.overwrite:
         raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
-    views, size = detect_views(images, pattern if board is None else (9, 6), square_mm / 1000.0, board, a.detector,
-                               a.subpix_win, clamp_window=not a.no_clamp)
+    views, size = detect_views(images, pattern, square_mm / 1000.0, board, a.detector, a.subpix_win,
+                               clamp_window=not a.no_clamp, progress=True)
     res = calibrate(views, size, names, reject_outliers=not a.no_reject,
                     pattern=None if board is not None else pattern, square=square_mm / 1000.0)
     _print_result(res)

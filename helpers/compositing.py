@@ -22,10 +22,13 @@ exact:
   :func:`write_dataset_index` / :func:`read_dataset_index`: the real:DR mixer.
 
 Conventions: pixels (u, v) = (right, down), integer coordinates at pixel centres; boxes are ``[x, y, w, h]``
-with ``w = x_max - x_min + 1`` over the pixels of the mask (``cv2.boundingRect``). A composite is not a pinhole
-image of a posed camera: ``scene_camera.json`` of a composite scene carries its source frame's ``cam_K`` only
-(BOP readers need one), flagged ``"composite": true``, and no ``cam_R_w2c``; the paste's affine lives in
-``composites.json``.
+with ``w = x_max - x_min + 1`` over the pixels of the mask (``cv2.boundingRect``, as the twin's labels). A
+pasted pixel is one where the warped cut-out alpha is at least 50 %: image and mask use the same rule. In a
+composite, ``mask/`` is the pasted region and ``mask_visib/`` the part no occluder covers (BOP's full / visible
+pair); a keypoint is visible when it was visible at the source, lands inside the frame on a pasted pixel, and no
+occluder covers it; its coordinates are kept either way. A composite is not a pinhole image of a posed camera:
+``scene_camera.json`` of a composite scene carries its source frame's ``cam_K`` only (BOP readers need one),
+flagged ``"composite": true``, and no ``cam_R_w2c``; the paste's affine lives in ``composites.json``.
 """
 
 from __future__ import annotations
@@ -373,10 +376,12 @@ def load_cutout(scene, fid: int, mask: str = "hull", inst: int = 0, vertices=Non
         elif vertices is not None and scene.gt is not None and fid in scene.gt and len(scene.gt[fid]) > inst:
             cam = scene.cameras[fid]
             P = transform_points(scene.gt[fid][inst].T_cam_obj, np.asarray(vertices, dtype=np.float64))
+            P = P[P[:, 2] > 1e-6]  # vertices behind the camera project nowhere
             shape = (full if full is not None else visib).shape if (full is not None or visib is not None) else None
             if shape is None:
                 shape = scene.rgb(fid).shape[:2]
-            alpha, hull_from = hull_mask_from_points(project_points(P, cam.K, cam.dist), shape), "vertices"
+            uv = project_points(P, cam.K, cam.dist) if len(P) else np.zeros((0, 2))
+            alpha, hull_from = hull_mask_from_points(uv, shape), "vertices"
         elif full is not None:
             alpha, hull_from = hull_mask(full), "mask"
         elif visib is not None:
@@ -522,10 +527,8 @@ def _fit_background(img: np.ndarray, size, zoom: float, stats: Stats) -> np.ndar
 
 
 def _decode(path: Path) -> np.ndarray | None:
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        return None
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    """BGR uint8 image or None; swapped to RGB only after resizing, so a large photo costs one copy."""
+    return cv2.imread(str(path), cv2.IMREAD_COLOR)
 
 
 def folder_backgrounds(
@@ -578,7 +581,9 @@ def folder_backgrounds(
             good += 1
             stats.add("backgrounds_read")
             z = float(np.random.default_rng([int(seed), 103, stats["backgrounds_read"]]).uniform(*zoom))
-            yield p.name, _fit_background(img, size, z, stats)
+            fitted = _fit_background(img, size, z, stats)
+            del img
+            yield p.name, cv2.cvtColor(fitted, cv2.COLOR_BGR2RGB, dst=fitted)
         if good == 0:
             raise ValueError(
                 f"no readable background image in {where}: {len(bad)} unreadable, {len(small)} smaller than "
@@ -786,6 +791,8 @@ class Compositor:
         self._centers = [c.center for c in self.cutouts]
         self._sizes = [c.size for c in self.cutouts]
         self._boxes = [mask_bbox(c.alpha) for c in self.cutouts]
+        # RGBA copies: one warp moves colour and alpha together
+        self._rgba = [np.ascontiguousarray(np.dstack([c.rgb, c.alpha])) for c in self.cutouts]
 
     # -- geometry of one paste
     def _draw_affine(self, k: int, rng, size_frac=None) -> tuple[np.ndarray, dict]:
@@ -819,13 +826,13 @@ class Compositor:
                "scale_clamped": bool(clamped)}
         return A, rec
 
-    def _warp(self, co: CutOut, A: np.ndarray, pad: int):
-        """Warp cut-out ``co`` by ``A`` (crop -> canvas) into its canvas region only.
+    def _warp(self, k: int, A: np.ndarray, pad: int, M=None):
+        """Warp cut-out ``k`` by ``A`` (crop -> canvas) into its canvas region only, colour matrix ``M`` (3x4) applied.
 
         Returns ((x0, y0, x1, y1), rgb (h, w, 3) uint8, mask (h, w) uint8 0/255) or None if off the canvas.
         """
         W, H = (int(s) for s in self.config.size)
-        h, w = co.alpha.shape
+        h, w = self._rgba[k].shape[:2]
         corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
         q = corners @ A[:, :2].T + A[:, 2]
         x0 = max(0, int(np.floor(q[:, 0].min())) - pad)
@@ -837,17 +844,24 @@ class Compositor:
         Ar = A.copy()
         Ar[:, 2] -= (x0, y0)
         dsz = (x1 - x0, y1 - y0)
-        rgb = cv2.warpAffine(co.rgb, Ar, dsz, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        a = cv2.warpAffine(co.alpha, Ar, dsz, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        _, m = cv2.threshold(a, _ALPHA_THRESHOLD, 255, cv2.THRESH_BINARY)
-        return (x0, y0, x1, y1), rgb, m
+        wa = cv2.warpAffine(self._rgba[k], Ar, dsz, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                            borderValue=(0, 0, 0, 0))
+        _, m = cv2.threshold(cv2.extractChannel(wa, 3), _ALPHA_THRESHOLD, 255, cv2.THRESH_BINARY)
+        # colour jitter and RGBA -> RGB in one pass: a 3x5 matrix acts on (r, g, b, a, 1)
+        M5 = np.zeros((3, 5), np.float32)
+        if M is None:
+            M5[:, :3] = np.eye(3)
+        else:
+            M5[:, :3], M5[:, 4] = M[:, :3], M[:, 3]
+        return (x0, y0, x1, y1), cv2.transform(wa, M5), m
 
     def _paste(self, canvas, roi, rgb, m, rng, edge: bool) -> float:
         x0, y0, x1, y1 = roi
         view = canvas[y0:y1, x0:x1]
         if edge:  # feathered alpha: the label stays the hard mask (alpha >= 50%)
             sigma = _u(rng, *self.config.edge_sigma)
-            a = cv2.max(cv2.GaussianBlur(m, (0, 0), sigma), cv2.min(m, 128))
+            kf = 2 * int(math.ceil(2 * sigma)) + 1  # +-2 sigma: the rest of the Gaussian changes nothing in uint8
+            a = cv2.max(cv2.GaussianBlur(m, (kf, kf), sigma), cv2.min(m, 128))
             a3 = cv2.merge((a, a, a))
             fg = cv2.multiply(rgb, a3, scale=1 / 255)
             bgw = cv2.multiply(view, cv2.bitwise_not(a3), scale=1 / 255)
@@ -855,6 +869,62 @@ class Compositor:
             return sigma
         cv2.copyTo(rgb, m, view)
         return 0.0
+
+    def _occluders(self, canvas, roi, m, k: int, scale: float, rng):
+        """Draw occluders (random polygons or other cut-outs) over the object pasted at ``roi`` with mask ``m``;
+        one that would leave less than ``min_visible`` of the object uncovered is not drawn.
+
+        Returns the occluded part of the ROI (uint8 0/255) and the records of the occluders drawn.
+        """
+        cfg = self.config
+        x0, y0, x1, y1 = roi
+        mask = m > 0
+        occ = np.zeros_like(m)
+        # occluders: shapes or other cut-outs over the object, kept only if enough of the object stays visible
+        occ_rec = []
+        n_occ = _i(rng, 1, cfg.max_occluders + 1) if rng.random() < cfg.p_occluder else 0
+        n_mask = max(1, int(np.count_nonzero(m)))
+        obj_size = self._sizes[k] * scale
+        for _ in range(n_occ):
+            r = _u(rng, *cfg.occluder_size) * obj_size
+            # centre on the object: rejection-sample a pixel of the pasted mask (box of the ROI)
+            for _ in range(32):
+                cx, cy = _i(rng, x0, x1), _i(rng, y0, y1)
+                if m[cy - y0, cx - x0]:
+                    break
+            if len(self.cutouts) > 1 and rng.random() < cfg.p_occluder_cutout:
+                k2 = _i(rng, 0, len(self.cutouts) - 1)
+                k2 += k2 >= k
+                A2, _ = self._draw_affine(k2, rng, size_frac=2 * r)
+                A2[:, 2] += np.array([cx, cy]) - (A2[:, :2] @ self._centers[k2] + A2[:, 2])
+                got = self._warp(k2, A2, 0)
+                if got is None:
+                    continue
+                (u0, v0, u1, v1), rgb2, m2 = got
+                new = np.zeros_like(m)
+                ix0, iy0, ix1, iy1 = max(u0, x0), max(v0, y0), min(u1, x1), min(v1, y1)
+                if ix1 > ix0 and iy1 > iy0:
+                    new[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0] = m2[iy0 - v0:iy1 - v0, ix0 - u0:ix1 - u0]
+                if np.count_nonzero(mask & ~((occ | new) > 0)) < cfg.min_visible * n_mask:
+                    continue
+                self._paste(canvas, (u0, v0, u1, v1), rgb2, m2, rng, False)
+                occ |= new
+                src2 = self.cutouts[k2].source
+                occ_rec.append({"kind": "cutout", "scene": src2.get("scene"), "frame": src2.get("frame")})
+            else:
+                nv = _i(rng, 3, 8)
+                ang = np.sort(rng.uniform(0, 2 * np.pi, nv))
+                rad = r * rng.uniform(0.5, 1.0, nv)
+                pts = np.round(np.c_[cx + rad * np.cos(ang), cy + rad * np.sin(ang)]).astype(np.int32)
+                new = np.zeros_like(m)
+                cv2.fillPoly(new, [pts], 255, cv2.LINE_8, 0, (-x0, -y0))
+                if np.count_nonzero(mask & ~((occ | new) > 0)) < cfg.min_visible * n_mask:
+                    continue
+                color = tuple(int(c) for c in rng.integers(0, 256, 3))
+                cv2.fillPoly(canvas, [pts], color, cv2.LINE_8)
+                occ |= new
+                occ_rec.append({"kind": "shape", "vertices": nv})
+        return occ, occ_rec
 
     def __call__(self, i: int) -> Composite:
         cfg = self.config
@@ -874,69 +944,26 @@ class Compositor:
         co = self.cutouts[k]
         edge = rng.random() < cfg.p_edge_blend
         pad = 4 if edge else 0
+        objj = cfg.obj_jitter.sample(rng)
         for _ in range(8):  # a paste that leaves no pixel (a sliver of a cut-out) is drawn again, never labelled
             A, rec = self._draw_affine(k, rng)
-            got = self._warp(co, A, pad)
+            got = self._warp(k, A, pad, color_matrix(**objj))
             if got is not None and cv2.countNonZero(got[2]) > 0:
                 break
             self.stats.add("empty_paste_redrawn")
         else:
             raise ValueError(f"cut-out {k} ({co.source}) leaves no pixel on a {W}x{H} canvas in 8 draws")
         roi, rgb, m = got
-        objj = cfg.obj_jitter.sample(rng)
-        rgb = cv2.transform(rgb, color_matrix(**objj).astype(np.float32))
         edge_sigma = self._paste(canvas, roi, rgb, m, rng, edge)
         x0, y0, x1, y1 = roi
         mask = m > 0
-        occ = np.zeros_like(m)
-        # occluders: shapes or other cut-outs over the object, kept only if enough of the object stays visible
-        occ_rec = []
-        n_occ = _i(rng, 1, cfg.max_occluders + 1) if rng.random() < cfg.p_occluder else 0
-        n_mask = max(1, int(np.count_nonzero(m)))
-        obj_size = self._sizes[k] * rec["scale"]
-        for _ in range(n_occ):
-            r = _u(rng, *cfg.occluder_size) * obj_size
-            # centre on the object: rejection-sample a pixel of the pasted mask (box of the ROI)
-            for _ in range(32):
-                cx, cy = _i(rng, x0, x1), _i(rng, y0, y1)
-                if m[cy - y0, cx - x0]:
-                    break
-            if len(self.cutouts) > 1 and rng.random() < cfg.p_occluder_cutout:
-                k2 = _i(rng, 0, len(self.cutouts) - 1)
-                k2 += k2 >= k
-                A2, _ = self._draw_affine(k2, rng, size_frac=2 * r)
-                A2[:, 2] += np.array([cx, cy]) - (A2[:, :2] @ self._centers[k2] + A2[:, 2])
-                got = self._warp(self.cutouts[k2], A2, 0)
-                if got is None:
-                    continue
-                (u0, v0, u1, v1), rgb2, m2 = got
-                new = np.zeros_like(m)
-                ix0, iy0, ix1, iy1 = max(u0, x0), max(v0, y0), min(u1, x1), min(v1, y1)
-                if ix1 > ix0 and iy1 > iy0:
-                    new[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0] = m2[iy0 - v0:iy1 - v0, ix0 - u0:ix1 - u0]
-                if np.count_nonzero(mask & ~((occ | new) > 0)) < cfg.min_visible * n_mask:
-                    continue
-                self._paste(canvas, (u0, v0, u1, v1), rgb2, m2, rng, False)
-                occ |= new
-                occ_rec.append({"kind": "cutout", "source": self.cutouts[k2].source.get("frame")})
-            else:
-                nv = _i(rng, 3, 8)
-                ang = np.sort(rng.uniform(0, 2 * np.pi, nv))
-                rad = r * rng.uniform(0.5, 1.0, nv)
-                pts = np.round(np.c_[cx + rad * np.cos(ang), cy + rad * np.sin(ang)]).astype(np.int32)
-                new = np.zeros_like(m)
-                cv2.fillPoly(new, [pts], 255, cv2.LINE_8, 0, (-x0, -y0))
-                if np.count_nonzero(mask & ~((occ | new) > 0)) < cfg.min_visible * n_mask:
-                    continue
-                color = tuple(int(c) for c in rng.integers(0, 256, 3))
-                cv2.fillPoly(canvas, [pts], color, cv2.LINE_8)
-                occ |= new
-                occ_rec.append({"kind": "shape", "vertices": nv})
+        occ, occ_rec = self._occluders(canvas, roi, m, k, rec["scale"], rng)
         visib = mask & ~(occ > 0)
         # sensor effects on the whole frame (they move no label)
         blur = _u(rng, *cfg.blur_sigma) if rng.random() < cfg.p_blur else 0.0
         if blur > 0:
-            cv2.GaussianBlur(canvas, (0, 0), blur, dst=canvas)
+            kb = 2 * int(math.ceil(2 * blur)) + 1
+            cv2.GaussianBlur(canvas, (kb, kb), blur, dst=canvas)
         noise = _u(rng, *cfg.noise_sigma) if rng.random() < cfg.p_noise else 0.0
         if noise > 0:
             ny, nx = _i(rng, 0, 65), _i(rng, 0, 65)
@@ -1204,6 +1231,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="output size (default: the first source frame's size)")
     p.add_argument("--mask", choices=("hull", "visib"), default="hull",
                    help="cut-out region: the paper's convex hull (default) or the exact visible silhouette")
+    p.add_argument("--mesh", default=None,
+                   help="object mesh (PLY/OBJ, mm): where mask_hull/ is absent, the hull of its projected vertices "
+                   "(needs scene_gt.json) instead of the hull of mask/")
     p.add_argument("--max-cutouts", type=int, default=400)
     p.add_argument("--no-occluders", action="store_true")
     p.add_argument("--overwrite", action="store_true")
@@ -1212,7 +1242,8 @@ def main(argv: list[str] | None = None) -> int:
         raise ValueError(f"--n must be >= 1; got {a.n}")
     parse_ratio(a.ratio)
     stats = Stats()
-    cutouts = cutouts_from_scenes(a.scenes, mask=a.mask, max_cutouts=a.max_cutouts, stats=stats)
+    vertices = None if a.mesh is None else np.asarray(bio.read_mesh(a.mesh).vertices)
+    cutouts = cutouts_from_scenes(a.scenes, mask=a.mask, max_cutouts=a.max_cutouts, vertices=vertices, stats=stats)
     if a.size is None:
         size = tuple(int(x) for x in cutouts[0].source["frame_size"])
     else:

@@ -31,6 +31,7 @@ module chains; copy them along with it).
 from __future__ import annotations
 
 import argparse
+import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -45,6 +46,7 @@ from .geometry import (
     as_camera_matrix,
     as_dist,
     invert_T,
+    make_T,
     project_points,
     rotation_error_deg,
     transform_points,
@@ -57,14 +59,18 @@ __all__ = [
     "LabelSet",
     "project_batch",
     "propagate",
+    "transform_batch",
+    "bbox_batch",
     "MeshCaster",
     "keypoint_visibility",
     "render_object",
     "hull_mask",
     "fit_T_marker_obj",
+    "refine_T_marker_obj",
     "label_scene",
     "monte_carlo_uncertainty",
     "linear_pose_covariance",
+    "ml_pose_covariance",
     "next_frame_to_annotate",
     "appearance_scores",
     "label_report",
@@ -128,8 +134,12 @@ def project_batch(P_cam: np.ndarray, K: np.ndarray, dist: np.ndarray | None = No
         raise ValueError(f"K must be (3, 3) or ({F}, 3, 3); got {K.shape}")
     z = P[..., 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        x = np.where(z > 0, P[..., 0] / z, np.nan)
-        y = np.where(z > 0, P[..., 1] / z, np.nan)
+        x = P[..., 0] / z
+        y = P[..., 1] / z
+    bad = ~(z > 0)
+    if bad.any():
+        x[bad] = np.nan
+        y[bad] = np.nan
     if dist is not None:
         D = np.asarray(dist, dtype=np.float64)
         D = np.broadcast_to(_dist12(D), (F, 12)) if D.ndim == 1 else D
@@ -163,9 +173,30 @@ def propagate(T_marker_obj, T_cam_marker: np.ndarray, points_obj, K, dist=None):
     uv : (F, N, 2) pixels, P_cam : (F, N, 3) camera-frame points, T_cam_obj : (F, 4, 4).
     """
     T_cam_obj = np.asarray(T_cam_marker, dtype=np.float64) @ np.asarray(T_marker_obj, dtype=np.float64)
-    Pm = np.asarray(points_obj, dtype=np.float64)
-    P_cam = np.einsum("fij,nj->fni", T_cam_obj[:, :3, :3], Pm) + T_cam_obj[:, None, :3, 3]
+    P_cam = transform_batch(T_cam_obj, points_obj)
     return project_batch(P_cam, K, dist), P_cam, T_cam_obj
+
+
+def transform_batch(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points (N, 3) mapped by F transforms (F, 4, 4): (F, N, 3) (a view of a (F, 3, N) array; matmul, fast)."""
+    T = np.asarray(T, dtype=np.float64)
+    X = np.matmul(T[:, :3, :3], np.asarray(points, dtype=np.float64).T) + T[:, :3, 3:4]
+    return X.transpose(0, 2, 1)
+
+
+def bbox_batch(T_cam_obj: np.ndarray, vertices: np.ndarray, K, dist=None) -> np.ndarray:
+    """(F, 4) x, y, w, h of the projected ``vertices`` (N, 3) in F frames (the paper's box; not clipped).
+
+    Pass the mesh's convex-hull vertices: the extremes of a projected convex set are attained at its vertices
+    (exactly for a pinhole; to well under a pixel with a lens's distortion across one hull edge).
+    """
+    uv = project_batch(transform_batch(T_cam_obj, vertices), K, dist)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames (behind the camera) give NaN boxes
+        lo, hi = np.nanmin(uv, axis=1), np.nanmax(uv, axis=1)
+    out = np.concatenate([lo, hi - lo], axis=1)
+    out[~np.isfinite(out).all(axis=1)] = -1.0
+    return out
 
 
 # --------------------------------------------------------------------------- ray casting the mesh
@@ -388,6 +419,42 @@ def fit_T_marker_obj(clicks, cameras: Mapping[int, io.FrameCamera], model_keypoi
     return T, tri
 
 
+def refine_T_marker_obj(T_marker_obj, clicks, cameras: Mapping[int, io.FrameCamera], model_keypoints,
+                        max_iter: int = 50) -> np.ndarray:
+    """Maximum-likelihood ``T_marker_obj`` under Gaussian click noise: minimise the clicks' reprojection error.
+
+    Starts from Horn's fit and adjusts the 6 pose parameters so the model keypoints, projected with each
+    clicked frame's ``T_cam_marker``, K and distortion, land on the clicks (Levenberg-Marquardt, scipy).
+    Beyond the paper's triangulate-then-Horn: it uses the rigidity of the model while fitting, so the depth
+    uncertainty of each triangulated point no longer enters; the notebook compares both.
+    """
+    from scipy.optimize import least_squares
+
+    frames = clicks.frames if hasattr(clicks, "frames") else clicks
+    P = np.asarray(model_keypoints, dtype=np.float64)
+    T0 = np.asarray(T_marker_obj, dtype=np.float64)
+    T_co, Ks, Ds, Pk, uv = [], [], [], [], []
+    for f, kps in sorted(frames.items()):
+        cam = cameras[int(f)]
+        for k, c in sorted(kps.items()):
+            T_co.append(cam.T_cam_marker @ T0)
+            Ks.append(cam.K)
+            Ds.append(_dist12(cam.dist))
+            Pk.append(P[int(k)])
+            uv.append(c)
+    T_co, Ks, Ds, Pk, uv = (np.array(a) for a in (T_co, Ks, Ds, Pk, uv))
+
+    def residuals(x):
+        # Perturbation in the object frame, about the model origin: X_obj' = R(x[:3]) X_obj + x[3:].
+        Xo = Pk @ R_from_rvec(x[:3]).T + x[3:]
+        Xc = np.einsum("cij,cj->ci", T_co[:, :3, :3], Xo) + T_co[:, :3, 3]
+        return (project_batch(Xc[:, None], Ks, Ds)[:, 0] - uv).ravel()
+
+    sol = least_squares(residuals, np.zeros(6), method="lm", max_nfev=max_iter * 7,
+                        x_scale=[1, 1, 1, 0.01, 0.01, 0.01])
+    return T0 @ make_T(R_from_rvec(sol.x[:3]), sol.x[3:])
+
+
 # --------------------------------------------------------------------------- the label set
 
 
@@ -397,7 +464,8 @@ class LabelSet:
 
     ``frame_ids`` (F,), ``T_cam_obj`` (F, 4, 4), ``keypoints`` (F, N, 2) px, ``visible`` (F, N) bool,
     ``bbox_obj`` (F, 4) x, y, w, h of the projected model vertices (unclipped, BOP), ``T_marker_obj`` (4, 4),
-    ``triangulation``, ``no_pose`` (frames of the scene without a camera pose, not labelled).
+    ``triangulation``, ``no_pose`` (frames of the scene without a camera pose, not labelled),
+    ``T_marker_obj_horn`` (Horn's fit; equals ``T_marker_obj`` unless ``refined``).
     """
 
     obj_id: int
@@ -414,6 +482,8 @@ class LabelSet:
     model_keypoints: np.ndarray
     no_pose: list[int] = field(default_factory=list)
     report: dict = field(default_factory=dict)
+    T_marker_obj_horn: np.ndarray | None = None
+    refined: bool = False
 
     def index(self, fid: int) -> int:
         hit = np.flatnonzero(self.frame_ids == int(fid))
@@ -445,7 +515,8 @@ def _as_clicks(clicks) -> io.Clicks:
 
 def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: float = 2.0,
                 occlusion: bool = True, image_size: tuple[int, int] | None = None,
-                min_angle_deg: float = MIN_RAY_ANGLE_DEG, caster: MeshCaster | None = None) -> LabelSet:
+                min_angle_deg: float = MIN_RAY_ANGLE_DEG, caster: MeshCaster | None = None,
+                refine: bool = True) -> LabelSet:
     """Labels for every frame of ``scene`` (a ``io.BopScene`` or its folder) from a few clicks.
 
     Parameters
@@ -457,6 +528,8 @@ def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: 
         and self-occlusion. Without it the box is that of the projected keypoints.
     sigma_px : the assumed click noise (px), used for the covariances.
     occlusion : test keypoints for self-occlusion (mesh) and scene occlusion (depth, where present).
+    refine : after Horn (the paper), refine the pose on the clicks' reprojection error
+        (:func:`refine_T_marker_obj`); False gives the paper's method alone.
 
     Returns
     -------
@@ -467,7 +540,8 @@ def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: 
     clicks = _as_clicks(clicks)
     size = _image_size(scene, image_size)
     P_model = np.asarray(keypoints.points, dtype=np.float64)
-    T_marker_obj, tri = fit_T_marker_obj(clicks, scene.cameras, P_model, sigma_px, size, min_angle_deg)
+    T_horn, tri = fit_T_marker_obj(clicks, scene.cameras, P_model, sigma_px, size, min_angle_deg)
+    T_marker_obj = refine_T_marker_obj(T_horn, clicks, scene.cameras, P_model) if refine else T_horn
     fids = np.array([f for f in scene.frame_ids if scene.cameras[f].T_cam_marker is not None], dtype=int)
     no_pose = [int(f) for f in scene.frame_ids if scene.cameras[f].T_cam_marker is None]
     if fids.size == 0:
@@ -478,19 +552,15 @@ def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: 
     uv, _, T_co = propagate(T_marker_obj, T_cm, P_model, Ks, D)
     if mesh is not None and caster is None:
         caster = MeshCaster(mesh)
-    if caster is not None:
-        uv_hull = project_batch(np.einsum("fij,nj->fni", T_co[:, :3, :3], caster.hull_vertices)
-                                + T_co[:, None, :3, 3], Ks, D)
-        bbox = np.array([_bbox_xywh(b) for b in uv_hull])
-    else:
-        bbox = np.array([_bbox_xywh(b) for b in uv])
+    bbox = bbox_batch(T_co, caster.hull_vertices if caster is not None else P_model, Ks, D)
     depths = None
     if occlusion:
         depths = {i: scene.depth(int(f)) for i, f in enumerate(fids) if scene.has_depth(int(f))}
     vis = keypoint_visibility(caster if occlusion else None, T_co, P_model, uv, size, depths)
     return LabelSet(obj_id=int(keypoints.obj_id), T_marker_obj=T_marker_obj, frame_ids=fids, T_cam_marker=T_cm,
                     T_cam_obj=T_co, keypoints=uv, visible=vis, bbox_obj=bbox, image_size=size, triangulation=tri,
-                    clicks=clicks, model_keypoints=P_model, no_pose=no_pose)
+                    clicks=clicks, model_keypoints=P_model, no_pose=no_pose, T_marker_obj_horn=T_horn,
+                    refined=bool(refine))
 
 
 # --------------------------------------------------------------------------- sample clicks, real-data scenes
@@ -537,49 +607,65 @@ def simulate_clicks(scene, keypoints: io.Keypoints, frames: Sequence[int], kp_in
     return io.Clicks(obj_id=obj_id, frames=out)
 
 
-def _predicted_error(A: np.ndarray, B: np.ndarray, P: np.ndarray, ks: list[int], T_cam_obj, Ks) -> float:
-    """Predicted mean label error (px) over frames ``T_cam_obj`` of a Horn fit to triangulated keypoints ``ks``.
+def _choose_by_uncertainty(vis, P, n, n_kp, sigma_px, max_combos, T_cam_obj, Ks, start=None):
+    """The frames and keypoints (indices) with the smallest predicted label error, or None.
 
-    ``A``/``B`` (K, 3, 3) are the summed ray projectors and noise-weighted projectors of each keypoint (the
-    sandwich of :func:`helpers.triangulation.triangulation_covariance`); the marker frame is the object frame.
+    The score is the mean over the candidate frames of the first-order pixel spread of all model keypoints,
+    for the maximum-likelihood pose (:func:`ml_pose_covariance`) from ``sigma_px`` clicks on the chosen
+    keypoints in the chosen frames (object frame = marker frame, ground-truth ``T_cam_obj``). Exhaustive when
+    there are at most ``max_combos`` frame combinations (keypoint subsets too, up to 30 per combination);
+    else local search (single-frame swaps) from ``start``, keypoints by farthest-point sampling.
     """
-    Ai = np.linalg.inv(A[ks])
-    cov6 = linear_pose_covariance(np.eye(4), P[ks], Ai @ B[ks] @ Ai)
-    return float(np.mean(_pixel_sigma_linear(T_cam_obj, Ks, np.eye(4), P, cov6)))
-
-
-def _choose_by_uncertainty(centres, focal, vis, P, n, n_kp, sigma_px, max_combos, T_cam_obj, Ks):
-    """Exhaustive search for the frames and keypoints with the smallest predicted label error, or None."""
     import itertools
-    import math
 
-    m = len(centres)
-    if math.comb(m, n) > max_combos:
-        return None
-    d = P[None] - centres[:, None]  # (m, K, 3) rays from each camera to each keypoint, object frame
-    r = np.linalg.norm(d, axis=2)
-    u = d / r[..., None]
-    proj = np.eye(3) - u[..., :, None] * u[..., None, :]
-    wproj = (sigma_px * r / focal[:, None])[..., None, None] ** 2 * proj
-    best, best_err = None, np.inf
-    for combo in itertools.combinations(range(m), n):
-        c = list(combo)
+    m = len(T_cam_obj)
+    G = _pose_jacobians(T_cam_obj, Ks, np.eye(4), P)  # (m, K, 2, 6)
+    info_fk = np.einsum("fkai,fkaj->fkij", G, G)  # (m, K, 6, 6), per px^2
+    eval_sel = np.linspace(0, m - 1, min(m, 60)).round().astype(int)
+    G_eval = G[eval_sel]
+
+    def predicted(info):
+        cov6 = sigma_px**2 * np.linalg.pinv(info)
+        var = np.einsum("fnad,de,fnae->fn", G_eval, cov6, G_eval)
+        return float(np.mean(np.sqrt(np.mean(np.maximum(var, 0), axis=1))))
+
+    def score(c, all_subsets=True):
         common = np.flatnonzero(np.logical_and.reduce(vis[c]))
         if common.size < n_kp:
-            continue
-        A, B = proj[c].sum(axis=0), wproj[c].sum(axis=0)
-        if math.comb(common.size, n_kp) <= 30:
+            return np.inf, None
+        per_kp = info_fk[c].sum(axis=0)  # (K, 6, 6)
+        if all_subsets and math.comb(common.size, n_kp) <= 30:
             subsets = [list(s) for s in itertools.combinations(common.tolist(), n_kp)]
         else:
             subsets = [_farthest(P, common, n_kp)]
-        for ks in subsets:
-            try:
-                e = _predicted_error(A, B, P, ks, T_cam_obj, Ks)
-            except np.linalg.LinAlgError:
-                continue
+        return min(((predicted(per_kp[ks].sum(axis=0)), ks) for ks in subsets), key=lambda t: t[0])
+
+    if math.comb(m, n) <= max_combos:
+        best, best_err = None, np.inf
+        for combo in itertools.combinations(range(m), n):
+            e, ks = score(list(combo))
             if e < best_err:
-                best, best_err = (c, ks), e
-    return best
+                best, best_err = (list(combo), ks), e
+        return best
+    if start is None:
+        return None
+    # Too many combinations: improve a start set by swapping one frame at a time while the error drops.
+    c = list(start)
+    err = score(c, all_subsets=False)[0]
+    for _ in range(3):
+        improved = False
+        for j in range(n):
+            for alt in range(m):
+                if alt in c:
+                    continue
+                trial = c[:j] + [alt] + c[j + 1:]
+                e = score(trial, all_subsets=False)[0]
+                if e < err:
+                    c, err, improved = trial, e, True
+        if not improved:
+            break
+    e, ks = score(c)
+    return (c, ks) if ks is not None else None
 
 
 def _farthest(P: np.ndarray, idx: np.ndarray, n: int) -> list[int]:
@@ -622,9 +708,10 @@ def choose_click_frames(scene, keypoints: io.Keypoints, mesh=None, n_frames: int
 
     With at most ``max_combos`` frame combinations, every combination (and every keypoint subset of up to 30)
     is scored by the label error it predicts — the first-order pixel error of all model keypoints over the
-    candidate frames, for Horn's fit to keypoints triangulated with ``sigma_px`` click noise (ground-truth
-    poses) — and the best is kept: widely spread views and keypoints that pin the rotation. With more
-    combinations, a greedy farthest-point choice of viewing directions, then keypoints spread out in 3D.
+    candidate frames, for the pose fitted to ``sigma_px``-noisy clicks (ground-truth poses; the refined,
+    maximum-likelihood fit of :func:`label_scene`) — and the best is kept: widely spread views and keypoints
+    that pin the rotation. With more combinations, a greedy farthest-point choice of viewing directions is
+    improved by single-frame swaps under the same score.
     Chosen keypoints are visible in every chosen frame: in the image, not self-occluded, and not occluded
     per the scene's scene_kpts.json where it exists. Frames with ``visib_fract`` < ``min_visib_fract``
     (scene_gt_info.json) are not candidates.
@@ -637,7 +724,7 @@ def choose_click_frames(scene, keypoints: io.Keypoints, mesh=None, n_frames: int
     size = _image_size(scene, image_size)
     caster = MeshCaster(mesh) if mesh is not None else None
     P = np.asarray(keypoints.points)
-    cand, centres, focal, vis_sets, T_co, Ks = [], [], [], [], [], []
+    cand, centres, vis_sets, T_co, Ks = [], [], [], [], []
     for fid in (scene.frame_ids if candidates is None else candidates):
         T = _gt_pose(scene, fid, obj_id)
         if T is None or scene.cameras[int(fid)].T_cam_marker is None:
@@ -656,21 +743,18 @@ def choose_click_frames(scene, keypoints: io.Keypoints, mesh=None, n_frames: int
                 vis &= rows[0]["keypoints"][:, 2] > 0
         cand.append(int(fid))
         centres.append(invert_T(T)[:3, 3])
-        focal.append(0.5 * (cam.K[0, 0] + cam.K[1, 1]))
         vis_sets.append(vis)
         T_co.append(T)
         Ks.append(cam.K)
     if len(cand) < n_frames:
         raise ValueError(f"only {len(cand)} candidate frames show obj_id {obj_id}; {n_frames} requested")
     centres, vis_sets = np.array(centres), np.array(vis_sets)
-    pick = _choose_by_uncertainty(centres, np.array(focal), vis_sets, P, n_frames, n_keypoints, sigma_px, max_combos,
-                                  np.array(T_co), np.array(Ks))
-    if pick is None:
-        views = centres / np.linalg.norm(centres, axis=1, keepdims=True)
-        ang = np.degrees(np.arccos(np.clip(views @ views.T, -1, 1)))
-        chosen = _spread_frames(ang, vis_sets, n_frames, n_keypoints)
-        if chosen is not None:
-            pick = (chosen, _farthest(P, np.flatnonzero(np.logical_and.reduce(vis_sets[chosen])), n_keypoints))
+    views = centres / np.linalg.norm(centres, axis=1, keepdims=True)
+    ang = np.degrees(np.arccos(np.clip(views @ views.T, -1, 1)))
+    start = _spread_frames(ang, vis_sets, n_frames, n_keypoints) if math.comb(len(cand), n_frames) > max_combos \
+        else None
+    pick = _choose_by_uncertainty(vis_sets, P, n_frames, n_keypoints, sigma_px, max_combos, np.array(T_co),
+                                  np.array(Ks), start)
     if pick is None:
         raise ValueError(f"no {n_frames} of the {len(cand)} candidate frames share {n_keypoints} visible keypoints; "
                          "ask for fewer frames or keypoints")
@@ -763,7 +847,7 @@ def label_errors(labels: LabelSet, truth_scene, obj_id: int | None = None) -> di
 
 
 def _small_rotations(rng: np.random.Generator, n: int, sigma_rad: float) -> np.ndarray:
-
+    """(n, 3, 3) rotations with Gaussian rotation vectors of ``sigma_rad`` per axis."""
     return np.stack([R_from_rvec(r) for r in rng.normal(0.0, sigma_rad, (n, 3))]) if n else np.zeros((0, 3, 3))
 
 
@@ -784,7 +868,8 @@ def monte_carlo_uncertainty(labels: LabelSet, cameras: Mapping[int, io.FrameCame
     Each sample re-draws every click (Gaussian, ``sigma_px`` per axis) and every frame's ``T_cam_marker``
     (rotation ``marker_sigma_deg`` per axis, translation ``marker_sigma_mm`` per axis, in the camera frame),
     re-triangulates, re-fits Horn and re-projects all model keypoints into every frame with that frame's drawn
-    marker pose. The spread of the projections around the labels is the predicted error.
+    marker pose (and re-refines when the labels were refined). The spread of the projections around the labels
+    is the predicted error.
 
     Returns
     -------
@@ -817,6 +902,9 @@ def monte_carlo_uncertainty(labels: LabelSet, cameras: Mapping[int, io.FrameCame
             T = horn(labels.model_keypoints[j], Q)
         except ValueError:
             continue
+        if labels.refined:
+            cams_s = {f: io.FrameCamera(K=cameras[f].K, T_cam_marker=T_by[f], dist=cameras[f].dist) for f in frames}
+            T = refine_T_marker_obj(T, frames, cams_s, labels.model_keypoints)
         Ts.append(T)
         uv, _, _ = propagate(T, T_cm, labels.model_keypoints, Ks, D)
         dev2 += np.nan_to_num(np.sum((uv - labels.keypoints) ** 2, axis=2), nan=0.0)
@@ -851,8 +939,12 @@ def linear_pose_covariance(T_marker_obj: np.ndarray, points_obj: np.ndarray, poi
     return H_inv @ B @ H_inv
 
 
-def _pixel_sigma_linear(T_cam_marker: np.ndarray, K: np.ndarray, T_marker_obj, points_obj, cov6) -> np.ndarray:
-    """Per-frame RMS 2D std (F,) of the projected keypoints from a pose covariance (pinhole, first order)."""
+def _pose_jacobians(T_cam_marker: np.ndarray, K: np.ndarray, T_marker_obj, points_obj) -> np.ndarray:
+    """Pixel Jacobians (F, N, 2, 6) of N model points in F frames w.r.t. the pose ``[omega, tau]``.
+
+    The perturbation is that of :func:`linear_pose_covariance` (left, marker axes, about the object origin);
+    pinhole projection (first order: lens distortion changes it little).
+    """
     Xm = np.asarray(points_obj) @ T_marker_obj[:3, :3].T + T_marker_obj[:3, 3]
     Rp = Xm - T_marker_obj[:3, 3]
     J = np.concatenate([-_skew(Rp), np.broadcast_to(np.eye(3), Rp.shape[:1] + (3, 3))], axis=2)  # (N, 3, 6)
@@ -866,20 +958,48 @@ def _pixel_sigma_linear(T_cam_marker: np.ndarray, K: np.ndarray, T_marker_obj, p
     Jp[..., 0, 2] = -fx * x / z**2
     Jp[..., 1, 1] = fy / z
     Jp[..., 1, 2] = -fy * y / z**2
-    G = np.einsum("fnab,fbc,ncd->fnad", Jp, R, J)  # (F, N, 2, 6)
+    return np.einsum("fnab,fbc,ncd->fnad", Jp, R, J)
+
+
+def _pixel_sigma_linear(T_cam_marker: np.ndarray, K: np.ndarray, T_marker_obj, points_obj, cov6) -> np.ndarray:
+    """Per-frame RMS 2D std (F,) of the projected keypoints from a pose covariance (pinhole, first order)."""
+    G = _pose_jacobians(T_cam_marker, K, T_marker_obj, points_obj)
     var = np.einsum("fnad,de,fnae->fn", G, cov6, G)
     return np.sqrt(np.mean(np.maximum(var, 0.0), axis=1))
+
+
+def _click_information(labels: LabelSet, cameras, frames: Mapping) -> np.ndarray:
+    """Fisher information (6, 6) of the clicks ``frames`` (frame -> keypoints) about the pose, per px^2."""
+    info = np.zeros((6, 6))
+    for f, ks in frames.items():
+        cam = cameras[int(f)]
+        ks = sorted(ks)
+        G = _pose_jacobians(cam.T_cam_marker[None], cam.K, labels.T_marker_obj, labels.model_keypoints[ks])[0]
+        info += np.einsum("nai,naj->ij", G, G)
+    return info
+
+
+def ml_pose_covariance(labels: LabelSet, cameras: Mapping[int, io.FrameCamera], sigma_px: float = 2.0,
+                       frames: Mapping | None = None) -> np.ndarray:
+    """First-order covariance (6, 6) of the refined (maximum-likelihood) pose: ``sigma^2 (G^T G)^-1``.
+
+    ``G`` stacks the pixel Jacobians (:func:`linear_pose_covariance`'s perturbation) of every click.
+    """
+    info = _click_information(labels, cameras, labels.clicks.frames if frames is None else frames)
+    return sigma_px**2 * np.linalg.pinv(info)
 
 
 def next_frame_to_annotate(labels: LabelSet, cameras: Mapping[int, io.FrameCamera], sigma_px: float = 2.0,
                            exclude: Sequence[int] = (), top: int = 5, max_eval_frames: int = 120) -> list[dict]:
     """Rank frames by how much clicking them would reduce the predicted label uncertainty (first order).
 
-    Clicking frame c adds, for every triangulated keypoint visible in c, one more ray to its triangulation;
-    the point covariances shrink (:func:`helpers.triangulation.triangulation_covariance`), the Horn pose
-    covariance with them (:func:`linear_pose_covariance`), and so the mean predicted pixel uncertainty over the
-    video. Returns the ``top`` frames as ``{"frame", "sigma_px_after", "reduction_px"}``, best first, after the
-    current value ``{"frame": None, "sigma_px_after": now}`` is used as the baseline.
+    For refined labels (maximum likelihood), clicking frame c adds the Fisher information of every keypoint
+    visible there (:func:`ml_pose_covariance`). For Horn's labels (``refined=False``), clicking frame c adds,
+    for every triangulated keypoint visible in c, one more ray to its triangulation; the point covariances
+    shrink (:func:`helpers.triangulation.triangulation_covariance`), the Horn pose covariance with them
+    (:func:`linear_pose_covariance`). Either way the score is the mean predicted pixel uncertainty over the
+    video (click noise only). Returns the current value ``{"frame": None, "sigma_px_after": now}`` and then
+    the ``top`` frames as ``{"frame", "sigma_px_after", "reduction_px"}``, best first.
     """
     idx, Q, covs = labels.triangulation.stacked()
     fids = labels.frame_ids
@@ -887,6 +1007,28 @@ def next_frame_to_annotate(labels: LabelSet, cameras: Mapping[int, io.FrameCamer
     eval_sel = np.linspace(0, len(fids) - 1, min(len(fids), max_eval_frames)).round().astype(int)
     Ks = np.stack([cameras[int(f)].K for f in fids])
     focal = 0.5 * (Ks[:, 0, 0] + Ks[:, 1, 1])
+    clicked = set(labels.clicks.frames) | {int(f) for f in exclude}
+    if labels.refined:
+        # Maximum-likelihood pose: clicking frame c adds the information of its visible keypoints.
+        info0 = _click_information(labels, cameras, labels.clicks.frames)
+        G_all = _pose_jacobians(labels.T_cam_marker, Ks, labels.T_marker_obj, labels.model_keypoints)
+        G_eval = G_all[eval_sel]
+
+        def sigma_of(info):
+            cov6 = sigma_px**2 * np.linalg.pinv(info)
+            var = np.einsum("fnad,de,fnae->fn", G_eval, cov6, G_eval)
+            return float(np.mean(np.sqrt(np.mean(np.maximum(var, 0), axis=1))))
+
+        now = sigma_of(info0)
+        out = []
+        for i, f in enumerate(fids):
+            if int(f) in clicked or labels.visible[i].sum() < 3:
+                continue
+            Gi = G_all[i, labels.visible[i]]
+            after = sigma_of(info0 + np.einsum("nai,naj->ij", Gi, Gi))
+            out.append({"frame": int(f), "sigma_px_after": after, "reduction_px": now - after})
+        out.sort(key=lambda d: -d["reduction_px"])
+        return [{"frame": None, "sigma_px_after": now, "reduction_px": 0.0}] + out[:top]
 
     def mean_sigma(point_covs):
         cov6 = linear_pose_covariance(labels.T_marker_obj, labels.model_keypoints[idx], point_covs)
@@ -909,7 +1051,6 @@ def next_frame_to_annotate(labels: LabelSet, cameras: Mapping[int, io.FrameCamer
         B.append(b)
     A, B = np.array(A), np.array(B)
     now = mean_sigma(covs)
-    clicked = set(labels.clicks.frames) | {int(f) for f in exclude}
     kp_vis = labels.visible[:, idx]
     out = []
     for i, f in enumerate(fids):
@@ -1128,6 +1269,8 @@ def _leave_one_out(labels: LabelSet, cameras, sigma_px: float, min_angle_deg: fl
         rest = {g: kps for g, kps in frames.items() if g != f}
         try:
             T, tri = fit_T_marker_obj(rest, cameras, labels.model_keypoints, sigma_px, None, min_angle_deg)
+            if labels.refined:
+                T = refine_T_marker_obj(T, rest, cameras, labels.model_keypoints)
         except ValueError as e:
             out[int(f)] = {"testable": False, "why": str(e)}
             continue
@@ -1137,8 +1280,12 @@ def _leave_one_out(labels: LabelSet, cameras, sigma_px: float, min_angle_deg: fl
         clicked = np.stack([frames[f][k] for k in ks])
         r = np.linalg.norm(pred - clicked, axis=1)
         # Prediction spread from the other frames (first order), added to this frame's click noise.
-        idx, _, covs = tri.stacked()
-        cov6 = linear_pose_covariance(T, labels.model_keypoints[idx], covs)
+        if labels.refined:
+            sub = LabelSet(**{**labels.__dict__, "T_marker_obj": T, "clicks": io.Clicks(labels.obj_id, rest)})
+            cov6 = ml_pose_covariance(sub, cameras, sigma_px)
+        else:
+            idx, _, covs = tri.stacked()
+            cov6 = linear_pose_covariance(T, labels.model_keypoints[idx], covs)
         sp = _pixel_sigma_linear(cam.T_cam_marker[None], cam.K, T, labels.model_keypoints[ks], cov6)[0]
         var = sigma_px**2 + sp**2 / 2.0  # sp is a 2D RMS; per axis it is sp^2 / 2
         stat = float(np.sum(r**2) / var)

@@ -269,16 +269,25 @@ def resolve_orientations(poses: list[MarkerPose], marker: Marker) -> list[Marker
 
 def estimate_poses(frames, marker: Marker, K, dist=None, max_rms_px: float = 2.0, method: str = "auto",
                    progress: bool = False) -> dict[int, MarkerPose]:
-    """Marker poses for ``frames``, an iterable of (frame_id, image) in capture order; frame id -> MarkerPose."""
+    """Marker poses for ``frames``, an iterable of (frame_id, image) in capture order; frame id -> MarkerPose.
+
+    An image given as None (an unreadable file) yields a rejected frame.
+    """
     items = frames
     if progress:
         try:
             from tqdm.auto import tqdm
 
-            items = tqdm(frames, desc="marker poses")
+            items = tqdm(frames, desc="marker poses", total=len(frames) if hasattr(frames, "__len__") else None)
         except ImportError:
             pass
-    poses = [estimate_frame_pose(img, marker, K, dist, int(fid), max_rms_px, method=method) for fid, img in items]
+    poses = []
+    for fid, img in items:
+        if img is None:  # an unreadable file costs its frame, not the video
+            poses.append(MarkerPose(int(fid), "rejected", "image could not be read",
+                                    n_board=len(marker_object_points(marker))))
+            continue
+        poses.append(estimate_frame_pose(img, marker, K, dist, int(fid), max_rms_px, method=method))
     resolve_orientations(poses, marker)
     return {p.frame_id: p for p in poses}
 
@@ -318,14 +327,15 @@ def estimate_scene_poses(scene, K, dist=None, marker: Marker | None = None, max_
         marker = read_marker(mp)
     frames = scene_frames(scene)
 
-    def images():
-        for fid, path in frames:
-            img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-            if img is None:
-                raise ValueError(f"{path} (frame {fid}) could not be decoded as an image")
-            yield fid, img
+    class _Images:  # lazy, with a length for the progress bar
+        def __len__(self):
+            return len(frames)
 
-    return estimate_poses(images(), marker, K, dist, max_rms_px, method, progress)
+        def __iter__(self):
+            for fid, path in frames:
+                yield fid, cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+
+    return estimate_poses(_Images(), marker, K, dist, max_rms_px, method, progress)
 
 
 def pose_errors(estimated: dict, truth: dict) -> dict:

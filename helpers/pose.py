@@ -500,6 +500,8 @@ def pose_horn(
     refit_floor: float = 0.003,
     px_noise: float = 1.0,
     depth_noise: float = 0.001,
+    min_consistent: int = 4,
+    min_consistent_fraction: float = 0.2,
     window: int = 2,
     min_conf: float = 0.0,
     seed: int = 0,
@@ -521,6 +523,9 @@ def pose_horn(
     px_noise : expected keypoint error, px. Each 3D keypoint gets an uncertainty
         ``px_noise * hypot(z / fx, depth slope per px)``, which widens its affinity scale and thresholds and
         lowers its Horn weight ``1 / (depth_noise^2 + uncertainty^2)`` (with rejection on; metres).
+    min_consistent, min_consistent_fraction : when the consistent set is smaller than this many points or
+        than this fraction of the keypoints with a depth, the rejection is rerun with sigma and the per-point
+        uncertainties doubled, then quadrupled (keypoints noisier than ``px_noise``).
 
     Returns
     -------
@@ -554,6 +559,13 @@ def pose_horn(
     if reject is not None:
         w_all = w_all / (depth_noise**2 + s_pt**2)
         inl = spectral_inliers(obs, model, valid, sigma=sigma, method=reject, seed=seed, point_sigma=s_pt)
+        # Too small a consistent set for the points at hand means the keypoints are noisier than px_noise says:
+        # widen the scale (twice at most) rather than fit a handful of points.
+        for widen in (2.0, 4.0):
+            if inl.sum() >= max(min_consistent, int(np.ceil(min_consistent_fraction * valid.sum()))):
+                break
+            inl = spectral_inliers(obs, model, valid, sigma=widen * sigma, method=reject, seed=seed,
+                                   point_sigma=widen * s_pt)
     else:
         inl = valid
 

@@ -821,10 +821,10 @@ def plot_curves(rows: list[dict], ax=None, metric: str | None = None):
 
 #: Settings of the shipped checkpoints (``--preset samples``); quick mode shrinks the step counts only.
 SAMPLE_PRESET = {
-    "hourglass": {"model": {"features": 48, "depth": 4, "stride": 2, "in_size": 128, "sigma": 1.5, "margin": 1.25},
-                  "train": {"steps": 1500, "batch_size": 16, "lr": 2e-3, "val_every": 100}},
-    "detector": {"model": {"width": 16, "stride": 4, "in_w": 160, "in_h": 120},
-                 "train": {"steps": 1200, "batch_size": 16, "lr": 2e-3, "val_every": 100}},
+    "hourglass": {"model": {"features": 32, "depth": 4, "stride": 2, "in_size": 128, "sigma": 1.5, "margin": 1.25},
+                  "train": {"steps": 1000, "batch_size": 16, "lr": 3e-3, "val_every": 100, "threads": 1}},
+    "detector": {"model": {"width": 12, "stride": 4, "in_w": 160, "in_h": 120},
+                 "train": {"steps": 800, "batch_size": 16, "lr": 3e-3, "val_every": 100, "threads": 1}},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
     "val_scenes": ["val_bg1", "val_bg2"],
@@ -895,6 +895,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, help="torch CPU threads (default 2)")
     ap.add_argument("--device", help="cpu, cuda, cuda:1 (default: CUDA when available)")
     ap.add_argument("--obj-id", type=int, default=1)
+    ap.add_argument("--jobs", type=int, default=None,
+                    help="--preset with both kinds: 2 (the default there) trains the two networks at once in two "
+                    "processes of one thread each, which uses a shared 2-core CPU better than one process")
     ap.add_argument("--overwrite", action="store_true")
     args = ap.parse_args(argv)
     kinds = ["detector", "hourglass"] if args.kind == "both" else [args.kind]
@@ -910,10 +913,36 @@ def main(argv: list[str] | None = None) -> int:
         comps = _composite_scenes(args)
         if not comps and not args.no_composites:
             comps = _sample_composites(train)
+        if len(kinds) > 1 and (args.jobs or 2) > 1:
+            return _train_parallel(kinds, comps, argv if argv is not None else sys.argv[2:])
         return _train_both(kinds, train, comps, val, args.out, args, SAMPLE_PRESET)
     if not args.train:
         raise ValueError("give --train SCENE [SCENE ...] (or --preset samples)")
     return _train_both(kinds, args.train, _composite_scenes(args), args.val or [], args.out, args, None)
+
+
+def _train_parallel(kinds, comps, argv) -> int:
+    """Run ``python -m helpers train ... --kind K --jobs 1`` for each kind at once; fail if any fails."""
+    argv = [a for a in argv if a not in ("--jobs",)]
+    clean, skip = [], False
+    for a in argv:  # drop --jobs N and --kind K, they are set per child
+        if skip:
+            skip = False
+            continue
+        if a in ("--jobs", "--kind"):
+            skip = True
+            continue
+        if a.startswith(("--jobs=", "--kind=")):
+            continue
+        clean.append(a)
+    if comps and "--composites" not in clean:
+        clean += ["--composites", *map(str, comps)]
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen([sys.executable, "-m", "helpers", "train", *clean, "--kind", k, "--jobs", "1"])
+             for k in kinds]
+    codes = [p.wait() for p in procs]
+    print(f"trained {', '.join(kinds)} in parallel in {time.perf_counter() - t0:.0f} s; exit codes {codes}")
+    return max(codes)
 
 
 def _sample_composites(train_scenes) -> list[Path]:

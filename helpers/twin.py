@@ -68,7 +68,7 @@ __all__ = [
 ]
 
 #: Bump when the renderer's output changes, so `make samples` re-renders.
-RENDER_VERSION = 2
+RENDER_VERSION = 3
 IMAGE_SIZE = (640, 480)
 
 
@@ -394,6 +394,8 @@ class Stray:
     phase: np.ndarray  # (2,)
     yaw0: float
     spin: float
+    caster: object = None  # RayCaster of ``tris`` in the stray's own frame, built once
+    _albedo_faces: np.ndarray | None = None
 
 
 @dataclass
@@ -568,7 +570,7 @@ def make_scene(
         T_marker_obj=T_marker_obj, table_texture=load_texture(table_name),
         surround_texture=load_texture(surround_name), light=light, strays=[], target=np.zeros(3), backend=backend,
     )
-    tt = sc.table_texture
+    tt = np.round(np.clip(sc.table_texture, 0, 1) ** (1 / 2.2) * 255).astype(np.uint8)  # sRGB 8 bit: fast lookups
     top = np.concatenate([tt, tt[:, ::-1]], 1)
     sc._table_tex2 = np.ascontiguousarray(np.concatenate([top, top[::-1]], 0))
     x0, x1, y0, y1 = sc.paper_rect()
@@ -587,6 +589,9 @@ def make_scene(
         centre[2] = 0.5 * lo[2]
     sc.target = centre
     sc.strays = _make_strays(rng, setting.n_strays, keep_out, centre)
+    for st in sc.strays:
+        st.caster = RayCaster([st.tris], backend=backend)
+        st._albedo_faces = np.tile(st.albedo, (len(st.tris), 1)).astype(np.float32)
     return sc
 
 
@@ -717,11 +722,34 @@ def _box_pixels(lo, hi, T_cam_marker, camera: Camera, pad: float = 4.0):
     return (vv * camera.width + uu).ravel()
 
 
+class _Part:
+    """A rigid geometry of the frame: its caster (in its own frame), its pose, its marker-frame bounding box,
+    and per-triangle normals (own frame) and albedo."""
+
+    __slots__ = ("caster", "T", "lo", "hi", "normals", "albedo")
+
+    def __init__(self, caster, T, tris, normals, albedo):
+        self.caster, self.T, self.normals, self.albedo = caster, T, normals, albedo
+        v = tris.reshape(-1, 3)
+        lo, hi = v.min(0), v.max(0)
+        if T is not None:
+            c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+            c = c @ T[:3, :3].T + T[:3, 3]
+            lo, hi = c.min(0), c.max(0)
+        self.lo, self.hi = lo - 1e-4, hi + 1e-4
+
+    def local_rays(self, o, dirs):
+        if self.T is None:
+            return o, dirs
+        R, t = self.T[:3, :3], self.T[:3, 3]
+        return R.T @ (o - t), np.asarray(dirs) @ R.astype(np.asarray(dirs).dtype)
+
+
 class _Casters:
-    """The object's caster (built once per scene) and the strays' (built per frame), queried together."""
+    """The frame's parts (the object, each stray), cast together; each keeps its caster from scene build."""
 
     def __init__(self, parts):
-        self.parts = [p for p in parts if p[0] is not None]  # (caster, lo, hi, normals (T, 3), albedo (T, 3))
+        self.parts = list(parts)
 
     def cast(self, o, dirs, T_cam_marker=None, camera=None):
         """First hits of rays from ``o`` (3,): distance (N,) inf on a miss, which part (N,) -1 on a miss, and
@@ -731,13 +759,14 @@ class _Casters:
         t = np.full(n, np.inf, dtype=np.float32)
         part = np.full(n, -1, dtype=np.int64)
         prim = np.full(n, -1, dtype=np.int64)
-        for k, (caster, lo, hi, _, _) in enumerate(self.parts):
-            sub = None if T_cam_marker is None else _box_pixels(lo, hi, T_cam_marker, camera)
+        for k, p in enumerate(self.parts):
+            sub = None if T_cam_marker is None else _box_pixels(p.lo, p.hi, T_cam_marker, camera)
             if sub is None:
                 sub = np.arange(n)
             if len(sub) == 0:
                 continue
-            tk, gk, pk = caster.cast(o, dirs[sub])
+            ol, dl = p.local_rays(o, dirs[sub])
+            tk, _, pk = p.caster.cast(ol, dl)
             better = tk < t[sub]
             s = sub[better]
             t[s], part[s], prim[s] = tk[better], k, pk[better]
@@ -747,12 +776,17 @@ class _Casters:
         return self.cast(o, dirs)[0]
 
     def occluded(self, origins, dirs, light_dir=None) -> np.ndarray:
+        """True (N,) where a ray hits any part; with one ``light_dir`` only rays through a part's box are cast."""
         out = np.zeros(len(dirs), dtype=bool)
-        for caster, lo, hi, _, _ in self.parts:
-            cand = np.arange(len(dirs)) if light_dir is None else np.flatnonzero(_ray_box(origins, light_dir, lo, hi))
+        for p in self.parts:
+            cand = np.arange(len(dirs)) if light_dir is None else np.flatnonzero(_ray_box(origins, light_dir, p.lo, p.hi))
             cand = cand[~out[cand]]
             if len(cand):
-                out[cand] = caster.occluded(origins[cand], dirs[cand])
+                if p.T is None:
+                    out[cand] = p.caster.occluded(origins[cand], dirs[cand])
+                else:
+                    R, tt = p.T[:3, :3], p.T[:3, 3]
+                    out[cand] = p.caster.occluded((origins[cand] - tt) @ R, np.asarray(dirs[cand]) @ R)
         return out
 
 
@@ -782,17 +816,31 @@ def _shadow_rect(lo, hi, light_dir) -> tuple[float, float, float, float]:
     return q[:, 0].min(), q[:, 0].max(), q[:, 1].min(), q[:, 1].max()
 
 
+@lru_cache(maxsize=1)
+def _srgb_to_linear() -> np.ndarray:
+    return ((np.arange(256, dtype=np.float64) / 255.0) ** 2.2).astype(np.float32)
+
+
 @lru_cache(maxsize=4)
 def _gamma_lut() -> np.ndarray:
     return ((np.arange(4097, dtype=np.float64) / 4096) ** (1 / 2.2) * 255.0).astype(np.float32)
 
 
-def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0) -> Frame:
+def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None = None) -> Frame:
     """Render frame ``fid`` seen from ``T_cam_marker``: RGB, depth, masks.
 
     Frame ``fid`` depends only on the scene (its seed) and ``fid``: strays sit where they are at time
-    ``fid / n_frames``, and the sensor noise is drawn from ``(seed, fid)``.
+    ``fid / n_frames``, and the sensor noise is drawn from ``(seed, fid)``. ``timings``, a dict, accumulates
+    the CPU seconds of each stage (for bench/render.py).
     """
+    last = [time.process_time()]
+
+    def tick(name: str) -> None:
+        if timings is not None:
+            now = time.process_time()
+            timings[name] = timings.get(name, 0.0) + now - last[0]
+            last[0] = now
+
     T_cam_marker = as_transform(T_cam_marker, "T_cam_marker")
     cam = sc.camera
     W, H = cam.width, cam.height
@@ -803,20 +851,18 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0) -> Frame:
     d = d_cam @ R_mc.T.astype(np.float32)  # marker frame, float32 like embree
     n_pix = len(d)
 
-    # geometry: the object (a caster built once) and each stray (a small caster per frame)
+    # geometry: the object and each stray, each with a caster built with the scene (strays move: rays are
+    # brought into their frames instead of rebuilding)
     parts = []
     if sc._obj_caster is not None:
-        v = sc._obj_tris.reshape(-1, 3)
-        parts.append((sc._obj_caster, v.min(0) - 1e-4, v.max(0) + 1e-4, sc._obj_normals, sc.obj.albedo))
+        parts.append(_Part(sc._obj_caster, None, sc._obj_tris, sc._obj_normals, sc.obj.albedo))
     for s in sc.strays:
-        T = _stray_pose(s, t_video)
-        tris = s.tris @ T[:3, :3].T + T[:3, 3]
-        v = tris.reshape(-1, 3)
-        parts.append((RayCaster([tris], backend=sc.backend), v.min(0) - 1e-4, v.max(0) + 1e-4,
-                      s.normals @ T[:3, :3].T, np.tile(s.albedo, (len(s.tris), 1)).astype(np.float32)))
+        parts.append(_Part(s.caster, _stray_pose(s, t_video), s.tris, s.normals, s._albedo_faces))
     casters = _Casters(parts)
     obj_k = 0 if sc._obj_caster is not None else -2
+    tick("setup")
     t_mesh, part, prim = casters.cast(o, d, T_cam_marker=T_cam_marker, camera=cam)
+    tick("primary rays (embree)")
 
     # the table: the plane z = 0, intersected exactly (t_pl finite everywhere so the texture lookup needs no mask)
     dz = d[:, 2]
@@ -833,27 +879,35 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0) -> Frame:
     light_dir = sc.light.direction()
     light_col = (np.asarray(sc.light.colour) * sc.light.intensity).astype(np.float32)
     amb = (np.asarray(sc.light.ambient_colour) * sc.light.ambient).astype(np.float32)
+    tick("table plane")
 
     # the table and the sheet, shaded over the whole image (most pixels are table); the rest overwrite it
     tex = sc._table_tex2
     k = np.float32(sc.table_texture.shape[1] / sc.table_tile)
-    mu = np.clip(X * k, -3e4, 3e4).reshape(H, W)
-    mv = np.clip(Y * k, -3e4, 3e4).reshape(H, W)
-    alb = cv2.remap(tex, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP).reshape(-1, 3)
+    th, tw = tex.shape[:2]
+    mu = (X * k).reshape(H, W)
+    mv = (Y * k).reshape(H, W)
+    mu -= np.floor(mu * np.float32(1.0 / tw)) * np.float32(tw)  # wrap into the mirrored tile
+    mv -= np.floor(mv * np.float32(1.0 / th)) * np.float32(th)
+    alb = _srgb_to_linear()[cv2.remap(tex, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)].reshape(-1, 3)
+    tick("table texture")
     _board_sheet(sc, X, Y, on_table & ~use_mesh, alb, T_cam_marker)
+    tick("board (box filter)")
     lit = on_table.copy()
     if casters.parts:
         maybe = np.zeros(n_pix, dtype=bool)
-        for _, lo, hi, _, _ in casters.parts:
-            rx0, rx1, ry0, ry1 = _shadow_rect(lo, hi, light_dir)
+        for p in casters.parts:
+            rx0, rx1, ry0, ry1 = _shadow_rect(p.lo, p.hi, light_dir)
             maybe |= (X >= rx0) & (X <= rx1) & (Y >= ry0) & (Y <= ry1)
         mi = np.flatnonzero(maybe & on_table & ~use_mesh)
         if len(mi):
             P = np.stack([X[mi], Y[mi], np.full(len(mi), -2e-5, np.float32)], 1).astype(np.float64)
             lit[mi] = ~casters.occluded(P, np.broadcast_to(light_dir, (len(mi), 3)), light_dir)
+    tick("table shadows")
     ndl_tab = np.float32(max(-light_dir[2], 0.0))
     shade = amb[None, :] + (lit.astype(np.float32) * ndl_tab)[:, None] * light_col[None, :]
     rad = alb * shade
+    tick("table shading")
 
     # the object and the strays
     mi = np.flatnonzero(use_mesh)
@@ -861,10 +915,11 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0) -> Frame:
         nm = np.empty((len(mi), 3))
         albm = np.empty((len(mi), 3), dtype=np.float32)
         pm, qm = part[mi], prim[mi]
-        for kk, (_, _, _, normals, albedo) in enumerate(casters.parts):
+        for kk, p in enumerate(casters.parts):
             sk = pm == kk
-            nm[sk] = normals[qm[sk]]
-            albm[sk] = albedo[qm[sk]]
+            nk = p.normals[qm[sk]]
+            nm[sk] = nk if p.T is None else nk @ p.T[:3, :3].T
+            albm[sk] = p.albedo[qm[sk]]
         dm = d[mi].astype(np.float64)
         flip = np.einsum("ij,ij->i", nm, dm) > 0
         nm[flip] *= -1
@@ -879,6 +934,7 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0) -> Frame:
         h /= np.linalg.norm(h, axis=1, keepdims=True)
         spec = (np.clip(np.einsum("ij,ij->i", nm, h), 0, 1) ** 40 * 0.25 * litm).astype(np.float32)
         rad[mi] = albm * (amb + diff[:, None] * light_col) + spec[:, None] * light_col
+    tick("objects (shading, shadows)")
 
     # what the rays miss: the surroundings, a photo wrapped around the scene
     ms = np.flatnonzero(~hit)
@@ -890,12 +946,15 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0) -> Frame:
         th, tw = stex.shape[:2]
         rad[ms] = 0.8 * _sample_texture(stex, (az / np.pi + 1) * tw, (0.5 - el / np.pi) * 2 * th)
 
-    img = cv2.pow(np.clip(rad, 0, 1), 1 / 2.2).reshape(H, W, 3) * np.float32(255.0)
+    tick("surroundings")
+    idx = (np.clip(rad, 0, 1) * np.float32(4096)).astype(np.int32)
+    img = np.take(_gamma_lut(), idx).reshape(H, W, 3)
     if sc.setting.motion_blur > 0:
         img = _motion_blur(sc, img, int(fid))
     if sc.setting.noise > 0:
         img = img + np.float32(sc.setting.noise) * np.sqrt(np.float32(1.5) + np.float32(0.02) * img) * _noise(sc, fid)
     rgb = np.clip(img + np.float32(0.5), 0, 255).astype(np.uint8)
+    tick("gamma, blur, noise")
 
     depth = np.where(hit, t_hit * d_cam[:, 2], np.float32(0)).astype(np.float32).reshape(H, W)
     is_obj = part == obj_k
@@ -908,6 +967,7 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0) -> Frame:
             t_o, _, _ = sc._obj_caster.cast(o, d[occl])
             mask.reshape(-1)[occl[np.isfinite(t_o)]] = True
     T_cam_obj = None if sc.T_marker_obj is None else T_cam_marker @ sc.T_marker_obj
+    tick("depth, masks")
     return Frame(rgb=rgb, depth=depth, mask=mask, mask_visib=mask_visib, T_cam_marker=T_cam_marker,
                  T_cam_obj=T_cam_obj, info={"casters": casters})
 
@@ -978,15 +1038,27 @@ def _board_sheet(sc: TwinScene, X, Y, table_px, alb, T_cam_marker) -> None:
 
 
 def _motion_blur(sc: TwinScene, img: np.ndarray, fid: int) -> np.ndarray:
-    """Blur along the image motion of the orbit's target during the exposure (fraction of a frame)."""
+    """Blur along the image motion during the exposure (``motion_blur``: its length as a fraction of a frame).
+
+    The motion is the mean displacement of table points seen at a 3 x 3 grid of pixels between the poses at the
+    exposure's start and end; one linear kernel is applied to the whole image."""
     e = sc.setting.motion_blur / sc.n_frames
     t = fid / sc.n_frames
-    pts = []
-    for tt in (t - e / 2, t + e / 2):
-        T = _pose_at(sc, tt)
-        uv, _ = _project(transform_points(T, sc.target[None]), sc.camera)
-        pts.append(uv[0])
-    dv = pts[1] - pts[0]
+    cam = sc.camera
+    T_mid = _pose_at(sc, t)
+    T_mc = invert_T(T_mid)
+    grid = [(u, v) for u in (0.2, 0.5, 0.8) for v in (0.2, 0.5, 0.8)]
+    d = _pixel_directions(cam)[[int(v * cam.height) * cam.width + int(u * cam.width) for u, v in grid]]
+    dm = d.astype(np.float64) @ T_mc[:3, :3].T
+    ok = dm[:, 2] > 1e-3
+    if not ok.any():
+        return img
+    P = T_mc[:3, 3] + (-T_mc[2, 3] / dm[ok, 2])[:, None] * dm[ok]
+    uv0, ok0 = _project(transform_points(_pose_at(sc, t - e / 2), P), cam)
+    uv1, ok1 = _project(transform_points(_pose_at(sc, t + e / 2), P), cam)
+    if not (ok0 & ok1).any():
+        return img
+    dv = (uv1 - uv0)[ok0 & ok1].mean(0)
     L = float(np.hypot(*dv))
     if L < 0.5:
         return img

@@ -310,6 +310,26 @@ def test_charuco_detection_partial_board_and_calibration():
         C.make_charuco_board((7, 5), 0.03, 0.02, "DICT_NOPE")
 
 
+def test_charuco_cli_and_old_opencv_message(tmp_path, monkeypatch, capsys):
+    board = C.make_charuco_board((7, 5), 0.03, 0.022, "DICT_4X4_50")
+    centre = np.array([2.5 * 0.03, 1.5 * 0.03, 0])
+    rng = np.random.default_rng(8)
+    for k in range(4):
+        eye = centre + np.array([rng.uniform(-0.15, 0.15), rng.uniform(-0.12, 0.12), -rng.uniform(0.3, 0.4)])
+        T = invert_T(look_at(eye, centre, up=(0.0, -1.0, 0.0)))
+        write_image(tmp_path / f"{k:06d}.png", _charuco_view(board, T))
+    out = tmp_path / "intr.yml"
+    args = [str(tmp_path), "--charuco", "--pattern", "7x5", "--square-mm", "30", "--marker-mm", "22",
+            "--zero-tangent", "--out", str(out)]
+    assert C.main(args) == 0
+    assert "4 views" in capsys.readouterr().out and abs(read_intrinsics(out).K[0, 0] / 600 - 1) < 0.02
+    with pytest.raises(ValueError, match="--marker-mm"):
+        C.main([str(tmp_path), "--charuco", "--pattern", "7x5", "--square-mm", "30", "--out", str(tmp_path / "x")])
+    monkeypatch.delattr(cv2.aruco, "CharucoDetector")  # as on OpenCV < 4.7
+    with pytest.raises(ValueError, match="OpenCV >= 4.7"):
+        C.make_charuco_board((7, 5), 0.03, 0.022)
+
+
 # --------------------------------------------------------------------------- OpenCV's sample set (real data)
 
 

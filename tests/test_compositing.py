@@ -9,6 +9,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from helpers import compositing as C
 from helpers import config
@@ -143,6 +145,21 @@ def test_paste_affine_hand_computed():
         C.paste_affine(0, 0.0, (0, 0), (0, 0))
     with pytest.raises(ValueError, match="2x3"):
         C.transform_keypoints(np.zeros((2, 2)), np.eye(3))
+
+
+@settings(max_examples=60, deadline=None)
+@given(angle=st.floats(-360, 360), scale=st.floats(0.05, 20), cx=st.floats(-1e3, 1e3), cy=st.floats(-1e3, 1e3),
+       tx=st.floats(-1e3, 1e3), ty=st.floats(-1e3, 1e3), flip=st.booleans())
+def test_paste_affine_is_a_similarity(angle, scale, cx, cy, tx, ty, flip):
+    A = C.paste_affine(angle, scale, (cx, cy), (tx, ty), flip=flip)
+    uv = np.array([[cx, cy], [cx + 3.0, cy - 1.0], [cx - 2.0, cy + 5.0]])
+    q = C.transform_keypoints(uv, A)
+    assert np.allclose(q[0], (tx, ty), atol=1e-6 * (1 + abs(tx) + abs(ty) + scale * (abs(cx) + abs(cy))))
+    d_in, d_out = np.linalg.norm(uv[1:] - uv[0], axis=1), np.linalg.norm(q[1:] - q[0], axis=1)
+    assert np.allclose(d_out, scale * d_in, rtol=1e-9)
+    assert np.isclose(np.linalg.det(A[:, :2]), (-1 if flip else 1) * scale**2, rtol=1e-9)
+    # OpenCV applies the same matrix to points
+    assert np.allclose(cv2.transform(uv.reshape(-1, 1, 2), A).reshape(-1, 2), q, atol=1e-6 * (1 + np.abs(q).max()))
 
 
 def test_color_matrix_identity_hue_and_saturation():

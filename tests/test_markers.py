@@ -10,7 +10,7 @@ import pytest
 
 from helpers import calibration as C
 from helpers import markers as M
-from helpers.config import GENERATED, SHARED_DATA
+from helpers.config import GENERATED, QUICK, SHARED_DATA
 from helpers.geometry import R_x, R_z, T_from_rvec_tvec, invert_T, look_at, make_T, rotation_error_deg
 from helpers.io import (
     FrameCamera,
@@ -199,6 +199,18 @@ def test_cli_marker_poses(tiny_scene, tmp_path, capsys):
     assert M.main([str(scene), "--intrinsics", str(intr), "--out", str(out), "--overwrite"]) == 0
 
 
+def test_unreadable_frame_is_rejected_not_fatal(tiny_scene, tmp_path):
+    scene, _ = tiny_scene
+    broken = tmp_path / "broken"
+    (broken / "rgb").mkdir(parents=True)
+    for fid in (0, 5):
+        (broken / "rgb" / f"{fid:06d}.png").write_bytes((scene / "rgb" / f"{fid:06d}.png").read_bytes())
+    (broken / "rgb" / "000005.png").write_bytes(b"garbage")
+    est = M.estimate_scene_poses(broken, K, DIST, MARKER)
+    assert est[0].status == "found"
+    assert est[5].status == "rejected" and est[5].reason == "image could not be read"
+
+
 def test_cli_bad_input(tmp_path, tiny_scene):
     scene, _ = tiny_scene
     intr = scene.parent / "intr.yml"
@@ -258,13 +270,31 @@ def _twin_scenes():
 
 
 def test_twin_marker_poses_against_ground_truth():
-    scenes = _twin_scenes()
-    assert scenes, f"no scenes in {GENERATED}"
+    # The marker-pose stage alone: the twin's true intrinsics, a training video and one with a hidden board.
+    scenes = {p.name: p for p in _twin_scenes()}
     intr = read_intrinsics(GENERATED / "calibration" / "intrinsics_gt.yml")
-    for scene in scenes[:1]:
-        gt = read_scene_camera(scene / "scene_camera.json")
-        est = M.estimate_scene_poses(scene, intr.K, intr.dist)
+    for name in ("train_a", "val_bg2"):
+        if name not in scenes:
+            pytest.fail(f"scene {name} missing from {GENERATED}")
+        gt = read_scene_camera(scenes[name] / "scene_camera.json")
+        est = M.estimate_scene_poses(scenes[name], intr.K, intr.dist)
         e = M.pose_errors(est, gt)
-        assert len(e["frame_ids"]) >= 0.5 * len(gt), f"{scene.name}: poses in only {len(e['frame_ids'])} frames"
-        assert np.median(e["t_err_m"]) < 1e-3 and np.median(e["r_err_deg"]) < 0.1, scene.name
-        assert e["r_err_deg"].max() < 5.0, f"{scene.name}: a flipped pose survived"
+        assert len(e["frame_ids"]) >= 0.8 * len(gt), f"{name}: poses in only {len(e['frame_ids'])} frames"
+        assert np.median(e["t_err_m"]) < 1e-3 and np.median(e["r_err_deg"]) < 0.1, name
+        assert e["r_err_deg"].max() < 1.0, f"{name}: a flipped pose survived"
+        assert all(p.status in M.STATUSES and (p.has_pose or p.reason) for p in est.values())
+
+
+def test_twin_marker_poses_with_calibrated_intrinsics():
+    # The pipeline: calibrate from the twin's calibration images, then the marker poses.
+    _twin_scenes()
+    if QUICK:
+        pytest.skip("quick mode calibrates from 10 views: fx is known to ~0.1 % (1 sigma), about 1.5 mm at the "
+                    "board, so the < 1 mm target applies to the full samples' 15 views (WORKBOOK_QUICK=0)")
+    m = read_marker(GENERATED / "calibration" / "marker.json")
+    views, size = C.detect_views(GENERATED / "calibration", m.inner_corners, m.square)
+    res = C.calibrate(views, size, flags=())
+    scene = GENERATED / "train_a"
+    e = M.pose_errors(M.estimate_scene_poses(scene, res.K, res.dist), read_scene_camera(scene / "scene_camera.json"))
+    assert np.median(e["t_err_m"]) < 1e-3 and np.median(e["r_err_deg"]) < 0.1
+    assert e["r_err_deg"].max() < 1.0

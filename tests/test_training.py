@@ -164,7 +164,8 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
 
 def test_ddp_two_cpu_processes_end_identical(scenes, tmp_path):
     items = read_labelled_frames([scenes[0]])
-    factory = functools.partial(KeypointDataset, items, HourglassConfig(**HC), True, 0)
+    tiny = HourglassConfig(n_keypoints=20, features=8, depth=1, in_size=32, stride=4, sigma=1.0)
+    factory = functools.partial(KeypointDataset, items, tiny, True, 0)
     cfg = TrainConfig(steps=3, batch_size=4, val_every=100, threads=1)
     train_distributed(2, "hourglass", factory, port=29611, config=cfg, progress=False,
                       rank_state_out=str(tmp_path / "rank{rank}.pt"))
@@ -175,7 +176,7 @@ def test_ddp_two_cpu_processes_end_identical(scenes, tmp_path):
     from helpers.hourglass import StackedHourglass
 
     torch.manual_seed(0)
-    init = StackedHourglass(HourglassConfig(**HC)).state_dict()
+    init = StackedHourglass(tiny).state_dict()
     assert not torch.equal(init["outs.1.weight"], a["outs.1.weight"])  # they trained
 
 

@@ -204,8 +204,8 @@ def test_depth_of_the_table_is_exact(flat_scene, rendered):
     dm = d @ Tmc[:3, :3].T
     t = -Tmc[2, 3] / dm[:, 2]
     z = (t * d[:, 2]).reshape(480, 640)
-    tab = (~fr.mask) & (fr.depth > 0)
-    sel = tab & (np.abs(fr.depth - z) < 0.05)  # the table (strays excluded)
+    no_mesh = ~np.isfinite(fr.info["casters"].first_hit(Tmc[:3, 3], dm.astype(np.float32)))
+    sel = no_mesh.reshape(480, 640) & (fr.depth > 0)  # rays that meet only the table
     assert sel.mean() > 0.5
     assert np.abs(fr.depth[sel] - z[sel]).max() < 1e-5
 
@@ -323,6 +323,7 @@ def test_fallback_caster_agrees_with_embree():
     o = np.array([0.0, 0.0, -0.5])
     d = np.column_stack([rng.uniform(-0.15, 0.15, 400), rng.uniform(-0.15, 0.15, 400), np.ones(400)])
     d /= np.linalg.norm(d, axis=1, keepdims=True)
+    pytest.importorskip("rtree")  # trimesh's fallback caster needs it
     te, _, pe = twin.RayCaster([m.triangles], backend="embree").cast(o, d)
     tt, _, pt = twin.RayCaster([m.triangles], backend="trimesh").cast(o, d)
     assert np.isfinite(te).sum() > 50
