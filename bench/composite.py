@@ -158,6 +158,19 @@ def main(argv=None) -> int:
         f2 = "{:5.0f}/{:<5.0f}".format
         print(f"{size[0]:>4}x{size[1]:<4} {f2(*fast)} {f2(*naive)} {fast[0] / naive[0]:5.1f}x {f2(*stream)} "
               f"{f2(*write)}")
+    # label exactness: each composite's keypoints against where cv2.warpAffine moves a spot drawn at the source
+    comp = C.Compositor(cutouts, pool_of((640, 480)), C.DRConfig(size=(640, 480)), seed=3)
+    errs = []
+    for i in range(50):
+        c = comp(i)
+        src = cutouts[c.record["cutout"]].keypoints[:, :2]
+        if c.record["flip"]:
+            src = src[np.asarray(comp.config.flip_perm)]
+        errs.append(C.affine_label_error(src, c.affine, (640, 480)))
+    e = np.concatenate(errs)
+    e = e[np.isfinite(e)]
+    print(f"labels: keypoint vs warped source spot over {len(e)} keypoints of 50 composites: median {np.median(e):.4f}"
+          f" px, max {e.max():.4f} px (tests/test_compositing.py checks coloured dots < 0.5 px)")
     n1, n2 = a.mem_n
     for n in (n1, n2):
         cur, peak = traced_write(cutouts, (256, 256), n)

@@ -505,12 +505,13 @@ class CalibrationResult:
                           rms=self.rms, extra=extra)
 
 
-def calibrate(views, image_size, flags=("CALIB_FIX_ASPECT_RATIO",), reject_outliers: bool = True,
+def calibrate(views, image_size, flags=(), reject_outliers: bool = True,
               outlier_factor: float = 3.0, outlier_min_px: float = 0.5, max_rejected_fraction: float = 0.3,
               pattern=None, square=None) -> CalibrationResult:
     """Calibrate from detected views, rejecting outlier views one at a time.
 
-    ``views`` from :func:`detect_views` (only status "found" ones are used); ``flags`` are names (see
+    ``views`` from :func:`detect_views` (those with a board: status "found", or "used"/"rejected" from an earlier
+    calibration, which are reconsidered); ``flags`` are names (see
     :func:`calib_flags`) or an int. A view is an outlier when its RMS exceeds both ``outlier_factor`` times
     the median view RMS and ``outlier_min_px``; the worst one is dropped, the camera recalibrated, and so on,
     never below :func:`min_views_for` views nor beyond ``max_rejected_fraction`` of them. Each dropped view
@@ -518,7 +519,9 @@ def calibrate(views, image_size, flags=("CALIB_FIX_ASPECT_RATIO",), reject_outli
     """
     flags = calib_flags(flags) if not isinstance(flags, (int, np.integer)) else int(flags)
     views = [ViewDetection(**vars(v)) for v in views]  # never mutate the caller's list
-    active = [v for v in views if v.status == "found"]
+    active = [v for v in views if v.status in ("found", "used", "rejected") and v.corners is not None]
+    for v in active:
+        v.status, v.reason, v.rms = "found", "", None
     need = min_views_for(flags)
     if len(active) < need:
         raise ValueError(f"the board was found in {len(active)} of {len(views)} images; calibration with these "

@@ -415,6 +415,13 @@ def load_cutout(scene, fid: int, mask: str = "hull", inst: int = 0, vertices=Non
     )
 
 
+def _touches_border(co: CutOut) -> bool:
+    W, H = co.source["frame_size"]
+    x, y, w, h = mask_bbox(co.alpha)
+    x, y = x + int(co.origin[0]), y + int(co.origin[1])
+    return x <= 0 or y <= 0 or x + w >= W or y + h >= H
+
+
 class Stats(dict):
     """Counters of skipped and adjusted inputs (a dict of str -> int); ``add(key)`` increments."""
 
@@ -429,12 +436,15 @@ def cutouts_from_scenes(
     min_pixels: int = 64,
     vertices=None,
     stats: Stats | None = None,
+    skip_truncated: bool = True,
 ) -> list[CutOut]:
     """Cut-outs from every labelled frame of ``scenes`` (paths or BopScene), evenly thinned to ``max_cutouts``.
 
     Frames whose mask is missing or empty, or smaller than ``min_pixels``, are skipped and counted in ``stats``
-    (keys ``missing_mask``, ``empty_mask``, ``small_mask``, ``no_labels``). Raises ValueError when no frame of
-    any scene gives a cut-out.
+    (keys ``missing_mask``, ``empty_mask``, ``small_mask``, ``no_labels``), and with ``skip_truncated`` those
+    whose cut-out touches the frame's border (``truncated``): pasted elsewhere, the frame's straight edge would
+    cut the object. Raises ValueError when no frame of any scene gives a cut-out. Cut-outs are small crops, but
+    all of them are held in memory: ``max_cutouts`` bounds that.
     """
     stats = Stats() if stats is None else stats
     pairs = []
@@ -465,6 +475,9 @@ def cutouts_from_scenes(
             continue
         if int(np.count_nonzero(co.alpha)) < min_pixels:
             stats.add("small_mask")
+            continue
+        if skip_truncated and _touches_border(co):
+            stats.add("truncated")
             continue
         out.append(co)
     if not out:
@@ -638,9 +651,15 @@ class BackgroundPool:
         if slots < 1 or reuse < 1:
             raise ValueError(f"slots and reuse must be >= 1; got {slots}, {reuse}")
         self.stream = iter(stream)
-        self.slots = [next(self.stream) for _ in range(int(slots))]
+        self.slots = [self._next() for _ in range(int(slots))]
         self.reuse = int(reuse)
         self._i = 0
+
+    def _next(self) -> tuple[str, np.ndarray]:
+        try:
+            return next(self.stream)
+        except StopIteration:
+            raise ValueError("the background stream ended: give an endless one (the sources here cycle)") from None
 
     def draw(self, i: int, rng: np.random.Generator) -> tuple[str, np.ndarray]:
         """Background (name, image) for composite ``i``, picked by ``rng`` among the slots."""
@@ -650,7 +669,7 @@ class BackgroundPool:
             self._i += 1
             if self._i % self.reuse == 0:
                 k = (self._i // self.reuse - 1) % len(self.slots)
-                self.slots[k] = next(self.stream)
+                self.slots[k] = self._next()
         return self.slots[_i(rng, 0, len(self.slots))]
 
 

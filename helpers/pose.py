@@ -643,7 +643,10 @@ def depth_points_near(depth, K, T_cam_obj, model_points, dist=None, margin_px: i
     u1, v1 = np.clip(np.ceil(uvm.max(axis=0)) + margin_px, 0, [W - 1, H - 1]).astype(int)
     vv, uu = np.mgrid[v0:v1 + 1:stride, u0:u1 + 1:stride]
     z = D[vv, uu].reshape(-1).astype(np.float64)
-    good = np.isfinite(z) & (z > 0)
+    # Depths outside the posed model's depth range (+- max_dist) cannot be near it: drop them before the
+    # (iterative, costly) undistortion.
+    with np.errstate(invalid="ignore"):
+        good = (z > max(Pm[:, 2].min() - max_dist, 1e-6)) & (z < Pm[:, 2].max() + max_dist)
     if not np.any(good):
         return np.zeros((0, 3))
     uv = np.column_stack([uu.reshape(-1)[good], vv.reshape(-1)[good]]).astype(np.float64)
@@ -678,8 +681,10 @@ def refine_icp(T_cam_obj, model_points, scene_points, max_dist=(0.02, 0.01, 0.00
                          f"only {S_all.shape[0]} scene points near the object")
     n_it = max(1, int(max_iterations) // len(stages))
     cost, n_used = float("nan"), 0
+    tree = cKDTree(M)  # the model in its own frame: built once, queried with the scene moved into it
     for md in stages:
-        d, _ = cKDTree(transform_points(T, M)).query(S_all, distance_upper_bound=md)
+        T_inv = invert_T(T)
+        d, _ = tree.query(S_all @ T_inv[:3, :3].T + T_inv[:3, 3], distance_upper_bound=md)
         S = S_all[np.isfinite(d)]
         if S.shape[0] < min_points:
             if n_used == 0:

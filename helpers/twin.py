@@ -685,18 +685,20 @@ _PAPER, _INK = 0.82, 0.035  # reflectance of the white paper and the black squar
 
 
 def _board_reflectance(sc: TwinScene, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Reflectance of the sheet at marker-frame points (N,) and whether each point is on the sheet."""
+    """Reflectance (float32) of the sheet at marker-frame points (any shape) and whether each is on the sheet."""
     x0, x1, y0, y1 = sc.paper_rect()
     cols, rows = sc.marker.inner_corners
-    s = sc.marker.square
+    inv_s = np.float32(1.0 / sc.marker.square)
     on = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
-    i, j = np.floor(x / s), np.floor(y / s)
-    in_sq = (i >= -1) & (i <= cols - 1) & (j >= -1) & (j <= rows - 1)
+    fi, fj = np.floor(x * inv_s), np.floor(y * inv_s)
+    in_sq = (fi >= -1) & (fi <= cols - 1) & (fj >= -1) & (fj <= rows - 1)
+    half = (fi + fj) * np.float32(0.5)
+    even = half == np.floor(half)
     # With square (-1, -1) (diagonal to corner (0, 0)) black, OpenCV reports corner (0, 0) first whatever the
     # board's orientation in the image; the other colouring makes it start from the opposite end
     # (tests/test_twin.py checks both).
-    black = in_sq & ((i + j).astype(np.int64) % 2 == (0 if sc.first_square_black else 1))
-    return np.where(black, _INK, _PAPER), on
+    black = in_sq & (even if sc.first_square_black else ~even)
+    return np.where(black, np.float32(_INK), np.float32(_PAPER)), on
 
 
 def _box_pixels(lo, hi, T_cam_marker, camera: Camera, pad: float = 4.0):
@@ -991,9 +993,10 @@ _EDGE_SUB = 8  # samples per side of a pixel footprint that a checker edge cross
 def _board_sheet(sc: TwinScene, X, Y, table_px, alb, T_cam_marker) -> None:
     """Write the box-filtered reflectance of the printed sheet into ``alb`` (N, 3) at table pixels.
 
-    Pixels whose 3 x 3 neighbourhood shows one colour take it. Where a checker or sheet edge passes, the pixel
-    averages ``_EDGE_SUB`` x ``_EDGE_SUB`` samples over its footprint on the table, the parallelogram spanned by
-    the exact plane hits of its neighbours' rays, and the sheet's coverage mixes with the table beneath.
+    Each pixel's footprint on the table is the parallelogram spanned by the exact plane hits of its neighbours'
+    rays. A pixel whose footprint corners all fall on one colour takes that colour; where a checker or sheet
+    edge crosses the footprint, ``_EDGE_SUB`` x ``_EDGE_SUB`` samples over it average the reflectance, and the
+    sheet's coverage mixes with the table beneath.
     """
     cam = sc.camera
     W, H = cam.width, cam.height
@@ -1005,36 +1008,48 @@ def _board_sheet(sc: TwinScene, X, Y, table_px, alb, T_cam_marker) -> None:
         return
     r0, r1 = pix[0] // W, pix[-1] // W
     c0, c1 = pix[0] % W, pix[-1] % W
-    gx = X.reshape(H, W)[r0 : r1 + 1, c0 : c1 + 1].astype(np.float64)
-    gy = Y.reshape(H, W)[r0 : r1 + 1, c0 : c1 + 1].astype(np.float64)
+    gx = X.reshape(H, W)[r0 : r1 + 1, c0 : c1 + 1]
+    gy = Y.reshape(H, W)[r0 : r1 + 1, c0 : c1 + 1]
     tp = table_px.reshape(H, W)[r0 : r1 + 1, c0 : c1 + 1]
     refl, on = _board_reflectance(sc, gx, gy)
     label = np.where(on, np.where(refl > 0.5 * (_PAPER + _INK), 1, 2), 0).astype(np.uint8)
-    kernel = np.ones((3, 3), np.uint8)
-    edge = cv2.dilate(label, kernel) != cv2.erode(label, kernel)
-    h, w = gx.shape
-    rows, cols = np.mgrid[r0 : r1 + 1, c0 : c1 + 1]
-    flat = (rows * W + cols).ravel()
-    uni = (on & ~edge & tp).ravel()
-    alb[flat[uni]] = refl.ravel()[uni][:, None]
-    er, ec = np.nonzero(edge & tp)
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    band = cv2.dilate(label, cross) != cv2.erode(label, cross)  # an edge passes within a pixel of the centre
+    uni = on & ~band & tp
+    ur, uc = np.nonzero(uni)
+    alb[(ur + r0) * W + (uc + c0)] = refl[ur, uc][:, None]
+    er, ec = np.nonzero(band & tp)
     if len(er) == 0:
         return
+    h, w = gx.shape
     # footprint axes from the neighbours' plane hits (central differences, one-sided at the border)
     cl, cr = np.maximum(ec - 1, 0), np.minimum(ec + 1, w - 1)
     ru, rd = np.maximum(er - 1, 0), np.minimum(er + 1, h - 1)
-    du, dv = (cr - cl).astype(np.float64), (rd - ru).astype(np.float64)
+    du, dv = (cr - cl).astype(np.float32), (rd - ru).astype(np.float32)
     xu, yu = (gx[er, cr] - gx[er, cl]) / du, (gy[er, cr] - gy[er, cl]) / du
     xv, yv = (gx[rd, ec] - gx[ru, ec]) / dv, (gy[rd, ec] - gy[ru, ec]) / dv
-    offs = (np.arange(_EDGE_SUB) + 0.5) / _EDGE_SUB - 0.5
-    ou, ov = (a.ravel()[None] for a in np.meshgrid(offs, offs))
-    xs = gx[er, ec][:, None] + ou * xu[:, None] + ov * xv[:, None]
-    ys = gy[er, ec][:, None] + ou * yu[:, None] + ov * yv[:, None]
-    rr, onn = _board_reflectance(sc, xs, ys)
-    acc = np.where(onn, rr, 0.0).mean(1)
-    cover = onn.mean(1)
+    xc, yc = gx[er, ec], gy[er, ec]
+    # the band is conservative: keep as edges only pixels whose footprint corners disagree
+    corners = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5], [0.5, 0.5]], np.float32)
+    cx = xc[:, None] + corners[None, :, 0] * xu[:, None] + corners[None, :, 1] * xv[:, None]
+    cy = yc[:, None] + corners[None, :, 0] * yu[:, None] + corners[None, :, 1] * yv[:, None]
+    rc, oc = _board_reflectance(sc, cx, cy)
+    same = (rc == rc[:, :1]).all(1) & (oc == oc[:, :1]).all(1)
     fi = (er + r0) * W + (ec + c0)
-    alb[fi] = (acc[:, None] + (1 - cover)[:, None] * alb[fi]).astype(np.float32)
+    s_ = np.flatnonzero(same & oc[:, 0])
+    alb[fi[s_]] = rc[s_, :1]
+    e = np.flatnonzero(~same)
+    if len(e) == 0:
+        return
+    offs = ((np.arange(_EDGE_SUB) + 0.5) / _EDGE_SUB - 0.5).astype(np.float32)
+    ou, ov = (a.ravel()[None] for a in np.meshgrid(offs, offs))
+    xs = xc[e, None] + ou * xu[e, None] + ov * xv[e, None]
+    ys = yc[e, None] + ou * yu[e, None] + ov * yv[e, None]
+    rr, onn = _board_reflectance(sc, xs, ys)
+    acc = np.where(onn, rr, np.float32(0)).mean(1, dtype=np.float32)
+    cover = onn.mean(1, dtype=np.float32)
+    fe = fi[e]
+    alb[fe] = acc[:, None] + (1 - cover)[:, None] * alb[fe]
 
 
 def _motion_blur(sc: TwinScene, img: np.ndarray, fid: int) -> np.ndarray:

@@ -521,3 +521,30 @@ def test_affine_label_error_agrees_with_cv_warp():
         assert np.nanmax(err) < 0.01 and np.isfinite(err).all()
     far = C.affine_label_error([[5.0, 5.0]], C.paste_affine(0, 1, (0, 0), (-50, -50)), (64, 64))
     assert np.isnan(far).all()
+
+
+def test_cutouts_cut_by_the_frame_border_are_skipped(tmp_path):
+    root = make_dotted_scene(tmp_path / "t", n=3)
+    m = cv2.imread(str(root / "mask" / "000002_000000.png"), cv2.IMREAD_GRAYSCALE)
+    m[:, :40] = 255  # the silhouette now reaches the left border of the frame
+    bio.write_image(root / "mask" / "000002_000000.png", m, overwrite=True)
+    st = C.Stats()
+    assert len(C.cutouts_from_scenes([root], stats=st)) == 2 and st["truncated"] == 1
+    assert len(C.cutouts_from_scenes([root], skip_truncated=False)) == 3
+
+
+def test_pool_streams_and_refreshes():
+    seen = []
+
+    def stream():
+        for j in range(5):
+            seen.append(j)
+            yield f"bg{j}", np.full((40, 40, 3), j, np.uint8)
+
+    pool = C.BackgroundPool(stream(), slots=2, reuse=3)
+    rng = np.random.default_rng(0)
+    assert seen == [0, 1]
+    names = {pool.draw(i, rng)[0] for i in range(7)}
+    assert seen == [0, 1, 2, 3] and names <= {"bg0", "bg1", "bg2", "bg3"}  # one new image every 3 draws
+    with pytest.raises(ValueError, match="stream ended"):
+        pool.draw(20, rng)

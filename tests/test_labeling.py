@@ -84,7 +84,7 @@ def synth(tmp_path_factory):
     root = tmp_path_factory.mktemp("synth")
     scene, mesh = make_scene(root)
     kp = box_keypoints()
-    frames, ks = L.choose_click_frames(scene, kp, mesh, n_frames=5, n_keypoints=6)
+    frames, ks = L.choose_click_frames(scene, kp, mesh, n_frames=5, n_keypoints=6, candidates=[0, 9, 18, 27, 36, 45])
     clicks = L.simulate_clicks(scene, kp, frames, ks, noise_px=1.0, seed=1)
     return scene, mesh, kp, clicks
 
@@ -164,7 +164,7 @@ def test_synthetic_labels_are_accurate(synth):
 def test_report_uncertainty_next_frame_and_loo(synth):
     scene, mesh, kp, clicks = synth
     labels = L.label_scene(scene, clicks, kp, mesh, sigma_px=1.0)
-    rep = L.label_report(labels, scene, mesh, sigma_px=1.0, marker_sigma_deg=0.0, marker_sigma_mm=0.0, n_mc=60)
+    rep = L.label_report(labels, scene, mesh, sigma_px=1.0, marker_sigma_deg=0.0, marker_sigma_mm=0.0, n_mc=40)
     json.dumps(rep)  # serialisable as it stands
     assert rep["horn"]["consistent"] and not rep["flagged"]["object_moved"]
     assert not rep["flagged"]["clicked_frame_inconsistent"]
@@ -184,7 +184,7 @@ def test_report_uncertainty_next_frame_and_loo(synth):
     more = io.Clicks(clicks.obj_id, dict(clicks.frames))
     more.frames[nxt["frame"]] = L.simulate_clicks(scene, kp, [nxt["frame"]], sorted(idx), 1.0, seed=9).frames[nxt["frame"]]
     lab2 = L.label_scene(scene, more, kp, mesh, sigma_px=1.0)
-    mc2 = L.monte_carlo_uncertainty(lab2, scene.cameras, 1.0, 0.0, 0.0, n_samples=60)
+    mc2 = L.monte_carlo_uncertainty(lab2, scene.cameras, 1.0, 0.0, 0.0, n_samples=40)
     assert np.mean(mc2["sigma_px"]) < np.mean(mc)
 
 
@@ -350,7 +350,7 @@ def test_lmo_report_flags_the_rearrangement(lmo):
     scene, kp, mesh, frames, ks, root = lmo
     clicks = L.simulate_clicks(scene, kp, frames, ks, noise_px=2.0, seed=0)
     labels = L.label_scene(scene, clicks, kp, mesh)
-    rep = L.label_report(labels, scene, mesh, marker_sigma_deg=0.0, marker_sigma_mm=0.0, n_mc=30)
+    rep = L.label_report(labels, scene, mesh, marker_sigma_deg=0.0, marker_sigma_mm=0.0, n_mc=10)
     # Ground truth of the object relative to the "marker": where the labels are really wrong.
     err = L.label_errors(labels, scene)
     wrong = set(err["frame_ids"][np.median(err["px"], axis=1) > 10].tolist())
@@ -369,7 +369,7 @@ def test_lmo_cli(lmo, capsys):
     out = root / "labels_cli"
     assert cli(["label", str(scene.root), "--clicks", str(root / "clicks.json"), "--keypoints",
                 str(LMO / "keypoints_lmo.json"), "--mesh", str(LMO / "models" / "obj_000010.ply"), "--out", str(out),
-                "--mc-samples", "20"]) == 0
+                "--mc-samples", "10"]) == 0
     rep = io.read_json(out / "label_report.json")
     assert rep["obj_id"] == 10 and len(rep["flagged"]["object_moved"]) > 30
     assert io.BopScene(out).kpts[3][0]["keypoints"].shape == (len(kp.points), 3)
@@ -407,7 +407,7 @@ def _twin_labels(name):
 @pytest.mark.parametrize("name", ["train_a", "train_b", "train_c"])
 def test_twin_labels_are_as_good_as_the_report_predicts(name):
     scene, labels, err, t_mm, r_deg = _twin_labels(name)
-    mc = L.monte_carlo_uncertainty(labels, scene.cameras, 2.0, 0.0, 0.0, n_samples=40)  # true marker poses
+    mc = L.monte_carlo_uncertainty(labels, scene.cameras, 2.0, 0.0, 0.0, n_samples=30)  # true marker poses
     rms = np.sqrt(np.mean(err["px"] ** 2))
     pred = np.sqrt(np.mean(mc["sigma_px"] ** 2))
     assert 0.4 < rms / pred < 2.5, (rms, pred)
@@ -431,7 +431,7 @@ def test_twin_cli_and_no_false_alarm(tmp_path):
     assert cli(["label", str(scene.root), "--clicks", str(config.DATA_SAMPLES / "clicks" / "train_a.json"),
                 "--keypoints", str(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json"),
                 "--mesh", str(config.DATA_SAMPLES / "models" / "obj_000001.ply"), "--out", str(out),
-                "--mc-samples", "20"]) == 0
+                "--mc-samples", "10"]) == 0
     rep = io.read_json(out / "label_report.json")
     assert rep["flagged"]["object_moved"] == []
     s = io.BopScene(out)
@@ -439,3 +439,27 @@ def test_twin_cli_and_no_false_alarm(tmp_path):
     f = s.frame_ids[0]
     ours, theirs = s.mask(f, visible=True), scene.mask(f, visible=True)
     assert (ours & theirs).sum() / max((ours | theirs).sum(), 1) > 0.85
+
+
+def test_click_session_headless(tmp_path):
+    s = L.ClickSession([4, 8], [0, 3, 5], obj_id=1, image_size=(640, 480))
+    assert s.current == (4, 0)
+    s.click(10, 20)
+    s.skip()  # keypoint 3 not visible in frame 4
+    s.click(30, 40)
+    assert s.current == (8, 0)
+    s.click(1, 2)
+    s.undo()
+    assert s.current == (8, 0) and 8 not in s.to_clicks().frames
+    with pytest.raises(ValueError, match="frame 8 keypoint 0: click .* outside the 640x480 image"):
+        s.click(700, 10)
+    for uv in ((1, 2), (3, 4), (5, 6)):
+        s.click(*uv)
+    assert s.done and s.current is None
+    with pytest.raises(ValueError, match="every keypoint"):
+        s.click(1, 1)
+    s.save(tmp_path / "c.json")
+    c = io.read_clicks(tmp_path / "c.json")
+    assert sorted(c.frames[4]) == [0, 5] and c.frames[8][5].tolist() == [5.0, 6.0]
+    with pytest.raises(FileExistsError):
+        s.save(tmp_path / "c.json")

@@ -132,11 +132,10 @@ def test_covariance_matches_monte_carlo():
     uv = np.array([g.project_points(g.transform_points(T, X), K)[0] for T in Ts])
     rng = np.random.default_rng(0)
     sigma = 2.0
-    samples = []
-    for _ in range(1500):
-        O, D = zip(*[g.pixel_rays(uv[i:i + 1] + rng.normal(0, sigma, (1, 2)), K, None, g.invert_T(T))
-                     for i, T in enumerate(Ts)], strict=True)
-        samples.append(triangulate_rays(np.vstack(O), np.vstack(D))[0])
+    n = 1500
+    rays = [g.pixel_rays(uv[i] + rng.normal(0, sigma, (n, 2)), K, None, g.invert_T(T)) for i, T in enumerate(Ts)]
+    samples = [triangulate_rays(np.stack([r[0][j] for r in rays]), np.stack([r[1][j] for r in rays]))[0]
+               for j in range(n)]
     emp = np.cov(np.array(samples).T)
     O, D = zip(*[g.pixel_rays(uv[i:i + 1], K, None, g.invert_T(T)) for i, T in enumerate(Ts)], strict=True)
     pred = triangulation_covariance(np.vstack(O), np.vstack(D), X, sigma_px=sigma, focal_px=600.0)
