@@ -7,8 +7,11 @@ Measures, at 256x256 and at 640x480:
   * naive: the same draws done the obvious way (warp to the full frame, float32 blend and jitter, NumPy noise);
   * stream: fast, with backgrounds decoded from scikit-image's photos on the fly (one new photo every 4 images);
   * write: ``write_composite_scene`` to a temporary folder (PNG encoding included);
-and the traced memory (tracemalloc) of ``write_composite_scene`` at two N, to show it stays flat.
-Cut-outs come from the twin's ``train_a`` scene when rendered, otherwise from a synthetic object.
+the label exactness (``affine_label_error``: each keypoint against where ``cv2.warpAffine`` moves a spot drawn at
+its source position); and the traced memory (tracemalloc) of ``write_composite_scene`` at two N, to show it stays
+flat. Rates are given per CPU second of this process (what one core does, also on a shared machine: OpenCV and
+BLAS are pinned to one thread) and per wall-clock second. Cut-outs come from the twin's ``train_a`` scene when
+rendered, otherwise from a synthetic object.
 """
 
 from __future__ import annotations

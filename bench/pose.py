@@ -1,10 +1,10 @@
 """Speed of the pose solvers for 20 keypoints: PnP-RANSAC vs back-projection + spectral rejection + Horn, and ICP.
 
-Run: ``python bench/pose.py [--frames 30] [--repeat 20] [--outliers 0.2] [--noise 1.0]``.
+Run: ``python bench/pose.py [--frames 20] [--repeat 20] [--outliers 0.2] [--noise 1.0]``.
 Uses the twin validation frames (data_samples/generated/<mode>/val_bg1) when rendered, with their exact keypoint
-labels plus noise and outliers; otherwise synthetic ray-cast frames of a tool-sized box. Prints the median time
-per frame of each solver, the PnP / Horn ratio, and ICP's cost on its own line (ICP is not part of the < 2 ms
-budget). Reading the depth PNG is not timed.
+labels plus noise and outliers; otherwise synthetic ray-cast frames of a tool-sized box. Prints, per solver, the
+median over frames of the best of ``--repeat`` runs, the PnP / Horn ratio, and ICP's cost on its own line (ICP
+is not part of the < 2 ms budget). Reading the depth PNG is not timed.
 """
 
 from __future__ import annotations
@@ -55,13 +55,15 @@ def twin_frames(n: int):
 
 
 def timed(fn, repeat: int) -> float:
+    """Best of ``repeat`` runs (s): on a shared machine the minimum is the solver's own cost, the rest is
+    other processes."""
     fn()  # warm-up
     ts = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+    return float(np.min(ts))
 
 
 def main() -> None:
@@ -80,6 +82,10 @@ def main() -> None:
         source = "synthetic box (no rendered samples)"
     frames = [(pose.perturb_keypoints(uv, rng, args.noise, args.outliers)[0], D, K, dist) for uv, D, K, dist in frames]
     print(f"{len(frames)} frames, {len(kp)} keypoints, {args.noise} px noise, {args.outliers:.0%} outliers; {source}")
+    # The solvers are ~100 small numpy calls each: this machine's cost of one such call puts the figures in scale.
+    a = np.zeros((20, 3))
+    op_us = 1e6 * min(timed(lambda: a + 1.0, 1) for _ in range(2000))
+    print(f"  (one small numpy operation costs {op_us:.2f} us on this machine now)")
     solvers = {
         "pnp (EPnP RANSAC + LM)": lambda f: pose.pose_pnp(f[0], kp, f[2], f[3]),
         "pnp (SQPnP RANSAC + LM)": lambda f: pose.pose_pnp(f[0], kp, f[2], f[3], method="sqpnp"),

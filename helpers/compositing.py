@@ -574,7 +574,7 @@ def folder_backgrounds(
             raise ValueError("the background list is empty")
     bad: set[str] = set()
     small: set[str] = set()
-    n_pass = 0
+    n_pass = n_read = 0
     while True:
         order = np.random.default_rng([int(seed), 101, n_pass]).permutation(len(files))
         good = 0
@@ -592,8 +592,9 @@ def folder_backgrounds(
                 stats.add("backgrounds_small")
                 continue
             good += 1
+            n_read += 1
             stats.add("backgrounds_read")
-            z = float(np.random.default_rng([int(seed), 103, stats["backgrounds_read"]]).uniform(*zoom))
+            z = float(np.random.default_rng([int(seed), 103, n_read]).uniform(*zoom))
             fitted = _fit_background(img, size, z, stats)
             del img
             yield p.name, cv2.cvtColor(fitted, cv2.COLOR_BGR2RGB, dst=fitted)
@@ -866,13 +867,10 @@ class Compositor:
         wa = cv2.warpAffine(self._rgba[k], Ar, dsz, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                             borderValue=(0, 0, 0, 0))
         _, m = cv2.threshold(cv2.extractChannel(wa, 3), _ALPHA_THRESHOLD, 255, cv2.THRESH_BINARY)
-        # colour jitter and RGBA -> RGB in one pass: a 3x5 matrix acts on (r, g, b, a, 1)
-        M5 = np.zeros((3, 5), np.float32)
-        if M is None:
-            M5[:, :3] = np.eye(3)
-        else:
-            M5[:, :3], M5[:, 4] = M[:, :3], M[:, 3]
-        return (x0, y0, x1, y1), cv2.transform(wa, M5), m
+        rgb = cv2.cvtColor(wa, cv2.COLOR_RGBA2RGB)  # (cv2.transform of 4 channels is several times slower)
+        if M is not None:
+            rgb = cv2.transform(rgb, np.asarray(M, dtype=np.float32))
+        return (x0, y0, x1, y1), rgb, m
 
     def _paste(self, canvas, roi, rgb, m, rng, edge: bool) -> float:
         x0, y0, x1, y1 = roi
@@ -1080,7 +1078,7 @@ class _JsonStream:
 
 def write_composite_scene(
     out,
-    cutouts: Sequence[CutOut],
+    cutouts,
     backgrounds,
     n: int,
     seed: int = 0,
@@ -1098,15 +1096,23 @@ def write_composite_scene(
     frame, the 2x3 affine source -> composite, every drawn parameter; and the counters). Streams: one composite
     in memory at a time, labels written entry by entry. Refuses to replace an existing scene unless
     ``overwrite``.
+
+    ``cutouts`` is a list of CutOut (then ``backgrounds``, ``config`` and ``seed`` make the Compositor) or a
+    ready Compositor (then those three are ignored).
     """
     out = Path(out)
     n = int(n)
     if n < 1:
         raise ValueError(f"n must be >= 1; got {n}")
-    stats = Stats() if stats is None else stats
     if (out / "scene_camera.json").exists() and not overwrite:
         raise FileExistsError(f"{out} already holds a scene; pass overwrite=True (--overwrite) to replace it")
-    comp = cutouts if isinstance(cutouts, Compositor) else Compositor(cutouts, backgrounds, config, seed, stats)
+    if isinstance(cutouts, Compositor):  # a ready compositor: its config, seed and counters
+        comp = cutouts
+        stats = comp.stats if stats is None else stats
+        seed = comp.seed
+    else:
+        stats = Stats() if stats is None else stats
+        comp = Compositor(cutouts, backgrounds, config, seed, stats)
     head = {"seed": int(seed), "n": n, "config": comp.config.to_dict(),
             "sources": sorted({c.source.get("scene", "") for c in comp.cutouts})}
     streams = {}

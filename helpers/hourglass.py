@@ -274,15 +274,21 @@ def decode_heatmaps(heatmaps, refine: bool = True, blur_sigma: float = 0.0) -> n
     return out.reshape(*lead, 3)
 
 
-def heatmap_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+def heatmap_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None,
+                 fg_weight: float = 0.0) -> torch.Tensor:
     """Mean squared error summed over the stacks (intermediate supervision).
 
     pred (B, S, K, H, W) from :class:`StackedHourglass`; target (B, K, H, W); weight (B, K) optional
-    per-keypoint weights (e.g. 0 for keypoints to ignore).
+    per-keypoint weights (e.g. 0 for keypoints to ignore). ``fg_weight`` > 0 weighs each pixel by
+    ``1 + fg_weight * target``: a heatmap is mostly background, and without it the network first learns to
+    predict zeros everywhere and finds the peaks late. The per-pixel optimum is still the target.
     """
     if pred.ndim != 5 or pred.shape[:1] + pred.shape[2:] != target.shape:
         raise ValueError(f"pred (B, S, K, H, W) {tuple(pred.shape)} does not match target {tuple(target.shape)}")
-    err = ((pred - target[:, None]) ** 2).mean((-1, -2))  # (B, S, K)
+    sq = (pred - target[:, None]) ** 2
+    if fg_weight:
+        sq = sq * (1.0 + fg_weight * target[:, None])
+    err = sq.mean((-1, -2))  # (B, S, K)
     if weight is not None:
         err = err * weight[:, None, :]
     # scaled so that the loss is O(1): a heatmap is mostly zeros

@@ -15,8 +15,11 @@ without a depth image it equals ``mask/``), ``mask_hull/`` (the paper's mask: th
 model vertices), ``label_report.json``, ``coco_keypoints.json``, and ``rgb/`` ``depth/`` linked to the source.
 
 Visibility of a keypoint: inside the image, not hidden by the object itself (a ray from the camera centre to the
-keypoint hits the mesh more than ``eps`` before it) and, where a depth image exists, not hidden by the scene
-(the measured depth is more than ``depth_tol`` in front of it).
+keypoint hits the mesh more than ``eps`` before it), on a surface that faces the camera, and, where a depth image
+exists, not hidden by the scene (the measured depth is more than ``depth_tol`` in front of it).
+
+Beyond the paper, ``label_scene(refine=True)`` (the default) refines Horn's ``T_marker_obj`` on the clicks'
+reprojection error (the maximum-likelihood pose given the camera poses); ``refine=False`` is the paper's method.
 
 The report (:func:`label_report`) measures the labels rather than trusting them: click residuals, each
 keypoint's triangulation covariance, a Monte-Carlo label uncertainty per frame (click noise and marker-pose
@@ -24,8 +27,8 @@ error), a leave-one-frame-out test of the clicked frames, an image-based check t
 the labels put it (photo-consistency of the model's surface with its appearance in the clicked frames, and
 free-space violations where depth exists), and the next frame worth annotating.
 
-Imports from helpers: ``geometry``, ``io``, ``config``, ``triangulation`` and ``procrustes`` (the two steps this
-module chains; copy them along with it).
+Imports from helpers: ``geometry`` and ``io``, and the two steps this module chains, ``triangulation`` (Eq. 3)
+and ``procrustes`` (Horn); copy those two along with it.
 """
 
 from __future__ import annotations
@@ -88,6 +91,8 @@ __all__ = [
 
 #: A keypoint is self-occluded when the mesh is hit more than this (m) before it along the camera ray.
 SELF_OCCLUSION_EPS = 0.003
+#: A keypoint is visible only where its surface faces the camera at least this much (cosine; ~81 deg from normal).
+FACING_MIN = 0.15
 #: A keypoint / pixel is hidden by the scene when the measured depth is this much (m) in front of it.
 DEPTH_TOL = 0.015
 #: Files the label step writes (refused without overwrite when any exists).
@@ -225,6 +230,42 @@ class MeshCaster:
 
             self._ray = RayMeshIntersector(mesh)
         self.hull_vertices = np.asarray(mesh.convex_hull.vertices, dtype=np.float64)
+        self._normals: dict = {}
+
+    def surface_normals(self, points: np.ndarray) -> np.ndarray:
+        """Outward unit normals (N, M, 3) around each point's nearest surface point, object frame (cached).
+
+        Inside a face: the vertex normals interpolated there (M = 1, smooth on scanned meshes). On an edge or
+        a vertex (a box's corner): the normals of every face meeting there, so the point counts as facing the
+        camera when any of them does. Rows are padded by repeating the first normal.
+        """
+        import trimesh
+
+        P = np.ascontiguousarray(points, dtype=np.float64)
+        key = P.tobytes()
+        if key in self._normals:
+            return self._normals[key]
+        m = self.mesh
+        closest, _, tri = m.nearest.on_surface(P)
+        faces = m.faces[tri]
+        bary = trimesh.triangles.points_to_barycentric(m.vertices[faces], closest)
+        rows = []
+        for i in range(len(P)):
+            on = np.flatnonzero(bary[i] > 1e-3)
+            if on.size == 3:  # inside the face
+                n = bary[i] @ m.vertex_normals[faces[i]]
+                rows.append(n[None] / max(np.linalg.norm(n), 1e-12))
+                continue
+            # On an edge (2 vertices) or a vertex (1): every face that holds all of them.
+            verts = faces[i][on]
+            cand = set(m.vertex_faces[verts[0]][m.vertex_faces[verts[0]] >= 0].tolist())
+            for v in verts[1:]:
+                cand &= set(m.vertex_faces[v][m.vertex_faces[v] >= 0].tolist())
+            rows.append(m.face_normals[sorted(cand | {int(tri[i])})])
+        width = max(len(r) for r in rows)
+        out = np.stack([np.concatenate([r, np.repeat(r[:1], width - len(r), axis=0)]) for r in rows])
+        self._normals[key] = out
+        return out
 
     def first_hit(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Distance (N,) from each origin to the first surface hit along its unit direction; inf for none."""
@@ -242,11 +283,14 @@ class MeshCaster:
 
 def keypoint_visibility(caster: MeshCaster | None, T_cam_obj: np.ndarray, points_obj, uv: np.ndarray,
                         image_size: tuple[int, int], depths: Mapping[int, np.ndarray] | None = None,
-                        eps: float = SELF_OCCLUSION_EPS, depth_tol: float = DEPTH_TOL) -> np.ndarray:
+                        eps: float = SELF_OCCLUSION_EPS, depth_tol: float = DEPTH_TOL,
+                        facing_min: float | None = FACING_MIN) -> np.ndarray:
     """Visibility (F, N) bool of N keypoints in F frames.
 
     A keypoint is visible when its pixel ``uv`` lies in the image, no mesh surface lies more than ``eps`` in
-    front of it along the ray from the camera centre (self-occlusion, all frames' rays cast in one call), and,
+    front of it along the ray from the camera centre (self-occlusion, all frames' rays cast in one call), its
+    surface faces the camera (cosine between the nearest face's normal and the direction to the camera at
+    least ``facing_min``: a keypoint seen edge-on cannot be clicked; None skips this test), and,
     for frames ``f`` with ``depths[f]`` (H, W) metres (index into the F frames, 0 = no depth), the measured
     depth is not more than ``depth_tol`` in front of it.
     """
@@ -266,6 +310,9 @@ def keypoint_visibility(caster: MeshCaster | None, T_cam_obj: np.ndarray, points
         d = ray / dist_kp[..., None]
         hit = caster.first_hit(np.repeat(c_obj, N, axis=0), d.reshape(-1, 3)).reshape(F, N)
         vis &= ~(hit < dist_kp - eps)
+        if facing_min is not None:
+            n = caster.surface_normals(Pm)  # (N, M, 3): the most camera-facing of them counts
+            vis &= np.einsum("nmj,fnj->fnm", n, -d).max(axis=2) >= facing_min
     if depths:
         P_cam = np.einsum("fij,nj->fni", T[:, :3, :3], Pm) + T[:, None, :3, 3]
         for f, D in depths.items():
@@ -1113,7 +1160,8 @@ def appearance_scores(scene, labels: LabelSet, mesh, reference_frames: Sequence[
         view = -Pc / np.linalg.norm(Pc, axis=1, keepdims=True)
         facing = np.einsum("ij,ij->i", nrm @ T[:3, :3].T, view) > 0.3
         uv = project_batch(Pc[None], cam.K, cam.dist)[0]
-        vis = keypoint_visibility(caster, T[None], pts, uv[None], labels.image_size, eps=0.002)[0] & facing
+        vis = keypoint_visibility(caster, T[None], pts, uv[None], labels.image_size, eps=0.002, facing_min=None)[0]
+        vis &= facing
         if not scene.rgb_path(fid).is_file():
             return uv, vis & False, None
         img = cv2.GaussianBlur(scene.rgb(fid).astype(np.float32), (0, 0), 1.5)
@@ -1168,38 +1216,36 @@ def appearance_scores(scene, labels: LabelSet, mesh, reference_frames: Sequence[
     return out
 
 
-def _two_state_viterbi(loglik: np.ndarray, p_switch: float, fixed_in: np.ndarray) -> np.ndarray:
-    """Most likely state sequence (F,) bool "moved" of a sticky two-state chain (state 0 = in place).
-
-    ``loglik`` (F, 2) per-frame log-likelihoods of the evidence under each state; frames in ``fixed_in`` are
-    forced to state 0 (the clicked frames vouch for the pose).
-    """
-    F = loglik.shape[0]
-    ll = loglik.copy()
-    ll[fixed_in, 1] = -1e9
-    lt = np.log(np.array([[1 - p_switch, p_switch], [p_switch, 1 - p_switch]]))
-    score = np.log([0.5, 0.5]) + ll[0]
-    back = np.zeros((F, 2), dtype=int)
-    for i in range(1, F):
-        cand = score[:, None] + lt
-        back[i] = np.argmax(cand, axis=0)
-        score = cand[back[i], [0, 1]] + ll[i]
-    states = np.zeros(F, dtype=int)
-    states[-1] = int(np.argmax(score))
-    for i in range(F - 1, 0, -1):
-        states[i - 1] = back[i, states[i]]
-    return states.astype(bool)
+def _in_place_interval(gain: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """Frames (F,) bool "moved": outside the stretch [a, b] (time order) holding the ``fixed`` indices that
+    maximises the summed per-frame log-likelihood ratio ``gain`` (in place vs moved) inside it."""
+    F = len(gain)
+    moved = np.zeros(F, dtype=bool)
+    if F == 0:
+        return moved
+    i0, i1 = (int(fixed.min()), int(fixed.max())) if fixed.size else (int(np.argmax(gain)),) * 2
+    # Best start a <= i0: the largest suffix sum of gain[a:i0]; best end b >= i1: the largest prefix of gain[i1+1:].
+    left = np.concatenate([[0.0], np.cumsum(gain[:i0][::-1])])
+    right = np.concatenate([[0.0], np.cumsum(gain[i1 + 1:])])
+    a = i0 - int(np.argmax(left))
+    b = i1 + int(np.argmax(right))
+    moved[:a] = True
+    moved[b + 1:] = True
+    return moved
 
 
 def _moved_frames(labels: LabelSet, app: dict, p_confirm_in: float = 0.6, p_confirm_moved: float = 0.1,
-                  p_switch: float = 0.02, free_space_max: float = 0.2) -> np.ndarray:
+                  free_space_max: float = 0.2) -> np.ndarray:
     """Frames (F,) bool where the object has moved relative to the marker, from the per-frame evidence.
 
-    The object is either in place or moved, and moves are rare events that persist (a rearrangement), so the
-    frames in time order (frame id) form a sticky two-state chain. Evidence per frame: depth where present
-    (free-space violation > ``free_space_max`` says moved, almost none says in place), else the appearance
-    test (confirmed with probability ``p_confirm_in`` when in place — occlusion makes it fail — and
-    ``p_confirm_moved`` when moved); frames with too few visible points carry no evidence.
+    The model: the object sat still for one stretch of the video — the one holding the clicked frames, which
+    vouch for the pose — and was elsewhere before and after it (put down late, rearranged; coming back to the
+    very same pose is not expected). The stretch is the one that best explains the per-frame evidence (frames
+    in time order, i.e. by frame id): depth where present (free-space violation > ``free_space_max`` says
+    moved, almost none says in place), else the appearance test (confirmed with probability ``p_confirm_in``
+    when in place — occlusion makes it fail — and ``p_confirm_moved`` when not); frames with too few visible
+    points carry no evidence. A repetitive texture can confirm a wrong pose now and then; a single stretch does
+    not let a few such frames bring the object back.
     """
     F = len(labels.frame_ids)
     ll = np.zeros((F, 2))
@@ -1211,10 +1257,9 @@ def _moved_frames(labels: LabelSet, app: dict, p_confirm_in: float = 0.6, p_conf
             c = app["confirmed"][i]
             ll[i] = np.log([p_confirm_in, p_confirm_moved]) if c else np.log([1 - p_confirm_in, 1 - p_confirm_moved])
     order = np.argsort(labels.frame_ids, kind="stable")
-    fixed = np.isin(labels.frame_ids[order], list(labels.clicks.frames))
-    moved_sorted = _two_state_viterbi(ll[order], p_switch, np.flatnonzero(fixed))
+    fixed = np.flatnonzero(np.isin(labels.frame_ids[order], list(labels.clicks.frames)))
     moved = np.zeros(F, dtype=bool)
-    moved[order] = moved_sorted
+    moved[order] = _in_place_interval(ll[order, 0] - ll[order, 1], fixed)
     return moved
 
 
@@ -1408,7 +1453,7 @@ def label_report(labels: LabelSet, scene, mesh=None, *, sigma_px: float = 2.0, m
                        "method": "first-order: one more ray per visible triangulated keypoint"},
         "object_moved_method": ("appearance: surface colours from the clicked frames compared in every frame at the "
                                 "label and at shifted positions; depth: free-space violations; combined over time "
-                                "by a sticky two-state chain (Viterbi), clicked frames fixed in place")
+                                "as the one stretch of frames, holding the clicked ones, that best explains them")
                                if app is not None else "not checked (no mesh)",
     }
     labels.report = report

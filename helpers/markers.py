@@ -34,11 +34,13 @@ from .geometry import T_from_rvec_tvec, as_camera_matrix, as_dist, invert_T, mak
 from .io import (
     FrameCamera,
     Marker,
+    link_scene_images,
     read_intrinsics,
     read_json,
     read_marker,
     read_scene_camera,
     write_json,
+    write_marker,
     write_scene_camera,
 )
 
@@ -373,8 +375,6 @@ def write_marker_poses(out_dir, poses: dict[int, MarkerPose], K, dist, scene=Non
     the frame has a pose, and its "marker_status". With ``scene`` (the source folder) its marker.json is
     copied and rgb/ depth/ are symlinked (helpers.io.link_scene_images) unless ``out_dir`` is the scene.
     """
-    from .io import link_scene_images
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     K = as_camera_matrix(K)
@@ -392,16 +392,14 @@ def write_marker_poses(out_dir, poses: dict[int, MarkerPose], K, dist, scene=Non
               "frames": {str(fid): p.to_json() for fid, p in sorted(poses.items())}}
     write_scene_camera(out / "scene_camera.json", cams, overwrite=overwrite)
     write_json(out / "marker_status.json", status, overwrite=overwrite)
+    src_marker = None if scene is None else Path(scene) / "marker.json"
     if scene is not None and Path(scene).resolve() != out.resolve():
-        src_marker = Path(scene) / "marker.json"
         if src_marker.is_file():
             if (out / "marker.json").exists() and not overwrite:
                 raise FileExistsError(f"{out / 'marker.json'} exists; pass overwrite=True to replace it")
             shutil.copyfile(src_marker, out / "marker.json")
         link_scene_images(scene, out)
-    elif marker is not None and not (out / "marker.json").exists():
-        from .io import write_marker
-
+    if marker is not None and not (out / "marker.json").exists():
         write_marker(out / "marker.json", marker)
     return out
 

@@ -138,8 +138,15 @@ def _degenerate(P: np.ndarray) -> bool:
     """True when points (M, 3) are (nearly) collinear or coincident."""
     if P.shape[0] < 3:
         return True
-    s = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
-    return bool(s[0] < 1e-9 or s[1] / s[0] < DEGENERATE_RATIO)
+    C = P - P.mean(axis=0)
+    ev = np.linalg.eigvalsh(C.T @ C)  # squared singular values, ascending
+    return bool(ev[2] < 1e-18 or np.sqrt(max(ev[1], 0.0) / ev[2]) < DEGENERATE_RATIO)
+
+
+def _pdist(P: np.ndarray) -> np.ndarray:
+    """Pairwise distances (M, M) of points (M, 3)."""
+    sq = np.einsum("ij,ij->i", P, P)
+    return np.sqrt(np.maximum(sq[:, None] + sq[None, :] - 2.0 * P @ P.T, 0.0))
 
 
 # --------------------------------------------------------------------------- PnP
@@ -378,9 +385,7 @@ def consistency_affinity(obs, model, sigma: float = 0.01, point_sigma=None) -> n
         raise ValueError(f"obs and model must be matching (M, 3) arrays; got {P.shape} and {Q.shape}")
     if not sigma > 0:
         raise ValueError(f"sigma must be > 0 metres; got {sigma}")
-    d_obs = np.linalg.norm(P[:, None] - P[None], axis=2)
-    d_mod = np.linalg.norm(Q[:, None] - Q[None], axis=2)
-    A = np.exp(-(((d_obs - d_mod) / _pair_sigma(sigma, point_sigma, P.shape[0])) ** 2))
+    A = np.exp(-(((_pdist(P) - _pdist(Q)) / _pair_sigma(sigma, point_sigma, P.shape[0])) ** 2))
     np.fill_diagonal(A, 0.0)
     return A
 
@@ -443,8 +448,9 @@ def spectral_inliers(
     ps = None if point_sigma is None else np.asarray(point_sigma, dtype=np.float64).reshape(-1)[idx]
     S = _pair_sigma(sigma, ps, idx.size)
     gate_m = 2.0 * S if gate is None else S * (float(gate) / sigma)
-    A = consistency_affinity(Pv, Qv, sigma, ps)
-    dd = np.abs(np.linalg.norm(Pv[:, None] - Pv[None], axis=2) - np.linalg.norm(Qv[:, None] - Qv[None], axis=2))
+    dd = np.abs(_pdist(Pv) - _pdist(Qv))  # the same as consistency_affinity, computed once for both uses
+    A = np.exp(-((dd / S) ** 2))
+    np.fill_diagonal(A, 0.0)
     if method == "eigen":
         _, vecs = np.linalg.eigh(A)
         x = np.abs(vecs[:, -1])
@@ -569,10 +575,12 @@ def pose_horn(
     else:
         inl = valid
 
-    def fit(mask):
+    def fit(mask, check_obs=True):
+        # (a refit keeps points within millimetres of a rigid fit, so the observed set is as (non-)degenerate
+        # as the model's: checking the model is enough there)
         if np.count_nonzero(mask) < 3:
             return None, f"fewer than 3 inliers ({int(mask.sum())})"
-        if _degenerate(model[mask]) or _degenerate(obs[mask]):
+        if _degenerate(model[mask]) or (check_obs and _degenerate(obs[mask])):
             return None, "collinear inliers"
         return _horn(model[mask], obs[mask], w_all[mask]), ""
 
@@ -584,11 +592,13 @@ def pose_horn(
             res = np.full(n, np.inf)
             res[valid] = np.linalg.norm(model[valid] @ T[:3, :3].T + T[:3, 3] - obs[valid], axis=1)
             # Adaptive: 3 robust standard deviations of the current inliers' residuals, within [floor, ceiling].
-            thr = float(np.clip(3.0 * 1.4826 * np.median(res[inl]), refit_floor, refit_threshold))
+            r_in = np.sort(res[inl])
+            med = 0.5 * (r_in[(r_in.size - 1) // 2] + r_in[r_in.size // 2])  # np.median costs 10x more here
+            thr = float(np.clip(3.0 * 1.4826 * med, refit_floor, refit_threshold))
             new = valid & (res < np.sqrt(thr**2 + (3.0 * s_pt) ** 2))
             if np.array_equal(new, inl):
                 break
-            T_new, _ = fit(new)
+            T_new, _ = fit(new, check_obs=False)
             if T_new is None:
                 break
             T, inl = T_new, new

@@ -246,13 +246,16 @@ class KeypointDataset(_CachedDataset):
     ``__getitem__`` returns {"image": (3, S, S) float in [0, 1], "target": (K, h, h), "weight": (K,),
     "A": (2, 3) frame->crop affine, "keypoints": (K, 3) frame labels}. With ``augment`` the crop is zoomed
     (x0.8-1.25), shifted (+-8 % of the side), rotated (+-20 deg) and colour-jittered, which also trains the
-    network for a detector's imprecise boxes.
+    network for a detector's imprecise boxes. ``hidden_targets``: keypoints labelled invisible (self-occluded) but
+    inside the crop get a target as well (default); False gives them an empty map.
     """
 
     CACHE_FACTOR = 2.6  # cached region side / longer box side: room for zoom-out, shift and rotation
 
-    def __init__(self, items, config: HourglassConfig, augment: bool = True, seed: int = 0, progress: bool = False):
+    def __init__(self, items, config: HourglassConfig, augment: bool = True, seed: int = 0, progress: bool = False,
+                 hidden_targets: bool = True):
         self.config = config
+        self.hidden_targets = hidden_targets
         self.cache_px = int(round(config.in_size * self.CACHE_FACTOR / config.margin / 16) * 16)
         super().__init__(items, augment, seed, progress, "caching keypoint crops")
         for it in self.items:
@@ -289,7 +292,10 @@ class KeypointDataset(_CachedDataset):
         if self.augment:
             img = _colour_jitter(img, self._rng(index + 7919 * 1000003))
         uv = frame_to_crop(it.keypoints[:, :2], A)
-        vis = (it.keypoints[:, 2] > 0) & (uv >= -0.5).all(1) & (uv <= c.in_size - 0.5).all(1)
+        # hidden (self-occluded) keypoints get a target too when their position is known, as labelled joints
+        # do in human-pose training; what PCK scores is the visible ones
+        labelled = np.ones(len(uv), bool) if self.hidden_targets else it.keypoints[:, 2] > 0
+        vis = labelled & (uv >= -0.5).all(1) & (uv <= c.in_size - 0.5).all(1)
         target = gaussian_heatmaps(crop_to_heatmap(uv, c.stride), vis, c.heatmap_size, c.sigma)
         return {
             "image": _to_tensor(img),
@@ -304,8 +310,8 @@ class DetectionDataset(_CachedDataset):
     """Downscaled full frames with CenterNet targets for the detector.
 
     ``__getitem__`` returns {"image": (3, in_h, in_w), "heatmap", "size", "offset", "index", "valid",
-    "bbox": (4,) frame box, "scale": (2,) sx, sy}. With ``augment``: zoom x0.75-1.35 about a random point,
-    shift, and colour jitter.
+    "bbox": (4,) frame box, "scale": (2,) sx, sy}. With ``augment``: on 60 % of the samples a zoom x0.8-1.25
+    about the centre and a shift of up to 15 % of the frame, and colour jitter on all.
     """
 
     def __init__(self, items, config: DetectorConfig, augment: bool = True, seed: int = 0, progress: bool = False):
@@ -325,9 +331,9 @@ class DetectionDataset(_CachedDataset):
         box = np.array([x * sx, y * sy, w * sx, h * sy])  # frame -> detector-input px (pixel edges scale)
         if self.augment:
             rng = self._rng(index)
-            if rng.random() < 0.8:
-                s = float(np.exp(rng.uniform(np.log(0.75), np.log(1.35))))
-                tx, ty = rng.uniform(-0.2, 0.2) * c.in_w, rng.uniform(-0.2, 0.2) * c.in_h
+            if rng.random() < 0.6:
+                s = float(np.exp(rng.uniform(np.log(0.8), np.log(1.25))))
+                tx, ty = rng.uniform(-0.15, 0.15) * c.in_w, rng.uniform(-0.15, 0.15) * c.in_h
                 cx, cy = c.in_w / 2, c.in_h / 2
                 # edges: e' = s (e - c) + c + t, in the pixel-edge coordinate (centre + 0.5)
                 A = np.array([[s, 0, (1 - s) * cx + tx + 0.5 * (s - 1)], [0, s, (1 - s) * cy + ty + 0.5 * (s - 1)]])
@@ -466,8 +472,9 @@ def load_models(checkpoint, device=None) -> tuple[nn.Module, nn.Module]:
 
 @dataclass
 class TrainConfig:
-    """Plain training settings: steps (optimizer updates), global batch size, peak learning rate (Adam,
-    cosine decay after a short warm-up), weight decay, validation every ``val_every`` steps, seed, threads."""
+    """Plain training settings: steps (optimizer updates), global batch size, peak learning rate (AdamW,
+    cosine decay after a short warm-up), weight decay, validation every ``val_every`` steps on at most
+    ``max_val`` items, seed, CPU threads, and the heatmap loss's foreground weight (hourglass only)."""
 
     steps: int = 2000
     batch_size: int = 16
@@ -478,6 +485,7 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     max_val: int = 200
+    fg_weight: float = 0.0
 
 
 def select_device(device=None) -> torch.device:
@@ -496,10 +504,10 @@ def _collate(samples: list[dict]) -> dict:
     return {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
 
 
-def _step_loss(kind: str, model: nn.Module, batch: dict, device) -> torch.Tensor:
+def _step_loss(kind: str, model: nn.Module, batch: dict, device, fg_weight: float = 0.0) -> torch.Tensor:
     if kind == "hourglass":
         pred = model(batch["image"].to(device))
-        return heatmap_loss(pred, batch["target"].to(device), batch["weight"].to(device))
+        return heatmap_loss(pred, batch["target"].to(device), batch["weight"].to(device), fg_weight=fg_weight)
     out = model(batch["image"].to(device))
     return detector_loss(out, *(batch[k].to(device) for k in ("heatmap", "size", "offset", "index", "valid")))
 
@@ -629,7 +637,7 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
         batch = _collate([train_ds[int(i)] for i in idx[rank * local_bs:(rank + 1) * local_bs]])
         for g in opt.param_groups:
             g["lr"] = lr_at(step)
-        loss = _step_loss(kind, net, batch, dev)
+        loss = _step_loss(kind, net, batch, dev, cfg.fg_weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -821,10 +829,12 @@ def plot_curves(rows: list[dict], ax=None, metric: str | None = None):
 
 #: Settings of the shipped checkpoints (``--preset samples``); quick mode shrinks the step counts only.
 SAMPLE_PRESET = {
-    "hourglass": {"model": {"features": 32, "depth": 4, "stride": 2, "in_size": 128, "sigma": 1.5, "margin": 1.25},
-                  "train": {"steps": 1000, "batch_size": 16, "lr": 3e-3, "val_every": 100, "threads": 1}},
+    "hourglass": {"model": {"features": 32, "depth": 4, "stride": 2, "in_size": 128, "sigma": 2.0, "margin": 1.25},
+                  "train": {"steps": 1600, "batch_size": 8, "lr": 3e-3, "val_every": 200, "threads": 1,
+                            "max_val": 100, "fg_weight": 10.0}},
     "detector": {"model": {"width": 12, "stride": 4, "in_w": 160, "in_h": 120},
-                 "train": {"steps": 800, "batch_size": 16, "lr": 3e-3, "val_every": 100, "threads": 1}},
+                 "train": {"steps": 1600, "batch_size": 8, "lr": 3e-3, "val_every": 200, "threads": 1,
+                           "max_val": 100}},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
     "val_scenes": ["val_bg1", "val_bg2"],
@@ -851,7 +861,7 @@ def _train_both(kinds, train_scenes, comp_scenes, val_scenes, out, args, preset:
     for kind in kinds:
         p = preset.get(kind, {})
         tc = dict(p.get("train", {}))
-        for k in ("steps", "batch_size", "lr", "val_every", "seed", "threads"):
+        for k in ("steps", "batch_size", "lr", "val_every", "seed", "threads"):  # command-line overrides
             v = getattr(args, k, None)
             if v is not None:
                 tc[k] = v

@@ -36,7 +36,17 @@ import trimesh
 from . import config
 from . import io as hio
 from .geometry import R_x, R_z, as_transform, invert_T, look_at, make_T, transform_points, undistort_pixels
-from .twin_object import TwinObject, default_object, load_object, write_model_files
+from .twin_object import (
+    RayCaster,
+    TwinObject,
+    _background_files,
+    _sample_texture,
+    default_object,
+    load_object,
+    load_texture,
+    texture_names,
+    write_model_files,
+)
 
 __all__ = [
     "Camera",
@@ -63,12 +73,14 @@ __all__ = [
     "load_texture",
     "texture_names",
     "scene_geometry",
+    "load_twin_scene",
+    "ensure_models",
     "main",
     "main_samples",
 ]
 
 #: Bump when the renderer's output changes, so `make samples` re-renders.
-RENDER_VERSION = 3
+RENDER_VERSION = 5
 IMAGE_SIZE = (640, 480)
 
 
@@ -129,7 +141,7 @@ class Setting:
     table: str = "wood"
     surround: str = "coffee"
     light: Light = field(default_factory=Light)
-    orbit_radius: tuple = (0.68, 0.92)
+    orbit_radius: tuple = (0.66, 0.88)
     orbit_elevation_deg: tuple = (42.0, 68.0)
     orbit_sweep_deg: float = 230.0
     n_strays: int = 3
@@ -144,7 +156,7 @@ SETTINGS: dict[str, Setting] = {
     ),
     "standing": Setting(
         "standing", pose="standing", yaw_deg=-30.0, table="brick", surround="chelsea",
-        light=Light(150.0, 48.0, 0.75, (0.90, 0.95, 1.0), 0.36), orbit_radius=(0.75, 0.95),
+        light=Light(150.0, 48.0, 0.75, (0.90, 0.95, 1.0), 0.36), orbit_radius=(0.66, 0.88),
     ),
     "side": Setting(
         "side", pose="side", yaw_deg=20.0, table="cloth", surround="rocket",
@@ -163,181 +175,6 @@ SETTINGS: dict[str, Setting] = {
         light=Light(60.0, 70.0, 0.70, (1.0, 1.0, 1.0), 0.40),
     ),
 }
-
-
-# --------------------------------------------------------------------------- textures
-
-
-_PHOTOS = ("astronaut", "coffee", "chelsea", "rocket", "brick", "grass", "gravel", "camera", "coins", "moon")
-_PROCEDURAL = ("wood", "cloth", "felt", "marble")
-# colour tints for the grey photos (linear RGB)
-_TINTS = {"brick": (0.85, 0.45, 0.32), "grass": (0.45, 0.75, 0.35), "gravel": (0.80, 0.74, 0.66)}
-
-
-def texture_names() -> list[str]:
-    """Names of the built-in textures: scikit-image's CC0 photos and procedural ones."""
-    return list(_PHOTOS + _PROCEDURAL)
-
-
-def _smooth_noise(rng: np.random.Generator, size: int, scale: float) -> np.ndarray:
-    n = rng.standard_normal((size, size)).astype(np.float32)
-    n = cv2.GaussianBlur(n, (0, 0), scale, borderType=cv2.BORDER_REFLECT)
-    return (n - n.mean()) / (n.std() + 1e-9)
-
-
-def _procedural(name: str, size: int = 512) -> np.ndarray:
-    rng = np.random.default_rng(sum(map(ord, name)))
-    y, x = np.mgrid[0:size, 0:size].astype(np.float32) / size
-    if name == "wood":
-        warp = _smooth_noise(rng, size, 24) * 0.05
-        ring = np.sin(2 * np.pi * (x * 9 + warp * 6 + 0.3 * np.sin(2 * np.pi * y)))
-        fine = _smooth_noise(rng, size, 1.5) * 0.04
-        g = 0.5 + 0.18 * ring + fine
-        rgb = np.stack([0.55 * g + 0.12, 0.33 * g + 0.06, 0.16 * g + 0.02], -1)
-    elif name == "cloth":
-        weave = 0.5 + 0.25 * np.sin(2 * np.pi * x * 160) * np.sin(2 * np.pi * y * 160)
-        blot = _smooth_noise(rng, size, 30) * 0.06
-        g = 0.35 + 0.12 * weave + blot
-        rgb = np.stack([0.35 * g, 0.45 * g, 0.95 * g], -1)
-    elif name == "felt":
-        g = 0.32 + 0.03 * _smooth_noise(rng, size, 2) + 0.04 * _smooth_noise(rng, size, 40)
-        rgb = np.stack([0.55 * g, 0.75 * g, 0.60 * g], -1)
-    elif name == "marble":
-        veins = np.abs(np.sin(2 * np.pi * (x * 3 + y * 2 + _smooth_noise(rng, size, 20) * 0.3)))
-        g = 0.75 - 0.35 * veins**6 + 0.03 * _smooth_noise(rng, size, 3)
-        rgb = np.stack([g, 0.97 * g, 0.94 * g], -1)
-    else:
-        raise ValueError(f"unknown procedural texture {name!r}; known: {list(_PROCEDURAL)}")
-    return np.clip(rgb, 0, 1).astype(np.float32)
-
-
-@lru_cache(maxsize=32)
-def load_texture(name: str) -> np.ndarray:
-    """A texture as linear RGB float32 (H, W, 3) in [0, 1]: a built-in name or the path of an image file.
-
-    Built-ins are scikit-image's CC0 sample photos (``skimage.data``; grey ones are tinted) and procedural
-    textures (wood, cloth, felt, marble); nothing is downloaded.
-    """
-    if name in _PROCEDURAL:
-        return _procedural(name)
-    if name in _PHOTOS:
-        from skimage import data as skdata
-
-        img = np.asarray(getattr(skdata, name)())
-        if img.ndim == 2:
-            tint = np.asarray(_TINTS.get(name, (0.9, 0.9, 0.9)), dtype=np.float32)
-            img = (img[..., None].astype(np.float32) / 255.0) ** 2.2 * tint
-            return np.ascontiguousarray(img.astype(np.float32))
-        return np.ascontiguousarray((img[..., :3].astype(np.float32) / 255.0) ** 2.2)
-    p = Path(name)
-    if p.is_file():
-        return np.ascontiguousarray((hio.read_image(p).astype(np.float32) / 255.0) ** 2.2)
-    raise ValueError(f"unknown texture {name!r}: not a built-in ({texture_names()}) nor an image file")
-
-
-_IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
-
-
-def _background_files(folder) -> list[str]:
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise FileNotFoundError(f"background folder {folder} does not exist")
-    files = sorted(str(p) for p in folder.iterdir() if p.suffix.lower() in _IMAGE_EXTS)
-    if not files:
-        raise ValueError(f"background folder {folder} holds no images ({', '.join(_IMAGE_EXTS)})")
-    return files
-
-
-def _sample_texture(tex: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Bilinear lookup of ``tex`` at texel coordinates (N,) with mirrored tiling; returns (N, 3)."""
-    h, w = tex.shape[:2]
-    u = np.mod(u, 2 * w)
-    u = np.where(u < w, u, 2 * w - 1 - u)
-    v = np.mod(v, 2 * h)
-    v = np.where(v < h, v, 2 * h - 1 - v)
-    n = len(u)
-    cols = 1024  # remap wants maps under 32767 rows: lay the lookups out as a (rows, 1024) image
-    pad = (-n) % cols
-    mu = np.pad(u.astype(np.float32), (0, pad)).reshape(-1, cols)
-    mv = np.pad(v.astype(np.float32), (0, pad)).reshape(-1, cols)
-    out = cv2.remap(tex, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-    return out.reshape(-1, 3)[:n]
-
-
-# --------------------------------------------------------------------------- ray casting
-
-
-class RayCaster:
-    """First-hit ray casting against a set of triangle meshes: embree when available, else trimesh's caster.
-
-    Parameters
-    ----------
-    meshes : list of (T, 3, 3) float arrays
-        Triangles of each geometry, metres; a hit reports which geometry (its index) and which triangle.
-    backend : {"auto", "embree", "trimesh"}
-        "trimesh" forces :class:`trimesh.ray.ray_triangle.RayMeshIntersector` (pure numpy, slow).
-    """
-
-    def __init__(self, meshes, backend: str = "auto"):
-        if backend not in ("auto", "embree", "trimesh"):
-            raise ValueError(f"backend must be 'auto', 'embree' or 'trimesh'; got {backend!r}")
-        self.tris = [np.asarray(t, dtype=np.float64).reshape(-1, 3, 3) for t in meshes]
-        self.offsets = np.cumsum([0] + [len(t) for t in self.tris])
-        self._embree = None
-        if backend in ("auto", "embree"):
-            try:
-                from embreex import mesh_construction, rtcore_scene
-
-                self._embree = rtcore_scene.EmbreeScene()
-                for t in self.tris:
-                    if len(t):
-                        mesh_construction.TriangleMesh(self._embree, t.astype(np.float32))
-                self._geom_ids = [i for i, t in enumerate(self.tris) if len(t)]
-            except ImportError:
-                if backend == "embree":
-                    raise
-                self._embree = None
-        if self._embree is None:
-            allt = np.concatenate(self.tris) if self.offsets[-1] else np.zeros((0, 3, 3))
-            self._mesh = trimesh.Trimesh(allt.reshape(-1, 3), np.arange(len(allt) * 3).reshape(-1, 3), process=False)
-            from trimesh.ray.ray_triangle import RayMeshIntersector
-
-            self._rmi = RayMeshIntersector(self._mesh) if len(allt) else None
-        self.backend = "embree" if self._embree is not None else "trimesh"
-
-    def cast(self, origins, dirs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """First hits of rays (N, 3) origins and unit directions: (distance (N,) inf on a miss, geometry index
-        (N,) -1 on a miss, triangle index within that geometry (N,))."""
-        origins = np.ascontiguousarray(np.broadcast_to(origins, np.shape(dirs)))
-        n = len(dirs)
-        t = np.full(n, np.inf)
-        geom = np.full(n, -1, dtype=np.int64)
-        prim = np.full(n, -1, dtype=np.int64)
-        if n == 0 or self.offsets[-1] == 0:
-            return t, geom, prim
-        if self._embree is not None:
-            r = self._embree.run(origins.astype(np.float32), np.asarray(dirs, dtype=np.float32), output=1)
-            hit = r["geomID"] >= 0
-            t[hit] = r["tfar"][hit]
-            geom[hit] = np.asarray(self._geom_ids)[r["geomID"][hit]]
-            prim[hit] = r["primID"][hit]
-            return t, geom, prim
-        loc, idx_ray, idx_tri = self._rmi.intersects_location(origins, dirs, multiple_hits=False)
-        t[idx_ray] = np.einsum("ij,ij->i", loc - origins[idx_ray], np.asarray(dirs)[idx_ray])
-        g = np.searchsorted(self.offsets, idx_tri, side="right") - 1
-        geom[idx_ray] = g
-        prim[idx_ray] = idx_tri - self.offsets[g]
-        return t, geom, prim
-
-    def occluded(self, origins, dirs) -> np.ndarray:
-        """True (N,) where a ray hits anything."""
-        origins = np.ascontiguousarray(np.broadcast_to(origins, np.shape(dirs)))
-        if len(dirs) == 0 or self.offsets[-1] == 0:
-            return np.zeros(len(dirs), dtype=bool)
-        if self._embree is not None:
-            r = self._embree.run(origins.astype(np.float32), np.asarray(dirs, dtype=np.float32), query="OCCLUDED")
-            return np.asarray(r) >= 0
-        return self._rmi.intersects_any(origins, dirs)
 
 
 @lru_cache(maxsize=4)
@@ -424,6 +261,7 @@ class TwinScene:
     _obj_caster: RayCaster | None = None
     _table_tex2: np.ndarray | None = None  # the table texture mirrored into a 2 x 2 tile, for wrapped lookups
     _noise_bank: np.ndarray | None = None
+    _obj_vertices: np.ndarray | None = None  # the object's distinct vertices, for bbox_obj
 
     def paper_rect(self) -> tuple[float, float, float, float]:
         """(x0, x1, y0, y1) of the printed sheet in the marker frame, metres."""
@@ -701,19 +539,32 @@ def _board_reflectance(sc: TwinScene, x: np.ndarray, y: np.ndarray) -> tuple[np.
     return np.where(black, np.float32(_INK), np.float32(_PAPER)), on
 
 
+@lru_cache(maxsize=2)
+def _box_edge_points(flat: bool) -> np.ndarray:
+    """Points along the edges of the unit cube (or of the unit square z = 0 when ``flat``), (M, 3)."""
+    t = np.linspace(0.0, 1.0, 6)
+    zs = (0,) if flat else (0, 1)
+    c = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in zs], dtype=np.float64)
+    edges = [(i, j) for i in range(len(c)) for j in range(i + 1, len(c)) if np.abs(c[i] - c[j]).sum() == 1]
+    pts = np.concatenate([c[i][None] + t[1:-1, None] * (c[j] - c[i])[None] for i, j in edges] + [c])
+    pts.setflags(write=False)
+    return pts
+
+
 def _box_pixels(lo, hi, T_cam_marker, camera: Camera, pad: float = 4.0):
     """Flat pixel indices whose rays may hit the axis-aligned box [lo, hi] (marker frame), or None for all.
 
     The box's edges are sampled and projected with the lens model; their bounding rectangle, padded, holds
     every pixel the box can cover."""
-    t = np.linspace(0.0, 1.0, 9)
-    c = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=np.float64)
-    edges = [(i, j) for i in range(8) for j in range(i + 1, 8) if np.abs(c[i] - c[j]).sum() == 1]
-    pts = np.concatenate([c[i][None] + t[:, None] * (c[j] - c[i])[None] for i, j in edges])
-    P = lo + pts * (hi - lo)
-    uv, ok = _project(transform_points(T_cam_marker, P), camera)
-    if not ok.all():
+    P = lo + _box_edge_points(bool(hi[2] - lo[2] < 1e-3)) * (hi - lo)
+    P_cam = transform_points(T_cam_marker, P)
+    if np.any(P_cam[:, 2] <= 1e-3):
         return None
+    uv, ok = _project(P_cam, camera)
+    if not ok.all():
+        # parts outside the lens model's field: their pinhole projections lie beyond the image border in the
+        # right direction, which is all the bounding rectangle needs
+        uv[~ok] = np.clip(uv[~ok], -pad - 1, [camera.width + pad, camera.height + pad])
     u0, v0 = np.floor(uv.min(0) - pad).astype(int)
     u1, v1 = np.ceil(uv.max(0) + pad).astype(int)
     u0, v0 = max(u0, 0), max(v0, 0)
@@ -777,11 +628,22 @@ class _Casters:
     def first_hit(self, o, dirs):
         return self.cast(o, dirs)[0]
 
+    def occluded_by(self, k: int, origins, dirs) -> np.ndarray:
+        """True (N,) where a ray hits part ``k``."""
+        p = self.parts[k]
+        if p.T is None:
+            return p.caster.occluded(origins, dirs)
+        R, tt = p.T[:3, :3], p.T[:3, 3]
+        return p.caster.occluded((origins - tt) @ R, np.asarray(dirs) @ R)
+
     def occluded(self, origins, dirs, light_dir=None) -> np.ndarray:
         """True (N,) where a ray hits any part; with one ``light_dir`` only rays through a part's box are cast."""
         out = np.zeros(len(dirs), dtype=bool)
         for p in self.parts:
-            cand = np.arange(len(dirs)) if light_dir is None else np.flatnonzero(_ray_box(origins, light_dir, p.lo, p.hi))
+            if light_dir is None:
+                cand = np.arange(len(dirs))
+            else:
+                cand = np.flatnonzero(_ray_box(origins, light_dir, p.lo, p.hi))
             cand = cand[~out[cand]]
             if len(cand):
                 if p.T is None:
@@ -820,7 +682,7 @@ def _shadow_rect(lo, hi, light_dir) -> tuple[float, float, float, float]:
 
 @lru_cache(maxsize=1)
 def _srgb_to_linear() -> np.ndarray:
-    return ((np.arange(256, dtype=np.float64) / 255.0) ** 2.2).astype(np.float32)
+    return ((np.arange(256, dtype=np.float64) / 255.0) ** 2.2).astype(np.float32).reshape(1, 256)
 
 
 @lru_cache(maxsize=4)
@@ -891,24 +753,27 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
     mv = (Y * k).reshape(H, W)
     mu -= np.floor(mu * np.float32(1.0 / tw)) * np.float32(tw)  # wrap into the mirrored tile
     mv -= np.floor(mv * np.float32(1.0 / th)) * np.float32(th)
-    alb = _srgb_to_linear()[cv2.remap(tex, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)].reshape(-1, 3)
+    srgb = cv2.remap(tex, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    alb = cv2.LUT(srgb, _srgb_to_linear()).reshape(-1, 3)  # a 256-entry float LUT gives float output
     tick("table texture")
     _board_sheet(sc, X, Y, on_table & ~use_mesh, alb, T_cam_marker)
     tick("board (box filter)")
     lit = on_table.copy()
     if casters.parts:
-        maybe = np.zeros(n_pix, dtype=bool)
-        for p in casters.parts:
+        cand = on_table & ~use_mesh
+        for k_, p in enumerate(casters.parts):
             rx0, rx1, ry0, ry1 = _shadow_rect(p.lo, p.hi, light_dir)
-            maybe |= (X >= rx0) & (X <= rx1) & (Y >= ry0) & (Y <= ry1)
-        mi = np.flatnonzero(maybe & on_table & ~use_mesh)
-        if len(mi):
-            P = np.stack([X[mi], Y[mi], np.full(len(mi), -2e-5, np.float32)], 1).astype(np.float64)
-            lit[mi] = ~casters.occluded(P, np.broadcast_to(light_dir, (len(mi), 3)), light_dir)
+            sub = _box_pixels(np.array([rx0, ry0, -1e-4]), np.array([rx1, ry1, 1e-4]), T_cam_marker, cam)
+            if sub is None:
+                sub = np.arange(n_pix)
+            xs, ys = X[sub], Y[sub]
+            sub = sub[(xs >= rx0) & (xs <= rx1) & (ys >= ry0) & (ys <= ry1) & cand[sub] & lit[sub]]
+            if len(sub):
+                P = np.stack([X[sub], Y[sub], np.full(len(sub), -2e-5, np.float32)], 1).astype(np.float64)
+                lit[sub] = ~casters.occluded_by(k_, P, np.broadcast_to(light_dir, (len(sub), 3)))
     tick("table shadows")
     ndl_tab = np.float32(max(-light_dir[2], 0.0))
-    shade = amb[None, :] + (lit.astype(np.float32) * ndl_tab)[:, None] * light_col[None, :]
-    rad = alb * shade
+    rad = alb * np.take(np.stack([amb, amb + ndl_tab * light_col]), lit.view(np.uint8), axis=0)
     tick("table shading")
 
     # the object and the strays
@@ -922,7 +787,7 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
             nk = p.normals[qm[sk]]
             nm[sk] = nk if p.T is None else nk @ p.T[:3, :3].T
             albm[sk] = p.albedo[qm[sk]]
-        dm = d[mi].astype(np.float64)
+        dm = d[mi]
         flip = np.einsum("ij,ij->i", nm, dm) > 0
         nm[flip] *= -1
         ndl = nm @ light_dir
@@ -934,7 +799,10 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
         diff = np.where(litm, ndl, 0.0).astype(np.float32)
         h = light_dir - dm
         h /= np.linalg.norm(h, axis=1, keepdims=True)
-        spec = (np.clip(np.einsum("ij,ij->i", nm, h), 0, 1) ** 40 * 0.25 * litm).astype(np.float32)
+        c = np.clip(np.einsum("ij,ij->i", nm, h), 0, 1).astype(np.float32)
+        for _ in range(5):  # Blinn-Phong exponent 32 by squaring
+            c *= c
+        spec = c * np.float32(0.25) * litm
         rad[mi] = albm * (amb + diff[:, None] * light_col) + spec[:, None] * light_col
     tick("objects (shading, shadows)")
 
@@ -1150,7 +1018,9 @@ def frame_labels(sc: TwinScene, frame: Frame) -> dict:
             vis[k] = False
     out["keypoints"] = np.concatenate([uv, vis[:, None].astype(np.float64)], 1)
     # BOP gt_info
-    V_cam = transform_points(T_cam_obj, sc.obj.mesh.vertices)
+    if sc._obj_vertices is None:
+        sc._obj_vertices = np.unique(np.asarray(sc.obj.mesh.vertices), axis=0)
+    V_cam = transform_points(T_cam_obj, sc._obj_vertices)
     uv_v, _ = _project(V_cam[V_cam[:, 2] > 1e-3], cam) if np.any(V_cam[:, 2] > 1e-3) else (np.zeros((0, 2)), None)
     if len(uv_v):
         x_lo, y_lo = np.floor(uv_v.min(0))
@@ -1159,7 +1029,10 @@ def frame_labels(sc: TwinScene, frame: Frame) -> dict:
     else:
         bbox_obj = [-1, -1, -1, -1]
     ys, xs = np.nonzero(frame.mask_visib)
-    bbox_visib = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)] if len(xs) else [-1, -1, -1, -1]
+    if len(xs):
+        bbox_visib = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
+    else:
+        bbox_visib = [-1, -1, -1, -1]
     n_all = int(frame.mask.sum())
     n_vis = int(frame.mask_visib.sum())
     n_valid = int((frame.mask & (frame.depth > 0)).sum())
@@ -1253,6 +1126,22 @@ def render_scene(
     }
     hio.write_json(out / "twin_gt.json", twin_gt, overwrite=overwrite)
     return out
+
+
+def load_twin_scene(scene_dir) -> TwinScene:
+    """Rebuild the TwinScene of a rendered scene folder from its twin_gt.json (setting, seed, n_frames), e.g.
+    to draw its camera trajectory (:func:`camera_trajectory`) or its 3D layout (:func:`scene_geometry`).
+
+    Only scenes of the built-in settings and object can be rebuilt (those of ``make samples``)."""
+    scene_dir = Path(scene_dir)
+    tg = hio.read_json(scene_dir / "twin_gt.json")
+    for key in ("setting", "seed", "n_frames"):
+        if key not in tg:
+            raise ValueError(f"{scene_dir / 'twin_gt.json'} is missing the key '{key}'")
+    sc = make_scene(tg["setting"], int(tg["seed"]), int(tg["n_frames"]))
+    if "T_marker_obj" in tg and not np.allclose(np.asarray(tg["T_marker_obj"]), sc.T_marker_obj, atol=1e-9):
+        raise ValueError(f"{scene_dir} was rendered with another object or pose than the built-in one")
+    return sc
 
 
 def _tex_label(name: str) -> str:

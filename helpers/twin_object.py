@@ -1,4 +1,5 @@
-"""The synthetic twin's object: a procedural hand tool, its 20 surface keypoints, and the model files.
+"""The synthetic twin's assets: a procedural hand tool, its 20 surface keypoints, the model files, the
+textures of tables and surroundings, and the ray caster (embree, or trimesh's fallback).
 
 The default object is a hand tool in the spirit of the paper's drywall cutout tool (Section IV): a lathe-turned
 motor body with a bit, collet and rear cap, plus a switch block, a depth-guide plate and a cord that break its
@@ -14,8 +15,10 @@ Units: metres in memory; the files written by :func:`write_model_files` are in m
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
+import cv2
 import numpy as np
 import trimesh
 
@@ -31,6 +34,9 @@ __all__ = [
     "default_object",
     "write_model_files",
     "MODEL_FILES",
+    "RayCaster",
+    "load_texture",
+    "texture_names",
 ]
 
 #: The model files of object ``obj_id`` inside a models folder.
@@ -406,4 +412,180 @@ def load_object(mesh_path, keypoints_path=None, obj_id: int = 1, units: str = "m
     else:
         pts, nrm = surface_keypoints(mesh, N_KEYPOINTS, seed=seed)
         names = [f"kp{i:02d}" for i in range(len(pts))]
-    return TwinObject(mesh=mesh, albedo=face_albedo(mesh), keypoints=pts, keypoint_normals=nrm, names=names, obj_id=obj_id)
+    return TwinObject(mesh=mesh, albedo=face_albedo(mesh), keypoints=pts, keypoint_normals=nrm, names=names,
+                      obj_id=obj_id)
+
+
+# --------------------------------------------------------------------------- textures
+
+
+_PHOTOS = ("astronaut", "coffee", "chelsea", "rocket", "brick", "grass", "gravel", "camera", "coins", "moon")
+_PROCEDURAL = ("wood", "cloth", "felt", "marble")
+# colour tints for the grey photos (linear RGB)
+_TINTS = {"brick": (0.85, 0.45, 0.32), "grass": (0.45, 0.75, 0.35), "gravel": (0.80, 0.74, 0.66)}
+
+
+def texture_names() -> list[str]:
+    """Names of the built-in textures: scikit-image's CC0 photos and procedural ones."""
+    return list(_PHOTOS + _PROCEDURAL)
+
+
+def _smooth_noise(rng: np.random.Generator, size: int, scale: float) -> np.ndarray:
+    n = rng.standard_normal((size, size)).astype(np.float32)
+    n = cv2.GaussianBlur(n, (0, 0), scale, borderType=cv2.BORDER_REFLECT)
+    return (n - n.mean()) / (n.std() + 1e-9)
+
+
+def _procedural(name: str, size: int = 512) -> np.ndarray:
+    rng = np.random.default_rng(sum(map(ord, name)))
+    y, x = np.mgrid[0:size, 0:size].astype(np.float32) / size
+    if name == "wood":
+        warp = _smooth_noise(rng, size, 24) * 0.05
+        ring = np.sin(2 * np.pi * (x * 9 + warp * 6 + 0.3 * np.sin(2 * np.pi * y)))
+        fine = _smooth_noise(rng, size, 1.5) * 0.04
+        g = 0.5 + 0.18 * ring + fine
+        rgb = np.stack([0.55 * g + 0.12, 0.33 * g + 0.06, 0.16 * g + 0.02], -1)
+    elif name == "cloth":
+        weave = 0.5 + 0.25 * np.sin(2 * np.pi * x * 160) * np.sin(2 * np.pi * y * 160)
+        blot = _smooth_noise(rng, size, 30) * 0.06
+        g = 0.35 + 0.12 * weave + blot
+        rgb = np.stack([0.35 * g, 0.45 * g, 0.95 * g], -1)
+    elif name == "felt":
+        g = 0.32 + 0.03 * _smooth_noise(rng, size, 2) + 0.04 * _smooth_noise(rng, size, 40)
+        rgb = np.stack([0.55 * g, 0.75 * g, 0.60 * g], -1)
+    elif name == "marble":
+        veins = np.abs(np.sin(2 * np.pi * (x * 3 + y * 2 + _smooth_noise(rng, size, 20) * 0.3)))
+        g = 0.75 - 0.35 * veins**6 + 0.03 * _smooth_noise(rng, size, 3)
+        rgb = np.stack([g, 0.97 * g, 0.94 * g], -1)
+    else:
+        raise ValueError(f"unknown procedural texture {name!r}; known: {list(_PROCEDURAL)}")
+    return np.clip(rgb, 0, 1).astype(np.float32)
+
+
+@lru_cache(maxsize=32)
+def load_texture(name: str) -> np.ndarray:
+    """A texture as linear RGB float32 (H, W, 3) in [0, 1]: a built-in name or the path of an image file.
+
+    Built-ins are scikit-image's CC0 sample photos (``skimage.data``; grey ones are tinted) and procedural
+    textures (wood, cloth, felt, marble); nothing is downloaded.
+    """
+    if name in _PROCEDURAL:
+        return _procedural(name)
+    if name in _PHOTOS:
+        from skimage import data as skdata
+
+        img = np.asarray(getattr(skdata, name)())
+        if img.ndim == 2:
+            tint = np.asarray(_TINTS.get(name, (0.9, 0.9, 0.9)), dtype=np.float32)
+            img = (img[..., None].astype(np.float32) / 255.0) ** 2.2 * tint
+            return np.ascontiguousarray(img.astype(np.float32))
+        return np.ascontiguousarray((img[..., :3].astype(np.float32) / 255.0) ** 2.2)
+    p = Path(name)
+    if p.is_file():
+        return np.ascontiguousarray((hio.read_image(p).astype(np.float32) / 255.0) ** 2.2)
+    raise ValueError(f"unknown texture {name!r}: not a built-in ({texture_names()}) nor an image file")
+
+
+_IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+
+
+def _background_files(folder) -> list[str]:
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"background folder {folder} does not exist")
+    files = sorted(str(p) for p in folder.iterdir() if p.suffix.lower() in _IMAGE_EXTS)
+    if not files:
+        raise ValueError(f"background folder {folder} holds no images ({', '.join(_IMAGE_EXTS)})")
+    return files
+
+
+def _sample_texture(tex: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Bilinear lookup of ``tex`` at texel coordinates (N,) with mirrored tiling; returns (N, 3)."""
+    h, w = tex.shape[:2]
+    u = np.mod(u, 2 * w)
+    u = np.where(u < w, u, 2 * w - 1 - u)
+    v = np.mod(v, 2 * h)
+    v = np.where(v < h, v, 2 * h - 1 - v)
+    n = len(u)
+    cols = 1024  # remap wants maps under 32767 rows: lay the lookups out as a (rows, 1024) image
+    pad = (-n) % cols
+    mu = np.pad(u.astype(np.float32), (0, pad)).reshape(-1, cols)
+    mv = np.pad(v.astype(np.float32), (0, pad)).reshape(-1, cols)
+    out = cv2.remap(tex, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    return out.reshape(-1, 3)[:n]
+
+
+# --------------------------------------------------------------------------- ray casting
+
+
+class RayCaster:
+    """First-hit ray casting against a set of triangle meshes: embree when available, else trimesh's caster.
+
+    Parameters
+    ----------
+    meshes : list of (T, 3, 3) float arrays
+        Triangles of each geometry, metres; a hit reports which geometry (its index) and which triangle.
+    backend : {"auto", "embree", "trimesh"}
+        "trimesh" forces :class:`trimesh.ray.ray_triangle.RayMeshIntersector` (pure numpy, slow).
+    """
+
+    def __init__(self, meshes, backend: str = "auto"):
+        if backend not in ("auto", "embree", "trimesh"):
+            raise ValueError(f"backend must be 'auto', 'embree' or 'trimesh'; got {backend!r}")
+        self.tris = [np.asarray(t, dtype=np.float64).reshape(-1, 3, 3) for t in meshes]
+        self.offsets = np.cumsum([0] + [len(t) for t in self.tris])
+        self._embree = None
+        if backend in ("auto", "embree"):
+            try:
+                from embreex import mesh_construction, rtcore_scene
+
+                self._embree = rtcore_scene.EmbreeScene()
+                for t in self.tris:
+                    if len(t):
+                        mesh_construction.TriangleMesh(self._embree, t.astype(np.float32))
+                self._geom_ids = [i for i, t in enumerate(self.tris) if len(t)]
+            except ImportError:
+                if backend == "embree":
+                    raise
+                self._embree = None
+        if self._embree is None:
+            allt = np.concatenate(self.tris) if self.offsets[-1] else np.zeros((0, 3, 3))
+            self._mesh = trimesh.Trimesh(allt.reshape(-1, 3), np.arange(len(allt) * 3).reshape(-1, 3), process=False)
+            from trimesh.ray.ray_triangle import RayMeshIntersector
+
+            self._rmi = RayMeshIntersector(self._mesh) if len(allt) else None
+        self.backend = "embree" if self._embree is not None else "trimesh"
+
+    def cast(self, origins, dirs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """First hits of rays (N, 3) origins and unit directions: (distance (N,) inf on a miss, geometry index
+        (N,) -1 on a miss, triangle index within that geometry (N,))."""
+        origins = np.ascontiguousarray(np.broadcast_to(origins, np.shape(dirs)))
+        n = len(dirs)
+        t = np.full(n, np.inf)
+        geom = np.full(n, -1, dtype=np.int64)
+        prim = np.full(n, -1, dtype=np.int64)
+        if n == 0 or self.offsets[-1] == 0:
+            return t, geom, prim
+        if self._embree is not None:
+            r = self._embree.run(origins.astype(np.float32), np.asarray(dirs, dtype=np.float32), output=1)
+            hit = r["geomID"] >= 0
+            t[hit] = r["tfar"][hit]
+            geom[hit] = np.asarray(self._geom_ids)[r["geomID"][hit]]
+            prim[hit] = r["primID"][hit]
+            return t, geom, prim
+        loc, idx_ray, idx_tri = self._rmi.intersects_location(origins, dirs, multiple_hits=False)
+        t[idx_ray] = np.einsum("ij,ij->i", loc - origins[idx_ray], np.asarray(dirs)[idx_ray])
+        g = np.searchsorted(self.offsets, idx_tri, side="right") - 1
+        geom[idx_ray] = g
+        prim[idx_ray] = idx_tri - self.offsets[g]
+        return t, geom, prim
+
+    def occluded(self, origins, dirs) -> np.ndarray:
+        """True (N,) where a ray hits anything."""
+        origins = np.ascontiguousarray(np.broadcast_to(origins, np.shape(dirs)))
+        if len(dirs) == 0 or self.offsets[-1] == 0:
+            return np.zeros(len(dirs), dtype=bool)
+        if self._embree is not None:
+            r = self._embree.run(origins.astype(np.float32), np.asarray(dirs, dtype=np.float32), query="OCCLUDED")
+            return np.asarray(r) >= 0
+        return self._rmi.intersects_any(origins, dirs)

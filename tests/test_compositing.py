@@ -548,3 +548,21 @@ def test_pool_streams_and_refreshes():
     assert seen == [0, 1, 2, 3] and names <= {"bg0", "bg1", "bg2", "bg3"}  # one new image every 3 draws
     with pytest.raises(ValueError, match="stream ended"):
         pool.draw(20, rng)
+
+
+def test_cli_hull_from_mesh_vertices(tmp_path):
+    trimesh = pytest.importorskip("trimesh")
+    root = make_dotted_scene(tmp_path / "m", n=2)
+    for sub in ("mask", "mask_visib"):
+        shutil.rmtree(root / sub)  # labels without masks: the hull must come from the mesh
+    T = np.eye(4)
+    T[:3, 3] = (0.0, 0.0, 1.0)
+    bio.write_scene_gt(root / "scene_gt.json", {0: [bio.GTInstance(1, T)], 2: [bio.GTInstance(1, T)]})
+    mesh = trimesh.creation.box(extents=(200.0, 100.0, 40.0))  # mm, as BOP meshes
+    mesh.export(tmp_path / "box.ply")
+    out = tmp_path / "dr"
+    assert cli_main(["composite", str(root), "--backgrounds", "procedural", "--n", "3", "--out", str(out),
+                     "--size", "160", "120", "--mesh", str(tmp_path / "box.ply")]) == 0
+    rec = json.loads((out / "composites.json").read_text())
+    assert {f["source"]["hull_from"] for f in rec["frames"].values()} == {"vertices"}
+    assert len(bio.BopScene(out).frame_ids) == 3

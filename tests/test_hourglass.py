@@ -125,3 +125,13 @@ def test_count_flops_hand_case():
     conv = torch.nn.Conv2d(3, 8, 3, padding=1)
     assert count_flops(conv, torch.rand(1, 3, 10, 10)) == 2 * 27 * 8 * 100
     assert count_flops(torch.nn.Linear(5, 2), torch.rand(1, 5)) == 2 * 5 * 2
+
+
+def test_heatmap_loss_foreground_weight_hand_case():
+    target = torch.zeros(1, 1, 4, 4)
+    target[0, 0, 1, 2] = 1.0
+    pred = torch.zeros(1, 1, 1, 4, 4)
+    plain = float(heatmap_loss(pred, target))
+    assert plain == pytest.approx(1000.0 / 16)  # one pixel off by 1, mean over 16 pixels, x 1000
+    assert float(heatmap_loss(pred, target, fg_weight=10.0)) == pytest.approx(11 * plain)
+    assert float(heatmap_loss(target[:, None], target, fg_weight=10.0)) == 0.0

@@ -410,6 +410,9 @@ def test_twin_labels_are_as_good_as_the_report_predicts(name):
     mc = L.monte_carlo_uncertainty(labels, scene.cameras, 2.0, 0.0, 0.0, n_samples=30)  # true marker poses
     rms = np.sqrt(np.mean(err["px"] ** 2))
     pred = np.sqrt(np.mean(mc["sigma_px"] ** 2))
+    # Visibility flags agree with the renderer's exact ones (it also tests facing and the pixel's own surface).
+    vis_true = np.array([scene.kpts[f][0]["keypoints"][:, 2] > 0 for f in labels.frame_ids])
+    assert np.mean(vis_true == labels.visible) > 0.97
     assert 0.4 < rms / pred < 2.5, (rms, pred)
     assert r_deg < 3.5 * mc["pose_sigma_deg"] and t_mm < 3.5 * mc["pose_sigma_mm"]
     assert t_mm < 2.0  # the position target holds

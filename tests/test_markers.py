@@ -7,6 +7,8 @@ import json
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from helpers import calibration as C
 from helpers import markers as M
@@ -52,6 +54,20 @@ def test_flip_transform_is_the_corner_reversal():
     P = C.board_object_points((9, 6), 0.025)
     P_h = np.c_[P, np.ones(len(P))]
     np.testing.assert_allclose((P_h @ F.T)[:, :3], P[::-1], atol=1e-12)  # corner k -> corner N-1-k
+
+
+@settings(max_examples=25, deadline=None)
+@given(roll=st.floats(-np.pi, np.pi), tilt=st.floats(-0.6, 0.6), x=st.floats(-0.1, 0.1), z=st.floats(0.3, 1.5))
+def test_board_pose_property_exact_and_flip_relation(roll, tilt, x, z):
+    # Any board pose in view is recovered from exact pixels, and the reversed list gives T @ T_F.
+    T = make_T(R_z(roll) @ R_x(tilt), [x - 0.1, -0.06, z])
+    P = C.board_object_points((9, 6), 0.025)
+    uv = cv2.projectPoints(P, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], K, None)[0].reshape(-1, 2)
+    T_est, rms = M.board_pose(uv, P, K)
+    np.testing.assert_allclose(T_est, T, atol=1e-6)
+    T_rev, rms_rev = M.board_pose(uv[::-1], P, K)
+    np.testing.assert_allclose(T_rev, T @ M.flip_transform((9, 6), 0.025), atol=1e-6)
+    assert rms < 1e-6 and rms_rev < 1e-6
 
 
 def test_board_pose_exact_on_perfect_projections():
@@ -222,6 +238,11 @@ def test_cli_bad_input(tmp_path, tiny_scene):
         M.main([str(bare), "--intrinsics", str(intr)])
     with pytest.raises(FileNotFoundError, match="holds no images"):
         M.main([str(bare), "--intrinsics", str(intr), "--pattern", "9x6", "--square-mm", "25"])
+    (bare / "rgb" / "000003.png").write_bytes((scene / "rgb" / "000005.png").read_bytes())  # no marker.json
+    assert M.main([str(bare), "--intrinsics", str(intr), "--pattern", "9x6", "--square-mm", "25",
+                   "--out", str(tmp_path / "bare_out")]) == 0
+    assert read_marker(tmp_path / "bare_out" / "marker.json") == MARKER
+    assert read_scene_camera(tmp_path / "bare_out" / "scene_camera.json")[3].T_cam_marker is not None
     small = tmp_path / "small"
     write_intrinsics(small / "intr.yml", Intrinsics(K, DIST, 320, 240))
     with pytest.raises(ValueError, match="calibrated at 320x240"):

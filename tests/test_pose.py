@@ -466,3 +466,20 @@ def test_inner_horn_equals_procrustes_horn():
     Q = g.transform_points(g.make_T(g.R_from_rpy(1.0, -0.4, 2.5), [0.1, 0.2, 0.7]), P) + rng.normal(0, 1e-3, (9, 3))
     w = rng.uniform(0.2, 1.0, 9)
     np.testing.assert_allclose(pose._horn(P, Q, w), horn(P, Q, w), atol=1e-12)
+
+
+def test_keypoint_rows_accepts_predict_scene_layout():
+    kp = np.c_[np.arange(20.0), np.arange(20.0), np.linspace(0, 1, 20)]
+    rows = pose.keypoint_rows({"7": {"bbox": [0, 0, 5, 5], "score": 0.9, "keypoints": kp, "obj_id": 1}})
+    assert list(rows) == [7] and rows[7][0]["obj_id"] == 1
+    np.testing.assert_allclose(rows[7][0]["confidence"], kp[:, 2])
+
+
+def test_controlled_trials_same_input_for_every_solver(problems):
+    box, kp, T, D = problems[0]
+    frames = [{"uv": uv_of(kp, T), "depth": D, "K": K, "dist": None, "T_gt": T}]
+    out = pose.controlled_trials(frames, kp, np.random.default_rng(0), 4, noise_px=0.5, occluder_fraction=0.2,
+                                 icp=True, model_points=pose.surface_points(box, 1000))
+    assert set(out) == {"pnp", "horn", "horn+spectral", "pnp+icp", "horn+icp", "horn+spectral+icp", "T_gt"}
+    assert all(len(v) == 4 for v in out.values())
+    assert errs(pose.PoseResult(out["pnp"][0], np.ones(20, bool), True), out["T_gt"][0])[0] < 0.005

@@ -93,6 +93,15 @@ def test_keypoint_targets_land_on_the_labels(scenes, augment):
         assert np.abs(uv[ok] - kp[ok, :2]).max() < 0.02
 
 
+def test_hidden_keypoints_targets(tmp_path, scenes):
+    items = read_labelled_frames([scenes[0]])[:1]
+    items[0].keypoints = items[0].keypoints.copy()
+    items[0].keypoints[0, 2] = 0  # a self-occluded keypoint
+    cfg = HourglassConfig(**HC)
+    assert float(KeypointDataset(items, cfg, augment=False)[0]["target"][0].max()) > 0.5
+    assert float(KeypointDataset(items, cfg, augment=False, hidden_targets=False)[0]["target"][0].max()) == 0.0
+
+
 def test_detection_targets_decode_to_the_box(scenes):
     cfg = DetectorConfig(**DC)
     ds = DetectionDataset(read_labelled_frames([scenes[0]]), cfg, augment=False)

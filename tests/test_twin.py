@@ -162,7 +162,7 @@ def test_visible_keypoints_on_mask_and_depth(flat_scene, rendered):
     n_vis = 0
     worst = 0.0
     d_pix = twin._pixel_directions(flat_scene.camera)
-    for i, T, fr in rendered:
+    for i, _T, fr in rendered:
         lab = twin.frame_labels(flat_scene, fr)
         depth_mm = np.round(fr.depth * 1000.0)  # what the PNG holds
         P = transform_points(fr.T_cam_obj, flat_scene.obj.keypoints)
@@ -182,7 +182,7 @@ def test_visible_keypoints_on_mask_and_depth(flat_scene, rendered):
 
 
 def test_masks_and_gt_info(flat_scene, rendered):
-    for i, T, fr in rendered:
+    for _i, T, fr in rendered:
         lab = twin.frame_labels(flat_scene, fr)
         info = lab["gt_info"]
         assert info["px_count_visib"] == fr.mask_visib.sum() <= info["px_count_all"] == fr.mask.sum()
@@ -393,6 +393,10 @@ def test_render_scene_writes_the_bop_layout(tmp_path):
                 assert m[int(round(v)), int(round(u))]
     with pytest.raises(FileExistsError):
         twin.render_scene(out, "standing", seed=4, n_frames=50, frame_ids=[0])
+    # the scene can be rebuilt from twin_gt.json: its trajectory is the ground truth of scene_camera.json
+    rebuilt = twin.load_twin_scene(out)
+    for fid, T in zip(sc.frame_ids, twin.camera_trajectory(rebuilt, sc.frame_ids)):
+        np.testing.assert_allclose(T, sc.cameras[fid].T_cam_marker, atol=1e-8)
 
 
 def test_cli_twin(tmp_path):
