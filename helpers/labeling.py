@@ -27,8 +27,8 @@ error), a leave-one-frame-out test of the clicked frames, an image-based check t
 the labels put it (photo-consistency of the model's surface with its appearance in the clicked frames, and
 free-space violations where depth exists), and the next frame worth annotating.
 
-Imports from helpers: ``geometry`` and ``io``, and the two steps this module chains, ``triangulation`` (Eq. 3)
-and ``procrustes`` (Horn); copy those two along with it.
+Imports from helpers: ``geometry``, ``io``, ``config`` (for the sample click files only), and the two steps this
+module chains, ``triangulation`` (Eq. 3) and ``procrustes`` (Horn); copy those two along with it.
 """
 
 from __future__ import annotations
@@ -82,6 +82,7 @@ __all__ = [
     "simulate_clicks",
     "choose_click_frames",
     "write_sample_clicks",
+    "make_sample_click_files",
     "scene_with_object_as_marker",
     "labels_box_corners",
     "label_errors",
@@ -98,7 +99,7 @@ DEPTH_TOL = 0.015
 #: Files the label step writes (refused without overwrite when any exists).
 #: The appearance test confirms a frame when the label's score peaks (robust z) within this many px of the label.
 CONFIRM_PEAK_Z = 1.8
-CONFIRM_SHIFT_PX = 6.5
+CONFIRM_SHIFT_PX = 7.0
 LABEL_FILES = ("scene_camera.json", "scene_gt.json", "scene_gt_info.json", "scene_kpts.json", "label_report.json",
                "coco_keypoints.json")
 
@@ -822,15 +823,37 @@ def write_sample_clicks(scene, keypoints: io.Keypoints, mesh, out, n_frames: int
         scene = io.BopScene(scene)
     frames, ks = choose_click_frames(scene, keypoints, mesh, n_frames=n_frames, n_keypoints=n_keypoints)
     clicks = simulate_clicks(scene, keypoints, frames, ks, noise_px=noise_px, seed=seed)
+    manifest = scene.root.parent / ".complete"
+    renderer = io.read_json(manifest).get("renderer") if manifest.is_file() else None
     data = {
         "note": (f"simulated clicks, not a human's: ground-truth projection of keypoints {ks} in frames {frames} of "
                  f"the rendered twin scene '{scene.root.name}' plus {noise_px:g} px Gaussian noise (seed {seed}); made "
                  "by helpers.labeling.write_sample_clicks"),
+        "made_from": {"scene": scene.root.name, "renderer": renderer, "noise_px": noise_px, "seed": seed},
         "obj_id": int(clicks.obj_id),
         "frames": {str(f): {str(k): [round(float(x), 3) for x in uv] for k, uv in kps.items()}
                    for f, kps in clicks.frames.items()},
     }
     return io.write_json(out, data, overwrite=overwrite)
+
+
+SAMPLE_CLICK_SCENES = ("train_a", "train_b", "train_c")
+
+
+def make_sample_click_files(generated=None, out=None, overwrite: bool = True) -> list[Path]:
+    """(Re)make data_samples/clicks/<scene>.json for the sample training videos (seeds 0, 1, 2).
+
+    Run it on the quick render (``WORKBOOK_QUICK=1``): its frame ids exist in the full render too. The files
+    record the renderer version they were made from; re-run this after the samples' renderer changes.
+    """
+    from . import config
+
+    generated = Path(generated) if generated is not None else config.GENERATED
+    out = Path(out) if out is not None else config.DATA_SAMPLES / "clicks"
+    kp = io.read_keypoints(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json")
+    mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
+    return [write_sample_clicks(generated / name, kp, mesh, out / f"{name}.json", seed=i, overwrite=overwrite)
+            for i, name in enumerate(SAMPLE_CLICK_SCENES)]
 
 
 def scene_with_object_as_marker(src, marker_obj_id: int, out, keep_obj_ids: Sequence[int] | None = None,

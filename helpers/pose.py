@@ -254,11 +254,10 @@ def backproject_keypoints(
     (``agg="plane"``) a plane ``z = a + b du + c dv`` fitted to the window pixels within ``edge_tol`` metres of
     the window's median (so a depth edge does not bend it) and evaluated at the keypoint's sub-pixel position;
     or the median (``"median"``), the nearest (``"min"``) or the centre value (``"center"``). A keypoint whose
-    window has fewer than
-    ``min_valid_fraction`` valid depths, or that lies outside the image, is marked invalid (its point is NaN),
-    never zero-filled. Then ``X = Z x``, ``Y = Z y`` with (x, y) the undistorted normalised coordinates, i.e.
-    ``X = Z (u - cx) / fx``, ``Y = Z (v - cy) / fy`` for an ideal camera (Eq. 1-2; the depth image must be
-    registered to the colour image, as BOP's are).
+    window has fewer than ``min_valid_fraction`` valid depths, or that lies outside the image, is marked invalid
+    (its point is NaN), never zero-filled. Then ``X = Z x``, ``Y = Z y`` with (x, y) the undistorted normalised
+    coordinates, i.e. ``X = Z (u - cx) / fx``, ``Y = Z (v - cy) / fy`` for an ideal camera (Eq. 1-2; the depth
+    image must be registered to the colour image, as BOP's are).
 
     Parameters
     ----------
@@ -1003,6 +1002,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--obj-id", type=int, default=1)
     p.add_argument("--scene-id", type=int, default=None, help="BOP scene id in the CSV (default: folder name or 0)")
     p.add_argument("--min-conf", type=float, default=0.0, help="ignore keypoints with a lower confidence")
+    p.add_argument("--px-noise", type=float, default=1.0,
+                   help="Horn: the keypoints' expected pixel error, sets the rejection's per-point scale")
+    p.add_argument("--ransac-px", type=float, default=6.0, help="PnP: RANSAC inlier threshold, px")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="results CSV (with --method both: _pnp/_horn suffixes)")
     p.add_argument("--overwrite", action="store_true")
@@ -1025,8 +1027,9 @@ def main(argv: list[str] | None = None) -> int:
     scene_id = _scene_id(scene.root, args.scene_id)
     reject = None if args.reject == "none" else args.reject
     for m in methods:
+        kw = {"px_noise": args.px_noise} if m == "horn" else {"reprojection_error": args.ransac_px}
         results = estimate_scene(scene, preds, model_kp, m, icp=args.icp, model_points=model_points, reject=reject,
-                                 obj_id=args.obj_id, seed=args.seed, min_conf=args.min_conf)
+                                 obj_id=args.obj_id, seed=args.seed, min_conf=args.min_conf, **kw)
         rows = [{"scene_id": scene_id, "im_id": fid, "obj_id": args.obj_id, "score": r.n_inliers / len(model_kp),
                  "T_cam_obj": r.T_cam_obj, "time": r.info.get("time_s", -1.0) + r.info.get("icp_time_s", 0.0)}
                 for fid, r in results.items() if r.ok]

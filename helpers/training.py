@@ -474,7 +474,8 @@ def load_models(checkpoint, device=None) -> tuple[nn.Module, nn.Module]:
 class TrainConfig:
     """Plain training settings: steps (optimizer updates), global batch size, peak learning rate (AdamW,
     cosine decay after a short warm-up), weight decay, validation every ``val_every`` steps on at most
-    ``max_val`` items, seed, CPU threads, and the heatmap loss's foreground weight (hourglass only)."""
+    ``max_val`` items, seed, CPU threads, the heatmap loss's foreground weight (hourglass) and the weight of the
+    box-size term (detector)."""
 
     steps: int = 2000
     batch_size: int = 16
@@ -486,6 +487,7 @@ class TrainConfig:
     threads: int = 2
     max_val: int = 200
     fg_weight: float = 0.0
+    size_weight: float = 1.0
 
 
 def select_device(device=None) -> torch.device:
@@ -504,12 +506,14 @@ def _collate(samples: list[dict]) -> dict:
     return {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
 
 
-def _step_loss(kind: str, model: nn.Module, batch: dict, device, fg_weight: float = 0.0) -> torch.Tensor:
+def _step_loss(kind: str, model: nn.Module, batch: dict, device, cfg: TrainConfig | None = None) -> torch.Tensor:
+    cfg = cfg or TrainConfig()
     if kind == "hourglass":
         pred = model(batch["image"].to(device))
-        return heatmap_loss(pred, batch["target"].to(device), batch["weight"].to(device), fg_weight=fg_weight)
+        return heatmap_loss(pred, batch["target"].to(device), batch["weight"].to(device), fg_weight=cfg.fg_weight)
     out = model(batch["image"].to(device))
-    return detector_loss(out, *(batch[k].to(device) for k in ("heatmap", "size", "offset", "index", "valid")))
+    return detector_loss(out, *(batch[k].to(device) for k in ("heatmap", "size", "offset", "index", "valid")),
+                         size_weight=cfg.size_weight)
 
 
 @torch.no_grad()
@@ -637,7 +641,7 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
         batch = _collate([train_ds[int(i)] for i in idx[rank * local_bs:(rank + 1) * local_bs]])
         for g in opt.param_groups:
             g["lr"] = lr_at(step)
-        loss = _step_loss(kind, net, batch, dev, cfg.fg_weight)
+        loss = _step_loss(kind, net, batch, dev, cfg)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -832,9 +836,9 @@ SAMPLE_PRESET = {
     "hourglass": {"model": {"features": 32, "depth": 4, "stride": 2, "in_size": 128, "sigma": 2.0, "margin": 1.25},
                   "train": {"steps": 1600, "batch_size": 8, "lr": 3e-3, "val_every": 200, "threads": 1,
                             "max_val": 100, "fg_weight": 10.0}},
-    "detector": {"model": {"width": 12, "stride": 4, "in_w": 160, "in_h": 120},
-                 "train": {"steps": 1600, "batch_size": 8, "lr": 3e-3, "val_every": 200, "threads": 1,
-                           "max_val": 100}},
+    "detector": {"model": {"width": 16, "stride": 4, "in_w": 160, "in_h": 120},
+                 "train": {"steps": 1200, "batch_size": 16, "lr": 3e-3, "val_every": 200, "threads": 1,
+                           "max_val": 100, "size_weight": 5.0}},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
     "val_scenes": ["val_bg1", "val_bg2"],
@@ -878,8 +882,14 @@ def _train_both(kinds, train_scenes, comp_scenes, val_scenes, out, args, preset:
             dc = DetectorConfig(**mc)
             tr = DetectionDataset(items, dc, augment=True, seed=tcfg.seed, progress=True)
             va = DetectionDataset(val, dc, augment=False, progress=True) if val else None
+        init = None
+        if getattr(args, "init", None) is not None:
+            src = args.init / f"{kind}.pt" if args.init.is_dir() else args.init
+            init, _ = load_checkpoint(src, kind=kind, expect=tr.config.to_dict())
+            init.train()
+            print(f"{kind}: starting from the weights of {src}")
         t0 = time.perf_counter()
-        res = train_model(kind, tr, va, tcfg, out_dir=out, device=args.device, overwrite=args.overwrite)
+        res = train_model(kind, tr, va, tcfg, out_dir=out, model=init, device=args.device, overwrite=args.overwrite)
         print(f"{kind}: {tcfg.steps} steps in {time.perf_counter() - t0:.0f} s; best {res['best']} -> "
               f"{res['checkpoint']}")
     return 0
@@ -908,6 +918,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=None,
                     help="--preset with both kinds: 2 (the default there) trains the two networks at once in two "
                     "processes of one thread each, which uses a shared 2-core CPU better than one process")
+    ap.add_argument("--init", type=Path, help="start from these weights (a checkpoint folder or file) of the same "
+                    "configuration, e.g. to train a shipped model further")
     ap.add_argument("--overwrite", action="store_true")
     args = ap.parse_args(argv)
     kinds = ["detector", "hourglass"] if args.kind == "both" else [args.kind]

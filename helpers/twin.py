@@ -80,7 +80,7 @@ __all__ = [
 ]
 
 #: Bump when the renderer's output changes, so `make samples` re-renders.
-RENDER_VERSION = 5
+RENDER_VERSION = 6
 IMAGE_SIZE = (640, 480)
 
 
@@ -133,6 +133,8 @@ class Setting:
     ``pose`` is one of "flat", "standing", "side"; ``yaw_deg`` turns the object about the vertical.
     Textures name a built-in (:func:`texture_names`) or, with ``--backgrounds``, are drawn from that folder.
     ``orbit_*`` give the camera's radius (m), elevation above the table (deg) and azimuth sweep (deg).
+    ``noise`` scales the sensor noise, ``optics_blur`` is the lens's blur (Gaussian sigma, px) and
+    ``motion_blur`` the exposure as a fraction of a frame (0: none).
     """
 
     name: str
@@ -147,6 +149,7 @@ class Setting:
     n_strays: int = 3
     motion_blur: float = 0.0
     noise: float = 1.0
+    optics_blur: float = 0.7  # Gaussian sigma of the lens's point spread, pixels (0: none)
 
 
 SETTINGS: dict[str, Setting] = {
@@ -819,6 +822,8 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
     tick("surroundings")
     idx = (np.clip(rad, 0, 1) * np.float32(4096)).astype(np.int32)
     img = np.take(_gamma_lut(), idx).reshape(H, W, 3)
+    if sc.setting.optics_blur > 0:
+        img = cv2.GaussianBlur(img, (0, 0), sc.setting.optics_blur, borderType=cv2.BORDER_REFLECT)
     if sc.setting.motion_blur > 0:
         img = _motion_blur(sc, img, int(fid))
     if sc.setting.noise > 0:
@@ -1005,7 +1010,7 @@ def frame_labels(sc: TwinScene, frame: Frame) -> dict:
     facing = np.einsum("ij,ij->i", n_m, dirs) < -0.15
     vis = in_img & unocc & facing
     # ... and seen at its pixel: the nearest pixel's ray meets the keypoint's own surface (its tangent plane,
-    # within 1 mm), not an edge in front of it that the exact ray to the keypoint just clears
+    # within 0.5 mm), not an edge in front of it that the exact ray to the keypoint just clears
     d_pix = _pixel_directions(cam)
     n_c = sc.obj.keypoint_normals @ T_cam_obj[:3, :3].T
     for k in np.flatnonzero(vis):
@@ -1014,7 +1019,7 @@ def frame_labels(sc: TwinScene, frame: Frame) -> dict:
         ray = d_pix[r * cam.width + c].astype(np.float64)
         den = float(n_c[k] @ ray)
         z_plane = (n_c[k] @ kp_cam[k]) / den * ray[2] if abs(den) > 1e-9 else np.inf
-        if not (frame.mask_visib[r, c] and abs(frame.depth[r, c] - z_plane) < 1e-3):
+        if not (frame.mask_visib[r, c] and abs(frame.depth[r, c] - z_plane) < 5e-4):
             vis[k] = False
     out["keypoints"] = np.concatenate([uv, vis[:, None].astype(np.float64)], 1)
     # BOP gt_info
@@ -1294,47 +1299,77 @@ def ensure_models(folder=None, overwrite: bool = False) -> Path:
     return folder
 
 
+def _manifest_matches(manifest: Path, plan: dict) -> bool:
+    if not manifest.is_file():
+        return False
+    try:
+        return hio.read_json(manifest) == json.loads(json.dumps(plan))
+    except ValueError:
+        return False
+
+
+class _Lock:
+    """An exclusive lock on a file (POSIX flock), so concurrent `make samples` runs render once; elsewhere a
+    no-op."""
+
+    def __init__(self, path: Path):
+        self.path, self.f = Path(path), None
+
+    def __enter__(self):
+        try:
+            import fcntl
+        except ImportError:
+            return self
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.f = open(self.path, "a")
+        fcntl.flock(self.f.fileno(), fcntl.LOCK_EX)
+        return self
+
+    def __exit__(self, *exc):
+        if self.f is not None:
+            self.f.close()  # closing releases the lock
+        return False
+
+
 def render_samples(out=None, quick: bool | None = None, force: bool = False, progress: bool = True,
                    plan: dict | None = None) -> Path:
     """Render the workbook's sample data into ``out`` (default helpers.config.GENERATED, for the mode).
 
     A no-op when ``out/.complete`` matches the plan. Otherwise everything is rendered into a temporary sibling
     folder, the manifest is written last, and the folder is swapped in, so a half-written folder never looks
-    complete. ``plan`` (default :func:`sample_plan`) lists what to render."""
+    complete. Concurrent runs wait for each other (a lock file beside ``out``) and the later ones find the
+    samples done. ``plan`` (default :func:`sample_plan`) lists what to render."""
     quick = config.QUICK if quick is None else bool(quick)
     out = Path(out) if out is not None else (config.DATA_SAMPLES / "generated" / ("quick" if quick else "full"))
-    ensure_models()
     plan = dict(sample_plan(quick) if plan is None else plan)
-    plan["model"] = _model_digest()
     manifest = out / ".complete"
-    if not force and manifest.is_file():
+    with _Lock(out.parent / f".{out.name}.lock"):
+        ensure_models()
+        plan["model"] = _model_digest()
+        if not force and _manifest_matches(manifest, plan):
+            print(f"samples up to date in {out}")
+            return out
+        tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir(parents=True)
+        t0 = time.perf_counter()
         try:
-            if hio.read_json(manifest) == json.loads(json.dumps(plan)):
-                print(f"samples up to date in {out}")
-                return out
-        except ValueError:
-            pass
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    t0 = time.perf_counter()
-    try:
-        cal = plan["calibration"]
-        render_calibration(tmp / "calibration", cal["n"], cal["seed"], ids=cal["ids"])
-        for name, p in plan["scenes"].items():
-            render_scene(tmp / name, p["setting"], p["seed"], p["n_frames"], p["frame_ids"], progress=progress)
-            print(f"  {name}: {len(p['frame_ids'])} frames ({time.perf_counter() - t0:.0f} s)")
-        hio.write_json(tmp / ".complete", plan)
-        old = out.parent / f".{out.name}.old-{os.getpid()}"
-        if out.exists():
-            out.rename(old)
-        tmp.rename(out)
-        if old.exists():
-            shutil.rmtree(old)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+            cal = plan["calibration"]
+            render_calibration(tmp / "calibration", cal["n"], cal["seed"], ids=cal["ids"])
+            for name, p in plan["scenes"].items():
+                render_scene(tmp / name, p["setting"], p["seed"], p["n_frames"], p["frame_ids"], progress=progress)
+                print(f"  {name}: {len(p['frame_ids'])} frames ({time.perf_counter() - t0:.0f} s)")
+            hio.write_json(tmp / ".complete", plan)
+            old = out.parent / f".{out.name}.old-{os.getpid()}"
+            if out.exists():
+                out.rename(old)
+            tmp.rename(out)
+            if old.exists():
+                shutil.rmtree(old)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     print(f"samples rendered in {out} ({time.perf_counter() - t0:.0f} s)")
     return out
 

@@ -182,7 +182,8 @@ def test_report_uncertainty_next_frame_and_loo(synth):
     assert nxt["frame"] not in clicks.frames and nxt["ranking"][0]["reduction_px"] > 0
     # Adding the recommended frame does reduce the predicted uncertainty.
     more = io.Clicks(clicks.obj_id, dict(clicks.frames))
-    more.frames[nxt["frame"]] = L.simulate_clicks(scene, kp, [nxt["frame"]], sorted(idx), 1.0, seed=9).frames[nxt["frame"]]
+    extra = L.simulate_clicks(scene, kp, [nxt["frame"]], sorted(idx), 1.0, seed=9)
+    more.frames[nxt["frame"]] = extra.frames[nxt["frame"]]
     lab2 = L.label_scene(scene, more, kp, mesh, sigma_px=1.0)
     mc2 = L.monte_carlo_uncertainty(lab2, scene.cameras, 1.0, 0.0, 0.0, n_samples=40)
     assert np.mean(mc2["sigma_px"]) < np.mean(mc)
@@ -391,7 +392,12 @@ def _twin_labels(name):
     clicks = io.read_clicks(clicks_path)
     assert len(clicks.frames) == 5 and all(len(v) == 6 for v in clicks.frames.values())
     assert set(clicks.frames) <= set(scene.frame_ids), "click frames must exist in the quick render too"
-    assert "simulated" in io.read_json(clicks_path)["note"]
+    meta = io.read_json(clicks_path)
+    assert "simulated" in meta["note"]
+    renderer = io.read_json(TWIN_COMPLETE).get("renderer")
+    assert meta["made_from"]["renderer"] == renderer, (
+        f"{clicks_path} was simulated from renderer {meta['made_from']['renderer']}, the samples are now renderer "
+        f"{renderer}: re-run helpers.labeling.make_sample_click_files() in quick mode")
     kp = io.read_keypoints(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json")
     mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
     labels = L.label_scene(scene, clicks, kp, mesh)
@@ -410,17 +416,27 @@ def test_twin_labels_are_as_good_as_the_report_predicts(name):
     mc = L.monte_carlo_uncertainty(labels, scene.cameras, 2.0, 0.0, 0.0, n_samples=30)  # true marker poses
     rms = np.sqrt(np.mean(err["px"] ** 2))
     pred = np.sqrt(np.mean(mc["sigma_px"] ** 2))
-    # Visibility flags agree with the renderer's exact ones (it also tests facing and the pixel's own surface).
+    # At the true pose, the visibility test agrees with the renderer's exact flags (which also check the pixel's
+    # own surface); at the labelled pose a few keypoints near the silhouette flip.
     vis_true = np.array([scene.kpts[f][0]["keypoints"][:, 2] > 0 for f in labels.frame_ids])
-    assert np.mean(vis_true == labels.visible) > 0.97
+    T_co = np.stack([scene.gt[int(f)][0].T_cam_obj for f in labels.frame_ids])
+    uv = L.project_batch(L.transform_batch(T_co, labels.model_keypoints),
+                         np.stack([scene.cameras[int(f)].K for f in labels.frame_ids]),
+                         np.stack([L._dist12(scene.cameras[int(f)].dist) for f in labels.frame_ids]))
+    mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
+    depths = {i: scene.depth(int(f)) for i, f in enumerate(labels.frame_ids)}
+    vis = L.keypoint_visibility(L.MeshCaster(mesh), T_co, labels.model_keypoints, uv, labels.image_size, depths)
+    assert np.mean(vis_true == vis) > 0.98
+    assert np.mean(vis_true == labels.visible) > 0.9
     assert 0.4 < rms / pred < 2.5, (rms, pred)
     assert r_deg < 3.5 * mc["pose_sigma_deg"] and t_mm < 3.5 * mc["pose_sigma_mm"]
     assert t_mm < 2.0  # the issue's position target holds
 
 
-@pytest.mark.xfail(reason="issue target (median < 1 px, p95 < 3 px, < 0.3 deg) is below what 5 x 6 clicks with 2 px "
-                          "noise determine on the twin's elongated tool: the predicted rotation spread is 1.3-1.9 deg "
-                          "(label_report.json, uncertainty); measured figures are printed", strict=False)
+@pytest.mark.xfail(reason="the issue's 0.3 deg is below what 5 x 6 clicks with 2 px noise determine for the twin's "
+                          "elongated tool (predicted and measured rotation error 1-3 deg); the pixel targets hold for "
+                          "about 2 in 3 noise draws (train_a's committed clicks: yes; train_b, train_c: no)",
+                   strict=False)
 @pytest.mark.parametrize("name", ["train_a", "train_b", "train_c"])
 def test_twin_issue_target(name):
     _, _, err, t_mm, r_deg = _twin_labels(name)

@@ -483,3 +483,22 @@ def test_controlled_trials_same_input_for_every_solver(problems):
     assert set(out) == {"pnp", "horn", "horn+spectral", "pnp+icp", "horn+icp", "horn+spectral+icp", "T_gt"}
     assert all(len(v) == 4 for v in out.values())
     assert errs(pose.PoseResult(out["pnp"][0], np.ones(20, bool), True), out["T_gt"][0])[0] < 0.005
+
+
+def test_cli_checkpoint_path_uses_predict_scene(tmp_path, problems, monkeypatch):
+    training = pytest.importorskip("helpers.training")
+    root = tmp_path / "scene"
+    fids = _write_scene(root, problems, n=3, depth=False)
+    kpts = bio.read_scene_kpts(root / "scene_kpts.json")
+    calls = []
+
+    def fake_predict_scene(scene_dir, checkpoint):  # predict_scene's layout: u, v, confidence per keypoint
+        calls.append((scene_dir, checkpoint))
+        return {fid: {"bbox": [0, 0, 10, 10], "score": 0.9, "obj_id": 1,
+                      "keypoints": np.c_[r[0]["keypoints"][:, :2], np.full(20, 0.8)]} for fid, r in kpts.items()}
+
+    monkeypatch.setattr(training, "predict_scene", fake_predict_scene)
+    out = tmp_path / "c.csv"
+    assert pose.main([str(root), "--checkpoint", str(tmp_path / "ckpt"), "--keypoints", str(root / "kp.json"),
+                      "--out", str(out)]) == 0
+    assert calls == [(root, tmp_path / "ckpt")] and len(metrics.read_bop_results(out)) == len(fids)

@@ -298,7 +298,7 @@ def test_orbit_keeps_board_and_object_in_view():
 
 
 def test_motion_blur_changes_pixels_not_labels(flat_scene):
-    blurred = replace(flat_scene, setting=replace(flat_scene.setting, motion_blur=0.8))
+    blurred = replace(flat_scene, setting=replace(flat_scene.setting, motion_blur=2.0))
     T = twin.camera_trajectory(flat_scene, [20])[0]
     a, b = twin.render_frame(flat_scene, T, 20), twin.render_frame(blurred, T, 20)
     assert np.abs(a.rgb.astype(int) - b.rgb.astype(int)).mean() > 0.5
@@ -481,7 +481,8 @@ def test_render_samples_noop_and_swap(tmp_path, monkeypatch):
     plan2["scenes"]["train_a"]["frame_ids"] = [6, 12]
     twin.render_samples(out, plan=plan2, progress=False)
     assert (out / "train_a" / "rgb" / "000012.png").is_file()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["gen"]  # no temporary folder left behind
+    left = sorted(p.name for p in tmp_path.iterdir() if p.is_dir())
+    assert left == ["gen"], f"temporary folders left behind: {left}"
     # quick frames equal the same frames of the samples (when they are rendered)
     full = config.DATA_SAMPLES / "generated" / "full" / "train_a" / "rgb" / "000006.png"
     if full.is_file() and (full.parent.parent.parent / ".complete").is_file():
