@@ -89,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     rays = dm[sel]
     o = T_mc[:3, 3]
     emb = twin.RayCaster([sc._obj_tris], backend="embree")
+    emb.cast(o, rays[:10])  # embree builds its BVH on the first query
     t = time.perf_counter()
     te, _, _ = emb.cast(o, rays)
     t_emb = time.perf_counter() - t
@@ -116,7 +117,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  trimesh fallback: {agree}")
     print("  CPU ms per frame by stage: " + ", ".join(f"{k} {1000 * v / n:.1f}" for k, v in stages.items()))
     target = 10.0
-    print(f"  target >= {target:.0f} frames/s on one core: {'met' if n / wall >= target else 'NOT met'}")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"  target >= {target:.0f} frames/s on one core: {'met' if n / wall >= target else 'NOT met'} in wall time, "
+          f"{'met' if n / cpu >= target else 'NOT met'} in CPU time (load average {load:.1f} on "
+          f"{os.cpu_count()} cores: wall time counts the other processes' share of the core)")
     if a.profile:
         pstats.Stats(pr).sort_stats("tottime").print_stats(15)
     return 0

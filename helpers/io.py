@@ -63,6 +63,9 @@ __all__ = [
 
 # --------------------------------------------------------------------------- atomic writes
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
 
 def _check_target(path: Path, overwrite: bool) -> Path:
     path = Path(path)
@@ -79,6 +82,8 @@ def atomic_write_bytes(path, data: bytes, overwrite: bool = False) -> Path:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        # mkstemp creates 0600 files; give the result the permissions a plain open() would have.
+        os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -557,6 +562,7 @@ def write_intrinsics(path, intr: Intrinsics, overwrite: bool = False) -> Path:
             else:
                 fs.write(key, float(value))
         fs.release()
+        os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

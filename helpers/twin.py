@@ -80,7 +80,7 @@ __all__ = [
 ]
 
 #: Bump when the renderer's output changes, so `make samples` re-renders.
-RENDER_VERSION = 6
+RENDER_VERSION = 7
 IMAGE_SIZE = (640, 480)
 
 
@@ -688,9 +688,16 @@ def _srgb_to_linear() -> np.ndarray:
     return ((np.arange(256, dtype=np.float64) / 255.0) ** 2.2).astype(np.float32).reshape(1, 256)
 
 
-@lru_cache(maxsize=4)
+@lru_cache(maxsize=1)
 def _gamma_lut() -> np.ndarray:
-    return ((np.arange(4097, dtype=np.float64) / 4096) ** (1 / 2.2) * 255.0).astype(np.float32)
+    """Linear radiance quantised to 1/4096 -> sRGB-like uint8 (gamma 2.2)."""
+    return np.round((np.arange(4097, dtype=np.float64) / 4096) ** (1 / 2.2) * 255.0).astype(np.uint8)
+
+
+@lru_cache(maxsize=8)
+def _noise_sigma_lut(noise: float) -> np.ndarray:
+    """Noise sigma (DN) of each uint8 level, as a 1 x 256 float32 LUT for cv2.LUT."""
+    return (noise * np.sqrt(1.5 + 0.02 * np.arange(256, dtype=np.float64))).astype(np.float32).reshape(1, 256)
 
 
 def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None = None) -> Frame:
@@ -821,14 +828,20 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
 
     tick("surroundings")
     idx = (np.clip(rad, 0, 1) * np.float32(4096)).astype(np.int32)
-    img = np.take(_gamma_lut(), idx).reshape(H, W, 3)
+    img = np.take(_gamma_lut(), idx).reshape(H, W, 3)  # sRGB uint8
     if sc.setting.optics_blur > 0:
         img = cv2.GaussianBlur(img, (0, 0), sc.setting.optics_blur, borderType=cv2.BORDER_REFLECT)
     if sc.setting.motion_blur > 0:
         img = _motion_blur(sc, img, int(fid))
     if sc.setting.noise > 0:
-        img = img + np.float32(sc.setting.noise) * np.sqrt(np.float32(1.5) + np.float32(0.02) * img) * _noise(sc, fid)
-    rgb = np.clip(img + np.float32(0.5), 0, 255).astype(np.uint8)
+        # signal-dependent Gaussian noise: sigma^2 = noise^2 (1.5 + 0.02 level) DN^2 (read + shot noise)
+        sigma = cv2.LUT(img, _noise_sigma_lut(float(sc.setting.noise)))
+        np.multiply(sigma, _noise(sc, fid), out=sigma)
+        np.add(sigma, img, out=sigma)
+        np.clip(sigma, 0, 255, out=sigma)
+        rgb = (sigma + np.float32(0.5)).astype(np.uint8)
+    else:
+        rgb = img
     tick("gamma, blur, noise")
 
     depth = np.where(hit, t_hit * d_cam[:, 2], np.float32(0)).astype(np.float32).reshape(H, W)
