@@ -428,6 +428,12 @@ def spectral_inliers(
     valid : (N,) bool or None (finite rows).
     sigma : affinity scale, metres. point_sigma : (N,) extra per-point uncertainty (m) or None.
     """
+    return _spectral_sets(obs, model, valid, sigma, gate, agree, method, seed, point_sigma)[0]
+
+
+def _spectral_sets(obs, model, valid, sigma, gate, agree, method, seed, point_sigma, n_alt: int = 0) -> list:
+    """``spectral_inliers``' mask, then up to ``n_alt`` alternative consistent sets: the same greedy pass
+    started from each of the next points in the principal eigenvector's order (hypotheses to verify)."""
     P = np.asarray(obs, dtype=np.float64)
     Q = np.asarray(model, dtype=np.float64)
     if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
@@ -442,7 +448,7 @@ def spectral_inliers(
     mask = np.zeros(n, dtype=bool)
     if idx.size < 3:
         mask[idx] = True
-        return mask
+        return [mask]
     Pv, Qv = P[idx], Q[idx]
     ps = None if point_sigma is None else np.asarray(point_sigma, dtype=np.float64).reshape(-1)[idx]
     S = _pair_sigma(sigma, ps, idx.size)
@@ -450,10 +456,10 @@ def spectral_inliers(
     dd = np.abs(_pdist(Pv) - _pdist(Qv))  # the same as consistency_affinity, computed once for both uses
     A = np.exp(-((dd / S) ** 2))
     np.fill_diagonal(A, 0.0)
+    _, vecs = np.linalg.eigh(A)
+    eig_order = np.argsort(-np.abs(vecs[:, -1]), kind="stable")
     if method == "eigen":
-        _, vecs = np.linalg.eigh(A)
-        x = np.abs(vecs[:, -1])
-        order = np.argsort(-x, kind="stable")
+        order = eig_order
     else:
         from sklearn.cluster import SpectralClustering
 
@@ -468,7 +474,13 @@ def spectral_inliers(
         order = members[np.argsort(-degree, kind="stable")]
     kept = _greedy_consistent(order, dd, gate_m, agree)
     mask[idx[kept]] = True
-    return mask
+    out = [mask]
+    for start in eig_order[1:1 + n_alt]:
+        alt = np.zeros(n, dtype=bool)
+        alt[idx[_greedy_consistent(np.r_[start, eig_order[eig_order != start]], dd, gate_m, agree)]] = True
+        if not any(np.array_equal(alt, m) for m in out):
+            out.append(alt)
+    return out
 
 
 # --------------------------------------------------------------------------- Horn
@@ -507,6 +519,10 @@ def pose_horn(
     depth_noise: float = 0.001,
     min_consistent: int = 4,
     min_consistent_fraction: float = 0.2,
+    verify_px: float | None = 10.0,
+    verify_fraction: float = 0.6,
+    verify_min_fraction: float = 0.25,
+    verify_alternatives: int = 6,
     window: int = 2,
     min_conf: float = 0.0,
     seed: int = 0,
@@ -531,6 +547,11 @@ def pose_horn(
     min_consistent, min_consistent_fraction : when the consistent set is smaller than this many points or
         than this fraction of the keypoints with a depth, the rejection is rerun with sigma and the per-point
         uncertainties doubled, then quadrupled (keypoints noisier than ``px_noise``).
+    verify_px, verify_fraction, verify_min_fraction, verify_alternatives : the fitted pose is checked against
+        all usable 2D keypoints (hidden ones included): when fewer than ``verify_fraction`` of them reproject
+        within ``verify_px`` px, up to ``verify_alternatives`` other consistent sets (the greedy selection
+        started from the next points of the eigenvector) are fitted and the best-agreeing pose is kept; below
+        ``verify_min_fraction`` the result is a failure rather than a wrong pose. ``verify_px=None``: no check.
 
     Returns
     -------
@@ -584,8 +605,37 @@ def pose_horn(
         return _horn(model[mask], obs[mask], w_all[mask]), ""
 
     T, why = fit(inl)
+    n_use = int(use.sum())
+    agree_2d = None
+    if verify_px is not None and reject is not None:
+        # Check the pose against all the 2D keypoints: a right pose reprojects most of them (hidden ones too)
+        # near their detections, a wrong consistent set (hidden keypoints lifted onto the near side that happen
+        # to agree) does not. When too few agree, try the other consistent sets and keep the best-verified one.
+        dist_cv = np.zeros(5) if as_dist(dist) is None else as_dist(dist)
+
+        def agreement(T_):
+            if T_ is None:
+                return -1
+            P_ = model[use] @ T_[:3, :3].T + T_[:3, 3]
+            front = P_[:, 2] > 1e-6
+            if not np.any(front):
+                return 0
+            pr, _ = cv2.projectPoints(P_[front], np.zeros(3), np.zeros(3), K, dist_cv)  # P_ is in the camera frame
+            return int(np.count_nonzero(np.linalg.norm(pr.reshape(-1, 2) - uv[use][front], axis=1) < verify_px))
+
+        agree_2d = agreement(T)
+        if agree_2d < verify_fraction * n_use:
+            sets = _spectral_sets(obs, model, valid, sigma, None, 0.8, "eigen", seed, s_pt, n_alt=verify_alternatives)
+            for cand in sets:
+                T_c, _ = fit(cand)
+                a = agreement(T_c)
+                if a > agree_2d:
+                    T, inl, agree_2d, why = T_c, cand, a, ""
+        if T is not None and agree_2d < verify_min_fraction * n_use:
+            return _fail(n, f"pose disagrees with the 2D keypoints ({agree_2d} of {n_use} within {verify_px} px)",
+                         name, n_usable=n_use, n_depth=int(valid.sum()))
     if T is None:
-        return _fail(n, why, name, n_usable=int(use.sum()), n_depth=int(valid.sum()))
+        return _fail(n, why, name, n_usable=n_use, n_depth=int(valid.sum()))
     if refit_threshold is not None and reject is not None:
         for _ in range(2):
             res = np.full(n, np.inf)
@@ -604,8 +654,10 @@ def pose_horn(
     if T[2, 3] <= 0:
         return _fail(n, "Horn solution puts the object behind the camera", name)
     rms = float(np.sqrt(np.mean(np.sum((model[inl] @ T[:3, :3].T + T[:3, 3] - obs[inl]) ** 2, axis=1))))
-    return PoseResult(T, inl.copy(), True, "", name, {"rms_m": rms, "n_usable": int(use.sum()),
-                                                      "n_depth": int(valid.sum()), "n_inliers": int(inl.sum())})
+    info = {"rms_m": rms, "n_usable": n_use, "n_depth": int(valid.sum()), "n_inliers": int(inl.sum())}
+    if agree_2d is not None:
+        info["n_agree_2d"] = agree_2d
+    return PoseResult(T, inl.copy(), True, "", name, info)
 
 
 # --------------------------------------------------------------------------- ICP

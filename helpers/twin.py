@@ -281,8 +281,9 @@ class TwinScene:
 def object_pose(obj: TwinObject, pose: str, yaw_deg: float, marker: hio.Marker, gap: float = 0.05) -> np.ndarray:
     """T_marker_obj: the object resting on the table beside the board (on its -y side), ``gap`` metres away.
 
-    ``pose`` "flat" lays the body axis (object z) horizontal along the board's x, "standing" sets it vertical
-    (bit down), "side" lays it horizontal and turned a quarter turn about its axis, so another face is down.
+    ``pose`` "flat" lays the body axis (object z) horizontal along the board's x with the switch up,
+    "standing" sets it vertical on its rear end (bit up), "side" lays it horizontal turned a quarter turn about
+    its axis, so another face is down. The lowest vertex touches the table (z = 0).
     """
     # columns of R: the object's x, y, z axes in the marker frame (marker z points down into the table)
     if pose == "flat":
@@ -613,8 +614,8 @@ class _Casters:
         part is cast only for the pixels its bounding box can cover."""
         n = len(dirs)
         t = np.full(n, np.inf, dtype=np.float32)
-        part = np.full(n, -1, dtype=np.int64)
-        prim = np.full(n, -1, dtype=np.int64)
+        part = np.full(n, -1, dtype=np.int32)
+        prim = np.full(n, -1, dtype=np.int32)
         for k, p in enumerate(self.parts):
             sub = None if T_cam_marker is None else _box_pixels(p.lo, p.hi, T_cam_marker, camera)
             if sub is None:
@@ -1046,14 +1047,11 @@ def frame_labels(sc: TwinScene, frame: Frame) -> dict:
         bbox_obj = [int(x_lo), int(y_lo), int(x_hi - x_lo), int(y_hi - y_lo)]
     else:
         bbox_obj = [-1, -1, -1, -1]
-    ys, xs = np.nonzero(frame.mask_visib)
-    if len(xs):
-        bbox_visib = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
-    else:
-        bbox_visib = [-1, -1, -1, -1]
-    n_all = int(frame.mask.sum())
-    n_vis = int(frame.mask_visib.sum())
-    n_valid = int((frame.mask & (frame.depth > 0)).sum())
+    mv8 = frame.mask_visib.view(np.uint8)
+    n_vis = int(cv2.countNonZero(mv8))
+    bbox_visib = [int(x) for x in cv2.boundingRect(mv8)] if n_vis else [-1, -1, -1, -1]
+    n_all = int(cv2.countNonZero(frame.mask.view(np.uint8)))
+    n_valid = int(cv2.countNonZero((frame.mask & (frame.depth > 0)).view(np.uint8)))
     out["gt_info"] = {
         "bbox_obj": bbox_obj, "bbox_visib": bbox_visib, "px_count_all": n_all, "px_count_valid": n_valid,
         "px_count_visib": n_vis, "visib_fract": float(n_vis / n_all) if n_all else 0.0,

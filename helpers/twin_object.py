@@ -551,6 +551,13 @@ class RayCaster:
         if self._embree is None:
             allt = np.concatenate(self.tris) if self.offsets[-1] else np.zeros((0, 3, 3))
             self._mesh = trimesh.Trimesh(allt.reshape(-1, 3), np.arange(len(allt) * 3).reshape(-1, 3), process=False)
+            try:
+                import rtree  # noqa: F401  (trimesh's fallback caster indexes triangles with it)
+            except ImportError as e:
+                raise ImportError(
+                    "ray casting needs embreex (pip install embreex) or, for trimesh's slower fallback, rtree "
+                    "(pip install rtree)"
+                ) from e
             from trimesh.ray.ray_triangle import RayMeshIntersector
 
             self._rmi = RayMeshIntersector(self._mesh) if len(allt) else None

@@ -511,6 +511,9 @@ def test_generated_samples_follow_the_contract():
         sc = hio.BopScene(root / name)
         assert sc.frame_ids == p["frame_ids"]
         assert (root / name / "twin_gt.json").is_file()
+        rebuilt = twin.load_twin_scene(root / name)
+        T = twin.camera_trajectory(rebuilt, sc.frame_ids[:2])
+        np.testing.assert_allclose(T[1], sc.cameras[sc.frame_ids[1]].T_cam_marker, atol=1e-8)
     cal = sorted(Path(root / "calibration").glob("*.png"))
     assert len(cal) == len(m["calibration"]["ids"])
     assert (root / "calibration" / "intrinsics_gt.yml").is_file()
