@@ -520,7 +520,7 @@ def pose_horn(
     min_consistent: int = 4,
     min_consistent_fraction: float = 0.2,
     verify_px: float | None = 10.0,
-    verify_fraction: float = 0.6,
+    verify_fraction: float = 0.75,
     verify_min_fraction: float = 0.25,
     verify_alternatives: int = 6,
     window: int = 2,
@@ -550,7 +550,8 @@ def pose_horn(
     verify_px, verify_fraction, verify_min_fraction, verify_alternatives : the fitted pose is checked against
         all usable 2D keypoints (hidden ones included): when fewer than ``verify_fraction`` of them reproject
         within ``verify_px`` px, up to ``verify_alternatives`` other consistent sets (the greedy selection
-        started from the next points of the eigenvector) are fitted and the best-agreeing pose is kept; below
+        started from the next points of the eigenvector) and the first set less one point each are fitted and
+        the best-agreeing pose is kept (the first fit before its refits among them). Below
         ``verify_min_fraction`` the result is a failure rather than a wrong pose. ``verify_px=None``: no check.
 
     Returns
@@ -606,6 +607,28 @@ def pose_horn(
 
     T, why = fit(inl)
     n_use = int(use.sum())
+
+    def refit(T, inl):
+        # the points within an adaptive distance of the fit become the inliers; Horn again (twice at most)
+        for _ in range(2):
+            res = np.full(n, np.inf)
+            res[valid] = np.linalg.norm(model[valid] @ T[:3, :3].T + T[:3, 3] - obs[valid], axis=1)
+            # Adaptive: 3 robust standard deviations of the current inliers' residuals, within [floor, ceiling].
+            r_in = np.sort(res[inl])
+            med = 0.5 * (r_in[(r_in.size - 1) // 2] + r_in[r_in.size // 2])  # np.median costs 10x more here
+            thr = float(np.clip(3.0 * 1.4826 * med, refit_floor, refit_threshold))
+            new = valid & (res < np.sqrt(thr**2 + (3.0 * s_pt) ** 2))
+            if np.array_equal(new, inl):
+                break
+            T_new, _ = fit(new, check_obs=False)
+            if T_new is None:
+                break
+            T, inl = T_new, new
+        return T, inl
+
+    T0, inl0 = T, inl
+    if T is not None and refit_threshold is not None and reject is not None:
+        T, inl = refit(T, inl)
     agree_2d = None
     if verify_px is not None and reject is not None:
         # Check the pose against all the 2D keypoints: a right pose reprojects most of them (hidden ones too)
@@ -626,31 +649,22 @@ def pose_horn(
         agree_2d = agreement(T)
         if agree_2d < verify_fraction * n_use:
             sets = _spectral_sets(obs, model, valid, sigma, None, 0.8, "eigen", seed, s_pt, n_alt=verify_alternatives)
-            for cand in sets:
-                T_c, _ = fit(cand)
+            # ... and the first set less one point each (a single wrong point in it bends the whole fit)
+            if inl0.sum() >= 5:
+                for i in np.flatnonzero(inl0):
+                    loo = inl0.copy()
+                    loo[i] = False
+                    sets.append(loo)
+            cands = [(T0, inl0)] + [(fit(c)[0], c) for c in sets]
+            for T_c, c in cands:
                 a = agreement(T_c)
                 if a > agree_2d:
-                    T, inl, agree_2d, why = T_c, cand, a, ""
+                    T, inl, agree_2d, why = T_c, c, a, ""
         if T is not None and agree_2d < verify_min_fraction * n_use:
             return _fail(n, f"pose disagrees with the 2D keypoints ({agree_2d} of {n_use} within {verify_px} px)",
                          name, n_usable=n_use, n_depth=int(valid.sum()))
     if T is None:
         return _fail(n, why, name, n_usable=n_use, n_depth=int(valid.sum()))
-    if refit_threshold is not None and reject is not None:
-        for _ in range(2):
-            res = np.full(n, np.inf)
-            res[valid] = np.linalg.norm(model[valid] @ T[:3, :3].T + T[:3, 3] - obs[valid], axis=1)
-            # Adaptive: 3 robust standard deviations of the current inliers' residuals, within [floor, ceiling].
-            r_in = np.sort(res[inl])
-            med = 0.5 * (r_in[(r_in.size - 1) // 2] + r_in[r_in.size // 2])  # np.median costs 10x more here
-            thr = float(np.clip(3.0 * 1.4826 * med, refit_floor, refit_threshold))
-            new = valid & (res < np.sqrt(thr**2 + (3.0 * s_pt) ** 2))
-            if np.array_equal(new, inl):
-                break
-            T_new, _ = fit(new, check_obs=False)
-            if T_new is None:
-                break
-            T, inl = T_new, new
     if T[2, 3] <= 0:
         return _fail(n, "Horn solution puts the object behind the camera", name)
     rms = float(np.sqrt(np.mean(np.sum((model[inl] @ T[:3, :3].T + T[:3, 3] - obs[inl]) ** 2, axis=1))))

@@ -111,6 +111,25 @@ def test_board_found_and_pnp_reproduces_ground_truth(flat_scene, rendered):
     assert worst_r < 0.1, f"solvePnP off by {worst_r:.4f} deg"
 
 
+@pytest.mark.parametrize("scene", list(twin.SAMPLE_SCENES))
+def test_exact_board_pose_in_every_sample_setting(scene):
+    """Every quarter of each sample video: the board is found where flagged visible and PnP reproduces GT."""
+    setting, seed = twin.SAMPLE_SCENES[scene]
+    sc = twin.make_scene(setting, seed, 100)
+    ids = [0, 25, 50, 75]
+    n = 0
+    for i, T in zip(ids, twin.camera_trajectory(sc, ids)):
+        fr = twin.render_frame(sc, T, i)
+        if not twin.board_visible(sc, T, fr.info["casters"]):
+            continue
+        c = detect(fr.rgb)
+        assert c is not None, f"{scene} frame {i}: board visible but not found"
+        et, er = pnp_error(sc, c, T)
+        assert et < 1.0 and er < 0.1, f"{scene} frame {i}: solvePnP off by {et:.3f} mm, {er:.4f} deg"
+        n += 1
+    assert n >= 3
+
+
 def _board_pose(roll_deg: float, dist: float = 0.5, tilt_deg: float = 20.0) -> np.ndarray:
     """T_cam_marker with the board facing the camera, turned ``roll_deg`` in the image, tilted a little."""
     sc = twin.DEFAULT_MARKER
@@ -397,6 +416,20 @@ def test_render_scene_writes_the_bop_layout(tmp_path):
     rebuilt = twin.load_twin_scene(out)
     for fid, T in zip(sc.frame_ids, twin.camera_trajectory(rebuilt, sc.frame_ids)):
         np.testing.assert_allclose(T, sc.cameras[fid].T_cam_marker, atol=1e-8)
+
+
+def test_frames_without_the_board_are_kept_and_flagged(tmp_path):
+    sc = twin.make_scene("bg2", 202, 100)
+    flags = [twin.board_visible(sc, T) for T in twin.camera_trajectory(sc)]
+    off = [i for i, f in enumerate(flags) if not f]
+    assert off, "expected some frames of val_bg2 where the board leaves the image"
+    out = twin.render_scene(tmp_path / "v", "bg2", 202, 100, frame_ids=[off[0], 50])
+    scene = hio.BopScene(out)
+    assert scene.frame_ids == sorted([off[0], 50])
+    assert scene.cameras[off[0]].extra["board_visible"] is False
+    tg = json.loads((out / "twin_gt.json").read_text())
+    assert tg["frames"][str(off[0])]["board_visible"] is False
+    assert scene.rgb(off[0]).shape == (480, 640, 3)
 
 
 def test_cli_twin(tmp_path):
