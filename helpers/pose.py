@@ -521,7 +521,7 @@ def pose_horn(
     min_consistent_fraction: float = 0.2,
     verify_px: float | None = 10.0,
     verify_fraction: float = 0.75,
-    verify_min_fraction: float = 0.25,
+    verify_min_fraction: float = 0.4,
     verify_alternatives: int = 6,
     window: int = 2,
     min_conf: float = 0.0,

@@ -25,7 +25,7 @@ import os
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -831,14 +831,18 @@ def plot_curves(rows: list[dict], ax=None, metric: str | None = None):
 
 # --------------------------------------------------------------------------- command line
 
-#: Settings of the shipped checkpoints (``--preset samples``); quick mode shrinks the step counts only.
+#: Settings of the shipped checkpoints (``--preset samples``); quick mode shrinks the step counts only (and runs
+#: no "continue" phase). Each "continue" phase restarts warm-up + cosine decay from the previous phase's best weights.
 SAMPLE_PRESET = {
     "hourglass": {"model": {"features": 32, "depth": 4, "stride": 2, "in_size": 128, "sigma": 2.0, "margin": 1.25},
                   "train": {"steps": 1600, "batch_size": 8, "lr": 3e-3, "val_every": 200, "threads": 1,
-                            "max_val": 100, "fg_weight": 10.0}},
+                            "max_val": 100, "fg_weight": 10.0},
+                  "continue": [{"steps": 750, "lr": 1.5e-3, "val_every": 150},
+                               {"steps": 700, "lr": 1e-3, "val_every": 175}]},
     "detector": {"model": {"width": 16, "stride": 4, "in_w": 160, "in_h": 120},
                  "train": {"steps": 1200, "batch_size": 16, "lr": 3e-3, "val_every": 200, "threads": 1,
-                           "max_val": 100, "size_weight": 5.0}},
+                           "max_val": 100, "size_weight": 5.0},
+                 "continue": [{"steps": 2000, "lr": 1.5e-3}, {"steps": 1400, "lr": 1e-3}]},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
     "val_scenes": ["val_bg1", "val_bg2"],
@@ -888,9 +892,25 @@ def _train_both(kinds, train_scenes, comp_scenes, val_scenes, out, args, preset:
             init, _ = load_checkpoint(src, kind=kind, expect=tr.config.to_dict())
             init.train()
             print(f"{kind}: starting from the weights of {src}")
-        t0 = time.perf_counter()
-        res = train_model(kind, tr, va, tcfg, out_dir=out, model=init, device=args.device, overwrite=args.overwrite)
-        print(f"{kind}: {tcfg.steps} steps in {time.perf_counter() - t0:.0f} s; best {res['best']} -> "
+        # the preset's later phases restart the schedule from the previous phase's best weights (warm restarts)
+        phases = [tcfg]
+        if preset and args.steps is None and not QUICK:
+            phases += [replace(tcfg, **ph) for ph in p.get("continue", [])]
+        history, t_all = [], time.perf_counter()
+        for i, ph in enumerate(phases):
+            if i:
+                init, _ = load_checkpoint(Path(out) / f"{kind}.pt", kind=kind)
+                init.train()
+            res = train_model(kind, tr, va, ph, out_dir=out, model=init, device=args.device,
+                              overwrite=args.overwrite or i > 0)
+            step0 = history[-1]["step"] if history else 0
+            t0 = history[-1]["time_s"] if history else 0.0
+            history += [dict(r, step=r["step"] + step0, time_s=round(r["time_s"] + t0, 2), phase=i + 1)
+                        for r in res["history"]]
+            print(f"{kind} phase {i + 1}/{len(phases)}: {ph.steps} steps; best {res['best']}")
+        if len(phases) > 1 and out is not None:
+            _write_csv(Path(out) / f"{kind}_curves.csv", history)
+        print(f"{kind}: {sum(ph.steps for ph in phases)} steps in {time.perf_counter() - t_all:.0f} s -> "
               f"{res['checkpoint']}")
     return 0
 

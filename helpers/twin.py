@@ -1282,7 +1282,7 @@ def sample_plan(quick: bool | None = None) -> dict:
     step_train, step_val = (6, 8) if quick else (1, 1)
     plan = {
         "format": 1, "renderer": RENDER_VERSION, "mode": "quick" if quick else "full",
-        "calibration": {"seed": CALIBRATION_SEED, "n": n_cal, "ids": list(range(10 if quick else n_cal))},
+        "calibration": {"seed": CALIBRATION_SEED, "n": n_cal, "ids": list(range(n_cal))},
         "scenes": {},
     }
     for name, (setting, seed) in SAMPLE_SCENES.items():

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from helpers import calibration as C
 from helpers import markers as M
-from helpers.config import GENERATED, QUICK, SHARED_DATA
+from helpers.config import GENERATED, SHARED_DATA
 from helpers.geometry import R_x, R_z, T_from_rvec_tvec, invert_T, look_at, make_T, rotation_error_deg
 from helpers.io import (
     FrameCamera,
@@ -308,10 +308,8 @@ def test_twin_marker_poses_against_ground_truth():
 
 def test_twin_marker_poses_with_calibrated_intrinsics():
     # The pipeline: calibrate from the twin's calibration images, then the marker poses.
+    # Both modes render the same 15 calibration views: with 10, fx is known only to ~0.1 % (about 1.5 mm).
     _twin_scenes()
-    if QUICK:
-        pytest.skip("quick mode calibrates from 10 views: fx is known to ~0.1 % (1 sigma), about 1.5 mm at the "
-                    "board, so the < 1 mm target applies to the full samples' 15 views (WORKBOOK_QUICK=0)")
     m = read_marker(GENERATED / "calibration" / "marker.json")
     views, size = C.detect_views(GENERATED / "calibration", m.inner_corners, m.square)
     res = C.calibrate(views, size, flags=())

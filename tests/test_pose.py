@@ -502,3 +502,18 @@ def test_cli_checkpoint_path_uses_predict_scene(tmp_path, problems, monkeypatch)
     assert pose.main([str(root), "--checkpoint", str(tmp_path / "ckpt"), "--keypoints", str(root / "kp.json"),
                       "--out", str(out)]) == 0
     assert calls == [(root, tmp_path / "ckpt")] and len(metrics.read_bop_results(out)) == len(fids)
+
+
+def test_horn_reports_failure_rather_than_a_pose_that_contradicts_the_image(problems):
+    # The depth shows a wall 15 cm in front of the object: the lifted points lie on a plane, and a pose fitted
+    # to them mostly fails to reproject the 2D keypoints, which the check turns into a failure with its reason.
+    # (Not always: a pose slid along the viewing rays can still reproject many keypoints within 10 px.)
+    reasons = []
+    for _, kp, T, _ in problems[:8]:
+        wall = np.full((480, 640), T[2, 3] - 0.15, dtype=np.float32)
+        res = pose.pose_horn(uv_of(kp, T), wall, K, kp)
+        reasons.append(res.reason)
+        assert res.ok == (res.reason == "")
+    assert sum("disagrees with the 2D keypoints" in r for r in reasons) >= 5, reasons
+    res = pose.pose_horn(uv_of(kp, T), wall, K, kp, verify_px=None)
+    assert res.ok  # without the check the wrong pose would have been returned

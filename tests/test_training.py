@@ -215,3 +215,20 @@ def test_cli_train_predict_evaluate(scenes, tmp_path, capsys):
 def test_pck_hand_case():
     assert np.allclose(pck([0.5, 2.0, 6.0, 10.0], [1, 5, 10]), [0.25, 0.5, 1.0])
     assert np.allclose(pck([], [5]), [0.0])
+
+
+def test_preset_phases_continue_from_the_best_weights(scenes, tmp_path, monkeypatch):
+    import argparse
+
+    from helpers import training
+
+    monkeypatch.setattr(training, "QUICK", False)
+    preset = {"hourglass": {"model": {k: v for k, v in HC.items() if k != "n_keypoints"},
+                            "train": {"steps": 3, "batch_size": 4, "val_every": 3, "threads": 1},
+                            "continue": [{"steps": 2, "lr": 1e-3, "val_every": 1}]}}
+    args = argparse.Namespace(obj_id=1, dr_fraction=None, n_total=None, seed=0, steps=None, batch_size=None, lr=None,
+                              val_every=None, threads=None, device="cpu", overwrite=False, init=None)
+    assert training._train_both(["hourglass"], [scenes[0]], [], [scenes[1]], tmp_path, args, preset) == 0
+    rows = read_curves(tmp_path / "hourglass_curves.csv")
+    assert [r["step"] for r in rows] == [3, 4, 5] and [r["phase"] for r in rows] == [1, 2, 2]
+    load_checkpoint(tmp_path / "hourglass.pt", kind="hourglass")
