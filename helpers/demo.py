@@ -257,11 +257,14 @@ def stage_estimate(cfg: DemoConfig, out: Path) -> dict:
     summary = {}
     for val in cfg.validation:
         val = _require("estimate", val, "python -m helpers samples (or a validation video with depth)")
+        # --method both predicts keypoints once and writes <out>_pnp.csv and <out>_horn.csv
         for method in ("pnp", "horn"):
-            dst = _fresh(out / f"estimates_{val.name}_{method}.csv")
-            _run_cli("estimate", [val, "--checkpoint", cfg.checkpoints, "--keypoints", cfg.keypoints,
-                                  "--mesh", cfg.mesh, "--method", method, "--out", dst])
-            summary[f"{val.name}/{method}"] = str(dst)
+            _fresh(out / f"estimates_{val.name}_{method}.csv")
+        _run_cli("estimate", [val, "--checkpoint", cfg.checkpoints, "--keypoints", cfg.keypoints,
+                              "--mesh", cfg.mesh, "--method", "both", "--out", out / f"estimates_{val.name}.csv"])
+        for method in ("pnp", "horn"):
+            summary[f"{val.name}/{method}"] = str(_require("estimate", out / f"estimates_{val.name}_{method}.csv",
+                                                           "python -m helpers estimate ... --method both"))
     return summary
 
 
@@ -357,6 +360,18 @@ def make_figures(cfg: DemoConfig, out: Path, results: dict) -> list[tuple[str, s
         plt.close(fig)
         figs.append((title, f"figures/{name}.png"))
 
+    intr_path = out / "intrinsics.yml"
+    if "calibrate" in results and intr_path.is_file():
+        intr = io.read_intrinsics(intr_path)
+        errs = np.asarray(intr.extra.get("per_view_reprojection_errors", []), float).reshape(-1)
+        if errs.size:
+            fig, ax = plt.subplots(figsize=(6, 2.6))
+            ax.bar(np.arange(errs.size), errs)
+            ax.axhline(intr.rms or 0, color="k", ls="--", label=f"overall RMS {intr.rms:.3f} px")
+            ax.set_xlabel("calibration view")
+            ax.set_ylabel("RMS reprojection error (px)")
+            ax.legend()
+            save(fig, "01_calibration", "Calibration: per-view reprojection error")
     if "marker-poses" in results and cfg.videos:
         video = Path(cfg.videos[0])
         cams = io.read_scene_camera(out / "poses" / video.name / "scene_camera.json")
@@ -388,6 +403,42 @@ def make_figures(cfg: DemoConfig, out: Path, results: dict) -> list[tuple[str, s
             k = scene.kpts[f][0]["keypoints"]
             viz.draw_keypoints(ax, k[:, :2], visible=k[:, 2], size=12)
         save(fig, "04_composites", "Domain randomization: composites with their labels")
+    curves = [(Path(cfg.checkpoints) / f"{k}_curves.csv", k) for k in ("detector", "hourglass")]
+    curves = [(p, k) for p, k in curves if p.is_file()]
+    if curves:
+        fig, axes = plt.subplots(1, len(curves), figsize=(5 * len(curves), 3), squeeze=False)
+        for ax, (p, kind) in zip(axes[0], curves):
+            data = np.genfromtxt(p, delimiter=",", names=True)
+            ax.plot(data["step"], data["train_loss"], label="train loss")
+            ax.plot(data["step"], data["val_loss"], label="validation loss")
+            ax.set_yscale("log")
+            ax.set_xlabel("step")
+            ax.set_title(kind)
+            ax.legend()
+        save(fig, "05_training", "Networks: training and validation loss of the shipped checkpoints")
+    if "estimate" in results and cfg.validation:
+        from . import metrics
+
+        val = io.BopScene(cfg.validation[0])
+        rows = {r["im_id"]: r for r in metrics.read_bop_results(out / f"estimates_{val.root.name}_pnp.csv")}
+        horn = {r["im_id"]: r for r in metrics.read_bop_results(out / f"estimates_{val.root.name}_horn.csv")}
+        fids = [f for f in val.frame_ids if f in rows][:4]
+        if fids:
+            mesh = io.read_mesh(cfg.mesh)
+            pts = mesh.vertices[:: max(1, len(mesh.vertices) // 400)]
+            fig, axes = viz.image_grid([val.rgb(f) for f in fids], [f"{val.root.name} frame {f}" for f in fids])
+            for ax, f in zip(axes, fids):
+                cam = val.cameras[f]
+                for res, colour, label in ((rows.get(f), "cyan", "PnP"), (horn.get(f), "magenta", "Horn")):
+                    if res is None:
+                        continue
+                    P = geometry.transform_points(res["T_cam_obj"], pts)
+                    if np.all(P[:, 2] > 0):
+                        uv = geometry.project_points(P, cam.K, cam.dist)
+                        ax.scatter(uv[:, 0], uv[:, 1], s=1, c=colour, alpha=0.4, label=label)
+                viz.draw_axes(ax, val.gt[f][0].T_cam_obj, cam.K, cam.dist, length=0.05)
+            axes[0].legend(loc="lower left", fontsize=6, markerscale=6)
+            save(fig, "06_poses", "Estimated poses (model points: PnP cyan, Horn magenta; GT axes)")
     return figs
 
 
