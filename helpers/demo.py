@@ -244,7 +244,7 @@ def stage_networks(cfg: DemoConfig, out: Path) -> dict:
     if cfg.train:
         dst = _fresh(out / "checkpoints")
         labelled = [out / "labels" / Path(v).name for v in cfg.videos]
-        _run_cli("train", ["--scenes", *labelled, "--composites", out / "composites",
+        _run_cli("train", ["--kind", "both", "--train", *labelled, "--composites", out / "composites",
                            "--val", *cfg.validation, "--out", dst])
         cfg.checkpoints = dst
     ck = _require("networks", Path(cfg.checkpoints) / "hourglass.pt", "make checkpoints (or python -m helpers demo "
