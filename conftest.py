@@ -24,3 +24,14 @@ try:
     cv2.setNumThreads(1)
 except ImportError:
     pass
+
+try:
+    from hypothesis import settings
+
+    # Derandomized: a property test explores the same examples on every run, so CI results are reproducible;
+    # `pytest --hypothesis-profile=explore` searches fresh examples.
+    settings.register_profile("workbook", derandomize=True, deadline=None)
+    settings.register_profile("explore", deadline=None)
+    settings.load_profile("workbook")
+except ImportError:
+    pass

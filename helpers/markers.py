@@ -130,10 +130,16 @@ def board_pose(image_points, object_points, K, dist=None) -> tuple[np.ndarray, f
         raise ValueError("object_points must lie on the plane z = 0 (the marker frame)")
     K = as_camera_matrix(K)
     d = as_dist(dist)
-    ok, rvec, tvec = cv2.solvePnP(P, uv, K, d, flags=cv2.SOLVEPNP_IPPE)
-    if not ok:
-        raise ValueError("cv2.solvePnP (IPPE) found no pose")
-    rvec, tvec = cv2.solvePnPRefineLM(P, uv, K, d, rvec, tvec)
+    # IPPE can return NaN on noise-free, near-fronto-parallel corners (seen with OpenCV 5.1): fall back to SQPnP.
+    for flag in (cv2.SOLVEPNP_IPPE, cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_ITERATIVE):
+        ok, rvec, tvec = cv2.solvePnP(P, uv, K, d, flags=flag)
+        if ok and np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec)):
+            break
+    else:
+        raise ValueError("cv2.solvePnP (IPPE, SQPnP, iterative) found no finite pose")
+    r_lm, t_lm = cv2.solvePnPRefineLM(P, uv, K, d, rvec.copy(), tvec.copy())
+    if np.all(np.isfinite(r_lm)) and np.all(np.isfinite(t_lm)):
+        rvec, tvec = r_lm, t_lm
     err = calibration.reprojection_errors(P, uv, rvec, tvec, K, d)
     return T_from_rvec_tvec(rvec.reshape(3), tvec.reshape(3)), calibration.view_rms(err)
 

@@ -317,3 +317,13 @@ def test_twin_marker_poses_with_calibrated_intrinsics():
     e = M.pose_errors(M.estimate_scene_poses(scene, res.K, res.dist), read_scene_camera(scene / "scene_camera.json"))
     assert np.median(e["t_err_m"]) < 1e-3 and np.median(e["r_err_deg"]) < 0.1
     assert e["r_err_deg"].max() < 1.0
+
+
+def test_board_pose_survives_ippe_nan_case():
+    # OpenCV 5.1's IPPE returns NaN for these exact, near-fronto-parallel corners; the fallback must not.
+    T = make_T(R_x(0.1530774420743679), [-0.1, -0.06, 0.875])
+    P = C.board_object_points((9, 6), 0.025)
+    uv = cv2.projectPoints(P, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], K, None)[0].reshape(-1, 2)
+    T_est, rms = M.board_pose(uv, P, K)
+    np.testing.assert_allclose(T_est, T, atol=1e-6)
+    assert rms < 1e-6

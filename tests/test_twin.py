@@ -532,7 +532,8 @@ def test_sample_plan_quick_is_a_subset_of_full():
     assert len(f["scenes"]["train_a"]["frame_ids"]) == 100
     assert 12 <= len(q["scenes"]["train_a"]["frame_ids"]) <= 20
     assert 10 <= len(q["scenes"]["val_bg1"]["frame_ids"]) <= 14
-    assert len(q["calibration"]["ids"]) == 10 and f["calibration"]["n"] == 15
+    # both modes calibrate from all 15 views: fewer leave fx uncertain by ~0.1 % (1.5 mm at the board)
+    assert q["calibration"]["ids"] == f["calibration"]["ids"] == list(range(15))
 
 
 def test_generated_samples_follow_the_contract():
