@@ -27,6 +27,8 @@ from helpers.detector import (
     decode_detection,
     detector_input,
     square_crop,
+    window_input,
+    zoom_window,
 )
 from helpers.hourglass import (
     HourglassConfig,
@@ -62,7 +64,7 @@ def main() -> None:
     H, W = frames[0].shape[:2]
     f_det = count_flops(det, torch.rand(1, 3, dc.in_h, dc.in_w))
     f_hg = count_flops(hg, torch.rand(1, 3, hc.in_size, hc.in_size))
-    stages = ["resize", "detector", "decode box", "crop", "hourglass", "decode keypoints"]
+    stages = ["resize", "detector", "decode box", "detector pass 2", "crop", "hourglass", "decode keypoints"]
     times = {s: [] for s in stages}
     with torch.no_grad():
         for i in range(a.frames + 5):
@@ -74,6 +76,12 @@ def main() -> None:
             out = det(x)
             t.append(time.perf_counter())
             box = decode_detection(out, dc, scale)[0]["bbox"]
+            t.append(time.perf_counter())
+            if dc.zoom > 0:  # the second pass over the window around the first box (helpers.detector.detect)
+                win = zoom_window(box, dc, dc.zoom, (W, H))
+                small2, scale2 = window_input(img, win, dc)
+                b2 = decode_detection(det(_to_tensor(small2)[None]), dc, scale2)[0]["bbox"]
+                box = [b2[0] + win[0], b2[1] + win[1], b2[2], b2[3]]
             t.append(time.perf_counter())
             A = square_crop(box, hc.in_size, hc.margin)
             xc = _to_tensor(crop_image(img, A, hc.in_size))[None]

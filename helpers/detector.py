@@ -32,6 +32,10 @@ __all__ = [
     "crop_to_frame",
     "frame_to_crop",
     "detector_input",
+    "image_to_tensor",
+    "zoom_window",
+    "window_input",
+    "detect",
     "detector_targets",
     "detector_loss",
     "decode_detection",
@@ -47,7 +51,9 @@ class DetectorConfig:
     """Plain settings of a :class:`CenterNet`; stored in checkpoints as a dict.
 
     in_w, in_h: the size the frame is resized to (px). stride: input px per output cell. width: channels of the
-    first layer (doubling twice deeper). obj_id: the object it detects.
+    first layer (doubling twice deeper). obj_id: the object it detects. zoom: 0 = one pass over the whole frame;
+    > 0 = a second pass over a window ``zoom`` times the first box (:func:`zoom_window`, :func:`detect`), which
+    sees the object at up to a few times the resolution; the network is trained on both kinds of input.
     """
 
     in_w: int = 160
@@ -55,6 +61,7 @@ class DetectorConfig:
     stride: int = 4
     width: int = 24
     obj_id: int = 1
+    zoom: float = 0.0
 
     def __post_init__(self):
         if self.stride not in (2, 4):
@@ -64,6 +71,8 @@ class DetectorConfig:
                 raise ValueError(f"DetectorConfig.{name} must be a multiple of 8, >= 32; got {getattr(self, name)}")
         if self.width < 4:
             raise ValueError(f"DetectorConfig.width must be >= 4; got {self.width}")
+        if not (self.zoom == 0 or self.zoom >= 1.0):
+            raise ValueError(f"DetectorConfig.zoom must be 0 (one pass) or >= 1; got {self.zoom}")
 
     @property
     def out_w(self) -> int:
@@ -184,11 +193,72 @@ def crop_to_frame(uv, A) -> np.ndarray:
     return frame_to_crop(uv, M[:2])
 
 
+def image_to_tensor(img: np.ndarray) -> torch.Tensor:
+    """An RGB image (H, W, 3) uint8 as the networks' input tensor (3, H, W), float in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1))).float().div_(255.0)
+
+
 def detector_input(img: np.ndarray, config: DetectorConfig) -> tuple[np.ndarray, tuple[float, float]]:
     """Resize a frame (H, W, 3) to the detector's input; returns it and (sx, sy) = input px per frame px."""
     H, W = img.shape[:2]
     small = cv2.resize(img, (config.in_w, config.in_h), interpolation=cv2.INTER_AREA)
     return small, (config.in_w / W, config.in_h / H)
+
+
+def zoom_window(bbox, config: DetectorConfig, zoom: float, frame_size: tuple[int, int] | None = None,
+                center_shift=(0.0, 0.0)) -> tuple[int, int, int, int]:
+    """The frame window (x0, y0, w, h), integer px with the detector's aspect, ``zoom`` x a box (x, y, w, h).
+
+    The window is centred on the box (moved by ``center_shift`` x the box's size) and its width is ``zoom`` x
+    the larger of the box's width and its height in the detector's aspect, so the box fits with a margin. It
+    is never larger than needed to see the whole frame (``frame_size`` = (W, H)); it may reach past the frame's
+    edge (padded with black by :func:`window_input`).
+    """
+    x, y, w, h = (float(b) for b in np.asarray(bbox, dtype=np.float64).reshape(4))
+    aspect = config.in_w / config.in_h
+    ww = max(zoom * max(w, h * aspect), 8.0)
+    if frame_size is not None:
+        ww = min(ww, max(frame_size[0], frame_size[1] * aspect))
+    wi = int(round(ww))
+    hi = max(int(round(wi / aspect)), 1)
+    cu = x + w / 2 + center_shift[0] * w  # pixel-edge coordinates
+    cv = y + h / 2 + center_shift[1] * h
+    return int(round(cu - wi / 2)), int(round(cv - hi / 2)), wi, hi
+
+
+def window_input(img: np.ndarray, window, config: DetectorConfig) -> tuple[np.ndarray, tuple[float, float]]:
+    """The detector's input from a frame window (x0, y0, w, h) (black beyond the frame); (input, (sx, sy))."""
+    x0, y0, w, h = (int(v) for v in window)
+    H, W = img.shape[:2]
+    patch = np.zeros((h, w) + img.shape[2:], dtype=img.dtype)
+    u0, v0, u1, v1 = max(x0, 0), max(y0, 0), min(x0 + w, W), min(y0 + h, H)
+    if u1 > u0 and v1 > v0:
+        patch[v0 - y0:v1 - y0, u0 - x0:u1 - x0] = img[v0:v1, u0:u1]
+    small = cv2.resize(patch, (config.in_w, config.in_h), interpolation=cv2.INTER_AREA)
+    return small, (config.in_w / w, config.in_h / h)
+
+
+@torch.no_grad()
+def detect(img: np.ndarray, detector: nn.Module, device=None) -> dict:
+    """The detection in a frame (H, W, 3) uint8: {"bbox": [x, y, w, h] frame px, "score", "first": pass-1 box}.
+
+    Pass 1 runs on the whole frame resized to the input; with ``config.zoom`` > 0, pass 2 runs on the window
+    ``zoom`` x the first box and its box replaces the first when its score is at least half the first's.
+    """
+    c = detector.config
+    dev = next(detector.parameters()).device if device is None else torch.device(device)
+    small, scale = detector_input(img, c)
+    det = decode_detection(detector(image_to_tensor(small)[None].to(dev)), c, scale)[0]
+    det["first"] = list(det["bbox"])
+    if c.zoom > 0 and min(det["bbox"][2:]) > 0:
+        win = zoom_window(det["bbox"], c, c.zoom, (img.shape[1], img.shape[0]))
+        small2, scale2 = window_input(img, win, c)
+        d2 = decode_detection(detector(image_to_tensor(small2)[None].to(dev)), c, scale2)[0]
+        if d2["score"] >= 0.5 * det["score"] and min(d2["bbox"][2:]) > 0:
+            b = d2["bbox"]
+            det["bbox"] = [b[0] + win[0], b[1] + win[1], b[2], b[3]]
+            det["score"] = d2["score"]
+    return det
 
 
 # --------------------------------------------------------------------------- training targets and loss

@@ -30,6 +30,7 @@ __all__ = [
     "heatmap_to_crop",
     "decode_heatmaps",
     "heatmap_loss",
+    "soft_argmax_loss",
     "count_flops",
     "fuse_conv_bn",
     "layer_table",
@@ -293,6 +294,25 @@ def heatmap_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor 
         err = err * weight[:, None, :]
     # scaled so that the loss is O(1): a heatmap is mostly zeros
     return err.mean(0).sum(0).mean() * 1000.0
+
+
+def soft_argmax_loss(heatmaps: torch.Tensor, xy: torch.Tensor, mask: torch.Tensor, beta: float = 20.0) -> torch.Tensor:
+    """Mean L1 distance (heatmap px) between the soft-argmax of each heatmap and its keypoint.
+
+    heatmaps (B, K, H, W); xy (B, K, 2) heatmap coordinates (x right, y down); mask (B, K) bool, the keypoints
+    to count. The soft-argmax is the mean pixel position under ``softmax(beta * heatmap)`` (integral regression,
+    Sun et al. 2018): differentiable in the position itself, so it trains where the peak sits, which the
+    per-pixel heatmap loss only does indirectly.
+    """
+    B, K, H, W = heatmaps.shape
+    p = torch.softmax(beta * heatmaps.reshape(B, K, -1), dim=-1).reshape(B, K, H, W)
+    xs = torch.arange(W, dtype=p.dtype, device=p.device)
+    ys = torch.arange(H, dtype=p.dtype, device=p.device)
+    ex = (p.sum(2) * xs).sum(-1)
+    ey = (p.sum(3) * ys).sum(-1)
+    d = (ex - xy[..., 0]).abs() + (ey - xy[..., 1]).abs()
+    m = mask.to(p.dtype)
+    return (d * m).sum() / m.sum().clamp(min=1.0)
 
 
 # --------------------------------------------------------------------------- inference helpers

@@ -32,6 +32,7 @@ import numpy as np
 from . import io as bio
 from .config import DATA_SAMPLES
 from .geometry import (
+    R_from_rvec,
     T_from_rvec_tvec,
     as_camera_matrix,
     as_dist,
@@ -58,6 +59,7 @@ __all__ = [
     "perturb_keypoints",
     "add_occluder",
     "SOLVERS",
+    "refine_rgbd",
     "scene_frames",
     "controlled_trials",
     "keypoint_rows",
@@ -504,6 +506,65 @@ def _horn(P: np.ndarray, Q: np.ndarray, w: np.ndarray) -> np.ndarray:
     return T
 
 
+def refine_rgbd(T_cam_obj, model_pts, xy_norm, z, sigma_xy, sigma_z, iterations: int = 8,
+                huber: float = 2.0) -> np.ndarray:
+    """Gauss-Newton refinement of a pose against keypoints seen in an RGB-D image.
+
+    Each keypoint k gives three measurements: its undistorted normalised image coordinates ``xy_norm[k]``
+    (2,) with std ``sigma_xy[k]`` (px / f) and its depth ``z[k]`` (m) with std ``sigma_z[k]`` (NaN depth or
+    infinite std: the keypoint's pixel alone, e.g. a keypoint hidden behind the object's near side). Horn's method
+    weighs the back-projected point's error the same in every direction although the depth along the ray is
+    far noisier than the pixel across it; this fit gives each measurement its own weight (the maximum-
+    likelihood pose under that noise model), with Huber weights at ``huber`` standard deviations so a bad
+    keypoint bends it little. Perturbation on the left in the camera frame; (4, 4) result.
+    """
+    T = np.array(T_cam_obj, dtype=np.float64)
+    P = np.asarray(model_pts, dtype=np.float64)
+    sx = np.asarray(sigma_xy, dtype=np.float64) * np.ones(len(P))
+    sz = np.asarray(sigma_z, dtype=np.float64) * np.ones(len(P))
+    has_z = np.isfinite(z) & np.isfinite(sz)
+    z_obs = np.where(has_z, z, 0.0)
+    sz = np.where(has_z, sz, 1.0)
+    m = len(P)
+    for _ in range(int(iterations)):
+        X = P @ T[:3, :3].T + T[:3, 3]
+        Z = X[:, 2]
+        if np.any(Z <= 1e-6):
+            break
+        r = np.concatenate([(X[:, 0] / Z - xy_norm[:, 0]) / sx, (X[:, 1] / Z - xy_norm[:, 1]) / sx,
+                            np.where(has_z, Z - z_obs, 0.0) / sz])
+        # d(x, y, z)/dX, then dX/d[omega, tau] = [-[X]x, I]
+        J = np.zeros((3 * m, 6))
+        dXdw = -_skew3(X)  # (m, 3, 3)
+        gx = np.stack([1 / Z, np.zeros(m), -X[:, 0] / Z**2], 1) / sx[:, None]
+        gy = np.stack([np.zeros(m), 1 / Z, -X[:, 1] / Z**2], 1) / sx[:, None]
+        for rows, g in ((slice(0, m), gx), (slice(m, 2 * m), gy)):
+            J[rows, :3] = np.einsum("mi,mij->mj", g, dXdw)
+            J[rows, 3:] = g
+        J[2 * m:, :3] = dXdw[:, 2, :] * (has_z / sz)[:, None]
+        J[2 * m:, 5] = has_z / sz
+        a = np.abs(r)
+        w = np.where(a <= huber, 1.0, huber / np.maximum(a, 1e-12))
+        H = J.T @ (J * w[:, None])
+        try:
+            delta = -np.linalg.solve(H + 1e-9 * np.eye(6), J.T @ (w * r))
+        except np.linalg.LinAlgError:
+            break
+        dR = R_from_rvec(delta[:3])
+        T[:3, :3] = dR @ T[:3, :3]
+        T[:3, 3] = dR @ T[:3, 3] + delta[3:]
+        if np.linalg.norm(delta[:3]) < 1e-7 and np.linalg.norm(delta[3:]) < 1e-8:
+            break
+    return T
+
+
+def _skew3(a: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (M, 3, 3) of vectors (M, 3)."""
+    o = np.zeros(len(a))
+    return np.stack([np.stack([o, -a[:, 2], a[:, 1]], -1), np.stack([a[:, 2], o, -a[:, 0]], -1),
+                     np.stack([-a[:, 1], a[:, 0], o], -1)], -2)
+
+
 def pose_horn(
     uv,
     depth,
@@ -525,6 +586,7 @@ def pose_horn(
     verify_alternatives: int = 6,
     window: int = 2,
     min_conf: float = 0.0,
+    refine: bool = True,
     seed: int = 0,
 ) -> PoseResult:
     """The pose by back-projection, outlier rejection and Horn's method (Section III-B, "Orthogonal Procrustes
@@ -553,6 +615,10 @@ def pose_horn(
         started from the next points of the eigenvector) and the first set less one point each are fitted and
         the best-agreeing pose is kept (the first fit before its refits among them). Below
         ``verify_min_fraction`` the result is a failure rather than a wrong pose. ``verify_px=None``: no check.
+    refine : after Horn, :func:`refine_rgbd`: every usable keypoint's pixel (std ``px_noise``, or the pixels'
+        robust scatter about Horn's pose where larger) and the inliers' depths (std ``hypot(depth_noise,
+        px_noise * slope)``), weighted apart, as PnP's LM step refines EPnP.
+        Kept only when it moves the pose by less than 5 cm and 20 degrees. False: Horn's closed form alone.
 
     Returns
     -------
@@ -667,8 +733,30 @@ def pose_horn(
         return _fail(n, why, name, n_usable=n_use, n_depth=int(valid.sum()))
     if T[2, 3] <= 0:
         return _fail(n, "Horn solution puts the object behind the camera", name)
+    refined = False
+    if refine and reject is not None and inl.sum() >= 3:
+        # every usable keypoint's pixel, the inliers' depths (the others' depth is that of whatever hides them)
+        d_cv = as_dist(dist)
+        if d_cv is None:
+            y = (uv[use, 1] - K[1, 2]) / K[1, 1]
+            xy = np.column_stack([(uv[use, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0], y])
+        else:
+            xy = undistort_pixels(uv[use], K, d_cv)
+        z_use = np.where(inl[use], obs[use, 2], np.nan)
+        # the pixels' weight from their scatter about Horn's pose (robust: 1.4826 x the median absolute
+        # residual) when that exceeds px_noise: keypoints worse than assumed must not outweigh the depths
+        X_h = model[use] @ T[:3, :3].T + T[:3, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r_px = (X_h[:, :2] / X_h[:, 2:3] - xy) * K[0, 0]
+        s_px = max(px_noise, 1.4826 * float(np.nanmedian(np.abs(r_px)))) if np.isfinite(r_px).any() else px_noise
+        T_r = refine_rgbd(T, model[use], xy, z_use, s_px / K[0, 0], np.hypot(depth_noise, px_noise * slope[use]))
+        dR = T_r[:3, :3] @ T[:3, :3].T
+        moved_deg = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
+        if T_r[2, 3] > 0 and np.linalg.norm(T_r[:3, 3] - T[:3, 3]) < 0.05 and moved_deg < 20.0:
+            T, refined = T_r, True
     rms = float(np.sqrt(np.mean(np.sum((model[inl] @ T[:3, :3].T + T[:3, 3] - obs[inl]) ** 2, axis=1))))
-    info = {"rms_m": rms, "n_usable": n_use, "n_depth": int(valid.sum()), "n_inliers": int(inl.sum())}
+    info = {"rms_m": rms, "n_usable": n_use, "n_depth": int(valid.sum()), "n_inliers": int(inl.sum()),
+            "refined": refined}
     if agree_2d is not None:
         info["n_agree_2d"] = agree_2d
     return PoseResult(T, inl.copy(), True, "", name, info)

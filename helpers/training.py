@@ -42,11 +42,15 @@ from .detector import (
     crop_image,
     crop_to_frame,
     decode_detection,
+    detect,
     detector_input,
     detector_loss,
     detector_targets,
     frame_to_crop,
+    image_to_tensor,
     square_crop,
+    window_input,
+    zoom_window,
 )
 from .hourglass import (
     HourglassConfig,
@@ -57,6 +61,7 @@ from .hourglass import (
     gaussian_heatmaps,
     heatmap_loss,
     heatmap_to_crop,
+    soft_argmax_loss,
 )
 
 __all__ = [
@@ -206,8 +211,7 @@ def _colour_jitter(img: np.ndarray, rng: np.random.Generator, strength: float = 
     return np.clip(x, 0, 255).astype(np.uint8)
 
 
-def _to_tensor(img: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1))).float().div_(255.0)
+_to_tensor = image_to_tensor
 
 
 # --------------------------------------------------------------------------- datasets
@@ -296,10 +300,13 @@ class KeypointDataset(_CachedDataset):
         # do in human-pose training; what PCK scores is the visible ones
         labelled = np.ones(len(uv), bool) if self.hidden_targets else it.keypoints[:, 2] > 0
         vis = labelled & (uv >= -0.5).all(1) & (uv <= c.in_size - 0.5).all(1)
-        target = gaussian_heatmaps(crop_to_heatmap(uv, c.stride), vis, c.heatmap_size, c.sigma)
+        xy_hm = crop_to_heatmap(uv, c.stride)
+        target = gaussian_heatmaps(xy_hm, vis, c.heatmap_size, c.sigma)
         return {
             "image": _to_tensor(img),
             "target": torch.from_numpy(target),
+            "xy_hm": torch.from_numpy(np.where(vis[:, None], xy_hm, 0.0).astype(np.float32)),
+            "in_crop": torch.from_numpy(vis),
             "weight": torch.ones(c.n_keypoints),
             "A": torch.from_numpy(A),
             "keypoints": torch.from_numpy(it.keypoints),
@@ -318,20 +325,49 @@ class DetectionDataset(_CachedDataset):
         self.config = config
         super().__init__(items, augment, seed, progress, "caching detector frames")
 
+    #: with ``config.zoom`` > 0, the fraction of training samples that are second-pass windows
+    ZOOM_FRACTION = 0.5
+
     def _prepare(self, it: LabelledFrame):
         img = io.read_image(it.rgb_path)
         small, scale = detector_input(img, self.config)
-        return small, scale
+        # the second pass needs the full frame (kept only then: ~1 MB a frame)
+        return small, scale, (img if self.config.zoom > 0 else None)
+
+    def frame(self, index: int) -> np.ndarray:
+        """The full frame of item ``index`` (cached when ``config.zoom`` > 0, else read from disk)."""
+        full = self._cache[self._keys[index]][2]
+        return full if full is not None else io.read_image(self.items[index].rgb_path)
+
+    def _zoomed(self, index: int, rng: np.random.Generator):
+        """A second-pass sample: the window around a box a first pass might have found, as the input."""
+        c = self.config
+        it = self.items[index]
+        full = self._cache[self._keys[index]][2]
+        x, y, w, h = it.bbox
+        # a first-pass box: off by up to 15 % of the size in position, x0.85-1.2 in size
+        guess = np.array([0, 0, w * np.exp(rng.uniform(-0.16, 0.18)), h * np.exp(rng.uniform(-0.16, 0.18))])
+        shift = rng.uniform(-0.15, 0.15, 2)
+        guess[:2] = [x + w / 2 - guess[2] / 2, y + h / 2 - guess[3] / 2]
+        win = zoom_window(guess, c, c.zoom * float(np.exp(rng.uniform(-0.15, 0.15))),
+                          (full.shape[1], full.shape[0]), center_shift=tuple(shift))
+        small, (sx, sy) = window_input(full, win, c)
+        box = np.array([(x - win[0]) * sx, (y - win[1]) * sy, w * sx, h * sy])
+        x1, y1 = np.clip(box[0], 0, c.in_w), np.clip(box[1], 0, c.in_h)
+        x2, y2 = np.clip(box[0] + box[2], 0, c.in_w), np.clip(box[1] + box[3], 0, c.in_h)
+        return small, np.array([x1, y1, x2 - x1, y2 - y1])
 
     def __getitem__(self, index: int) -> dict:
         c = self.config
         it = self.items[index]
-        small, (sx, sy) = self._cache[self._keys[index]]
+        small, (sx, sy), _ = self._cache[self._keys[index]]
         x, y, w, h = it.bbox
         box = np.array([x * sx, y * sy, w * sx, h * sy])  # frame -> detector-input px (pixel edges scale)
         if self.augment:
             rng = self._rng(index)
-            if rng.random() < 0.6:
+            if c.zoom > 0 and rng.random() < self.ZOOM_FRACTION:
+                small, box = self._zoomed(index, rng)
+            elif rng.random() < 0.6:
                 s = float(np.exp(rng.uniform(np.log(0.8), np.log(1.25))))
                 tx, ty = rng.uniform(-0.15, 0.15) * c.in_w, rng.uniform(-0.15, 0.15) * c.in_h
                 cx, cy = c.in_w / 2, c.in_h / 2
@@ -474,8 +510,9 @@ def load_models(checkpoint, device=None) -> tuple[nn.Module, nn.Module]:
 class TrainConfig:
     """Plain training settings: steps (optimizer updates), global batch size, peak learning rate (AdamW,
     cosine decay after a short warm-up), weight decay, validation every ``val_every`` steps on at most
-    ``max_val`` items, seed, CPU threads, the heatmap loss's foreground weight (hourglass) and the weight of the
-    box-size term (detector)."""
+    ``max_val`` items, seed, CPU threads, the heatmap loss's foreground weight (hourglass), the weight of the
+    soft-argmax coordinate term (hourglass, :func:`helpers.hourglass.soft_argmax_loss`; 0 = heatmaps alone) and
+    the weight of the box-size term (detector)."""
 
     steps: int = 2000
     batch_size: int = 16
@@ -488,6 +525,7 @@ class TrainConfig:
     max_val: int = 200
     fg_weight: float = 0.0
     size_weight: float = 1.0
+    coord_weight: float = 0.0
 
 
 def select_device(device=None) -> torch.device:
@@ -510,7 +548,11 @@ def _step_loss(kind: str, model: nn.Module, batch: dict, device, cfg: TrainConfi
     cfg = cfg or TrainConfig()
     if kind == "hourglass":
         pred = model(batch["image"].to(device))
-        return heatmap_loss(pred, batch["target"].to(device), batch["weight"].to(device), fg_weight=cfg.fg_weight)
+        loss = heatmap_loss(pred, batch["target"].to(device), batch["weight"].to(device), fg_weight=cfg.fg_weight)
+        if cfg.coord_weight:
+            loss = loss + cfg.coord_weight * soft_argmax_loss(pred[:, -1], batch["xy_hm"].to(device),
+                                                              batch["in_crop"].to(device))
+        return loss
     out = model(batch["image"].to(device))
     return detector_loss(out, *(batch[k].to(device) for k in ("heatmap", "size", "offset", "index", "valid")),
                          size_weight=cfg.size_weight)
@@ -533,6 +575,11 @@ def _validate(kind: str, model: nn.Module, ds, device, batch_size: int = 32) -> 
                 kp = batch["keypoints"][j].numpy()
                 vis = kp[:, 2] > 0
                 metrics += list(np.linalg.norm(uv[vis] - kp[vis, :2], axis=1))
+        elif ds.config.zoom > 0:  # both passes, as predict_frame runs them
+            for j in range(len(batch["image"])):
+                base, i = (ds.dataset, int(ds.indices[s + j])) if hasattr(ds, "indices") else (ds, s + j)
+                d = detect(base.frame(i), model, device)
+                metrics.append(box_iou(d["bbox"], batch["bbox"][j].numpy()))
         else:
             out = model(batch["image"].to(device))
             for j in range(out.shape[0]):
@@ -710,9 +757,8 @@ def predict_frame(img: np.ndarray, detector: nn.Module, hourglass: nn.Module, de
     "A": (2, 3) frame->crop affine} (+ "heatmaps" (S, K, h, h) with ``return_heatmaps``).
     """
     dev = next(detector.parameters()).device if device is None else torch.device(device)
-    dc, hc = detector.config, hourglass.config
-    small, scale = detector_input(img, dc)
-    det = decode_detection(detector(_to_tensor(small)[None].to(dev)), dc, scale)[0]
+    hc = hourglass.config
+    det = detect(img, detector, dev)
     A = square_crop(det["bbox"], hc.in_size, hc.margin) if min(det["bbox"][2:]) > 0 else None
     if A is None:
         A = square_crop([0, 0, img.shape[1], img.shape[0]], hc.in_size, 1.0)
@@ -840,7 +886,7 @@ SAMPLE_PRESET = {
                   "continue": [{"steps": 750, "lr": 1.5e-3, "val_every": 150},
                                {"steps": 700, "lr": 1e-3, "val_every": 175},
                                {"steps": 3000, "lr": 1e-3, "val_every": 250}]},
-    "detector": {"model": {"width": 16, "stride": 4, "in_w": 160, "in_h": 120},
+    "detector": {"model": {"width": 16, "stride": 4, "in_w": 160, "in_h": 120, "zoom": 1.8},
                  "train": {"steps": 1200, "batch_size": 16, "lr": 3e-3, "val_every": 200, "threads": 1,
                            "max_val": 100, "size_weight": 5.0},
                  "continue": [{"steps": 2000, "lr": 1.5e-3}, {"steps": 1400, "lr": 1e-3}]},

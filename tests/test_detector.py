@@ -19,6 +19,8 @@ from helpers.detector import (
     detector_targets,
     frame_to_crop,
     square_crop,
+    window_input,
+    zoom_window,
 )
 
 
@@ -109,3 +111,68 @@ def test_network_shape_and_loss():
         net(torch.rand(1, 3, 480, 640))
     with pytest.raises(ValueError, match="multiple of 8"):
         DetectorConfig(in_w=150)
+
+
+def test_zoom_window_hand_case():
+    cfg = DetectorConfig(in_w=160, in_h=120)
+    # box 100 x 30 at (200, 300): width rules (30 * 4/3 = 40 < 100); zoom 2 -> 200 x 150 centred on (250, 315)
+    assert zoom_window([200, 300, 100, 30], cfg, 2.0) == (150, 240, 200, 150)
+    # a tall box: its height in the 4:3 aspect rules (90 * 4/3 = 120)
+    assert zoom_window([0, 0, 30, 90], cfg, 1.0) == (-45, 0, 120, 90)
+    # never bigger than the frame (in the detector's aspect), and moved by a fraction of the box
+    assert zoom_window([0, 0, 600, 400], cfg, 3.0, frame_size=(640, 480))[2:] == (640, 480)
+    assert zoom_window([200, 300, 100, 30], cfg, 2.0, center_shift=(0.1, -0.2))[:2] == (160, 234)
+
+
+def test_window_input_maps_boxes_exactly_and_pads_black():
+    cfg = DetectorConfig(in_w=160, in_h=120)
+    frame = np.zeros((480, 640, 3), np.uint8)
+    frame[200:260, 300:380] = 255  # a white box x 300..379, y 200..259
+    win = (260, 170, 320, 240)  # half scale
+    small, (sx, sy) = window_input(frame, win, cfg)
+    assert small.shape == (120, 160, 3) and (sx, sy) == (0.5, 0.5)
+    ys, xs = np.nonzero(small[..., 0] > 127)
+    assert (xs.min(), xs.max(), ys.min(), ys.max()) == (20, 59, 15, 44)  # (300 - 260) / 2 .. , (200 - 170) / 2 ..
+    # decoding a box found in the window and adding the window's corner gives the frame box
+    box_in = np.array([20.0, 15.0, 40.0, 30.0])
+    det = decode_detection(_ideal_output(detector_targets(box_in, cfg), cfg), cfg, scale=(sx, sy))[0]
+    assert np.allclose(np.add(det["bbox"], [win[0], win[1], 0, 0]), [300, 200, 80, 60], atol=1e-3)
+    # beyond the frame: black
+    edge, _ = window_input(frame + 50, (-80, -60, 320, 240), cfg)
+    assert edge[:20, :].max() == 0 and edge[40:, 60:].min() == 50
+
+
+def test_zoom_config_is_checked():
+    with pytest.raises(ValueError, match="zoom must be 0"):
+        DetectorConfig(zoom=0.5)
+
+
+class _ThresholdDetector(torch.nn.Module):
+    """A stand-in network: the box of the bright pixels of its input, as an ideal CenterNet output."""
+
+    def __init__(self, cfg):
+        super().__init__()
+        self.config = cfg
+        self.calls = []
+        self.w = torch.nn.Parameter(torch.zeros(1))
+
+    def forward(self, x):
+        m = x[0, 0].numpy() > 0.5
+        ys, xs = np.nonzero(m)
+        self.calls.append(x.shape)
+        box = [xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1]
+        return _ideal_output(detector_targets(box, self.config), self.config)
+
+
+def test_detect_second_pass_refines_in_the_window():
+    from helpers.detector import detect
+
+    frame = np.zeros((480, 640, 3), np.uint8)
+    frame[203:299, 211:362] = 255  # box (211, 203, 151, 96): not a multiple of the 4x downscale
+    one = detect(frame, _ThresholdDetector(DetectorConfig(in_w=160, in_h=120, zoom=0.0)))
+    net = _ThresholdDetector(DetectorConfig(in_w=160, in_h=120, zoom=1.5))
+    two = detect(frame, net)
+    assert len(net.calls) == 2 and one["bbox"] == one["first"]
+    truth = [211, 203, 151, 96]
+    assert box_iou(two["bbox"], truth) > box_iou(one["bbox"], truth) - 1e-9
+    assert np.allclose(two["bbox"], truth, atol=1.0)

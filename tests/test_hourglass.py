@@ -18,6 +18,7 @@ from helpers.hourglass import (
     gaussian_heatmaps,
     heatmap_loss,
     heatmap_to_crop,
+    soft_argmax_loss,
 )
 
 
@@ -135,3 +136,20 @@ def test_heatmap_loss_foreground_weight_hand_case():
     assert plain == pytest.approx(1000.0 / 16)  # one pixel off by 1, mean over 16 pixels, x 1000
     assert float(heatmap_loss(pred, target, fg_weight=10.0)) == pytest.approx(11 * plain)
     assert float(heatmap_loss(target[:, None], target, fg_weight=10.0)) == 0.0
+
+
+def test_soft_argmax_loss_hand_cases():
+    # a flat heatmap: the soft-argmax is the centre (31.5, 31.5) of a 64 x 64 map -> L1 to (10, 20) = 21.5 + 11.5
+    flat = torch.zeros(1, 1, 64, 64)
+    xy = torch.tensor([[[10.0, 20.0]]])
+    on = torch.tensor([[True]])
+    assert float(soft_argmax_loss(flat, xy, on)) == pytest.approx(33.0)
+    # a tall narrow peak at the keypoint: ~0; masked-out keypoints do not count
+    peak = torch.full((1, 2, 64, 64), -1.0)
+    peak[0, :, 20, 10] = 2.0
+    xy2 = torch.tensor([[[10.0, 20.0], [50.0, 50.0]]])
+    assert float(soft_argmax_loss(peak, xy2, torch.tensor([[True, False]]))) < 1e-6
+    # it is differentiable in the peak's position: moving mass toward the keypoint lowers it
+    h = torch.zeros(1, 1, 64, 64, requires_grad=True)
+    soft_argmax_loss(h, xy, on).backward()
+    assert float(h.grad[0, 0, 20, 10]) < 0 < float(h.grad[0, 0, 60, 60])

@@ -433,9 +433,35 @@ def test_twin_labels_are_as_good_as_the_report_predicts(name):
     assert t_mm < 2.0  # the issue's position target holds
 
 
+def test_twin_rotation_target_is_below_the_information_in_the_video():
+    """Cramer-Rao: clicking every visible keypoint of every rendered frame of train_a (2 px noise; more
+    information than any 30 of those clicks, in the Loewner order) still leaves the worst-determined rotation axis
+    (about the tool's length) a standard deviation above the issue's 0.3 deg: 0.76 deg from the 137 clicks of the
+    quick render, 0.32 deg from the ~1500 of the full one; the committed 30 clicks leave 1.69 deg."""
+    scene = _twin("train_a")
+    kp = io.read_keypoints(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json")
+    mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
+    fids = [f for f in scene.frame_ids if scene.gt.get(f)]
+    T = np.stack([scene.gt[f][0].T_cam_obj for f in fids])
+    Ks = np.stack([scene.cameras[f].K for f in fids])
+    dists = np.stack([L._dist12(scene.cameras[f].dist) for f in fids])
+    uv = L.project_batch(L.transform_batch(T, kp.points), Ks, dists)
+    vis = L.keypoint_visibility(L.MeshCaster(mesh), T, kp.points, uv, (640, 480))
+    G = L._pose_jacobians(T, Ks, np.eye(4), kp.points)  # (F, K, 2, 6) px per unit pose change
+    info_all = np.einsum("fkai,fkaj->ij", G * vis[..., None, None], G)
+    sd_all = np.degrees(np.sqrt(np.linalg.eigvalsh(4.0 * np.linalg.inv(info_all)[:3, :3]).max()))
+    clicks = io.read_clicks(config.DATA_SAMPLES / "clicks" / "train_a.json")
+    info_30 = sum(np.einsum("ai,aj->ij", G[fids.index(int(f)), int(k)], G[fids.index(int(f)), int(k)])
+                  for f, ks in clicks.frames.items() for k in ks)
+    sd_30 = np.degrees(np.sqrt(np.linalg.eigvalsh(4.0 * np.linalg.inv(info_30)[:3, :3]).max()))
+    print(f"rotation std of the worst axis: {sd_all:.2f} deg from {int(vis.sum())} clicks, {sd_30:.2f} deg from 30")
+    assert sd_all > 0.3 and sd_30 > 1.0
+
+
 @pytest.mark.xfail(reason="the issue's 0.3 deg is below what 5 x 6 clicks with 2 px noise determine for the twin's "
-                          "elongated tool (predicted and measured rotation error 1-3 deg); the pixel targets hold for "
-                          "about 2 in 3 noise draws (train_a's committed clicks: yes; train_b, train_c: no)",
+                          "elongated tool (Cramer-Rao: >= 1.1 deg for the best 5 x 6 choice found, see the test "
+                          "above; measured 1.1-3.1 deg); the pixel targets hold for about 2 in 3 noise draws "
+                          "(train_a's committed clicks: yes; train_b, train_c: no)",
                    strict=False)
 @pytest.mark.parametrize("name", ["train_a", "train_b", "train_c"])
 def test_twin_issue_target(name):

@@ -458,6 +458,62 @@ def test_cli_on_data_samples_val_bg1(tmp_path):
         assert s["n_failed"] <= 0.1 * s["n_frames"] and s["median_t"] < 0.01, (m, s)
 
 
+def test_twin_gt_keypoints_1px_both_methods_under_5mm_and_1deg(tmp_path):
+    """The issue's 1 px target on the rendered validation videos (the twin's depth: noise, edges, hidden keypoints)."""
+    kp = GENERATED.parent.parent / "models" / "obj_000001_keypoints.json"
+    if not (GENERATED / ".complete").is_file() or not kp.is_file():
+        pytest.skip(f"rendered samples {GENERATED / '.complete'} or {kp} absent (make samples)")
+    pts = metrics.model_points(bio.read_mesh(kp.parent / "obj_000001.ply"))
+    for name in ("val_bg1", "val_bg2"):
+        out = tmp_path / f"{name}.csv"
+        args = [str(GENERATED / name), "--gt-keypoints-noise", "1", "--method", "both", "--out", str(out)]
+        assert pose.main(args) == 0
+        scene = bio.BopScene(GENERATED / name)
+        for m in ("pnp", "horn"):
+            rows = metrics.read_bop_results(tmp_path / f"{name}_{m}.csv")
+            s = metrics.summarize(metrics.evaluate_scene(rows, scene, pts), metrics.model_diameter(pts))
+            print(f"{name} {m}: median {s['median_t'] * 1000:.2f} mm, {s['median_r']:.2f} deg")
+            assert s["n_failed"] == 0 and s["median_t"] < 0.005 and s["median_r"] < 1.0, (name, m, s)
+
+
+def test_refine_rgbd_recovers_the_pose_from_a_perturbed_start(problems):
+    _, kp, T, _ = problems[0]
+    X = g.transform_points(T, kp)
+    T0 = g.make_T(g.R_from_rpy(0.03, -0.02, 0.04), [0.004, -0.003, 0.006]) @ T
+    T_r = pose.refine_rgbd(T0, kp, X[:, :2] / X[:, 2:], X[:, 2], 1 / 600, 0.002)
+    t_err, r_err = errs(pose.PoseResult(T_r, np.ones(20, bool), True), T)
+    assert t_err < 1e-9 and r_err < 1e-7
+
+
+def test_refine_rgbd_uses_pixels_where_depth_is_noisy(problems):
+    """Depth noise of 5 mm along the ray, 1 px across: Horn weighs both alike, the refinement does not and is the
+    more accurate fit."""
+    rng = np.random.default_rng(12)
+    e_horn, e_ref = [], []
+    for _, kp, T, _ in problems:
+        X = g.transform_points(T, kp)
+        xy = X[:, :2] / X[:, 2:] + rng.normal(0, 1 / 600, (20, 2))
+        z = X[:, 2] + rng.normal(0, 0.005, 20)
+        T_h = pose._horn(kp, np.c_[xy * z[:, None], z], np.ones(20))
+        T_r = pose.refine_rgbd(T_h, kp, xy, z, 1 / 600, 0.005)
+        e_horn.append(metrics.rotation_error(T_h, T))
+        e_ref.append(metrics.rotation_error(T_r, T))
+    # measured here: medians 0.48 vs 0.60 deg (the pixels pin the rotation about the line of sight)
+    assert np.median(e_ref) < 0.85 * np.median(e_horn) and np.mean(e_ref) < np.mean(e_horn), \
+        (np.median(e_ref), np.median(e_horn))
+
+
+def test_refine_rgbd_pixels_alone_where_depth_is_missing(problems):
+    _, kp, T, _ = problems[1]
+    X = g.transform_points(T, kp)
+    z = X[:, 2].copy()
+    z[::2] = np.nan  # half the keypoints hidden: their pixel counts, their depth does not
+    z[1] += 0.05  # ... and would pull the fit if it did
+    T0 = g.make_T(g.R_from_rpy(0.01, 0.0, -0.01), [0.002, 0.0, 0.0]) @ T
+    T_r = pose.refine_rgbd(T0, kp, X[:, :2] / X[:, 2:], z, 1 / 600, np.where(np.arange(20) == 1, np.inf, 0.002))
+    assert errs(pose.PoseResult(T_r, np.ones(20, bool), True), T)[1] < 1e-4
+
+
 def test_inner_horn_equals_procrustes_horn():
     from helpers.procrustes import horn
 
