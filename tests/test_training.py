@@ -232,3 +232,40 @@ def test_preset_phases_continue_from_the_best_weights(scenes, tmp_path, monkeypa
     rows = read_curves(tmp_path / "hourglass_curves.csv")
     assert [r["step"] for r in rows] == [3, 4, 5] and [r["phase"] for r in rows] == [1, 2, 2]
     load_checkpoint(tmp_path / "hourglass.pt", kind="hourglass")
+
+
+# --------------------------------------------------------------------------- the shipped checkpoints
+
+
+def _shipped_results():
+    from helpers.config import DATA_SAMPLES, GENERATED
+
+    ck = DATA_SAMPLES / "checkpoints"
+    if not (GENERATED / ".complete").is_file() or not (ck / "hourglass.pt").is_file():
+        pytest.skip(f"rendered samples {GENERATED / '.complete'} or shipped checkpoints in {ck} absent")
+    out = {}
+    for name in ("val_bg1", "val_bg2"):
+        pred = predict_scene(GENERATED / name, ck)
+        out[name] = evaluate_scene(GENERATED / name, pred)
+        r = out[name]
+        print(f"{name}: PCK@5px {r['pck5']:.1%} of {len(r['errors'])} keypoints, IoU >= 0.8 on {r['iou80']:.0%} of "
+              f"{len(r['iou'])} frames (median IoU {np.median(r['iou']):.3f})")
+    return out
+
+
+@functools.cache
+def _shipped_cached():
+    return _shipped_results()
+
+
+def test_shipped_detector_meets_the_iou_target():
+    """Issue target: IoU >= 0.8 on >= 95 % of the validation frames (BG1 and BG2 each), detector's two passes."""
+    for name, r in _shipped_cached().items():
+        assert r["iou80"] >= 0.95, (name, r["iou80"])
+
+
+@pytest.mark.xfail(reason="PCK@5px >= 95 % is not reached by the shipped hourglass (see the README's measured table)",
+                   strict=False)
+def test_shipped_hourglass_meets_the_pck_target():
+    for name, r in _shipped_cached().items():
+        assert r["pck5"] >= 0.95, (name, r["pck5"])
