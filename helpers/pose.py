@@ -32,7 +32,6 @@ import numpy as np
 from . import io as bio
 from .config import DATA_SAMPLES
 from .geometry import (
-    R_from_rvec,
     T_from_rvec_tvec,
     as_camera_matrix,
     as_dist,
@@ -506,7 +505,7 @@ def _horn(P: np.ndarray, Q: np.ndarray, w: np.ndarray) -> np.ndarray:
     return T
 
 
-def refine_rgbd(T_cam_obj, model_pts, xy_norm, z, sigma_xy, sigma_z, iterations: int = 8,
+def refine_rgbd(T_cam_obj, model_pts, xy_norm, z, sigma_xy, sigma_z, iterations: int = 3,
                 huber: float = 2.0) -> np.ndarray:
     """Gauss-Newton refinement of a pose against keypoints seen in an RGB-D image.
 
@@ -520,49 +519,41 @@ def refine_rgbd(T_cam_obj, model_pts, xy_norm, z, sigma_xy, sigma_z, iterations:
     """
     T = np.array(T_cam_obj, dtype=np.float64)
     P = np.asarray(model_pts, dtype=np.float64)
-    sx = np.asarray(sigma_xy, dtype=np.float64) * np.ones(len(P))
-    sz = np.asarray(sigma_z, dtype=np.float64) * np.ones(len(P))
+    m = len(P)
+    sx = np.broadcast_to(np.asarray(sigma_xy, dtype=np.float64), (m,))
+    sz = np.broadcast_to(np.asarray(sigma_z, dtype=np.float64), (m,))
     has_z = np.isfinite(z) & np.isfinite(sz)
     z_obs = np.where(has_z, z, 0.0)
-    sz = np.where(has_z, sz, 1.0)
-    m = len(P)
+    wz = np.where(has_z, 1.0 / np.where(has_z, sz, 1.0), 0.0)  # 1 / sigma, 0 for no depth
+    J = np.zeros((3 * m, 6))
     for _ in range(int(iterations)):
         X = P @ T[:3, :3].T + T[:3, 3]
         Z = X[:, 2]
         if np.any(Z <= 1e-6):
             break
-        r = np.concatenate([(X[:, 0] / Z - xy_norm[:, 0]) / sx, (X[:, 1] / Z - xy_norm[:, 1]) / sx,
-                            np.where(has_z, Z - z_obs, 0.0) / sz])
-        # d(x, y, z)/dX, then dX/d[omega, tau] = [-[X]x, I]
-        J = np.zeros((3 * m, 6))
-        dXdw = -_skew3(X)  # (m, 3, 3)
-        gx = np.stack([1 / Z, np.zeros(m), -X[:, 0] / Z**2], 1) / sx[:, None]
-        gy = np.stack([np.zeros(m), 1 / Z, -X[:, 1] / Z**2], 1) / sx[:, None]
-        for rows, g in ((slice(0, m), gx), (slice(m, 2 * m), gy)):
-            J[rows, :3] = np.einsum("mi,mij->mj", g, dXdw)
-            J[rows, 3:] = g
-        J[2 * m:, :3] = dXdw[:, 2, :] * (has_z / sz)[:, None]
-        J[2 * m:, 5] = has_z / sz
+        iz = 1.0 / Z
+        r = np.concatenate([(X[:, 0] * iz - xy_norm[:, 0]) / sx, (X[:, 1] * iz - xy_norm[:, 1]) / sx,
+                            (Z - z_obs) * wz])
+        # rows d residual / d[omega, tau]: dX/d omega = -[X]x, so a row g of d residual / dX gives (X x g, g)
+        x_, y_ = X[:, 0], X[:, 1]
+        a_ = iz / sx
+        cx_, cy_ = -x_ * iz * a_, -y_ * iz * a_
+        J[:m] = np.column_stack([y_ * cx_, Z * a_ - x_ * cx_, -y_ * a_, a_, np.zeros(m), cx_])
+        J[m:2 * m] = np.column_stack([y_ * cy_ - Z * a_, -x_ * cy_, x_ * a_, np.zeros(m), a_, cy_])
+        J[2 * m:] = np.column_stack([y_ * wz, -x_ * wz, np.zeros(m), np.zeros(m), np.zeros(m), wz])
         a = np.abs(r)
         w = np.where(a <= huber, 1.0, huber / np.maximum(a, 1e-12))
-        H = J.T @ (J * w[:, None])
+        Jw = J * w[:, None]
         try:
-            delta = -np.linalg.solve(H + 1e-9 * np.eye(6), J.T @ (w * r))
+            delta = -np.linalg.solve(Jw.T @ J + 1e-9 * np.eye(6), Jw.T @ r)
         except np.linalg.LinAlgError:
             break
-        dR = R_from_rvec(delta[:3])
+        dR = cv2.Rodrigues(delta[:3])[0]
         T[:3, :3] = dR @ T[:3, :3]
         T[:3, 3] = dR @ T[:3, 3] + delta[3:]
-        if np.linalg.norm(delta[:3]) < 1e-7 and np.linalg.norm(delta[3:]) < 1e-8:
+        if np.abs(delta[:3]).max() < 1e-8 and np.abs(delta[3:]).max() < 1e-9:
             break
     return T
-
-
-def _skew3(a: np.ndarray) -> np.ndarray:
-    """Cross-product matrices (M, 3, 3) of vectors (M, 3)."""
-    o = np.zeros(len(a))
-    return np.stack([np.stack([o, -a[:, 2], a[:, 1]], -1), np.stack([a[:, 2], o, -a[:, 0]], -1),
-                     np.stack([-a[:, 1], a[:, 0], o], -1)], -2)
 
 
 def pose_horn(
@@ -748,7 +739,8 @@ def pose_horn(
         X_h = model[use] @ T[:3, :3].T + T[:3, 3]
         with np.errstate(divide="ignore", invalid="ignore"):
             r_px = (X_h[:, :2] / X_h[:, 2:3] - xy) * K[0, 0]
-        s_px = max(px_noise, 1.4826 * float(np.nanmedian(np.abs(r_px)))) if np.isfinite(r_px).any() else px_noise
+        r_fin = np.abs(r_px[np.isfinite(r_px)])
+        s_px = max(px_noise, 1.4826 * float(np.median(r_fin))) if r_fin.size else px_noise
         T_r = refine_rgbd(T, model[use], xy, z_use, s_px / K[0, 0], np.hypot(depth_noise, px_noise * slope[use]))
         dR = T_r[:3, :3] @ T[:3, :3].T
         moved_deg = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
