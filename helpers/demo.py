@@ -253,16 +253,22 @@ def stage_networks(cfg: DemoConfig, out: Path) -> dict:
     return {"checkpoints": str(ck.parent)}
 
 
+#: the estimate files of each validation video (suffix of estimates_<video>_<suffix>.csv) and their table rows
+ESTIMATES = {"pnp": "PNP", "horn": "HORN", "icp_pnp": "PNP+ICP", "icp_horn": "HORN+ICP"}
+
+
 def stage_estimate(cfg: DemoConfig, out: Path) -> dict:
     summary = {}
     for val in cfg.validation:
         val = _require("estimate", val, "python -m helpers samples (or a validation video with depth)")
-        # --method both predicts keypoints once and writes <out>_pnp.csv and <out>_horn.csv
-        for method in ("pnp", "horn"):
+        # --method both predicts keypoints once and writes <out>_pnp.csv and <out>_horn.csv; then both + ICP
+        for method in ESTIMATES:
             _fresh(out / f"estimates_{val.name}_{method}.csv")
-        _run_cli("estimate", [val, "--checkpoint", cfg.checkpoints, "--keypoints", cfg.keypoints,
-                              "--mesh", cfg.mesh, "--method", "both", "--out", out / f"estimates_{val.name}.csv"])
-        for method in ("pnp", "horn"):
+        for suffix, extra in (("", []), ("_icp", ["--icp"])):
+            _run_cli("estimate", [val, "--checkpoint", cfg.checkpoints, "--keypoints", cfg.keypoints,
+                                  "--mesh", cfg.mesh, "--method", "both", *extra,
+                                  "--out", out / f"estimates_{val.name}{suffix}.csv"])
+        for method in ESTIMATES:
             summary[f"{val.name}/{method}"] = str(_require("estimate", out / f"estimates_{val.name}_{method}.csv",
                                                            "python -m helpers estimate ... --method both"))
     return summary
@@ -279,12 +285,12 @@ def stage_evaluate(cfg: DemoConfig, out: Path) -> dict:
         scene = io.BopScene(val)
         if scene.gt is None:
             continue
-        for method in ("pnp", "horn"):
+        for method, label in ESTIMATES.items():
             csv = _require("evaluate", out / f"estimates_{Path(val).name}_{method}.csv", "python -m helpers estimate")
             errors = metrics.evaluate_scene(metrics.read_bop_results(csv), scene, points)
             name = "BG1" if "bg1" in Path(val).name.lower() else "BG2" if "bg2" in Path(val).name.lower() \
                 else Path(val).name
-            summaries[f"{name} {method.upper()}"] = metrics.summarize(errors, diameter)
+            summaries[f"{name} {label}"] = metrics.summarize(errors, diameter)
     return {"summaries": summaries, "tables": metrics.format_tables(summaries)}
 
 
