@@ -880,12 +880,9 @@ def plot_curves(rows: list[dict], ax=None, metric: str | None = None):
 #: Settings of the shipped checkpoints (``--preset samples``); quick mode shrinks the step counts only (and runs
 #: no "continue" phase). Each "continue" phase restarts warm-up + cosine decay from the previous phase's best weights.
 SAMPLE_PRESET = {
-    "hourglass": {"model": {"features": 32, "depth": 4, "stride": 2, "in_size": 128, "sigma": 2.0, "margin": 1.25},
-                  "train": {"steps": 1600, "batch_size": 8, "lr": 3e-3, "val_every": 200, "threads": 1,
-                            "max_val": 100, "fg_weight": 10.0},
-                  "continue": [{"steps": 750, "lr": 1.5e-3, "val_every": 150},
-                               {"steps": 700, "lr": 1e-3, "val_every": 175},
-                               {"steps": 3000, "lr": 1e-3, "val_every": 250}]},
+    "hourglass": {"model": {"features": 64, "depth": 4, "stride": 4, "in_size": 128, "sigma": 2.0, "margin": 1.25},
+                  "train": {"steps": 4400, "batch_size": 8, "lr": 3e-3, "val_every": 500, "threads": 1,
+                            "max_val": 100, "fg_weight": 10.0}},
     "detector": {"model": {"width": 16, "stride": 4, "in_w": 160, "in_h": 120, "zoom": 1.8},
                  "train": {"steps": 1200, "batch_size": 16, "lr": 3e-3, "val_every": 200, "threads": 1,
                            "max_val": 100, "size_weight": 5.0},
