@@ -318,7 +318,8 @@ class DetectionDataset(_CachedDataset):
 
     ``__getitem__`` returns {"image": (3, in_h, in_w), "heatmap", "size", "offset", "index", "valid",
     "bbox": (4,) frame box, "scale": (2,) sx, sy}. With ``augment``: on 60 % of the samples a zoom x0.8-1.25
-    about the centre and a shift of up to 15 % of the frame, and colour jitter on all.
+    about the centre and a shift of up to 15 % of the frame, and colour jitter on all. With ``config.zoom`` > 0,
+    half of the training samples are second-pass windows instead (:meth:`_zoomed`), and the full frames are kept.
     """
 
     def __init__(self, items, config: DetectorConfig, augment: bool = True, seed: int = 0, progress: bool = False):
