@@ -269,13 +269,14 @@ def backproject_keypoints(
     -------
     points : (N, 3) metres, NaN where invalid; valid : (N,) bool.
     """
-    pts, valid, _ = _backproject(uv, depth, K, dist, window, agg, min_valid_fraction, depth_range, edge_tol)
+    pts, valid, _, _ = _backproject(uv, depth, K, dist, window, agg, min_valid_fraction, depth_range, edge_tol)
     return pts, valid
 
 
 def _backproject(uv, depth, K, dist, window, agg="plane", min_valid_fraction=0.3, depth_range=(0.05, 10.0),
                  edge_tol=0.01):
-    """``backproject_keypoints`` plus each keypoint's depth slope (N,), metres of depth per pixel of shift."""
+    """``backproject_keypoints`` plus each keypoint's depth slope (N,), metres of depth per pixel of shift, and
+    the undistorted normalised coordinates (N, 2) of every finite pixel (NaN elsewhere)."""
     uv = _as_uv(uv)
     K = as_camera_matrix(K)
     D = np.asarray(depth)  # no float64 copy of the whole image: only the windows are read
@@ -289,7 +290,7 @@ def _backproject(uv, depth, K, dist, window, agg="plane", min_valid_fraction=0.3
     finite = np.all(np.isfinite(uv), axis=1)
     slope = np.zeros(n)
     if not np.any(finite):
-        return pts, np.zeros(n, dtype=bool), slope
+        return pts, np.zeros(n, dtype=bool), slope, np.full((n, 2), np.nan)
     col = np.full(n, -1, dtype=np.int64)
     row = np.full(n, -1, dtype=np.int64)
     col[finite] = np.rint(uv[finite, 0]).astype(np.int64)
@@ -323,15 +324,15 @@ def _backproject(uv, depth, K, dist, window, agg="plane", min_valid_fraction=0.3
             z[sel], slope[sel] = _plane_depth(patch[sel], good[sel], z[sel], offs,
                                               uv[sel] - np.column_stack([col, row])[sel], edge_tol, agg == "plane")
     valid = np.isfinite(z)
-    if np.any(valid):
-        dist = as_dist(dist)
-        if dist is None:  # Eq. 1-2 directly
-            y = (uv[valid, 1] - K[1, 2]) / K[1, 1]
-            xy = np.column_stack([(uv[valid, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0], y])
-        else:
-            xy = undistort_pixels(uv[valid], K, dist)
-        pts[valid] = np.column_stack([xy * z[valid, None], z[valid]])
-    return pts, valid, slope
+    xy = np.full((n, 2), np.nan)  # undistorted normalised coordinates of every finite pixel
+    dist = as_dist(dist)
+    if dist is None:  # Eq. 1-2 directly
+        y = (uv[finite, 1] - K[1, 2]) / K[1, 1]
+        xy[finite] = np.column_stack([(uv[finite, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0], y])
+    else:
+        xy[finite] = undistort_pixels(uv[finite], K, dist)
+    pts[valid] = np.column_stack([xy[valid] * z[valid, None], z[valid]])
+    return pts, valid, slope, xy
 
 
 def _plane_depth(patch, good, z_med, offs, frac_uv, edge_tol, use_plane=True):
@@ -628,7 +629,7 @@ def pose_horn(
     if np.count_nonzero(use) < 3:
         return _fail(n, f"fewer than 3 usable keypoints ({int(use.sum())})", name, n_usable=int(use.sum()))
     uv_use = np.where(use[:, None], uv, np.nan)
-    obs, valid, slope = _backproject(uv_use, depth, K, dist, window)
+    obs, valid, slope, xy_all = _backproject(uv_use, depth, K, dist, window)
     valid &= use
     if not np.any(valid):
         return _fail(n, "all depths invalid at the keypoints", name, n_usable=int(use.sum()), n_depth=0)
@@ -727,12 +728,7 @@ def pose_horn(
     refined = False
     if refine and reject is not None and inl.sum() >= 3:
         # every usable keypoint's pixel, the inliers' depths (the others' depth is that of whatever hides them)
-        d_cv = as_dist(dist)
-        if d_cv is None:
-            y = (uv[use, 1] - K[1, 2]) / K[1, 1]
-            xy = np.column_stack([(uv[use, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0], y])
-        else:
-            xy = undistort_pixels(uv[use], K, d_cv)
+        xy = xy_all[use]
         z_use = np.where(inl[use], obs[use, 2], np.nan)
         # the pixels' weight from their scatter about Horn's pose (robust: 1.4826 x the median absolute
         # residual) when that exceeds px_noise: keypoints worse than assumed must not outweigh the depths
