@@ -26,6 +26,7 @@ from helpers.detector import (
     crop_to_frame,
     decode_detection,
     detector_input,
+    image_to_tensor,
     square_crop,
     window_input,
     zoom_window,
@@ -38,7 +39,7 @@ from helpers.hourglass import (
     fuse_conv_bn,
     heatmap_to_crop,
 )
-from helpers.training import SAMPLE_PRESET, _to_tensor, load_models
+from helpers.training import SAMPLE_PRESET, load_models
 
 
 def main() -> None:
@@ -71,7 +72,7 @@ def main() -> None:
             img = frames[i % len(frames)]
             t = [time.perf_counter()]
             small, scale = detector_input(img, dc)
-            x = _to_tensor(small)[None]
+            x = image_to_tensor(small)[None]
             t.append(time.perf_counter())
             out = det(x)
             t.append(time.perf_counter())
@@ -80,11 +81,11 @@ def main() -> None:
             if dc.zoom > 0:  # the second pass over the window around the first box (helpers.detector.detect)
                 win = zoom_window(box, dc, dc.zoom, (W, H))
                 small2, scale2 = window_input(img, win, dc)
-                b2 = decode_detection(det(_to_tensor(small2)[None]), dc, scale2)[0]["bbox"]
+                b2 = decode_detection(det(image_to_tensor(small2)[None]), dc, scale2)[0]["bbox"]
                 box = [b2[0] + win[0], b2[1] + win[1], b2[2], b2[3]]
             t.append(time.perf_counter())
             A = square_crop(box, hc.in_size, hc.margin)
-            xc = _to_tensor(crop_image(img, A, hc.in_size))[None]
+            xc = image_to_tensor(crop_image(img, A, hc.in_size))[None]
             t.append(time.perf_counter())
             hm = hg(xc)[0, -1]
             t.append(time.perf_counter())

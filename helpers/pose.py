@@ -37,6 +37,7 @@ from .geometry import (
     as_dist,
     as_transform,
     invert_T,
+    rotation_error_deg,
     transform_points,
     undistort_pixels,
 )
@@ -738,8 +739,7 @@ def pose_horn(
         r_fin = np.abs(r_px[np.isfinite(r_px)])
         s_px = max(px_noise, 1.4826 * float(np.median(r_fin))) if r_fin.size else px_noise
         T_r = refine_rgbd(T, model[use], xy, z_use, s_px / K[0, 0], np.hypot(depth_noise, px_noise * slope[use]))
-        dR = T_r[:3, :3] @ T[:3, :3].T
-        moved_deg = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
+        moved_deg = rotation_error_deg(T[:3, :3], T_r[:3, :3])
         if T_r[2, 3] > 0 and np.linalg.norm(T_r[:3, 3] - T[:3, 3]) < 0.05 and moved_deg < 20.0:
             T, refined = T_r, True
     rms = float(np.sqrt(np.mean(np.sum((model[inl] @ T[:3, :3].T + T[:3, 3] - obs[inl]) ** 2, axis=1))))

@@ -211,7 +211,6 @@ def _colour_jitter(img: np.ndarray, rng: np.random.Generator, strength: float = 
     return np.clip(x, 0, 255).astype(np.uint8)
 
 
-_to_tensor = image_to_tensor
 
 
 # --------------------------------------------------------------------------- datasets
@@ -303,7 +302,7 @@ class KeypointDataset(_CachedDataset):
         xy_hm = crop_to_heatmap(uv, c.stride)
         target = gaussian_heatmaps(xy_hm, vis, c.heatmap_size, c.sigma)
         return {
-            "image": _to_tensor(img),
+            "image": image_to_tensor(img),
             "target": torch.from_numpy(target),
             "xy_hm": torch.from_numpy(np.where(vis[:, None], xy_hm, 0.0).astype(np.float32)),
             "in_crop": torch.from_numpy(vis),
@@ -353,10 +352,14 @@ class DetectionDataset(_CachedDataset):
         win = zoom_window(guess, c, c.zoom * float(np.exp(rng.uniform(-0.15, 0.15))),
                           (full.shape[1], full.shape[0]), center_shift=tuple(shift))
         small, (sx, sy) = window_input(full, win, c)
-        box = np.array([(x - win[0]) * sx, (y - win[1]) * sy, w * sx, h * sy])
+        return small, self._visible_part([(x - win[0]) * sx, (y - win[1]) * sy, w * sx, h * sy])
+
+    def _visible_part(self, box) -> np.ndarray:
+        """The part (x, y, w, h) of an input-pixel box inside the input, as a detector would see it."""
+        c = self.config
         x1, y1 = np.clip(box[0], 0, c.in_w), np.clip(box[1], 0, c.in_h)
         x2, y2 = np.clip(box[0] + box[2], 0, c.in_w), np.clip(box[1] + box[3], 0, c.in_h)
-        return small, np.array([x1, y1, x2 - x1, y2 - y1])
+        return np.array([x1, y1, x2 - x1, y2 - y1])
 
     def __getitem__(self, index: int) -> dict:
         c = self.config
@@ -377,18 +380,15 @@ class DetectionDataset(_CachedDataset):
                 small = cv2.warpAffine(small, A, (c.in_w, c.in_h), flags=cv2.INTER_LINEAR,
                                        borderMode=cv2.BORDER_REFLECT_101)
                 x0, y0 = s * (box[0] - cx) + cx + tx, s * (box[1] - cy) + cy + ty
-                box = np.array([x0, y0, s * box[2], s * box[3]])
                 # keep the visible part (a box pushed off the edge shrinks as a detector would see it)
-                x1, y1 = np.clip(box[0], 0, c.in_w), np.clip(box[1], 0, c.in_h)
-                x2, y2 = np.clip(box[0] + box[2], 0, c.in_w), np.clip(box[1] + box[3], 0, c.in_h)
-                box = np.array([x1, y1, x2 - x1, y2 - y1])
+                box = self._visible_part([x0, y0, s * box[2], s * box[3]])
             small = _colour_jitter(small, self._rng(index + 7919 * 1000003))
         t = detector_targets(box, c)
         if box[2] < 1 or box[3] < 1:
             t["valid"] = False
             t["heatmap"][:] = 0
         return {
-            "image": _to_tensor(small),
+            "image": image_to_tensor(small),
             "heatmap": torch.from_numpy(t["heatmap"]),
             "size": torch.from_numpy(t["size"]),
             "offset": torch.from_numpy(t["offset"]),
@@ -764,7 +764,7 @@ def predict_frame(img: np.ndarray, detector: nn.Module, hourglass: nn.Module, de
     if A is None:
         A = square_crop([0, 0, img.shape[1], img.shape[0]], hc.in_size, 1.0)
     crop = crop_image(img, A, hc.in_size)
-    hms = hourglass(_to_tensor(crop)[None].to(dev))[0]
+    hms = hourglass(image_to_tensor(crop)[None].to(dev))[0]
     xyc = decode_heatmaps(hms[-1], blur_sigma=1.0)
     uv = crop_to_frame(heatmap_to_crop(xyc[:, :2], hc.stride), A)
     out = {"bbox": det["bbox"], "score": det["score"], "keypoints": np.c_[uv, xyc[:, 2]], "A": A,
