@@ -3,8 +3,9 @@
 Run: ``python bench/pose.py [--frames 20] [--repeat 20] [--outliers 0.2] [--noise 1.0]``.
 Uses the twin validation frames (data_samples/generated/<mode>/val_bg1) when rendered, with their exact keypoint
 labels plus noise and outliers; otherwise synthetic ray-cast frames of a tool-sized box. Prints, per solver, the
-median over frames of the best of ``--repeat`` runs, the PnP / Horn ratio, and ICP's cost on its own line (ICP
-is not part of the < 2 ms budget). Reading the depth PNG is not timed.
+median over frames of the best of ``--repeat`` runs, the PnP / Horn ratio, and the costs of ICP and of the colour
+turn (``pose.refine_roll_colour``) on their own lines (neither is part of the < 2 ms budget). Reading the depth
+PNG is not timed.
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ def synthetic_frames(n: int, rng):
         loc, idx, _ = m.ray.intersects_location(o, d, multiple_hits=False)
         D = np.full(480 * 640, 1.5, dtype=np.float32)
         D[idx] = loc[:, 2]
-        frames.append((g.project_points(g.transform_points(T, kp), K_SYN), D.reshape(480, 640), K_SYN, None))
-    return np.asarray(kp), pose.surface_points(box, 3000), frames
+        frames.append((g.project_points(g.transform_points(T, kp), K_SYN), D.reshape(480, 640), K_SYN, None, None))
+    return np.asarray(kp), pose.surface_points(box, 3000), None, frames
 
 
 def twin_frames(n: int):
@@ -50,8 +51,8 @@ def twin_frames(n: int):
     frames = []
     for fid in scene.frame_ids[:n]:
         cam = scene.cameras[fid]
-        frames.append((scene.kpts[fid][0]["keypoints"][:, :2], scene.depth(fid), cam.K, cam.dist))
-    return kp, pose.surface_points(mesh, 3000), frames
+        frames.append((scene.kpts[fid][0]["keypoints"][:, :2], scene.depth(fid), cam.K, cam.dist, scene.rgb(fid)))
+    return kp, pose.surface_points(mesh, 3000), pose.coloured_surface(mesh, 3000), frames
 
 
 def timed(fn, repeat: int) -> float:
@@ -75,12 +76,13 @@ def main() -> None:
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     if (GENERATED / ".complete").is_file() and (GENERATED / "val_bg1").is_dir():
-        kp, model_pts, frames = twin_frames(args.frames)
+        kp, model_pts, colour, frames = twin_frames(args.frames)
         source = f"twin {GENERATED / 'val_bg1'}"
     else:
-        kp, model_pts, frames = synthetic_frames(args.frames, rng)
+        kp, model_pts, colour, frames = synthetic_frames(args.frames, rng)
         source = "synthetic box (no rendered samples)"
-    frames = [(pose.perturb_keypoints(uv, rng, args.noise, args.outliers)[0], D, K, dist) for uv, D, K, dist in frames]
+    frames = [(pose.perturb_keypoints(uv, rng, args.noise, args.outliers)[0], D, K, dist, img)
+              for uv, D, K, dist, img in frames]
     print(f"{len(frames)} frames, {len(kp)} keypoints, {args.noise} px noise, {args.outliers:.0%} outliers; {source}")
     # The solvers are ~100 small numpy calls each: this machine's cost of one such call puts the figures in scale.
     a = np.zeros((20, 3))
@@ -92,13 +94,14 @@ def main() -> None:
         "horn + eigenvector rejection": lambda f: pose.pose_horn(f[0], f[1], f[2], kp, f[3]),
         "horn + sklearn SpectralClustering": lambda f: pose.pose_horn(f[0], f[1], f[2], kp, f[3], reject="sklearn"),
         "horn without rejection": lambda f: pose.pose_horn(f[0], f[1], f[2], kp, f[3], reject=None),
+        "horn + eigen, closed form (no refine)": lambda f: pose.pose_horn(f[0], f[1], f[2], kp, f[3], refine=False),
         "back-projection only (Eq. 1-2)": lambda f: pose.backproject_keypoints(f[0], f[1], f[2], f[3]),
     }
     ms = {}
     for name, fn in solvers.items():
         reps = max(3, args.repeat // 5) if "sklearn" in name else args.repeat
         ms[name] = 1000 * np.median([timed(lambda f=f, fn=fn: fn(f), reps) for f in frames])
-        budgeted = "sklearn" not in name and "only" not in name
+        budgeted = "sklearn" not in name and "only" not in name and "closed form" not in name
         flag = ("  < 2 ms" if ms[name] < 2 else "  >= 2 ms (over budget)") if budgeted else ""
         print(f"  {name:<36} {ms[name]:7.3f} ms/frame{flag}")
     ratio = ms["pnp (EPnP RANSAC + LM)"] / ms["horn + eigenvector rejection"]
@@ -116,6 +119,17 @@ def main() -> None:
     if icp_ms:
         print(f"  ICP (separately: crop + trimesh icp, 3000 model points, <= 2000 scene points): "
               f"median {np.median(icp_ms):.1f} ms/frame, max {np.max(icp_ms):.1f} ms")
+    if colour is None:
+        print("  colour turn: not timed (the synthetic box has no colours)")
+        return
+    col_ms = []
+    for f in frames:
+        res = pose.pose_horn(f[0], f[1], f[2], kp, f[3])
+        if res.ok:
+            col_ms.append(1000 * timed(lambda f=f, T=res.T_cam_obj: pose.refine_roll_colour(T, colour, f[4], f[2], f[1],
+                                                                                            f[3]), 3))
+    print(f"  colour turn (separately: 61 turns x 3000 coloured points, one ICP not included): "
+          f"median {np.median(col_ms):.1f} ms/frame")
 
 
 if __name__ == "__main__":

@@ -254,17 +254,19 @@ def stage_networks(cfg: DemoConfig, out: Path) -> dict:
 
 
 #: the estimate files of each validation video (suffix of estimates_<video>_<suffix>.csv) and their table rows
-ESTIMATES = {"pnp": "PNP", "horn": "HORN", "icp_pnp": "PNP+ICP", "icp_horn": "HORN+ICP"}
+ESTIMATES = {"pnp": "PNP", "horn": "HORN", "icp_pnp": "PNP+ICP", "icp_horn": "HORN+ICP",
+             "colour_pnp": "PNP+ICP+COL", "colour_horn": "HORN+ICP+COL"}
 
 
 def stage_estimate(cfg: DemoConfig, out: Path) -> dict:
     summary = {}
     for val in cfg.validation:
         val = _require("estimate", val, "python -m helpers samples (or a validation video with depth)")
-        # --method both predicts keypoints once and writes <out>_pnp.csv and <out>_horn.csv; then both + ICP
+        # --method both predicts keypoints once and writes <out>_pnp.csv and <out>_horn.csv; then both + ICP, and
+        # both + ICP + the colour turn about the long axis (+ ICP again)
         for method in ESTIMATES:
             _fresh(out / f"estimates_{val.name}_{method}.csv")
-        for suffix, extra in (("", []), ("_icp", ["--icp"])):
+        for suffix, extra in (("", []), ("_icp", ["--icp"]), ("_colour", ["--icp", "--colour"])):
             _run_cli("estimate", [val, "--checkpoint", cfg.checkpoints, "--keypoints", cfg.keypoints,
                                   "--mesh", cfg.mesh, "--method", "both", *extra,
                                   "--out", out / f"estimates_{val.name}{suffix}.csv"])

@@ -21,6 +21,7 @@ The command line ``python -m helpers estimate`` runs a whole scene and writes a 
 from __future__ import annotations
 
 import argparse
+import math
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -37,7 +38,7 @@ from .geometry import (
     as_dist,
     as_transform,
     invert_T,
-    rotation_error_deg,
+    project_points,
     transform_points,
     undistort_pixels,
 )
@@ -55,6 +56,10 @@ __all__ = [
     "surface_points",
     "depth_points_near",
     "refine_icp",
+    "ColouredSurface",
+    "ColourResult",
+    "coloured_surface",
+    "refine_roll_colour",
     "estimate_pose",
     "perturb_keypoints",
     "add_occluder",
@@ -141,8 +146,27 @@ def _degenerate(P: np.ndarray) -> bool:
     if P.shape[0] < 3:
         return True
     C = P - P.mean(axis=0)
-    ev = np.linalg.eigvalsh(C.T @ C)  # squared singular values, ascending
-    return bool(ev[2] < 1e-18 or np.sqrt(max(ev[1], 0.0) / ev[2]) < DEGENERATE_RATIO)
+    e_max, e_mid, _ = _sym3_eigvals(C.T @ C)  # squared singular values
+    return bool(e_max < 1e-18 or np.sqrt(max(e_mid, 0.0) / e_max) < DEGENERATE_RATIO)
+
+
+def _sym3_eigvals(A: np.ndarray) -> tuple[float, float, float]:
+    """Eigenvalues of a symmetric 3x3 matrix, largest first, in closed form (the trigonometric solution of the
+    characteristic cubic; a tenth of ``np.linalg.eigvalsh``'s cost at this size)."""
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = A.tolist()
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    q = (a00 + a11 + a22) / 3.0
+    p2 = (a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2.0 * p1
+    if p2 <= 1e-300:
+        return q, q, q
+    p = math.sqrt(p2 / 6.0)
+    b00, b11, b22 = (a00 - q) / p, (a11 - q) / p, (a22 - q) / p
+    b01, b02, b12 = a01 / p, a02 / p, a12 / p
+    r = 0.5 * (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02))
+    phi = math.acos(min(1.0, max(-1.0, r))) / 3.0
+    e_max = q + 2.0 * p * math.cos(phi)
+    e_min = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    return e_max, 3.0 * q - e_max - e_min, e_min
 
 
 def _pdist(P: np.ndarray) -> np.ndarray:
@@ -491,19 +515,20 @@ def _spectral_sets(obs, model, valid, sigma, gate, agree, method, seed, point_si
 
 def _horn(P: np.ndarray, Q: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``helpers.procrustes.horn`` without its input checks (the caller has made them): the same closed form,
-    the top eigenvector of Horn's matrix of the weighted cross-covariance, for the inner loop of ``pose_horn``."""
+    the top eigenvector of Horn's matrix of the weighted cross-covariance, for the inner loop of ``pose_horn``
+    (entries as Python floats: numpy's per-element overhead dominates at this size)."""
     w = w / w.sum()
     p0, q0 = w @ P, w @ Q
-    evals, evecs = np.linalg.eigh(horn_quaternion_matrix((P - p0).T @ ((Q - q0) * w[:, None])))
-    qw, qx, qy, qz = evecs[:, np.argmax(evals)]
-    R = np.array([
-        [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],
-        [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)],
-        [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)],
+    N = horn_quaternion_matrix((P - p0).T @ ((Q - q0) * w[:, None]))
+    _, evecs = np.linalg.eigh(N)  # ascending: the last column is the top eigenvector
+    qw, qx, qy, qz = evecs[:, 3].tolist()
+    T = np.array([
+        [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy), 0.0],
+        [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx), 0.0],
+        [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy), 0.0],
+        [0.0, 0.0, 0.0, 1.0],
     ])
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = q0 - R @ p0
+    T[:3, 3] = q0 - T[:3, :3] @ p0
     return T
 
 
@@ -525,24 +550,35 @@ def refine_rgbd(T_cam_obj, model_pts, xy_norm, z, sigma_xy, sigma_z, iterations:
     sx = np.broadcast_to(np.asarray(sigma_xy, dtype=np.float64), (m,))
     sz = np.broadcast_to(np.asarray(sigma_z, dtype=np.float64), (m,))
     has_z = np.isfinite(z) & np.isfinite(sz)
-    z_obs = np.where(has_z, z, 0.0)
+    obs = np.concatenate([xy_norm[:, 0] / sx, xy_norm[:, 1] / sx, np.where(has_z, z, 0.0)])
     wz = np.where(has_z, 1.0 / np.where(has_z, sz, 1.0), 0.0)  # 1 / sigma, 0 for no depth
+    obs[2 * m:] *= wz
+    # rows d residual / d[omega, tau]: dX/d omega = -[X]x, so a row g of d residual / dX gives (X x g, g);
+    # the depth rows' g = (0, 0, wz) is fixed, their tau part too
     J = np.zeros((3 * m, 6))
+    J[2 * m:, 5] = wz
     for _ in range(int(iterations)):
         X = P @ T[:3, :3].T + T[:3, 3]
-        Z = X[:, 2]
+        x_, y_, Z = X[:, 0], X[:, 1], X[:, 2]
         if np.any(Z <= 1e-6):
             break
         iz = 1.0 / Z
-        r = np.concatenate([(X[:, 0] * iz - xy_norm[:, 0]) / sx, (X[:, 1] * iz - xy_norm[:, 1]) / sx,
-                            (Z - z_obs) * wz])
-        # rows d residual / d[omega, tau]: dX/d omega = -[X]x, so a row g of d residual / dX gives (X x g, g)
-        x_, y_ = X[:, 0], X[:, 1]
         a_ = iz / sx
-        cx_, cy_ = -x_ * iz * a_, -y_ * iz * a_
-        J[:m] = np.column_stack([y_ * cx_, Z * a_ - x_ * cx_, -y_ * a_, a_, np.zeros(m), cx_])
-        J[m:2 * m] = np.column_stack([y_ * cy_ - Z * a_, -x_ * cy_, x_ * a_, np.zeros(m), a_, cy_])
-        J[2 * m:] = np.column_stack([y_ * wz, -x_ * wz, np.zeros(m), np.zeros(m), np.zeros(m), wz])
+        r = np.concatenate([x_ * a_, y_ * a_, Z * wz]) - obs
+        cx_, cy_ = -x_ * iz * a_, -y_ * iz * a_  # g = (a, 0, cx) for u rows, (0, a, cy) for v rows
+        Ju, Jv, Jz = J[:m], J[m:2 * m], J[2 * m:]
+        Ju[:, 0] = y_ * cx_
+        Ju[:, 1] = Z * a_ - x_ * cx_
+        Ju[:, 2] = -y_ * a_
+        Ju[:, 3] = a_
+        Ju[:, 5] = cx_
+        Jv[:, 0] = y_ * cy_ - Z * a_
+        Jv[:, 1] = -x_ * cy_
+        Jv[:, 2] = x_ * a_
+        Jv[:, 4] = a_
+        Jv[:, 5] = cy_
+        Jz[:, 0] = y_ * wz
+        Jz[:, 1] = -x_ * wz
         a = np.abs(r)
         w = np.where(a <= huber, 1.0, huber / np.maximum(a, 1e-12))
         Jw = J * w[:, None]
@@ -739,7 +775,8 @@ def pose_horn(
         r_fin = np.abs(r_px[np.isfinite(r_px)])
         s_px = max(px_noise, 1.4826 * float(np.median(r_fin))) if r_fin.size else px_noise
         T_r = refine_rgbd(T, model[use], xy, z_use, s_px / K[0, 0], np.hypot(depth_noise, px_noise * slope[use]))
-        moved_deg = rotation_error_deg(T[:3, :3], T_r[:3, :3])
+        # (the geodesic angle without geometry.rotation_error_deg's input checks: both are rotations made here)
+        moved_deg = math.degrees(math.acos(min(1.0, max(-1.0, (float(np.sum(T[:3, :3] * T_r[:3, :3])) - 1.0) / 2.0))))
         if T_r[2, 3] > 0 and np.linalg.norm(T_r[:3, 3] - T[:3, 3]) < 0.05 and moved_deg < 20.0:
             T, refined = T_r, True
     rms = float(np.sqrt(np.mean(np.sum((model[inl] @ T[:3, :3].T + T[:3, 3] - obs[inl]) ** 2, axis=1))))
@@ -854,14 +891,169 @@ def refine_icp(T_cam_obj, model_points, scene_points, max_dist=(0.02, 0.01, 0.00
     return IcpResult(T, float(cost), n_used, True, "")
 
 
+# --------------------------------------------------------------------------- colour: the turn about the long axis
+
+
+@dataclass
+class ColouredSurface:
+    """Points spread over a coloured mesh, for :func:`refine_roll_colour`.
+
+    ``points`` (N, 3) metres and ``normals`` (N, 3) unit, object frame; ``colours`` (N, 3) RGB 0-255;
+    ``centroid`` (3,); ``axis`` (3,) unit: the longest principal axis, the turn that depth and keypoints leave
+    least determined on an elongated, roughly round object.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    colours: np.ndarray
+    centroid: np.ndarray
+    axis: np.ndarray
+
+
+def coloured_surface(mesh, n: int = 3000, seed: int = 0) -> ColouredSurface:
+    """Sample ``n`` points of a trimesh mesh with vertex, face or texture colours (:class:`ColouredSurface`).
+
+    Raises ValueError when the mesh carries no colours, or one colour only (nothing to align).
+    """
+    import trimesh
+
+    vis = mesh.visual
+    if vis.kind == "texture":
+        vis = vis.to_color()
+    if vis.kind == "vertex":
+        face_rgb = np.asarray(vis.vertex_colors, dtype=np.float64)[:, :3][mesh.faces].mean(axis=1)
+    elif vis.kind == "face":
+        face_rgb = np.asarray(vis.face_colors, dtype=np.float64)[:, :3]
+    else:
+        raise ValueError("the mesh has no vertex, face or texture colours: the colour refinement needs them")
+    pts, face = trimesh.sample.sample_surface(mesh, int(n), seed=int(seed))
+    colours = face_rgb[face]
+    if np.ptp(colours, axis=0).max() < 1.0:
+        raise ValueError("the mesh has one colour only: the colour refinement has nothing to align")
+    pts = np.asarray(pts, dtype=np.float64)
+    centroid = pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(pts - centroid, full_matrices=False)
+    return ColouredSurface(pts, np.asarray(mesh.face_normals, dtype=np.float64)[face], colours, centroid, vt[0])
+
+
+@dataclass
+class ColourResult:
+    """Outcome of :func:`refine_roll_colour`: the pose (the input where ``ok`` is False), the turn chosen
+    (degrees), the colour agreement there and at the input (mean per-channel correlation, -1..1), and the number
+    of model points seen at the input pose."""
+
+    T_cam_obj: np.ndarray
+    angle_deg: float
+    score: float
+    score_before: float
+    n_points: int
+    ok: bool
+    reason: str = ""
+
+
+def _axis_turns(T, surface: ColouredSurface, angles: np.ndarray) -> np.ndarray:
+    """Poses (A, 4, 4): ``T`` turned about the surface's axis through its centroid by each angle (radians)."""
+    k = surface.axis / np.linalg.norm(surface.axis)
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    s, c = np.sin(angles)[:, None, None], np.cos(angles)[:, None, None]
+    R = np.eye(3) + s * Kx + (1 - c) * (Kx @ Kx)  # Rodrigues, (A, 3, 3)
+    out = np.repeat(T[None], len(angles), axis=0)
+    out[:, :3, :3] = T[:3, :3] @ R
+    out[:, :3, 3] = (T[:3, :3] @ (surface.centroid - R @ surface.centroid)[..., None])[..., 0] + T[:3, 3]
+    return out
+
+
+def _colour_scores(poses: np.ndarray, surface: ColouredSurface, image: np.ndarray, depth, K, dist,
+                   depth_tol: float, min_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per pose: mean over R, G, B of the correlation between the model's colours and the image's at the model
+    points the camera sees (facing it; where a depth image is given, at the measured depth within
+    ``depth_tol``). Returns (scores (A,), counts (A,)); a pose with fewer than ``min_points`` seen scores -1."""
+    A, N = poses.shape[0], surface.points.shape[0]
+    Rt = poses[:, :3, :3].transpose(0, 2, 1)
+    P = surface.points @ Rt + poses[:, None, :3, 3]  # (A, N, 3); batched matmul, 10x faster than einsum here
+    n = surface.normals @ Rt
+    seen = ((n * P).sum(axis=2) < 0) & (P[..., 2] > 1e-3)
+    uv = np.full((A * N, 2), -1.0)
+    flat = seen.reshape(-1)
+    Pf = P.reshape(-1, 3)[flat]
+    if dist is None or len(dist) <= 5:
+        # OpenCV's k1, k2, p1, p2, k3 model in numpy: cv2.projectPoints costs 3x more for ~10^5 points
+        d = np.zeros(5) if dist is None else np.r_[dist, np.zeros(5 - len(dist))]
+        x, y = Pf[:, 0] / Pf[:, 2], Pf[:, 1] / Pf[:, 2]
+        r2 = x * x + y * y
+        radial = 1 + r2 * (d[0] + r2 * (d[1] + r2 * d[4]))
+        xd = x * radial + 2 * d[2] * x * y + d[3] * (r2 + 2 * x * x)
+        yd = y * radial + d[2] * (r2 + 2 * y * y) + 2 * d[3] * x * y
+        uv[flat] = np.column_stack([K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]])
+    else:
+        uv[flat] = project_points(Pf, K, dist)
+    H, W = image.shape[:2]
+    u, v = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+    flat &= (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    u, v = np.where(flat, u, 0), np.where(flat, v, 0)
+    if depth is not None:
+        z = np.asarray(depth, dtype=np.float64)[v, u]
+        flat &= np.abs(z - P.reshape(-1, 3)[:, 2]) < depth_tol
+    seen = flat.reshape(A, N)
+    w = seen[..., None].astype(np.float64)
+    cnt = w.sum(axis=1)  # (A, 1)
+    img = np.asarray(image, dtype=np.float64)[v, u].reshape(A, N, 3)
+    a = (img - (img * w).sum(1, keepdims=True) / np.maximum(cnt, 1)[:, None]) * w
+    b = (surface.colours[None] - (surface.colours[None] * w).sum(1, keepdims=True) / np.maximum(cnt, 1)[:, None]) * w
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = (a * b).sum(1) / np.sqrt((a * a).sum(1) * (b * b).sum(1))
+    score = np.nan_to_num(r, nan=0.0).mean(axis=1)
+    counts = cnt[:, 0].astype(int)
+    score[counts < min_points] = -1.0
+    return score, counts
+
+
+def refine_roll_colour(T_cam_obj, surface: ColouredSurface, image, K, depth=None, dist=None, span_deg: float = 45.0,
+                       step_deg: float = 1.5, prior_deg: float = 10.0, prior_weight: float = 0.02,
+                       depth_tol: float = 0.008, min_points: int = 50) -> ColourResult:
+    """Turn the pose about the object's long axis to where the model's colours match the image best.
+
+    On an elongated, nearly round object (a tool, a bottle) neither the depth image nor a few keypoints
+    a few pixels off pin the turn about the long axis; its printed pattern does. Candidates every ``step_deg``
+    within +-``span_deg`` of the input are scored by :func:`_colour_scores` (the image (H, W, 3) RGB uint8,
+    ``depth`` (H, W) metres or None, ``K``, ``dist``); the chosen turn maximises the score minus
+    ``prior_weight`` * (angle / ``prior_deg``)^2, which keeps the input where the colours hardly tell the
+    turns apart. Follow it by ICP (the turn is about the sampled centroid, not the depth's best fit).
+    """
+    T = as_transform(T_cam_obj, "T_cam_obj")
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3:
+        return ColourResult(T, 0.0, float("nan"), float("nan"), 0, False,
+                            f"the image must be (H, W, 3) RGB; got shape {img.shape}")
+    if step_deg <= 0 or span_deg < 0:
+        raise ValueError(f"step_deg must be > 0 and span_deg >= 0; got {step_deg}, {span_deg}")
+    n_side = int(np.floor(span_deg / step_deg + 1e-9))
+    angles = np.deg2rad(np.arange(-n_side, n_side + 1) * step_deg)
+    K = as_camera_matrix(K)
+    dist = as_dist(dist)
+    scores, counts = _colour_scores(_axis_turns(T, surface, angles), surface, img, depth, K, dist, depth_tol,
+                                    min_points)
+    i0 = n_side
+    if counts[i0] < min_points:
+        return ColourResult(T, 0.0, float("nan"), float("nan"), int(counts[i0]), False,
+                            f"only {counts[i0]} model points seen at the input pose (need {min_points})")
+    best = int(np.argmax(scores - prior_weight * (np.rad2deg(angles) / prior_deg) ** 2))
+    T_best = _axis_turns(T, surface, angles[best:best + 1])[0]
+    return ColourResult(T_best, float(np.rad2deg(angles[best])), float(scores[best]), float(scores[i0]),
+                        int(counts[i0]), True)
+
+
 # --------------------------------------------------------------------------- one frame, both routes
 
 
 def estimate_pose(uv, K, model_kp, method: str = "pnp", depth=None, dist=None, conf=None, icp: bool = False,
-                  model_points=None, reject: str | None = "eigen", seed: int = 0, **kwargs) -> PoseResult:
+                  model_points=None, reject: str | None = "eigen", seed: int = 0, colour: ColouredSurface | None = None,
+                  image=None, **kwargs) -> PoseResult:
     """One frame: ``method`` "pnp" or "horn" (needs ``depth``), optionally + ICP (needs depth and
     ``model_points`` (M, 3), object frame). ICP's outcome is in ``info["icp"]``; a failed ICP keeps the pose.
-    ``info["time_s"]`` is the solver's time, ``info["icp_time_s"]`` ICP's."""
+    With ``colour`` (a :class:`ColouredSurface`) and ``image`` (H, W, 3) RGB, the pose is then turned about the
+    long axis by :func:`refine_roll_colour` (``info["colour"]``) and, with ``icp``, ICP runs once more.
+    ``info["time_s"]`` is the solver's time, ``info["icp_time_s"]`` ICP's and the colour step's."""
     t0 = time.perf_counter()
     if method == "pnp":
         res = pose_pnp(uv, model_kp, K, dist, conf, seed=seed, **kwargs)
@@ -872,17 +1064,34 @@ def estimate_pose(uv, K, model_kp, method: str = "pnp", depth=None, dist=None, c
     else:
         raise ValueError(f"method must be 'pnp' or 'horn'; got {method!r}")
     res.info["time_s"] = time.perf_counter() - t0
-    if icp and res.ok:
-        if depth is None or model_points is None:
-            raise ValueError("icp=True needs depth and model_points")
-        t1 = time.perf_counter()
-        scene_pts = depth_points_near(depth, K, res.T_cam_obj, model_points, dist)
-        r = refine_icp(res.T_cam_obj, model_points, scene_pts)
-        res.info["icp"] = {"ok": r.ok, "reason": r.reason, "cost": r.cost, "n_points": r.n_points}
-        res.info["icp_time_s"] = time.perf_counter() - t1
+    if not res.ok:
+        return res
+    if icp and (depth is None or model_points is None):
+        raise ValueError("icp=True needs depth and model_points")
+    if colour is not None and image is None:
+        raise ValueError("colour refinement needs the image")
+    t1 = time.perf_counter()
+
+    def run_icp(key):
+        r = refine_icp(res.T_cam_obj, model_points, depth_points_near(depth, K, res.T_cam_obj, model_points, dist))
+        res.info[key] = {"ok": r.ok, "reason": r.reason, "cost": r.cost, "n_points": r.n_points}
         if r.ok:
             res.T_cam_obj = r.T_cam_obj
-            res.method += "+icp"
+        return r.ok
+
+    if icp and run_icp("icp"):
+        res.method += "+icp"
+    if colour is not None:
+        c = refine_roll_colour(res.T_cam_obj, colour, image, K, depth, dist)
+        res.info["colour"] = {"ok": c.ok, "reason": c.reason, "angle_deg": c.angle_deg, "score": c.score,
+                              "score_before": c.score_before}
+        if c.ok:
+            res.T_cam_obj = c.T_cam_obj
+            res.method += "+colour"
+            if icp:
+                run_icp("icp_after_colour")
+    if icp or colour is not None:
+        res.info["icp_time_s"] = time.perf_counter() - t1
     return res
 
 
@@ -951,8 +1160,9 @@ def add_occluder(depth, uv, fraction: float, rng: np.random.Generator, gap: floa
 
 def estimate_scene(scene, keypoints: dict, model_kp, method: str = "pnp", icp: bool = False, model_points=None,
                    reject: str | None = "eigen", obj_id: int = 1, seed: int = 0, frame_ids=None,
-                   **kwargs) -> dict[int, PoseResult]:
-    """``estimate_pose`` on every frame of a ``helpers.io.BopScene``.
+                   colour: ColouredSurface | None = None, **kwargs) -> dict[int, PoseResult]:
+    """``estimate_pose`` on every frame of a ``helpers.io.BopScene`` (with ``colour``, each frame's image is read
+    for the colour refinement).
 
     ``keypoints``: {frame id: rows} as ``keypoint_rows`` / ``noisy_gt_keypoints`` give. Returns {frame id:
     PoseResult} for every frame, failures included (a frame without keypoints fails with that reason).
@@ -967,8 +1177,10 @@ def estimate_scene(scene, keypoints: dict, model_kp, method: str = "pnp", icp: b
         cam = scene.cameras[fid]
         need_depth = method == "horn" or icp
         depth = scene.depth(fid) if need_depth and scene.has_depth(fid) else None
+        image = scene.rgb(fid) if colour is not None else None
         out[fid] = estimate_pose(kp[:, :2], cam.K, model, method, depth, cam.dist, conf, icp and depth is not None,
-                                 model_points, reject=reject, seed=seed + int(fid), **kwargs)
+                                 model_points, reject=reject, seed=seed + int(fid), colour=colour, image=image,
+                                 **kwargs)
     return out
 
 
@@ -1141,6 +1353,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reject", choices=("eigen", "sklearn", "none"), default="eigen",
                    help="Horn's outlier rejection (default: principal eigenvector)")
     p.add_argument("--icp", action="store_true", help="refine each pose by ICP on the depth image")
+    p.add_argument("--colour", action="store_true",
+                   help="then turn each pose about the object's long axis to match the mesh's colours to the image "
+                   "(needs a coloured --mesh; with --icp, ICP runs again after it)")
     p.add_argument("--obj-id", type=int, default=1)
     p.add_argument("--scene-id", type=int, default=None, help="BOP scene id in the CSV (default: folder name or 0)")
     p.add_argument("--min-conf", type=float, default=0.0, help="ignore keypoints with a lower confidence")
@@ -1155,10 +1370,16 @@ def main(argv: list[str] | None = None) -> int:
     scene = bio.BopScene(args.scene)
     kp_path = args.keypoints or DATA_SAMPLES / "models" / f"obj_{args.obj_id:06d}_keypoints.json"
     model_kp = bio.read_keypoints(kp_path, obj_id=args.obj_id).points
-    model_points = None
-    if args.icp:
+    model_points, colour = None, None
+    if args.icp or args.colour:
         mesh_path = args.mesh or DATA_SAMPLES / "models" / f"obj_{args.obj_id:06d}.ply"
-        model_points = surface_points(bio.read_mesh(mesh_path), 3000, seed=args.seed)
+        mesh = bio.read_mesh(mesh_path)
+        model_points = surface_points(mesh, 3000, seed=args.seed) if args.icp else None
+        if args.colour:
+            try:
+                colour = coloured_surface(mesh, seed=args.seed)
+            except ValueError as e:
+                raise ValueError(f"{mesh_path}: {e}") from None
     methods = ["pnp", "horn"] if args.method == "both" else [args.method]
     outs = {m: (args.out.with_name(f"{args.out.stem}_{m}{args.out.suffix}") if len(methods) > 1 else args.out)
             for m in methods}
@@ -1171,7 +1392,7 @@ def main(argv: list[str] | None = None) -> int:
     for m in methods:
         kw = {"px_noise": args.px_noise} if m == "horn" else {"reprojection_error": args.ransac_px}
         results = estimate_scene(scene, preds, model_kp, m, icp=args.icp, model_points=model_points, reject=reject,
-                                 obj_id=args.obj_id, seed=args.seed, min_conf=args.min_conf, **kw)
+                                 obj_id=args.obj_id, seed=args.seed, min_conf=args.min_conf, colour=colour, **kw)
         rows = [{"scene_id": scene_id, "im_id": fid, "obj_id": args.obj_id, "score": r.n_inliers / len(model_kp),
                  "T_cam_obj": r.T_cam_obj, "time": r.info.get("time_s", -1.0) + r.info.get("icp_time_s", 0.0)}
                 for fid, r in results.items() if r.ok]

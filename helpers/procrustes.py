@@ -55,7 +55,8 @@ def horn_quaternion_matrix(S: np.ndarray) -> np.ndarray:
     S = np.asarray(S, dtype=np.float64)
     if S.shape != (3, 3):
         raise ValueError(f"S must have shape (3, 3); got {S.shape}")
-    (Sxx, Sxy, Sxz), (Syx, Syy, Syz), (Szx, Szy, Szz) = S
+    # Python floats: numpy's per-element overhead would dominate at this size (pose_horn calls this per frame)
+    (Sxx, Sxy, Sxz), (Syx, Syy, Syz), (Szx, Szy, Szz) = S.tolist()
     return np.array(
         [
             [Sxx + Syy + Szz, Syz - Szy, Szx - Sxz, Sxy - Syx],

@@ -243,21 +243,43 @@ class _CachedDataset(torch.utils.data.Dataset):
         return np.random.default_rng([self.seed, self.epoch, int(index)])
 
 
+@dataclass(frozen=True)
+class CropAugment:
+    """Random geometry of the training crops: in-plane rotation up to +-``rotation_deg``, zoom in ``scale``
+    (min, max), centre shift up to +-``shift`` of the side, shear up to +-``shear`` and a stretch of the two axes
+    by exp(+-``aspect``) in opposite senses (area kept)."""
+
+    rotation_deg: float = 20.0
+    scale: tuple[float, float] = (0.8, 1.25)
+    shift: float = 0.08
+    shear: float = 0.0
+    aspect: float = 0.0
+
+    def __post_init__(self):
+        if not 0 < self.scale[0] <= self.scale[1]:
+            raise ValueError(f"CropAugment.scale must be (min, max) with 0 < min <= max; got {self.scale}")
+        for name in ("rotation_deg", "shift", "shear", "aspect"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"CropAugment.{name} must be >= 0; got {getattr(self, name)}")
+
+
 class KeypointDataset(_CachedDataset):
     """Square crops around each labelled box, with Gaussian target heatmaps, for the hourglass.
 
     ``__getitem__`` returns {"image": (3, S, S) float in [0, 1], "target": (K, h, h), "weight": (K,),
-    "A": (2, 3) frame->crop affine, "keypoints": (K, 3) frame labels}. With ``augment`` the crop is zoomed
-    (x0.8-1.25), shifted (+-8 % of the side), rotated (+-20 deg) and colour-jittered, which also trains the
-    network for a detector's imprecise boxes. ``hidden_targets``: keypoints labelled invisible (self-occluded) but
+    "A": (2, 3) frame->crop affine, "keypoints": (K, 3) frame labels}. With ``augment`` the crop is zoomed,
+    shifted, rotated (and sheared / stretched) as ``geometry`` (a :class:`CropAugment`; default x0.8-1.25,
+    +-8 % of the side, +-20 deg) says, and colour-jittered, which also trains the network for a detector's
+    imprecise boxes. ``hidden_targets``: keypoints labelled invisible (self-occluded) but
     inside the crop get a target as well (default); False gives them an empty map.
     """
 
     CACHE_FACTOR = 2.6  # cached region side / longer box side: room for zoom-out, shift and rotation
 
     def __init__(self, items, config: HourglassConfig, augment: bool = True, seed: int = 0, progress: bool = False,
-                 hidden_targets: bool = True):
+                 hidden_targets: bool = True, geometry: CropAugment | None = None):
         self.config = config
+        self.geometry = geometry or CropAugment()
         self.hidden_targets = hidden_targets
         self.cache_px = int(round(config.in_size * self.CACHE_FACTOR / config.margin / 16) * 16)
         super().__init__(items, augment, seed, progress, "caching keypoint crops")
@@ -279,10 +301,19 @@ class KeypointDataset(_CachedDataset):
         if not self.augment:
             return square_crop(it.bbox, self.config.in_size, self.config.margin)
         rng = self._rng(index)
-        return square_crop(
-            it.bbox, self.config.in_size, self.config.margin, rotation=np.deg2rad(rng.uniform(-20, 20)),
-            scale=float(np.exp(rng.uniform(np.log(0.8), np.log(1.25)))), shift=tuple(rng.uniform(-0.08, 0.08, 2)),
+        g = self.geometry
+        A = square_crop(
+            it.bbox, self.config.in_size, self.config.margin, rotation=np.deg2rad(rng.uniform(-1, 1) * g.rotation_deg),
+            scale=float(np.exp(rng.uniform(np.log(g.scale[0]), np.log(g.scale[1])))),
+            shift=tuple(rng.uniform(-g.shift, g.shift, 2)),
         )
+        if g.shear == 0 and g.aspect == 0:
+            return A
+        # a view from a slightly different direction foreshortens the object: shear and stretch about the centre
+        a = float(np.exp(rng.uniform(-g.aspect, g.aspect)))
+        S = np.array([[np.sqrt(a), rng.uniform(-g.shear, g.shear)], [0.0, 1.0 / np.sqrt(a)]])
+        m = (self.config.in_size - 1) / 2
+        return np.column_stack([S @ A[:, :2], S @ (A[:, 2] - m) + m])
 
     def __getitem__(self, index: int) -> dict:
         c = self.config
@@ -883,7 +914,9 @@ def plot_curves(rows: list[dict], ax=None, metric: str | None = None):
 SAMPLE_PRESET = {
     "hourglass": {"model": {"features": 64, "depth": 4, "stride": 4, "in_size": 128, "sigma": 2.0, "margin": 1.25},
                   "train": {"steps": 4400, "batch_size": 8, "lr": 3e-3, "val_every": 500, "threads": 1,
-                            "max_val": 100, "fg_weight": 10.0}},
+                            "max_val": 100, "fg_weight": 10.0},
+                  # views of the object from other directions: wider turns, zoom, shear and stretch of the crops
+                  "augment": {"rotation_deg": 45.0, "scale": (0.75, 1.33), "shear": 0.15, "aspect": 0.15}},
     "detector": {"model": {"width": 16, "stride": 4, "in_w": 160, "in_h": 120, "zoom": 1.8},
                  "train": {"steps": 1200, "batch_size": 16, "lr": 3e-3, "val_every": 200, "threads": 1,
                            "max_val": 100, "size_weight": 5.0},
@@ -925,7 +958,8 @@ def _train_both(kinds, train_scenes, comp_scenes, val_scenes, out, args, preset:
         mc = dict(p.get("model", {}), obj_id=args.obj_id)
         if kind == "hourglass":
             hc = HourglassConfig(n_keypoints=K, **mc)
-            tr = KeypointDataset(items, hc, augment=True, seed=tcfg.seed, progress=True)
+            aug = {k: tuple(v) if isinstance(v, list) else v for k, v in p.get("augment", {}).items()}
+            tr = KeypointDataset(items, hc, augment=True, seed=tcfg.seed, progress=True, geometry=CropAugment(**aug))
             va = KeypointDataset(val, hc, augment=False, progress=True) if val else None
         else:
             dc = DetectorConfig(**mc)

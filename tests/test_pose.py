@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from helpers import geometry as g
 from helpers import io as bio
@@ -573,3 +575,159 @@ def test_horn_reports_failure_rather_than_a_pose_that_contradicts_the_image(prob
     assert sum("disagrees with the 2D keypoints" in r for r in reasons) >= 5, reasons
     res = pose.pose_horn(uv_of(kp, T), wall, K, kp, verify_px=None)
     assert res.ok  # without the check the wrong pose would have been returned
+
+
+# --------------------------------------------------------------------------- colour: the turn about the long axis
+
+YELLOW, BLACK, GREY = (230, 190, 20), (25, 25, 25), (140, 140, 140)
+
+
+def coloured_cylinder(pattern: str = "panel"):
+    """A 2 x 14 cm cylinder along z: yellow with a black 70-degree panel ("panel", the turn is visible) or
+    with black bands along z only ("bands", every turn looks the same); grey end caps."""
+    m = trimesh.creation.cylinder(radius=0.02, height=0.14, sections=96)
+    c = m.triangles_center
+    side = np.abs(m.face_normals[:, 2]) < 0.5
+    if pattern == "panel":
+        az = np.degrees(np.arctan2(c[:, 1], c[:, 0]))
+        dark = side & (az > 0) & (az < 70)
+    else:
+        dark = side & (np.floor((c[:, 2] + 0.07) / 0.02) % 2 == 0)
+    rgb = np.where(dark[:, None], BLACK, YELLOW)
+    rgb[~side] = GREY
+    m.visual.face_colors = np.c_[rgb, np.full(len(rgb), 255)].astype(np.uint8)
+    return m
+
+
+def render_rgbd(mesh, T_cam_obj, shape=(480, 640)):
+    """Ray-cast RGB (Lambert-shaded face colours on a mid-grey background) and z-depth of ``mesh``."""
+    m = mesh.copy()
+    m.apply_transform(T_cam_obj)
+    H, W = shape
+    vv, uu = np.mgrid[0:H, 0:W]
+    uv = np.c_[uu.ravel(), vv.ravel()].astype(float)
+    o, d = g.pixel_rays(uv, K)
+    loc, idx, tri = m.ray.intersects_location(o, d, multiple_hits=False)
+    img = np.full((H * W, 3), 110.0)
+    shade = 0.35 + 0.65 * np.clip(-(m.face_normals[tri] @ np.array([0.3, -0.5, 0.81])), 0, None)
+    img[idx] = m.visual.face_colors[tri, :3] * shade[:, None]
+    D = np.full(H * W, BACKGROUND_M, dtype=np.float32)
+    D[idx] = loc[:, 2]
+    return img.reshape(H, W, 3).astype(np.uint8), D.reshape(H, W)
+
+
+def panel_facing_pose(tilt: float = 0.3):
+    """T_cam_obj of the cylinder lying across the image, its panel (azimuth 35 deg) turned to the camera."""
+    a = np.deg2rad(35.0)
+    panel = np.array([np.cos(a), np.sin(a), 0.0])
+    E = np.c_[panel, [0.0, 0.0, 1.0], np.cross(panel, [0.0, 0.0, 1.0])]
+    f1 = np.array([0.0, tilt, -1.0]) / np.hypot(tilt, 1.0)
+    F = np.c_[f1, [1.0, 0.0, 0.0], np.cross(f1, [1.0, 0.0, 0.0])]
+    return g.make_T(F @ E.T, [0.01, -0.02, 0.5])
+
+
+def turned(T, surface, deg):
+    return pose._axis_turns(T, surface, np.deg2rad([deg]))[0]
+
+
+@pytest.fixture(scope="module")
+def cylinder_view():
+    mesh = coloured_cylinder("panel")
+    T = panel_facing_pose()
+    img, D = render_rgbd(mesh, T)
+    return mesh, pose.coloured_surface(mesh, 3000), T, img, D
+
+
+@pytest.mark.parametrize("start_deg", [-30.0, -12.0, 25.0, 40.0])
+def test_colour_refinement_finds_the_turn_about_the_long_axis(cylinder_view, start_deg):
+    mesh, surf, T, img, D = cylinder_view
+    assert abs(abs(surf.axis[2]) - 1) < 1e-3  # the cylinder's long axis is z
+    r = pose.refine_roll_colour(turned(T, surf, start_deg), surf, img, K, D)
+    assert r.ok, r.reason
+    assert abs(r.angle_deg + start_deg) <= 3.0, r.angle_deg  # one 1.5-degree step either side, and the prior
+    assert metrics.rotation_error(r.T_cam_obj, T) < 3.0
+    assert r.score > r.score_before
+
+
+def test_colour_refinement_keeps_the_pose_when_colours_cannot_tell_the_turns_apart():
+    mesh = coloured_cylinder("bands")
+    T = panel_facing_pose()
+    img, D = render_rgbd(mesh, T)
+    surf = pose.coloured_surface(mesh, 3000)
+    r = pose.refine_roll_colour(turned(T, surf, 20.0), surf, img, K, D)
+    assert r.ok and abs(r.angle_deg) <= 1.5, r.angle_deg  # the prior keeps the input on a flat score
+
+
+def test_colour_refinement_without_depth_uses_facing_points_only(cylinder_view):
+    mesh, surf, T, img, D = cylinder_view
+    r = pose.refine_roll_colour(turned(T, surf, 25.0), surf, img, K, depth=None)
+    assert r.ok and abs(r.angle_deg + 25.0) <= 3.0, r.angle_deg
+
+
+def test_colour_refinement_bad_inputs(cylinder_view):
+    mesh, surf, T, img, D = cylinder_view
+    grey = pose.refine_roll_colour(T, surf, img[..., 0], K, D)
+    assert not grey.ok and "(H, W, 3)" in grey.reason and np.allclose(grey.T_cam_obj, T)
+    away = T.copy()
+    away[:3, 3] = [3.0, 0.0, 0.5]  # projects outside the image
+    r = pose.refine_roll_colour(away, surf, img, K, D)
+    assert not r.ok and "model points seen" in r.reason and np.allclose(r.T_cam_obj, away)
+    with pytest.raises(ValueError, match="step_deg"):
+        pose.refine_roll_colour(T, surf, img, K, D, step_deg=0)
+    with pytest.raises(ValueError, match="no vertex, face or texture colours"):
+        pose.coloured_surface(trimesh.creation.box())
+    one = trimesh.creation.box()
+    one.visual.face_colors = [200, 10, 10, 255]
+    with pytest.raises(ValueError, match="one colour only"):
+        pose.coloured_surface(one)
+
+
+@settings(max_examples=40, deadline=None)
+@given(a=st.floats(-3.0, 3.0), b=st.floats(-3.0, 3.0), s=st.floats(-0.07, 0.07))
+def test_axis_turns_fix_the_axis_and_compose(a, b, s):
+    surf = pose.ColouredSurface(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.array([0.01, -0.02, 0.03]),
+                                np.array([0.0, 0.6, 0.8]))
+    T = g.make_T(g.R_from_rpy(0.3, -0.2, 1.0), [0.1, 0.0, 0.6])
+    Tab = pose._axis_turns(T, surf, np.array([a, b, a + b, 0.0]))
+    on_axis = surf.centroid + s * surf.axis
+    assert np.allclose(g.transform_points(Tab[0], on_axis[None]), g.transform_points(T, on_axis[None]), atol=1e-9)
+    assert np.allclose(pose._axis_turns(Tab[0], surf, np.array([b]))[0], Tab[2], atol=1e-9)
+    assert np.allclose(Tab[3], T)
+
+
+def test_estimate_pose_with_colour_then_icp_on_the_cylinder(cylinder_view):
+    mesh, surf, T, img, D = cylinder_view
+    kp = pose.surface_points(mesh, 20, seed=3)
+    start = turned(T, surf, 30.0)  # keypoints consistent with a pose turned 30 deg: the long-axis ambiguity
+    uv = uv_of(kp, start)
+    res = pose.estimate_pose(uv, K, kp, "pnp", depth=D, icp=True, model_points=pose.surface_points(mesh, 2000),
+                             colour=surf, image=img)
+    assert res.ok and res.method.endswith("+icp+colour"), res.method
+    assert res.info["colour"]["ok"] and abs(res.info["colour"]["angle_deg"] + 30) <= 4.5
+    assert metrics.rotation_error(res.T_cam_obj, T) < 3.0 and "icp_after_colour" in res.info
+    with pytest.raises(ValueError, match="needs the image"):
+        pose.estimate_pose(uv, K, kp, "pnp", colour=surf)
+
+
+def test_colour_refinement_on_the_twin_halves_the_yaw_error(tmp_path):
+    """Shipped networks, quick validation frames: HORN+ICP then the colour turn (+ICP) against HORN+ICP alone."""
+    kp = GENERATED.parent.parent / "models" / "obj_000001_keypoints.json"
+    ck = GENERATED.parent.parent / "checkpoints"
+    if not (GENERATED / ".complete").is_file() or not (ck / "hourglass.pt").is_file():
+        pytest.skip(f"rendered samples {GENERATED / '.complete'} or shipped checkpoints {ck} absent")
+    pts = metrics.model_points(bio.read_mesh(kp.parent / "obj_000001.ply"))
+    for name in ("val_bg1", "val_bg2"):
+        yaw = {}
+        for extra in ([], ["--colour"]):
+            out = tmp_path / f"{name}{len(extra)}.csv"
+            assert pose.main([str(GENERATED / name), "--checkpoint", str(ck), "--method", "horn", "--icp", *extra,
+                              "--out", str(out)]) == 0
+            errors = metrics.evaluate_scene(metrics.read_bop_results(out), bio.BopScene(GENERATED / name), pts)
+            yaw[bool(extra)] = np.mean([abs(e.yaw) for e in errors])
+        print(f"{name}: mean |yaw| {yaw[False]:.2f} -> {yaw[True]:.2f} deg with the colour turn")
+        assert yaw[True] < 0.5 * yaw[False], yaw
+    bad = tmp_path / "grey.ply"
+    trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(bad)
+    with pytest.raises(ValueError, match="grey.ply: the mesh has no"):
+        pose.main([str(GENERATED / "val_bg1"), "--gt-keypoints-noise", "1", "--colour", "--mesh", str(bad),
+                   "--out", str(tmp_path / "x.csv")])

@@ -9,9 +9,10 @@ import pytest
 import torch
 
 from helpers import io
-from helpers.detector import DetectorConfig, crop_to_frame, decode_detection
+from helpers.detector import DetectorConfig, crop_image, crop_to_frame, decode_detection
 from helpers.hourglass import HourglassConfig, decode_heatmaps, heatmap_to_crop
 from helpers.training import (
+    CropAugment,
     DetectionDataset,
     KeypointDataset,
     TrainConfig,
@@ -91,6 +92,38 @@ def test_keypoint_targets_land_on_the_labels(scenes, augment):
         ok = (xyc[:, 2] > 0.8) & (xyc[:, :2] >= 1).all(1) & (xyc[:, :2] <= 14).all(1)
         assert ok.sum() >= 10
         assert np.abs(uv[ok] - kp[ok, :2]).max() < 0.02
+
+
+SHEARED = CropAugment(rotation_deg=45.0, scale=(0.75, 1.33), shear=0.3, aspect=0.3)
+
+
+@pytest.mark.parametrize("geometry", [CropAugment(), SHEARED])
+def test_augmented_crops_keep_image_and_labels_together(scenes, geometry):
+    """Sheared / stretched crops: the targets decode back to the labels and the image is the frame warped by
+    the returned affine (the cached region's warp composes with it exactly)."""
+    cfg = HourglassConfig(**dict(HC, sigma=1.5))
+    items = read_labelled_frames([scenes[0]])
+    ds = KeypointDataset(items, cfg, augment=True, seed=9, geometry=geometry)
+    n_sheared = 0
+    for i in range(6):
+        s = ds[i]
+        A = s["A"].numpy()
+        n_sheared += abs(float(np.dot(A[0, :2], A[1, :2]))) / float(np.linalg.norm(A[0, :2]) ** 2) > 0.02
+        xyc = decode_heatmaps(s["target"])
+        uv = crop_to_frame(heatmap_to_crop(xyc[:, :2], cfg.stride), A)
+        ok = (xyc[:, 2] > 0.8) & (xyc[:, :2] >= 1).all(1) & (xyc[:, :2] <= 14).all(1)
+        assert ok.sum() >= 5 and np.abs(uv[ok] - s["keypoints"].numpy()[ok, :2]).max() < 0.02
+        direct = crop_image(io.read_image(items[i].rgb_path), A, cfg.in_size).astype(float).mean(axis=2)
+        got = s["image"].numpy().mean(axis=0)
+        assert np.corrcoef(direct.ravel(), got.ravel())[0, 1] > 0.9  # equal up to the colour jitter
+    assert (n_sheared > 0) == (geometry is SHEARED)  # non-orthogonal rows: a shear or stretch was applied
+
+
+def test_crop_augment_rejects_bad_settings():
+    with pytest.raises(ValueError, match="scale"):
+        CropAugment(scale=(1.2, 0.8))
+    with pytest.raises(ValueError, match="shear"):
+        CropAugment(shear=-0.1)
 
 
 def test_hidden_keypoints_targets(tmp_path, scenes):
