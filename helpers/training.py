@@ -915,8 +915,9 @@ SAMPLE_PRESET = {
     "hourglass": {"model": {"features": 64, "depth": 4, "stride": 4, "in_size": 128, "sigma": 2.0, "margin": 1.25},
                   "train": {"steps": 4400, "batch_size": 8, "lr": 3e-3, "val_every": 500, "threads": 1,
                             "max_val": 100, "fg_weight": 10.0},
-                  # views of the object from other directions: wider turns, zoom, shear and stretch of the crops
-                  "augment": {"rotation_deg": 45.0, "scale": (0.75, 1.33), "shear": 0.15, "aspect": 0.15}},
+                  # crop geometry (CropAugment); {} = its defaults. Wider turns (45 or 180 deg) with shear and
+                  # stretch scored no better on BG1 + BG2 within the same 4 400 steps (README).
+                  "augment": {}},
     "detector": {"model": {"width": 16, "stride": 4, "in_w": 160, "in_h": 120, "zoom": 1.8},
                  "train": {"steps": 1200, "batch_size": 16, "lr": 3e-3, "val_every": 200, "threads": 1,
                            "max_val": 100, "size_weight": 5.0},
