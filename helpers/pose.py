@@ -1019,6 +1019,10 @@ def refine_roll_colour(T_cam_obj, surface: ColouredSurface, image, K, depth=None
     ``depth`` (H, W) metres or None, ``K``, ``dist``); the chosen turn maximises the score minus
     ``prior_weight`` * (angle / ``prior_deg``)^2, which keeps the input where the colours hardly tell the
     turns apart. Follow it by ICP (the turn is about the sampled centroid, not the depth's best fit).
+
+    It needs a printed, many-coloured object whose mesh colours match the camera's: on LM-O's real frames
+    (single-coloured objects, scanned vertex colours, other objects in front, depth in one frame only) the
+    agreement is weak (correlations 0.1-0.3, not peaked at the true pose) and a 20 degree start is not undone.
     """
     T = as_transform(T_cam_obj, "T_cam_obj")
     img = np.asarray(image)
