@@ -975,18 +975,7 @@ def _colour_scores(poses: np.ndarray, surface: ColouredSurface, image: np.ndarra
     seen = ((n * P).sum(axis=2) < 0) & (P[..., 2] > 1e-3)
     uv = np.full((A * N, 2), -1.0)
     flat = seen.reshape(-1)
-    Pf = P.reshape(-1, 3)[flat]
-    if dist is None or len(dist) <= 5:
-        # OpenCV's k1, k2, p1, p2, k3 model in numpy: cv2.projectPoints costs 3x more for ~10^5 points
-        d = np.zeros(5) if dist is None else np.r_[dist, np.zeros(5 - len(dist))]
-        x, y = Pf[:, 0] / Pf[:, 2], Pf[:, 1] / Pf[:, 2]
-        r2 = x * x + y * y
-        radial = 1 + r2 * (d[0] + r2 * (d[1] + r2 * d[4]))
-        xd = x * radial + 2 * d[2] * x * y + d[3] * (r2 + 2 * x * x)
-        yd = y * radial + d[2] * (r2 + 2 * y * y) + 2 * d[3] * x * y
-        uv[flat] = np.column_stack([K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]])
-    else:
-        uv[flat] = project_points(Pf, K, dist)
+    uv[flat] = project_points(P.reshape(-1, 3)[flat], K, dist)
     H, W = image.shape[:2]
     u, v = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
     flat &= (u >= 0) & (u < W) & (v >= 0) & (v < H)

@@ -79,12 +79,16 @@ def test_look_at_points_the_optical_axis():
     assert T_world_cam[:3, 1] @ [0, 0, 1] < 0
 
 
-def test_project_matches_opencv_with_distortion():
+@pytest.mark.parametrize("dist", [DIST, DIST[:4], [0.1, -0.2, 0.001, 0.002, 0.05, 0.01, 0.0, 0.0]])
+def test_project_matches_opencv_with_distortion(dist):
+    """The numpy path (4 or 5 coefficients) and OpenCV's (8) give OpenCV's pixels, skew unused as there."""
     rng = np.random.default_rng(3)
     P = np.c_[rng.uniform(-0.3, 0.3, (20, 2)), rng.uniform(0.5, 2.0, 20)]
-    ours = g.project_points(P, K, DIST)
-    ref, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), K, DIST)
-    assert np.allclose(ours, ref.reshape(-1, 2))
+    dist = np.asarray(dist, dtype=float)
+    for KK in (K, K + np.array([[0.0, 0.7, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])):
+        ours = g.project_points(P, KK, dist)
+        ref, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), KK, dist)
+        assert np.allclose(ours, ref.reshape(-1, 2), atol=1e-9)
 
 
 # ---------------------------------------------------------------- property tests
