@@ -54,7 +54,7 @@ ORTHONORMAL_TOL = 1e-5
 
 
 def _finite(a: np.ndarray, name: str) -> np.ndarray:
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():  # (the method: np.all's dispatch costs more than the check at small sizes)
         raise ValueError(f"{name} must be finite; it contains NaN or inf")
     return a
 
@@ -112,9 +112,10 @@ def as_camera_matrix(K, name: str = "K") -> np.ndarray:
     if a.shape != (3, 3):
         raise ValueError(f"{name} must have shape (3, 3) or (9,); got {a.shape}")
     _finite(a, name)
-    if a[0, 0] <= 0 or a[1, 1] <= 0:
-        raise ValueError(f"{name} must have positive focal lengths; got fx={a[0, 0]}, fy={a[1, 1]}")
-    if np.abs(a[2] - [0.0, 0.0, 1.0]).max() > 1e-9 or abs(a[1, 0]) > 1e-9:
+    (fx, _, _), (k10, fy, _), (k20, k21, k22) = a.tolist()
+    if fx <= 0 or fy <= 0:
+        raise ValueError(f"{name} must have positive focal lengths; got fx={fx}, fy={fy}")
+    if max(abs(k20), abs(k21), abs(k22 - 1.0), abs(k10)) > 1e-9:
         raise ValueError(f"{name} must be upper triangular with last row [0, 0, 1]; got {a.tolist()}")
     return a
 
@@ -129,7 +130,7 @@ def as_dist(dist, name: str = "dist") -> np.ndarray | None:
     if a.size not in (4, 5, 8, 12, 14):
         raise ValueError(f"{name} must have 4, 5, 8, 12 or 14 coefficients (OpenCV's model); got {a.size}")
     _finite(a, name)
-    if not np.any(a):
+    if not a.any():
         return None
     return a
 
@@ -380,9 +381,16 @@ def backproject(uv, depth, K) -> np.ndarray:
 
 def undistort_pixels(uv, K, dist) -> np.ndarray:
     """Normalised image coordinates (N, 2) (x/z, y/z) of distorted pixels ``uv`` (N, 2)."""
-    uv = as_pixels(uv)
-    K = as_camera_matrix(K)
-    dist = as_dist(dist)
+    return _undistort(as_pixels(uv), as_camera_matrix(K), as_dist(dist))
+
+
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+_HAS_UNDISTORT_ITER = hasattr(cv2, "undistortPointsIter")  # OpenCV 4.x; 5.x folded it into undistortPoints
+
+
+def _undistort(uv: np.ndarray, K: np.ndarray, dist: np.ndarray | None) -> np.ndarray:
+    """``undistort_pixels`` on inputs already checked by ``as_pixels``, ``as_camera_matrix`` and ``as_dist``
+    (for per-frame inner loops, where the checks cost more than the undistortion)."""
     if uv.shape[0] == 0:
         return np.zeros((0, 2))
     if dist is None:
@@ -390,12 +398,11 @@ def undistort_pixels(uv, K, dist) -> np.ndarray:
         y = (uv[:, 1] - cy) / fy
         return np.stack([(uv[:, 0] - cx - s * y) / fx, y], axis=1)
     # Iterative undistortion; more iterations than the default 5 so strong lens distortion converges.
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
     src = uv.reshape(-1, 1, 2)
-    if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x
-        xy = cv2.undistortPointsIter(src, K, dist, None, None, crit)
-    else:  # OpenCV 5.x folded the criteria into undistortPoints
-        xy = cv2.undistortPoints(src, K, dist, R=None, P=None, criteria=crit)
+    if _HAS_UNDISTORT_ITER:
+        xy = cv2.undistortPointsIter(src, K, dist, None, None, _UNDISTORT_CRITERIA)
+    else:
+        xy = cv2.undistortPoints(src, K, dist, R=None, P=None, criteria=_UNDISTORT_CRITERIA)
     return xy.reshape(-1, 2)
 
 

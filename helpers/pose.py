@@ -21,6 +21,7 @@ The command line ``python -m helpers estimate`` runs a whole scene and writes a 
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import time
 import warnings
@@ -34,6 +35,7 @@ from . import io as bio
 from .config import DATA_SAMPLES
 from .geometry import (
     T_from_rvec_tvec,
+    _undistort,
     as_camera_matrix,
     as_dist,
     as_transform,
@@ -132,7 +134,7 @@ def _as_model(model_kp) -> np.ndarray:
 
 
 def _usable(uv: np.ndarray, model: np.ndarray, conf, min_conf: float) -> np.ndarray:
-    ok = np.all(np.isfinite(uv), axis=1) & np.all(np.isfinite(model), axis=1)
+    ok = np.isfinite(uv).all(axis=1) & np.isfinite(model).all(axis=1)
     if conf is not None:
         c = np.asarray(conf, dtype=np.float64).reshape(-1)
         if c.shape[0] != uv.shape[0]:
@@ -167,6 +169,12 @@ def _sym3_eigvals(A: np.ndarray) -> tuple[float, float, float]:
     e_max = q + 2.0 * p * math.cos(phi)
     e_min = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
     return e_max, 3.0 * q - e_max - e_min, e_min
+
+
+def _median(a: np.ndarray) -> float:
+    """Median of a non-empty 1-D array (np.median's dispatch costs 20x more at keypoint sizes)."""
+    s = np.sort(a)
+    return 0.5 * float(s[(s.size - 1) // 2] + s[s.size // 2])
 
 
 def _pdist(P: np.ndarray) -> np.ndarray:
@@ -294,16 +302,28 @@ def backproject_keypoints(
     -------
     points : (N, 3) metres, NaN where invalid; valid : (N,) bool.
     """
-    pts, valid, _, _ = _backproject(uv, depth, K, dist, window, agg, min_valid_fraction, depth_range, edge_tol)
+    pts, valid, _, _ = _backproject(_as_uv(uv), depth, as_camera_matrix(K), as_dist(dist), window, agg,
+                                    min_valid_fraction, depth_range, edge_tol)
     return pts, valid
+
+
+@functools.lru_cache(maxsize=8)
+def _window(w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A (2w + 1)^2 pixel window, row by row: column offsets du (P,), row offsets dv (P,), and the terms
+    (P, 6) 1, du, dv, du^2, du dv, dv^2 of a plane's normal equations (read-only: shared between calls)."""
+    offs = np.arange(-w, w + 1)
+    dv, du = (a.reshape(-1) for a in np.meshgrid(offs, offs, indexing="ij"))
+    terms = np.column_stack([np.ones(du.size), du, dv, du * du, du * dv, dv * dv])
+    for a in (du, dv, terms):
+        a.flags.writeable = False
+    return du, dv, terms
 
 
 def _backproject(uv, depth, K, dist, window, agg="plane", min_valid_fraction=0.3, depth_range=(0.05, 10.0),
                  edge_tol=0.01):
-    """``backproject_keypoints`` plus each keypoint's depth slope (N,), metres of depth per pixel of shift, and
-    the undistorted normalised coordinates (N, 2) of every finite pixel (NaN elsewhere)."""
-    uv = _as_uv(uv)
-    K = as_camera_matrix(K)
+    """``backproject_keypoints`` on checked inputs (uv (N, 2) from ``_as_uv``, K from ``as_camera_matrix``,
+    dist from ``as_dist``), plus each keypoint's depth slope (N,), metres of depth per pixel of shift, and the
+    undistorted normalised coordinates (N, 2) of every finite pixel (NaN elsewhere)."""
     D = np.asarray(depth)  # no float64 copy of the whole image: only the windows are read
     if D.ndim != 2:
         raise ValueError(f"depth must be an (H, W) image in metres; got shape {D.shape}")
@@ -312,74 +332,78 @@ def _backproject(uv, depth, K, dist, window, agg="plane", min_valid_fraction=0.3
     n = uv.shape[0]
     H, W = D.shape
     pts = np.full((n, 3), np.nan)
-    finite = np.all(np.isfinite(uv), axis=1)
     slope = np.zeros(n)
-    if not np.any(finite):
+    finite = np.isfinite(uv).all(axis=1)
+    if not finite.any():
         return pts, np.zeros(n, dtype=bool), slope, np.full((n, 2), np.nan)
-    col = np.full(n, -1, dtype=np.int64)
-    row = np.full(n, -1, dtype=np.int64)
-    col[finite] = np.rint(uv[finite, 0]).astype(np.int64)
-    row[finite] = np.rint(uv[finite, 1]).astype(np.int64)
+    # (clipped first, so a huge coordinate cannot overflow the integer conversion; it stays outside)
+    col = np.rint(np.clip(np.where(finite, uv[:, 0], -1.0), -1.0, W)).astype(np.int64)
+    row = np.rint(np.clip(np.where(finite, uv[:, 1], -1.0), -1.0, H)).astype(np.int64)
     inside = finite & (col >= 0) & (col < W) & (row >= 0) & (row < H)
-    w = int(window)
-    offs = np.arange(-w, w + 1)
-    rr = np.clip(row[:, None, None] + offs[None, :, None], 0, H - 1)
-    cc = np.clip(col[:, None, None] + offs[None, None, :], 0, W - 1)
-    patch = D[rr, cc].reshape(n, -1).astype(np.float64)
-    # Window pixels that fall off the image count as invalid, not as the clipped edge value.
-    r_in = (row[:, None] + offs >= 0) & (row[:, None] + offs < H)
-    c_in = (col[:, None] + offs >= 0) & (col[:, None] + offs < W)
-    on = (r_in[:, :, None] & c_in[:, None, :]).reshape(n, -1)
-    with np.errstate(invalid="ignore"):
-        good = (patch >= depth_range[0]) & (patch <= depth_range[1]) & on  # NaN compares False
-    frac = good.mean(axis=1)
     z = np.full(n, np.nan)
-    if agg == "center":
-        c = patch.shape[1] // 2
-        sel = inside & good[:, c]
-        z[sel] = patch[sel, c]
-    else:
-        sel = inside & (frac >= min_valid_fraction) & np.any(good, axis=1)
-        if np.any(sel):
-            vals = np.sort(np.where(good[sel], patch[sel], np.inf), axis=1)
-            k = good[sel].sum(axis=1)
-            rows_ = np.arange(k.size)
-            z[sel] = vals[:, 0] if agg == "min" else 0.5 * (vals[rows_, (k - 1) // 2] + vals[rows_, k // 2])
-        if np.any(sel):
-            z[sel], slope[sel] = _plane_depth(patch[sel], good[sel], z[sel], offs,
-                                              uv[sel] - np.column_stack([col, row])[sel], edge_tol, agg == "plane")
+    idx = np.flatnonzero(inside)
+    if idx.size:
+        du, dv, terms = _window(int(window))
+        rr = row[idx, None] + dv  # (M, P)
+        cc = col[idx, None] + du
+        # Window pixels that fall off the image count as invalid, not as the clipped edge value.
+        on = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)
+        patch = D[np.clip(rr, 0, H - 1), np.clip(cc, 0, W - 1)].astype(np.float64)
+        with np.errstate(invalid="ignore"):
+            good = on & (patch >= depth_range[0]) & (patch <= depth_range[1])  # NaN compares False
+        if agg == "center":
+            c = du.size // 2
+            keep = good[:, c]
+            z[idx[keep]] = patch[keep, c]
+        else:
+            k = good.sum(axis=1)
+            keep = (k / du.size >= min_valid_fraction) & (k > 0)
+            if keep.any():
+                g_, p_, k_ = good[keep], patch[keep], k[keep]
+                vals = np.sort(np.where(g_, p_, np.inf), axis=1)
+                rows_ = np.arange(k_.size)
+                z_k = vals[:, 0] if agg == "min" else 0.5 * (vals[rows_, (k_ - 1) // 2] + vals[rows_, k_ // 2])
+                sub = idx[keep]
+                frac_uv = uv[sub] - np.column_stack([col[sub], row[sub]])
+                z[sub], slope[sub] = _plane_depth(p_, g_, z_k, terms, frac_uv, edge_tol, agg == "plane")
     valid = np.isfinite(z)
     xy = np.full((n, 2), np.nan)  # undistorted normalised coordinates of every finite pixel
-    dist = as_dist(dist)
     if dist is None:  # Eq. 1-2 directly
         y = (uv[finite, 1] - K[1, 2]) / K[1, 1]
         xy[finite] = np.column_stack([(uv[finite, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0], y])
     else:
-        xy[finite] = undistort_pixels(uv[finite], K, dist)
-    pts[valid] = np.column_stack([xy[valid] * z[valid, None], z[valid]])
+        xy[finite] = _undistort(uv[finite], K, dist)
+    pts[valid, :2] = xy[valid] * z[valid, None]
+    pts[valid, 2] = z[valid]
     return pts, valid, slope, xy
 
 
-def _plane_depth(patch, good, z_med, offs, frac_uv, edge_tol, use_plane=True):
-    """Depth at sub-pixel offsets ``frac_uv`` (M, 2) from a least-squares plane over each window (M, P), and
-    the plane's slope |grad z| (M,) in metres per pixel (0 where no plane fits). ``use_plane=False`` keeps
-    ``z_med`` and only measures the slope."""
-    dv, du = np.meshgrid(offs, offs, indexing="ij")
-    A = np.column_stack([np.ones(du.size), du.reshape(-1), dv.reshape(-1)])  # (P, 3)
-    w = (good & (np.abs(np.nan_to_num(patch) - z_med[:, None]) <= edge_tol)).astype(np.float64)  # (M, P)
-    zz = np.where(w > 0, patch, 0.0)
-    AtA = (w @ (A[:, :, None] * A[:, None, :]).reshape(-1, 9)).reshape(-1, 3, 3)
-    Atz = (w * zz) @ A
+def _plane_depth(patch, good, z_med, terms, frac_uv, edge_tol, use_plane=True):
+    """Depth at sub-pixel offsets ``frac_uv`` (M, 2) from a least-squares plane ``z = a + b du + c dv`` over
+    each window (M, P), and the plane's slope |grad z| (M,) in metres per pixel (0 where no plane fits).
+    ``terms`` (P, 6) are ``_window``'s. ``use_plane=False`` keeps ``z_med`` and only measures the slope."""
+    # the pixels within edge_tol of the median, so a depth edge does not bend the plane (NaN compares False)
+    w = (good & (np.abs(patch - z_med[:, None]) <= edge_tol)).astype(np.float64)  # (M, P)
+    s1, su, sv, suu, suv, svv = (w @ terms).T  # the normal matrix [[s1 su sv] [su suu suv] [sv suv svv]]
+    b0, b1, b2 = (np.where(w > 0, patch, 0.0) @ terms[:, :3]).T
+    # its adjugate and determinant in closed form (a batched LAPACK solve costs more than these 3 x 3s)
+    c00, c01, c02 = suu * svv - suv * suv, suv * sv - su * svv, su * suv - suu * sv
+    c11, c12, c22 = s1 * svv - sv * sv, su * sv - s1 * suv, s1 * suu - su * su
+    det = s1 * c00 + su * c01 + sv * c02
     out = z_med.copy()
     slope = np.zeros(len(z_med))
     # A plane needs pixels spread in both directions: a well-conditioned normal matrix (det relative to the
     # pixel count cubed).
-    ok = (w.sum(axis=1) >= 6) & (np.linalg.det(AtA) > 1e-3 * w.sum(axis=1) ** 3)
-    if np.any(ok):
-        coef = np.linalg.solve(AtA[ok], Atz[ok][..., None])[..., 0]
+    ok = (s1 >= 6) & (det > 1e-3 * s1**3)
+    if ok.any():
+        inv = 1.0 / det[ok]
+        b0, b1, b2 = b0[ok], b1[ok], b2[ok]
+        a = (c00[ok] * b0 + c01[ok] * b1 + c02[ok] * b2) * inv
+        gu = (c01[ok] * b0 + c11[ok] * b1 + c12[ok] * b2) * inv
+        gv = (c02[ok] * b0 + c12[ok] * b1 + c22[ok] * b2) * inv
         if use_plane:
-            out[ok] = coef[:, 0] + coef[:, 1] * frac_uv[ok, 0] + coef[:, 2] * frac_uv[ok, 1]
-        slope[ok] = np.hypot(coef[:, 1], coef[:, 2])
+            out[ok] = a + gu * frac_uv[ok, 0] + gv * frac_uv[ok, 1]
+        slope[ok] = np.hypot(gu, gv)
     return out, slope
 
 
@@ -416,16 +440,43 @@ def consistency_affinity(obs, model, sigma: float = 0.01, point_sigma=None) -> n
     return A
 
 
+def _principal_eigvec(A: np.ndarray) -> np.ndarray:
+    """Unit eigenvector (M,) of the largest eigenvalue of a non-negative symmetric matrix (M, M), by
+    repeated squaring of ``(A + I) / M`` (spectral radius <= 1, and the shift makes the Perron root the only
+    eigenvalue of largest magnitude): 64 power steps in six 20 x 20 products, a fifth of ``np.linalg.eigh``'s
+    cost. Where that has not converged (two nearly equal leading eigenvalues), ``eigh`` decides."""
+    m = A.shape[0]
+    B = (A + np.eye(m)) * (1.0 / m)
+    for _ in range(6):
+        B = B @ B
+    v = B.sum(axis=1)  # B^64 applied to the all-ones vector, which the positive Perron vector never misses
+    norm = math.sqrt(float(v @ v))
+    if norm > 0.0:
+        v = v / norm
+        Av = A @ v
+        lam = float(v @ Av)
+        r = Av - lam * v
+        if math.sqrt(float(r @ r)) <= 1e-9 * max(lam, 1.0):
+            return v
+    return np.linalg.eigh(A)[1][:, -1]
+
+
 def _greedy_consistent(order, dd: np.ndarray, gate: np.ndarray, agree: float) -> list[int]:
     """Leordeanu-Hebert style selection: walk candidates in order, keep one that is distance-consistent with
     at least ``agree`` of those already kept (|d_obs - d_model| < gate, (M, M))."""
-    C = (dd < gate).astype(np.int64)
-    count = np.zeros(dd.shape[0], dtype=np.int64)  # agreements of each candidate with the kept points
+    C = dd < gate
+    m = C.shape[0]
+    # Each candidate's agreements as the bits of a Python int, so a count is one AND and a popcount.
+    if m <= 62:
+        rows = (C.astype(np.int64) @ (np.int64(1) << np.arange(m, dtype=np.int64))).tolist()
+    else:
+        rows = [int.from_bytes(np.packbits(r, bitorder="little").tobytes(), "little") for r in C]
     kept: list[int] = []
-    for i in order:
-        if not kept or count[i] >= agree * len(kept):
+    kept_bits = 0
+    for i in np.asarray(order).tolist():
+        if not kept or (rows[i] & kept_bits).bit_count() >= agree * len(kept):
             kept.append(int(i))
-            count += C[:, i]
+            kept_bits |= 1 << i
     return kept
 
 
@@ -468,7 +519,7 @@ def _spectral_sets(obs, model, valid, sigma, gate, agree, method, seed, point_si
     if method not in ("eigen", "sklearn"):
         raise ValueError(f"method must be 'eigen' or 'sklearn'; got {method!r}")
     n = P.shape[0]
-    ok = np.all(np.isfinite(P), axis=1) & np.all(np.isfinite(Q), axis=1)
+    ok = np.isfinite(P).all(axis=1) & np.isfinite(Q).all(axis=1)
     if valid is not None:
         ok &= np.asarray(valid, dtype=bool).reshape(-1)
     idx = np.flatnonzero(ok)
@@ -483,8 +534,7 @@ def _spectral_sets(obs, model, valid, sigma, gate, agree, method, seed, point_si
     dd = np.abs(_pdist(Pv) - _pdist(Qv))  # the same as consistency_affinity, computed once for both uses
     A = np.exp(-((dd / S) ** 2))
     np.fill_diagonal(A, 0.0)
-    _, vecs = np.linalg.eigh(A)
-    eig_order = np.argsort(-np.abs(vecs[:, -1]), kind="stable")
+    eig_order = np.argsort(-np.abs(_principal_eigvec(A)), kind="stable")
     if method == "eigen":
         order = eig_order
     else:
@@ -520,8 +570,9 @@ def _horn(P: np.ndarray, Q: np.ndarray, w: np.ndarray) -> np.ndarray:
     w = w / w.sum()
     p0, q0 = w @ P, w @ Q
     N = horn_quaternion_matrix((P - p0).T @ ((Q - q0) * w[:, None]))
-    _, evecs = np.linalg.eigh(N)  # ascending: the last column is the top eigenvector
-    qw, qx, qy, qz = evecs[:, 3].tolist()
+    # cv2's symmetric eigensolver (a fifth of np.linalg.eigh's cost at 4 x 4): descending, vectors as rows
+    _, _, evecs = cv2.eigen(N)
+    qw, qx, qy, qz = evecs[0].tolist()
     T = np.array([
         [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy), 0.0],
         [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx), 0.0],
@@ -547,49 +598,53 @@ def refine_rgbd(T_cam_obj, model_pts, xy_norm, z, sigma_xy, sigma_z, iterations:
     T = np.array(T_cam_obj, dtype=np.float64)
     P = np.asarray(model_pts, dtype=np.float64)
     m = len(P)
-    sx = np.broadcast_to(np.asarray(sigma_xy, dtype=np.float64), (m,))
+    sx = np.asarray(sigma_xy, dtype=np.float64)  # a scalar or (m,): broadcasting takes either
+    sx = sx if sx.ndim == 0 else sx.reshape(m)
     sz = np.broadcast_to(np.asarray(sigma_z, dtype=np.float64), (m,))
     has_z = np.isfinite(z) & np.isfinite(sz)
-    obs = np.concatenate([xy_norm[:, 0] / sx, xy_norm[:, 1] / sx, np.where(has_z, z, 0.0)])
     wz = np.where(has_z, 1.0 / np.where(has_z, sz, 1.0), 0.0)  # 1 / sigma, 0 for no depth
-    obs[2 * m:] *= wz
-    # rows d residual / d[omega, tau]: dX/d omega = -[X]x, so a row g of d residual / dX gives (X x g, g);
-    # the depth rows' g = (0, 0, wz) is fixed, their tau part too
-    J = np.zeros((3 * m, 6))
-    J[2 * m:, 5] = wz
+    # Three rows per keypoint, (u, v, depth), each scaled by 1 / its sigma: residual = X * S - obs.
+    obs = np.column_stack([xy_norm[:, 0] / sx, xy_norm[:, 1] / sx, np.where(has_z, z, 0.0) * wz])
+    S = np.empty((m, 3))
+    S[:, 2] = wz
+    # d residual / d[omega, tau]: dX/d omega = -[X]x, so a row's gradient g = d residual / dX gives the row
+    # (X x g, g); g = (a, 0, -x a / Z) for u, (0, a, -y a / Z) for v, (0, 0, wz) for depth, a = 1 / (Z sx)
+    G = np.zeros((m, 3, 3))
+    G[:, 2, 2] = wz
+    J = np.empty((m, 3, 6))
+    J[:, :, 3:] = G  # the depth rows' part never changes; the others are refilled each step
     for _ in range(int(iterations)):
         X = P @ T[:3, :3].T + T[:3, 3]
-        x_, y_, Z = X[:, 0], X[:, 1], X[:, 2]
-        if np.any(Z <= 1e-6):
+        Z = X[:, 2]
+        if Z.min() <= 1e-6:
             break
-        iz = 1.0 / Z
-        a_ = iz / sx
-        r = np.concatenate([x_ * a_, y_ * a_, Z * wz]) - obs
-        cx_, cy_ = -x_ * iz * a_, -y_ * iz * a_  # g = (a, 0, cx) for u rows, (0, a, cy) for v rows
-        Ju, Jv, Jz = J[:m], J[m:2 * m], J[2 * m:]
-        Ju[:, 0] = y_ * cx_
-        Ju[:, 1] = Z * a_ - x_ * cx_
-        Ju[:, 2] = -y_ * a_
-        Ju[:, 3] = a_
-        Ju[:, 5] = cx_
-        Jv[:, 0] = y_ * cy_ - Z * a_
-        Jv[:, 1] = -x_ * cy_
-        Jv[:, 2] = x_ * a_
-        Jv[:, 4] = a_
-        Jv[:, 5] = cy_
-        Jz[:, 0] = y_ * wz
-        Jz[:, 1] = -x_ * wz
+        a_ = 1.0 / (Z * sx)
+        S[:, 0] = a_
+        S[:, 1] = a_
+        r = (X * S - obs).reshape(-1)
+        G[:, 0, 0] = a_
+        G[:, 1, 1] = a_
+        G[:, :2, 2] = X[:, :2] * (-a_ / Z)[:, None]
+        Xb = X[:, None, :]  # (m, 1, 3) against the (m, 3, 3) gradients
+        J[:, :, 0] = Xb[..., 1] * G[..., 2] - Xb[..., 2] * G[..., 1]
+        J[:, :, 1] = Xb[..., 2] * G[..., 0] - Xb[..., 0] * G[..., 2]
+        J[:, :, 2] = Xb[..., 0] * G[..., 1] - Xb[..., 1] * G[..., 0]
+        J[:, :2, 3:] = G[:, :2]
+        Jf = J.reshape(-1, 6)
         a = np.abs(r)
-        w = np.where(a <= huber, 1.0, huber / np.maximum(a, 1e-12))
-        Jw = J * w[:, None]
-        try:
-            delta = -np.linalg.solve(Jw.T @ J + 1e-9 * np.eye(6), Jw.T @ r)
-        except np.linalg.LinAlgError:
+        w = np.minimum(1.0, huber / np.maximum(a, 1e-12))  # Huber: 1 within huber sigmas, huber / |r| beyond
+        Jw = Jf * w[:, None]
+        JtJ = Jw.T @ Jf
+        JtJ.flat[::7] += 1e-9
+        # (cv2's Cholesky: a quarter of np.linalg.solve's cost at 6 x 6; False when not positive definite)
+        solved, delta = cv2.solve(JtJ, -(Jw.T @ r)[:, None], flags=cv2.DECOMP_CHOLESKY)
+        d = delta.ravel().tolist()
+        if not solved or not math.isfinite(sum(d)):
             break
         dR = cv2.Rodrigues(delta[:3])[0]
         T[:3, :3] = dR @ T[:3, :3]
-        T[:3, 3] = dR @ T[:3, 3] + delta[3:]
-        if np.abs(delta[:3]).max() < 1e-8 and np.abs(delta[3:]).max() < 1e-9:
+        T[:3, 3] = dR @ T[:3, 3] + delta[3:, 0]
+        if max(abs(d[0]), abs(d[1]), abs(d[2])) < 1e-8 and max(abs(d[3]), abs(d[4]), abs(d[5])) < 1e-9:
             break
     return T
 
@@ -666,9 +721,10 @@ def pose_horn(
     if np.count_nonzero(use) < 3:
         return _fail(n, f"fewer than 3 usable keypoints ({int(use.sum())})", name, n_usable=int(use.sum()))
     uv_use = np.where(use[:, None], uv, np.nan)
+    dist = as_dist(dist)
     obs, valid, slope, xy_all = _backproject(uv_use, depth, K, dist, window)
     valid &= use
-    if not np.any(valid):
+    if not valid.any():
         return _fail(n, "all depths invalid at the keypoints", name, n_usable=int(use.sum()), n_depth=0)
     if np.count_nonzero(valid) < 3:
         return _fail(n, f"fewer than 3 keypoints with a valid depth ({int(valid.sum())})", name,
@@ -676,7 +732,7 @@ def pose_horn(
     w_all = np.ones(n) if conf is None else np.clip(np.nan_to_num(np.asarray(conf, float).reshape(-1)), 1e-6, None)
     # Each 3D keypoint's own uncertainty from a pixel error of px_noise: sideways z px / f, and along the ray
     # the depth slope of the surface under it (a grazing surface turns a pixel into centimetres).
-    zz = np.nan_to_num(obs[:, 2])
+    zz = np.where(valid, obs[:, 2], 0.0)
     s_pt = px_noise * np.hypot(zz / K[0, 0], slope)
     if reject is not None:
         w_all = w_all / (depth_noise**2 + s_pt**2)
@@ -709,9 +765,7 @@ def pose_horn(
             res = np.full(n, np.inf)
             res[valid] = np.linalg.norm(model[valid] @ T[:3, :3].T + T[:3, 3] - obs[valid], axis=1)
             # Adaptive: 3 robust standard deviations of the current inliers' residuals, within [floor, ceiling].
-            r_in = np.sort(res[inl])
-            med = 0.5 * (r_in[(r_in.size - 1) // 2] + r_in[r_in.size // 2])  # np.median costs 10x more here
-            thr = float(np.clip(3.0 * 1.4826 * med, refit_floor, refit_threshold))
+            thr = min(max(3.0 * 1.4826 * _median(res[inl]), refit_floor), refit_threshold)
             new = valid & (res < np.sqrt(thr**2 + (3.0 * s_pt) ** 2))
             if np.array_equal(new, inl):
                 break
@@ -729,14 +783,14 @@ def pose_horn(
         # Check the pose against all the 2D keypoints: a right pose reprojects most of them (hidden ones too)
         # near their detections, a wrong consistent set (hidden keypoints lifted onto the near side that happen
         # to agree) does not. When too few agree, try the other consistent sets and keep the best-verified one.
-        dist_cv = np.zeros(5) if as_dist(dist) is None else as_dist(dist)
+        dist_cv = np.zeros(5) if dist is None else dist
 
         def agreement(T_):
             if T_ is None:
                 return -1
             P_ = model[use] @ T_[:3, :3].T + T_[:3, 3]
             front = P_[:, 2] > 1e-6
-            if not np.any(front):
+            if not front.any():
                 return 0
             pr, _ = cv2.projectPoints(P_[front], np.zeros(3), np.zeros(3), K, dist_cv)  # P_ is in the camera frame
             return int(np.count_nonzero(np.linalg.norm(pr.reshape(-1, 2) - uv[use][front], axis=1) < verify_px))
@@ -773,13 +827,14 @@ def pose_horn(
         with np.errstate(divide="ignore", invalid="ignore"):
             r_px = (X_h[:, :2] / X_h[:, 2:3] - xy) * K[0, 0]
         r_fin = np.abs(r_px[np.isfinite(r_px)])
-        s_px = max(px_noise, 1.4826 * float(np.median(r_fin))) if r_fin.size else px_noise
+        s_px = max(px_noise, 1.4826 * _median(r_fin)) if r_fin.size else px_noise
         T_r = refine_rgbd(T, model[use], xy, z_use, s_px / K[0, 0], np.hypot(depth_noise, px_noise * slope[use]))
         # (the geodesic angle without geometry.rotation_error_deg's input checks: both are rotations made here)
-        moved_deg = math.degrees(math.acos(min(1.0, max(-1.0, (float(np.sum(T[:3, :3] * T_r[:3, :3])) - 1.0) / 2.0))))
+        moved_deg = math.degrees(math.acos(min(1.0, max(-1.0, (float((T[:3, :3] * T_r[:3, :3]).sum()) - 1.0) / 2.0))))
         if T_r[2, 3] > 0 and np.linalg.norm(T_r[:3, 3] - T[:3, 3]) < 0.05 and moved_deg < 20.0:
             T, refined = T_r, True
-    rms = float(np.sqrt(np.mean(np.sum((model[inl] @ T[:3, :3].T + T[:3, 3] - obs[inl]) ** 2, axis=1))))
+    E = model[inl] @ T[:3, :3].T + T[:3, 3] - obs[inl]
+    rms = math.sqrt(float((E * E).sum()) / E.shape[0])
     info = {"rms_m": rms, "n_usable": n_use, "n_depth": int(valid.sum()), "n_inliers": int(inl.sum()),
             "refined": refined}
     if agree_2d is not None:

@@ -195,6 +195,79 @@ def test_backproject_with_distortion_undistorts_the_pixel(problems):
     np.testing.assert_allclose(pts, P, atol=1e-6)
 
 
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), holes=st.floats(0.0, 0.6), edge=st.booleans())
+def test_plane_depth_closed_form_matches_least_squares(seed, holes, edge):
+    # windows with missing pixels and a depth edge: the closed-form 3 x 3 solve against np.linalg.lstsq
+    rng = np.random.default_rng(seed)
+    du, dv, terms = pose._window(2)
+    m = 6
+    a, b, c = rng.uniform(0.4, 1.5, m), rng.uniform(-0.004, 0.004, m), rng.uniform(-0.004, 0.004, m)
+    patch = a[:, None] + b[:, None] * du + c[:, None] * dv + rng.normal(0, 2e-4, (m, du.size))
+    if edge:
+        patch[:, du > 0] += 0.05  # a step beyond the 1 cm edge tolerance: those pixels must not count
+    good = rng.random((m, du.size)) >= holes
+    patch[~good] = np.nan
+    z_med = np.array([np.median(p[g_]) if g_.any() else np.nan for p, g_ in zip(patch, good)])
+    frac = rng.uniform(-0.5, 0.5, (m, 2))
+    z, slope = pose._plane_depth(patch, good, z_med, terms, frac, 0.01)
+    A = np.column_stack([np.ones(du.size), du, dv])
+    for i in range(m):
+        w = good[i] & (np.abs(np.nan_to_num(patch[i]) - z_med[i]) <= 0.01)
+        AtA = A[w].T @ A[w]
+        if w.sum() >= 6 and np.linalg.det(AtA) > 1e-3 * w.sum() ** 3:
+            coef = np.linalg.lstsq(A[w], patch[i, w], rcond=None)[0]
+            assert z[i] == pytest.approx(coef[0] + coef[1] * frac[i, 0] + coef[2] * frac[i, 1], abs=1e-9)
+            assert slope[i] == pytest.approx(np.hypot(coef[1], coef[2]), abs=1e-9)
+        else:  # too few or too clustered pixels for a plane: the median stays, no slope
+            assert (z[i] == z_med[i] or (np.isnan(z[i]) and np.isnan(z_med[i]))) and slope[i] == 0.0
+
+
+def test_backproject_window_at_the_image_border_counts_only_pixels_inside():
+    depth = np.full((480, 640), 0.8)
+    depth[:, :2] = 3.0  # a far wall at the left edge, inside the window of a keypoint at u = 0
+    pts, valid = pose.backproject_keypoints([[0.2, 100.0], [639.4, 479.4], [640.6, 100.0], [1e30, 5.0]],
+                                            depth, K, agg="median")
+    assert valid.tolist() == [True, True, False, False]
+    assert pts[0, 2] == pytest.approx(3.0)  # 10 of the 15 pixels inside are the wall's (clipped ones ignored)
+    assert pts[1, 2] == pytest.approx(0.8)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), m=st.integers(3, 90), blocks=st.booleans())
+def test_principal_eigvec_matches_eigh(seed, m, blocks):
+    rng = np.random.default_rng(seed)
+    A = rng.random((m, m)) ** 4
+    A = A + A.T
+    if blocks:  # two disconnected groups of similar strength: the power steps may not settle, eigh decides
+        A[: m // 2, m // 2:] = A[m // 2:, : m // 2] = 0.0
+    np.fill_diagonal(A, 0.0)
+    v = pose._principal_eigvec(A)
+    w, V = np.linalg.eigh(A)
+    assert np.linalg.norm(v) == pytest.approx(1.0)
+    # an eigenvector of the largest eigenvalue (any unit vector of its eigenspace when that is repeated)
+    np.testing.assert_allclose(A @ v, w[-1] * v, atol=1e-7 * max(w[-1], 1.0))
+
+
+def _greedy_reference(order, dd, gate, agree):
+    kept = []
+    for i in order:
+        if not kept or sum(dd[i, k] < gate[i, k] for k in kept) >= agree * len(kept):
+            kept.append(int(i))
+    return kept
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), m=st.sampled_from([1, 4, 20, 62, 63, 90]), agree=st.floats(0.0, 1.0))
+def test_greedy_consistent_matches_the_plain_loop(seed, m, agree):
+    # the bit-set counting (and its > 62-point path) against a direct count
+    rng = np.random.default_rng(seed)
+    dd = rng.random((m, m))
+    gate = rng.uniform(0.2, 0.9, (m, m))
+    order = rng.permutation(m)
+    assert pose._greedy_consistent(order, dd, gate, agree) == _greedy_reference(order, dd, gate, agree)
+
+
 # --------------------------------------------------------------------------- spectral rejection
 
 
