@@ -45,9 +45,13 @@ RGB_STD = (0.229, 0.224, 0.225)
 class HourglassConfig:
     """Plain settings of a :class:`StackedHourglass`; stored in checkpoints as a dict.
 
-    in_size: square input crop side (px). stride: input px per heatmap px (2 or 4). features: channels inside
+    in_size: square input crop side (px). stride: input px per heatmap px (1, 2 or 4). features: channels inside
     the hourglasses. depth: number of pool/upsample levels of each hourglass. sigma: Gaussian target std in
-    heatmap px. margin: crop side / max(box w, h) used around the detector box.
+    heatmap px. margin: crop side / max(box w, h) used around the detector box. body_stride: input px per
+    pixel of the hourglasses themselves; 0 = ``stride``, or ``2 * stride`` (4 for heatmaps of stride 2): the
+    hourglasses then work at a quarter of the pixels and each stack's head doubles the resolution, upsampling
+    its features and joining the stem's first, twice finer, features (finer heatmaps for a third more FLOPs
+    instead of four times as many).
     """
 
     n_keypoints: int = 20
@@ -59,6 +63,7 @@ class HourglassConfig:
     sigma: float = 1.5
     margin: float = 1.25
     obj_id: int = 1
+    body_stride: int = 0
 
     def __post_init__(self):
         for name in ("n_keypoints", "n_stacks", "features", "depth", "in_size"):
@@ -68,16 +73,28 @@ class HourglassConfig:
             raise ValueError(f"HourglassConfig.stride must be 1, 2 or 4; got {self.stride}")
         if self.features % 2:
             raise ValueError(f"HourglassConfig.features must be even; got {self.features}")
-        hm = self.in_size // self.stride
-        if self.in_size % self.stride or hm % (2**self.depth):
+        if self.body_stride not in (0, self.stride) and not (self.body_stride == 4 and self.stride == 2):
+            raise ValueError(f"HourglassConfig.body_stride must be 0, stride ({self.stride}) or, for stride 2, 4; "
+                             f"got {self.body_stride}")
+        body = self.in_size // self.hourglass_stride
+        if self.in_size % self.hourglass_stride or body % (2**self.depth):
             raise ValueError(
-                f"heatmap side in_size/stride = {self.in_size}/{self.stride} must be divisible by 2**depth = "
-                f"{2**self.depth}"
+                f"hourglass side in_size/{self.hourglass_stride} = {self.in_size}/{self.hourglass_stride} must be "
+                f"divisible by 2**depth = {2**self.depth}"
             )
 
     @property
     def heatmap_size(self) -> int:
         return self.in_size // self.stride
+
+    @property
+    def hourglass_stride(self) -> int:
+        """Input px per pixel of the hourglasses (``body_stride``, or ``stride`` when that is 0)."""
+        return self.body_stride or self.stride
+
+    @property
+    def upsampling_head(self) -> bool:
+        return self.hourglass_stride == 2 * self.stride
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -139,8 +156,9 @@ class StackedHourglass(nn.Module):
         self.register_buffer("std", torch.tensor(RGB_STD).view(1, 3, 1, 1), persistent=False)
         # stem: a 7x7/2 convolution, then a second /2 (max-pool) when the heatmaps are a quarter of the input
         # (pooling before the first residual keeps the full-resolution work to one convolution)
-        stem = [_conv_bn(3, f // 2, 7, stride=2 if c.stride >= 2 else 1)]
-        if c.stride == 4:
+        hs = c.hourglass_stride
+        stem = [_conv_bn(3, f // 2, 7, stride=2 if hs >= 2 else 1)]
+        if hs == 4:
             stem.append(nn.MaxPool2d(2, 2))
         stem += [Residual(f // 2, f), Residual(f, f)]
         self.stem = nn.Sequential(*stem)
@@ -148,7 +166,17 @@ class StackedHourglass(nn.Module):
         self.features = nn.ModuleList(
             [nn.Sequential(Residual(f, f), _conv_bn(f, f, 1)) for _ in range(c.n_stacks)]
         )
-        self.outs = nn.ModuleList([nn.Conv2d(f, c.n_keypoints, 1) for _ in range(c.n_stacks)])
+        if c.upsampling_head:
+            # (B, f/4) at the heatmaps' resolution from the stem's first convolution, shared by the stacks; each
+            # stack's head: its features to f/4, upsampled x2, joined with those, a 3x3 convolution, heatmaps
+            q = max(f // 4, 1)
+            self.fine = _conv_bn(f // 2, q, 1)
+            self.reduce = nn.ModuleList([_conv_bn(f, q, 1) for _ in range(c.n_stacks)])
+            self.outs = nn.ModuleList(
+                [nn.Sequential(_conv_bn(2 * q, q, 3), nn.Conv2d(q, c.n_keypoints, 1)) for _ in range(c.n_stacks)]
+            )
+        else:
+            self.outs = nn.ModuleList([nn.Conv2d(f, c.n_keypoints, 1) for _ in range(c.n_stacks)])
         self.merge_features = nn.ModuleList([nn.Conv2d(f, f, 1) for _ in range(c.n_stacks - 1)])
         self.merge_preds = nn.ModuleList([nn.Conv2d(c.n_keypoints, f, 1) for _ in range(c.n_stacks - 1)])
 
@@ -156,14 +184,27 @@ class StackedHourglass(nn.Module):
         c = self.config
         if x.ndim != 4 or x.shape[1] != 3 or x.shape[2] != c.in_size or x.shape[3] != c.in_size:
             raise ValueError(f"input must be (B, 3, {c.in_size}, {c.in_size}); got {tuple(x.shape)}")
-        x = self.stem((x - self.mean) / self.std)
+        x = (x - self.mean) / self.std
+        fine = None
+        if c.upsampling_head:
+            x = self.stem[0](x)  # (B, f/2, S/2, S/2)
+            fine = self.fine(x)
+            x = self.stem[1:](x)
+        else:
+            x = self.stem(x)
         preds = []
         for i in range(c.n_stacks):
             feat = self.features[i](self.hgs[i](x))
-            pred = self.outs[i](feat)
+            if fine is None:
+                pred = self.outs[i](feat)
+            else:
+                up = nn.functional.interpolate(self.reduce[i](feat), scale_factor=2, mode="bilinear",
+                                               align_corners=False)
+                pred = self.outs[i](torch.cat([up, fine], 1))
             preds.append(pred)
             if i < c.n_stacks - 1:
-                x = x + self.merge_features[i](feat) + self.merge_preds[i](pred)
+                back = pred if fine is None else nn.functional.avg_pool2d(pred, 2)
+                x = x + self.merge_features[i](feat) + self.merge_preds[i](back)
         return torch.stack(preds, 1)
 
 

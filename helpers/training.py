@@ -499,6 +499,10 @@ def load_checkpoint(path, kind: str | None = None, expect: dict | None = None, d
     if kind is not None and ckpt["kind"] != kind:
         raise ValueError(f"{path} holds a {ckpt['kind']} checkpoint; expected a {kind}")
     config = dict(ckpt["config"])
+    # settings added to the code after the checkpoint was written take their defaults (as _build would)
+    defaults = {"hourglass": HourglassConfig, "detector": DetectorConfig}.get(ckpt["kind"])
+    if defaults is not None:
+        config = {**defaults().to_dict(), **config}
     for k, v in (expect or {}).items():
         if config.get(k) != v:
             raise ValueError(f"{path}: checkpoint has {k}={config.get(k)!r}, expected {k}={v!r}")
@@ -916,12 +920,13 @@ SAMPLE_PRESET = {
                   "train": {"steps": 4400, "batch_size": 8, "lr": 3e-3, "val_every": 500, "threads": 1,
                             "max_val": 100, "fg_weight": 10.0},
                   # crop geometry (CropAugment); {} = its defaults. Wider turns (45 or 180 deg) with shear and
-                  # stretch scored no better on BG1 + BG2 within the same 4 400 steps (README).
+                  # stretch scored no better on BG1 + BG2 within the same 4 400 steps (README); nor did
+                  # stride-2 heatmaps from the upsampling head (body_stride 4), 3 300 steps in the same time.
                   "augment": {}},
     "detector": {"model": {"width": 16, "stride": 4, "in_w": 160, "in_h": 120, "zoom": 1.8},
                  "train": {"steps": 1200, "batch_size": 16, "lr": 3e-3, "val_every": 200, "threads": 1,
                            "max_val": 100, "size_weight": 5.0},
-                 "continue": [{"steps": 2000, "lr": 1.5e-3}, {"steps": 1400, "lr": 1e-3}]},
+                 "continue": [{"steps": 2000, "lr": 1.5e-3}, {"steps": 2200, "lr": 1e-3}]},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
     "val_scenes": ["val_bg1", "val_bg2"],
@@ -1076,7 +1081,11 @@ def _sample_composites(train_scenes) -> list[Path]:
     c = SAMPLE_PRESET["composites"]
     n = c["n_quick"] if QUICK else c["n"]
     out = GENERATED.parent / f"composites_{GENERATED.name}"  # beside the rendered videos, also git-ignored
-    if (out / "scene_kpts.json").is_file() and len(io.read_scene_kpts(out / "scene_kpts.json")) == n:
+    # made from these renders (their manifest), so re-rendered videos get new composites
+    made_from = {"n": n, "samples": io.read_json(GENERATED / ".complete") if (GENERATED / ".complete").is_file()
+                 else None, "scenes": [Path(s).name for s in train_scenes]}
+    stamp = out / ".made_from.json"
+    if (out / "scene_kpts.json").is_file() and stamp.is_file() and io.read_json(stamp) == made_from:
         return [out]
     cmd = [sys.executable, "-m", "helpers", "composite", *map(str, train_scenes), "--backgrounds", c["backgrounds"],
            "--n", str(n), "--seed", "0", "--out", str(out), "--overwrite"]
@@ -1090,6 +1099,7 @@ def _sample_composites(train_scenes) -> list[Path]:
         print(f"composites not made (`{' '.join(cmd[1:])}` exited {r.returncode}: {r.stderr.strip()[-300:]}); "
               "training on real frames only")
         return []
+    io.write_json(stamp, made_from, overwrite=True)
     return [out]
 
 

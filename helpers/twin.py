@@ -80,7 +80,7 @@ __all__ = [
 ]
 
 #: Bump when the renderer's output changes, so `make samples` re-renders.
-RENDER_VERSION = 7
+RENDER_VERSION = 8
 IMAGE_SIZE = (640, 480)
 
 
@@ -153,9 +153,12 @@ class Setting:
 
 
 SETTINGS: dict[str, Setting] = {
+    # The capture videos walk all the way round the object, so the networks see it from every side a robot
+    # may meet it (on a 230 deg arc, the validation videos' views lay up to 72 deg from any training view);
+    # all but the standing tool's, which hides the board from the far side (5 of 17 frames on a full circle).
     "flat": Setting(
         "flat", pose="flat", yaw_deg=8.0, table="wood", surround="coffee",
-        light=Light(35.0, 58.0, 0.85, (1.0, 0.95, 0.86), 0.30),
+        light=Light(35.0, 58.0, 0.85, (1.0, 0.95, 0.86), 0.30), orbit_sweep_deg=360.0,
     ),
     "standing": Setting(
         "standing", pose="standing", yaw_deg=-30.0, table="brick", surround="chelsea",
@@ -163,7 +166,7 @@ SETTINGS: dict[str, Setting] = {
     ),
     "side": Setting(
         "side", pose="side", yaw_deg=20.0, table="cloth", surround="rocket",
-        light=Light(-60.0, 65.0, 0.95, (1.0, 0.90, 0.78), 0.26),
+        light=Light(-60.0, 65.0, 0.95, (1.0, 0.90, 0.78), 0.26), orbit_sweep_deg=360.0,
     ),
     "bg1": Setting(
         "bg1", pose="side", yaw_deg=-55.0, table="grass", surround="astronaut",
@@ -469,7 +472,7 @@ def _pose_at(sc: TwinScene, t: float) -> np.ndarray:
     """T_cam_marker at continuous video time ``t`` in [0, 1): a smooth orbit plus hand-held shake."""
     rng = np.random.default_rng([sc.seed, 0x0B17])
     st = sc.setting
-    az_mid = np.radians(90.0 + rng.uniform(-20, 20))  # the camera stays mostly on the board's side (+y)
+    az_mid = np.radians(90.0 + rng.uniform(-20, 20))  # an arc short of a full circle centres on the board's side (+y)
     sweep = np.radians(st.orbit_sweep_deg)
     r_lo, r_hi = st.orbit_radius
     e_lo, e_hi = np.radians(st.orbit_elevation_deg[0]), np.radians(st.orbit_elevation_deg[1])

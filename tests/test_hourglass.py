@@ -31,6 +31,35 @@ def test_stacked_hourglass_shapes(stride, n_stacks, depth):
     assert cfg.heatmap_size == 64 // stride
 
 
+@pytest.mark.parametrize("n_stacks", [1, 2])
+def test_upsampling_head_gives_finer_heatmaps_from_coarser_hourglasses(n_stacks):
+    cfg = HourglassConfig(n_keypoints=5, n_stacks=n_stacks, features=16, depth=2, in_size=64, stride=2,
+                          body_stride=4)
+    assert cfg.upsampling_head and cfg.hourglass_stride == 4 and cfg.heatmap_size == 32
+    net = StackedHourglass(cfg)
+    assert net(torch.rand(2, 3, 64, 64)).shape == (2, n_stacks, 5, 32, 32)
+    seen = []  # the hourglasses themselves run at a quarter of the input's side
+    net.hgs[0].register_forward_hook(lambda m, i, o: seen.append(tuple(o.shape[-2:])))
+    net(torch.rand(1, 3, 64, 64))
+    assert seen == [(16, 16)]
+    plain = StackedHourglass(HourglassConfig(n_keypoints=5, n_stacks=n_stacks, features=16, depth=2, in_size=64,
+                                             stride=4))
+    x = torch.rand(1, 3, 64, 64)
+    assert count_flops(plain, x) < count_flops(net, x) < 1.6 * count_flops(plain, x)
+
+
+def test_body_stride_zero_is_the_plain_network_and_bad_values_are_named():
+    # a config written before body_stride existed (no such key) builds the same weights
+    a = StackedHourglass(HourglassConfig(features=16, depth=2, in_size=64, stride=4))
+    b = StackedHourglass(HourglassConfig(features=16, depth=2, in_size=64, stride=4, body_stride=4))
+    assert a.state_dict().keys() == b.state_dict().keys()
+    for bad in (2, 8):
+        with pytest.raises(ValueError, match=f"body_stride must be .*got {bad}"):
+            HourglassConfig(in_size=64, stride=4, body_stride=bad)
+    with pytest.raises(ValueError, match="hourglass side in_size/4"):
+        HourglassConfig(in_size=64, stride=2, body_stride=4, depth=5)
+
+
 def test_blocks_keep_resolution():
     assert Residual(8, 16)(torch.rand(1, 8, 12, 12)).shape == (1, 16, 12, 12)
     assert Hourglass(3, 8)(torch.rand(1, 8, 16, 16)).shape == (1, 8, 16, 16)
@@ -119,6 +148,19 @@ def test_fuse_conv_bn_keeps_outputs():
     ref = net(x).detach()
     fuse_conv_bn(net)
     assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
+    assert torch.allclose(net(x), ref, atol=1e-4)
+
+
+def test_fuse_conv_bn_keeps_outputs_with_the_upsampling_head():
+    torch.manual_seed(0)
+    net = StackedHourglass(HourglassConfig(n_keypoints=4, features=16, depth=2, in_size=32, stride=2, body_stride=4))
+    net.train()
+    for _ in range(3):
+        net(torch.rand(4, 3, 32, 32) * 2)
+    net.eval()
+    x = torch.rand(2, 3, 32, 32)
+    ref = net(x).detach()
+    fuse_conv_bn(net)
     assert torch.allclose(net(x), ref, atol=1e-4)
 
 

@@ -204,6 +204,25 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
         save_checkpoint(p, net, "hourglass")
 
 
+def test_checkpoint_round_trip_with_the_upsampling_head_and_an_older_config(tmp_path):
+    torch.manual_seed(0)
+    from helpers.hourglass import StackedHourglass
+
+    net = StackedHourglass(HourglassConfig(**dict(HC, stride=2, body_stride=4))).eval()
+    p = save_checkpoint(tmp_path / "hourglass.pt", net, "hourglass")
+    model, _ = load_checkpoint(p, kind="hourglass")
+    x = torch.rand(1, 3, 64, 64)
+    assert model.config.body_stride == 4 and torch.equal(model(x), net(x))
+    # a checkpoint written before body_stride existed has no such key: it loads as the plain network
+    plain = StackedHourglass(HourglassConfig(**HC)).eval()
+    raw = {"format": torch.load(p, weights_only=True)["format"], "kind": "hourglass",
+           "config": {k: v for k, v in HourglassConfig(**HC).to_dict().items() if k != "body_stride"},
+           "state_dict": plain.state_dict()}
+    torch.save(raw, tmp_path / "old.pt")
+    old, _ = load_checkpoint(tmp_path / "old.pt", kind="hourglass", expect=HourglassConfig(**HC).to_dict())
+    assert old.config.body_stride == 0 and torch.equal(old(x), plain(x))
+
+
 def test_ddp_two_cpu_processes_end_identical(scenes, tmp_path):
     items = read_labelled_frames([scenes[0]])
     tiny = HourglassConfig(n_keypoints=20, features=8, depth=1, in_size=32, stride=4, sigma=1.0)
