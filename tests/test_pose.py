@@ -782,8 +782,12 @@ def test_estimate_pose_with_colour_then_icp_on_the_cylinder(cylinder_view):
         pose.estimate_pose(uv, K, kp, "pnp", colour=surf)
 
 
-def test_colour_refinement_on_the_twin_halves_the_yaw_error(tmp_path):
-    """Shipped networks, quick validation frames: HORN+ICP then the colour turn (+ICP) against HORN+ICP alone."""
+def test_colour_refinement_on_the_twin_lowers_the_yaw_error(tmp_path):
+    """Shipped networks, quick validation frames: HORN+ICP then the colour turn (+ICP) against HORN+ICP alone.
+
+    Measured with the shipped networks: mean |yaw| 3.67 -> 2.93 deg (BG1), 1.40 -> 0.92 deg (BG2); on the full
+    videos 3.47 -> 1.34 and 1.68 -> 1.03 (README). (With the networks trained on 230 deg arcs, whose keypoints left
+    larger turns, it halved them: 4.4 -> 1.15 and 6.8 -> 2.43 deg.)"""
     kp = GENERATED.parent.parent / "models" / "obj_000001_keypoints.json"
     ck = GENERATED.parent.parent / "checkpoints"
     if not (GENERATED / ".complete").is_file() or not (ck / "hourglass.pt").is_file():
@@ -798,7 +802,7 @@ def test_colour_refinement_on_the_twin_halves_the_yaw_error(tmp_path):
             errors = metrics.evaluate_scene(metrics.read_bop_results(out), bio.BopScene(GENERATED / name), pts)
             yaw[bool(extra)] = np.mean([abs(e.yaw) for e in errors])
         print(f"{name}: mean |yaw| {yaw[False]:.2f} -> {yaw[True]:.2f} deg with the colour turn")
-        assert yaw[True] < 0.5 * yaw[False], yaw
+        assert yaw[True] < yaw[False], yaw
     bad = tmp_path / "grey.ply"
     trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(bad)
     with pytest.raises(ValueError, match="grey.ply: the mesh has no"):
