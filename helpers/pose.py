@@ -443,7 +443,7 @@ def consistency_affinity(obs, model, sigma: float = 0.01, point_sigma=None) -> n
 def _principal_eigvec(A: np.ndarray) -> np.ndarray:
     """Unit eigenvector (M,) of the largest eigenvalue of a non-negative symmetric matrix (M, M), by
     repeated squaring of ``(A + I) / M`` (spectral radius <= 1, and the shift makes the Perron root the only
-    eigenvalue of largest magnitude): 64 power steps in six 20 x 20 products, a fifth of ``np.linalg.eigh``'s
+    eigenvalue of largest magnitude): 64 power steps in six M x M products, at 20 points a fifth of ``np.linalg.eigh``'s
     cost. Where that has not converged (two nearly equal leading eigenvalues), ``eigh`` decides."""
     m = A.shape[0]
     B = (A + np.eye(m)) * (1.0 / m)
