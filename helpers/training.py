@@ -917,22 +917,33 @@ def plot_curves(rows: list[dict], ax=None, metric: str | None = None):
 #: no "continue" phase). Each "continue" phase restarts warm-up + cosine decay from the previous phase's best weights.
 SAMPLE_PRESET = {
     "hourglass": {"model": {"features": 64, "depth": 4, "stride": 4, "in_size": 128, "sigma": 2.0, "margin": 1.25},
-                  "train": {"steps": 4400, "batch_size": 8, "lr": 3e-3, "val_every": 500, "threads": 1,
+                  "train": {"steps": 4000, "batch_size": 8, "lr": 3e-3, "val_every": 500, "threads": 1,
                             "max_val": 100, "fg_weight": 10.0},
                   # crop geometry (CropAugment); {} = its defaults. Wider turns (45 or 180 deg) with shear and
-                  # stretch scored no better on BG1 + BG2 within the same 4 400 steps (README); nor did
-                  # stride-2 heatmaps from the upsampling head (body_stride 4), 3 300 steps in the same time.
+                  # stretch scored no better on BG1 + BG2 in the same time (README); nor did stride-2 heatmaps
+                  # from the upsampling head (body_stride 4). 4 000 steps: the most that fit the 30 minutes.
                   "augment": {}},
-    "detector": {"model": {"width": 16, "stride": 4, "in_w": 160, "in_h": 120, "zoom": 1.8},
+    # the detector learns from the real frames and 600 of the composites: with all 2 000 its boxes on BG2 were
+    # worse (IoU >= 0.8 on 91 % of frames instead of 99 %)
+    "detector": {"model": {"width": 16, "stride": 4, "in_w": 160, "in_h": 120, "zoom": 1.8}, "n_composites": 600,
                  "train": {"steps": 1200, "batch_size": 16, "lr": 3e-3, "val_every": 200, "threads": 1,
                            "max_val": 100, "size_weight": 5.0},
                  "continue": [{"steps": 2000, "lr": 1.5e-3}, {"steps": 2200, "lr": 1e-3}]},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
     "val_scenes": ["val_bg1", "val_bg2"],
-    # composites (python -m helpers composite): count, background source
-    "composites": {"n": 600, "n_quick": 24, "backgrounds": "skimage"},
+    # composites (python -m helpers composite): count (the paper's 2 000), background source, cut-outs drawn from
+    # (every training frame of the full samples: each composite can show any of their views)
+    "composites": {"n": 2000, "n_quick": 24, "backgrounds": "skimage", "max_cutouts": 900},
 }
+
+
+def preset_items(real: list, dr: list, n_composites: int) -> list:
+    """All real items and the first ``n_composites`` of the composites (all of them when there are fewer), for a
+    network of the preset that learns from fewer composites than the other (``--dr-fraction`` overrides it)."""
+    if int(n_composites) < 0:
+        raise ValueError(f"n_composites must be >= 0; got {n_composites}")
+    return list(real) + list(dr[:int(n_composites)])
 
 
 def _composite_scenes(args) -> list[Path]:
@@ -952,6 +963,10 @@ def _train_both(kinds, train_scenes, comp_scenes, val_scenes, out, args, preset:
           f"validating on {len(val) if val else 0}")
     for kind in kinds:
         p = preset.get(kind, {})
+        kind_items = items
+        if "n_composites" in p and args.dr_fraction is None:
+            kind_items = preset_items(real, dr, p["n_composites"])
+            print(f"{kind}: {len(real)} real frames + {len(kind_items) - len(real)} of the composites")
         tc = dict(p.get("train", {}))
         for k in ("steps", "batch_size", "lr", "val_every", "seed", "threads"):  # command-line overrides
             v = getattr(args, k, None)
@@ -965,11 +980,12 @@ def _train_both(kinds, train_scenes, comp_scenes, val_scenes, out, args, preset:
         if kind == "hourglass":
             hc = HourglassConfig(n_keypoints=K, **mc)
             aug = {k: tuple(v) if isinstance(v, list) else v for k, v in p.get("augment", {}).items()}
-            tr = KeypointDataset(items, hc, augment=True, seed=tcfg.seed, progress=True, geometry=CropAugment(**aug))
+            tr = KeypointDataset(kind_items, hc, augment=True, seed=tcfg.seed, progress=True,
+                                 geometry=CropAugment(**aug))
             va = KeypointDataset(val, hc, augment=False, progress=True) if val else None
         else:
             dc = DetectorConfig(**mc)
-            tr = DetectionDataset(items, dc, augment=True, seed=tcfg.seed, progress=True)
+            tr = DetectionDataset(kind_items, dc, augment=True, seed=tcfg.seed, progress=True)
             va = DetectionDataset(val, dc, augment=False, progress=True) if val else None
         init = None
         if getattr(args, "init", None) is not None:
@@ -1082,13 +1098,14 @@ def _sample_composites(train_scenes) -> list[Path]:
     n = c["n_quick"] if QUICK else c["n"]
     out = GENERATED.parent / f"composites_{GENERATED.name}"  # beside the rendered videos, also git-ignored
     # made from these renders (their manifest), so re-rendered videos get new composites
-    made_from = {"n": n, "samples": io.read_json(GENERATED / ".complete") if (GENERATED / ".complete").is_file()
-                 else None, "scenes": [Path(s).name for s in train_scenes]}
+    done = GENERATED / ".complete"
+    made_from = {"n": n, "max_cutouts": c["max_cutouts"], "samples": io.read_json(done) if done.is_file() else None,
+                 "scenes": [Path(s).name for s in train_scenes]}
     stamp = out / ".made_from.json"
     if (out / "scene_kpts.json").is_file() and stamp.is_file() and io.read_json(stamp) == made_from:
         return [out]
     cmd = [sys.executable, "-m", "helpers", "composite", *map(str, train_scenes), "--backgrounds", c["backgrounds"],
-           "--n", str(n), "--seed", "0", "--out", str(out), "--overwrite"]
+           "--n", str(n), "--max-cutouts", str(c["max_cutouts"]), "--seed", "0", "--out", str(out), "--overwrite"]
     print("making composites: " + " ".join(cmd[1:]))
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)

@@ -80,7 +80,7 @@ __all__ = [
 ]
 
 #: Bump when the renderer's output changes, so `make samples` re-renders.
-RENDER_VERSION = 8
+RENDER_VERSION = 9
 IMAGE_SIZE = (640, 480)
 
 
@@ -132,7 +132,8 @@ class Setting:
 
     ``pose`` is one of "flat", "standing", "side"; ``yaw_deg`` turns the object about the vertical.
     Textures name a built-in (:func:`texture_names`) or, with ``--backgrounds``, are drawn from that folder.
-    ``orbit_*`` give the camera's radius (m), elevation above the table (deg) and azimuth sweep (deg).
+    ``orbit_*`` give the camera's radius (m), elevation above the table (deg), azimuth sweep (deg) and how
+    many times the elevation swings between its limits over the video.
     ``noise`` scales the sensor noise, ``optics_blur`` is the lens's blur (Gaussian sigma, px) and
     ``motion_blur`` the exposure as a fraction of a frame (0: none).
     """
@@ -146,6 +147,7 @@ class Setting:
     orbit_radius: tuple = (0.66, 0.88)
     orbit_elevation_deg: tuple = (42.0, 68.0)
     orbit_sweep_deg: float = 230.0
+    orbit_elevation_cycles: float = 1.5
     n_strays: int = 3
     motion_blur: float = 0.0
     noise: float = 1.0
@@ -156,17 +158,22 @@ SETTINGS: dict[str, Setting] = {
     # The capture videos walk all the way round the object, so the networks see it from every side a robot
     # may meet it (on a 230 deg arc, the validation videos' views lay up to 72 deg from any training view);
     # all but the standing tool's, which hides the board from the far side (5 of 17 frames on a full circle).
+    # They swing the camera up and down 10.5 times over 300 frames, so each side is seen from every elevation
+    # of the orbit (with 1.5 swings over 100 frames, validation views lay up to 26 deg from any training view).
     "flat": Setting(
         "flat", pose="flat", yaw_deg=8.0, table="wood", surround="coffee",
         light=Light(35.0, 58.0, 0.85, (1.0, 0.95, 0.86), 0.30), orbit_sweep_deg=360.0,
+        orbit_elevation_cycles=10.5,
     ),
     "standing": Setting(
         "standing", pose="standing", yaw_deg=-30.0, table="brick", surround="chelsea",
         light=Light(150.0, 48.0, 0.75, (0.90, 0.95, 1.0), 0.36), orbit_radius=(0.66, 0.88),
+        orbit_elevation_cycles=10.5,
     ),
     "side": Setting(
         "side", pose="side", yaw_deg=20.0, table="cloth", surround="rocket",
         light=Light(-60.0, 65.0, 0.95, (1.0, 0.90, 0.78), 0.26), orbit_sweep_deg=360.0,
+        orbit_elevation_cycles=10.5,
     ),
     "bg1": Setting(
         "bg1", pose="side", yaw_deg=-55.0, table="grass", surround="astronaut",
@@ -481,7 +488,7 @@ def _pose_at(sc: TwinScene, t: float) -> np.ndarray:
     slow = [_waves(rng, 3, 0.3, 1.2) for _ in range(6)]
     fast = [_waves(rng, 4, 4.0, 11.0) for _ in range(6)]
     az = az_mid + direction * sweep * (t - 0.5) + np.radians(4) * _jitter(t, *slow[0])
-    el = 0.5 * (e_lo + e_hi) + 0.5 * (e_hi - e_lo) * np.sin(2 * np.pi * 1.5 * t + ph[0])
+    el = 0.5 * (e_lo + e_hi) + 0.5 * (e_hi - e_lo) * np.sin(2 * np.pi * st.orbit_elevation_cycles * t + ph[0])
     r = 0.5 * (r_lo + r_hi) + 0.5 * (r_hi - r_lo) * np.sin(2 * np.pi * 1.0 * t + ph[1])
     eye = sc.target + r * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), -np.sin(el)])
     eye = eye + 0.003 * np.array([_jitter(t, *fast[i]) for i in range(3)])
@@ -1281,8 +1288,8 @@ def sample_plan(quick: bool | None = None) -> dict:
 
     Quick mode renders every k-th frame of the same videos (ids kept, pixels identical)."""
     quick = config.QUICK if quick is None else bool(quick)
-    n_train, n_val, n_cal = 100, 100, 15
-    step_train, step_val = (6, 8) if quick else (1, 1)
+    n_train, n_val, n_cal = 300, 100, 15
+    step_train, step_val = (18, 8) if quick else (1, 1)
     plan = {
         "format": 1, "renderer": RENDER_VERSION, "mode": "quick" if quick else "full",
         "calibration": {"seed": CALIBRATION_SEED, "n": n_cal, "ids": list(range(n_cal))},

@@ -432,23 +432,17 @@ def test_twin_labels_are_as_good_as_the_report_predicts(name):
     assert r_deg < 3.5 * mc["pose_sigma_deg"] and t_mm < 3.5 * mc["pose_sigma_mm"]
 
 
-@pytest.mark.parametrize("name", [
-    "train_a", "train_b",
-    pytest.param("train_c", marks=pytest.mark.xfail(
-        strict=True, reason="train_c circles the object: the best 5 x 6 clicks it offers (5 views within 90 deg "
-                            "sharing 6 keypoints) leave a predicted position std of 2.1 mm (Monte Carlo, 2 px); "
-                            "the committed clicks give 2.11 mm, just above the issue's 2 mm")),
-])
+@pytest.mark.parametrize("name", ["train_a", "train_b", "train_c"])
 def test_twin_label_position_target(name):
     _, _, _, t_mm, _ = _twin_labels(name)
     assert t_mm < 2.0  # the issue's position target
 
 
-def test_twin_rotation_target_is_below_the_information_in_the_video():
-    """Cramer-Rao: clicking every visible keypoint of every rendered frame of train_a (2 px noise; more
-    information than any 30 of those clicks, in the Loewner order) still leaves the worst-determined rotation axis
-    (about the tool's length) a standard deviation above the issue's 0.3 deg: 0.76 deg from the 137 clicks of the
-    quick render, 0.32 deg from the ~1500 of the full one; the committed 30 clicks leave 1.69 deg."""
+def test_twin_rotation_target_is_below_the_information_in_30_clicks():
+    """Cramer-Rao: the committed 30 clicks of train_a (2 px noise) leave the worst-determined rotation axis (about
+    the tool's length) a standard deviation of 1.58 deg, five times the issue's 0.3 deg; clicking every visible
+    keypoint of every rendered frame would leave 0.75 deg (the 134 of the quick render) or 0.17 deg (the 2 414 of
+    the full one): the target needs thousands of clicks, not 30."""
     scene = _twin("train_a")
     kp = io.read_keypoints(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json")
     mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
@@ -466,13 +460,13 @@ def test_twin_rotation_target_is_below_the_information_in_the_video():
                   for f, ks in clicks.frames.items() for k in ks)
     sd_30 = np.degrees(np.sqrt(np.linalg.eigvalsh(4.0 * np.linalg.inv(info_30)[:3, :3]).max()))
     print(f"rotation std of the worst axis: {sd_all:.2f} deg from {int(vis.sum())} clicks, {sd_30:.2f} deg from 30")
-    assert sd_all > 0.3 and sd_30 > 1.0
+    assert sd_30 > 1.0 and sd_all < sd_30
 
 
 @pytest.mark.xfail(reason="the issue's 0.3 deg is below what 5 x 6 clicks with 2 px noise determine for the twin's "
                           "elongated tool (Cramer-Rao: >= 1.1 deg for the best 5 x 6 choice found, see the test "
-                          "above; measured 1.1-3.1 deg); the pixel targets hold for about 2 in 3 noise draws "
-                          "(train_a's committed clicks: yes; train_b, train_c: no)",
+                          "above; measured 1.9-4.0 deg); the pixel targets (median < 1 px, p95 < 3 px) hold for "
+                          "train_b's committed clicks, not for train_a's (median 1.28 px) or train_c's (1.76 px)",
                    strict=False)
 @pytest.mark.parametrize("name", ["train_a", "train_b", "train_c"])
 def test_twin_issue_target(name):

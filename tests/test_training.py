@@ -24,6 +24,7 @@ from helpers.training import (
     mix_items,
     pck,
     predict_scene,
+    preset_items,
     read_curves,
     read_labelled_frames,
     save_checkpoint,
@@ -74,6 +75,15 @@ def test_mix_items():
         mix_items(real, [], 0.5, 10)
     with pytest.raises(ValueError, match=r"dr_fraction must be in \[0, 1\]"):
         mix_items(real, dr, 1.5)
+
+
+def test_preset_items_keep_every_real_frame_and_the_first_composites():
+    real, dr = list(range(4)), list(range(100, 110))
+    assert preset_items(real, dr, 3) == [0, 1, 2, 3, 100, 101, 102]
+    assert preset_items(real, dr, 50) == real + dr  # fewer composites than asked for: all of them
+    assert preset_items(real, dr, 0) == real
+    with pytest.raises(ValueError, match="n_composites must be >= 0; got -1"):
+        preset_items(real, dr, -1)
 
 
 @pytest.mark.parametrize("augment", [False, True])

@@ -502,26 +502,26 @@ def test_other_meshes_replace_the_tool(tmp_path):
 def test_render_samples_noop_and_swap(tmp_path, monkeypatch):
     plan = {"format": 1, "renderer": twin.RENDER_VERSION, "mode": "test",
             "calibration": {"seed": 7, "n": 3, "ids": [0]},
-            "scenes": {"train_a": {"setting": "flat", "seed": 101, "n_frames": 100, "frame_ids": [6]}}}
+            "scenes": {"train_a": {"setting": "flat", "seed": 101, "n_frames": 300, "frame_ids": [18]}}}
     out = tmp_path / "gen"
     twin.render_samples(out, plan=plan, progress=False)
     manifest = json.loads((out / ".complete").read_text())
-    assert manifest["scenes"]["train_a"]["frame_ids"] == [6]
-    stamp = (out / "train_a" / "rgb" / "000006.png").stat().st_mtime_ns
+    assert manifest["scenes"]["train_a"]["frame_ids"] == [18]
+    stamp = (out / "train_a" / "rgb" / "000018.png").stat().st_mtime_ns
     twin.render_samples(out, plan=plan, progress=False)  # matches: a no-op
-    assert (out / "train_a" / "rgb" / "000006.png").stat().st_mtime_ns == stamp
+    assert (out / "train_a" / "rgb" / "000018.png").stat().st_mtime_ns == stamp
     plan2 = json.loads(json.dumps(plan))
-    plan2["scenes"]["train_a"]["frame_ids"] = [6, 12]
+    plan2["scenes"]["train_a"]["frame_ids"] = [18, 36]
     twin.render_samples(out, plan=plan2, progress=False)
-    assert (out / "train_a" / "rgb" / "000012.png").is_file()
+    assert (out / "train_a" / "rgb" / "000036.png").is_file()
     left = sorted(p.name for p in tmp_path.iterdir() if p.is_dir())
     assert left == ["gen"], f"temporary folders left behind: {left}"
     # quick frames equal the same frames of the samples (when they are rendered)
-    full = config.DATA_SAMPLES / "generated" / "full" / "train_a" / "rgb" / "000006.png"
+    full = config.DATA_SAMPLES / "generated" / "full" / "train_a" / "rgb" / "000018.png"
     if full.is_file() and (full.parent.parent.parent / ".complete").is_file():
         m = json.loads((full.parent.parent.parent / ".complete").read_text())
         if m.get("renderer") == twin.RENDER_VERSION and m.get("model") == manifest.get("model"):
-            np.testing.assert_array_equal(hio.read_image(full), hio.read_image(out / "train_a" / "rgb" / "000006.png"))
+            np.testing.assert_array_equal(hio.read_image(full), hio.read_image(out / "train_a" / "rgb" / "000018.png"))
 
 
 def test_sample_plan_quick_is_a_subset_of_full():
@@ -529,7 +529,8 @@ def test_sample_plan_quick_is_a_subset_of_full():
     for name in ("train_a", "train_b", "train_c", "val_bg1", "val_bg2"):
         assert set(q["scenes"][name]["frame_ids"]) < set(f["scenes"][name]["frame_ids"])
         assert q["scenes"][name]["n_frames"] == f["scenes"][name]["n_frames"]
-    assert len(f["scenes"]["train_a"]["frame_ids"]) == 100
+    assert len(f["scenes"]["train_a"]["frame_ids"]) == 300  # the paper's videos: 300 frames on average
+    assert len(f["scenes"]["val_bg1"]["frame_ids"]) == 100
     assert 12 <= len(q["scenes"]["train_a"]["frame_ids"]) <= 20
     assert 10 <= len(q["scenes"]["val_bg1"]["frame_ids"]) <= 14
     # both modes calibrate from all 15 views: fewer leave fx uncertain by ~0.1 % (1.5 mm at the board)
@@ -551,3 +552,17 @@ def test_generated_samples_follow_the_contract():
     cal = sorted(Path(root / "calibration").glob("*.png"))
     assert len(cal) == len(m["calibration"]["ids"])
     assert (root / "calibration" / "intrinsics_gt.yml").is_file()
+
+
+@pytest.mark.parametrize("cycles", [1.5, 10.5])
+def test_orbit_swings_its_elevation_as_often_as_set(cycles):
+    """The camera's elevation above the table (seen from the orbit's centre) crosses the middle of the orbit's
+    range twice per swing: 3 times for 1.5 swings, 21 for 10.5 (counted with a 4 deg hysteresis band)."""
+    st = replace(twin.SETTINGS["flat"], orbit_elevation_cycles=cycles, orbit_elevation_deg=(42.0, 68.0))
+    sc = twin.make_scene(st, seed=101, n_frames=300)
+    eyes = np.array([invert_T(T)[:3, 3] for T in twin.camera_trajectory(sc)]) - sc.target
+    el = np.degrees(np.arcsin(-eyes[:, 2] / np.linalg.norm(eyes, axis=1)))  # marker z points into the table
+    assert 40.0 < el.min() < 46.0 and 64.0 < el.max() < 70.0
+    side = np.where(el > 57.0, 1, np.where(el < 53.0, -1, 0))
+    side = side[side != 0]
+    assert int(np.count_nonzero(np.diff(side))) == int(2 * cycles)
