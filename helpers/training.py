@@ -24,6 +24,7 @@ import math
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -470,7 +471,8 @@ def save_checkpoint(path, model: nn.Module, kind: str, meta: dict | None = None,
         "format": CHECKPOINT_FORMAT,
         "kind": kind,
         "config": _plain(model.config.to_dict()),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+        # contiguous: a model trained channels-last stores its weights in the usual layout
+        "state_dict": {k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()},
         "meta": _plain(meta or {}),
     }
     buf = _stdio.BytesIO()
@@ -547,8 +549,9 @@ class TrainConfig:
     """Plain training settings: steps (optimizer updates), global batch size, peak learning rate (AdamW,
     cosine decay after a short warm-up), weight decay, validation every ``val_every`` steps on at most
     ``max_val`` items, seed, CPU threads, the heatmap loss's foreground weight (hourglass), the weight of the
-    soft-argmax coordinate term (hourglass, :func:`helpers.hourglass.soft_argmax_loss`; 0 = heatmaps alone) and
-    the weight of the box-size term (detector)."""
+    soft-argmax coordinate term (hourglass, :func:`helpers.hourglass.soft_argmax_loss`; 0 = heatmaps alone),
+    the weight of the box-size term (detector) and whether the network runs channels-last (NHWC; the same
+    maths, about 10 % faster on a CPU; the saved weights are the usual layout)."""
 
     steps: int = 2000
     batch_size: int = 16
@@ -562,6 +565,26 @@ class TrainConfig:
     fg_weight: float = 0.0
     size_weight: float = 1.0
     coord_weight: float = 0.0
+    channels_last: bool = True
+
+
+THREADS_POLL_STEPS = 20
+
+
+def _follow_threads_file(path) -> None:
+    """Set torch's CPU threads to the count written in ``path`` (missing or unreadable: unchanged)."""
+    try:
+        n = int(Path(path).read_text().strip())
+    except (OSError, ValueError):
+        return
+    if n >= 1 and n != torch.get_num_threads():
+        torch.set_num_threads(n)
+
+
+def _write_threads_file(path, n: int) -> None:
+    tmp = Path(f"{path}.tmp")
+    tmp.write_text(f"{int(n)}\n")
+    os.replace(tmp, path)  # a reader never sees a half-written number
 
 
 def select_device(device=None) -> torch.device:
@@ -595,23 +618,26 @@ def _step_loss(kind: str, model: nn.Module, batch: dict, device, cfg: TrainConfi
 
 
 @torch.no_grad()
-def _validate(kind: str, model: nn.Module, ds, device, batch_size: int = 32) -> dict:
+def _validate(kind: str, model: nn.Module, ds, device, batch_size: int = 32, fg_weight: float = 0.0) -> dict:
     """Mean loss and the task metric: PCK@5px (hourglass, GT boxes) or mean IoU / IoU>=0.8 rate (detector)."""
     model.eval()
     losses, metrics = [], []
     for s in range(0, len(ds), batch_size):
         batch = _collate([ds[i] for i in range(s, min(s + batch_size, len(ds)))])
-        losses.append(float(_step_loss(kind, model, batch, device)) * len(batch["image"]))
         if kind == "hourglass":
-            pred = model(batch["image"].to(device))[:, -1]
-            xyc = decode_heatmaps(pred, blur_sigma=1.0)
+            out = model(batch["image"].to(device))
+            loss = heatmap_loss(out, batch["target"].to(device), batch["weight"].to(device), fg_weight=fg_weight)
+            losses.append(float(loss) * len(batch["image"]))
+            xyc = decode_heatmaps(out[:, -1], blur_sigma=1.0)
             cfg = ds.config
             for j in range(xyc.shape[0]):
                 uv = crop_to_frame(heatmap_to_crop(xyc[j, :, :2], cfg.stride), batch["A"][j].numpy())
                 kp = batch["keypoints"][j].numpy()
                 vis = kp[:, 2] > 0
                 metrics += list(np.linalg.norm(uv[vis] - kp[vis, :2], axis=1))
-        elif ds.config.zoom > 0:  # both passes, as predict_frame runs them
+            continue
+        losses.append(float(_step_loss(kind, model, batch, device)) * len(batch["image"]))
+        if ds.config.zoom > 0:  # both passes, as predict_frame runs them
             for j in range(len(batch["image"])):
                 base, i = (ds.dataset, int(ds.indices[s + j])) if hasattr(ds, "indices") else (ds, s + j)
                 d = detect(base.frame(i), model, device)
@@ -643,7 +669,7 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
 
 def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = None, out_dir=None,
                 model: nn.Module | None = None, device=None, progress: bool = True, overwrite: bool = False,
-                rank_state_out: str | None = None) -> dict:
+                rank_state_out: str | None = None, threads_file=None) -> dict:
     """Train the detector or the hourglass; returns {"model", "history" (list of dicts), "best", "checkpoint"}.
 
     Parameters
@@ -654,6 +680,8 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
     out_dir : where ``<kind>.pt`` and ``<kind>_curves.csv`` go (None: nothing written).
     model : start from these weights (default: a fresh model from the dataset's config).
     rank_state_out : a path with ``{rank}``: every rank writes its final weights there (for tests of DDP).
+    threads_file : a text file holding a CPU thread count, re-read every :data:`THREADS_POLL_STEPS` steps;
+        ``--jobs 2`` raises it when the other network's process ends and frees its core.
 
     Under ``torchrun`` (WORLD_SIZE > 1) the process group is set up here (gloo on CPU, nccl on CUDA) and
     every global batch of ``config.batch_size`` is split among the ranks.
@@ -676,6 +704,8 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
     if model is None:
         model = _build(kind, train_ds.config.to_dict())
     model.to(dev).train()
+    if cfg.channels_last:
+        model.to(memory_format=torch.channels_last)
     net = model
     if distributed:
         net = nn.parallel.DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None)
@@ -711,6 +741,8 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
         val_sub.config = val_ds.config
     bar = _progress(range(cfg.steps), desc=f"train {kind}", disable=not progress or rank != 0)
     for step in bar:
+        if threads_file is not None and dev.type == "cpu" and step % THREADS_POLL_STEPS == 0:
+            _follow_threads_file(threads_file)
         # every rank draws the same global batch and takes its slice, so no sampler state is needed
         idx = []
         while len(idx) < cfg.batch_size:
@@ -917,11 +949,12 @@ def plot_curves(rows: list[dict], ax=None, metric: str | None = None):
 #: no "continue" phase). Each "continue" phase restarts warm-up + cosine decay from the previous phase's best weights.
 SAMPLE_PRESET = {
     "hourglass": {"model": {"features": 64, "depth": 4, "stride": 4, "in_size": 128, "sigma": 2.0, "margin": 1.25},
-                  "train": {"steps": 4000, "batch_size": 8, "lr": 3e-3, "val_every": 500, "threads": 1,
+                  "train": {"steps": 4800, "batch_size": 8, "lr": 3e-3, "val_every": 500, "threads": 1,
                             "max_val": 100, "fg_weight": 10.0},
                   # crop geometry (CropAugment); {} = its defaults. Wider turns (45 or 180 deg) with shear and
                   # stretch scored no better on BG1 + BG2 in the same time (README); nor did stride-2 heatmaps
-                  # from the upsampling head (body_stride 4). 4 000 steps: the most that fit the 30 minutes.
+                  # from the upsampling head (body_stride 4). 4 800 steps: the most that fit the 30 minutes
+                  # (one thread beside the detector, both once the detector is done).
                   "augment": {}},
     # the detector learns from the real frames and 600 of the composites: with all 2 000 its boxes on BG2 were
     # worse (IoU >= 0.8 on 91 % of frames instead of 99 %)
@@ -1003,7 +1036,7 @@ def _train_both(kinds, train_scenes, comp_scenes, val_scenes, out, args, preset:
                 init, _ = load_checkpoint(Path(out) / f"{kind}.pt", kind=kind)
                 init.train()
             res = train_model(kind, tr, va, ph, out_dir=out, model=init, device=args.device,
-                              overwrite=args.overwrite or i > 0)
+                              overwrite=args.overwrite or i > 0, threads_file=getattr(args, "threads_file", None))
             step0 = history[-1]["step"] if history else 0
             t0 = history[-1]["time_s"] if history else 0.0
             history += [dict(r, step=r["step"] + step0, time_s=round(r["time_s"] + t0, 2), phase=i + 1)
@@ -1039,6 +1072,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=None,
                     help="--preset with both kinds: 2 (the default there) trains the two networks at once in two "
                     "processes of one thread each, which uses a shared 2-core CPU better than one process")
+    ap.add_argument("--threads-file", type=Path, help="a file with a CPU thread count, followed while training "
+                    "(--jobs 2 passes one to each process and raises it when the other process ends)")
     ap.add_argument("--init", type=Path, help="start from these weights (a checkpoint folder or file) of the same "
                     "configuration, e.g. to train a shipped model further")
     ap.add_argument("--overwrite", action="store_true")
@@ -1080,12 +1115,43 @@ def _train_parallel(kinds, comps, argv) -> int:
         clean.append(a)
     if comps and "--composites" not in clean:
         clean += ["--composites", *map(str, comps)]
+    threads = _preset_threads(clean)
     t0 = time.perf_counter()
-    procs = [subprocess.Popen([sys.executable, "-m", "helpers", "train", *clean, "--kind", k, "--jobs", "1"])
-             for k in kinds]
-    codes = [p.wait() for p in procs]
+    with tempfile.TemporaryDirectory(prefix="helpers-train-") as tmp:
+        files = {k: Path(tmp) / f"{k}.threads" for k in kinds}
+        procs = {}
+        for k in kinds:
+            _write_threads_file(files[k], threads[k])
+            procs[k] = subprocess.Popen([sys.executable, "-m", "helpers", "train", *clean, "--kind", k, "--jobs",
+                                         "1", "--threads-file", str(files[k])])
+        codes, running = {}, set(kinds)
+        while running:
+            time.sleep(0.5)
+            for k in sorted(running):
+                if procs[k].poll() is None:
+                    continue
+                running.discard(k)
+                codes[k] = procs[k].returncode
+                if codes[k] == 0 and running:  # hand the finished process's threads to one still running
+                    heir = sorted(running, key=lambda r: kinds.index(r))[-1]
+                    threads[heir] += threads[k]
+                    _write_threads_file(files[heir], threads[heir])
+                    print(f"{k} done after {time.perf_counter() - t0:.0f} s; {heir} now uses {threads[heir]} threads",
+                          flush=True)
+    codes = [codes[k] for k in kinds]
     print(f"trained {', '.join(kinds)} in parallel in {time.perf_counter() - t0:.0f} s; exit codes {codes}")
     return max(codes)
+
+
+def _preset_threads(argv: list[str]) -> dict:
+    """Threads each network of the preset starts with: --threads from the command line, else the preset's."""
+    given = None
+    for i, a in enumerate(argv):
+        if a == "--threads" and i + 1 < len(argv):
+            given = int(argv[i + 1])
+        elif a.startswith("--threads="):
+            given = int(a.split("=", 1)[1])
+    return {k: given or int(SAMPLE_PRESET[k]["train"].get("threads", 1)) for k in ("detector", "hourglass")}
 
 
 def _sample_composites(train_scenes) -> list[Path]:

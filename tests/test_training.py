@@ -181,6 +181,43 @@ def test_short_training_lowers_the_loss(scenes, tmp_path, kind):
         train_model(kind, ds, ds, TrainConfig(steps=1, batch_size=2), out_dir=tmp_path, progress=False)
 
 
+def test_training_follows_the_threads_file_and_saves_the_usual_layout(scenes, tmp_path):
+    items = read_labelled_frames([scenes[0]])
+    ds = KeypointDataset(items, HourglassConfig(**HC), augment=False)
+    before = torch.get_num_threads()
+    try:
+        threads = tmp_path / "hourglass.threads"
+        threads.write_text("2\n")  # as --jobs 2 writes it when the other network's process ends
+        res = train_model("hourglass", ds, None, TrainConfig(steps=2, batch_size=2, threads=1), out_dir=tmp_path,
+                          progress=False, threads_file=threads)
+        assert torch.get_num_threads() == 2
+        threads.write_text("many")  # unreadable: the count is left as it is
+        train_model("hourglass", ds, None, TrainConfig(steps=1, batch_size=2, threads=1), progress=False,
+                    threads_file=threads)
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
+    # trained channels-last (the default), stored contiguous, and the loaded model computes the same
+    convs = [w for w in res["model"].parameters() if w.dim() == 4 and w.shape[-1] > 1]
+    assert convs and all(w.is_contiguous(memory_format=torch.channels_last) and not w.is_contiguous() for w in convs)
+    raw = torch.load(tmp_path / "hourglass.pt", weights_only=True)
+    assert all(v.is_contiguous() for v in raw["state_dict"].values())
+    model, _ = load_checkpoint(tmp_path / "hourglass.pt", kind="hourglass")
+    x = torch.rand(2, 3, 64, 64)
+    assert torch.allclose(model(x), res["model"].eval()(x), atol=1e-5)
+
+
+def test_two_jobs_hand_the_finished_process_core_to_the_other(scenes, tmp_path, capsys):
+    from helpers import training
+
+    out = tmp_path / "ckpt"
+    argv = ["--train", str(scenes[0]), "--out", str(out), "--steps", "2", "--batch-size", "2", "--threads", "1"]
+    assert training._train_parallel(["detector", "hourglass"], [], argv) == 0
+    printed = capsys.readouterr().out
+    assert "now uses 2 threads" in printed and "exit codes [0, 0]" in printed
+    assert {"detector.pt", "hourglass.pt"} <= {p.name for p in out.iterdir()}
+
+
 def test_checkpoint_round_trip_and_errors(tmp_path):
     torch.manual_seed(0)
     from helpers.hourglass import StackedHourglass
