@@ -618,15 +618,16 @@ def _step_loss(kind: str, model: nn.Module, batch: dict, device, cfg: TrainConfi
 
 
 @torch.no_grad()
-def _validate(kind: str, model: nn.Module, ds, device, batch_size: int = 32, fg_weight: float = 0.0) -> dict:
-    """Mean loss and the task metric: PCK@5px (hourglass, GT boxes) or mean IoU / IoU>=0.8 rate (detector)."""
+def _validate(kind: str, model: nn.Module, ds, device, batch_size: int = 32) -> dict:
+    """Mean loss (unweighted heatmap loss for the hourglass) and the task metric: PCK@5px (hourglass, GT boxes)
+    or mean IoU / IoU>=0.8 rate (detector)."""
     model.eval()
     losses, metrics = [], []
     for s in range(0, len(ds), batch_size):
         batch = _collate([ds[i] for i in range(s, min(s + batch_size, len(ds)))])
         if kind == "hourglass":
-            out = model(batch["image"].to(device))
-            loss = heatmap_loss(out, batch["target"].to(device), batch["weight"].to(device), fg_weight=fg_weight)
+            out = model(batch["image"].to(device))  # one pass for both the loss and the keypoints
+            loss = heatmap_loss(out, batch["target"].to(device), batch["weight"].to(device))
             losses.append(float(loss) * len(batch["image"]))
             xyc = decode_heatmaps(out[:, -1], blur_sigma=1.0)
             cfg = ds.config
