@@ -30,8 +30,8 @@ import tracemalloc  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from helpers import compositing as C  # noqa: E402
-from helpers import config  # noqa: E402
+from helpers.compositing import compositor as C  # noqa: E402
+from helpers.core import config  # noqa: E402
 
 cv2.setNumThreads(1)
 

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from helpers import io
-from helpers.config import DATA_SAMPLES, GENERATED
-from helpers.detector import (
+from helpers.core import io
+from helpers.core.config import DATA_SAMPLES, GENERATED
+from helpers.networks.detector import (
     CenterNet,
     DetectorConfig,
     crop_image,
@@ -31,7 +31,7 @@ from helpers.detector import (
     window_input,
     zoom_window,
 )
-from helpers.hourglass import (
+from helpers.networks.hourglass import (
     HourglassConfig,
     StackedHourglass,
     count_flops,
@@ -39,7 +39,7 @@ from helpers.hourglass import (
     fuse_conv_bn,
     heatmap_to_crop,
 )
-from helpers.training import SAMPLE_PRESET, load_models
+from helpers.networks.training import SAMPLE_PRESET, load_models
 
 
 def main() -> None:

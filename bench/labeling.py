@@ -28,9 +28,9 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
-from helpers import config, io  # noqa: E402
-from helpers import geometry as g  # noqa: E402
-from helpers import labeling as L  # noqa: E402
+from helpers.core import config, io  # noqa: E402
+from helpers.core import geometry as g  # noqa: E402
+from helpers.labeling import labels as L  # noqa: E402
 
 cv2.setNumThreads(1)
 

@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 
-from helpers import geometry as g
-from helpers import io as bio
-from helpers import pose
-from helpers.config import DATA_SAMPLES, GENERATED
+from helpers.core import geometry as g
+from helpers.core import io as bio
+from helpers.core.config import DATA_SAMPLES, GENERATED
+from helpers.pose import solvers as pose
 
 K_SYN = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 

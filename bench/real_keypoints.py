@@ -30,11 +30,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from helpers import io, labeling
-from helpers import training as T
-from helpers.config import SHARED_DATA
-from helpers.detector import crop_image, crop_to_frame, image_to_tensor, square_crop
-from helpers.hourglass import HourglassConfig, decode_heatmaps, fuse_conv_bn, heatmap_to_crop
+from helpers.core import io
+from helpers.core.config import SHARED_DATA
+from helpers.labeling import labels as labeling
+from helpers.networks import training as T
+from helpers.networks.detector import crop_image, crop_to_frame, image_to_tensor, square_crop
+from helpers.networks.hourglass import HourglassConfig, decode_heatmaps, fuse_conv_bn, heatmap_to_crop
 
 LMO = SHARED_DATA / "lmo_scene2_dev"
 OBJ, MARKER_OBJ, MOVED_AFTER = 10, 6, 387

@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     import cv2
     import numpy as np
 
-    from helpers import twin
+    from helpers.twin import render as twin
 
     if not a.all_cores:
         cv2.setNumThreads(1)

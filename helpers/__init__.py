@@ -1,7 +1,10 @@
-"""helpers: the tested package behind the pose-estimation workbook.
+"""helpers: the tested package behind the pose-estimation workbook, one folder per stage of the paper.
 
-One topic per module; ``geometry``, ``io`` and ``config`` are the shared core, and every other module imports
-at most those three from this package, so any one module can be copied into a lab project on its own.
+``core/`` (configuration, geometry, the camera type, file formats, Horn's method, ray casting, masks) is what
+every stage shares. Each stage folder (``calibration``, ``labeling``, ``compositing``, ``networks``, ``pose``)
+and the synthetic ``twin`` imports ``core`` and its own folder, never another stage, so ``core/`` plus one
+stage folder can be copied into a lab project. ``viz``, ``exercises``, ``demo`` and the command line
+(``python -m helpers``) orchestrate the stages; stages hand data to each other through files on disk.
 """
 
 __version__ = "0.1.0"

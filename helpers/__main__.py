@@ -11,16 +11,16 @@ import sys
 
 # step -> (module, function, one-line help)
 COMMANDS: dict[str, tuple[str, str, str]] = {
-    "twin": ("helpers.twin", "main", "render a synthetic capture video (BOP scene) with exact ground truth"),
-    "samples": ("helpers.twin", "main_samples", "render data_samples/generated from their seeds"),
-    "calibrate": ("helpers.calibration", "main", "calibrate a camera from checkerboard images"),
-    "marker-poses": ("helpers.markers", "main", "T_cam_marker for every frame of a scene"),
-    "label": ("helpers.labeling", "main", "clicks -> T_marker_obj -> labels for every frame"),
-    "composite": ("helpers.compositing", "main", "paste labelled cut-outs on background photos"),
-    "train": ("helpers.training", "main", "train the detector and the hourglass keypoint network"),
-    "predict": ("helpers.training", "main_predict", "run the trained networks on a scene"),
-    "estimate": ("helpers.pose", "main", "poses from predicted keypoints (PnP / Horn) -> BOP19 CSV"),
-    "evaluate": ("helpers.metrics", "main", "score a BOP19 results CSV against a scene's ground truth"),
+    "twin": ("helpers.twin.render", "main", "render a synthetic capture video (BOP scene) with exact ground truth"),
+    "samples": ("helpers.twin.render", "main_samples", "render data_samples/generated from their seeds"),
+    "calibrate": ("helpers.calibration.intrinsics", "main", "calibrate a camera from checkerboard images"),
+    "marker-poses": ("helpers.calibration.markers", "main", "T_cam_marker for every frame of a scene"),
+    "label": ("helpers.labeling.labels", "main", "clicks -> T_marker_obj -> labels for every frame"),
+    "composite": ("helpers.compositing.compositor", "main", "paste labelled cut-outs on background photos"),
+    "train": ("helpers.networks.training", "main", "train the detector and the hourglass keypoint network"),
+    "predict": ("helpers.networks.training", "main_predict", "run the trained networks on a scene"),
+    "estimate": ("helpers.pose.solvers", "main", "poses from predicted keypoints (PnP / Horn) -> BOP19 CSV"),
+    "evaluate": ("helpers.pose.metrics", "main", "score a BOP19 results CSV against a scene's ground truth"),
     "demo": ("helpers.demo", "main", "the whole pipeline on data_samples/ (or your data), with a report"),
 }
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import config, geometry, io
+from .core import config, geometry, io
 
 __all__ = ["StageInputError", "DemoConfig", "run_demo", "main"]
 
@@ -277,7 +277,7 @@ def stage_estimate(cfg: DemoConfig, out: Path) -> dict:
 
 
 def stage_evaluate(cfg: DemoConfig, out: Path) -> dict:
-    from . import metrics
+    from .pose import metrics
 
     mesh = io.read_mesh(cfg.mesh)
     points = metrics.model_points(mesh)
@@ -425,7 +425,7 @@ def make_figures(cfg: DemoConfig, out: Path, results: dict) -> list[tuple[str, s
             ax.legend()
         save(fig, "05_training", "Networks: training and validation loss of the shipped checkpoints")
     if "estimate" in results and cfg.validation:
-        from . import metrics
+        from .pose import metrics
 
         val = io.BopScene(cfg.validation[0])
         rows = {r["im_id"]: r for r in metrics.read_bop_results(out / f"estimates_{val.root.name}_pnp.csv")}
@@ -459,7 +459,7 @@ def run_demo(cfg: DemoConfig) -> dict:
     out = Path(cfg.out)
     _prepare_out(out)
     if cfg.samples:
-        from . import twin
+        from .twin import render as twin
 
         twin.ensure_samples()
     timer = _Timer()

@@ -6,10 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from helpers import calibration as C
-from helpers.config import GENERATED, SHARED_DATA
-from helpers.geometry import R_z, invert_T, look_at, make_T
-from helpers.io import Intrinsics, Marker, read_intrinsics, read_marker, write_image, write_marker
+from helpers.calibration import intrinsics as C
+from helpers.core.config import GENERATED, SHARED_DATA
+from helpers.core.geometry import R_z, invert_T, look_at, make_T
+from helpers.core.io import Camera, Marker, read_intrinsics, read_marker, write_image, write_marker
 
 K_SYN = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 DIST_SYN = np.array([-0.25, 0.08, 0.0, 0.0, 0.0])
@@ -370,7 +370,7 @@ def test_opencv_default_pipeline():
 def test_twin_calibration_within_half_a_percent():
     if not (GENERATED / ".complete").is_file():
         pytest.skip(f"twin samples {GENERATED} absent (run `python -m helpers samples`)")
-    gt: Intrinsics = read_intrinsics(GENERATED / "calibration" / "intrinsics_gt.yml")
+    gt: Camera = read_intrinsics(GENERATED / "calibration" / "intrinsics_gt.yml")
     m = read_marker(GENERATED / "calibration" / "marker.json")
     views, size = C.detect_views(GENERATED / "calibration", m.inner_corners, m.square)
     assert size == (gt.width, gt.height)

@@ -12,10 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import compositing as C
-from helpers import config
-from helpers import io as bio
 from helpers.__main__ import main as cli_main
+from helpers.compositing import compositor as C
+from helpers.core import config
+from helpers.core import io as bio
 
 # Keypoint i is drawn as a disc of colour PALETTE[i] on a grey body: after a paste, the disc's centroid must sit
 # on the transformed keypoint.
@@ -75,7 +75,7 @@ def make_dotted_scene(root, n=3, W=320, H=240, seed=0, empty_frames=(), hull_fil
         bio.write_image(root / "mask_visib" / f"{fid:06d}_000000.png", body)
         if hull_files:
             bio.write_image(root / "mask_hull" / f"{fid:06d}_000000.png", body)
-        cams[fid] = bio.FrameCamera(K=K_CAM)
+        cams[fid] = bio.Camera(K=K_CAM)
         vis = np.ones(len(pts))
         vis[-1] = 0
         kpts[fid] = [{"obj_id": 1, "keypoints": np.c_[pts, vis]}]

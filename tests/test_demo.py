@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from helpers import demo
-from helpers import io as bio
-from helpers.config import GENERATED
+from helpers.core import io as bio
+from helpers.core.config import GENERATED
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers.detector import (
+from helpers.networks.detector import (
     CenterNet,
     DetectorConfig,
     box_center_side,
@@ -165,7 +165,7 @@ class _ThresholdDetector(torch.nn.Module):
 
 
 def test_detect_second_pass_refines_in_the_window():
-    from helpers.detector import detect
+    from helpers.networks.detector import detect
 
     frame = np.zeros((480, 640, 3), np.uint8)
     frame[203:299, 211:362] = 255  # box (211, 203, 151, 96): not a multiple of the 4x downscale

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import geometry as g
+from helpers.core import geometry as g
 
 angles = st.floats(-np.pi, np.pi, allow_nan=False)
 pitches = st.floats(-np.pi / 2 + 1e-3, np.pi / 2 - 1e-3, allow_nan=False)

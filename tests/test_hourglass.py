@@ -6,7 +6,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers.hourglass import (
+from helpers.networks.hourglass import (
     Hourglass,
     HourglassConfig,
     Residual,

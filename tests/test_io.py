@@ -6,9 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from helpers import geometry as g
-from helpers import io
-from helpers.config import SHARED_DATA
+from helpers.core import geometry as g
+from helpers.core import io
+from helpers.core.config import SHARED_DATA
 
 LMO = SHARED_DATA / "lmo_scene2_dev"
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
@@ -21,9 +21,9 @@ def _T(seed=0):
 
 def test_scene_camera_round_trip_in_mm(tmp_path):
     cams = {
-        7: io.FrameCamera(K=K, depth_scale=0.1, T_cam_marker=_T(1), dist=np.array([-0.1, 0.01, 0, 0, 0]),
+        7: io.Camera(K=K, depth_scale=0.1, T_cam_marker=_T(1), dist=np.array([-0.1, 0.01, 0, 0, 0]),
                           extra={"board_visible": True}),
-        3: io.FrameCamera(K=K),
+        3: io.Camera(K=K),
     }
     p = io.write_scene_camera(tmp_path / "scene_camera.json", cams)
     raw = json.loads(p.read_text())
@@ -103,7 +103,7 @@ def test_clicks_round_trip(tmp_path):
 
 
 def test_intrinsics_yaml_is_opencv_readable(tmp_path):
-    intr = io.Intrinsics(K=K, dist=np.array([-0.2, 0.1, 0.001, 0.002, -0.05]), width=640, height=480, rms=0.31,
+    intr = io.Camera(K=K, dist=np.array([-0.2, 0.1, 0.001, 0.002, -0.05]), width=640, height=480, rms=0.31,
                          extra={"per_view_errors": np.array([0.3, 0.32]), "flags": 2.0})
     p = io.write_intrinsics(tmp_path / "intrinsics.yml", intr)
     fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from helpers import config, io
-from helpers import geometry as g
-from helpers import labeling as L
 from helpers.__main__ import main as cli
+from helpers.core import config, io
+from helpers.core import geometry as g
+from helpers.labeling import labels as L
 
 K = np.array([[300.0, 0.0, 160.0], [0.0, 300.0, 120.0], [0.0, 0.0, 1.0]])
 DIST = np.array([-0.05, 0.01, 0.0005, -0.0003, 0.0])
@@ -70,7 +70,7 @@ def make_scene(root, n=16, moved_from=None, with_rgb=True, no_pose=()):
         T_cm = g.invert_T(g.look_at(eye, [0.0, 0.0, 0.0]))
         fid = 3 * f  # ids not contiguous
         T_mo = T_moved if moved_from is not None and f >= moved_from else T_MARKER_OBJ
-        cams[fid] = io.FrameCamera(K=K, T_cam_marker=None if fid in no_pose else T_cm, dist=DIST)
+        cams[fid] = io.Camera(K=K, T_cam_marker=None if fid in no_pose else T_cm, dist=DIST)
         gt[fid] = [io.GTInstance(3, T_cm @ T_mo)]
         if with_rgb:
             io.write_image(root / "rgb" / f"{fid:06d}.png", render_rgb(mesh, T_cm @ T_mo, rng))

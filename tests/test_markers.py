@@ -10,13 +10,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import calibration as C
-from helpers import markers as M
-from helpers.config import GENERATED, SHARED_DATA
-from helpers.geometry import R_x, R_z, T_from_rvec_tvec, invert_T, look_at, make_T, rotation_error_deg
-from helpers.io import (
-    FrameCamera,
-    Intrinsics,
+from helpers.calibration import intrinsics as C
+from helpers.calibration import markers as M
+from helpers.core.config import GENERATED, SHARED_DATA
+from helpers.core.geometry import R_x, R_z, T_from_rvec_tvec, invert_T, look_at, make_T, rotation_error_deg
+from helpers.core.io import (
+    Camera,
     Marker,
     read_intrinsics,
     read_marker,
@@ -182,10 +181,10 @@ def tiny_scene(tmp_path_factory):
             img[:] = 128
         write_image(root / "rgb" / f"{fid:06d}.png", np.dstack([img] * 3))
         write_image(root / "depth" / f"{fid:06d}.png", np.zeros((480, 640), np.uint16))
-        cams[fid] = FrameCamera(K=K, T_cam_marker=T, dist=DIST)
+        cams[fid] = Camera(K=K, T_cam_marker=T, dist=DIST)
     write_scene_camera(root / "scene_camera.json", cams)
     write_marker(root / "marker.json", MARKER)
-    write_intrinsics(root.parent / "intr.yml", Intrinsics(K, DIST, 640, 480, 0.1))
+    write_intrinsics(root.parent / "intr.yml", Camera(K=K, dist=DIST, width=640, height=480, rms=0.1))
     return root, dict(zip((0, 5, 10, 15), poses, strict=True))
 
 
@@ -244,7 +243,7 @@ def test_cli_bad_input(tmp_path, tiny_scene):
     assert read_marker(tmp_path / "bare_out" / "marker.json") == MARKER
     assert read_scene_camera(tmp_path / "bare_out" / "scene_camera.json")[3].T_cam_marker is not None
     small = tmp_path / "small"
-    write_intrinsics(small / "intr.yml", Intrinsics(K, DIST, 320, 240))
+    write_intrinsics(small / "intr.yml", Camera(K=K, dist=DIST, width=320, height=240))
     with pytest.raises(ValueError, match="calibrated at 320x240"):
         M.main([str(scene), "--intrinsics", str(small / "intr.yml"), "--out", str(tmp_path / "o")])
 

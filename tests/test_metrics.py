@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from helpers import geometry as g
-from helpers import io as bio
-from helpers import metrics
+from helpers.core import geometry as g
+from helpers.core import io as bio
+from helpers.pose import metrics
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 
@@ -113,7 +113,7 @@ def test_read_bop_results_rejects_bad_files(tmp_path):
 
 
 def _scene(root):
-    cams = {0: bio.FrameCamera(K=K), 4: bio.FrameCamera(K=K), 8: bio.FrameCamera(K=K)}
+    cams = {0: bio.Camera(K=K), 4: bio.Camera(K=K), 8: bio.Camera(K=K)}
     T_gt = T_of((0.1, -0.2, 0.3), (0.02, -0.01, 0.7))
     bio.write_scene_camera(root / "scene_camera.json", cams)
     bio.write_scene_gt(root / "scene_gt.json", {f: [bio.GTInstance(1, T_gt)] for f in cams})

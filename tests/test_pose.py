@@ -13,10 +13,11 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import geometry as g
-from helpers import io as bio
-from helpers import metrics, pose
-from helpers.config import GENERATED, SHARED_DATA
+from helpers.core import geometry as g
+from helpers.core import io as bio
+from helpers.core.config import GENERATED, SHARED_DATA
+from helpers.pose import metrics
+from helpers.pose import solvers as pose
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 EXTENTS = (0.29, 0.11, 0.07)
@@ -460,7 +461,7 @@ def _write_scene(root, problems, n=6, depth=True):
     box, kp = problems[0][0], problems[0][1]
     for i, (_, _, T, _) in enumerate(problems[:n]):
         fid = 3 * i  # ids are not contiguous
-        cams[fid] = bio.FrameCamera(K=K)
+        cams[fid] = bio.Camera(K=K)
         gt[fid] = [bio.GTInstance(1, T)]
         uv = uv_of(kp, T)
         kpts[fid] = [{"obj_id": 1, "keypoints": np.c_[uv, np.ones(20)]}]
@@ -590,7 +591,7 @@ def test_refine_rgbd_pixels_alone_where_depth_is_missing(problems):
 
 
 def test_inner_horn_equals_procrustes_horn():
-    from helpers.procrustes import horn
+    from helpers.core.procrustes import horn
 
     rng = np.random.default_rng(11)
     P = rng.uniform(-0.1, 0.1, (9, 3))
@@ -617,7 +618,7 @@ def test_controlled_trials_same_input_for_every_solver(problems):
 
 
 def test_cli_checkpoint_path_uses_predict_scene(tmp_path, problems, monkeypatch):
-    training = pytest.importorskip("helpers.training")
+    training = pytest.importorskip("helpers.networks.training")
     root = tmp_path / "scene"
     fids = _write_scene(root, problems, n=3, depth=False)
     kpts = bio.read_scene_kpts(root / "scene_kpts.json")

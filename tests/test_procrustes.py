@@ -6,8 +6,8 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import geometry as g
-from helpers.procrustes import horn, horn_quaternion_matrix, kabsch, rms_residual
+from helpers.core import geometry as g
+from helpers.core.procrustes import horn, horn_quaternion_matrix, kabsch, rms_residual
 
 
 def random_T(rng):

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from helpers import io
-from helpers.detector import DetectorConfig, crop_image, crop_to_frame, decode_detection
-from helpers.hourglass import HourglassConfig, decode_heatmaps, heatmap_to_crop
-from helpers.training import (
+from helpers.core import io
+from helpers.networks.detector import DetectorConfig, crop_image, crop_to_frame, decode_detection
+from helpers.networks.hourglass import HourglassConfig, decode_heatmaps, heatmap_to_crop
+from helpers.networks.training import (
     CropAugment,
     DetectionDataset,
     KeypointDataset,
@@ -208,7 +208,7 @@ def test_training_follows_the_threads_file_and_saves_the_usual_layout(scenes, tm
 
 
 def test_two_jobs_hand_the_finished_process_core_to_the_other(scenes, tmp_path, capsys):
-    from helpers import training
+    from helpers.networks import training
 
     out = tmp_path / "ckpt"
     argv = ["--train", str(scenes[0]), "--out", str(out), "--steps", "2", "--batch-size", "2", "--threads", "1"]
@@ -220,7 +220,7 @@ def test_two_jobs_hand_the_finished_process_core_to_the_other(scenes, tmp_path, 
 
 def test_checkpoint_round_trip_and_errors(tmp_path):
     torch.manual_seed(0)
-    from helpers.hourglass import StackedHourglass
+    from helpers.networks.hourglass import StackedHourglass
 
     net = StackedHourglass(HourglassConfig(**HC)).eval()
     p = save_checkpoint(tmp_path / "hourglass.pt", net, "hourglass", meta={"best": {"val_pck5": 0.5}})
@@ -253,7 +253,7 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
 
 def test_checkpoint_round_trip_with_the_upsampling_head_and_an_older_config(tmp_path):
     torch.manual_seed(0)
-    from helpers.hourglass import StackedHourglass
+    from helpers.networks.hourglass import StackedHourglass
 
     net = StackedHourglass(HourglassConfig(**dict(HC, stride=2, body_stride=4))).eval()
     p = save_checkpoint(tmp_path / "hourglass.pt", net, "hourglass")
@@ -281,7 +281,7 @@ def test_ddp_two_cpu_processes_end_identical(scenes, tmp_path):
     b = torch.load(tmp_path / "rank1.pt", weights_only=True)
     assert a.keys() == b.keys()
     assert all(torch.equal(a[k], b[k]) for k in a)
-    from helpers.hourglass import StackedHourglass
+    from helpers.networks.hourglass import StackedHourglass
 
     torch.manual_seed(0)
     init = StackedHourglass(tiny).state_dict()
@@ -319,7 +319,7 @@ def test_pck_hand_case():
 def test_preset_phases_continue_from_the_best_weights(scenes, tmp_path, monkeypatch):
     import argparse
 
-    from helpers import training
+    from helpers.networks import training
 
     monkeypatch.setattr(training, "QUICK", False)
     preset = {"hourglass": {"model": {k: v for k, v in HC.items() if k != "n_keypoints"},
@@ -337,7 +337,7 @@ def test_preset_phases_continue_from_the_best_weights(scenes, tmp_path, monkeypa
 
 
 def _shipped_results():
-    from helpers.config import DATA_SAMPLES, GENERATED
+    from helpers.core.config import DATA_SAMPLES, GENERATED
 
     ck = DATA_SAMPLES / "checkpoints"
     if not (GENERATED / ".complete").is_file() or not (ck / "hourglass.pt").is_file():

@@ -6,8 +6,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import geometry as g
-from helpers.triangulation import (
+from helpers.core import geometry as g
+from helpers.labeling.triangulation import (
     ray_angles_deg,
     triangulate_clicks,
     triangulate_rays,

@@ -10,9 +10,11 @@ import cv2
 import numpy as np
 import pytest
 
-from helpers import config, twin, twin_object
-from helpers import io as hio
-from helpers.geometry import R_z, T_from_rvec_tvec, invert_T, make_T, rotation_error_deg, transform_points
+from helpers.core import config
+from helpers.core import io as hio
+from helpers.core.geometry import R_z, T_from_rvec_tvec, invert_T, make_T, rotation_error_deg, transform_points
+from helpers.twin import objects as twin_object
+from helpers.twin import render as twin
 
 SUBPIX = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
 

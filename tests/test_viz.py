@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from helpers import geometry as g
-from helpers import io, viz
+from helpers import viz
+from helpers.core import geometry as g
+from helpers.core import io
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402

@@ -5,7 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .. import calibration, geometry
+from ..calibration import intrinsics as calibration
+from ..core import geometry
 from ._common import run_check
 
 __all__ = ["check_board_object_points", "check_reprojection_rms", "check_camera_centre"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import compositing
+from ..compositing import compositor as compositing
 from ._common import run_check
 
 __all__ = ["check_paste_keypoints"]

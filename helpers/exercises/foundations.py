@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import geometry
+from ..core import geometry
 from ._common import run_check
 
 __all__ = ["check_compose_transforms", "check_project_points"]

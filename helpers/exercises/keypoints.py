@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..hourglass import decode_heatmaps, gaussian_heatmaps
+from ..networks.hourglass import decode_heatmaps, gaussian_heatmaps
 from ._common import run_check
 
 __all__ = ["check_gaussian_heatmap", "check_subpixel_peak"]

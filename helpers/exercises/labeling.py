@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import geometry, procrustes, triangulation
+from ..core import geometry, procrustes
+from ..labeling import triangulation
 from ._common import run_check
 
 __all__ = ["check_triangulate_rays", "check_horn_matrix"]

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import geometry, pose
+from ..core import geometry
+from ..pose import solvers as pose
 from ._common import run_check
 
 __all__ = ["check_backproject", "check_consistency_affinity"]

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geometry import (
+from ..core.geometry import (
     as_camera_matrix,
     as_points,
     as_transform,

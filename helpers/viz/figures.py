@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .geometry import as_camera_matrix, as_pixels, as_points, as_transform, project_points, transform_points
-from .io import atomic_write_text
+from ..core.geometry import as_camera_matrix, as_pixels, as_points, as_transform, project_points, transform_points
+from ..core.io import atomic_write_text
 
 __all__ = [
     "keypoint_colors",

@@ -29,10 +29,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from . import calibration
-from .geometry import T_from_rvec_tvec, as_camera_matrix, as_dist, invert_T, make_T, rotation_error_deg
-from .io import (
-    FrameCamera,
+from ..core.geometry import T_from_rvec_tvec, as_camera_matrix, as_dist, invert_T, make_T, rotation_error_deg
+from ..core.io import (
+    Camera,
     Marker,
     link_scene_images,
     read_intrinsics,
@@ -43,6 +42,7 @@ from .io import (
     write_marker,
     write_scene_camera,
 )
+from . import intrinsics as calibration
 
 __all__ = [
     "STATUSES",
@@ -350,7 +350,7 @@ def pose_errors(estimated: dict, truth: dict) -> dict:
     """Errors of estimated ``T_cam_marker`` against ground truth, over frames with both.
 
     ``estimated``: frame id -> MarkerPose or (4, 4) (None / no pose skipped); ``truth``: frame id -> (4, 4)
-    or io.FrameCamera. Returns ``frame_ids`` (M,), ``t_err_m`` (M,) translation error, ``r_err_deg`` (M,)
+    or io.Camera. Returns ``frame_ids`` (M,), ``t_err_m`` (M,) translation error, ``r_err_deg`` (M,)
     geodesic rotation error, and ``center_err_m`` (M,) error of the camera centre in the marker frame.
     """
     fids, te, re, ce = [], [], [], []
@@ -388,7 +388,7 @@ def write_marker_poses(out_dir, poses: dict[int, MarkerPose], K, dist, scene=Non
     scales = depth_scales or {}
     cams = {}
     for fid, p in sorted(poses.items()):
-        cams[fid] = FrameCamera(K=K, depth_scale=float(scales.get(fid, 1.0)),
+        cams[fid] = Camera(K=K, depth_scale=float(scales.get(fid, 1.0)),
                                 T_cam_marker=p.T_cam_marker if p.has_pose else None, dist=d,
                                 extra={"marker_status": p.status})
     counts = {s: sum(p.status == s for p in poses.values()) for s in STATUSES}

@@ -17,16 +17,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .camera import Camera
 from .geometry import as_camera_matrix, as_dist, as_pixels, as_points, as_transform, make_T
 
 MM_PER_M = 1000.0
 
 __all__ = [
-    "FrameCamera",
+    "Camera",
     "GTInstance",
     "Keypoints",
     "Clicks",
-    "Intrinsics",
     "Marker",
     "BopScene",
     "atomic_write_bytes",
@@ -154,20 +154,8 @@ def _pose_lists(T: np.ndarray) -> tuple[list, list]:
 # --------------------------------------------------------------------------- scene_camera.json
 
 
-@dataclass
-class FrameCamera:
-    """One frame's camera: ``K`` (3, 3) px, ``depth_scale`` (mm per depth unit), ``T_cam_marker`` (4, 4) m
-    or None, ``dist`` OpenCV coefficients or None, and any other keys of the file in ``extra``."""
-
-    K: np.ndarray
-    depth_scale: float = 1.0
-    T_cam_marker: np.ndarray | None = None
-    dist: np.ndarray | None = None
-    extra: dict = field(default_factory=dict)
-
-
-def read_scene_camera(path) -> dict[int, FrameCamera]:
-    """Read a BOP ``scene_camera.json``: frame id -> FrameCamera (cam_R_w2c/cam_t_w2c become T_cam_marker)."""
+def read_scene_camera(path) -> dict[int, Camera]:
+    """Read a BOP ``scene_camera.json``: frame id -> Camera (cam_R_w2c/cam_t_w2c become T_cam_marker)."""
     path = Path(path)
     data = read_json(path)
     if not isinstance(data, dict):
@@ -188,12 +176,12 @@ def read_scene_camera(path) -> dict[int, FrameCamera]:
             dist = as_dist(d["cam_dist"], f"{path} {where}.cam_dist")
         known = ("cam_K", "depth_scale", "cam_R_w2c", "cam_t_w2c", "cam_dist")
         extra = {k2: v for k2, v in d.items() if k2 not in known}
-        out[fid] = FrameCamera(K=K, depth_scale=scale, T_cam_marker=T, dist=dist, extra=extra)
+        out[fid] = Camera(K=K, depth_scale=scale, T_cam_marker=T, dist=dist, extra=extra)
     return dict(sorted(out.items()))
 
 
-def write_scene_camera(path, cameras: dict[int, FrameCamera], overwrite: bool = False) -> Path:
-    """Write ``scene_camera.json`` from frame id -> FrameCamera (T_cam_marker in metres, stored in mm)."""
+def write_scene_camera(path, cameras: dict[int, Camera], overwrite: bool = False) -> Path:
+    """Write ``scene_camera.json`` from frame id -> Camera (T_cam_marker in metres, stored in mm)."""
     data = {}
     for fid, cam in sorted(cameras.items()):
         d = {"cam_K": as_camera_matrix(cam.K).reshape(-1).tolist(), "depth_scale": float(cam.depth_scale)}
@@ -482,20 +470,7 @@ def write_clicks(path, clicks: Clicks, overwrite: bool = False) -> Path:
 # --------------------------------------------------------------------------- intrinsics (OpenCV YAML)
 
 
-@dataclass
-class Intrinsics:
-    """Camera intrinsics: ``K`` (3, 3), ``dist`` (OpenCV coefficients, 5 or more), image size in px, and the
-    calibration's average reprojection error (px) when known. ``extra`` holds more matrices or numbers."""
-
-    K: np.ndarray
-    dist: np.ndarray
-    width: int
-    height: int
-    rms: float | None = None
-    extra: dict = field(default_factory=dict)
-
-
-def read_intrinsics(path) -> Intrinsics:
+def read_intrinsics(path) -> Camera:
     """Read an OpenCV FileStorage YAML with OpenCV's sample keys (camera_matrix, distortion_coefficients, ...)."""
     path = Path(path)
     if not path.is_file():
@@ -532,12 +507,12 @@ def read_intrinsics(path) -> Intrinsics:
                 extra[key] = node.real()
             elif node.isString():
                 extra[key] = node.string()
-        return Intrinsics(K=K, dist=dist, width=int(w.real()), height=int(h.real()), rms=rms, extra=extra)
+        return Camera(K=K, dist=dist, width=int(w.real()), height=int(h.real()), rms=rms, extra=extra)
     finally:
         fs.release()
 
 
-def write_intrinsics(path, intr: Intrinsics, overwrite: bool = False) -> Path:
+def write_intrinsics(path, intr: Camera, overwrite: bool = False) -> Path:
     """Write intrinsics as OpenCV FileStorage YAML (readable by cv2.FileStorage and OpenCV's samples)."""
     path = _check_target(Path(path), overwrite)
     K = as_camera_matrix(intr.K)
@@ -706,7 +681,7 @@ class BopScene:
     """A BOP scene folder: cameras, optional ground truth and labels, and image paths by frame id.
 
     ``scene.frame_ids`` lists the frames of scene_camera.json in order; ``scene.cameras[fid]`` is a
-    FrameCamera; ``scene.gt`` / ``scene.gt_info`` / ``scene.kpts`` are None where the file is absent.
+    Camera; ``scene.gt`` / ``scene.gt_info`` / ``scene.kpts`` are None where the file is absent.
     """
 
     def __init__(self, root):

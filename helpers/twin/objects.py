@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 import trimesh
 
-from . import io as hio
+from ..core import io as hio
 
 __all__ = [
     "TwinObject",

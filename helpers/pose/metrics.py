@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io as bio
-from .config import DATA_SAMPLES
-from .geometry import as_points, as_transform, project_points, rotation_error_deg, rpy_from_R, transform_points
+from ..core import io as bio
+from ..core.config import DATA_SAMPLES
+from ..core.geometry import as_points, as_transform, project_points, rotation_error_deg, rpy_from_R, transform_points
 
 __all__ = [
     "PAPER_TABLE_I",

@@ -43,8 +43,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from . import io
-from .geometry import (
+from ..core import io
+from ..core.geometry import (
     R_from_rvec,
     as_camera_matrix,
     as_dist,
@@ -55,7 +55,7 @@ from .geometry import (
     transform_points,
     undistort_pixels,
 )
-from .procrustes import horn
+from ..core.procrustes import horn
 from .triangulation import MIN_RAY_ANGLE_DEG, ClickTriangulation, triangulate_clicks
 
 __all__ = [
@@ -420,18 +420,18 @@ def _mask_bbox(m: np.ndarray) -> list[int]:
 # --------------------------------------------------------------------------- clicks -> T_marker_obj
 
 
-def _cameras_of(scene) -> dict[int, io.FrameCamera]:
+def _cameras_of(scene) -> dict[int, io.Camera]:
     return scene.cameras if hasattr(scene, "cameras") else dict(scene)
 
 
-def fit_T_marker_obj(clicks, cameras: Mapping[int, io.FrameCamera], model_keypoints, sigma_px: float = 2.0,
+def fit_T_marker_obj(clicks, cameras: Mapping[int, io.Camera], model_keypoints, sigma_px: float = 2.0,
                      image_size: tuple[int, int] | None = None, min_angle_deg: float = MIN_RAY_ANGLE_DEG):
     """Triangulate the clicks and fit the model keypoints to them with Horn's method.
 
     Parameters
     ----------
     clicks : ``io.Clicks`` (or a mapping frame id -> {keypoint index: (u, v)}).
-    cameras : frame id -> FrameCamera with ``T_cam_marker``.
+    cameras : frame id -> Camera with ``T_cam_marker``.
     model_keypoints : (N, 3) keypoints in the object frame, metres.
 
     Returns
@@ -468,7 +468,7 @@ def fit_T_marker_obj(clicks, cameras: Mapping[int, io.FrameCamera], model_keypoi
     return T, tri
 
 
-def refine_T_marker_obj(T_marker_obj, clicks, cameras: Mapping[int, io.FrameCamera], model_keypoints,
+def refine_T_marker_obj(T_marker_obj, clicks, cameras: Mapping[int, io.Camera], model_keypoints,
                         max_iter: int = 50) -> np.ndarray:
     """Maximum-likelihood ``T_marker_obj`` under Gaussian click noise: minimise the clicks' reprojection error.
 
@@ -846,7 +846,7 @@ def make_sample_click_files(generated=None, out=None, overwrite: bool = True) ->
     Run it on the quick render (``WORKBOOK_QUICK=1``): its frame ids exist in the full render too. The files
     record the renderer version they were made from; re-run this after the samples' renderer changes.
     """
-    from . import config
+    from ..core import config
 
     generated = Path(generated) if generated is not None else config.GENERATED
     out = Path(out) if out is not None else config.DATA_SAMPLES / "clicks"
@@ -873,7 +873,7 @@ def scene_with_object_as_marker(src, marker_obj_id: int, out, keep_obj_ids: Sequ
     for fid in src_scene.frame_ids:
         cam = src_scene.cameras[fid]
         T = _gt_pose(src_scene, fid, marker_obj_id)
-        cams[fid] = io.FrameCamera(K=cam.K, depth_scale=cam.depth_scale, T_cam_marker=T, dist=cam.dist,
+        cams[fid] = io.Camera(K=cam.K, depth_scale=cam.depth_scale, T_cam_marker=T, dist=cam.dist,
                                    extra=dict(cam.extra))
         insts = src_scene.gt.get(fid, [])
         keep = [i for i, g in enumerate(insts) if g.obj_id != marker_obj_id
@@ -931,7 +931,7 @@ def _perturb_poses(T: np.ndarray, rng: np.random.Generator, sigma_rad: float, si
     return dT @ T
 
 
-def monte_carlo_uncertainty(labels: LabelSet, cameras: Mapping[int, io.FrameCamera], sigma_px: float = 2.0,
+def monte_carlo_uncertainty(labels: LabelSet, cameras: Mapping[int, io.Camera], sigma_px: float = 2.0,
                             marker_sigma_deg: float = 0.1, marker_sigma_mm: float = 1.0, n_samples: int = 100,
                             seed: int = 0, min_angle_deg: float = MIN_RAY_ANGLE_DEG) -> dict:
     """Predicted label uncertainty per frame by Monte Carlo over click noise and marker-pose error.
@@ -974,7 +974,7 @@ def monte_carlo_uncertainty(labels: LabelSet, cameras: Mapping[int, io.FrameCame
         except ValueError:
             continue
         if labels.refined:
-            cams_s = {f: io.FrameCamera(K=cameras[f].K, T_cam_marker=T_by[f], dist=cameras[f].dist) for f in frames}
+            cams_s = {f: io.Camera(K=cameras[f].K, T_cam_marker=T_by[f], dist=cameras[f].dist) for f in frames}
             T = refine_T_marker_obj(T, frames, cams_s, labels.model_keypoints)
         Ts.append(T)
         uv, _, _ = propagate(T, T_cm, labels.model_keypoints, Ks, D)
@@ -1050,7 +1050,7 @@ def _click_information(labels: LabelSet, cameras, frames: Mapping) -> np.ndarray
     return info
 
 
-def ml_pose_covariance(labels: LabelSet, cameras: Mapping[int, io.FrameCamera], sigma_px: float = 2.0,
+def ml_pose_covariance(labels: LabelSet, cameras: Mapping[int, io.Camera], sigma_px: float = 2.0,
                        frames: Mapping | None = None) -> np.ndarray:
     """First-order covariance (6, 6) of the refined (maximum-likelihood) pose: ``sigma^2 (G^T G)^-1``.
 
@@ -1060,7 +1060,7 @@ def ml_pose_covariance(labels: LabelSet, cameras: Mapping[int, io.FrameCamera], 
     return sigma_px**2 * np.linalg.pinv(info)
 
 
-def next_frame_to_annotate(labels: LabelSet, cameras: Mapping[int, io.FrameCamera], sigma_px: float = 2.0,
+def next_frame_to_annotate(labels: LabelSet, cameras: Mapping[int, io.Camera], sigma_px: float = 2.0,
                            exclude: Sequence[int] = (), top: int = 5, max_eval_frames: int = 120) -> list[dict]:
     """Rank frames by how much clicking them would reduce the predicted label uncertainty (first order).
 
@@ -1558,7 +1558,7 @@ def write_labels(labels: LabelSet, scene, out, mesh=None, *, report: dict | None
         if not keep[i]:
             continue
         cam = scene.cameras[f]
-        cams[f] = io.FrameCamera(K=cam.K, depth_scale=cam.depth_scale, T_cam_marker=labels.T_cam_marker[i],
+        cams[f] = io.Camera(K=cam.K, depth_scale=cam.depth_scale, T_cam_marker=labels.T_cam_marker[i],
                                  dist=cam.dist, extra=dict(cam.extra))
         gt[f] = [io.GTInstance(labels.obj_id, labels.T_cam_obj[i])]
         kp = np.concatenate([labels.keypoints[i], labels.visible[i][:, None].astype(float)], axis=1)

@@ -33,10 +33,10 @@ import cv2
 import numpy as np
 import trimesh
 
-from . import config
-from . import io as hio
-from .geometry import R_x, R_z, as_transform, invert_T, look_at, make_T, transform_points, undistort_pixels
-from .twin_object import (
+from ..core import config
+from ..core import io as hio
+from ..core.geometry import R_x, R_z, as_transform, invert_T, look_at, make_T, transform_points, undistort_pixels
+from .objects import (
     RayCaster,
     TwinObject,
     _background_files,
@@ -1130,7 +1130,7 @@ def render_scene(
         hio.write_image(out / "mask" / f"{name}_000000.png", fr.mask.astype(np.uint8) * 255, overwrite=overwrite)
         hio.write_image(out / "mask_visib" / f"{name}_000000.png", fr.mask_visib.astype(np.uint8) * 255,
                         overwrite=overwrite)
-        cameras[fid] = hio.FrameCamera(K=cam.K_array, depth_scale=1.0, T_cam_marker=T, dist=cam.dist_array,
+        cameras[fid] = hio.Camera(K=cam.K_array, depth_scale=1.0, T_cam_marker=T, dist=cam.dist_array,
                                        extra={"board_visible": lab["board_visible"]})
         gts[fid] = [hio.GTInstance(obj_id=sc.obj.obj_id, T_cam_obj=fr.T_cam_obj)]
         infos[fid] = [lab["gt_info"]]
@@ -1261,9 +1261,9 @@ def render_calibration(out, n: int = 15, seed: int = 0, ids=None, overwrite: boo
     for i in ids:
         fr = render_frame(sc, poses[i], i)
         hio.write_image(out / f"{i:06d}.png", fr.rgb, overwrite=overwrite)
-        cams[i] = hio.FrameCamera(K=sc.camera.K_array, T_cam_marker=poses[i], dist=sc.camera.dist_array)
+        cams[i] = hio.Camera(K=sc.camera.K_array, T_cam_marker=poses[i], dist=sc.camera.dist_array)
     hio.write_marker(out / "marker.json", sc.marker, overwrite=overwrite)
-    intr = hio.Intrinsics(K=sc.camera.K_array, dist=sc.camera.dist_array, width=sc.camera.width,
+    intr = hio.Camera(K=sc.camera.K_array, dist=sc.camera.dist_array, width=sc.camera.width,
                           height=sc.camera.height, rms=0.0)
     hio.write_intrinsics(out / "intrinsics_gt.yml", intr, overwrite=overwrite)
     hio.write_scene_camera(out / "camera_gt.json", cams, overwrite=overwrite)

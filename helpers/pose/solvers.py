@@ -31,9 +31,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from . import io as bio
-from .config import DATA_SAMPLES
-from .geometry import (
+from ..core import io as bio
+from ..core.config import DATA_SAMPLES
+from ..core.geometry import (
     T_from_rvec_tvec,
     _undistort,
     as_camera_matrix,
@@ -44,7 +44,7 @@ from .geometry import (
     transform_points,
     undistort_pixels,
 )
-from .procrustes import horn_quaternion_matrix
+from ..core.procrustes import horn_quaternion_matrix
 
 __all__ = [
     "PoseResult",
@@ -1334,7 +1334,7 @@ def _load_predictions(args, scene) -> dict:
         return bio.read_scene_kpts(args.keypoints_from)
     if args.checkpoint is not None:
         try:
-            from .training import predict_scene  # lazy: the networks are optional for this module
+            from ..networks.training import predict_scene  # lazy: the networks are optional for this module
         except ImportError as e:
             raise ValueError(f"the predict stage is not built yet (helpers.training.predict_scene: {e}); "
                              "use --keypoints-from PREDICTIONS.json or --gt-keypoints-noise PX") from None

@@ -27,8 +27,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .geometry import as_camera_matrix, as_dist, undistort_pixels
-from .io import Intrinsics, read_intrinsics, read_marker, write_intrinsics
+from ..core.geometry import as_camera_matrix, as_dist, undistort_pixels
+from ..core.io import Camera, read_intrinsics, read_marker, write_intrinsics
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -484,8 +484,8 @@ class CalibrationResult:
             lines.append(f"{v.name:<24} {v.status:<10} {n:>7} {rms:>8}  {v.reason}")
         return "\n".join(lines)
 
-    def to_intrinsics(self) -> Intrinsics:
-        """io.Intrinsics with OpenCV's sample keys; per-view errors and extrinsics go in ``extra``."""
+    def to_intrinsics(self) -> Camera:
+        """io.Camera with OpenCV's sample keys; per-view errors and extrinsics go in ``extra``."""
         used = self.used
         extra = {
             "nframes": float(len(used)),
@@ -501,7 +501,7 @@ class CalibrationResult:
         rejected = [f"{v.name}: {v.reason}" for v in self.views if v.status == "rejected"]
         if rejected:
             extra["rejected_views"] = "; ".join(rejected)
-        return Intrinsics(K=self.K, dist=self.dist, width=int(self.image_size[0]), height=int(self.image_size[1]),
+        return Camera(K=self.K, dist=self.dist, width=int(self.image_size[0]), height=int(self.image_size[1]),
                           rms=self.rms, extra=extra)
 
 
@@ -606,7 +606,7 @@ def save_intrinsics(path, result: CalibrationResult, overwrite: bool = False) ->
     return write_intrinsics(path, result.to_intrinsics(), overwrite=overwrite)
 
 
-def load_intrinsics(path) -> Intrinsics:
+def load_intrinsics(path) -> Camera:
     """Read intrinsics written by :func:`save_intrinsics` or by OpenCV's calibration sample."""
     return read_intrinsics(path)
 

@@ -45,8 +45,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from . import io as bio
-from .geometry import project_points, transform_points
+from ..core import io as bio
+from ..core.geometry import project_points, transform_points
 
 __all__ = [
     "IMAGE_EXTS",

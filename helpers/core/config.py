@@ -19,7 +19,7 @@ def is_quick() -> bool:
 
 QUICK: bool = is_quick()
 
-REPO_ROOT: Path = Path(__file__).resolve().parent.parent
+REPO_ROOT: Path = Path(__file__).resolve().parents[2]
 #: Small committed inputs (models, click files, checkpoints).
 DATA_SAMPLES: Path = Path(os.environ.get("WORKBOOK_DATA_SAMPLES", REPO_ROOT / "data_samples"))
 #: Rendered sample videos (git-ignored), made by ``make samples``; quick and full renders live side by side.

@@ -34,8 +34,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from . import io
-from .config import GENERATED, QUICK
+from ..core import io
+from ..core.config import GENERATED, QUICK
 from .detector import (
     CenterNet,
     DetectorConfig,

@@ -1,0 +1,52 @@
+"""Stage 3 (paper Section III-B, Eq. 3): clicks -> triangulated keypoints -> T_marker_obj -> labels in every frame.
+
+Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
+"""
+
+from .labels import (  # noqa: F401
+    CONFIRM_PEAK_Z,
+    CONFIRM_SHIFT_PX,
+    DEPTH_TOL,
+    FACING_MIN,
+    LABEL_FILES,
+    RELIABLE_MARKER_STATUS,
+    SAMPLE_CLICK_SCENES,
+    SELF_OCCLUSION_EPS,
+    ClickSession,
+    LabelSet,
+    MeshCaster,
+    appearance_scores,
+    bbox_batch,
+    choose_click_frames,
+    coco_keypoints,
+    fit_T_marker_obj,
+    hull_mask,
+    keypoint_visibility,
+    label_errors,
+    label_report,
+    label_scene,
+    labels_box_corners,
+    linear_pose_covariance,
+    make_sample_click_files,
+    ml_pose_covariance,
+    monte_carlo_uncertainty,
+    next_frame_to_annotate,
+    project_batch,
+    propagate,
+    refine_T_marker_obj,
+    render_object,
+    scene_with_object_as_marker,
+    simulate_clicks,
+    transform_batch,
+    write_labels,
+    write_sample_clicks,
+)
+from .triangulation import (  # noqa: F401
+    MIN_RAY_ANGLE_DEG,
+    ClickTriangulation,
+    TriangulatedKeypoint,
+    ray_angles_deg,
+    triangulate_clicks,
+    triangulate_rays,
+    triangulation_covariance,
+)

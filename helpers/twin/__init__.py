@@ -1,0 +1,50 @@
+"""The synthetic capture renderer: test data with exact ground truth (infrastructure, not a pipeline stage).
+
+Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
+"""
+
+from .objects import (  # noqa: F401
+    MODEL_FILES,
+    N_KEYPOINTS,
+    RayCaster,
+    TwinObject,
+    default_object,
+    face_albedo,
+    load_object,
+    load_texture,
+    make_tool_mesh,
+    models_info_entry,
+    surface_keypoints,
+    texture_names,
+    write_model_files,
+)
+from .render import (  # noqa: F401
+    CALIBRATION_SEED,
+    DEFAULT_CAMERA,
+    DEFAULT_MARKER,
+    IMAGE_SIZE,
+    RENDER_VERSION,
+    SAMPLE_SCENES,
+    SETTINGS,
+    Camera,
+    Frame,
+    Light,
+    Setting,
+    Stray,
+    TwinScene,
+    board_visible,
+    calibration_poses,
+    camera_trajectory,
+    ensure_models,
+    ensure_samples,
+    frame_labels,
+    load_twin_scene,
+    make_scene,
+    object_pose,
+    render_calibration,
+    render_frame,
+    render_samples,
+    render_scene,
+    sample_plan,
+    scene_geometry,
+)

@@ -1,0 +1,79 @@
+"""The package layout rule, checked from the parsed imports of every module.
+
+A stage folder (``calibration``, ``labeling``, ``compositing``, ``networks``, ``pose``) and the ``twin`` imports
+``helpers.core`` and its own folder, never another stage, so ``core/`` plus one stage folder can be copied into
+a lab project. ``core`` imports only itself. ``viz``, ``exercises``, ``demo`` and the command line orchestrate
+and may import anything.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+HELPERS = Path(__file__).resolve().parent.parent / "helpers"
+STAGES = ("calibration", "labeling", "compositing", "networks", "pose", "twin")
+MAX_MODULE_LINES = 600
+
+
+def helpers_imports(path: Path, source: str | None = None) -> list[tuple[int, str]]:
+    """(line, top-level helpers folder) for every import of a helpers module in ``path`` (or in ``source``, read
+    as if it were that file)."""
+    rel = path.relative_to(HELPERS)
+    package = ["helpers", *rel.parts[:-1]]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text() if source is None else source, str(path))):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                if len(base) == 0:
+                    raise AssertionError(f"{path}:{node.lineno} imports above the package")
+                target = ".".join(base + ([node.module] if node.module else []))
+                # ``from . import x`` names modules of the package itself
+                targets = [target] if node.module else [f"{target}.{a.name}" for a in node.names]
+            else:
+                targets = [node.module or ""]
+        else:
+            continue
+        for t in targets:
+            parts = t.split(".")
+            if parts[0] == "helpers":
+                out.append((node.lineno, parts[1] if len(parts) > 1 else ""))
+    return out
+
+
+def modules() -> list[Path]:
+    return sorted(HELPERS.rglob("*.py"))
+
+
+@pytest.mark.parametrize("folder", ("core", *STAGES))
+def test_a_stage_imports_core_and_itself_only(folder):
+    allowed = {"core", folder}
+    bad = [f"{p.relative_to(HELPERS)}:{line} imports helpers.{target or '(package root)'}"
+           for p in sorted((HELPERS / folder).rglob("*.py")) for line, target in helpers_imports(p)
+           if target not in allowed]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_checker_resolves_every_import_form():
+    probe = HELPERS / "pose" / "probe.py"
+    source = ("from ..networks import training\nfrom . import solvers\nfrom ..core.io import read_json\n"
+              "import helpers.labeling\nfrom helpers.core import geometry\nimport numpy\n")
+    assert helpers_imports(probe, source) == [(1, "networks"), (2, "pose"), (3, "core"), (4, "labeling"), (5, "core")]
+
+
+def test_no_module_is_longer_than_the_limit():
+    sizes = {str(p.relative_to(HELPERS)): len(p.read_text().splitlines()) for p in modules()}
+    long = {name: n for name, n in sizes.items() if n > MAX_MODULE_LINES}
+    assert not long, f"modules over {MAX_MODULE_LINES} lines: {long}"
+
+
+def test_the_package_docstring_states_the_rule():
+    import helpers
+
+    doc = helpers.__doc__ or ""
+    assert "core" in doc and "never another stage" in doc
