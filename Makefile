@@ -50,7 +50,7 @@ lab: $(STAMP)
 
 checkpoints: $(STAMP)
 	$(BIN)/python -m helpers samples
-	$(BIN)/python -m helpers train --preset samples --out data_samples/checkpoints
+	$(BIN)/python -m helpers train --preset samples --out data_samples/checkpoints --overwrite
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py

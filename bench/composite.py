@@ -30,7 +30,7 @@ import tracemalloc  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from helpers.compositing import compositor as C  # noqa: E402
+from helpers import compositing as C  # noqa: E402
 from helpers.core import config  # noqa: E402
 
 cv2.setNumThreads(1)
@@ -74,7 +74,7 @@ def naive_composite(comp: C.Compositor, i: int) -> np.ndarray:
         canvas = canvas[:, ::-1]
     k = int(rng.integers(len(comp.cutouts)))
     co = comp.cutouts[k]
-    A, _ = comp._draw_affine(k, rng)
+    A, _ = comp.draw_affine(k, rng)
     fg = cv2.warpAffine(co.rgb, A, (W, H), flags=cv2.INTER_LINEAR).astype(np.float32)
     a = cv2.warpAffine(co.alpha, A, (W, H), flags=cv2.INTER_LINEAR).astype(np.float32) / 255.0
     Mo = C.color_matrix(**cfg.obj_jitter.sample(rng)).astype(np.float32)
@@ -173,7 +173,7 @@ def main(argv=None) -> int:
     e = np.concatenate(errs)
     e = e[np.isfinite(e)]
     print(f"labels: keypoint vs warped source spot over {len(e)} keypoints of 50 composites: median {np.median(e):.4f}"
-          f" px, max {e.max():.4f} px (tests/test_compositing.py checks coloured dots < 0.5 px)")
+          f" px, max {e.max():.4f} px (tests/test_compositing.py checks colored dots < 0.5 px)")
     n1, n2 = a.mem_n
     for n in (n1, n2):
         cur, peak = traced_write(cutouts, (256, 256), n)

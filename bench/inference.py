@@ -19,6 +19,7 @@ import torch
 
 from helpers.core import io
 from helpers.core.config import DATA_SAMPLES, GENERATED
+from helpers.networks.checkpoint import load_models
 from helpers.networks.detector import (
     CenterNet,
     DetectorConfig,
@@ -34,12 +35,10 @@ from helpers.networks.detector import (
 from helpers.networks.hourglass import (
     HourglassConfig,
     StackedHourglass,
-    count_flops,
     decode_heatmaps,
-    fuse_conv_bn,
     heatmap_to_crop,
 )
-from helpers.networks.training import SAMPLE_PRESET, load_models
+from helpers.networks.network_tools import count_flops, fuse_conv_bn
 
 
 def main() -> None:
@@ -54,8 +53,8 @@ def main() -> None:
         det, hg = load_models(a.checkpoint)
         source = str(a.checkpoint)
     else:
-        det = CenterNet(DetectorConfig(**SAMPLE_PRESET["detector"]["model"])).eval()
-        hg = StackedHourglass(HourglassConfig(**SAMPLE_PRESET["hourglass"]["model"])).eval()
+        det = CenterNet(DetectorConfig()).eval()  # the shipped networks have the default configurations
+        hg = StackedHourglass(HourglassConfig()).eval()
         source = "untrained networks of the shipped configuration"
     det, hg = fuse_conv_bn(det.eval()), fuse_conv_bn(hg.eval())
     dc, hc = det.config, hg.config
@@ -78,7 +77,7 @@ def main() -> None:
             t.append(time.perf_counter())
             box = decode_detection(out, dc, scale)[0]["bbox"]
             t.append(time.perf_counter())
-            if dc.zoom > 0:  # the second pass over the window around the first box (helpers.detector.detect)
+            if dc.zoom > 0:  # the second pass over the window around the first box (helpers.networks.detector.detect)
                 win = zoom_window(box, dc, dc.zoom, (W, H))
                 small2, scale2 = window_input(img, win, dc)
                 b2 = decode_detection(det(image_to_tensor(small2)[None]), dc, scale2)[0]["bbox"]

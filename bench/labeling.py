@@ -1,6 +1,6 @@
 """Benchmark of helpers.labeling: label propagation speed at 640x480 on one core.
 
-    python bench/labeling.py [--frames 5000] [--repeats 3]
+    python bench/labeling.py [--frames 5000] [--repeats 3] [--case auto|lmo|twin|synthetic]
 
 Measures frames per second for
   * propagate: all keypoints and the projected-model bounding box (convex-hull vertices) of every frame,
@@ -28,17 +28,17 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
-from helpers.core import config, io  # noqa: E402
+from helpers import labeling as L  # noqa: E402
+from helpers.core import config, io, masks  # noqa: E402
 from helpers.core import geometry as g  # noqa: E402
-from helpers.labeling import labels as L  # noqa: E402
 
 cv2.setNumThreads(1)
 
 
-def load_case():
+def load_case(case: str = "auto"):
     """(name, T_cam_marker (F, 4, 4), K, dist, T_marker_obj, keypoints (N, 3), mesh)."""
     lmo = config.SHARED_DATA / "lmo_scene2_dev"
-    if (lmo / "scene_gt.json").is_file():
+    if case in ("auto", "lmo") and (lmo / "scene_gt.json").is_file():
         scene = L.scene_with_object_as_marker(lmo, 6, tempfile.mkdtemp(), keep_obj_ids=[10])
         kp = io.read_keypoints(lmo / "keypoints_lmo.json", obj_id=10)
         mesh = io.read_mesh(lmo / "models" / "obj_000010.ply")
@@ -47,7 +47,7 @@ def load_case():
         return ("LM-O obj 10 (18473 vertices)", np.stack([scene.cameras[f].T_cam_marker for f in fids]),
                 scene.cameras[fids[0]].K, None, T_mo, kp.points, mesh)
     twin = config.GENERATED / "train_a"
-    if (twin / "twin_gt.json").is_file():
+    if case in ("auto", "twin") and (twin / "twin_gt.json").is_file():
         scene = io.BopScene(twin)
         kp = io.read_keypoints(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json")
         mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
@@ -74,15 +74,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=5000)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--case", choices=("auto", "lmo", "twin", "synthetic"), default="auto",
+                    help="the scene (auto: LM-O, else the twin, else the synthetic orbit)")
     a = ap.parse_args(argv)
-    name, T_cm, K, dist, T_mo, P, mesh = load_case()
+    name, T_cm, K, dist, T_mo, P, mesh = load_case(a.case)
     reps = int(np.ceil(a.frames / len(T_cm)))
     T_all = np.tile(T_cm, (reps, 1, 1))[: a.frames]
     F = len(T_all)
     size = (640, 480)
     caster = L.MeshCaster(mesh)
     hull = caster.hull_vertices
-    D = None if dist is None else np.tile(L._dist12(dist), (F, 1))
+    D = L.stack_dists([dist] * F)
 
     def propagate():
         uv, _, T_co = L.propagate(T_mo, T_all, P, K, D)
@@ -103,19 +105,19 @@ def main(argv=None) -> int:
 
     n_mask = min(F, 200)
 
-    def masks():
+    def with_masks():
         uv, T_co, _ = propagate()
         L.keypoint_visibility(caster, T_co[:n_mask], P, uv[:n_mask], size)
         for i in range(n_mask):
-            uvh = L.project_batch(g.transform_points(T_co[i], hull)[None], K, None if D is None else D[i:i + 1])[0]
+            uvh = g.project_points(g.transform_points(T_co[i], hull), K, dist, behind="nan")
             L.render_object(caster, T_co[i], K, dist, size, uvh)
-            L.hull_mask(uvh, size)
+            masks.hull_mask(uvh, size)
 
     n_naive = min(F, 300)
     t_prop = timed(propagate, a.repeats)
     t_naive = timed(lambda: naive(n_naive), a.repeats) * F / n_naive
     t_occ = timed(with_occlusion, a.repeats)
-    t_mask = timed(masks, 1) * F / n_mask
+    t_mask = timed(with_masks, 1) * F / n_mask
     print(f"label propagation at 640x480, {name}, {len(P)} keypoints, {len(hull)} hull vertices, {F} frames, 1 core")
     print(f"  propagate (keypoints + bbox), batched : {F / t_prop:10.0f} frames/s   (target >= 1000)")
     print(f"  per-frame cv2.projectPoints, all verts: {F / t_naive:10.0f} frames/s   "

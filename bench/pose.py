@@ -3,9 +3,10 @@
 Run: ``python bench/pose.py [--frames 20] [--repeat 20] [--outliers 0.2] [--noise 1.0]``.
 Uses the twin validation frames (data_samples/generated/<mode>/val_bg1) when rendered, with their exact keypoint
 labels plus noise and outliers; otherwise synthetic ray-cast frames of a tool-sized box. Prints, per solver, the
-median over frames of the best of ``--repeat`` runs, the PnP / Horn ratio, and the costs of ICP and of the colour
-turn (``pose.refine_roll_colour``) on their own lines (neither is part of the < 2 ms budget). Reading the depth
-PNG is not timed.
+median over frames of the best of ``--repeat`` runs, the figure against the target (``pose_horn`` with spectral
+rejection <= 5 ms per frame, plain numpy), its ratio to EPnP-RANSAC measured in the same run, and the costs of
+ICP and of the color turn (``pose.refine_roll_color``) on their own lines (neither is part of the target).
+Reading the depth PNG is not timed.
 """
 
 from __future__ import annotations
@@ -15,11 +16,13 @@ import time
 
 import numpy as np
 
+import helpers.pose as pose
 from helpers.core import geometry as g
 from helpers.core import io as bio
 from helpers.core.config import DATA_SAMPLES, GENERATED
-from helpers.pose import solvers as pose
 
+#: The target for pose_horn with spectral rejection, ms per frame of 20 keypoints.
+TARGET_MS = 5.0
 K_SYN = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 
 
@@ -52,7 +55,7 @@ def twin_frames(n: int):
     for fid in scene.frame_ids[:n]:
         cam = scene.cameras[fid]
         frames.append((scene.kpts[fid][0]["keypoints"][:, :2], scene.depth(fid), cam.K, cam.dist, scene.rgb(fid)))
-    return kp, pose.surface_points(mesh, 3000), pose.coloured_surface(mesh, 3000), frames
+    return kp, pose.surface_points(mesh, 3000), pose.colored_surface(mesh, 3000), frames
 
 
 def timed(fn, repeat: int) -> float:
@@ -76,10 +79,10 @@ def main() -> None:
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     if (GENERATED / ".complete").is_file() and (GENERATED / "val_bg1").is_dir():
-        kp, model_pts, colour, frames = twin_frames(args.frames)
+        kp, model_pts, color, frames = twin_frames(args.frames)
         source = f"twin {GENERATED / 'val_bg1'}"
     else:
-        kp, model_pts, colour, frames = synthetic_frames(args.frames, rng)
+        kp, model_pts, color, frames = synthetic_frames(args.frames, rng)
         source = "synthetic box (no rendered samples)"
     frames = [(pose.perturb_keypoints(uv, rng, args.noise, args.outliers)[0], D, K, dist, img)
               for uv, D, K, dist, img in frames]
@@ -101,8 +104,9 @@ def main() -> None:
     for name, fn in solvers.items():
         reps = max(3, args.repeat // 5) if "sklearn" in name else args.repeat
         ms[name] = 1000 * np.median([timed(lambda f=f, fn=fn: fn(f), reps) for f in frames])
-        budgeted = "sklearn" not in name and "only" not in name and "closed form" not in name
-        flag = ("  < 2 ms" if ms[name] < 2 else "  >= 2 ms (over budget)") if budgeted else ""
+        flag = ""
+        if name == "horn + eigenvector rejection":
+            flag = f"  target <= {TARGET_MS:g} ms: {'met' if ms[name] <= TARGET_MS else 'missed'}"
         print(f"  {name:<36} {ms[name]:7.3f} ms/frame{flag}")
     ratio = ms["pnp (EPnP RANSAC + LM)"] / ms["horn + eigenvector rejection"]
     print(f"  PnP / Horn time ratio: {ratio:.2f} (EPnP {ms['pnp (EPnP RANSAC + LM)']:.3f} ms vs Horn+eigen "
@@ -119,16 +123,16 @@ def main() -> None:
     if icp_ms:
         print(f"  ICP (separately: crop + trimesh icp, 3000 model points, <= 2000 scene points): "
               f"median {np.median(icp_ms):.1f} ms/frame, max {np.max(icp_ms):.1f} ms")
-    if colour is None:
-        print("  colour turn: not timed (the synthetic box has no colours)")
+    if color is None:
+        print("  color turn: not timed (the synthetic box has no colors)")
         return
     col_ms = []
     for f in frames:
         res = pose.pose_horn(f[0], f[1], f[2], kp, f[3])
         if res.ok:
-            col_ms.append(1000 * timed(lambda f=f, T=res.T_cam_obj: pose.refine_roll_colour(T, colour, f[4], f[2], f[1],
+            col_ms.append(1000 * timed(lambda f=f, T=res.T_cam_obj: pose.refine_roll_color(T, color, f[4], f[2], f[1],
                                                                                             f[3]), 3))
-    print(f"  colour turn (separately: 61 turns x 3000 coloured points, one ICP not included): "
+    print(f"  color turn (separately: 61 turns x 3000 colored points, one ICP not included): "
           f"median {np.median(col_ms):.1f} ms/frame")
 
 

@@ -30,12 +30,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from helpers import labeling
 from helpers.core import io
 from helpers.core.config import SHARED_DATA
-from helpers.labeling import labels as labeling
-from helpers.networks import training as T
+from helpers.networks.cli import SAMPLE_PRESET
+from helpers.networks.data import KeypointDataset, read_labelled_frames
 from helpers.networks.detector import crop_image, crop_to_frame, image_to_tensor, square_crop
-from helpers.networks.hourglass import HourglassConfig, decode_heatmaps, fuse_conv_bn, heatmap_to_crop
+from helpers.networks.hourglass import HourglassConfig, decode_heatmaps, heatmap_to_crop
+from helpers.networks.network_tools import fuse_conv_bn
+from helpers.networks.training import TrainConfig, train_model
 
 LMO = SHARED_DATA / "lmo_scene2_dev"
 OBJ, MARKER_OBJ, MOVED_AFTER = 10, 6, 387
@@ -69,11 +72,11 @@ def make_labels(out: Path, split: int) -> dict:
     print(f"clicks in frames {frames}, keypoints {ks}; label error against LM-O's poses (frames <= {MOVED_AFTER}): "
           f"median {np.median(err['px'][sel]):.2f} px, p95 {np.percentile(err['px'][sel], 95):.2f} px")
     # the reference: LM-O's own poses, written as labels of every frame that has one
-    has = np.array([labeling._gt_pose(scene, int(f), OBJ) is not None for f in lab.frame_ids])
-    lab = labeling._subset(lab, has)
-    T_gt = np.stack([labeling._gt_pose(scene, int(f), OBJ) for f in lab.frame_ids])
+    has = np.array([labeling.ground_truth_pose(scene, int(f), OBJ) is not None for f in lab.frame_ids])
+    lab = lab.subset(has)
+    T_gt = np.stack([labeling.ground_truth_pose(scene, int(f), OBJ) for f in lab.frame_ids])
     Ks = np.stack([scene.cameras[int(f)].K for f in lab.frame_ids])
-    D = np.stack([labeling._dist12(scene.cameras[int(f)].dist) for f in lab.frame_ids])
+    D = labeling.stack_dists([scene.cameras[int(f)].dist for f in lab.frame_ids])
     uv, _, _ = labeling.propagate(np.eye(4), T_gt, lab.model_keypoints, Ks, D)
     caster = labeling.MeshCaster(mesh)
     vis = labeling.keypoint_visibility(caster, T_gt, lab.model_keypoints, uv, lab.image_size, None)
@@ -92,7 +95,7 @@ def make_labels(out: Path, split: int) -> dict:
 def score(hg, scene: Path, visib: dict) -> str:
     hc = hg.config
     e_all, e_vis = [], []
-    for it in T.read_labelled_frames([scene], obj_id=OBJ):
+    for it in read_labelled_frames([scene], obj_id=OBJ):
         A = square_crop(it.bbox, hc.in_size, hc.margin)
         with torch.no_grad():
             hms = hg(image_to_tensor(crop_image(io.read_image(it.rgb_path), A, hc.in_size))[None])[0]
@@ -125,15 +128,14 @@ def main() -> None:
 
     subprocess.run([sys.executable, "-m", "helpers", "composite", str(sets["train"]), "--backgrounds", "skimage",
                     "--n", "300", "--seed", "0", "--out", str(comp), "--overwrite"], check=True, capture_output=True)
-    real = T.read_labelled_frames([sets["train"]], obj_id=OBJ)
-    dr = T.read_labelled_frames([comp], obj_id=OBJ, source="dr")
-    p = T.SAMPLE_PRESET["hourglass"]
-    hc = HourglassConfig(n_keypoints=real[0].keypoints.shape[0], obj_id=OBJ, **p["model"])
-    aug = {k: tuple(v) if isinstance(v, list) else v for k, v in p.get("augment", {}).items()}
-    ds = T.KeypointDataset(real + dr, hc, augment=True, seed=0, geometry=T.CropAugment(**aug))
+    real = read_labelled_frames([sets["train"]], obj_id=OBJ)
+    dr = read_labelled_frames([comp], obj_id=OBJ, source="dr")
+    p = SAMPLE_PRESET["hourglass"]
+    hc = HourglassConfig(n_keypoints=real[0].keypoints.shape[0], obj_id=OBJ)
+    ds = KeypointDataset(real + dr, hc, augment=True, seed=0)
     print(f"training on {len(real)} labelled frames + {len(dr)} composites, {args.steps} steps")
     t0 = time.perf_counter()
-    res = T.train_model("hourglass", ds, None, T.TrainConfig(**dict(p["train"], steps=args.steps, val_every=10**9)),
+    res = train_model("hourglass", ds, None, TrainConfig(**dict(p["train"], steps=args.steps, val_every=10**9)),
                         out_dir=args.out / "checkpoint", overwrite=True, progress=False)
     print(f"trained in {time.perf_counter() - t0:.0f} s")
     hg = fuse_conv_bn(res["model"].eval())

@@ -6,7 +6,7 @@ with trimesh's fallback ray caster (trimesh.ray.ray_triangle.RayMeshIntersector)
 
     python bench/render.py [--frames 30] [--setting flat] [--all-cores] [--profile]
 
-Target (issue 3): >= 10 RGB-D frames/s on one core.
+Target: >= 10 RGB-D frames/s on one core.
 """
 
 from __future__ import annotations
@@ -44,7 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     import cv2
     import numpy as np
 
-    from helpers.twin import render as twin
+    from helpers import twin
+    from helpers.core.raycast import RayCaster
 
     if not a.all_cores:
         cv2.setNumThreads(1)
@@ -78,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
 
     # embree against trimesh's fallback on the same rays (the object's pixels of one frame)
-    d = twin._pixel_directions(sc.camera).astype(np.float64)
+    d = twin.pixel_directions(sc.camera).astype(np.float64)
     T_mc = np.linalg.inv(poses[0])
     dm = d @ T_mc[:3, :3].T
     fr = twin.render_frame(sc, poses[0], ids[0])
@@ -88,14 +89,16 @@ def main(argv: list[str] | None = None) -> int:
     sel = np.union1d(sel[: a.fallback_rays // 2], on_obj[:: max(1, len(on_obj) // (a.fallback_rays // 2))])
     rays = dm[sel]
     o = T_mc[:3, 3]
-    emb = twin.RayCaster([sc._obj_tris], backend="embree")
+    geo = twin.scene_geometry(sc)
+    obj_tris = geo["object_vertices"][geo["object_faces"]]  # (T, 3, 3) marker frame
+    emb = RayCaster(obj_tris, backend="embree")
     emb.cast(o, rays[:10])  # embree builds its BVH on the first query
     t = time.perf_counter()
     te, _, _ = emb.cast(o, rays)
     t_emb = time.perf_counter() - t
     t_tri = None
     try:
-        tri = twin.RayCaster([sc._obj_tris], backend="trimesh")
+        tri = RayCaster(obj_tris, backend="trimesh")
         t = time.perf_counter()
         tt, _, _ = tri.cast(o, rays)
         t_tri = time.perf_counter() - t

@@ -11,15 +11,15 @@ import sys
 
 # step -> (module, function, one-line help)
 COMMANDS: dict[str, tuple[str, str, str]] = {
-    "twin": ("helpers.twin.render", "main", "render a synthetic capture video (BOP scene) with exact ground truth"),
-    "samples": ("helpers.twin.render", "main_samples", "render data_samples/generated from their seeds"),
-    "calibrate": ("helpers.calibration.intrinsics", "main", "calibrate a camera from checkerboard images"),
-    "marker-poses": ("helpers.calibration.markers", "main", "T_cam_marker for every frame of a scene"),
-    "label": ("helpers.labeling.labels", "main", "clicks -> T_marker_obj -> labels for every frame"),
-    "composite": ("helpers.compositing.compositor", "main", "paste labelled cut-outs on background photos"),
-    "train": ("helpers.networks.training", "main", "train the detector and the hourglass keypoint network"),
-    "predict": ("helpers.networks.training", "main_predict", "run the trained networks on a scene"),
-    "estimate": ("helpers.pose.solvers", "main", "poses from predicted keypoints (PnP / Horn) -> BOP19 CSV"),
+    "twin": ("helpers.twin.cli", "main", "render a synthetic capture video (BOP scene) with exact ground truth"),
+    "samples": ("helpers.twin.samples", "main_samples", "render data_samples/generated from their seeds"),
+    "calibrate": ("helpers.calibration.cli", "main_calibrate", "calibrate a camera from checkerboard images"),
+    "marker-poses": ("helpers.calibration.cli", "main_marker_poses", "T_cam_marker for every frame of a scene"),
+    "label": ("helpers.labeling.cli", "main", "clicks -> T_marker_obj -> labels for every frame"),
+    "composite": ("helpers.compositing.cli", "main", "paste labelled cut-outs on background photos"),
+    "train": ("helpers.networks.cli", "main", "train the detector and the hourglass keypoint network"),
+    "predict": ("helpers.networks.predict", "main_predict", "run the trained networks on a scene"),
+    "estimate": ("helpers.pipeline", "estimate", "poses from predicted keypoints (PnP / Horn) -> BOP19 CSV"),
     "evaluate": ("helpers.pose.metrics", "main", "score a BOP19 results CSV against a scene's ground truth"),
     "demo": ("helpers.demo", "main", "the whole pipeline on data_samples/ (or your data), with a report"),
 }

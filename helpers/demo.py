@@ -255,19 +255,21 @@ def stage_networks(cfg: DemoConfig, out: Path) -> dict:
 
 #: the estimate files of each validation video (suffix of estimates_<video>_<suffix>.csv) and their table rows
 ESTIMATES = {"pnp": "PNP", "horn": "HORN", "icp_pnp": "PNP+ICP", "icp_horn": "HORN+ICP",
-             "colour_pnp": "PNP+ICP+COL", "colour_horn": "HORN+ICP+COL"}
+             "color_pnp": "PNP+ICP+COL", "color_horn": "HORN+ICP+COL"}
 
 
 def stage_estimate(cfg: DemoConfig, out: Path) -> dict:
     summary = {}
     for val in cfg.validation:
         val = _require("estimate", val, "python -m helpers samples (or a validation video with depth)")
-        # --method both predicts keypoints once and writes <out>_pnp.csv and <out>_horn.csv; then both + ICP, and
-        # both + ICP + the colour turn about the long axis (+ ICP again)
+        # the networks run once per video; their keypoints then feed PnP and Horn, without and with ICP, and with
+        # ICP + the color turn about the long axis (+ ICP again)
+        predictions = _fresh(out / f"keypoints_{val.name}.json")
+        _run_cli("predict", [val, "--checkpoint", cfg.checkpoints, "--out", predictions])
         for method in ESTIMATES:
             _fresh(out / f"estimates_{val.name}_{method}.csv")
-        for suffix, extra in (("", []), ("_icp", ["--icp"]), ("_colour", ["--icp", "--colour"])):
-            _run_cli("estimate", [val, "--checkpoint", cfg.checkpoints, "--keypoints", cfg.keypoints,
+        for suffix, extra in (("", []), ("_icp", ["--icp"]), ("_color", ["--icp", "--color"])):
+            _run_cli("estimate", [val, "--keypoints-from", predictions, "--keypoints", cfg.keypoints,
                                   "--mesh", cfg.mesh, "--method", "both", *extra,
                                   "--out", out / f"estimates_{val.name}{suffix}.csv"])
         for method in ESTIMATES:
@@ -428,25 +430,19 @@ def make_figures(cfg: DemoConfig, out: Path, results: dict) -> list[tuple[str, s
         from .pose import metrics
 
         val = io.BopScene(cfg.validation[0])
-        rows = {r["im_id"]: r for r in metrics.read_bop_results(out / f"estimates_{val.root.name}_pnp.csv")}
-        horn = {r["im_id"]: r for r in metrics.read_bop_results(out / f"estimates_{val.root.name}_horn.csv")}
-        fids = [f for f in val.frame_ids if f in rows][:4]
+        shown = ("pnp", "horn", "icp_horn", "color_horn")
+        rows = {m: {r["im_id"]: r for r in metrics.read_bop_results(out / f"estimates_{val.root.name}_{m}.csv")}
+                for m in shown}
+        fids = [f for f in val.frame_ids if f in rows["horn"] and val.gt and f in val.gt]
         if fids:
+            f = fids[len(fids) // 2]
             mesh = io.read_mesh(cfg.mesh)
-            pts = mesh.vertices[:: max(1, len(mesh.vertices) // 400)]
-            fig, axes = viz.image_grid([val.rgb(f) for f in fids], [f"{val.root.name} frame {f}" for f in fids])
-            for ax, f in zip(axes, fids):
-                cam = val.cameras[f]
-                for res, colour, label in ((rows.get(f), "cyan", "PnP"), (horn.get(f), "magenta", "Horn")):
-                    if res is None:
-                        continue
-                    P = geometry.transform_points(res["T_cam_obj"], pts)
-                    if np.all(P[:, 2] > 0):
-                        uv = geometry.project_points(P, cam.K, cam.dist)
-                        ax.scatter(uv[:, 0], uv[:, 1], s=1, c=colour, alpha=0.4, label=label)
-                viz.draw_axes(ax, val.gt[f][0].T_cam_obj, cam.K, cam.dist, length=0.05)
-            axes[0].legend(loc="lower left", fontsize=6, markerscale=6)
-            save(fig, "06_poses", "Estimated poses (model points: PnP cyan, Horn magenta; GT axes)")
+            cam = val.cameras[f]
+            poses = {ESTIMATES[m]: rows[m][f]["T_cam_obj"] if f in rows[m] else None for m in shown}
+            fig = viz.draw_pose_outlines(val.rgb(f), cam.K, mesh.vertices, poses, T_gt=val.gt[f][0].T_cam_obj,
+                                         dist=cam.dist)
+            fig.suptitle(f"{val.root.name} frame {f}: each estimate's model outline (dashed) over the truth's")
+            save(fig, "06_poses", "Estimated poses: the model's outline per method, on a crop around the object")
     return figs
 
 
@@ -459,9 +455,9 @@ def run_demo(cfg: DemoConfig) -> dict:
     out = Path(cfg.out)
     _prepare_out(out)
     if cfg.samples:
-        from .twin import render as twin
+        from .twin import ensure_samples
 
-        twin.ensure_samples()
+        ensure_samples()
     timer = _Timer()
     results: dict = {}
     try:

@@ -1,4 +1,5 @@
-"""Tests of helpers.calibration: synthetic boards with a known answer, OpenCV's sample set, the twin."""
+"""Tests of helpers.calibration (board, intrinsics, board_orientation, charuco, coverage, cli): synthetic boards
+with a known answer, OpenCV's sample set, the twin."""
 
 from __future__ import annotations
 
@@ -6,10 +7,12 @@ import cv2
 import numpy as np
 import pytest
 
-from helpers.calibration import intrinsics as C
+from helpers import calibration as C
+from helpers.calibration.cli import main_calibrate
+from helpers.core.camera import Camera
 from helpers.core.config import GENERATED, SHARED_DATA
 from helpers.core.geometry import R_z, invert_T, look_at, make_T
-from helpers.core.io import Camera, Marker, read_intrinsics, read_marker, write_image, write_marker
+from helpers.core.io import Marker, read_intrinsics, read_marker, write_image, write_marker
 
 K_SYN = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 DIST_SYN = np.array([-0.25, 0.08, 0.0, 0.0, 0.0])
@@ -105,7 +108,7 @@ def test_detection_order_is_canonical_in_every_orientation(roll_deg):
         c, _ = C.detect_chessboard(img, PATTERN, method=method)
         assert c is not None, f"{method} missed the board at roll {roll_deg}"
         assert np.abs(c - truth).max() < 0.3, f"{method} order wrong at roll {roll_deg} deg"
-        # The raw order may be either; the colour test tells them apart.
+        # The raw order may be either; the color test tells them apart.
         assert C.board_orientation(img, c, PATTERN) > 0.3
         assert C.board_orientation(img, c[::-1], PATTERN) < -0.3
 
@@ -247,15 +250,15 @@ def test_save_and_load_round_trip(tmp_path, synthetic_folder):
 
 def test_cli_calibrate(tmp_path, synthetic_folder, capsys):
     out = tmp_path / "intrinsics.yml"
-    assert C.main([str(synthetic_folder), "--out", str(out), "--fix-aspect"]) == 0  # pattern from marker.json
+    assert main_calibrate([str(synthetic_folder), "--out", str(out), "--fix-aspect"]) == 0  # pattern from marker.json
     text = capsys.readouterr().out
     assert "RMS reprojection error" in text and "fx=" in text and "000005.png" in text
     intr = read_intrinsics(out)
     assert abs(intr.K[0, 0] / 600 - 1) < 0.005
     with pytest.raises(FileExistsError, match="--overwrite"):
-        C.main([str(synthetic_folder), "--out", str(out)])
-    assert C.main([str(synthetic_folder), "--out", str(out), "--overwrite", "--pattern", "9x6", "--square-mm", "25",
-                   "--zero-tangent"]) == 0
+        main_calibrate([str(synthetic_folder), "--out", str(out)])
+    assert main_calibrate([str(synthetic_folder), "--out", str(out), "--overwrite", "--pattern", "9x6",
+                           "--square-mm", "25", "--zero-tangent"]) == 0
     assert np.all(read_intrinsics(out).dist[2:4] == 0)
 
 
@@ -321,10 +324,11 @@ def test_charuco_cli_and_old_opencv_message(tmp_path, monkeypatch, capsys):
     out = tmp_path / "intr.yml"
     args = [str(tmp_path), "--charuco", "--pattern", "7x5", "--square-mm", "30", "--marker-mm", "22",
             "--zero-tangent", "--out", str(out)]
-    assert C.main(args) == 0
+    assert main_calibrate(args) == 0
     assert "4 views" in capsys.readouterr().out and abs(read_intrinsics(out).K[0, 0] / 600 - 1) < 0.02
     with pytest.raises(ValueError, match="--marker-mm"):
-        C.main([str(tmp_path), "--charuco", "--pattern", "7x5", "--square-mm", "30", "--out", str(tmp_path / "x")])
+        main_calibrate([str(tmp_path), "--charuco", "--pattern", "7x5", "--square-mm", "30",
+                        "--out", str(tmp_path / "x")])
     monkeypatch.delattr(cv2.aruco, "CharucoDetector")  # as on OpenCV < 4.7
     with pytest.raises(ValueError, match="OpenCV >= 4.7"):
         C.make_charuco_board((7, 5), 0.03, 0.022)

@@ -4,6 +4,7 @@ backgrounds, the mixer, the CLI, and bad input."""
 import json
 import shutil
 import tracemalloc
+from collections import Counter
 from pathlib import Path
 
 import cv2
@@ -12,12 +13,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers.__main__ import main as cli_main
-from helpers.compositing import compositor as C
-from helpers.core import config
-from helpers.core import io as bio
+from helpers import compositing as C
+from helpers.core import config, io
+from helpers.core.masks import hull_mask, mask_bbox
 
-# Keypoint i is drawn as a disc of colour PALETTE[i] on a grey body: after a paste, the disc's centroid must sit
+# Keypoint i is drawn as a disc of color PALETTE[i] on a grey body: after a paste, the disc's centroid must sit
 # on the transformed keypoint.
 PALETTE = np.array(
     [[255, 0, 0], [0, 255, 0], [0, 0, 255], [255, 255, 0], [255, 0, 255], [0, 255, 255], [255, 128, 0], [128, 0, 255]],
@@ -47,7 +47,7 @@ def _discs(shape, centers, radius, body_mask, bg):
 
 
 def make_dotted_scene(root, n=3, W=320, H=240, seed=0, empty_frames=(), hull_files=False) -> Path:
-    """A labelled BOP scene (written with helpers.io) of an elliptic object with 8 keypoint dots per frame.
+    """A labelled BOP scene (written with helpers.core.io) of an elliptic object with 8 keypoint dots per frame.
 
     Frame ids are 0, 2, 4, ... (not contiguous). The last keypoint is labelled invisible at the source.
     """
@@ -70,20 +70,20 @@ def make_dotted_scene(root, n=3, W=320, H=240, seed=0, empty_frames=(), hull_fil
         img = _discs((H, W), pts, DOT_RADIUS, body > 0, rng.uniform(150, 220, 3))
         if fid in empty_frames:
             body[:] = 0
-        bio.write_image(root / "rgb" / f"{fid:06d}.png", img)
-        bio.write_image(root / "mask" / f"{fid:06d}_000000.png", body)
-        bio.write_image(root / "mask_visib" / f"{fid:06d}_000000.png", body)
+        io.write_image(root / "rgb" / f"{fid:06d}.png", img)
+        io.write_image(root / "mask" / f"{fid:06d}_000000.png", body)
+        io.write_image(root / "mask_visib" / f"{fid:06d}_000000.png", body)
         if hull_files:
-            bio.write_image(root / "mask_hull" / f"{fid:06d}_000000.png", body)
-        cams[fid] = bio.Camera(K=K_CAM)
+            io.write_image(root / "mask_hull" / f"{fid:06d}_000000.png", body)
+        cams[fid] = io.Camera(K=K_CAM)
         vis = np.ones(len(pts))
         vis[-1] = 0
         kpts[fid] = [{"obj_id": 1, "keypoints": np.c_[pts, vis]}]
-        b = C.mask_bbox(body)
+        b = mask_bbox(body)
         info[fid] = [{"bbox_obj": b, "bbox_visib": b, "visib_fract": 1.0}]
-    bio.write_scene_camera(root / "scene_camera.json", cams)
-    bio.write_scene_kpts(root / "scene_kpts.json", kpts)
-    bio.write_scene_gt_info(root / "scene_gt_info.json", info)
+    io.write_scene_camera(root / "scene_camera.json", cams)
+    io.write_scene_kpts(root / "scene_kpts.json", kpts)
+    io.write_scene_gt_info(root / "scene_gt_info.json", info)
     return root
 
 
@@ -105,7 +105,7 @@ def flat_background(color=(30, 30, 30), size=(256, 256)):
 
 
 def plain_config(**kw):
-    """No colour change, occluder, blur or noise: only geometry, so dot colours stay known."""
+    """No color change, occluder, blur or noise: only geometry, so dot colors stay known."""
     none = C.ColorJitter(0.0, (1, 1), (1, 1), (1, 1))
     base = dict(size=(256, 256), size_range=(0.5, 0.9), obj_jitter=none, bg_jitter=none, p_occluder=0.0,
                 p_edge_blend=0.0, p_blur=0.0, p_noise=0.0)
@@ -114,7 +114,7 @@ def plain_config(**kw):
 
 
 def dot_centroid(img, mask, center, color, radius):
-    """Centroid of the pixels of ``img`` that blend the body colour with ``color`` near ``center``."""
+    """Centroid of the pixels of ``img`` that blend the body color with ``color`` near ``center``."""
     H, W = mask.shape
     r = int(np.ceil(radius)) + 3
     u0, v0 = int(round(center[0])), int(round(center[1]))
@@ -173,16 +173,20 @@ def test_color_matrix_identity_hue_and_saturation():
         C.apply_color(np.zeros((2, 2, 3)), M)
 
 
-def test_hull_masks():
+def test_silhouette_hull():
     L = np.zeros((20, 20), bool)
     L[2:18, 2:6] = True
     L[14:18, 2:18] = True
-    H = C.hull_mask(L)
+    H = C.silhouette_hull(L)
     assert (H >= L).all() and H[10, 10] and not H[3, 16]
+    assert mask_bbox(H) == mask_bbox(L) == [2, 2, 16, 16]
     assert 0 < C.hull_background_fraction(H, L) < 0.6
-    sq = C.hull_mask_from_points([[2, 2], [7, 2], [7, 5], [2, 5], [4, 3]], (10, 10))
-    assert sq.sum() == 6 * 4 and sq[2:6, 2:8].all()
-    assert C.mask_bbox(L) == [2, 2, 16, 16] and C.mask_bbox(np.zeros((3, 3))) == [-1, -1, -1, -1]
+    # it holds the hull of the silhouette's pixels as core.masks draws it, rim pixels included
+    ys, xs = np.nonzero(L)
+    assert (H >= hull_mask(np.c_[xs, ys], (20, 20))).all()
+    assert not C.silhouette_hull(np.zeros((5, 5))).any()
+    with pytest.raises(ValueError, match=r"mask must be \(H, W\)"):
+        C.silhouette_hull(np.zeros((5, 5, 3)))
     with pytest.raises(ValueError, match="empty"):
         C.hull_background_fraction(np.zeros((3, 3)), L)
 
@@ -229,15 +233,15 @@ def test_boxes_masks_and_visibility_agree(tmp_path, cutouts):
     stats = C.write_composite_scene(tmp_path / "dr", cutouts, C.procedural_backgrounds((200, 160), seed=1), 16,
                                     seed=4, config=cfg)
     assert stats["composites"] == 16
-    sc = bio.BopScene(tmp_path / "dr")
+    sc = io.BopScene(tmp_path / "dr")
     assert sc.frame_ids == list(range(16))
     n_occ_kp = 0
     for fid in sc.frame_ids:
         full, visib = sc.mask(fid), sc.mask(fid, visible=True)
         info = sc.gt_info[fid][0]
-        assert info["bbox_visib"] == C.mask_bbox(visib), f"frame {fid}: bbox_visib not tight to the mask"
+        assert info["bbox_visib"] == mask_bbox(visib), f"frame {fid}: bbox_visib not tight to the mask"
         x, y, w, h = info["bbox_obj"]
-        fx, fy, fw, fh = C.mask_bbox(full)
+        fx, fy, fw, fh = mask_bbox(full)
         assert x <= fx and y <= fy and x + w >= fx + fw and y + h >= fy + fh
         assert info["px_count_visib"] == visib.sum() and info["px_count_all"] == full.sum()
         assert (visib <= full).all()
@@ -300,12 +304,12 @@ def test_memory_flat_in_n(tmp_path, cutouts):
 def test_cutouts_hull_sources_and_crop(tmp_path, scene):
     co = C.load_cutout(scene, 2)
     assert co.source["hull_from"] == "mask" and co.alpha.dtype == np.uint8
-    sc = bio.BopScene(scene)
+    sc = io.BopScene(scene)
     full = sc.mask(2)
     x0, y0 = co.origin.astype(int)
     h, w = co.alpha.shape
     assert np.array_equal(co.rgb, sc.rgb(2)[y0:y0 + h, x0:x0 + w])
-    assert np.array_equal(co.alpha > 0, C.hull_mask(full)[y0:y0 + h, x0:x0 + w])
+    assert np.array_equal(co.alpha > 0, C.silhouette_hull(full)[y0:y0 + h, x0:x0 + w])
     ex = C.load_cutout(scene, 2, mask="visib")
     assert np.array_equal(ex.alpha > 0, full[y0:y0 + h, x0:x0 + w])
     hs = make_dotted_scene(tmp_path / "h", n=1, hull_files=True)
@@ -320,12 +324,12 @@ def test_cutout_from_projected_vertices(tmp_path):
         shutil.rmtree(root / sub)
     T = np.eye(4)
     T[:3, 3] = (0.0, 0.0, 1.0)
-    bio.write_scene_gt(root / "scene_gt.json", {0: [bio.GTInstance(1, T)]})
+    io.write_scene_gt(root / "scene_gt.json", {0: [io.GTInstance(1, T)]})
     V = np.array([[-0.1, -0.05, 0], [0.1, -0.05, 0], [0.1, 0.05, 0], [-0.1, 0.05, 0], [0, 0, 0.02]])
     co = C.load_cutout(root, 0, vertices=V)
     assert co.source["hull_from"] == "vertices"
     # the box of the projected rectangle: u in 160 +- 30, v in 120 +- 15
-    x, y, w, h = C.mask_bbox(co.alpha)
+    x, y, w, h = mask_bbox(co.alpha)
     assert (x + co.origin[0], y + co.origin[1], w, h) == (130, 105, 61, 31)
     with pytest.raises(FileNotFoundError, match="no mask_hull"):
         C.load_cutout(root, 0)
@@ -339,7 +343,7 @@ def test_empty_and_missing_masks_are_counted_or_raise(tmp_path):
         C.load_cutout(root, 2)
     with pytest.raises(FileNotFoundError, match="frame 4"):
         C.load_cutout(root, 4)
-    st = C.Stats()
+    st = Counter()
     cos = C.cutouts_from_scenes([root], stats=st)
     assert len(cos) == 2 and st["empty_mask"] == 1 and st["missing_mask"] == 1
     bad = make_dotted_scene(tmp_path / "b", n=2, empty_frames=(0, 2))
@@ -359,12 +363,12 @@ def test_background_folder_bad_input(tmp_path):
         next(C.folder_backgrounds(tmp_path / "empty", (64, 64)))
     d = tmp_path / "mixed"
     d.mkdir()
-    bio.write_image(d / "a.png", np.full((50, 40, 3), 200, np.uint8))  # smaller than the output: upscaled
-    bio.write_image(d / "b.png", np.full((300, 400, 3), 10, np.uint8))
-    bio.write_image(d / "tiny.png", np.full((10, 10, 3), 10, np.uint8))
+    io.write_image(d / "a.png", np.full((50, 40, 3), 200, np.uint8))  # smaller than the output: upscaled
+    io.write_image(d / "b.png", np.full((300, 400, 3), 10, np.uint8))
+    io.write_image(d / "tiny.png", np.full((10, 10, 3), 10, np.uint8))
     (d / "broken.jpg").write_bytes(b"not a jpeg")
     (d / "zero.png").write_bytes(b"")
-    st = C.Stats()
+    st = Counter()
     got = [next(it) for it in [C.folder_backgrounds(d, (128, 96), seed=1, stats=st)] for _ in range(6)]
     assert {n for n, _ in got} == {"a.png", "b.png"}
     assert st["backgrounds_unreadable"] == 2 and st["backgrounds_small"] == 1 and st["backgrounds_upscaled"] >= 1
@@ -380,13 +384,13 @@ def test_background_folder_bad_input(tmp_path):
 
 
 def test_cutout_larger_than_canvas_is_scaled_to_fit(cutouts):
-    st = C.Stats()
+    st = Counter()
     cfg = plain_config(size=(64, 48), scale_mode="source", scale_range=(3.0, 3.0), max_outside=0.0)
     comp = C.Compositor(cutouts, flat_background(size=(64, 48)), cfg, seed=0, stats=st)
     for i in range(5):
         c = comp(i)
         assert c.record["scale_clamped"]
-        x, y, w, h = C.mask_bbox(c.mask(False))
+        x, y, w, h = mask_bbox(c.mask(False))
         assert w <= 64 and h <= 48 and c.rgb.shape == (48, 64, 3)
     assert st["scale_clamped"] == 5
 
@@ -407,7 +411,7 @@ def test_config_and_compositor_bad_input(cutouts):
 
 
 def test_skimage_and_procedural_backgrounds():
-    st = C.Stats()
+    st = Counter()
     it = C.skimage_backgrounds((128, 128), seed=0, stats=st)
     names = {next(it)[0] for _ in range(len(C.SKIMAGE_PHOTOS))}
     assert len(names) >= 8 and st.get("backgrounds_unreadable", 0) == 0
@@ -424,7 +428,7 @@ def test_existing_output_is_not_overwritten(tmp_path, cutouts):
         C.write_composite_scene(out, cutouts, flat_background(size=(64, 64)), 2, config=plain_config(size=(64, 64)))
     C.write_composite_scene(out, cutouts, flat_background(size=(64, 64)), 3, config=plain_config(size=(64, 64)),
                             overwrite=True)
-    assert bio.BopScene(out).frame_ids == [0, 1, 2]
+    assert io.BopScene(out).frame_ids == [0, 1, 2]
 
 
 # --------------------------------------------------------------------------- mixer and CLI
@@ -447,23 +451,24 @@ def test_mixer_ratio(tmp_path, scene, cutouts):
     assert len(got) == 16 and all(p.is_dir() for p, _, _ in got)
     assert {f for p, f, k in got if k == "real"} == {0, 2, 4, 6}
     for p, f, _ in got:
-        assert f in bio.BopScene(p).kpts
+        assert f in io.BopScene(p).kpts
 
 
 def test_cli(tmp_path, scene, capsys):
     out = tmp_path / "cli"
-    args = ["composite", str(scene), "--backgrounds", "procedural", "--n", "5", "--seed", "7", "--out", str(out),
+    args = [str(scene), "--backgrounds", "procedural", "--n", "5", "--seed", "7", "--out", str(out),
             "--ratio", "0.5", "--size", "128", "96"]
-    assert cli_main(args) == 0
+    assert C.main(args) == 0
     assert "wrote 5 composites" in capsys.readouterr().out
-    sc = bio.BopScene(out)
+    sc = io.BopScene(out)
     assert sc.frame_ids == [0, 1, 2, 3, 4] and sc.rgb(0).shape == (96, 128, 3)
     assert len(C.read_dataset_index(out / "dataset.json")) == 8  # 4 real + 4 DR at 1:1
-    assert cli_main(args) == 1  # exists: refused, printed as an error
-    assert "overwrite" in capsys.readouterr().err
-    assert cli_main(["composite", str(scene), "--backgrounds", str(tmp_path / "none"), "--n", "2", "--out",
-                     str(tmp_path / "x")]) == 1
-    assert "does not exist" in capsys.readouterr().err
+    with pytest.raises(FileExistsError, match="overwrite"):  # exists: refused
+        C.main(args)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        C.main([str(scene), "--backgrounds", str(tmp_path / "none"), "--n", "2", "--out", str(tmp_path / "x")])
+    with pytest.raises(ValueError, match="--n must be >= 1"):
+        C.main([str(scene), "--backgrounds", "procedural", "--n", "0", "--out", str(tmp_path / "y")])
 
 
 # --------------------------------------------------------------------------- the twin's scenes
@@ -473,14 +478,14 @@ def test_twin_scene_composites(tmp_path):
     src = config.GENERATED / "train_a"
     if not (config.GENERATED / ".complete").is_file() or not src.is_dir():
         pytest.skip(f"twin samples {config.GENERATED} absent (run `python -m helpers samples`)")
-    st = C.Stats()
+    st = Counter()
     cos = C.cutouts_from_scenes([src], max_cutouts=6, stats=st)
     assert len(cos) >= 4 and all(c.source["hull_from"] in ("mask_hull", "mask") for c in cos)
     hull_cost = [C.hull_background_fraction(c.alpha, c.visib) for c in cos]
     assert all(0 <= f < 0.9 for f in hull_cost)
     C.write_composite_scene(tmp_path / "tw", cos, C.skimage_backgrounds((320, 240)), 6, seed=0,
                             config=C.DRConfig(size=(320, 240)))
-    sc = bio.BopScene(tmp_path / "tw")
+    sc = io.BopScene(tmp_path / "tw")
     for fid in sc.frame_ids:
         kp = sc.kpts[fid][0]["keypoints"]
         full = sc.mask(fid)
@@ -527,8 +532,8 @@ def test_cutouts_cut_by_the_frame_border_are_skipped(tmp_path):
     root = make_dotted_scene(tmp_path / "t", n=3)
     m = cv2.imread(str(root / "mask" / "000002_000000.png"), cv2.IMREAD_GRAYSCALE)
     m[:, :40] = 255  # the silhouette now reaches the left border of the frame
-    bio.write_image(root / "mask" / "000002_000000.png", m, overwrite=True)
-    st = C.Stats()
+    io.write_image(root / "mask" / "000002_000000.png", m, overwrite=True)
+    st = Counter()
     assert len(C.cutouts_from_scenes([root], stats=st)) == 2 and st["truncated"] == 1
     assert len(C.cutouts_from_scenes([root], skip_truncated=False)) == 3
 
@@ -557,12 +562,12 @@ def test_cli_hull_from_mesh_vertices(tmp_path):
         shutil.rmtree(root / sub)  # labels without masks: the hull must come from the mesh
     T = np.eye(4)
     T[:3, 3] = (0.0, 0.0, 1.0)
-    bio.write_scene_gt(root / "scene_gt.json", {0: [bio.GTInstance(1, T)], 2: [bio.GTInstance(1, T)]})
+    io.write_scene_gt(root / "scene_gt.json", {0: [io.GTInstance(1, T)], 2: [io.GTInstance(1, T)]})
     mesh = trimesh.creation.box(extents=(200.0, 100.0, 40.0))  # mm, as BOP meshes
     mesh.export(tmp_path / "box.ply")
     out = tmp_path / "dr"
-    assert cli_main(["composite", str(root), "--backgrounds", "procedural", "--n", "3", "--out", str(out),
-                     "--size", "160", "120", "--mesh", str(tmp_path / "box.ply")]) == 0
+    assert C.main([str(root), "--backgrounds", "procedural", "--n", "3", "--out", str(out),
+                   "--size", "160", "120", "--mesh", str(tmp_path / "box.ply")]) == 0
     rec = json.loads((out / "composites.json").read_text())
     assert {f["source"]["hull_from"] for f in rec["frames"].values()} == {"vertices"}
-    assert len(bio.BopScene(out).frame_ids) == 3
+    assert len(io.BopScene(out).frame_ids) == 3

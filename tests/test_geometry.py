@@ -79,16 +79,104 @@ def test_look_at_points_the_optical_axis():
     assert T_world_cam[:3, 1] @ [0, 0, 1] < 0
 
 
-@pytest.mark.parametrize("dist", [DIST, DIST[:4], [0.1, -0.2, 0.001, 0.002, 0.05, 0.01, 0.0, 0.0]])
-def test_project_matches_opencv_with_distortion(dist):
-    """The numpy path (4 or 5 coefficients) and OpenCV's (8) give OpenCV's pixels, skew unused as there."""
+DISTS = {
+    4: DIST[:4],
+    5: DIST,
+    8: [0.1, -0.2, 0.001, 0.002, 0.05, 0.01, 0.0, 0.0],
+    12: [-0.2, 0.08, 0.001, -0.002, -0.01, 0.02, -0.01, 0.005, 0.001, -0.0005, 0.0008, 0.0003],
+    14: [-0.2, 0.08, 0.001, -0.002, -0.01, 0.02, -0.01, 0.005, 0.001, -0.0005, 0.0008, 0.0003, 0.01, -0.02],
+}
+SKEWED = K + np.array([[0.0, 0.7, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+
+
+def opencv(P, K, dist):
+    uv, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), K, None if dist is None else np.asarray(dist))
+    return uv.reshape(-1, 2)
+
+
+@pytest.mark.parametrize("n", [0, 4, 5, 8, 12, 14])
+def test_project_matches_opencv_with_distortion(n):
+    """OpenCV's model in numpy (radial rational, tangential, thin prism; the tilt by OpenCV) gives OpenCV's pixels,
+    K's skew ignored as there."""
     rng = np.random.default_rng(3)
     P = np.c_[rng.uniform(-0.3, 0.3, (20, 2)), rng.uniform(0.5, 2.0, 20)]
-    dist = np.asarray(dist, dtype=float)
-    for KK in (K, K + np.array([[0.0, 0.7, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])):
-        ours = g.project_points(P, KK, dist)
-        ref, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), KK, dist)
-        assert np.allclose(ours, ref.reshape(-1, 2), atol=1e-9)
+    dist = DISTS.get(n)
+    for KK in (K, SKEWED):
+        assert np.allclose(g.project_points(P, KK, dist), opencv(P, KK, dist), atol=1e-9)
+
+
+@pytest.mark.parametrize("n", [0, 5, 8, 12, 14])
+def test_project_a_batch_of_frames_matches_opencv_frame_by_frame(n):
+    """(F, N, 3) points with one K (3, 3) or one per frame (F, 3, 3), one dist (n,) or one per frame (F, n)."""
+    rng = np.random.default_rng(4)
+    F = 4
+    P = np.c_[rng.uniform(-0.3, 0.3, (F * 15, 2)), rng.uniform(0.5, 2.0, F * 15)].reshape(F, 15, 3)
+    Ks = np.stack([K] * F)
+    Ks[:, 0, 0] += np.arange(F) * 10.0
+    Ks[:, 1, 2] -= np.arange(F) * 3.0
+    d = None if n == 0 else np.asarray(DISTS[n])
+    Ds = None if d is None else d * (1 + 0.1 * np.arange(F))[:, None]
+    for KK, DD in ((K, d), (Ks, d), (Ks, Ds)):
+        uv = g.project_points(P, KK, DD)
+        assert uv.shape == (F, 15, 2)
+        for f in range(F):
+            Kf = KK if KK.ndim == 2 else KK[f]
+            Df = DD if DD is None or DD.ndim == 1 else DD[f]
+            assert np.allclose(uv[f], opencv(P[f], Kf, Df), atol=1e-9)
+            assert np.allclose(uv[f], g.project_points(P[f], Kf, Df), atol=1e-9)
+
+
+def test_project_behind_the_camera_raise_or_nan():
+    P = np.array([[0.0, 0.0, 1.0], [0.1, 0.0, -1.0], [0.0, 0.1, 0.0]])
+    with pytest.raises(ValueError, match=r"P_cam has 2 points with z <= 0 \(behind the camera\), e.g. index 1"):
+        g.project_points(P, K)
+    with pytest.raises(ValueError, match=r"P_cam has 2 points with z <= 0.*e.g. frame 1 index 1"):
+        g.project_points(np.stack([P[[0, 0, 0]], P]), K)
+    uv = g.project_points(P, K, DIST, behind="nan")
+    assert np.allclose(uv[0], [320.0, 240.0]) and np.isnan(uv[1:]).all()
+    uv = g.project_points(np.stack([P, P[[0, 0, 0]]]), K, behind="nan")
+    assert np.isnan(uv[0, 1:]).all() and np.isfinite(uv[1]).all()
+    assert np.isnan(g.project_points([[np.nan, 0.0, 1.0]], K, behind="nan")).all()  # non-finite points too
+    with pytest.raises(ValueError, match="behind must be"):
+        g.project_points(P, K, behind="clip")
+
+
+def test_project_bad_batch_shapes():
+    P = np.ones((3, 5, 3))
+    with pytest.raises(ValueError, match=r"K must have shape \(3, 3\) or \(3, 3, 3\)"):
+        g.project_points(P, np.stack([K] * 2))
+    with pytest.raises(ValueError, match=r"dist must have shape \(n,\) or \(3, n\)"):
+        g.project_points(P, K, np.zeros((2, 5)))
+    with pytest.raises(ValueError, match=r"P_cam must have shape \(N, 3\) or \(F, N, 3\)"):
+        g.project_points(np.ones((3, 5, 2)), K)
+    Kb = np.stack([K] * 3)
+    Kb[1, 1, 1] = -1.0
+    with pytest.raises(ValueError, match="positive focal lengths"):
+        g.project_points(P, Kb)
+    assert g.project_points(np.zeros((0, 3)), K).shape == (0, 2)
+    assert g.project_points(np.zeros((3, 0, 3)), K).shape == (3, 0, 2)
+
+
+def test_transform_points_by_a_stack_of_transforms():
+    rng = np.random.default_rng(5)
+    Ts = np.stack([random_T(rng) for _ in range(4)])
+    P = rng.normal(size=(6, 3))
+    out = g.transform_points(Ts, P)
+    assert out.shape == (4, 6, 3)
+    for f in range(4):
+        assert np.allclose(out[f], g.transform_points(Ts[f], P))
+    Ts[2, :3, :3] *= 1.1
+    with pytest.raises(ValueError, match=r"T\[2, :3, :3\] is not orthonormal"):
+        g.transform_points(Ts, P)
+    with pytest.raises(ValueError, match=r"T must have shape \(4, 4\) or \(F, 4, 4\)"):
+        g.transform_points(np.zeros((2, 3, 3)), P)
+
+
+def test_skew_is_ignored_everywhere_as_in_opencv():
+    uv = g.project_points([[0.1, -0.05, 2.0]], SKEWED)
+    assert np.allclose(uv, g.project_points([[0.1, -0.05, 2.0]], K))
+    assert np.allclose(g.backproject(uv, [2.0], SKEWED), [[0.1, -0.05, 2.0]])
+    assert np.allclose(g.undistort_pixels(uv, SKEWED, None), [[0.05, -0.025]])
 
 
 # ---------------------------------------------------------------- property tests

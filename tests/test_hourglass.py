@@ -11,15 +11,14 @@ from helpers.networks.hourglass import (
     HourglassConfig,
     Residual,
     StackedHourglass,
-    count_flops,
     crop_to_heatmap,
     decode_heatmaps,
-    fuse_conv_bn,
     gaussian_heatmaps,
     heatmap_loss,
     heatmap_to_crop,
     soft_argmax_loss,
 )
+from helpers.networks.network_tools import count_flops, fuse_conv_bn
 
 
 @pytest.mark.parametrize("stride,n_stacks,depth", [(4, 2, 3), (2, 1, 2), (4, 3, 1)])

@@ -1,6 +1,7 @@
 """Tests of helpers.io: round trips of every format, atomic no-overwrite writes, bad files, and the real LM-O scene."""
 
 import json
+import warnings
 
 import cv2
 import numpy as np
@@ -201,8 +202,59 @@ def test_yaml_missing_key(tmp_path):
 @pytest.fixture(scope="module")
 def lmo():
     if not (LMO / "scene_camera.json").is_file():
-        pytest.skip(f"real LM-O scene absent: {LMO}")
-    return io.BopScene(LMO)
+        pytest.skip(f"real LM-O scene absent: {LMO} (set WORKBOOK_SHARED_DATA to the shared data folder)")
+    with pytest.warns(UserWarning, match="re-orthonormalised"):  # its fitted ground truth (next test)
+        return io.BopScene(LMO)
+
+
+def test_real_ground_truth_rotations_are_re_orthonormalised_with_a_warning(lmo):
+    """LM-O's worst rotation, frame 65 obj 8, is off orthonormal by 0.0020 (det 1.0029): read as the nearest
+    rotation, with a warning naming the file, the frame, the obj_id and the size."""
+    with pytest.warns(UserWarning, match=r"scene_gt.json: \d+ rotations .* re-orthonormalised .*"
+                                         r"frame 65 instance 3 \(obj_id 8\): max \|R R\^T - I\| = 0.002, det = 1.0029"):
+        gt = io.read_scene_gt(LMO / "scene_gt.json")
+    R_file = np.reshape(json.loads((LMO / "scene_gt.json").read_text())["65"][3]["cam_R_m2c"], (3, 3))
+    R = gt[65][3].T_cam_obj[:3, :3]
+    assert gt[65][3].obj_id == 8
+    assert np.abs(R @ R.T - np.eye(3)).max() < 1e-12 and np.isclose(np.linalg.det(R), 1.0)
+    u, _, vt = np.linalg.svd(R_file)
+    assert np.allclose(R, u @ vt, atol=1e-12) and np.abs(R - R_file).max() < 2e-3
+
+
+def test_rotation_tolerance_of_bop_files(tmp_path):
+    """Up to io.ROTATION_TOL = 0.02 (max |R R^T - I|) a rotation is re-orthonormalised with a warning; beyond it,
+    refused."""
+    assert io.ROTATION_TOL == 0.02
+    R = g.R_from_rpy(0.3, -0.2, 1.0)
+    for scale, ok in ((1.0, True), (1.004, True), (1.0105, False)):  # |R R^T - I| = 0, 0.008, 0.021
+        Rs = np.diag([scale, 1.0, 1.0]) @ R  # R R^T - I = diag(scale^2 - 1, 0, 0)
+        p = tmp_path / f"gt{scale}.json"
+        p.write_text(json.dumps({"7": [{"obj_id": 5, "cam_R_m2c": Rs.ravel().tolist(), "cam_t_m2c": [0, 0, 500]}]}))
+        pc = tmp_path / f"cam{scale}.json"
+        pc.write_text(json.dumps({"7": {"cam_K": K.ravel().tolist(), "cam_R_w2c": Rs.ravel().tolist(),
+                                        "cam_t_w2c": [0, 0, 500]}}))
+        if scale == 1.0:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")  # an orthonormal rotation reads without a warning
+                assert np.allclose(io.read_scene_gt(p)[7][0].T_cam_obj[:3, :3], R)
+        elif ok:
+            with pytest.warns(UserWarning, match=r"gt1.004.json: 1 rotations .* frame 7 instance 0 \(obj_id 5\): "
+                                                 r"max \|R R\^T - I\| = 0.008"):
+                T = io.read_scene_gt(p)[7][0].T_cam_obj
+            assert np.allclose(T[:3, :3], R, atol=2e-3) and np.allclose(T[:3, 3], [0, 0, 0.5])
+            with pytest.warns(UserWarning, match=r"cam1.004.json: 1 rotations .* frame 7: max"):
+                io.read_scene_camera(pc)
+        else:
+            with pytest.raises(ValueError, match=r"gt1.0105.json: frame 7 instance 0 \(obj_id 5\).cam_R_m2c is not a "
+                               r"rotation matrix: max \|R R\^T - I\| = 0.0211 \(ROTATION_TOL = 0.02\)"):
+                io.read_scene_gt(p)
+            with pytest.raises(ValueError, match=r"cam1.0105.json: frame 7.cam_R_w2c is not a rotation matrix"):
+                io.read_scene_camera(pc)
+    p = tmp_path / "mirror.json"
+    mirror = np.diag([1, 1, -1]).ravel().tolist()
+    p.write_text(json.dumps({"0": [{"obj_id": 1, "cam_R_m2c": mirror, "cam_t_m2c": [0] * 3}]}))
+    with pytest.raises(ValueError, match=r"not a rotation matrix.*det = -1"):
+        io.read_scene_gt(p)
 
 
 def test_reads_real_lmo_scene_unchanged(lmo, tmp_path):

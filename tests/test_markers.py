@@ -1,4 +1,5 @@
-"""Tests of helpers.markers: T_cam_marker per frame, statuses, the 180-degree flip, scene files, the targets."""
+"""Tests of helpers.calibration.markers and .board_orientation: T_cam_marker per frame, statuses, the 180-degree
+flip, scene files, the targets."""
 
 from __future__ import annotations
 
@@ -10,12 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers.calibration import intrinsics as C
-from helpers.calibration import markers as M
+from helpers import calibration as C
+from helpers.calibration.cli import main_marker_poses
+from helpers.core.camera import Camera
 from helpers.core.config import GENERATED, SHARED_DATA
 from helpers.core.geometry import R_x, R_z, T_from_rvec_tvec, invert_T, look_at, make_T, rotation_error_deg
 from helpers.core.io import (
-    Camera,
     Marker,
     read_intrinsics,
     read_marker,
@@ -48,7 +49,7 @@ def errors(T_est, T_gt):
 
 
 def test_flip_transform_is_the_corner_reversal():
-    F = M.flip_transform((9, 6), 0.025)
+    F = C.flip_transform((9, 6), 0.025)
     np.testing.assert_allclose(F @ F, np.eye(4), atol=1e-12)
     P = C.board_object_points((9, 6), 0.025)
     P_h = np.c_[P, np.ones(len(P))]
@@ -62,10 +63,10 @@ def test_board_pose_property_exact_and_flip_relation(roll, tilt, x, z):
     T = make_T(R_z(roll) @ R_x(tilt), [x - 0.1, -0.06, z])
     P = C.board_object_points((9, 6), 0.025)
     uv = cv2.projectPoints(P, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], K, None)[0].reshape(-1, 2)
-    T_est, rms = M.board_pose(uv, P, K)
+    T_est, rms = C.board_pose(uv, P, K)
     np.testing.assert_allclose(T_est, T, atol=1e-6)
-    T_rev, rms_rev = M.board_pose(uv[::-1], P, K)
-    np.testing.assert_allclose(T_rev, T @ M.flip_transform((9, 6), 0.025), atol=1e-6)
+    T_rev, rms_rev = C.board_pose(uv[::-1], P, K)
+    np.testing.assert_allclose(T_rev, T @ C.flip_transform((9, 6), 0.025), atol=1e-6)
     assert rms < 1e-6 and rms_rev < 1e-6
 
 
@@ -74,25 +75,25 @@ def test_board_pose_exact_on_perfect_projections():
     P = C.board_object_points((9, 6), 0.025)
     rvec, _ = cv2.Rodrigues(T[:3, :3])
     uv = cv2.projectPoints(P, rvec, T[:3, 3], K, DIST)[0].reshape(-1, 2)
-    T_est, rms = M.board_pose(uv, P, K, DIST)
+    T_est, rms = C.board_pose(uv, P, K, DIST)
     np.testing.assert_allclose(T_est, T, atol=1e-8)
     assert rms < 1e-6
     with pytest.raises(ValueError, match=">= 4 matching points"):
-        M.board_pose(uv[:3], P[:3], K)
+        C.board_pose(uv[:3], P[:3], K)
     with pytest.raises(ValueError, match="z = 0"):
-        M.board_pose(uv, P + [0, 0, 0.01], K)
+        C.board_pose(uv, P + [0, 0, 0.01], K)
 
 
 def test_frame_pose_in_every_roll_and_flip_guard():
-    # Whatever order a detector returns, the pose must be the true one (the colour test undoes reversals).
+    # Whatever order a detector returns, the pose must be the true one (the color test undoes reversals).
     truth = orbit_poses(1)[0]
     flipped_seen = False
     for roll in (0.0, 90.0, 180.0, 270.0):
         T = make_T(R_z(np.radians(roll)), [0, 0, 0]) @ truth
         img = C.render_board_image(K, T, (9, 6), 0.025, dist=DIST, supersample=2)
         for method in ("sb", "classic"):
-            p = M.estimate_frame_pose(img, MARKER, K, DIST, method=method)
-            assert p.status == "found" and p.orientation == "colour", (roll, method, p.reason)
+            p = C.estimate_frame_pose(img, MARKER, K, DIST, method=method)
+            assert p.status == "found" and p.orientation == "color", (roll, method, p.reason)
             dt, dr = errors(p.T_cam_marker, T)
             assert dt < 1e-3 and dr < 0.1, (roll, method, dt, dr)
             flipped_seen |= p.flipped
@@ -101,26 +102,26 @@ def test_frame_pose_in_every_roll_and_flip_guard():
 
 def test_rejected_frames_have_reasons():
     blank = np.full((480, 640), 128, np.uint8)
-    p = M.estimate_frame_pose(blank, MARKER, K, DIST, frame_id=7)
+    p = C.estimate_frame_pose(blank, MARKER, K, DIST, frame_id=7)
     assert (p.frame_id, p.status, p.reason, p.T_cam_marker) == (7, "rejected", "board not detected", None)
     img = C.render_board_image(K, orbit_poses(1)[0], dist=DIST, supersample=2)
     wrong = np.array([0.8, 0.0, 0.0, 0.0, 0.0])  # a badly wrong lens model: large residuals
-    p = M.estimate_frame_pose(img, MARKER, K, wrong, max_rms_px=0.5)
+    p = C.estimate_frame_pose(img, MARKER, K, wrong, max_rms_px=0.5)
     assert p.status == "rejected" and "reprojection RMS" in p.reason and p.T_cam_marker is None
     assert p.to_json()["reprojection_rms_px"] > 0.5
 
 
-def _pose(fid, T, orientation="colour"):
-    return M.MarkerPose(fid, "found", "", T, 0.1, 54, 54, np.zeros((54, 2)), None, False, orientation)
+def _pose(fid, T, orientation="color"):
+    return C.MarkerPose(fid, "found", "", T, 0.1, 54, 54, np.zeros((54, 2)), None, False, orientation)
 
 
 def test_temporal_guard_rejects_a_flip_and_orients_undecided_frames():
     poses = orbit_poses(5)
-    F = M.flip_transform((9, 6), 0.025)
+    F = C.flip_transform((9, 6), 0.025)
     seq = [_pose(i, T) for i, T in enumerate(poses)]
-    seq[2].T_cam_marker = poses[2] @ F  # a flip that slipped past the colour test
+    seq[2].T_cam_marker = poses[2] @ F  # a flip that slipped past the color test
     seq[3] = _pose(3, poses[3] @ F, orientation="as detected")  # undecided, reversed
-    M.resolve_orientations(seq, MARKER)
+    C.resolve_orientations(seq, MARKER)
     assert seq[2].status == "rejected" and "180-degree" in seq[2].reason and seq[2].T_cam_marker is None
     assert seq[3].status == "partial" and seq[3].orientation == "neighbours" and seq[3].flipped
     np.testing.assert_allclose(seq[3].T_cam_marker, poses[3], atol=1e-9)
@@ -128,14 +129,14 @@ def test_temporal_guard_rejects_a_flip_and_orients_undecided_frames():
 
 
 def test_symmetric_board_video_follows_its_first_frame():
-    # A 7x5 board looks the same turned by 180 degrees: the colours cannot decide, the video can.
+    # A 7x5 board looks the same turned by 180 degrees: the colors cannot decide, the video can.
     marker = Marker((7, 5), 0.025)
     poses = orbit_poses(4, (7, 5), sweep_deg=60)
     frames = [(i * 3, C.render_board_image(K, T, (7, 5), 0.025, dist=DIST, supersample=2))
               for i, T in enumerate(poses)]
-    est = M.estimate_poses(frames, marker, K, DIST)
+    est = C.estimate_poses(frames, marker, K, DIST)
     assert list(est) == [0, 3, 6, 9]  # ids kept, not assumed contiguous
-    F = M.flip_transform((7, 5), 0.025)
+    F = C.flip_transform((7, 5), 0.025)
     first = est[0].T_cam_marker
     ref = poses[0] if errors(first, poses[0])[1] < 1 else poses[0] @ F  # the first frame fixes the order
     k = 0 if ref is poses[0] else 1
@@ -158,13 +159,13 @@ def test_charuco_frame_pose_and_partial_status():
     H = A @ K @ np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]]) @ S
     img = cv2.resize(cv2.warpPerspective(pic, H, (640 * ss, 480 * ss), borderValue=200), (640, 480),
                      interpolation=cv2.INTER_AREA)
-    p = M.estimate_frame_pose(img, marker, K, None)
+    p = C.estimate_frame_pose(img, marker, K, None)
     assert p.status == "found" and p.orientation == "ids" and p.n_corners == 24
     dt, dr = errors(p.T_cam_marker, T)
     assert dt < 2e-3 and dr < 0.3
     half = img.copy()
     half[:, :300] = 200
-    q = M.estimate_frame_pose(half, marker, K, None)
+    q = C.estimate_frame_pose(half, marker, K, None)
     assert q.status == "partial" and "of 24 corners" in q.reason
     assert errors(q.T_cam_marker, T)[0] < 3e-3
 
@@ -192,7 +193,7 @@ def test_cli_marker_poses(tiny_scene, tmp_path, capsys):
     scene, gt = tiny_scene
     intr = scene.parent / "intr.yml"
     out = tmp_path / "poses"
-    assert M.main([str(scene), "--intrinsics", str(intr), "--out", str(out)]) == 0
+    assert main_marker_poses([str(scene), "--intrinsics", str(intr), "--out", str(out)]) == 0
     assert "3 found, 0 partial, 1 rejected" in capsys.readouterr().out
     cams = read_scene_camera(out / "scene_camera.json")
     assert list(cams) == [0, 5, 10, 15]
@@ -208,10 +209,10 @@ def test_cli_marker_poses(tiny_scene, tmp_path, capsys):
     assert (out / "rgb").is_symlink() and (out / "depth").is_symlink() and (out / "marker.json").is_file()
     assert read_marker(out / "marker.json") == MARKER
     with pytest.raises(FileExistsError, match="--overwrite"):
-        M.main([str(scene), "--intrinsics", str(intr), "--out", str(out)])
+        main_marker_poses([str(scene), "--intrinsics", str(intr), "--out", str(out)])
     with pytest.raises(FileExistsError, match="scene_camera.json exists.*--out"):
-        M.main([str(scene), "--intrinsics", str(intr)])  # never silently replaces the source's poses
-    assert M.main([str(scene), "--intrinsics", str(intr), "--out", str(out), "--overwrite"]) == 0
+        main_marker_poses([str(scene), "--intrinsics", str(intr)])  # never silently replaces the source's poses
+    assert main_marker_poses([str(scene), "--intrinsics", str(intr), "--out", str(out), "--overwrite"]) == 0
 
 
 def test_unreadable_frame_is_rejected_not_fatal(tiny_scene, tmp_path):
@@ -221,7 +222,7 @@ def test_unreadable_frame_is_rejected_not_fatal(tiny_scene, tmp_path):
     for fid in (0, 5):
         (broken / "rgb" / f"{fid:06d}.png").write_bytes((scene / "rgb" / f"{fid:06d}.png").read_bytes())
     (broken / "rgb" / "000005.png").write_bytes(b"garbage")
-    est = M.estimate_scene_poses(broken, K, DIST, MARKER)
+    est = C.estimate_scene_poses(broken, K, DIST, MARKER)
     assert est[0].status == "found"
     assert est[5].status == "rejected" and est[5].reason == "image could not be read"
 
@@ -230,28 +231,28 @@ def test_cli_bad_input(tmp_path, tiny_scene):
     scene, _ = tiny_scene
     intr = scene.parent / "intr.yml"
     with pytest.raises(FileNotFoundError, match="does not exist"):
-        M.main([str(tmp_path / "nope"), "--intrinsics", str(intr)])
+        main_marker_poses([str(tmp_path / "nope"), "--intrinsics", str(intr)])
     bare = tmp_path / "bare"
     (bare / "rgb").mkdir(parents=True)
     with pytest.raises(ValueError, match="marker.json does not exist; give --pattern"):
-        M.main([str(bare), "--intrinsics", str(intr)])
+        main_marker_poses([str(bare), "--intrinsics", str(intr)])
     with pytest.raises(FileNotFoundError, match="holds no images"):
-        M.main([str(bare), "--intrinsics", str(intr), "--pattern", "9x6", "--square-mm", "25"])
+        main_marker_poses([str(bare), "--intrinsics", str(intr), "--pattern", "9x6", "--square-mm", "25"])
     (bare / "rgb" / "000003.png").write_bytes((scene / "rgb" / "000005.png").read_bytes())  # no marker.json
-    assert M.main([str(bare), "--intrinsics", str(intr), "--pattern", "9x6", "--square-mm", "25",
+    assert main_marker_poses([str(bare), "--intrinsics", str(intr), "--pattern", "9x6", "--square-mm", "25",
                    "--out", str(tmp_path / "bare_out")]) == 0
     assert read_marker(tmp_path / "bare_out" / "marker.json") == MARKER
     assert read_scene_camera(tmp_path / "bare_out" / "scene_camera.json")[3].T_cam_marker is not None
     small = tmp_path / "small"
     write_intrinsics(small / "intr.yml", Camera(K=K, dist=DIST, width=320, height=240))
     with pytest.raises(ValueError, match="calibrated at 320x240"):
-        M.main([str(scene), "--intrinsics", str(small / "intr.yml"), "--out", str(tmp_path / "o")])
+        main_marker_poses([str(scene), "--intrinsics", str(small / "intr.yml"), "--out", str(tmp_path / "o")])
 
 
 def test_pose_errors():
     a = make_T(np.eye(3), [0, 0, 1.0])
     b = make_T(R_z(np.radians(2.0)), [0.001, 0, 1.0])
-    e = M.pose_errors({3: b, 4: None}, {3: a, 4: a})
+    e = C.pose_errors({3: b, 4: None}, {3: a, 4: a})
     assert list(e["frame_ids"]) == [3]
     assert e["t_err_m"][0] == pytest.approx(0.001) and e["r_err_deg"][0] == pytest.approx(2.0)
 
@@ -273,10 +274,10 @@ def test_opencv_reference_extrinsics():
         img = cv2.imread(str(OPENCV / "images" / name), cv2.IMREAD_GRAYSCALE)
         # OpenCV's sample detection (classic, 11 px cornerSubPix window) gave the reference
         c, _ = C.detect_chessboard(img, (9, 6), "classic", 11, clamp_window=False)
-        T, _ = M.board_pose(c, P, K_ref, d_ref)
+        T, _ = C.board_pose(c, P, K_ref, d_ref)
         dt, dr = errors(T, T_from_rvec_tvec(ext[k, :3], ext[k, 3:]))
         assert dt < 1e-3 and np.radians(dr) < 2e-3, (name, dt, dr)
-        p = M.estimate_frame_pose(img, MARKER, K_ref, d_ref)  # default detector: same frame, same order
+        p = C.estimate_frame_pose(img, MARKER, K_ref, d_ref)  # default detector: same frame, same order
         assert p.status == "found" and errors(p.T_cam_marker, T)[0] < 2e-3
 
 
@@ -297,12 +298,12 @@ def test_twin_marker_poses_against_ground_truth():
         if name not in scenes:
             pytest.fail(f"scene {name} missing from {GENERATED}")
         gt = read_scene_camera(scenes[name] / "scene_camera.json")
-        est = M.estimate_scene_poses(scenes[name], intr.K, intr.dist)
-        e = M.pose_errors(est, gt)
+        est = C.estimate_scene_poses(scenes[name], intr.K, intr.dist)
+        e = C.pose_errors(est, gt)
         assert len(e["frame_ids"]) >= 0.8 * len(gt), f"{name}: poses in only {len(e['frame_ids'])} frames"
         assert np.median(e["t_err_m"]) < 1e-3 and np.median(e["r_err_deg"]) < 0.1, name
         assert e["r_err_deg"].max() < 1.0, f"{name}: a flipped pose survived"
-        assert all(p.status in M.STATUSES and (p.has_pose or p.reason) for p in est.values())
+        assert all(p.status in C.STATUSES and (p.has_pose or p.reason) for p in est.values())
 
 
 def test_twin_marker_poses_with_calibrated_intrinsics():
@@ -313,7 +314,7 @@ def test_twin_marker_poses_with_calibrated_intrinsics():
     views, size = C.detect_views(GENERATED / "calibration", m.inner_corners, m.square)
     res = C.calibrate(views, size, flags=())
     scene = GENERATED / "train_a"
-    e = M.pose_errors(M.estimate_scene_poses(scene, res.K, res.dist), read_scene_camera(scene / "scene_camera.json"))
+    e = C.pose_errors(C.estimate_scene_poses(scene, res.K, res.dist), read_scene_camera(scene / "scene_camera.json"))
     assert np.median(e["t_err_m"]) < 1e-3 and np.median(e["r_err_deg"]) < 0.1
     assert e["r_err_deg"].max() < 1.0
 
@@ -323,6 +324,6 @@ def test_board_pose_survives_ippe_nan_case():
     T = make_T(R_x(0.1530774420743679), [-0.1, -0.06, 0.875])
     P = C.board_object_points((9, 6), 0.025)
     uv = cv2.projectPoints(P, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], K, None)[0].reshape(-1, 2)
-    T_est, rms = M.board_pose(uv, P, K)
+    T_est, rms = C.board_pose(uv, P, K)
     np.testing.assert_allclose(T_est, T, atol=1e-6)
     assert rms < 1e-6

@@ -13,11 +13,12 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import helpers.pose as pose
 from helpers.core import geometry as g
 from helpers.core import io as bio
 from helpers.core.config import GENERATED, SHARED_DATA
+from helpers.core.procrustes import horn
 from helpers.pose import metrics
-from helpers.pose import solvers as pose
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 EXTENTS = (0.29, 0.11, 0.07)
@@ -198,30 +199,30 @@ def test_backproject_with_distortion_undistorts_the_pixel(problems):
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), holes=st.floats(0.0, 0.6), edge=st.booleans())
-def test_plane_depth_closed_form_matches_least_squares(seed, holes, edge):
-    # windows with missing pixels and a depth edge: the closed-form 3 x 3 solve against np.linalg.lstsq
+def test_backproject_plane_depth_matches_least_squares(seed, holes, edge):
+    # one 5 x 5 window with missing pixels and a depth edge: the plane's depth and slope against np.linalg.lstsq
     rng = np.random.default_rng(seed)
-    du, dv, terms = pose._window(2)
-    m = 6
-    a, b, c = rng.uniform(0.4, 1.5, m), rng.uniform(-0.004, 0.004, m), rng.uniform(-0.004, 0.004, m)
-    patch = a[:, None] + b[:, None] * du + c[:, None] * dv + rng.normal(0, 2e-4, (m, du.size))
+    dv, du = (a.reshape(-1) for a in np.mgrid[-2:3, -2:3])
+    a, b, c = rng.uniform(0.4, 1.5), rng.uniform(-0.004, 0.004), rng.uniform(-0.004, 0.004)
+    patch = a + b * du + c * dv + rng.normal(0, 2e-4, du.size)
     if edge:
-        patch[:, du > 0] += 0.05  # a step beyond the 1 cm edge tolerance: those pixels must not count
-    good = rng.random((m, du.size)) >= holes
-    patch[~good] = np.nan
-    z_med = np.array([np.median(p[g_]) if g_.any() else np.nan for p, g_ in zip(patch, good)])
-    frac = rng.uniform(-0.5, 0.5, (m, 2))
-    z, slope = pose._plane_depth(patch, good, z_med, terms, frac, 0.01)
+        patch[du > 0] += 0.05  # a step beyond the 1 cm edge tolerance: those pixels must not count
+    good = rng.random(du.size) >= holes
+    depth = np.where(good, patch, 0.0).reshape(5, 5)
+    frac = rng.uniform(-0.5, 0.5, 2)
+    pts, valid, slope = pose.backproject_keypoints([2.0 + frac], depth, K, agg="plane", return_slope=True)
+    if good.mean() < 0.3:  # too few depths in the window: invalid, never zero-filled
+        assert not valid[0] and np.isnan(pts[0]).all()
+        return
+    z_med = np.median(patch[good])
+    w = good & (np.abs(patch - z_med) <= 0.01)
     A = np.column_stack([np.ones(du.size), du, dv])
-    for i in range(m):
-        w = good[i] & (np.abs(np.nan_to_num(patch[i]) - z_med[i]) <= 0.01)
-        AtA = A[w].T @ A[w]
-        if w.sum() >= 6 and np.linalg.det(AtA) > 1e-3 * w.sum() ** 3:
-            coef = np.linalg.lstsq(A[w], patch[i, w], rcond=None)[0]
-            assert z[i] == pytest.approx(coef[0] + coef[1] * frac[i, 0] + coef[2] * frac[i, 1], abs=1e-9)
-            assert slope[i] == pytest.approx(np.hypot(coef[1], coef[2]), abs=1e-9)
-        else:  # too few or too clustered pixels for a plane: the median stays, no slope
-            assert (z[i] == z_med[i] or (np.isnan(z[i]) and np.isnan(z_med[i]))) and slope[i] == 0.0
+    if w.sum() >= 6 and np.linalg.det(A[w].T @ A[w]) > 1e-3 * w.sum() ** 3:
+        coef = np.linalg.lstsq(A[w], patch[w], rcond=None)[0]
+        assert pts[0, 2] == pytest.approx(coef[0] + coef[1] * frac[0] + coef[2] * frac[1], abs=1e-9)
+        assert slope[0] == pytest.approx(np.hypot(coef[1], coef[2]), abs=1e-9)
+    else:  # too few or too clustered pixels for a plane: the median stays, no slope
+        assert pts[0, 2] == pytest.approx(z_med, abs=1e-12) and slope[0] == 0.0
 
 
 def test_backproject_window_at_the_image_border_counts_only_pixels_inside():
@@ -234,41 +235,6 @@ def test_backproject_window_at_the_image_border_counts_only_pixels_inside():
     assert pts[1, 2] == pytest.approx(0.8)
 
 
-@settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), m=st.integers(3, 90), blocks=st.booleans())
-def test_principal_eigvec_matches_eigh(seed, m, blocks):
-    rng = np.random.default_rng(seed)
-    A = rng.random((m, m)) ** 4
-    A = A + A.T
-    if blocks:  # two disconnected groups of similar strength: the power steps may not settle, eigh decides
-        A[: m // 2, m // 2:] = A[m // 2:, : m // 2] = 0.0
-    np.fill_diagonal(A, 0.0)
-    v = pose._principal_eigvec(A)
-    w, V = np.linalg.eigh(A)
-    assert np.linalg.norm(v) == pytest.approx(1.0)
-    # an eigenvector of the largest eigenvalue (any unit vector of its eigenspace when that is repeated)
-    np.testing.assert_allclose(A @ v, w[-1] * v, atol=1e-7 * max(w[-1], 1.0))
-
-
-def _greedy_reference(order, dd, gate, agree):
-    kept = []
-    for i in order:
-        if not kept or sum(dd[i, k] < gate[i, k] for k in kept) >= agree * len(kept):
-            kept.append(int(i))
-    return kept
-
-
-@settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), m=st.sampled_from([1, 4, 20, 62, 63, 90]), agree=st.floats(0.0, 1.0))
-def test_greedy_consistent_matches_the_plain_loop(seed, m, agree):
-    # the bit-set counting (and its > 62-point path) against a direct count
-    rng = np.random.default_rng(seed)
-    dd = rng.random((m, m))
-    gate = rng.uniform(0.2, 0.9, (m, m))
-    order = rng.permutation(m)
-    assert pose._greedy_consistent(order, dd, gate, agree) == _greedy_reference(order, dd, gate, agree)
-
-
 # --------------------------------------------------------------------------- spectral rejection
 
 
@@ -276,7 +242,7 @@ def test_consistency_affinity_by_hand():
     model = np.array([[0.0, 0, 0], [0.1, 0, 0], [0, 0.2, 0]])
     obs = model.copy()
     obs[2] = [0.0, 0.21, 0.0]  # distances to point 2 grow by 1 cm and by about 0.9 cm
-    A = pose.consistency_affinity(obs, model, sigma=0.01)
+    A = pose.consistency_affinity(obs, model, sigma_m=0.01)
     assert A[0, 0] == 0 and A[0, 1] == pytest.approx(1.0)
     assert A[0, 2] == pytest.approx(np.exp(-1.0))
     d_obs, d_mod = np.hypot(0.1, 0.21), np.hypot(0.1, 0.2)
@@ -570,7 +536,7 @@ def test_refine_rgbd_uses_pixels_where_depth_is_noisy(problems):
         X = g.transform_points(T, kp)
         xy = X[:, :2] / X[:, 2:] + rng.normal(0, 1 / 600, (20, 2))
         z = X[:, 2] + rng.normal(0, 0.005, 20)
-        T_h = pose._horn(kp, np.c_[xy * z[:, None], z], np.ones(20))
+        T_h = horn(kp, np.c_[xy * z[:, None], z])
         T_r = pose.refine_rgbd(T_h, kp, xy, z, 1 / 600, 0.005)
         e_horn.append(metrics.rotation_error(T_h, T))
         e_ref.append(metrics.rotation_error(T_r, T))
@@ -590,16 +556,6 @@ def test_refine_rgbd_pixels_alone_where_depth_is_missing(problems):
     assert errs(pose.PoseResult(T_r, np.ones(20, bool), True), T)[1] < 1e-4
 
 
-def test_inner_horn_equals_procrustes_horn():
-    from helpers.core.procrustes import horn
-
-    rng = np.random.default_rng(11)
-    P = rng.uniform(-0.1, 0.1, (9, 3))
-    Q = g.transform_points(g.make_T(g.R_from_rpy(1.0, -0.4, 2.5), [0.1, 0.2, 0.7]), P) + rng.normal(0, 1e-3, (9, 3))
-    w = rng.uniform(0.2, 1.0, 9)
-    np.testing.assert_allclose(pose._horn(P, Q, w), horn(P, Q, w), atol=1e-12)
-
-
 def test_keypoint_rows_accepts_predict_scene_layout():
     kp = np.c_[np.arange(20.0), np.arange(20.0), np.linspace(0, 1, 20)]
     rows = pose.keypoint_rows({"7": {"bbox": [0, 0, 5, 5], "score": 0.9, "keypoints": kp, "obj_id": 1}})
@@ -617,23 +573,20 @@ def test_controlled_trials_same_input_for_every_solver(problems):
     assert errs(pose.PoseResult(out["pnp"][0], np.ones(20, bool), True), out["T_gt"][0])[0] < 0.005
 
 
-def test_cli_checkpoint_path_uses_predict_scene(tmp_path, problems, monkeypatch):
-    training = pytest.importorskip("helpers.networks.training")
+def test_cli_horn_without_depth_folder_is_a_clear_error(tmp_path, problems):
     root = tmp_path / "scene"
-    fids = _write_scene(root, problems, n=3, depth=False)
-    kpts = bio.read_scene_kpts(root / "scene_kpts.json")
-    calls = []
+    _write_scene(root, problems, n=2, depth=False)
+    for method in ("horn", "both"):
+        with pytest.raises(ValueError, match=r"scene .*scene has no depth/ folder.*use --method pnp"):
+            pose.main([str(root), "--gt-keypoints-noise", "1", "--keypoints", str(root / "kp.json"), "--method",
+                       method, "--out", str(tmp_path / "h.csv")])
+    assert not (tmp_path / "h.csv").exists()
 
-    def fake_predict_scene(scene_dir, checkpoint):  # predict_scene's layout: u, v, confidence per keypoint
-        calls.append((scene_dir, checkpoint))
-        return {fid: {"bbox": [0, 0, 10, 10], "score": 0.9, "obj_id": 1,
-                      "keypoints": np.c_[r[0]["keypoints"][:, :2], np.full(20, 0.8)]} for fid, r in kpts.items()}
 
-    monkeypatch.setattr(training, "predict_scene", fake_predict_scene)
-    out = tmp_path / "c.csv"
-    assert pose.main([str(root), "--checkpoint", str(tmp_path / "ckpt"), "--keypoints", str(root / "kp.json"),
-                      "--out", str(out)]) == 0
-    assert calls == [(root, tmp_path / "ckpt")] and len(metrics.read_bop_results(out)) == len(fids)
+def test_cli_has_no_checkpoint_option(tmp_path, problems):
+    # the pose stage reads keypoint files; running the networks is the networks stage's (python -m helpers predict)
+    with pytest.raises(SystemExit):
+        pose.main([str(tmp_path), "--checkpoint", str(tmp_path / "ckpt"), "--out", str(tmp_path / "x.csv")])
 
 
 def test_horn_reports_failure_rather_than_a_pose_that_contradicts_the_image(problems):
@@ -651,12 +604,12 @@ def test_horn_reports_failure_rather_than_a_pose_that_contradicts_the_image(prob
     assert res.ok  # without the check the wrong pose would have been returned
 
 
-# --------------------------------------------------------------------------- colour: the turn about the long axis
+# --------------------------------------------------------------------------- color: the turn about the long axis
 
 YELLOW, BLACK, GREY = (230, 190, 20), (25, 25, 25), (140, 140, 140)
 
 
-def coloured_cylinder(pattern: str = "panel"):
+def colored_cylinder(pattern: str = "panel"):
     """A 2 x 14 cm cylinder along z: yellow with a black 70-degree panel ("panel", the turn is visible) or
     with black bands along z only ("bands", every turn looks the same); grey end caps."""
     m = trimesh.creation.cylinder(radius=0.02, height=0.14, sections=96)
@@ -674,7 +627,7 @@ def coloured_cylinder(pattern: str = "panel"):
 
 
 def render_rgbd(mesh, T_cam_obj, shape=(480, 640)):
-    """Ray-cast RGB (Lambert-shaded face colours on a mid-grey background) and z-depth of ``mesh``."""
+    """Ray-cast RGB (Lambert-shaded face colors on a mid-grey background) and z-depth of ``mesh``."""
     m = mesh.copy()
     m.apply_transform(T_cam_obj)
     H, W = shape
@@ -701,90 +654,90 @@ def panel_facing_pose(tilt: float = 0.3):
 
 
 def turned(T, surface, deg):
-    return pose._axis_turns(T, surface, np.deg2rad([deg]))[0]
+    return pose.axis_turns(T, surface, np.deg2rad([deg]))[0]
 
 
 @pytest.fixture(scope="module")
 def cylinder_view():
-    mesh = coloured_cylinder("panel")
+    mesh = colored_cylinder("panel")
     T = panel_facing_pose()
     img, D = render_rgbd(mesh, T)
-    return mesh, pose.coloured_surface(mesh, 3000), T, img, D
+    return mesh, pose.colored_surface(mesh, 3000), T, img, D
 
 
 @pytest.mark.parametrize("start_deg", [-30.0, -12.0, 25.0, 40.0])
-def test_colour_refinement_finds_the_turn_about_the_long_axis(cylinder_view, start_deg):
+def test_color_refinement_finds_the_turn_about_the_long_axis(cylinder_view, start_deg):
     mesh, surf, T, img, D = cylinder_view
     assert abs(abs(surf.axis[2]) - 1) < 1e-3  # the cylinder's long axis is z
-    r = pose.refine_roll_colour(turned(T, surf, start_deg), surf, img, K, D)
+    r = pose.refine_roll_color(turned(T, surf, start_deg), surf, img, K, D)
     assert r.ok, r.reason
     assert abs(r.angle_deg + start_deg) <= 3.0, r.angle_deg  # one 1.5-degree step either side, and the prior
     assert metrics.rotation_error(r.T_cam_obj, T) < 3.0
     assert r.score > r.score_before
 
 
-def test_colour_refinement_keeps_the_pose_when_colours_cannot_tell_the_turns_apart():
-    mesh = coloured_cylinder("bands")
+def test_color_refinement_keeps_the_pose_when_colors_cannot_tell_the_turns_apart():
+    mesh = colored_cylinder("bands")
     T = panel_facing_pose()
     img, D = render_rgbd(mesh, T)
-    surf = pose.coloured_surface(mesh, 3000)
-    r = pose.refine_roll_colour(turned(T, surf, 20.0), surf, img, K, D)
+    surf = pose.colored_surface(mesh, 3000)
+    r = pose.refine_roll_color(turned(T, surf, 20.0), surf, img, K, D)
     assert r.ok and abs(r.angle_deg) <= 1.5, r.angle_deg  # the prior keeps the input on a flat score
 
 
-def test_colour_refinement_without_depth_uses_facing_points_only(cylinder_view):
+def test_color_refinement_without_depth_uses_facing_points_only(cylinder_view):
     mesh, surf, T, img, D = cylinder_view
-    r = pose.refine_roll_colour(turned(T, surf, 25.0), surf, img, K, depth=None)
+    r = pose.refine_roll_color(turned(T, surf, 25.0), surf, img, K, depth=None)
     assert r.ok and abs(r.angle_deg + 25.0) <= 3.0, r.angle_deg
 
 
-def test_colour_refinement_bad_inputs(cylinder_view):
+def test_color_refinement_bad_inputs(cylinder_view):
     mesh, surf, T, img, D = cylinder_view
-    grey = pose.refine_roll_colour(T, surf, img[..., 0], K, D)
+    grey = pose.refine_roll_color(T, surf, img[..., 0], K, D)
     assert not grey.ok and "(H, W, 3)" in grey.reason and np.allclose(grey.T_cam_obj, T)
     away = T.copy()
     away[:3, 3] = [3.0, 0.0, 0.5]  # projects outside the image
-    r = pose.refine_roll_colour(away, surf, img, K, D)
+    r = pose.refine_roll_color(away, surf, img, K, D)
     assert not r.ok and "model points seen" in r.reason and np.allclose(r.T_cam_obj, away)
     with pytest.raises(ValueError, match="step_deg"):
-        pose.refine_roll_colour(T, surf, img, K, D, step_deg=0)
-    with pytest.raises(ValueError, match="no vertex, face or texture colours"):
-        pose.coloured_surface(trimesh.creation.box())
+        pose.refine_roll_color(T, surf, img, K, D, step_deg=0)
+    with pytest.raises(ValueError, match="no vertex, face or texture colors"):
+        pose.colored_surface(trimesh.creation.box())
     one = trimesh.creation.box()
     one.visual.face_colors = [200, 10, 10, 255]
-    with pytest.raises(ValueError, match="one colour only"):
-        pose.coloured_surface(one)
+    with pytest.raises(ValueError, match="one color only"):
+        pose.colored_surface(one)
 
 
 @settings(max_examples=40, deadline=None)
 @given(a=st.floats(-3.0, 3.0), b=st.floats(-3.0, 3.0), s=st.floats(-0.07, 0.07))
 def test_axis_turns_fix_the_axis_and_compose(a, b, s):
-    surf = pose.ColouredSurface(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.array([0.01, -0.02, 0.03]),
+    surf = pose.ColoredSurface(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.array([0.01, -0.02, 0.03]),
                                 np.array([0.0, 0.6, 0.8]))
     T = g.make_T(g.R_from_rpy(0.3, -0.2, 1.0), [0.1, 0.0, 0.6])
-    Tab = pose._axis_turns(T, surf, np.array([a, b, a + b, 0.0]))
+    Tab = pose.axis_turns(T, surf, np.array([a, b, a + b, 0.0]))
     on_axis = surf.centroid + s * surf.axis
     assert np.allclose(g.transform_points(Tab[0], on_axis[None]), g.transform_points(T, on_axis[None]), atol=1e-9)
-    assert np.allclose(pose._axis_turns(Tab[0], surf, np.array([b]))[0], Tab[2], atol=1e-9)
+    assert np.allclose(pose.axis_turns(Tab[0], surf, np.array([b]))[0], Tab[2], atol=1e-9)
     assert np.allclose(Tab[3], T)
 
 
-def test_estimate_pose_with_colour_then_icp_on_the_cylinder(cylinder_view):
+def test_estimate_pose_with_color_then_icp_on_the_cylinder(cylinder_view):
     mesh, surf, T, img, D = cylinder_view
     kp = pose.surface_points(mesh, 20, seed=3)
     start = turned(T, surf, 30.0)  # keypoints consistent with a pose turned 30 deg: the long-axis ambiguity
     uv = uv_of(kp, start)
     res = pose.estimate_pose(uv, K, kp, "pnp", depth=D, icp=True, model_points=pose.surface_points(mesh, 2000),
-                             colour=surf, image=img)
-    assert res.ok and res.method.endswith("+icp+colour"), res.method
-    assert res.info["colour"]["ok"] and abs(res.info["colour"]["angle_deg"] + 30) <= 4.5
-    assert metrics.rotation_error(res.T_cam_obj, T) < 3.0 and "icp_after_colour" in res.info
+                             color=surf, image=img)
+    assert res.ok and res.method.endswith("+icp+color"), res.method
+    assert res.info["color"]["ok"] and abs(res.info["color"]["angle_deg"] + 30) <= 4.5
+    assert metrics.rotation_error(res.T_cam_obj, T) < 3.0 and "icp_after_color" in res.info
     with pytest.raises(ValueError, match="needs the image"):
-        pose.estimate_pose(uv, K, kp, "pnp", colour=surf)
+        pose.estimate_pose(uv, K, kp, "pnp", color=surf)
 
 
-def test_colour_refinement_on_the_twin_lowers_the_yaw_error(tmp_path):
-    """Shipped networks, quick validation frames: HORN+ICP then the colour turn (+ICP) against HORN+ICP alone.
+def test_color_refinement_on_the_twin_lowers_the_yaw_error(tmp_path):
+    """Shipped networks, quick validation frames: HORN+ICP then the color turn (+ICP) against HORN+ICP alone.
 
     Measured with the shipped networks: mean |yaw| 3.67 -> 2.93 deg (BG1), 1.40 -> 0.92 deg (BG2); on the full
     videos 3.47 -> 1.34 and 1.68 -> 1.03 (README). (With the networks trained on 230 deg arcs, whose keypoints left
@@ -793,19 +746,21 @@ def test_colour_refinement_on_the_twin_lowers_the_yaw_error(tmp_path):
     ck = GENERATED.parent.parent / "checkpoints"
     if not (GENERATED / ".complete").is_file() or not (ck / "hourglass.pt").is_file():
         pytest.skip(f"rendered samples {GENERATED / '.complete'} or shipped checkpoints {ck} absent")
+    pipeline = pytest.importorskip("helpers.pipeline")
     pts = metrics.model_points(bio.read_mesh(kp.parent / "obj_000001.ply"))
     for name in ("val_bg1", "val_bg2"):
         yaw = {}
-        for extra in ([], ["--colour"]):
+        for extra in ([], ["--color"]):
             out = tmp_path / f"{name}{len(extra)}.csv"
-            assert pose.main([str(GENERATED / name), "--checkpoint", str(ck), "--method", "horn", "--icp", *extra,
-                              "--out", str(out)]) == 0
+            # the networks' predictions, then the pose stage: the command line's glue (python -m helpers estimate)
+            assert pipeline.estimate([str(GENERATED / name), "--checkpoint", str(ck), "--method", "horn", "--icp",
+                                      *extra, "--out", str(out)]) == 0
             errors = metrics.evaluate_scene(metrics.read_bop_results(out), bio.BopScene(GENERATED / name), pts)
             yaw[bool(extra)] = np.mean([abs(e.yaw) for e in errors])
-        print(f"{name}: mean |yaw| {yaw[False]:.2f} -> {yaw[True]:.2f} deg with the colour turn")
+        print(f"{name}: mean |yaw| {yaw[False]:.2f} -> {yaw[True]:.2f} deg with the color turn")
         assert yaw[True] < yaw[False], yaw
     bad = tmp_path / "grey.ply"
     trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(bad)
     with pytest.raises(ValueError, match="grey.ply: the mesh has no"):
-        pose.main([str(GENERATED / "val_bg1"), "--gt-keypoints-noise", "1", "--colour", "--mesh", str(bad),
+        pose.main([str(GENERATED / "val_bg1"), "--gt-keypoints-noise", "1", "--color", "--mesh", str(bad),
                    "--out", str(tmp_path / "x.csv")])

@@ -1,5 +1,6 @@
-"""Tests of helpers.training: label reading and its errors, datasets' coordinate chain, the loop, checkpoints,
-DDP on two CPU processes, prediction and the command lines. Scenes are tiny toy scenes written in tmp_path."""
+"""Tests of helpers.networks' data, training loop, checkpoints, prediction and command lines: label reading and
+its errors, the datasets' coordinate chain, the loop (and DDP on two CPU processes), checkpoints, prediction and
+the shipped networks' measured floor. Scenes are tiny toy scenes written in tmp_path, or the quick samples."""
 
 import functools
 import json
@@ -9,28 +10,21 @@ import pytest
 import torch
 
 from helpers.core import io
-from helpers.networks.detector import DetectorConfig, crop_image, crop_to_frame, decode_detection
-from helpers.networks.hourglass import HourglassConfig, decode_heatmaps, heatmap_to_crop
-from helpers.networks.training import (
+from helpers.networks.checkpoint import load_checkpoint, save_checkpoint
+from helpers.networks.cli import main, train_networks
+from helpers.networks.data import (
     CropAugment,
     DetectionDataset,
     KeypointDataset,
-    TrainConfig,
-    evaluate_scene,
-    load_checkpoint,
-    main,
-    main_predict,
-    make_toy_scene,
     mix_items,
-    pck,
-    predict_scene,
     preset_items,
-    read_curves,
     read_labelled_frames,
-    save_checkpoint,
-    train_distributed,
-    train_model,
 )
+from helpers.networks.detector import DetectorConfig, crop_image, crop_to_frame, decode_detection
+from helpers.networks.hourglass import HourglassConfig, StackedHourglass, decode_heatmaps, heatmap_to_crop
+from helpers.networks.predict import evaluate_scene, main_predict, pck, predict_scene
+from helpers.networks.toy import make_toy_scene
+from helpers.networks.training import TrainConfig, read_curves, train_distributed, train_model
 
 HC = dict(n_keypoints=20, features=16, depth=2, in_size=64, stride=4, sigma=1.0)
 DC = dict(width=8, in_w=80, in_h=64)
@@ -125,7 +119,7 @@ def test_augmented_crops_keep_image_and_labels_together(scenes, geometry):
         assert ok.sum() >= 5 and np.abs(uv[ok] - s["keypoints"].numpy()[ok, :2]).max() < 0.02
         direct = crop_image(io.read_image(items[i].rgb_path), A, cfg.in_size).astype(float).mean(axis=2)
         got = s["image"].numpy().mean(axis=0)
-        assert np.corrcoef(direct.ravel(), got.ravel())[0, 1] > 0.9  # equal up to the colour jitter
+        assert np.corrcoef(direct.ravel(), got.ravel())[0, 1] > 0.9  # equal up to the color jitter
     assert (n_sheared > 0) == (geometry is SHEARED)  # non-orthogonal rows: a shear or stretch was applied
 
 
@@ -181,22 +175,11 @@ def test_short_training_lowers_the_loss(scenes, tmp_path, kind):
         train_model(kind, ds, ds, TrainConfig(steps=1, batch_size=2), out_dir=tmp_path, progress=False)
 
 
-def test_training_follows_the_threads_file_and_saves_the_usual_layout(scenes, tmp_path):
+def test_training_runs_channels_last_and_saves_the_usual_layout(scenes, tmp_path):
     items = read_labelled_frames([scenes[0]])
     ds = KeypointDataset(items, HourglassConfig(**HC), augment=False)
-    before = torch.get_num_threads()
-    try:
-        threads = tmp_path / "hourglass.threads"
-        threads.write_text("2\n")  # as --jobs 2 writes it when the other network's process ends
-        res = train_model("hourglass", ds, None, TrainConfig(steps=2, batch_size=2, threads=1), out_dir=tmp_path,
-                          progress=False, threads_file=threads)
-        assert torch.get_num_threads() == 2
-        threads.write_text("many")  # unreadable: the count is left as it is
-        train_model("hourglass", ds, None, TrainConfig(steps=1, batch_size=2, threads=1), progress=False,
-                    threads_file=threads)
-        assert torch.get_num_threads() == 1
-    finally:
-        torch.set_num_threads(before)
+    res = train_model("hourglass", ds, None, TrainConfig(steps=2, batch_size=2, threads=1), out_dir=tmp_path,
+                      progress=False)
     # trained channels-last (the default), stored contiguous, and the loaded model computes the same
     convs = [w for w in res["model"].parameters() if w.dim() == 4 and w.shape[-1] > 1]
     assert convs and all(w.is_contiguous(memory_format=torch.channels_last) and not w.is_contiguous() for w in convs)
@@ -207,21 +190,18 @@ def test_training_follows_the_threads_file_and_saves_the_usual_layout(scenes, tm
     assert torch.allclose(model(x), res["model"].eval()(x), atol=1e-5)
 
 
-def test_two_jobs_hand_the_finished_process_core_to_the_other(scenes, tmp_path, capsys):
-    from helpers.networks import training
-
+def test_two_jobs_train_both_networks_in_two_processes(scenes, tmp_path, capsys):
     out = tmp_path / "ckpt"
-    argv = ["--train", str(scenes[0]), "--out", str(out), "--steps", "2", "--batch-size", "2", "--threads", "1"]
-    assert training._train_parallel(["detector", "hourglass"], [], argv) == 0
-    printed = capsys.readouterr().out
-    assert "now uses 2 threads" in printed and "exit codes [0, 0]" in printed
+    argv = ["--train", str(scenes[0]), "--out", str(out), "--steps", "2", "--batch-size", "2", "--jobs", "2"]
+    assert main(argv) == 0
+    assert "exit codes [0, 0]" in capsys.readouterr().out
     assert {"detector.pt", "hourglass.pt"} <= {p.name for p in out.iterdir()}
+    det, _ = load_checkpoint(out / "detector.pt", kind="detector")
+    assert det.config == DetectorConfig()  # the defaults
 
 
 def test_checkpoint_round_trip_and_errors(tmp_path):
     torch.manual_seed(0)
-    from helpers.networks.hourglass import StackedHourglass
-
     net = StackedHourglass(HourglassConfig(**HC)).eval()
     p = save_checkpoint(tmp_path / "hourglass.pt", net, "hourglass", meta={"best": {"val_pck5": 0.5}})
     model, meta = load_checkpoint(p, kind="hourglass", expect={"n_keypoints": 20})
@@ -253,8 +233,6 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
 
 def test_checkpoint_round_trip_with_the_upsampling_head_and_an_older_config(tmp_path):
     torch.manual_seed(0)
-    from helpers.networks.hourglass import StackedHourglass
-
     net = StackedHourglass(HourglassConfig(**dict(HC, stride=2, body_stride=4))).eval()
     p = save_checkpoint(tmp_path / "hourglass.pt", net, "hourglass")
     model, _ = load_checkpoint(p, kind="hourglass")
@@ -281,8 +259,6 @@ def test_ddp_two_cpu_processes_end_identical(scenes, tmp_path):
     b = torch.load(tmp_path / "rank1.pt", weights_only=True)
     assert a.keys() == b.keys()
     assert all(torch.equal(a[k], b[k]) for k in a)
-    from helpers.networks.hourglass import StackedHourglass
-
     torch.manual_seed(0)
     init = StackedHourglass(tiny).state_dict()
     assert not torch.equal(init["outs.1.weight"], a["outs.1.weight"])  # they trained
@@ -309,6 +285,12 @@ def test_cli_train_predict_evaluate(scenes, tmp_path, capsys):
         main_predict([str(scenes[1]), "--checkpoint", str(out), "--out", str(tmp_path)])
     with pytest.raises(ValueError, match="--train"):
         main(["--out", str(tmp_path / "x")])
+    # existing checkpoints are kept unless --overwrite says to replace them (make checkpoints passes it)
+    again = ["--train", str(scenes[0]), "--out", str(out), "--steps", "1", "--batch-size", "2", "--threads", "1"]
+    with pytest.raises(FileExistsError, match=r"detector.pt exists; pass overwrite=True \(--overwrite\)"):
+        main(again)
+    assert main([*again, "--overwrite"]) == 0
+    assert read_curves(out / "hourglass_curves.csv")[-1]["step"] == 1
 
 
 def test_pck_hand_case():
@@ -316,24 +298,44 @@ def test_pck_hand_case():
     assert np.allclose(pck([], [5]), [0.0])
 
 
-def test_preset_phases_continue_from_the_best_weights(scenes, tmp_path, monkeypatch):
-    import argparse
-
-    from helpers.networks import training
-
-    monkeypatch.setattr(training, "QUICK", False)
+def test_preset_phases_continue_from_the_best_weights(scenes, tmp_path):
     preset = {"hourglass": {"model": {k: v for k, v in HC.items() if k != "n_keypoints"},
                             "train": {"steps": 3, "batch_size": 4, "val_every": 3, "threads": 1},
                             "continue": [{"steps": 2, "lr": 1e-3, "val_every": 1}]}}
-    args = argparse.Namespace(obj_id=1, dr_fraction=None, n_total=None, seed=0, steps=None, batch_size=None, lr=None,
-                              val_every=None, threads=None, device="cpu", overwrite=False, init=None)
-    assert training._train_both(["hourglass"], [scenes[0]], [], [scenes[1]], tmp_path, args, preset) == 0
+    hist = train_networks(["hourglass"], [scenes[0]], [], [scenes[1]], tmp_path, preset, device="cpu", quick=False)
     rows = read_curves(tmp_path / "hourglass_curves.csv")
     assert [r["step"] for r in rows] == [3, 4, 5] and [r["phase"] for r in rows] == [1, 2, 2]
+    assert [r["step"] for r in hist["hourglass"]] == [3, 4, 5]
     load_checkpoint(tmp_path / "hourglass.pt", kind="hourglass")
 
 
 # --------------------------------------------------------------------------- the shipped checkpoints
+
+
+def _quick_sample_frames(n: int = 8) -> list:
+    from helpers.core.config import GENERATED
+
+    if not (GENERATED / "train_a" / "scene_kpts.json").is_file():
+        pytest.skip(f"rendered samples {GENERATED / 'train_a'} absent (python -m helpers samples)")
+    return read_labelled_frames([GENERATED / "train_a"])[:n]
+
+
+@pytest.mark.parametrize("fg_weight, trains", [(TrainConfig.fg_weight, True), (0.0, False)])
+def test_default_training_lifts_the_heatmaps_at_the_keypoints_above_the_background(fg_weight, trains):
+    """40 steps with the default network and loss on 8 sample frames: the last stack's heatmaps stand out at the
+    labelled keypoints (mean value where the target is > 0.8, minus the mean |value| where it is < 0.01; measured
+    0.39 / 0.35 with seeds 0 / 1). Without the foreground weight (fg_weight 0) the maps stay background (0.09 /
+    0.07), the collapse this test guards against."""
+    ds = KeypointDataset(_quick_sample_frames(), HourglassConfig(), augment=False)
+    cfg = TrainConfig(steps=40, batch_size=4, threads=1, fg_weight=fg_weight)
+    model = train_model("hourglass", ds, None, cfg, progress=False)["model"]
+    contrast = []
+    with torch.no_grad():
+        for i in range(len(ds)):
+            s = ds[i]
+            hm, target = model(s["image"][None])[0, -1].numpy(), s["target"].numpy()
+            contrast.append(hm[target > 0.8].mean() - np.abs(hm[target < 0.01]).mean())
+    assert (float(np.mean(contrast)) > 0.25) == trains, float(np.mean(contrast))
 
 
 def _shipped_results():
@@ -358,13 +360,17 @@ def _shipped_cached():
 
 
 def test_shipped_detector_meets_the_iou_target():
-    """Issue target: IoU >= 0.8 on >= 95 % of the validation frames (BG1 and BG2 each), detector's two passes."""
+    """Target: IoU >= 0.8 on >= 95 % of the validation frames (BG1 and BG2 each), detector's two passes; measured
+    100 % on both (quick and full samples)."""
     for name, r in _shipped_cached().items():
         assert r["iou80"] >= 0.95, (name, r["iou80"])
 
 
-@pytest.mark.xfail(reason="PCK@5px >= 95 % is not reached by the shipped hourglass (see the README's measured table)",
-                   strict=False)
-def test_shipped_hourglass_meets_the_pck_target():
+#: PCK@5px of the shipped networks (detector box -> hourglass), measured minus about 4 points: quick samples
+#: 74.7 % (BG1) / 81.3 % (BG2), full samples 75.6 % / 79.4 %. The 95 % target is not reached (README).
+SHIPPED_PCK5_FLOOR = {"val_bg1": 0.71, "val_bg2": 0.76}
+
+
+def test_shipped_hourglass_keeps_its_measured_pck():
     for name, r in _shipped_cached().items():
-        assert r["pck5"] >= 0.95, (name, r["pck5"])
+        assert r["pck5"] >= SHIPPED_PCK5_FLOOR[name], (name, r["pck5"])

@@ -9,12 +9,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import trimesh
 
-from helpers.core import config
-from helpers.core import io as hio
+from helpers import twin
+from helpers.core import config, io
 from helpers.core.geometry import R_z, T_from_rvec_tvec, invert_T, make_T, rotation_error_deg, transform_points
-from helpers.twin import objects as twin_object
-from helpers.twin import render as twin
 
 SUBPIX = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
 
@@ -31,7 +30,7 @@ def detect(rgb: np.ndarray, pattern=(9, 6)):
 
 def pnp_error(sc, corners, T_gt) -> tuple[float, float]:
     """(translation error mm, rotation error deg) of solvePnP on detected corners against T_cam_marker."""
-    ok, r, t = cv2.solvePnP(sc.marker.object_points(), corners, sc.camera.K_array, sc.camera.dist_array,
+    ok, r, t = cv2.solvePnP(sc.marker.object_points(), corners, sc.camera.K, sc.camera.dist,
                             flags=cv2.SOLVEPNP_ITERATIVE)
     assert ok
     T = T_from_rvec_tvec(r, t)
@@ -52,26 +51,26 @@ def rendered(flat_scene):
 # --------------------------------------------------------------------------- the object
 
 
-def test_tool_mesh_size_faces_colours():
-    m = twin_object.make_tool_mesh()
+def test_tool_mesh_size_faces_colors():
+    m = twin.make_tool_mesh()
     assert 2000 <= len(m.faces) <= 8000
     length = m.bounds[1] - m.bounds[0]
     assert 0.20 <= length.max() <= 0.30
-    alb = twin_object.face_albedo(m)
+    alb = twin.face_albedo(m)
     assert alb.shape == (len(m.faces), 3)
-    assert len(np.unique(np.round(alb, 3), axis=0)) >= 4  # several coloured parts
+    assert len(np.unique(np.round(alb, 3), axis=0)) >= 4  # several colored parts
 
 
 def test_keypoints_on_surface_spread_and_deterministic():
-    m = twin_object.make_tool_mesh()
-    p1, n1 = twin_object.surface_keypoints(m, 20, seed=0)
-    p2, _ = twin_object.surface_keypoints(m, 20, seed=0)
+    m = twin.make_tool_mesh()
+    p1, n1 = twin.surface_keypoints(m, 20, seed=0)
+    p2, _ = twin.surface_keypoints(m, 20, seed=0)
     np.testing.assert_array_equal(p1, p2)
     assert p1.shape == (20, 3)
     np.testing.assert_allclose(np.linalg.norm(n1, axis=1), 1.0, atol=1e-9)
     # on the surface: the distance to the nearest triangle is ~0
     for p in p1:
-        q = twin_object._closest_points_on_triangles(p, m.triangles)
+        q = trimesh.triangles.closest_point(m.triangles, np.tile(p, (len(m.triangles), 1)))
         assert np.sqrt(((q - p) ** 2).sum(1)).min() < 1e-7
     # farthest-point spread: no two keypoints closer than a fifth of the size
     d = np.linalg.norm(p1[:, None] - p1[None], axis=2) + np.eye(20)
@@ -82,12 +81,12 @@ def test_committed_models_are_consistent():
     models = config.DATA_SAMPLES / "models"
     if not (models / "obj_000001.ply").is_file():
         pytest.skip(f"{models} absent (run `make samples`)")
-    mesh = hio.read_mesh(models / "obj_000001.ply")
-    kp = hio.read_keypoints(models / "obj_000001_keypoints.json")
-    pp = hio.read_keypoints(models / "obj_000001.pp")
+    mesh = io.read_mesh(models / "obj_000001.ply")
+    kp = io.read_keypoints(models / "obj_000001_keypoints.json")
+    pp = io.read_keypoints(models / "obj_000001.pp")
     assert kp.names == [f"kp{i:02d}" for i in range(20)]
     np.testing.assert_allclose(kp.points, pp.points, atol=1e-8)
-    info = hio.read_models_info(models / "models_info.json")[1]
+    info = io.read_models_info(models / "models_info.json")[1]
     ext = mesh.vertices.max(0) - mesh.vertices.min(0)
     np.testing.assert_allclose([info["size_x"], info["size_y"], info["size_z"]], ext, atol=1e-6)
     assert 0.2 < info["diameter"] < 0.32
@@ -141,19 +140,19 @@ def _board_pose(roll_deg: float, dist: float = 0.5, tilt_deg: float = 20.0) -> n
 
 
 @pytest.mark.parametrize("roll", [0, 90, 180, 270, 135])
-def test_corner_order_fixed_by_square_colours(roll):
-    """OpenCV starts from corner (0, 0) in every orientation of the board; the other colouring flips it."""
+def test_corner_order_fixed_by_square_colors(roll):
+    """OpenCV starts from corner (0, 0) in every orientation of the board; the other coloring flips it."""
     sc = twin.make_scene("calibration", seed=3, n_frames=10, with_object=False)
     T = _board_pose(roll)
     c = detect(twin.render_frame(sc, T, 0).rgb)
     assert c is not None
     et, er = pnp_error(sc, c, T)
     assert et < 1.0 and er < 0.1
-    # the other colouring: the board is found but OpenCV reports the corners from the opposite end
+    # the other coloring: the board is found but OpenCV reports the corners from the opposite end
     sc2 = replace(sc, first_square_black=False)
     c2 = detect(twin.render_frame(sc2, T, 0).rgb)
     assert c2 is not None
-    uv0, _ = twin._project(transform_points(T, sc.marker.object_points()[:1]), sc.camera)
+    uv0, _ = twin.lens_projection(transform_points(T, sc.marker.object_points()[:1]), sc.camera)
     assert np.linalg.norm(c[0] - uv0[0]) < 1.0
     assert np.linalg.norm(c2[0] - uv0[0]) > 50.0
 
@@ -165,8 +164,8 @@ def test_lens_distortion_is_in_the_images():
     T = twin.calibration_poses(1, seed=7)[0]  # the board near the top-left corner
     c = detect(twin.render_frame(sc, T, 0).rgb)
     P = transform_points(T, sc.marker.object_points())
-    with_d, _ = twin._project(P, sc.camera)
-    K = sc.camera.K_array
+    with_d, _ = twin.lens_projection(P, sc.camera)
+    K = sc.camera.K
     no_d = P[:, :2] / P[:, 2:] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
     rms = lambda a: float(np.sqrt(((a - c) ** 2).sum(1).mean()))  # noqa: E731
     assert rms(with_d) < 0.15
@@ -182,7 +181,7 @@ def test_visible_keypoints_on_mask_and_depth(flat_scene, rendered):
     """
     n_vis = 0
     worst = 0.0
-    d_pix = twin._pixel_directions(flat_scene.camera)
+    d_pix = twin.pixel_directions(flat_scene.camera)
     for i, _T, fr in rendered:
         lab = twin.frame_labels(flat_scene, fr)
         depth_mm = np.round(fr.depth * 1000.0)  # what the PNG holds
@@ -220,7 +219,7 @@ def test_masks_and_gt_info(flat_scene, rendered):
 def test_depth_of_the_table_is_exact(flat_scene, rendered):
     """A table pixel's depth equals the analytic ray-plane depth (the board lies on z = 0)."""
     i, T, fr = rendered[1]
-    d = twin._pixel_directions(flat_scene.camera).astype(np.float64)
+    d = twin.pixel_directions(flat_scene.camera).astype(np.float64)
     Tmc = invert_T(T)
     dm = d @ Tmc[:3, :3].T
     t = -Tmc[2, 3] / dm[:, 2]
@@ -250,12 +249,12 @@ def test_frames_depend_only_on_seed_and_id(flat_scene):
 def test_strays_move_between_frames(flat_scene):
     assert len(flat_scene.strays) >= 2
     s = flat_scene.strays[0]
-    p0, p1 = twin._stray_pose(s, 0.0), twin._stray_pose(s, 0.3)
+    p0, p1 = twin.stray_pose(s, 0.0), twin.stray_pose(s, 0.3)
     assert np.linalg.norm(p0[:3, 3] - p1[:3, 3]) > 0.005
     x0, x1, y0, y1 = flat_scene.paper_rect()
     for s in flat_scene.strays:
         for t in np.linspace(0, 1, 21):
-            c = twin._stray_pose(s, t)[:3, 3]
+            c = twin.stray_pose(s, t)[:3, 3]
             assert not (x0 < c[0] < x1 and y0 < c[1] < y1), "a stray walked onto the board"
 
 
@@ -267,7 +266,7 @@ def test_cast_shadows_darken_the_table():
     fr = twin.render_frame(sc, T, 0)
     casters = fr.info["casters"]
     # table pixels far from the sheet, shadowed or lit by the object
-    d = twin._pixel_directions(sc.camera).astype(np.float64)
+    d = twin.pixel_directions(sc.camera).astype(np.float64)
     Tmc = invert_T(T)
     dm = d @ Tmc[:3, :3].T
     t = -Tmc[2, 3] / dm[:, 2]
@@ -310,7 +309,7 @@ def test_orbit_keeps_board_and_object_in_view():
         vis = [twin.board_visible(sc, T) for T in poses]
         assert np.mean(vis) > 0.7, f"{name}: board in view in only {np.mean(vis):.0%} of frames"
         for T in poses[::10]:
-            uv, ok = twin._project(transform_points(T @ sc.T_marker_obj, sc.obj.mesh.vertices[::7]), sc.camera)
+            uv, ok = twin.lens_projection(transform_points(T @ sc.T_marker_obj, sc.obj.mesh.vertices[::7]), sc.camera)
             assert ok.all()
             size = (uv.max(0) - uv.min(0)).max()
             assert 100 < size < 400
@@ -337,29 +336,13 @@ def test_sensor_noise_present():
     assert 0.8 < diff.std() < 4.0
 
 
-def test_fallback_caster_agrees_with_embree():
-    pytest.importorskip("embreex")
-    m = twin_object.make_tool_mesh(sections=24)
-    rng = np.random.default_rng(0)
-    o = np.array([0.0, 0.0, -0.5])
-    d = np.column_stack([rng.uniform(-0.15, 0.15, 400), rng.uniform(-0.15, 0.15, 400), np.ones(400)])
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    pytest.importorskip("rtree")  # trimesh's fallback caster needs it
-    te, _, pe = twin.RayCaster([m.triangles], backend="embree").cast(o, d)
-    tt, _, pt = twin.RayCaster([m.triangles], backend="trimesh").cast(o, d)
-    assert np.isfinite(te).sum() > 50
-    np.testing.assert_array_equal(np.isfinite(te), np.isfinite(tt))
-    hit = np.isfinite(te)
-    np.testing.assert_allclose(te[hit], tt[hit], atol=1e-5)
-
-
 # --------------------------------------------------------------------------- calibration set
 
 
 def test_calibration_poses_cover_the_image():
     cam = twin.DEFAULT_CAMERA
     poses = twin.calibration_poses(10, seed=7)
-    uv = np.concatenate([twin._project(transform_points(T, twin.DEFAULT_MARKER.object_points()), cam)[0]
+    uv = np.concatenate([twin.lens_projection(transform_points(T, twin.DEFAULT_MARKER.object_points()), cam)[0]
                          for T in poses])
     assert uv[:, 0].min() < 60 and uv[:, 0].max() > 580 and uv[:, 1].min() < 60 and uv[:, 1].max() > 420
     # corners near all four image corners
@@ -371,13 +354,13 @@ def test_calibration_poses_cover_the_image():
 def test_render_calibration_files(tmp_path):
     out = twin.render_calibration(tmp_path / "cal", n=4, seed=7, ids=[0, 2])
     assert sorted(p.name for p in out.glob("*.png")) == ["000000.png", "000002.png"]
-    intr = hio.read_intrinsics(out / "intrinsics_gt.yml")
-    np.testing.assert_allclose(intr.K, twin.DEFAULT_CAMERA.K_array)
-    np.testing.assert_allclose(intr.dist, twin.DEFAULT_CAMERA.dist_array)
+    intr = io.read_intrinsics(out / "intrinsics_gt.yml")
+    np.testing.assert_allclose(intr.K, twin.DEFAULT_CAMERA.K)
+    np.testing.assert_allclose(intr.dist, twin.DEFAULT_CAMERA.dist)
     assert (intr.width, intr.height) == (640, 480)
-    assert hio.read_marker(out / "marker.json").inner_corners == (9, 6)
-    cams = hio.read_scene_camera(out / "camera_gt.json")
-    img = hio.read_image(out / "000002.png")
+    assert io.read_marker(out / "marker.json").inner_corners == (9, 6)
+    cams = io.read_scene_camera(out / "camera_gt.json")
+    img = io.read_image(out / "000002.png")
     c = detect(img)
     assert c is not None
     sc = twin.make_scene("calibration", 7, 4, with_object=False)
@@ -390,7 +373,7 @@ def test_render_calibration_files(tmp_path):
 
 def test_render_scene_writes_the_bop_layout(tmp_path):
     out = twin.render_scene(tmp_path / "s", "standing", seed=4, n_frames=50, frame_ids=[0, 25])
-    sc = hio.BopScene(out)
+    sc = io.BopScene(out)
     assert sc.frame_ids == [0, 25]
     assert sc.marker.inner_corners == (9, 6) and abs(sc.marker.square - 0.025) < 1e-12
     tg = json.loads((out / "twin_gt.json").read_text())
@@ -398,8 +381,8 @@ def test_render_scene_writes_the_bop_layout(tmp_path):
     for fid in sc.frame_ids:
         cam = sc.cameras[fid]
         assert "board_visible" in cam.extra and str(fid) in tg["frames"]
-        np.testing.assert_allclose(cam.K, twin.DEFAULT_CAMERA.K_array)
-        np.testing.assert_allclose(cam.dist, twin.DEFAULT_CAMERA.dist_array)
+        np.testing.assert_allclose(cam.K, twin.DEFAULT_CAMERA.K)
+        np.testing.assert_allclose(cam.dist, twin.DEFAULT_CAMERA.dist)
         np.testing.assert_allclose(sc.gt[fid][0].T_cam_obj, cam.T_cam_marker @ T_mo, atol=2e-6)
         assert sc.gt[fid][0].obj_id == 1
         kp = sc.kpts[fid][0]["keypoints"]
@@ -426,7 +409,7 @@ def test_frames_without_the_board_are_kept_and_flagged(tmp_path):
     off = [i for i, f in enumerate(flags) if not f]
     assert off, "expected some frames of val_bg2 where the board leaves the image"
     out = twin.render_scene(tmp_path / "v", "bg2", 202, 100, frame_ids=[off[0], 50])
-    scene = hio.BopScene(out)
+    scene = io.BopScene(out)
     assert scene.frame_ids == sorted([off[0], 50])
     assert scene.cameras[off[0]].extra["board_visible"] is False
     tg = json.loads((out / "twin_gt.json").read_text())
@@ -439,9 +422,9 @@ def test_cli_twin(tmp_path):
     assert rc == 0
     assert (tmp_path / "v" / "rgb" / "000001.png").is_file()
     assert (tmp_path / "v" / "models" / "obj_000001.ply").is_file()
-    a = hio.read_image(tmp_path / "v" / "rgb" / "000001.png")
+    a = io.read_image(tmp_path / "v" / "rgb" / "000001.png")
     twin.main(["--out", str(tmp_path / "w"), "--frames", "2", "--seed", "3", "--setting", "side"])
-    np.testing.assert_array_equal(a, hio.read_image(tmp_path / "w" / "rgb" / "000001.png"))
+    np.testing.assert_array_equal(a, io.read_image(tmp_path / "w" / "rgb" / "000001.png"))
 
 
 def test_backgrounds_folder(tmp_path):
@@ -449,7 +432,7 @@ def test_backgrounds_folder(tmp_path):
     bg.mkdir()
     rng = np.random.default_rng(0)
     for k in range(2):
-        hio.write_image(bg / f"p{k}.png", rng.integers(0, 255, (64, 80, 3), dtype=np.uint8))
+        io.write_image(bg / f"p{k}.png", rng.integers(0, 255, (64, 80, 3), dtype=np.uint8))
     sc = twin.make_scene("flat", seed=1, n_frames=10, backgrounds=bg)
     shapes = {sc.table_texture.shape, sc.surround_texture.shape}
     assert shapes == {(64, 80, 3)}
@@ -473,20 +456,72 @@ def test_bad_input(tmp_path):
     bad = tmp_path / "broken.ply"
     bad.write_text("ply\nthis is not a mesh\n")
     with pytest.raises(ValueError, match="broken.ply"):
-        twin_object.load_object(bad)
+        twin.load_object(bad)
     with pytest.raises(FileNotFoundError, match="missing.obj"):
-        twin_object.load_object(tmp_path / "missing.obj")
+        twin.load_object(tmp_path / "missing.obj")
     with pytest.raises(ValueError, match="unknown texture 'plaid'"):
         twin.load_texture("plaid")
     with pytest.raises(ValueError, match="frame ids"):
         twin.render_scene(tmp_path / "z", n_frames=5, frame_ids=[7])
 
 
+def test_loading_keypoints_recovers_their_surface_normals(tmp_path):
+    """Keypoints read back from a models folder get the normals of the faces they lie on, those that farthest-
+    point sampling gave them (or a neighbouring facet's, within 0.01 deg: keypoints sit on flat patches)."""
+    obj = twin.default_object()
+    twin.write_model_files(tmp_path, obj)
+    back = twin.load_object(tmp_path / "obj_000001.ply", tmp_path / "obj_000001_keypoints.json")
+    np.testing.assert_allclose(back.keypoints, obj.keypoints, atol=1e-6)
+    cos = np.einsum("ij,ij->i", back.keypoint_normals, obj.keypoint_normals)
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.01
+    assert back.names == obj.names and back.obj_id == 1
+
+
+def _bop_model(folder: Path, obj_id: int) -> Path:
+    """A small BOP model file obj_{obj_id:06d}.ply (mm) and its keypoints, from the procedural tool."""
+    obj = replace(twin.committed_object(), obj_id=obj_id)
+    twin.write_model_files(folder, obj)
+    return folder / f"obj_{obj_id:06d}.ply"
+
+
+def test_obj_id_comes_from_the_bop_file_name(tmp_path):
+    ply = _bop_model(tmp_path / "models", 8)
+    kp = tmp_path / "models" / "obj_000008_keypoints.json"
+    assert twin.obj_id_from_name(ply) == 8 and twin.obj_id_from_name("tool.ply") is None
+    assert twin.load_object(ply, kp).obj_id == 8
+    assert twin.load_object(ply, kp, obj_id=8).obj_id == 8
+    with pytest.raises(ValueError, match="obj_id 3 contradicts the model file name obj_000008.ply"):
+        twin.load_object(ply, kp, obj_id=3)
+    other = tmp_path / "tool.ply"
+    other.write_bytes(ply.read_bytes())
+    assert twin.load_object(other, kp).obj_id == 1
+    assert twin.load_object(other, kp, obj_id=4).obj_id == 4
+
+
+def test_cli_twin_writes_the_obj_id_of_a_bop_mesh(tmp_path):
+    """``--mesh obj_000008.ply`` renders object 8 (scene_gt, scene_kpts, twin_gt, models/), so training with
+    ``--obj-id 8`` finds the frames; an explicit ``--obj-id`` that contradicts the file name is refused."""
+    ply = _bop_model(tmp_path / "models", 8)
+    kp = str(tmp_path / "models" / "obj_000008_keypoints.json")
+    out = tmp_path / "v"
+    assert twin.main(["--out", str(out), "--frames", "1", "--mesh", str(ply), "--keypoints", kp]) == 0
+    scene = io.BopScene(out)
+    assert [g.obj_id for g in scene.gt[0]] == [8]
+    assert scene.kpts[0][0]["obj_id"] == 8
+    assert json.loads((out / "twin_gt.json").read_text())["obj_id"] == 8
+    assert (out / "models" / "obj_000008.ply").is_file()
+    with pytest.raises(ValueError, match="--obj-id 3 contradicts the mesh file name obj_000008.ply"):
+        twin.main(["--out", str(tmp_path / "w"), "--frames", "1", "--mesh", str(ply), "--obj-id", "3"])
+    with pytest.raises(ValueError, match="--obj-id"):
+        twin.main(["--out", str(tmp_path / "w"), "--frames", "1", "--obj-id", "0"])
+    assert not (tmp_path / "w").exists()
+
+
 def test_other_meshes_replace_the_tool(tmp_path):
     path = config.SHARED_DATA / "lmo_scene2_dev" / "models" / "obj_000005.ply"
     if not path.is_file():
         pytest.skip(f"{path} absent")
-    obj = twin_object.load_object(path, obj_id=5)
+    obj = twin.load_object(path, obj_id=5)
     assert obj.keypoints.shape == (20, 3)
     sc = twin.make_scene("side", seed=2, n_frames=20, obj=obj)
     T = twin.camera_trajectory(sc, [5])[0]
@@ -523,7 +558,7 @@ def test_render_samples_noop_and_swap(tmp_path, monkeypatch):
     if full.is_file() and (full.parent.parent.parent / ".complete").is_file():
         m = json.loads((full.parent.parent.parent / ".complete").read_text())
         if m.get("renderer") == twin.RENDER_VERSION and m.get("model") == manifest.get("model"):
-            np.testing.assert_array_equal(hio.read_image(full), hio.read_image(out / "train_a" / "rgb" / "000018.png"))
+            np.testing.assert_array_equal(io.read_image(full), io.read_image(out / "train_a" / "rgb" / "000018.png"))
 
 
 def test_sample_plan_quick_is_a_subset_of_full():
@@ -545,7 +580,7 @@ def test_generated_samples_follow_the_contract():
         pytest.skip(f"{root} not rendered (run `make samples`)")
     m = json.loads((root / ".complete").read_text())
     for name, p in m["scenes"].items():
-        sc = hio.BopScene(root / name)
+        sc = io.BopScene(root / name)
         assert sc.frame_ids == p["frame_ids"]
         assert (root / name / "twin_gt.json").is_file()
         rebuilt = twin.load_twin_scene(root / name)

@@ -85,3 +85,89 @@ def test_scene_renders_in_headless_chromium(tmp_path):
     assert changed.sum() > 2000, f"only {changed.sum()} pixels differ from the empty viewer"
     red = (drawn[..., 0] > 120) & (drawn[..., 1] < 80) & (drawn[..., 2] < 80)
     assert red.sum() > 500, "the red box is not visible"
+
+
+# --------------------------------------------------------------------------- the click tool
+
+
+def _session():
+    """A ClickSession on two frames of a 64x48 image (the tests drive the tool the way ipympl does)."""
+    from helpers.labeling import ClickSession
+
+    return ClickSession([3, 7], [0, 2, 5], obj_id=1, image_size=(64, 48))
+
+
+def _image(fid):
+    return np.full((48, 64, 3), 40 * fid % 255, np.uint8)
+
+
+class _Event:
+    def __init__(self, tool, uv=None, canvas=None, button=1, key=None):
+        x, y = viz.image_to_canvas(tool.ax, [uv])[0] if canvas is None else canvas
+        self.x, self.y = x, tool.fig.bbox.height - y  # matplotlib's display coordinates (y up)
+        self.button, self.key = button, key
+
+
+@pytest.mark.parametrize("zoom", [None, (10.5, 30.5, 25.5, 5.5)])
+@pytest.mark.parametrize("extent", [None, (0, 64, 48, 0)])
+def test_canvas_to_image_inverts_image_to_canvas(zoom, extent):
+    fig = plt.figure(figsize=(5, 4), dpi=80)
+    ax = fig.add_axes([0.13, 0.07, 0.8, 0.8])
+    ax.imshow(_image(1), extent=extent)
+    if zoom is not None:
+        ax.set_xlim(*zoom[:2])
+        ax.set_ylim(*zoom[2:])
+    uv = np.array([[0.0, 0.0], [12.25, 17.5], [63.0, 47.0], [-0.5, -0.5]])
+    assert np.allclose(viz.canvas_to_image(ax, viz.image_to_canvas(ax, uv)), uv)
+    plt.close(fig)
+
+
+def test_canvas_to_image_half_pixel_and_margins():
+    # 64 px shown on 128 figure px from x = 32, y = 16 (top): pixel (0, 0) covers canvas [32, 34] x [16, 18]
+    fig = plt.figure(figsize=(2.0, 1.28), dpi=100)  # 200 x 128 figure px
+    ax = fig.add_axes([32 / 200, 16 / 128, 128 / 200, 96 / 128])  # bottom margin 16 px, top margin 16 px
+    ax.imshow(_image(1))
+    assert np.allclose(viz.canvas_to_image(ax, [[32, 16], [33, 17], [160, 112]]), [[-0.5, -0.5], [0, 0], [63.5, 47.5]])
+    assert np.allclose(viz.image_to_canvas(ax, [[10, 20]]), [[32 + 21, 16 + 41]])
+    plt.close(fig)
+    with pytest.raises(ValueError, match="the axes show no image"):
+        viz.canvas_to_image(plt.figure().gca(), [[0, 0]])
+    plt.close("all")
+
+
+def test_click_tool_click_skip_undo_save(tmp_path):
+    out = tmp_path / "clicks.json"
+    tool = viz.click_tool(_session(), _image, out, names=["tip", "b", "c", "d", "e", "end"])
+    # every image pixel spans at least one screen pixel
+    assert np.ptp(viz.image_to_canvas(tool.ax, [[0, 0], [1, 0]])[:, 0]) >= 1.0
+    assert "frame 3: click keypoint 0 (tip)" in tool.ax.get_title()
+    tool.on_key(_Event(tool, (0, 0), key="s"))
+    assert "not saved: nothing to save" in tool.ax.get_title() and not out.exists()
+    tool.on_click(_Event(tool, (10, 20)))
+    tool.on_click(_Event(tool, (0, 0), button=3))  # keypoint 2 hidden
+    tool.on_click(_Event(tool, (30, 5)))
+    tool.on_click(_Event(tool, (1, 1)))  # frame 7 keypoint 0, taken back
+    tool.on_key(_Event(tool, (0, 0), key="u"))
+    assert tool.session.current == (7, 0)
+    tool.on_click(_Event(tool, canvas=(2, 2)))  # in the figure's margin, outside the image
+    assert "ignored: frame 7 keypoint 0: click" in tool.ax.get_title() and tool.session.current == (7, 0)
+    tool.on_key(_Event(tool, (0, 0), key="s"))
+    c = io.read_clicks(out)
+    assert sorted(c.frames) == [3] and sorted(c.frames[3]) == [0, 5]
+    assert np.allclose(c.frames[3][0], [10, 20]) and np.allclose(c.frames[3][5], [30, 5])
+    tool.on_click(_Event(tool, (40, 41)))
+    tool.on_key(_Event(tool, (0, 0), key="s"))  # a second save is refused ...
+    assert "exists; press 'S'" in tool.ax.get_title() and 7 not in io.read_clicks(out).frames
+    tool.on_key(_Event(tool, (0, 0), key="S"))  # ... unless asked
+    assert np.allclose(io.read_clicks(out).frames[7][0], [40, 41]) and "saved 3 clicks" in tool.ax.get_title()
+    plt.close(tool.fig)
+
+
+def test_click_tool_ignores_clicks_when_done(tmp_path):
+    tool = viz.click_tool(_session(), _image, tmp_path / "c.json")
+    for _ in range(6):
+        tool.on_click(_Event(tool, (5, 5), button=3))
+    assert tool.session.done and "press 's' to save" in tool.ax.get_title()
+    tool.on_click(_Event(tool, (5, 5)))
+    assert "every keypoint is done" in tool.ax.get_title()
+    plt.close(tool.fig)

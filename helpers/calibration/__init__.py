@@ -1,31 +1,40 @@
 """Stage 1-2 (paper Section III-A): camera intrinsics from a checkerboard, and T_cam_marker for every frame.
 
+The paper's path: ``board`` (the checkerboard and its object points), ``intrinsics`` (corners, cv2.calibrateCamera,
+reprojection errors, the OpenCV YAML), ``markers`` (solvePnP per frame, the scene files). Beyond it:
+``board_orientation`` (the 180-degree corner-order ambiguity), ``charuco`` (ChArUco boards), ``coverage`` (corner
+coverage of the image), ``board_render`` (synthetic boards with a known answer), ``cli`` (the command line).
+
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
 
+from .board import IMAGE_SUFFIXES, board_object_points, parse_pattern, to_gray  # noqa: F401
+from .board_orientation import (  # noqa: F401
+    board_orientation,
+    canonical_corner_order,
+    flip_transform,
+    resolve_orientations,
+)
+from .board_render import render_board_image  # noqa: F401
+from .charuco import (  # noqa: F401
+    charuco_board_from_marker,
+    charuco_object_points,
+    detect_charuco,
+    make_charuco_board,
+)
+from .coverage import coverage_map, coverage_report  # noqa: F401
 from .intrinsics import (  # noqa: F401
     CALIB_FLAG_NAMES,
-    IMAGE_SUFFIXES,
     CalibrationResult,
     ViewDetection,
-    board_object_points,
-    board_orientation,
     calib_flags,
     calibrate,
     calibrate_views,
-    canonical_corner_order,
-    charuco_object_points,
-    coverage_map,
-    coverage_report,
-    detect_charuco,
     detect_chessboard,
     detect_views,
     list_images,
     load_intrinsics,
-    make_charuco_board,
     min_views_for,
-    parse_pattern,
-    render_board_image,
     reprojection_errors,
     save_intrinsics,
     undistort_image,
@@ -39,10 +48,8 @@ from .markers import (  # noqa: F401
     estimate_frame_pose,
     estimate_poses,
     estimate_scene_poses,
-    flip_transform,
     marker_object_points,
     pose_errors,
-    resolve_orientations,
     scene_frames,
     write_marker_poses,
 )

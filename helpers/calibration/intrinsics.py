@@ -1,25 +1,16 @@
-"""Camera calibration from checkerboard (or ChArUco) images: stage 1 of the pipeline.
+"""Camera calibration from checkerboard images: stage 1 of the pipeline (Zhang's method, as OpenCV runs it).
 
-Zhang's method through ``cv2.calibrateCamera``: detect the board's inner corners in every image, pair them
-with the board's object points (``corner (col, row)`` at ``(col, row, 0) * square``, metres), and solve for
-the camera matrix ``K`` (3, 3) px and OpenCV's distortion coefficients. Around that core this module adds
-what a careful user does by hand: a per-image status (unreadable, wrong size, board not found), the per-view
-RMS reprojection error, automatic rejection of outlier views with the reason recorded, a corner-coverage map
-(are the image edges covered, where distortion is strongest?), undistortion, and the OpenCV YAML of GUIDE.
-
-Corner order: a 9x6 checkerboard looks the same after a 180-degree turn except for the colour of its
-squares, and OpenCV's two detectors disagree on the order (findChessboardCorners and
-findChessboardCornersSB return reversed lists on OpenCV's own samples). Every detection here is put in one
-canonical order: the square just inside corner 0 (between corners 0, 1, cols and cols + 1) is black, which is
-the order of OpenCV's classic detector on its sample images and so of OpenCV's published extrinsics.
-
-ChArUco boards (``cv2.aruco.CharucoDetector``, OpenCV >= 4.7) give corners with ids, so a partly hidden board
-still calibrates and its orientation is never ambiguous.
+Detect the board's inner corners in every image (``cv2.findChessboardCornersSB``, ``cv2.findChessboardCorners``
+as a fallback, refined by ``cv2.cornerSubPix``), pair them with the board's object points (corner (col, row) at
+``(col, row, 0) * square``, metres) and solve ``cv2.calibrateCamera`` for the camera matrix ``K`` (3, 3) px and
+OpenCV's distortion coefficients. Around that core, what a careful user does by hand: a status for every image
+(unreadable, wrong size, board not found), the RMS reprojection error of every view, the rejection of outlier
+views with the reason recorded, and the OpenCV YAML of GUIDE. Corners come back in one canonical order
+(:mod:`.board_orientation`); ChArUco boards are read by :mod:`.charuco`.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,40 +18,31 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..core.geometry import as_camera_matrix, as_dist, undistort_pixels
-from ..core.io import Camera, read_intrinsics, read_marker, write_intrinsics
+from ..core import io
+from ..core.camera import Camera
+from ..core.geometry import as_camera_matrix, as_dist
+from .board import IMAGE_SUFFIXES, board_object_points, parse_pattern, to_gray
+from .board_orientation import canonical_corner_order
+from .charuco import charuco_object_points, detect_charuco
+from .coverage import coverage_map, coverage_report
 
 __all__ = [
-    "IMAGE_SUFFIXES",
     "CALIB_FLAG_NAMES",
     "ViewDetection",
     "CalibrationResult",
-    "parse_pattern",
     "calib_flags",
     "min_views_for",
-    "board_object_points",
-    "board_orientation",
-    "canonical_corner_order",
     "detect_chessboard",
-    "make_charuco_board",
-    "charuco_object_points",
-    "detect_charuco",
     "list_images",
     "detect_views",
     "reprojection_errors",
     "view_rms",
     "calibrate_views",
     "calibrate",
-    "coverage_map",
-    "coverage_report",
     "undistort_image",
     "save_intrinsics",
     "load_intrinsics",
-    "render_board_image",
-    "main",
 ]
-
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 #: The calibration flags this module accepts by name (cv2.calibrateCamera's ``flags``).
 CALIB_FLAG_NAMES = (
@@ -74,131 +56,7 @@ CALIB_FLAG_NAMES = (
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
 
-# --------------------------------------------------------------------------- the board
-
-
-def parse_pattern(text) -> tuple[int, int]:
-    """``"9x6"`` (or a pair) -> (cols, rows) of inner corners; both must be integers >= 2."""
-    if isinstance(text, str):
-        parts = text.lower().replace("*", "x").split("x")
-        try:
-            cols, rows = (int(p) for p in parts)
-        except ValueError:
-            raise ValueError(f"pattern must look like '9x6' (inner corners cols x rows); got {text!r}") from None
-    else:
-        try:
-            cols, rows = (int(p) for p in text)
-        except (TypeError, ValueError):
-            raise ValueError(f"pattern must be two integers (cols, rows); got {text!r}") from None
-    if cols < 2 or rows < 2:
-        raise ValueError(f"pattern needs at least 2x2 inner corners; got {cols}x{rows}")
-    return cols, rows
-
-
-def board_object_points(pattern=(9, 6), square: float = 0.025) -> np.ndarray:
-    """Inner corners of a checkerboard in the marker frame, (cols * rows, 3) metres, in detection order.
-
-    Corner (col, row) sits at ``(col * square, row * square, 0)``; the list is row-major (col runs fastest),
-    the order OpenCV's detectors return.
-    """
-    cols, rows = parse_pattern(pattern)
-    if not square > 0:
-        raise ValueError(f"square must be > 0 (metres); got {square}")
-    grid = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2).astype(np.float64)
-    return np.concatenate([grid * float(square), np.zeros((grid.shape[0], 1))], axis=1)
-
-
-def calib_flags(names=()) -> int:
-    """OR together calibration flags given by name, e.g. ``("CALIB_FIX_ASPECT_RATIO",)``.
-
-    Names may omit the ``CALIB_`` prefix and are case-insensitive.
-    """
-    if isinstance(names, str):
-        names = [n for n in names.replace(",", " ").split() if n]
-    flags = 0
-    for n in names:
-        key = n.strip().upper()
-        key = key if key.startswith("CALIB_") else "CALIB_" + key
-        if key not in CALIB_FLAG_NAMES:
-            raise ValueError(f"unknown calibration flag {n!r}; use one of {', '.join(CALIB_FLAG_NAMES)}")
-        flags |= int(getattr(cv2, key))
-    return flags
-
-
-def min_views_for(flags: int = 0) -> int:
-    """Fewest views this module accepts for a calibration with ``flags``.
-
-    Each view of a plane pins two constraints on the intrinsics (Zhang), so 2 views fix fx, fy, cx, cy in
-    theory; we ask for 3 to have one to spare, and 5 for the 8-coefficient rational model.
-    """
-    return 5 if flags & cv2.CALIB_RATIONAL_MODEL else 3
-
-
-def _gray(image) -> np.ndarray:
-    img = np.asarray(image)
-    if img.ndim == 3 and img.shape[2] == 3:
-        return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
-    if img.ndim == 3 and img.shape[2] == 4:
-        return cv2.cvtColor(img, cv2.COLOR_RGBA2GRAY)
-    if img.ndim != 2:
-        raise ValueError(f"image must be (H, W) or (H, W, 3); got shape {img.shape}")
-    if img.dtype != np.uint8:
-        img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
-    return img
-
-
-def board_orientation(image, corners, pattern) -> float:
-    """Signed contrast telling which of the two 180-degree corner orders ``corners`` (N, 2) is in.
-
-    Looks at the inner squares: those with (col + row) even (the one inside corner 0 among them) against the
-    odd ones. Returns ``(mean_odd - mean_even) / (mean_odd + mean_even)`` in [-1, 1]: > 0 means the square
-    inside corner 0 is dark (the canonical order), < 0 the reversed order. For a board with cols + rows even
-    (e.g. 7x5) both orders give the same answer, so the sign cannot tell them apart.
-    """
-    cols, rows = parse_pattern(pattern)
-    g = _gray(image).astype(np.float32)
-    c = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
-    centres = 0.25 * (c[:-1, :-1] + c[1:, :-1] + c[:-1, 1:] + c[1:, 1:])  # (rows-1, cols-1, 2)
-    spacing = np.median(np.linalg.norm(np.diff(c, axis=1), axis=2))
-    r = max(1, int(0.15 * spacing))  # a patch well inside each square
-    h, w = g.shape
-    sums = {0: [], 1: []}
-    for j in range(rows - 1):
-        for i in range(cols - 1):
-            u, v = np.round(centres[j, i]).astype(int)
-            if r <= u < w - r and r <= v < h - r:
-                sums[(i + j) % 2].append(float(g[v - r : v + r + 1, u - r : u + r + 1].mean()))
-    if not sums[0] or not sums[1]:
-        return 0.0
-    even, odd = np.mean(sums[0]), np.mean(sums[1])
-    return float((odd - even) / (odd + even + 1e-6))
-
-
-def _orientation_decidable(pattern) -> bool:
-    cols, rows = parse_pattern(pattern)
-    return (cols + rows) % 2 == 1
-
-
-def canonical_corner_order(image, corners, pattern, first_square: str = "black", min_contrast: float = 0.05):
-    """Put checkerboard corners (N, 2) in the canonical order; returns (corners, flipped, decided).
-
-    ``first_square`` is the colour of the square just inside corner 0 in the canonical order ("black" for
-    boards printed like OpenCV's pattern). Reversing a row-major list is the 180-degree turn of the board.
-    ``decided`` is False where the board's colours cannot tell the two orders apart (cols + rows even, or a
-    contrast below ``min_contrast``); the corners are then returned unchanged.
-    """
-    if first_square not in ("black", "white"):
-        raise ValueError(f"first_square must be 'black' or 'white'; got {first_square!r}")
-    c = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
-    if not _orientation_decidable(pattern):
-        return c, False, False
-    s = board_orientation(image, c, pattern)
-    if abs(s) < min_contrast:
-        return c, False, False
-    want_positive = first_square == "black"
-    if (s > 0) == want_positive:
-        return c, False, True
-    return c[::-1].copy(), True, True
+# --------------------------------------------------------------------------- corners
 
 
 def _subpix_window(corners: np.ndarray, pattern, subpix_win: int) -> int:
@@ -217,13 +75,13 @@ def detect_chessboard(image, pattern=(9, 6), method: str = "auto", subpix_win: i
     first, classic as a fallback). The corners are then refined with cv2.cornerSubPix in a half-window of
     ``subpix_win`` px (OpenCV's calibration sample uses 11; it is shrunk on small boards so that it never
     reaches halfway to a neighbouring corner unless ``clamp_window`` is False, OpenCV's sample behaviour;
-    None skips the refinement of SB corners). With ``first_square`` set, the
-    corners come back in the canonical order (see :func:`canonical_corner_order`).
+    None skips the refinement of SB corners). With ``first_square`` set, the corners come back in the
+    canonical order (``board_orientation.canonical_corner_order``).
     """
     cols, rows = parse_pattern(pattern)
     if method not in ("auto", "sb", "classic"):
         raise ValueError(f"method must be 'auto', 'sb' or 'classic'; got {method!r}")
-    g = _gray(image)
+    g = to_gray(image)
     corners, used = None, None
     if method in ("auto", "sb"):
         flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
@@ -245,61 +103,6 @@ def detect_chessboard(image, pattern=(9, 6), method: str = "auto", subpix_win: i
     if first_square is not None:
         corners, _, _ = canonical_corner_order(g, corners, pattern, first_square)
     return corners, used
-
-
-# --------------------------------------------------------------------------- ChArUco
-
-
-def _require_charuco():
-    aruco = getattr(cv2, "aruco", None)
-    if aruco is None or not hasattr(aruco, "CharucoDetector"):
-        raise ValueError(
-            f"ChArUco boards need OpenCV >= 4.7 with the aruco module (cv2.aruco.CharucoDetector); "
-            f"this is OpenCV {cv2.__version__}. Install opencv-contrib-python-headless>=4.7 or opencv-python>=4.7."
-        )
-    return aruco
-
-
-def make_charuco_board(squares=(5, 7), square: float = 0.04, marker: float = 0.03, dictionary: str = "DICT_4X4_50"):
-    """A ``cv2.aruco.CharucoBoard`` of ``squares`` (cols, rows) squares, sides in metres.
-
-    Its chessboard corners are the (cols - 1) x (rows - 1) inner corners; corner id i is inner corner
-    (i % (cols - 1), i // (cols - 1)).
-    """
-    aruco = _require_charuco()
-    sx, sy = parse_pattern(squares)
-    if not (square > 0 and 0 < marker < square):
-        raise ValueError(f"need 0 < marker < square (metres); got square={square}, marker={marker}")
-    name = dictionary.upper()
-    if not hasattr(aruco, name):
-        raise ValueError(f"unknown ArUco dictionary {dictionary!r}, e.g. 'DICT_4X4_50'")
-    d = aruco.getPredefinedDictionary(getattr(aruco, name))
-    return aruco.CharucoBoard((sx, sy), float(square), float(marker), d)
-
-
-def charuco_object_points(board, ids=None) -> np.ndarray:
-    """Inner corners of a ChArUco board in the marker frame, (N, 3) metres.
-
-    Shifted by one square so that inner corner 0 is the origin, as for a checkerboard (GUIDE marker frame).
-    ``ids`` selects corners (detection order); None gives all in id order.
-    """
-    P = np.asarray(board.getChessboardCorners(), dtype=np.float64).reshape(-1, 3)
-    sq = float(board.getSquareLength())
-    P = P - np.array([sq, sq, 0.0])
-    if ids is None:
-        return P
-    ids = np.asarray(ids, dtype=int).reshape(-1)
-    return P[ids]
-
-
-def detect_charuco(image, board, min_corners: int = 6):
-    """Detect a ChArUco board; returns (corners (N, 2), ids (N,)) or (None, None) under ``min_corners``."""
-    aruco = _require_charuco()
-    detector = aruco.CharucoDetector(board)
-    c, ids, _, _ = detector.detectBoard(_gray(image))
-    if c is None or ids is None or len(ids) < min_corners:
-        return None, None
-    return np.asarray(c, dtype=np.float64).reshape(-1, 2), np.asarray(ids, dtype=int).reshape(-1)
 
 
 # --------------------------------------------------------------------------- a folder of views
@@ -413,6 +216,32 @@ def view_rms(errors) -> float:
     return float(np.sqrt(np.mean(e**2)))
 
 
+def calib_flags(names=()) -> int:
+    """OR together calibration flags given by name, e.g. ``("CALIB_FIX_ASPECT_RATIO",)``.
+
+    Names may omit the ``CALIB_`` prefix and are case-insensitive.
+    """
+    if isinstance(names, str):
+        names = [n for n in names.replace(",", " ").split() if n]
+    flags = 0
+    for n in names:
+        key = n.strip().upper()
+        key = key if key.startswith("CALIB_") else "CALIB_" + key
+        if key not in CALIB_FLAG_NAMES:
+            raise ValueError(f"unknown calibration flag {n!r}; use one of {', '.join(CALIB_FLAG_NAMES)}")
+        flags |= int(getattr(cv2, key))
+    return flags
+
+
+def min_views_for(flags: int = 0) -> int:
+    """Fewest views this module accepts for a calibration with ``flags``.
+
+    Each view of a plane pins two constraints on the intrinsics (Zhang), so 2 views fix fx, fy, cx, cy in
+    theory; we ask for 3 to have one to spare, and 5 for the 8-coefficient rational model.
+    """
+    return 5 if flags & cv2.CALIB_RATIONAL_MODEL else 3
+
+
 def calibrate_views(object_points, image_points, image_size, flags: int = 0, K_init=None):
     """``cv2.calibrateCamera`` on lists of (N_i, 3) object points and (N_i, 2) pixels.
 
@@ -485,7 +314,7 @@ class CalibrationResult:
         return "\n".join(lines)
 
     def to_intrinsics(self) -> Camera:
-        """io.Camera with OpenCV's sample keys; per-view errors and extrinsics go in ``extra``."""
+        """The calibrated Camera, with OpenCV's sample keys; per-view errors and extrinsics go in ``extra``."""
         used = self.used
         extra = {
             "nframes": float(len(used)),
@@ -502,7 +331,7 @@ class CalibrationResult:
         if rejected:
             extra["rejected_views"] = "; ".join(rejected)
         return Camera(K=self.K, dist=self.dist, width=int(self.image_size[0]), height=int(self.image_size[1]),
-                          rms=self.rms, extra=extra)
+                      rms=self.rms, extra=extra)
 
 
 def calibrate(views, image_size, flags=(), reject_outliers: bool = True,
@@ -510,12 +339,12 @@ def calibrate(views, image_size, flags=(), reject_outliers: bool = True,
               pattern=None, square=None) -> CalibrationResult:
     """Calibrate from detected views, rejecting outlier views one at a time.
 
-    ``views`` from :func:`detect_views` (those with a board: status "found", or "used"/"rejected" from an earlier
-    calibration, which are reconsidered); ``flags`` are names (see
-    :func:`calib_flags`) or an int. A view is an outlier when its RMS exceeds both ``outlier_factor`` times
-    the median view RMS and ``outlier_min_px``; the worst one is dropped, the camera recalibrated, and so on,
-    never below :func:`min_views_for` views nor beyond ``max_rejected_fraction`` of them. Each dropped view
-    keeps its RMS and the reason. Raises ValueError with too few views.
+    ``views`` from :func:`detect_views` (those with a board: status "found", or "used"/"rejected" from an
+    earlier calibration, which are reconsidered); ``flags`` are names (see :func:`calib_flags`) or an int. A
+    view is an outlier when its RMS exceeds both ``outlier_factor`` times the median view RMS and
+    ``outlier_min_px``; the worst one is dropped, the camera recalibrated, and so on, never below
+    :func:`min_views_for` views nor beyond ``max_rejected_fraction`` of them. Each dropped view keeps its RMS
+    and the reason. Raises ValueError with too few views.
     """
     flags = calib_flags(flags) if not isinstance(flags, (int, np.integer)) else int(flags)
     views = [ViewDetection(**vars(v)) for v in views]  # never mutate the caller's list
@@ -555,34 +384,6 @@ def calibrate(views, image_size, flags=(), reject_outliers: bool = True,
                              warnings=warnings)
 
 
-# --------------------------------------------------------------------------- coverage and undistortion
-
-
-def coverage_map(corner_sets, image_size, cells=(8, 6)) -> np.ndarray:
-    """Corner counts per image cell: (cells_y, cells_x) int array over ``image_size`` (w, h).
-
-    ``corner_sets`` is a list of (N_i, 2) pixel arrays. Empty cells at the border mean the lens distortion
-    there is extrapolated, not measured.
-    """
-    w, h = (int(x) for x in image_size)
-    cx, cy = (int(x) for x in cells)
-    counts = np.zeros((cy, cx), dtype=int)
-    for c in corner_sets:
-        uv = np.asarray(c, dtype=np.float64).reshape(-1, 2)
-        ix = np.clip((uv[:, 0] / w * cx).astype(int), 0, cx - 1)
-        iy = np.clip((uv[:, 1] / h * cy).astype(int), 0, cy - 1)
-        np.add.at(counts, (iy, ix), 1)
-    return counts
-
-
-def coverage_report(counts) -> dict:
-    """``fraction`` of all cells and ``border_fraction`` of the outer ring of cells holding >= 1 corner."""
-    counts = np.asarray(counts)
-    border = np.ones_like(counts, dtype=bool)
-    border[1:-1, 1:-1] = False
-    return {"fraction": float((counts > 0).mean()), "border_fraction": float((counts[border] > 0).mean())}
-
-
 def undistort_image(image, K, dist, alpha: float = 0.0):
     """Undistort an image; returns (image, K_new (3, 3)).
 
@@ -603,137 +404,9 @@ def undistort_image(image, K, dist, alpha: float = 0.0):
 
 def save_intrinsics(path, result: CalibrationResult, overwrite: bool = False) -> Path:
     """Write a calibration as OpenCV YAML (GUIDE): K, dist, size, RMS, per-view errors and extrinsics."""
-    return write_intrinsics(path, result.to_intrinsics(), overwrite=overwrite)
+    return io.write_intrinsics(path, result.to_intrinsics(), overwrite=overwrite)
 
 
 def load_intrinsics(path) -> Camera:
     """Read intrinsics written by :func:`save_intrinsics` or by OpenCV's calibration sample."""
-    return read_intrinsics(path)
-
-
-# --------------------------------------------------------------------------- synthetic boards
-
-
-def render_board_image(K, T_cam_marker, pattern=(9, 6), square: float = 0.025, image_size=(640, 480), dist=None,
-                       supersample: int = 3, first_square: str = "black", margin_squares: float = 1.0,
-                       background: int = 128) -> np.ndarray:
-    """Render a checkerboard seen by a camera: a grayscale uint8 image (h, w).
-
-    The board has (cols + 1) x (rows + 1) squares around its inner corners (corner (col, row) at
-    ``(col, row, 0) * square`` in the marker frame), a white margin of ``margin_squares`` squares, and the
-    square inside corner 0 coloured ``first_square``. Each pixel is undistorted with ``dist``, its ray cut with
-    the board plane, and the board's colour there averaged over ``supersample``^2 sub-pixels, so lens
-    distortion and anti-aliasing are exact up to the sub-pixel grid. For tests and experiments with a known
-    answer.
-    """
-    cols, rows = parse_pattern(pattern)
-    K = as_camera_matrix(K)
-    T = np.asarray(T_cam_marker, dtype=np.float64)
-    w, h = (int(x) for x in image_size)
-    s = int(supersample)
-    # Sub-pixel centres of the output pixels (OpenCV: integer coordinates at pixel centres).
-    offs = (np.arange(s) + 0.5) / s - 0.5
-    us = (np.arange(w)[:, None] + offs[None, :]).reshape(-1)
-    vs = (np.arange(h)[:, None] + offs[None, :]).reshape(-1)
-    uu, vv = np.meshgrid(us, vs)
-    uv = np.stack([uu.reshape(-1), vv.reshape(-1)], axis=1)
-    xy = undistort_pixels(uv, K, dist)
-    rays = np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=1)
-    # Ray in the marker frame: origin o, direction r; the board is z = 0.
-    R, t = T[:3, :3], T[:3, 3]
-    o = -R.T @ t
-    r = rays @ R  # (R.T @ ray) for every ray
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lam = -o[2] / r[:, 2]
-    X = o[0] + lam * r[:, 0]
-    Y = o[1] + lam * r[:, 1]
-    valid = np.isfinite(lam) & (lam > 0)
-    i = np.floor(X / square)  # square index: square (0, 0) spans corners (0, 0)..(1, 1)
-    j = np.floor(Y / square)
-    on_squares = valid & (i >= -1) & (i <= cols - 1) & (j >= -1) & (j <= rows - 1)
-    m = margin_squares
-    on_board = (valid & (X >= -(1 + m) * square) & (X <= (cols + m) * square)
-                & (Y >= -(1 + m) * square) & (Y <= (rows + m) * square))
-    dark_first = first_square == "black"
-    even = ((i + j) % 2) == 0
-    black = on_squares & (even == dark_first)
-    val = np.full(uv.shape[0], float(background))
-    val[on_board] = 255.0
-    val[black] = 0.0
-    img = val.reshape(h, s, w, s).mean(axis=(1, 3))
-    return np.clip(np.round(img), 0, 255).astype(np.uint8)
-
-
-# --------------------------------------------------------------------------- command line
-
-
-def _print_result(res: CalibrationResult) -> None:
-    K = res.K
-    print(f"RMS reprojection error: {res.rms:.4f} px over {len(res.used)} views")
-    print(f"K: fx={K[0, 0]:.3f} fy={K[1, 1]:.3f} cx={K[0, 2]:.3f} cy={K[1, 2]:.3f}")
-    print("dist: " + " ".join(f"{x:.6g}" for x in res.dist))
-    print(res.table())
-    for w in res.warnings:
-        print(f"warning: {w}")
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m helpers calibrate IMAGES_DIR --pattern 9x6 --square-mm 25 --out intrinsics.yml``."""
-    p = argparse.ArgumentParser(prog="python -m helpers calibrate", description="Calibrate a camera from board images.")
-    p.add_argument("images", help="folder of calibration images (reads its marker.json when present)")
-    p.add_argument("--pattern", help="inner corners cols x rows, e.g. 9x6 (with --charuco: squares)")
-    p.add_argument("--square-mm", type=float, help="square side in mm")
-    p.add_argument("--out", default="intrinsics.yml", help="OpenCV YAML to write (default intrinsics.yml)")
-    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
-    p.add_argument("--fix-aspect", action="store_true", help="CALIB_FIX_ASPECT_RATIO (fx = fy)")
-    p.add_argument("--zero-tangent", action="store_true", help="CALIB_ZERO_TANGENT_DIST")
-    p.add_argument("--rational", action="store_true", help="CALIB_RATIONAL_MODEL (8 coefficients)")
-    p.add_argument("--detector", default="auto", choices=("auto", "sb", "classic"), help="checkerboard detector")
-    p.add_argument("--subpix-win", type=int, default=11, help="cornerSubPix half-window px (default 11)")
-    p.add_argument("--no-clamp", action="store_true", help="never shrink the cornerSubPix window (OpenCV's sample)")
-    p.add_argument("--no-reject", action="store_true", help="keep outlier views")
-    p.add_argument("--charuco", action="store_true", help="a ChArUco board: --pattern counts squares")
-    p.add_argument("--marker-mm", type=float, help="ChArUco marker side in mm")
-    p.add_argument("--dictionary", default="DICT_4X4_50", help="ChArUco ArUco dictionary")
-    a = p.parse_args(argv)
-
-    images = Path(a.images)
-    pattern, square_mm, charuco_spec = a.pattern, a.square_mm, a.charuco
-    marker_mm, dictionary = a.marker_mm, a.dictionary
-    mpath = images / "marker.json"
-    if mpath.is_file() and (pattern is None or square_mm is None):
-        m = read_marker(mpath)
-        if m.type == "charuco":
-            charuco_spec = True
-            sq = m.extra.get("squares", [m.inner_corners[0] + 1, m.inner_corners[1] + 1])
-            pattern = pattern or f"{sq[0]}x{sq[1]}"
-            marker_mm = marker_mm or m.extra.get("marker_mm")
-            dictionary = m.extra.get("dictionary", dictionary)
-        else:
-            pattern = pattern or f"{m.inner_corners[0]}x{m.inner_corners[1]}"
-        square_mm = square_mm or m.square * 1000.0
-    if pattern is None or square_mm is None:
-        raise ValueError(f"give --pattern and --square-mm (no marker.json in {images})")
-    board = None
-    if charuco_spec:
-        if marker_mm is None:
-            raise ValueError("--charuco needs --marker-mm (the ArUco marker side)")
-        board = make_charuco_board(parse_pattern(pattern), square_mm / 1000.0, marker_mm / 1000.0, dictionary)
-    names = []
-    if a.fix_aspect:
-        names.append("CALIB_FIX_ASPECT_RATIO")
-    if a.zero_tangent:
-        names.append("CALIB_ZERO_TANGENT_DIST")
-    if a.rational:
-        names.append("CALIB_RATIONAL_MODEL")
-    out = Path(a.out)
-    if out.exists() and not a.overwrite:
-        raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
-    views, size = detect_views(images, pattern, square_mm / 1000.0, board, a.detector, a.subpix_win,
-                               clamp_window=not a.no_clamp, progress=True)
-    res = calibrate(views, size, names, reject_outliers=not a.no_reject,
-                    pattern=None if board is not None else pattern, square=square_mm / 1000.0)
-    _print_result(res)
-    save_intrinsics(out, res, overwrite=a.overwrite)
-    print(f"wrote {out}")
-    return 0
+    return io.read_intrinsics(path)

@@ -7,21 +7,15 @@ reprojection error and gives the frame a status:
 
 * ``found``: the whole board, a pose within ``max_rms_px`` and an orientation the board itself confirms;
 * ``partial``: a pose from part of a ChArUco board, or one whose orientation only the neighbouring frames
-  could settle (a board whose colours look the same after a 180-degree turn);
+  could settle (a board whose colors look the same after a 180-degree turn);
 * ``rejected``: no pose, with the reason (board not found, too few corners, reprojection error too large,
   orientation contradicting the neighbouring frames).
 
-The 180-degree flip: a checkerboard's corner list can come back reversed, which turns the estimated marker
-frame by 180 degrees about the board normal, a perfectly consistent but wrong pose that would corrupt every
-later label. Two guards: the colour of the squares at corner 0 (see ``calibration.canonical_corner_order``)
-and temporal consistency, each frame's rotation against its neighbours'.
-
-This module uses ``helpers.calibration`` for board detection (copy both files together).
+The 180-degree flip of a checkerboard's corner order is guarded in :mod:`.board_orientation`.
 """
 
 from __future__ import annotations
 
-import argparse
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,36 +23,26 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..core.geometry import T_from_rvec_tvec, as_camera_matrix, as_dist, invert_T, make_T, rotation_error_deg
-from ..core.io import (
-    Camera,
-    Marker,
-    link_scene_images,
-    read_intrinsics,
-    read_json,
-    read_marker,
-    read_scene_camera,
-    write_json,
-    write_marker,
-    write_scene_camera,
-)
-from . import intrinsics as calibration
+from ..core import io
+from ..core.camera import Camera
+from ..core.geometry import T_from_rvec_tvec, as_camera_matrix, as_dist, invert_T, rotation_error_deg
+from .board import IMAGE_SUFFIXES, board_object_points
+from .board_orientation import canonical_corner_order, resolve_orientations
+from .charuco import charuco_board_from_marker, charuco_object_points, detect_charuco
+from .intrinsics import detect_chessboard, reprojection_errors, view_rms
 
 __all__ = [
     "STATUSES",
     "MarkerPose",
     "marker_object_points",
     "board_pose",
-    "flip_transform",
     "detect_marker",
     "estimate_frame_pose",
-    "resolve_orientations",
     "estimate_poses",
     "scene_frames",
     "estimate_scene_poses",
     "pose_errors",
     "write_marker_poses",
-    "main",
 ]
 
 STATUSES = ("found", "partial", "rejected")
@@ -71,7 +55,7 @@ class MarkerPose:
     ``T_cam_marker`` (4, 4) metres or None; ``rms_px`` RMS reprojection error of the board's corners;
     ``n_corners`` detected (of ``n_board``); ``corners`` (N, 2) px in marker-frame order; ``flipped`` True when
     the detector's corner order was turned by 180 degrees; ``orientation`` how the order was settled
-    ("colour", "ids", "neighbours", "as detected").
+    ("color", "ids", "neighbours", "as detected").
     """
 
     frame_id: int
@@ -100,20 +84,11 @@ class MarkerPose:
 # --------------------------------------------------------------------------- geometry of one frame
 
 
-def _charuco_board(marker: Marker):
-    sq = marker.extra.get("squares", [marker.inner_corners[0] + 1, marker.inner_corners[1] + 1])
-    marker_mm = marker.extra.get("marker_mm")
-    if marker_mm is None:
-        raise ValueError("a ChArUco marker.json needs 'marker_mm' (the ArUco marker side)")
-    return calibration.make_charuco_board(tuple(sq), marker.square, float(marker_mm) / 1000.0,
-                                          marker.extra.get("dictionary", "DICT_4X4_50"))
-
-
-def marker_object_points(marker: Marker) -> np.ndarray:
+def marker_object_points(marker: io.Marker) -> np.ndarray:
     """All inner corners of the marker's board in the marker frame, (N, 3) metres, in id / detection order."""
     if marker.type == "charuco":
-        return calibration.charuco_object_points(_charuco_board(marker))
-    return calibration.board_object_points(marker.inner_corners, marker.square)
+        return charuco_object_points(charuco_board_from_marker(marker))
+    return board_object_points(marker.inner_corners, marker.square)
 
 
 def board_pose(image_points, object_points, K, dist=None) -> tuple[np.ndarray, float]:
@@ -140,45 +115,35 @@ def board_pose(image_points, object_points, K, dist=None) -> tuple[np.ndarray, f
     r_lm, t_lm = cv2.solvePnPRefineLM(P, uv, K, d, rvec.copy(), tvec.copy())
     if np.all(np.isfinite(r_lm)) and np.all(np.isfinite(t_lm)):
         rvec, tvec = r_lm, t_lm
-    err = calibration.reprojection_errors(P, uv, rvec, tvec, K, d)
-    return T_from_rvec_tvec(rvec.reshape(3), tvec.reshape(3)), calibration.view_rms(err)
+    err = reprojection_errors(P, uv, rvec, tvec, K, d)
+    return T_from_rvec_tvec(rvec.reshape(3), tvec.reshape(3)), view_rms(err)
 
 
-def flip_transform(pattern, square: float) -> np.ndarray:
-    """``T_F`` (4, 4): the board's 180-degree turn mapping corner (c, r) to (cols-1-c, rows-1-r).
-
-    A pose estimated from a reversed corner list is ``T_cam_marker @ T_F``; ``T_F`` is its own inverse.
-    """
-    cols, rows = calibration.parse_pattern(pattern)
-    Rz = np.diag([-1.0, -1.0, 1.0])
-    return make_T(Rz, [(cols - 1) * square, (rows - 1) * square, 0.0])
-
-
-def detect_marker(image, marker: Marker, method: str = "auto", subpix_win: int | None = 11):
+def detect_marker(image, marker: io.Marker, method: str = "auto", subpix_win: int | None = 11):
     """Corners of the marker's board in an image, in marker-frame order, without any orientation fix.
 
     Returns (corners (N, 2), object_points (N, 3), ids (N,) or None), or (None, None, None).
     """
     if marker.type == "charuco":
-        board = _charuco_board(marker)
-        c, ids = calibration.detect_charuco(image, board)
+        board = charuco_board_from_marker(marker)
+        c, ids = detect_charuco(image, board)
         if c is None:
             return None, None, None
-        return c, calibration.charuco_object_points(board, ids), ids
+        return c, charuco_object_points(board, ids), ids
     if marker.type != "checkerboard":
         raise ValueError(f"marker type must be 'checkerboard' or 'charuco'; got {marker.type!r}")
-    c, _ = calibration.detect_chessboard(image, marker.inner_corners, method, subpix_win, first_square=None)
+    c, _ = detect_chessboard(image, marker.inner_corners, method, subpix_win, first_square=None)
     if c is None:
         return None, None, None
-    return c, calibration.board_object_points(marker.inner_corners, marker.square), None
+    return c, board_object_points(marker.inner_corners, marker.square), None
 
 
-def estimate_frame_pose(image, marker: Marker, K, dist=None, frame_id: int = 0, max_rms_px: float = 2.0,
+def estimate_frame_pose(image, marker: io.Marker, K, dist=None, frame_id: int = 0, max_rms_px: float = 2.0,
                         min_corners: int = 6, method: str = "auto", min_contrast: float = 0.05) -> MarkerPose:
     """Detect the board in one image and estimate ``T_cam_marker``; returns a MarkerPose with a status.
 
-    For a checkerboard the corner order is checked against the square colours (``marker.extra
-    ["first_square"]``, default "black"); where the colours cannot decide, the pose is kept "as detected"
+    For a checkerboard the corner order is checked against the square colors (``marker.extra
+    ["first_square"]``, default "black"); where the colors cannot decide, the pose is kept "as detected"
     and :func:`resolve_orientations` settles it from the neighbouring frames.
     """
     n_board = len(marker_object_points(marker))
@@ -191,9 +156,9 @@ def estimate_frame_pose(image, marker: Marker, K, dist=None, frame_id: int = 0, 
     flipped, orientation = False, "ids" if ids is not None else "as detected"
     if ids is None:
         first = marker.extra.get("first_square", "black")
-        c, flipped, decided = calibration.canonical_corner_order(image, c, marker.inner_corners, first, min_contrast)
+        c, flipped, decided = canonical_corner_order(image, c, marker.inner_corners, first, min_contrast)
         if decided:
-            orientation = "colour"
+            orientation = "color"
     try:
         T, rms = board_pose(c, P, K, dist)
     except (ValueError, cv2.error) as e:
@@ -210,72 +175,7 @@ def estimate_frame_pose(image, marker: Marker, K, dist=None, frame_id: int = 0, 
 # --------------------------------------------------------------------------- a video
 
 
-def _angle_to(T_a, T_b) -> float:
-    return rotation_error_deg(T_a[:3, :3], T_b[:3, :3])
-
-
-def resolve_orientations(poses: list[MarkerPose], marker: Marker) -> list[MarkerPose]:
-    """Temporal guard against the 180-degree flip over a video (frames in capture order).
-
-    A checkerboard pose whose orientation the colours settled is compared with its nearest neighbours that
-    have a pose: if every such neighbour is closer to the flipped pose than to it, the frame is rejected
-    (colours and motion disagree). A pose left "as detected" takes whichever of the pose and its flip is
-    closer to the nearest settled neighbours, and becomes "partial"; a video where nothing settled the
-    orientation keeps the first frame's order and chains from it. ChArUco poses (ids) are never ambiguous.
-    Returns the same list, updated in place.
-    """
-    if marker.type == "charuco":
-        return poses
-    F = flip_transform(marker.inner_corners, marker.square)
-    n_all = marker_object_points(marker).shape[0]
-
-    def neighbours(i, settled_only):
-        out = []
-        for step in (-1, 1):
-            j = i + step
-            while 0 <= j < len(poses):
-                q = poses[j]
-                if q.has_pose and (not settled_only or q.orientation == "colour"):
-                    out.append(q.T_cam_marker)
-                    break
-                j += step
-        return out
-
-    # 1. Colour-settled frames that contradict both settled neighbours.
-    for i, p in enumerate(poses):
-        if not (p.has_pose and p.orientation == "colour"):
-            continue
-        nb = neighbours(i, True)
-        if nb and all(_angle_to(q, p.T_cam_marker @ F) < _angle_to(q, p.T_cam_marker) for q in nb):
-            p.status = "rejected"
-            p.reason = "orientation contradicts the neighbouring frames (a 180-degree corner-order flip?)"
-            p.T_cam_marker = None
-    # 2. Undecided frames follow their settled neighbours; with none, chain from the previous frame.
-    prev = None
-    for i, p in enumerate(poses):
-        if not (p.has_pose and p.orientation == "as detected"):
-            if p.has_pose:
-                prev = p.T_cam_marker
-            continue
-        nb = neighbours(i, True) or ([prev] if prev is not None else [])
-        if nb:
-            keep = sum(_angle_to(q, p.T_cam_marker) for q in nb)
-            turn = sum(_angle_to(q, p.T_cam_marker @ F) for q in nb)
-            if turn < keep:
-                p.T_cam_marker = p.T_cam_marker @ F
-                p.corners = p.corners[::-1].copy()
-                p.flipped = not p.flipped
-            p.orientation = "neighbours"
-            why = "orientation from the neighbouring frames (board colours undecided)"
-        else:
-            why = "orientation as detected: neither the board colours nor a neighbouring frame decide it"
-        p.status = "partial"
-        p.reason = why if p.n_corners == n_all else f"{p.reason}; {why}"
-        prev = p.T_cam_marker
-    return poses
-
-
-def estimate_poses(frames, marker: Marker, K, dist=None, max_rms_px: float = 2.0, method: str = "auto",
+def estimate_poses(frames, marker: io.Marker, K, dist=None, max_rms_px: float = 2.0, method: str = "auto",
                    progress: bool = False) -> dict[int, MarkerPose]:
     """Marker poses for ``frames``, an iterable of (frame_id, image) in capture order; frame id -> MarkerPose.
 
@@ -310,10 +210,10 @@ def scene_frames(scene) -> list[tuple[int, Path]]:
         raise FileNotFoundError(f"{rgb} does not exist: not a scene folder with rgb/ images")
     files = {}
     for p in sorted(rgb.iterdir()):
-        if p.suffix.lower() in calibration.IMAGE_SUFFIXES and p.stem.isdigit():
+        if p.suffix.lower() in IMAGE_SUFFIXES and p.stem.isdigit():
             files[int(p.stem)] = p
     if (scene / "scene_camera.json").is_file():
-        ids = list(read_scene_camera(scene / "scene_camera.json"))
+        ids = list(io.read_scene_camera(scene / "scene_camera.json"))
         missing = [i for i in ids if i not in files]
         if missing:
             raise FileNotFoundError(f"{rgb} has no image for frame {missing[0]} of scene_camera.json")
@@ -324,7 +224,7 @@ def scene_frames(scene) -> list[tuple[int, Path]]:
     return [(i, files[i]) for i in ids]
 
 
-def estimate_scene_poses(scene, K, dist=None, marker: Marker | None = None, max_rms_px: float = 2.0,
+def estimate_scene_poses(scene, K, dist=None, marker: io.Marker | None = None, max_rms_px: float = 2.0,
                          method: str = "auto", progress: bool = False) -> dict[int, MarkerPose]:
     """Marker poses for every frame of a scene folder (rgb/; marker.json unless ``marker`` is given)."""
     scene = Path(scene)
@@ -332,7 +232,7 @@ def estimate_scene_poses(scene, K, dist=None, marker: Marker | None = None, max_
         mp = scene / "marker.json"
         if not mp.is_file():
             raise FileNotFoundError(f"{mp} does not exist; pass marker= (pattern and square size)")
-        marker = read_marker(mp)
+        marker = io.read_marker(mp)
     frames = scene_frames(scene)
 
     class _Images:  # lazy, with a length for the progress bar
@@ -346,11 +246,54 @@ def estimate_scene_poses(scene, K, dist=None, marker: Marker | None = None, max_
     return estimate_poses(_Images(), marker, K, dist, max_rms_px, method, progress)
 
 
+# --------------------------------------------------------------------------- files
+
+
+def write_marker_poses(out_dir, poses: dict[int, MarkerPose], K, dist, scene=None, marker: io.Marker | None = None,
+                       overwrite: bool = False, depth_scales: dict[int, float] | None = None) -> Path:
+    """Write ``out_dir/scene_camera.json`` and ``out_dir/marker_status.json``; returns out_dir.
+
+    Every frame is kept: cam_K / cam_dist from the calibration, cam_R_w2c / cam_t_w2c (T_cam_marker) where
+    the frame has a pose, and its "marker_status". With ``scene`` (the source folder) its marker.json is
+    copied and rgb/ depth/ are symlinked (``io.link_scene_images``) unless ``out_dir`` is the scene.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    K = as_camera_matrix(K)
+    d = as_dist(dist)
+    scales = depth_scales or {}
+    cams = {}
+    for fid, p in sorted(poses.items()):
+        cams[fid] = Camera(K=K, depth_scale=float(scales.get(fid, 1.0)),
+                           T_cam_marker=p.T_cam_marker if p.has_pose else None, dist=d,
+                           extra={"marker_status": p.status})
+    counts = {s: sum(p.status == s for p in poses.values()) for s in STATUSES}
+    rms = [p.rms_px for p in poses.values() if p.has_pose]
+    status = {"summary": {**counts, "frames": len(poses), "flipped_corrected": sum(p.flipped for p in poses.values()),
+                          "median_rms_px": float(np.median(rms)) if rms else None},
+              "frames": {str(fid): p.to_json() for fid, p in sorted(poses.items())}}
+    io.write_scene_camera(out / "scene_camera.json", cams, overwrite=overwrite)
+    io.write_json(out / "marker_status.json", status, overwrite=overwrite)
+    src_marker = None if scene is None else Path(scene) / "marker.json"
+    if scene is not None and Path(scene).resolve() != out.resolve():
+        if src_marker.is_file():
+            if (out / "marker.json").exists() and not overwrite:
+                raise FileExistsError(f"{out / 'marker.json'} exists; pass overwrite=True to replace it")
+            shutil.copyfile(src_marker, out / "marker.json")
+        io.link_scene_images(scene, out)
+    if marker is not None and not (out / "marker.json").exists():
+        io.write_marker(out / "marker.json", marker)
+    return out
+
+
+# --------------------------------------------------------------------------- against ground truth
+
+
 def pose_errors(estimated: dict, truth: dict) -> dict:
     """Errors of estimated ``T_cam_marker`` against ground truth, over frames with both.
 
     ``estimated``: frame id -> MarkerPose or (4, 4) (None / no pose skipped); ``truth``: frame id -> (4, 4)
-    or io.Camera. Returns ``frame_ids`` (M,), ``t_err_m`` (M,) translation error, ``r_err_deg`` (M,)
+    or Camera. Returns ``frame_ids`` (M,), ``t_err_m`` (M,) translation error, ``r_err_deg`` (M,)
     geodesic rotation error, and ``center_err_m`` (M,) error of the camera centre in the marker frame.
     """
     fids, te, re, ce = [], [], [], []
@@ -368,92 +311,3 @@ def pose_errors(estimated: dict, truth: dict) -> dict:
         ce.append(float(np.linalg.norm(invert_T(T_e)[:3, 3] - invert_T(T_g)[:3, 3])))
     return {"frame_ids": np.array(fids, dtype=int), "t_err_m": np.array(te), "r_err_deg": np.array(re),
             "center_err_m": np.array(ce)}
-
-
-# --------------------------------------------------------------------------- files
-
-
-def write_marker_poses(out_dir, poses: dict[int, MarkerPose], K, dist, scene=None, marker: Marker | None = None,
-                       overwrite: bool = False, depth_scales: dict[int, float] | None = None) -> Path:
-    """Write ``out_dir/scene_camera.json`` and ``out_dir/marker_status.json``; returns out_dir.
-
-    Every frame is kept: cam_K / cam_dist from the calibration, cam_R_w2c / cam_t_w2c (T_cam_marker) where
-    the frame has a pose, and its "marker_status". With ``scene`` (the source folder) its marker.json is
-    copied and rgb/ depth/ are symlinked (helpers.io.link_scene_images) unless ``out_dir`` is the scene.
-    """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    K = as_camera_matrix(K)
-    d = as_dist(dist)
-    scales = depth_scales or {}
-    cams = {}
-    for fid, p in sorted(poses.items()):
-        cams[fid] = Camera(K=K, depth_scale=float(scales.get(fid, 1.0)),
-                                T_cam_marker=p.T_cam_marker if p.has_pose else None, dist=d,
-                                extra={"marker_status": p.status})
-    counts = {s: sum(p.status == s for p in poses.values()) for s in STATUSES}
-    rms = [p.rms_px for p in poses.values() if p.has_pose]
-    status = {"summary": {**counts, "frames": len(poses), "flipped_corrected": sum(p.flipped for p in poses.values()),
-                          "median_rms_px": float(np.median(rms)) if rms else None},
-              "frames": {str(fid): p.to_json() for fid, p in sorted(poses.items())}}
-    write_scene_camera(out / "scene_camera.json", cams, overwrite=overwrite)
-    write_json(out / "marker_status.json", status, overwrite=overwrite)
-    src_marker = None if scene is None else Path(scene) / "marker.json"
-    if scene is not None and Path(scene).resolve() != out.resolve():
-        if src_marker.is_file():
-            if (out / "marker.json").exists() and not overwrite:
-                raise FileExistsError(f"{out / 'marker.json'} exists; pass overwrite=True to replace it")
-            shutil.copyfile(src_marker, out / "marker.json")
-        link_scene_images(scene, out)
-    if marker is not None and not (out / "marker.json").exists():
-        write_marker(out / "marker.json", marker)
-    return out
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m helpers marker-poses SCENE --intrinsics intrinsics.yml --out DIR [--overwrite]``."""
-    p = argparse.ArgumentParser(prog="python -m helpers marker-poses",
-                                description="T_cam_marker for every frame of a scene from its checkerboard.")
-    p.add_argument("scene", help="scene folder (rgb/, scene_camera.json or not, marker.json)")
-    p.add_argument("--intrinsics", required=True, help="OpenCV YAML from `python -m helpers calibrate`")
-    p.add_argument("--out", help="output scene folder (default: write into SCENE, needs --overwrite)")
-    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
-    p.add_argument("--pattern", help="inner corners cols x rows when SCENE has no marker.json, e.g. 9x6")
-    p.add_argument("--square-mm", type=float, help="square side in mm when SCENE has no marker.json")
-    p.add_argument("--max-rms", type=float, default=2.0, help="reject frames above this RMS px (default 2)")
-    a = p.parse_args(argv)
-
-    scene = Path(a.scene)
-    if not scene.is_dir():
-        raise FileNotFoundError(f"scene folder {scene} does not exist")
-    intr = read_intrinsics(a.intrinsics)
-    if (scene / "marker.json").is_file():
-        marker = read_marker(scene / "marker.json")
-    elif a.pattern and a.square_mm:
-        marker = Marker(inner_corners=calibration.parse_pattern(a.pattern), square=a.square_mm / 1000.0)
-    else:
-        raise ValueError(f"{scene / 'marker.json'} does not exist; give --pattern and --square-mm")
-    out = Path(a.out) if a.out else scene
-    for name in ("scene_camera.json", "marker_status.json"):
-        if (out / name).exists() and not a.overwrite:
-            raise FileExistsError(f"{out / name} exists; pass --overwrite to replace it"
-                                  + ("" if a.out else " (or write elsewhere with --out DIR)"))
-    frames = scene_frames(scene)
-    img0 = cv2.imread(str(frames[0][1]), cv2.IMREAD_GRAYSCALE)
-    if img0 is not None and (img0.shape[1], img0.shape[0]) != (intr.width, intr.height):
-        raise ValueError(f"{frames[0][1]} is {img0.shape[1]}x{img0.shape[0]} but {a.intrinsics} was calibrated "
-                         f"at {intr.width}x{intr.height}")
-    scales = {}
-    if (scene / "scene_camera.json").is_file():
-        scales = {fid: c.depth_scale for fid, c in read_scene_camera(scene / "scene_camera.json").items()}
-    poses = estimate_scene_poses(scene, intr.K, intr.dist, marker, a.max_rms, progress=False)
-    write_marker_poses(out, poses, intr.K, intr.dist, scene, marker, overwrite=a.overwrite, depth_scales=scales)
-    st = read_json(out / "marker_status.json")["summary"]
-    med = st["median_rms_px"]
-    print(f"{st['frames']} frames: {st['found']} found, {st['partial']} partial, {st['rejected']} rejected; "
-          f"median RMS {med:.3f} px" if med is not None else f"{st['frames']} frames: no pose found")
-    for fid, pose in sorted(poses.items()):
-        if pose.status != "found":
-            print(f"  frame {fid}: {pose.status}: {pose.reason}")
-    print(f"wrote {out / 'scene_camera.json'} and {out / 'marker_status.json'}")
-    return 0

@@ -1,37 +1,35 @@
 """Stage 4 (paper Section III-C): cut the labelled object out and paste it on background photos.
 
-Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
+The paper's path: ``cutouts`` (the hull-masked object of each labelled frame), ``backgrounds`` (photos streamed
+from disk), ``compositor`` (the paste's affine, the keypoint transform, the color jitter, the scene writer),
+``dataset`` (the real:DR mix) and ``cli``. Beyond the paper: ``procedural`` (texture backgrounds), ``occluders``,
+``effects`` (feathered edges, blur, noise) and ``label_checks``. Imports ``helpers.core`` and this folder only,
+so ``core/`` plus this folder can be copied into a lab project.
 """
 
-from .compositor import (  # noqa: F401
+from .backgrounds import (  # noqa: F401
     IMAGE_EXTS,
     SKIMAGE_PHOTOS,
     BackgroundPool,
+    background_source,
+    folder_backgrounds,
+    skimage_backgrounds,
+)
+from .cli import main  # noqa: F401
+from .compositor import (  # noqa: F401
     ColorJitter,
     Composite,
     Compositor,
-    CutOut,
     DRConfig,
-    Stats,
-    affine_label_error,
     apply_color,
-    background_source,
     color_matrix,
-    cutouts_from_scenes,
-    folder_backgrounds,
-    hull_background_fraction,
-    hull_mask,
-    hull_mask_from_points,
-    load_cutout,
-    mask_bbox,
-    mix_dataset,
-    parse_ratio,
     paste_affine,
-    procedural_background,
-    procedural_backgrounds,
-    read_dataset_index,
-    skimage_backgrounds,
     transform_keypoints,
     write_composite_scene,
-    write_dataset_index,
 )
+from .cutouts import CutOut, cutouts_from_scenes, load_cutout, silhouette_hull  # noqa: F401
+from .dataset import mix_dataset, parse_ratio, read_dataset_index, write_dataset_index  # noqa: F401
+from .effects import add_noise, blur, feathered_paste, noise_tile  # noqa: F401
+from .label_checks import affine_label_error, hull_background_fraction  # noqa: F401
+from .occluders import draw_occluders  # noqa: F401
+from .procedural import procedural_background, procedural_backgrounds  # noqa: F401

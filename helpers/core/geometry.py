@@ -9,7 +9,8 @@ Conventions (GUIDE section 2):
 * Quaternions are (w, x, y, z), scalar first, unit norm, ``w >= 0``.
 
 Every function checks its inputs and raises ``ValueError`` naming the argument, never broadcasting silently
-and never returning NaN.
+and never returning NaN (unless asked: ``project_points(..., behind="nan")``). The camera model is OpenCV's:
+K's skew K[0, 1] is ignored, as ``cv2.projectPoints`` and ``cv2.undistortPoints`` ignore it.
 """
 
 from __future__ import annotations
@@ -167,10 +168,32 @@ def invert_T(T) -> np.ndarray:
 
 
 def transform_points(T, P) -> np.ndarray:
-    """Map points ``P`` (N, 3) in frame b into frame a with ``T`` = T_a_b; returns (N, 3)."""
-    T = as_transform(T)
+    """Map points ``P`` (N, 3) in frame b into frame a with ``T`` = T_a_b.
+
+    ``T`` (4, 4) gives (N, 3); a stack ``T`` (F, 4, 4), one transform per frame, gives (F, N, 3).
+    """
     P = as_points(P)
+    T = np.asarray(T, dtype=np.float64)
+    if T.ndim == 3:
+        T = _as_transforms(T)
+        return np.matmul(P, T[:, :3, :3].transpose(0, 2, 1)) + T[:, None, :3, 3]
+    T = as_transform(T)
     return P @ T[:3, :3].T + T[:3, 3]
+
+
+def _as_transforms(T: np.ndarray, name: str = "T", tol: float = ORTHONORMAL_TOL) -> np.ndarray:
+    """The checks of :func:`as_transform` on a stack (F, 4, 4), vectorised."""
+    if T.shape[1:] != (4, 4):
+        raise ValueError(f"{name} must have shape (4, 4) or (F, 4, 4); got {T.shape}")
+    _finite(T, name)
+    if np.abs(T[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(initial=0.0) > 1e-9:
+        raise ValueError(f"{name} must have last rows [0, 0, 0, 1]")
+    R = T[:, :3, :3]
+    err = np.abs(np.matmul(R.transpose(0, 2, 1), R) - np.eye(3)).max(axis=(1, 2))
+    if np.any(err > tol):
+        f = int(np.argmax(err))
+        raise ValueError(f"{name}[{f}, :3, :3] is not orthonormal: max |R^T R - I| = {err[f]:.3g} > {tol:g}")
+    return T
 
 
 # --------------------------------------------------------------------------- rotations
@@ -329,34 +352,107 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
 # --------------------------------------------------------------------------- camera
 
 
-def project_points(P_cam, K, dist=None) -> np.ndarray:
-    """Project points in the camera frame (N, 3), metres, to pixels (N, 2) with OpenCV's distortion model.
+def _camera_matrices(K, n_frames: int | None) -> np.ndarray:
+    """K (3, 3) or, for ``n_frames`` frames, (F, 3, 3), checked as :func:`as_camera_matrix`; returns (F, 3, 3)."""
+    a = np.asarray(K, dtype=np.float64)
+    if n_frames is None or a.ndim != 3:
+        return as_camera_matrix(a)[None]
+    if a.shape != (n_frames, 3, 3):
+        raise ValueError(f"K must have shape (3, 3) or ({n_frames}, 3, 3); got {a.shape}")
+    _finite(a, "K")
+    if np.any(a[:, 0, 0] <= 0) or np.any(a[:, 1, 1] <= 0):
+        raise ValueError("K must have positive focal lengths in every frame")
+    if np.abs(a[:, 2] - [0.0, 0.0, 1.0]).max(initial=0.0) > 1e-9 or np.abs(a[:, 1, 0]).max(initial=0.0) > 1e-9:
+        raise ValueError("K must be upper triangular with last row [0, 0, 1] in every frame")
+    return a
 
-    Points must lie in front of the camera (z > 0); ``dist`` is OpenCV's (k1, k2, p1, p2[, k3, ...]) or None.
-    """
-    P = as_points(P_cam, "P_cam")
-    K = as_camera_matrix(K)
-    dist = as_dist(dist)
-    if P.shape[0] == 0:
-        return np.zeros((0, 2))
-    if np.any(P[:, 2] <= 0):
-        bad = np.flatnonzero(P[:, 2] <= 0)
-        raise ValueError(f"P_cam has {bad.size} points with z <= 0 (behind the camera), e.g. index {bad[0]}")
+
+def _dist_rows(dist, n_frames: int) -> np.ndarray | None:
+    """Distortion (n,) or (F, n) as (F, 14) zero-padded rows, or None when there is none."""
     if dist is None:
-        uvw = P @ K.T
-        return uvw[:, :2] / uvw[:, 2:3]
-    if dist.size <= 5:
-        # k1, k2, p1, p2[, k3] in numpy, as cv2.projectPoints computes them (K's skew unused, as there): 3x faster
-        # for many points
-        k1, k2, p1, p2, k3 = np.r_[dist, np.zeros(5 - dist.size)]
-        x, y = P[:, 0] / P[:, 2], P[:, 1] / P[:, 2]
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        return np.column_stack([K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]])
-    uv, _ = cv2.projectPoints(P.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
-    return uv.reshape(-1, 2)
+        return None
+    a = np.asarray(dist, dtype=np.float64)
+    if a.ndim <= 1 or a.shape[0] == 1:
+        d = as_dist(a)
+        if d is None:
+            return None
+        out = np.zeros((n_frames, 14))
+        out[:, : d.size] = d
+        return out
+    if a.ndim != 2 or a.shape[0] != n_frames:
+        raise ValueError(f"dist must have shape (n,) or ({n_frames}, n); got {a.shape}")
+    if a.shape[1] not in (4, 5, 8, 12, 14):
+        raise ValueError(f"dist must have 4, 5, 8, 12 or 14 coefficients (OpenCV's model); got {a.shape[1]}")
+    _finite(a, "dist")
+    return np.pad(a, ((0, 0), (0, 14 - a.shape[1]))) if a.any() else None
+
+
+def _distort(x: np.ndarray, y: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's lens distortion of normalised coordinates x, y (F, N) with coefficient rows D (F, 14)."""
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = D.T[:12, :, None]
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    if D[:, 5:8].any():  # the rational model's denominator
+        radial = radial / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    if D[:, 8:12].any():  # thin prism
+        xd, yd = xd + r2 * (s1 + r2 * s2), yd + r2 * (s3 + r2 * s4)
+    return xd, yd
+
+
+def project_points(P_cam, K, dist=None, behind: str = "raise") -> np.ndarray:
+    """Project camera-frame points to pixels with OpenCV's lens model (as ``cv2.projectPoints``).
+
+    Parameters
+    ----------
+    P_cam : (N, 3) points, metres, or (F, N, 3): N points in each of F frames.
+    K : (3, 3) camera matrix, or (F, 3, 3) one per frame. Its skew K[0, 1] is ignored, as OpenCV does.
+    dist : None, (n,) or (F, n) coefficients in OpenCV's order (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4 [tx ty]]]]).
+    behind : "raise" (points with z <= 0 raise ValueError) or "nan" (their pixels are NaN, as are those of
+        non-finite points).
+
+    Returns
+    -------
+    uv : (N, 2) or (F, N, 2) pixels.
+
+    With x = X/Z, y = Y/Z, r^2 = x^2 + y^2, the distorted point is (OpenCV's documentation)
+    ``x' = x (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6) + 2 p1 x y + p2 (r^2 + 2 x^2)
+    + s1 r^2 + s2 r^4`` (y' likewise with p1 and p2 swapped, s3, s4) and ``u = fx x' + cx``, ``v = fy y' + cy``.
+    The sensor tilt (tx, ty) of the 14-term model is left to ``cv2.projectPoints``.
+    """
+    if behind not in ("raise", "nan"):
+        raise ValueError(f"behind must be 'raise' or 'nan'; got {behind!r}")
+    P = np.asarray(P_cam, dtype=np.float64)
+    batch = P.ndim == 3
+    P = P if batch else P.reshape(1, 3) if P.shape == (3,) else P[None]
+    if P.ndim != 3 or P.shape[2] != 3:
+        raise ValueError(f"P_cam must have shape (N, 3) or (F, N, 3); got {np.shape(P_cam)}")
+    if behind == "raise":
+        _finite(P, "P_cam")
+    F = P.shape[0]
+    K = np.broadcast_to(_camera_matrices(K, F if batch else None), (F, 3, 3))
+    D = _dist_rows(dist, F)
+    z = P[..., 2]
+    front = z > 0 if behind == "raise" else (z > 0) & np.isfinite(P).all(axis=-1)  # "raise": P is finite
+    if behind == "raise" and not front.all():
+        bad = np.argwhere(~front)
+        where = f"frame {bad[0][0]} index {bad[0][1]}" if batch else f"index {bad[0][1]}"
+        raise ValueError(f"P_cam has {len(bad)} points with z <= 0 (behind the camera), e.g. {where}")
+    if front.all():
+        x, y = P[..., 0] / z, P[..., 1] / z
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x, y = np.where(front, P[..., 0] / z, np.nan), np.where(front, P[..., 1] / z, np.nan)
+    if D is not None:
+        x, y = _distort(x, y, D)
+    uv = np.stack([K[:, 0, 0, None] * x + K[:, 0, 2, None], K[:, 1, 1, None] * y + K[:, 1, 2, None]], axis=-1)
+    if D is not None and np.any(D[:, 12:]):
+        for f in np.flatnonzero(np.any(D[:, 12:], axis=1)):  # tilted sensor: OpenCV's projection, frame by frame
+            if front[f].any():
+                d, _ = cv2.projectPoints(P[f][front[f]], np.zeros(3), np.zeros(3), K[f], D[f])
+                uv[f][front[f]] = d.reshape(-1, 2)
+    return uv if batch else uv[0]
 
 
 def backproject(uv, depth, K) -> np.ndarray:
@@ -373,9 +469,8 @@ def backproject(uv, depth, K) -> np.ndarray:
     if not np.all(np.isfinite(z)) or np.any(z <= 0):
         bad = np.flatnonzero(~np.isfinite(z) | (z <= 0))
         raise ValueError(f"depth must be finite and > 0; {bad.size} invalid, e.g. depth[{bad[0]}] = {z[bad[0]]}")
-    fx, fy, cx, cy, s = K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1]
-    y = (uv[:, 1] - cy) / fy
-    x = (uv[:, 0] - cx - s * y) / fx
+    x = (uv[:, 0] - K[0, 2]) / K[0, 0]  # K's skew ignored, as in project_points and OpenCV
+    y = (uv[:, 1] - K[1, 2]) / K[1, 1]
     return np.stack([x * z, y * z, z], axis=1)
 
 
@@ -394,9 +489,7 @@ def _undistort(uv: np.ndarray, K: np.ndarray, dist: np.ndarray | None) -> np.nda
     if uv.shape[0] == 0:
         return np.zeros((0, 2))
     if dist is None:
-        fx, fy, cx, cy, s = K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1]
-        y = (uv[:, 1] - cy) / fy
-        return np.stack([(uv[:, 0] - cx - s * y) / fx, y], axis=1)
+        return (uv - K[:2, 2]) / K[[0, 1], [0, 1]]  # K's skew ignored, as cv2.undistortPoints does
     # Iterative undistortion; more iterations than the default 5 so strong lens distortion converges.
     src = uv.reshape(-1, 1, 2)
     if _HAS_UNDISTORT_ITER:

@@ -1,26 +1,50 @@
-"""File formats of the workbook (GUIDE section 3): BOP scenes, keypoints, clicks, intrinsics, MeshLab .pp.
+"""File formats of the workbook (GUIDE section 3): BOP scenes, images and depth, marker.json, and, re-exported
+here so that every stage reads formats from this one module, the object's files (keypoints, MeshLab .pp,
+clicks, models_info, meshes: :mod:`.object_files`) and the calibration YAML (:mod:`.camera`).
 
-Millimetres on disk, metres in memory: this module is the only place that converts. Frame ids are kept as the
-files have them (ints, not assumed contiguous). Writes are atomic (a temporary file, then a rename) and refuse
-to replace an existing file unless ``overwrite=True``.
+Millimetres on disk, metres in memory: only these modules convert. Frame ids are kept as the files have them
+(ints, not assumed contiguous). Writes are atomic (a temporary file, then a rename) and refuse to replace an
+existing file unless ``overwrite=True``.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
-import xml.etree.ElementTree as ET
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from .camera import Camera
-from .geometry import as_camera_matrix, as_dist, as_pixels, as_points, as_transform, make_T
+from .camera import Camera, read_intrinsics, write_intrinsics
+from .files import (
+    MM_PER_M,
+    atomic_write_bytes,
+    atomic_write_text,
+    int_id,
+    numbers,
+    read_json,
+    require,
+    write_json,
+)
+from .geometry import ORTHONORMAL_TOL, as_camera_matrix, as_dist, as_transform, make_T
+from .object_files import (
+    Clicks,
+    Keypoints,
+    read_clicks,
+    read_keypoints,
+    read_mesh,
+    read_models_info,
+    read_pp,
+    write_clicks,
+    write_keypoints,
+    write_pp,
+)
 
-MM_PER_M = 1000.0
+#: Largest max |R R^T - I| (dimensionless) of a rotation read from a BOP file that is accepted: it is replaced by
+#: the nearest rotation (SVD) with a warning. Real ground truth reaches ~0.01 (LM-O's fitted poses); beyond
+#: this tolerance the matrix is refused. Below ORTHONORMAL_TOL (rounding of the stored decimals) no warning.
+ROTATION_TOL = 0.02
 
 __all__ = [
     "Camera",
@@ -61,89 +85,31 @@ __all__ = [
 ]
 
 
-# --------------------------------------------------------------------------- atomic writes
-
-_UMASK = os.umask(0)
-os.umask(_UMASK)
+# --------------------------------------------------------------------------- poses in BOP files
 
 
-def _check_target(path: Path, overwrite: bool) -> Path:
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return path
-
-
-def atomic_write_bytes(path, data: bytes, overwrite: bool = False) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = _check_target(Path(path), overwrite)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        # mkstemp creates 0600 files; give the result the permissions a plain open() would have.
-        os.chmod(tmp, 0o666 & ~_UMASK)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
-def atomic_write_text(path, text: str, overwrite: bool = False) -> Path:
-    """Write ``text`` (UTF-8) atomically to ``path``."""
-    return atomic_write_bytes(path, text.encode("utf-8"), overwrite)
-
-
-def read_json(path):
-    """Parse a JSON file; a missing file raises FileNotFoundError and bad JSON a ValueError naming the path."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist")
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{path} is not valid JSON: {e}") from e
-
-
-def write_json(path, obj, overwrite: bool = False, indent: int | None = 1) -> Path:
-    """Write ``obj`` as JSON atomically."""
-    return atomic_write_text(path, json.dumps(obj, indent=indent) + "\n", overwrite)
-
-
-def _key(d: dict, key: str, path: Path, where: str):
-    if not isinstance(d, dict) or key not in d:
-        raise ValueError(f"{path}: {where} is missing the key '{key}'")
-    return d[key]
-
-
-def _floats(x, n: int, path: Path, where: str) -> np.ndarray:
-    a = np.asarray(x, dtype=np.float64).reshape(-1)
-    if a.size != n:
-        raise ValueError(f"{path}: {where} must have {n} numbers; got {a.size}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{path}: {where} contains NaN or inf")
-    return a
-
-
-def _frame_id(k, path: Path) -> int:
-    try:
-        return int(k)
-    except (TypeError, ValueError):
-        raise ValueError(f"{path}: frame id '{k}' is not an integer") from None
-
-
-def _bop_pose(d: dict, r_key: str, t_key: str, path: Path, where: str) -> np.ndarray:
-    R = _floats(_key(d, r_key, path, where), 9, path, f"{where}.{r_key}").reshape(3, 3)
-    t = _floats(_key(d, t_key, path, where), 3, path, f"{where}.{t_key}") / MM_PER_M
-    # BOP rotations are stored with ~6 decimals: re-orthonormalise so downstream checks hold.
+def _bop_pose(d: dict, r_key: str, t_key: str, path: Path, where: str, fixed: list) -> np.ndarray:
+    """T (4, 4) m of a BOP rotation (row-major, 9) and translation (mm); a rotation off orthonormal by up to
+    ROTATION_TOL is replaced by the nearest rotation and (size, where) appended to ``fixed``."""
+    R = numbers(require(d, r_key, path, where), 9, path, f"{where}.{r_key}").reshape(3, 3)
+    t = numbers(require(d, t_key, path, where), 3, path, f"{where}.{t_key}") / MM_PER_M
+    err = float(np.abs(R @ R.T - np.eye(3)).max())
+    det = float(np.linalg.det(R))
+    if err > ROTATION_TOL or det < 0:
+        raise ValueError(f"{path}: {where}.{r_key} is not a rotation matrix: max |R R^T - I| = {err:.3g} "
+                         f"(ROTATION_TOL = {ROTATION_TOL:g}), det = {det:.4f}")
     u, _, vt = np.linalg.svd(R)
-    R_ortho = u @ vt
-    if np.abs(R_ortho - R).max() > 1e-3 or np.linalg.det(R_ortho) < 0:
-        raise ValueError(f"{path}: {where}.{r_key} is not a rotation matrix")
-    return make_T(R_ortho, t)
+    if err > ORTHONORMAL_TOL:
+        fixed.append((err, det, where))
+    return make_T(u @ vt, t)
+
+
+def _warn_fixed(path: Path, fixed: list) -> None:
+    if fixed:
+        err, det, where = max(fixed)
+        warnings.warn(f"{path}: {len(fixed)} rotations off orthonormal re-orthonormalised (nearest rotation by SVD); "
+                      f"the largest at {where}: max |R R^T - I| = {err:.2g}, det = {det:.4f} "
+                      f"(accepted up to ROTATION_TOL = {ROTATION_TOL:g})", stacklevel=3)
 
 
 def _pose_lists(T: np.ndarray) -> tuple[list, list]:
@@ -160,23 +126,25 @@ def read_scene_camera(path) -> dict[int, Camera]:
     data = read_json(path)
     if not isinstance(data, dict):
         raise ValueError(f"{path}: expected an object of frame id -> camera")
-    out = {}
+    out, fixed = {}, []
     for k, d in data.items():
-        fid = _frame_id(k, path)
+        fid = int_id(k, path)
         where = f"frame {k}"
-        K = as_camera_matrix(_floats(_key(d, "cam_K", path, where), 9, path, f"{where}.cam_K"), f"{path} {where}.cam_K")
+        K = numbers(require(d, "cam_K", path, where), 9, path, f"{where}.cam_K")
+        K = as_camera_matrix(K, f"{path} {where}.cam_K")
         scale = float(d.get("depth_scale", 1.0))
         if not scale > 0:
             raise ValueError(f"{path}: {where}.depth_scale must be > 0; got {scale}")
         T = None
         if "cam_R_w2c" in d or "cam_t_w2c" in d:
-            T = _bop_pose(d, "cam_R_w2c", "cam_t_w2c", path, where)
+            T = _bop_pose(d, "cam_R_w2c", "cam_t_w2c", path, where, fixed)
         dist = None
         if "cam_dist" in d:
             dist = as_dist(d["cam_dist"], f"{path} {where}.cam_dist")
         known = ("cam_K", "depth_scale", "cam_R_w2c", "cam_t_w2c", "cam_dist")
         extra = {k2: v for k2, v in d.items() if k2 not in known}
         out[fid] = Camera(K=K, depth_scale=scale, T_cam_marker=T, dist=dist, extra=extra)
+    _warn_fixed(path, fixed)
     return dict(sorted(out.items()))
 
 
@@ -210,18 +178,17 @@ def read_scene_gt(path) -> dict[int, list[GTInstance]]:
     """Read BOP ``scene_gt.json``: frame id -> list of GTInstance, in file order (the instance index)."""
     path = Path(path)
     data = read_json(path)
-    out = {}
+    out, fixed = {}, []
     for k, insts in data.items():
-        fid = _frame_id(k, path)
+        fid = int_id(k, path)
         if not isinstance(insts, list):
             raise ValueError(f"{path}: frame {k} must hold a list of instances")
-        out[fid] = [
-            GTInstance(
-                obj_id=int(_key(d, "obj_id", path, f"frame {k} instance {i}")),
-                T_cam_obj=_bop_pose(d, "cam_R_m2c", "cam_t_m2c", path, f"frame {k} instance {i}"),
-            )
-            for i, d in enumerate(insts)
-        ]
+        out[fid] = []
+        for i, d in enumerate(insts):
+            obj_id = int(require(d, "obj_id", path, f"frame {k} instance {i}"))
+            where = f"frame {k} instance {i} (obj_id {obj_id})"
+            out[fid].append(GTInstance(obj_id, _bop_pose(d, "cam_R_m2c", "cam_t_m2c", path, where, fixed)))
+    _warn_fixed(path, fixed)
     return dict(sorted(out.items()))
 
 
@@ -243,11 +210,11 @@ def read_scene_gt_info(path) -> dict[int, list[dict]]:
     data = read_json(path)
     out = {}
     for k, insts in data.items():
-        fid = _frame_id(k, path)
+        fid = int_id(k, path)
         rows = []
         for i, d in enumerate(insts):
             for key in ("bbox_obj", "bbox_visib"):
-                _floats(_key(d, key, path, f"frame {k} instance {i}"), 4, path, f"frame {k} instance {i}.{key}")
+                numbers(require(d, key, path, f"frame {k} instance {i}"), 4, path, f"frame {k} instance {i}.{key}")
             rows.append(dict(d))
         out[fid] = rows
     return dict(sorted(out.items()))
@@ -276,15 +243,15 @@ def read_scene_kpts(path) -> dict[int, list[dict]]:
     data = read_json(path)
     out = {}
     for k, insts in data.items():
-        fid = _frame_id(k, path)
+        fid = int_id(k, path)
         rows = []
         for i, d in enumerate(insts):
             where = f"frame {k} instance {i}"
-            kp = np.asarray(_key(d, "keypoints", path, where), dtype=np.float64)
+            kp = np.asarray(require(d, "keypoints", path, where), dtype=np.float64)
             if kp.ndim != 2 or kp.shape[1] != 3:
                 raise ValueError(f"{path}: {where}.keypoints must be a list of [u, v, visible]; got shape {kp.shape}")
             row = dict(d)
-            row["obj_id"] = int(_key(d, "obj_id", path, where))
+            row["obj_id"] = int(require(d, "obj_id", path, where))
             row["keypoints"] = kp
             rows.append(row)
         out[fid] = rows
@@ -308,241 +275,7 @@ def write_scene_kpts(path, kpts: dict[int, list[dict]], overwrite: bool = False)
     return write_json(path, data, overwrite)
 
 
-# --------------------------------------------------------------------------- keypoints files and MeshLab .pp
-
-
-@dataclass
-class Keypoints:
-    """3D keypoints of one object: ``points`` (N, 3) metres in the model frame, ``names`` (N,), ``obj_id``."""
-
-    points: np.ndarray
-    names: list[str]
-    obj_id: int = 1
-
-
-def read_keypoints(path, obj_id: int | None = None) -> Keypoints:
-    """Read a keypoints file (JSON, mm) or a MeshLab ``.pp`` file (mm).
-
-    Two JSON layouts are read: the workbook's ``{"units": "mm", "obj_id": 1, "keypoints": [[x, y, z], ...],
-    "names": [...]}`` and a per-object map ``{"keypoints": {"1": [[x, y, z], ...], ...}}`` (then ``obj_id``
-    picks the object).
-    """
-    path = Path(path)
-    if path.suffix.lower() == ".pp":
-        return read_pp(path, obj_id if obj_id is not None else 1)
-    data = read_json(path)
-    units = data.get("units", "mm")
-    if units not in ("mm", "m"):
-        raise ValueError(f"{path}: units must be 'mm' or 'm'; got {units!r}")
-    scale = MM_PER_M if units == "mm" else 1.0
-    kps = _key(data, "keypoints", path, "the file")
-    names = data.get("names")
-    if isinstance(kps, dict):
-        if obj_id is None:
-            if len(kps) != 1:
-                raise ValueError(f"{path} holds keypoints of objects {sorted(kps)}; pass obj_id to choose one")
-            obj_id = int(next(iter(kps)))
-        if str(obj_id) not in kps:
-            raise ValueError(f"{path} has no keypoints for obj_id {obj_id}; it has {sorted(kps, key=int)}")
-        kps = kps[str(obj_id)]
-        if isinstance(names, dict):
-            names = names.get(str(obj_id))
-    else:
-        file_obj = int(data.get("obj_id", obj_id if obj_id is not None else 1))
-        if obj_id is not None and file_obj != obj_id:
-            raise ValueError(f"{path} holds keypoints of obj_id {file_obj}, not {obj_id}")
-        obj_id = file_obj
-    pts = np.asarray(kps, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] == 0:
-        raise ValueError(f"{path}: keypoints must be a non-empty list of [x, y, z]; got shape {pts.shape}")
-    if not np.all(np.isfinite(pts)):
-        raise ValueError(f"{path}: keypoints contain NaN or inf")
-    if names is None:
-        names = [f"kp{i:02d}" for i in range(len(pts))]
-    if len(names) != len(pts):
-        raise ValueError(f"{path}: {len(names)} names for {len(pts)} keypoints")
-    return Keypoints(points=pts / scale, names=[str(n) for n in names], obj_id=int(obj_id))
-
-
-def write_keypoints(path, kp: Keypoints, overwrite: bool = False) -> Path:
-    """Write a keypoints file in mm; a ``.pp`` suffix writes MeshLab's picked-points format instead."""
-    path = Path(path)
-    if path.suffix.lower() == ".pp":
-        return write_pp(path, kp, overwrite)
-    pts = as_points(kp.points, "kp.points")
-    if len(kp.names) != len(pts):
-        raise ValueError(f"kp.names has {len(kp.names)} entries for {len(pts)} points")
-    data = {"units": "mm", "obj_id": int(kp.obj_id), "keypoints": (pts * MM_PER_M).tolist(), "names": list(kp.names)}
-    return write_json(path, data, overwrite)
-
-
-def read_pp(path, obj_id: int = 1) -> Keypoints:
-    """Read a MeshLab picked-points ``.pp`` file (points in the mesh's units, taken as mm)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist")
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as e:
-        raise ValueError(f"{path} is not a valid MeshLab .pp (XML) file: {e}") from e
-    pts, names = [], []
-    for i, p in enumerate(root.iter("point")):
-        try:
-            xyz = [float(p.attrib[a]) for a in ("x", "y", "z")]
-        except (KeyError, ValueError) as e:
-            raise ValueError(f"{path}: point {i} lacks a numeric x, y or z attribute") from e
-        if p.attrib.get("active", "1") == "0":
-            continue
-        pts.append(xyz)
-        names.append(p.attrib.get("name", f"kp{i:02d}"))
-    if not pts:
-        raise ValueError(f"{path} holds no active <point> entries")
-    a = np.asarray(pts)
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{path}: points contain NaN or inf")
-    return Keypoints(points=a / MM_PER_M, names=names, obj_id=obj_id)
-
-
-def write_pp(path, kp: Keypoints, overwrite: bool = False, mesh_name: str = "") -> Path:
-    """Write keypoints as a MeshLab picked-points ``.pp`` file, in mm."""
-    pts = as_points(kp.points, "kp.points") * MM_PER_M
-    lines = [
-        "<!DOCTYPE PickedPoints>",
-        "<PickedPoints>",
-        " <DocumentData>",
-        f'  <DataFileName name="{mesh_name}"/>',
-        '  <templateName name=""/>',
-        " </DocumentData>",
-    ]
-    for (x, y, z), name in zip(pts, kp.names):
-        lines.append(f' <point x="{x:.6f}" y="{y:.6f}" z="{z:.6f}" name="{name}" active="1"/>')
-    lines.append("</PickedPoints>")
-    return atomic_write_text(path, "\n".join(lines) + "\n", overwrite)
-
-
-# --------------------------------------------------------------------------- clicks
-
-
-@dataclass
-class Clicks:
-    """Manual annotation: ``frames`` maps frame id -> keypoint index -> pixel (u, v) as a (2,) array."""
-
-    obj_id: int
-    frames: dict[int, dict[int, np.ndarray]]
-
-    def n_clicks(self) -> int:
-        return sum(len(f) for f in self.frames.values())
-
-
-def read_clicks(path) -> Clicks:
-    """Read a click file ``{"obj_id": 1, "frames": {"12": {"0": [u, v], ...}, ...}}``."""
-    path = Path(path)
-    data = read_json(path)
-    frames_raw = _key(data, "frames", path, "the click file")
-    if not isinstance(frames_raw, dict):
-        raise ValueError(f"{path}: 'frames' must map frame id -> {{keypoint index: [u, v]}}")
-    frames = {}
-    for fk, kps in frames_raw.items():
-        fid = _frame_id(fk, path)
-        if not isinstance(kps, dict):
-            raise ValueError(f"{path}: frame {fk} must map keypoint index -> [u, v]")
-        row = {}
-        for kk, uv in kps.items():
-            try:
-                ki = int(kk)
-            except ValueError:
-                raise ValueError(f"{path}: frame {fk} keypoint index '{kk}' is not an integer") from None
-            row[ki] = _floats(uv, 2, path, f"frame {fk} keypoint {kk}")
-        frames[fid] = dict(sorted(row.items()))
-    return Clicks(obj_id=int(data.get("obj_id", 1)), frames=dict(sorted(frames.items())))
-
-
-def write_clicks(path, clicks: Clicks, overwrite: bool = False) -> Path:
-    """Write a click file."""
-    frames = {}
-    for fid, kps in sorted(clicks.frames.items()):
-        frames[str(int(fid))] = {
-            str(int(k)): as_pixels(uv, f"frame {fid} keypoint {k}")[0].tolist() for k, uv in sorted(kps.items())
-        }
-    return write_json(path, {"obj_id": int(clicks.obj_id), "frames": frames}, overwrite)
-
-
 # --------------------------------------------------------------------------- intrinsics (OpenCV YAML)
-
-
-def read_intrinsics(path) -> Camera:
-    """Read an OpenCV FileStorage YAML with OpenCV's sample keys (camera_matrix, distortion_coefficients, ...)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist")
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    try:
-        if not fs.isOpened():
-            raise ValueError(f"{path} is not an OpenCV FileStorage file")
-        K_node = fs.getNode("camera_matrix")
-        if K_node.empty():
-            raise ValueError(f"{path} is missing the key 'camera_matrix'")
-        K = as_camera_matrix(K_node.mat(), f"{path} camera_matrix")
-        d_node = fs.getNode("distortion_coefficients")
-        if d_node.empty():
-            raise ValueError(f"{path} is missing the key 'distortion_coefficients'")
-        dist = np.asarray(d_node.mat(), dtype=np.float64).reshape(-1)
-        as_dist(dist, f"{path} distortion_coefficients")
-        w, h = fs.getNode("image_width"), fs.getNode("image_height")
-        if w.empty() or h.empty():
-            raise ValueError(f"{path} is missing the key 'image_width' or 'image_height'")
-        rms_node = fs.getNode("avg_reprojection_error")
-        rms = None if rms_node.empty() else float(rms_node.real())
-        extra = {}
-        for key in fs.root().keys():
-            if key in ("camera_matrix", "distortion_coefficients", "image_width", "image_height",
-                       "avg_reprojection_error"):
-                continue
-            node = fs.getNode(key)
-            if node.isMap() or node.isSeq():
-                m = node.mat()
-                if m is not None:
-                    extra[key] = np.asarray(m)
-            elif node.isReal() or node.isInt():
-                extra[key] = node.real()
-            elif node.isString():
-                extra[key] = node.string()
-        return Camera(K=K, dist=dist, width=int(w.real()), height=int(h.real()), rms=rms, extra=extra)
-    finally:
-        fs.release()
-
-
-def write_intrinsics(path, intr: Camera, overwrite: bool = False) -> Path:
-    """Write intrinsics as OpenCV FileStorage YAML (readable by cv2.FileStorage and OpenCV's samples)."""
-    path = _check_target(Path(path), overwrite)
-    K = as_camera_matrix(intr.K)
-    dist = np.asarray(intr.dist, dtype=np.float64).reshape(1, -1)
-    if int(intr.width) <= 0 or int(intr.height) <= 0:
-        raise ValueError(f"image size must be positive; got {intr.width}x{intr.height}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".yml", dir=path.parent)
-    os.close(fd)
-    try:
-        fs = cv2.FileStorage(tmp, cv2.FILE_STORAGE_WRITE)
-        fs.write("image_width", int(intr.width))
-        fs.write("image_height", int(intr.height))
-        fs.write("camera_matrix", K)
-        fs.write("distortion_coefficients", dist)
-        if intr.rms is not None:
-            fs.write("avg_reprojection_error", float(intr.rms))
-        for key, value in intr.extra.items():
-            if isinstance(value, np.ndarray):
-                fs.write(key, np.asarray(value, dtype=np.float64))
-            elif isinstance(value, str):
-                fs.write(key, value)
-            else:
-                fs.write(key, float(value))
-        fs.release()
-        os.chmod(tmp, 0o666 & ~_UMASK)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
 
 
 # --------------------------------------------------------------------------- marker.json, models
@@ -569,10 +302,10 @@ def read_marker(path) -> Marker:
     path = Path(path)
     d = read_json(path)
     kind = d.get("type", "checkerboard")
-    ic = _key(d, "inner_corners", path, "marker.json")
+    ic = require(d, "inner_corners", path, "marker.json")
     if len(ic) != 2 or min(int(x) for x in ic) < 2:
         raise ValueError(f"{path}: inner_corners must be two integers >= 2; got {ic}")
-    sq = float(_key(d, "square_mm", path, "marker.json"))
+    sq = float(require(d, "square_mm", path, "marker.json"))
     if not sq > 0:
         raise ValueError(f"{path}: square_mm must be > 0; got {sq}")
     extra = {k: v for k, v in d.items() if k not in ("type", "inner_corners", "square_mm")}
@@ -584,42 +317,6 @@ def write_marker(path, marker: Marker, overwrite: bool = False) -> Path:
     d = {"type": marker.type, "inner_corners": list(marker.inner_corners), "square_mm": marker.square * MM_PER_M}
     d.update(marker.extra)
     return write_json(path, d, overwrite)
-
-
-def read_models_info(path) -> dict[int, dict]:
-    """Read BOP ``models_info.json``: obj id -> dict with lengths converted to metres (diameter, min_*, size_*)."""
-    path = Path(path)
-    data = read_json(path)
-    out = {}
-    for k, d in data.items():
-        oid = _frame_id(k, path)
-        _key(d, "diameter", path, f"object {k}")
-        row = dict(d)
-        for key in ("diameter", "min_x", "min_y", "min_z", "size_x", "size_y", "size_z", "max_x", "max_y", "max_z"):
-            if key in row:
-                row[key] = float(row[key]) / MM_PER_M
-        out[oid] = row
-    return out
-
-
-def read_mesh(path, units: str = "mm"):
-    """Load a mesh (PLY/OBJ/...) with trimesh and return it in metres (files are in mm by BOP convention)."""
-    import trimesh
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist")
-    if units not in ("mm", "m"):
-        raise ValueError(f"units must be 'mm' or 'm'; got {units!r}")
-    try:
-        mesh = trimesh.load(path, force="mesh", process=False)
-    except Exception as e:
-        raise ValueError(f"{path} could not be loaded as a mesh: {e}") from e
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise ValueError(f"{path} holds no triangles")
-    if units == "mm":
-        mesh.apply_scale(1.0 / MM_PER_M)
-    return mesh
 
 
 # --------------------------------------------------------------------------- images and depth

@@ -1,4 +1,5 @@
-"""Absolute orientation: the rigid transform between two matched point sets (Horn 1987, closed form).
+"""Absolute orientation: the rigid transform between two matched point sets (B. K. P. Horn, "Closed-form
+solution of absolute orientation using unit quaternions", J. Opt. Soc. Am. A 4(4), 1987).
 
 ``horn(P, Q)`` returns ``T`` (4, 4) minimising ``sum_i w_i |Q_i - T @ P_i|^2``: with P the model keypoints in the
 object frame and Q the same keypoints measured in the marker (or camera) frame, ``T`` is ``T_marker_obj``
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import as_points
+from .geometry import R_from_quat, as_points
 
 __all__ = ["horn", "horn_quaternion_matrix", "kabsch", "rms_residual"]
 
@@ -48,15 +49,16 @@ def _check_pair(P, Q, weights):
 
 
 def horn_quaternion_matrix(S: np.ndarray) -> np.ndarray:
-    """Horn's symmetric 4x4 matrix N of the cross-covariance ``S = sum_i w_i p_i q_i^T`` (centred points).
+    """Horn's symmetric 4x4 matrix N (1987, Section 4.A) of the cross-covariance ``S = sum_i w_i p_i q_i^T``
+    of the centred points, ``S[a, b] = S_ab`` (a, b in x, y, z).
 
-    Its eigenvector of the largest eigenvalue is the optimal unit quaternion (w, x, y, z).
+    Its eigenvector of the largest eigenvalue is the optimal unit quaternion (w, x, y, z): it maximises
+    ``q^T N q = sum_i w_i q_i . (R(q) p_i)``.
     """
     S = np.asarray(S, dtype=np.float64)
     if S.shape != (3, 3):
         raise ValueError(f"S must have shape (3, 3); got {S.shape}")
-    # Python floats: numpy's per-element overhead would dominate at this size (pose_horn calls this per frame)
-    (Sxx, Sxy, Sxz), (Syx, Syy, Syz), (Szx, Szy, Szz) = S.tolist()
+    (Sxx, Sxy, Sxz), (Syx, Syy, Syz), (Szx, Szy, Szz) = S
     return np.array(
         [
             [Sxx + Syy + Szz, Syz - Szy, Szx - Sxz, Sxy - Syx],
@@ -67,19 +69,8 @@ def horn_quaternion_matrix(S: np.ndarray) -> np.ndarray:
     )
 
 
-def _quat_to_R(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def horn(P, Q, weights=None) -> np.ndarray:
-    """Rigid transform ``T`` (4, 4) with ``Q ≈ T @ P`` by Horn's closed-form unit-quaternion method.
+    """Rigid transform ``T`` (4, 4) with ``Q ≈ T @ P`` by Horn's closed-form unit-quaternion method (1987).
 
     Parameters
     ----------
@@ -91,12 +82,15 @@ def horn(P, Q, weights=None) -> np.ndarray:
     T : (4, 4) proper rigid transform (det R = +1 always: a quaternion cannot encode a reflection).
     """
     P, Q, w = _check_pair(P, Q, weights)
+    # 1. centroids (Horn, Section 2.C): the translation maps the weighted centroid of P onto that of Q
     p0 = w @ P
     q0 = w @ Q
+    # 2. cross-covariance of the centred points, S = sum_i w_i p'_i q'_i^T (Section 4)
     S = (P - p0).T @ ((Q - q0) * w[:, None])
+    # 3. the rotation is the unit quaternion of N's largest eigenvalue (Section 4.B); eigh sorts them ascending
     evals, evecs = np.linalg.eigh(horn_quaternion_matrix(S))
-    q = evecs[:, np.argmax(evals)]
-    R = _quat_to_R(q)
+    R = R_from_quat(evecs[:, np.argmax(evals)])
+    # 4. translation from the centroids: t = q0 - R p0
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = q0 - R @ p0

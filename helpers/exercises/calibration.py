@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..calibration import intrinsics as calibration
+from .. import calibration
 from ..core import geometry
 from ._common import run_check
 

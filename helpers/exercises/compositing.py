@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..compositing import compositor as compositing
+from ..compositing import paste_affine, transform_keypoints
 from ._common import run_check
 
 __all__ = ["check_paste_keypoints"]
 
 
 def _reference(uv, angle_deg, scale, center_src, center_dst):
-    return compositing.transform_keypoints(uv, compositing.paste_affine(angle_deg, scale, center_src, center_dst))
+    return transform_keypoints(uv, paste_affine(angle_deg, scale, center_src, center_dst))
 
 
 def check_paste_keypoints(fn) -> bool:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core import geometry
-from ..pose import solvers as pose
+from ..pose import keypoint_pose as pose
 from ._common import run_check
 
 __all__ = ["check_backproject", "check_consistency_affinity"]

@@ -1,45 +1,50 @@
-"""Stage 3 (paper Section III-B, Eq. 3): clicks -> triangulated keypoints -> T_marker_obj -> labels in every frame.
+"""Stage 3 (paper Section III-C, Eq. 3): clicks -> triangulated keypoints -> T_marker_obj -> labels in every frame.
+
+The paper's method: :mod:`.triangulation` (Eq. 3) and :mod:`.labels` (Horn, propagation, box, hull mask,
+writing). Beyond it, each in a module named for what it adds: :mod:`.visibility` (ray-cast keypoint
+visibility, exact silhouettes), :mod:`.uncertainty` (predicted label error, next frame to click),
+:mod:`.label_report` (the label-quality report), :mod:`.click_planning` (which frames to click, simulated
+clicks), :mod:`.ground_truth` (labels against known poses), :mod:`.click_session` (the click tool's state),
+:mod:`.cli` (``python -m helpers label``).
 
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
 
-from .labels import (  # noqa: F401
+from .click_planning import (  # noqa: F401
+    SAMPLE_CLICK_SCENES,
+    choose_click_frames,
+    make_sample_click_files,
+    simulate_clicks,
+    write_sample_clicks,
+)
+from .click_session import (  # noqa: F401
+    ClickSession,
+)
+from .ground_truth import (  # noqa: F401
+    ground_truth_pose,
+    label_errors,
+    scene_with_object_as_marker,
+)
+from .label_report import (  # noqa: F401
     CONFIRM_PEAK_Z,
     CONFIRM_SHIFT_PX,
-    DEPTH_TOL,
-    FACING_MIN,
-    LABEL_FILES,
     RELIABLE_MARKER_STATUS,
-    SAMPLE_CLICK_SCENES,
-    SELF_OCCLUSION_EPS,
-    ClickSession,
-    LabelSet,
-    MeshCaster,
     appearance_scores,
+    label_report,
+)
+from .labels import (  # noqa: F401
+    LABEL_FILES,
+    LabelSet,
     bbox_batch,
-    choose_click_frames,
     coco_keypoints,
     fit_T_marker_obj,
-    hull_mask,
-    keypoint_visibility,
-    label_errors,
-    label_report,
     label_scene,
     labels_box_corners,
-    linear_pose_covariance,
-    make_sample_click_files,
-    ml_pose_covariance,
-    monte_carlo_uncertainty,
-    next_frame_to_annotate,
-    project_batch,
     propagate,
     refine_T_marker_obj,
-    render_object,
-    scene_with_object_as_marker,
-    simulate_clicks,
-    transform_batch,
+    scene_image_size,
+    stack_dists,
     write_labels,
-    write_sample_clicks,
 )
 from .triangulation import (  # noqa: F401
     MIN_RAY_ANGLE_DEG,
@@ -49,4 +54,20 @@ from .triangulation import (  # noqa: F401
     triangulate_clicks,
     triangulate_rays,
     triangulation_covariance,
+)
+from .uncertainty import (  # noqa: F401
+    linear_pose_covariance,
+    ml_pose_covariance,
+    monte_carlo_uncertainty,
+    next_frame_to_annotate,
+    pixel_sigma_linear,
+    pose_jacobians,
+)
+from .visibility import (  # noqa: F401
+    DEPTH_TOL,
+    FACING_MIN,
+    SELF_OCCLUSION_EPS,
+    MeshCaster,
+    keypoint_visibility,
+    render_object,
 )

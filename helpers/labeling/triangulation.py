@@ -12,7 +12,7 @@ with ``T_l`` the camera centres and ``v_l`` the unit ray directions, all in the 
 This module also gives the point's covariance from the click noise (first order) and refuses ill-conditioned
 cases: fewer than two rays, or rays so close to parallel that the depth along them is undetermined.
 
-Imports from helpers: ``geometry`` only.
+Imports from helpers: ``core.geometry`` only.
 """
 
 from __future__ import annotations
@@ -186,7 +186,7 @@ def triangulate_clicks(
 
     Parameters
     ----------
-    clicks : ``helpers.io.Clicks`` or a mapping frame id -> {keypoint index: (u, v) pixel}.
+    clicks : ``helpers.core.io.Clicks`` or a mapping frame id -> {keypoint index: (u, v) pixel}.
     T_cam_marker_by_frame : mapping frame id -> (4, 4) ``T_cam_marker`` (m) or None (no pose).
     K : (3, 3) camera matrix, or a mapping frame id -> K.
     dist : OpenCV distortion coefficients (or a mapping frame id -> coefficients, or None); clicks are on the

@@ -1,8 +1,35 @@
 """Stage 5 (paper Section III-D): the object detector and the stacked-hourglass keypoint network.
 
+``detector`` and ``hourglass`` are the two networks, ``data`` the labelled frames and training datasets,
+``training`` the loop (one device, or DDP under ``torchrun``), ``checkpoint`` the weights files, ``predict`` the
+keypoints of a scene and their evaluation; beyond the paper, ``network_tools`` (Conv+BN folding, FLOPs, a layer
+table) and ``toy`` (a tiny labelled scene for tests). The command line ``python -m helpers train`` lives in
+``helpers.networks.cli`` (not imported here, so ``python -m helpers.networks.cli`` runs it cleanly).
+
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
 
+from .checkpoint import (  # noqa: F401
+    CHECKPOINT_FORMAT,
+    KINDS,
+    build_model,
+    load_checkpoint,
+    load_models,
+    save_checkpoint,
+)
+from .data import (  # noqa: F401
+    CropAugment,
+    DetectionDataset,
+    KeypointDataset,
+    LabelledFrame,
+    color_jitter,
+    mix_items,
+    preset_items,
+    progress_bar,
+    read_labelled_frames,
+    rgb_path,
+    scene_frame_ids,
+)
 from .detector import (  # noqa: F401
     RGB_MEAN,
     RGB_STD,
@@ -28,40 +55,29 @@ from .hourglass import (  # noqa: F401
     HourglassConfig,
     Residual,
     StackedHourglass,
-    count_flops,
     crop_to_heatmap,
     decode_heatmaps,
-    fuse_conv_bn,
     gaussian_heatmaps,
     heatmap_loss,
     heatmap_to_crop,
-    layer_table,
     soft_argmax_loss,
 )
-from .training import (  # noqa: F401
-    CHECKPOINT_FORMAT,
-    KINDS,
-    SAMPLE_PRESET,
-    THREADS_POLL_STEPS,
-    CropAugment,
-    DetectionDataset,
-    KeypointDataset,
-    LabelledFrame,
-    TrainConfig,
+from .network_tools import count_flops, fuse_conv_bn, layer_table  # noqa: F401
+from .predict import (  # noqa: F401
     evaluate_scene,
-    load_checkpoint,
-    load_models,
-    make_toy_scene,
-    mix_items,
+    main_predict,
     pck,
-    plot_curves,
     predict_frame,
     predict_scene,
-    preset_items,
+    write_predictions,
+)
+from .toy import make_toy_scene  # noqa: F401
+from .training import (  # noqa: F401
+    TrainConfig,
+    plot_curves,
     read_curves,
-    read_labelled_frames,
-    save_checkpoint,
     select_device,
     train_distributed,
     train_model,
+    write_curves,
 )

@@ -59,9 +59,9 @@ class DetectorConfig:
     in_w: int = 160
     in_h: int = 120
     stride: int = 4
-    width: int = 24
+    width: int = 16
     obj_id: int = 1
-    zoom: float = 0.0
+    zoom: float = 1.8
 
     def __post_init__(self):
         if self.stride not in (2, 4):

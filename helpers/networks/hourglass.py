@@ -20,6 +20,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from .detector import RGB_MEAN, RGB_STD  # both networks normalize their input the same way
+
 __all__ = [
     "HourglassConfig",
     "Residual",
@@ -31,14 +33,8 @@ __all__ = [
     "decode_heatmaps",
     "heatmap_loss",
     "soft_argmax_loss",
-    "count_flops",
-    "fuse_conv_bn",
-    "layer_table",
 ]
 
-#: Per-channel mean / std of RGB in [0, 1] the network subtracts (ImageNet statistics, a neutral choice).
-RGB_MEAN = (0.485, 0.456, 0.406)
-RGB_STD = (0.229, 0.224, 0.225)
 
 
 @dataclass
@@ -57,10 +53,10 @@ class HourglassConfig:
     n_keypoints: int = 20
     n_stacks: int = 2
     features: int = 64
-    depth: int = 3
+    depth: int = 4
     in_size: int = 128
-    stride: int = 2
-    sigma: float = 1.5
+    stride: int = 4
+    sigma: float = 2.0
     margin: float = 1.25
     obj_id: int = 1
     body_stride: int = 0
@@ -354,87 +350,3 @@ def soft_argmax_loss(heatmaps: torch.Tensor, xy: torch.Tensor, mask: torch.Tenso
     d = (ex - xy[..., 0]).abs() + (ey - xy[..., 1]).abs()
     m = mask.to(p.dtype)
     return (d * m).sum() / m.sum().clamp(min=1.0)
-
-
-# --------------------------------------------------------------------------- inference helpers
-
-
-def fuse_conv_bn(model: nn.Module) -> nn.Module:
-    """Fold every Conv2d followed by BatchNorm2d in an ``nn.Sequential`` into one Conv2d (for inference).
-
-    Works in place on a model in eval mode and returns it; the outputs are unchanged up to rounding.
-    """
-    if model.training:
-        raise ValueError("fuse_conv_bn needs a model in eval mode (call model.eval() first)")
-    for module in model.modules():
-        if not isinstance(module, nn.Sequential):
-            continue
-        for j in range(len(module) - 1):
-            conv, bn = module[j], module[j + 1]
-            if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
-                w = conv.weight.detach()
-                b = conv.bias.detach() if conv.bias is not None else torch.zeros(w.shape[0])
-                scale = bn.weight.detach() / torch.sqrt(bn.running_var + bn.eps)
-                fused = nn.Conv2d(
-                    conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding,
-                    conv.dilation, conv.groups, bias=True,
-                )
-                fused.weight.data = w * scale.view(-1, 1, 1, 1)
-                fused.bias.data = (b - bn.running_mean) * scale + bn.bias.detach()
-                module[j] = fused
-                module[j + 1] = nn.Identity()
-    return model
-
-
-def count_flops(model: nn.Module, x: torch.Tensor) -> int:
-    """Multiply-accumulates x 2 of the model's convolutions and linear layers for input ``x`` (one forward)."""
-    total = [0]
-
-    def conv_hook(m, inp, out):
-        k = m.kernel_size[0] * m.kernel_size[1] * (m.in_channels // m.groups)
-        total[0] += 2 * k * out.numel()
-
-    def lin_hook(m, inp, out):
-        total[0] += 2 * m.in_features * out.numel()
-
-    hooks = []
-    for m in model.modules():
-        if isinstance(m, nn.Conv2d):
-            hooks.append(m.register_forward_hook(conv_hook))
-        elif isinstance(m, nn.Linear):
-            hooks.append(m.register_forward_hook(lin_hook))
-    try:
-        with torch.no_grad():
-            model(x)
-    finally:
-        for h in hooks:
-            h.remove()
-    return int(total[0])
-
-
-def layer_table(model: nn.Module, x: torch.Tensor, max_depth: int = 2) -> list[dict]:
-    """The network layer by layer: one row per module up to ``max_depth`` levels of nesting, in call order.
-
-    Each row: {"name", "type", "out_shape" (tuple), "params" (int, the module's own subtree)}; for printing the
-    architecture with the tensor shapes it produces on input ``x``.
-    """
-    rows, hooks = [], []
-    for name, m in model.named_modules():
-        depth = name.count(".") + 1 if name else 0
-        if not name or depth > max_depth:
-            continue
-
-        def hook(mod, inp, out, name=name):
-            shape = tuple(out.shape) if isinstance(out, torch.Tensor) else None
-            rows.append({"name": name, "type": type(mod).__name__, "out_shape": shape,
-                         "params": sum(p.numel() for p in mod.parameters())})
-
-        hooks.append(m.register_forward_hook(hook))
-    try:
-        with torch.no_grad():
-            model(x)
-    finally:
-        for h in hooks:
-            h.remove()
-    # a hook fires when its module finishes: parents after children; order rows by name path as called
-    return rows

@@ -1,5 +1,5 @@
-"""The synthetic twin's assets: a procedural hand tool, its 20 surface keypoints, the model files, the
-textures of tables and surroundings, and the ray caster (embree, or trimesh's fallback).
+"""The synthetic twin's assets: a procedural hand tool, its 20 surface keypoints, the model files and the
+textures of tables and surroundings.
 
 The default object is a hand tool in the spirit of the paper's drywall cutout tool (Section IV): a lathe-turned
 motor body with a bit, collet and rear cap, plus a switch block, a depth-guide plate and a cord that break its
@@ -14,6 +14,7 @@ Units: metres in memory; the files written by :func:`write_model_files` are in m
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -22,7 +23,8 @@ import cv2
 import numpy as np
 import trimesh
 
-from ..core import io as hio
+from ..core import io
+from ..core.raycast import RayCaster
 
 __all__ = [
     "TwinObject",
@@ -34,9 +36,12 @@ __all__ = [
     "default_object",
     "write_model_files",
     "MODEL_FILES",
-    "RayCaster",
+    "N_KEYPOINTS",
+    "obj_id_from_name",
     "load_texture",
     "texture_names",
+    "background_files",
+    "sample_texture",
 ]
 
 #: The model files of object ``obj_id`` inside a models folder.
@@ -83,13 +88,13 @@ _GREY = (0.30, 0.30, 0.32)
 
 
 def _srgb8(rgb) -> np.ndarray:
-    """Linear reflectance (3,) -> sRGB uint8 (4,) RGBA, for the PLY's vertex colours."""
+    """Linear reflectance (3,) -> sRGB uint8 (4,) RGBA, for the PLY's vertex colors."""
     c = np.clip(np.asarray(rgb, dtype=np.float64), 0, 1) ** (1 / 2.2)
     return np.append(np.round(c * 255), 255).astype(np.uint8)
 
 
-def _coloured(mesh: trimesh.Trimesh, face_rgb: np.ndarray) -> trimesh.Trimesh:
-    """Unmerge vertices so each face carries its own colour exactly (BOP PLYs store vertex colours)."""
+def _colored(mesh: trimesh.Trimesh, face_rgb: np.ndarray) -> trimesh.Trimesh:
+    """Unmerge vertices so each face carries its own color exactly (BOP PLYs store vertex colors)."""
     mesh = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
     v = mesh.vertices[mesh.faces].reshape(-1, 3)
     f = np.arange(len(v)).reshape(-1, 3)
@@ -101,7 +106,7 @@ def make_tool_mesh(sections: int = 96) -> trimesh.Trimesh:
     """The default object: a procedural drywall-cutout-style hand tool, about 27 cm long, metres.
 
     The body axis is the object's z axis (bit towards -z), the switch block sits on +x, the depth-guide plate on
-    -x; the origin is the centre of the bounding box. Faces carry colours as vertex colours (sRGB).
+    -x; the origin is the centre of the bounding box. Faces carry colors as vertex colors (sRGB).
 
     Parameters
     ----------
@@ -111,7 +116,7 @@ def make_tool_mesh(sections: int = 96) -> trimesh.Trimesh:
     Returns
     -------
     trimesh.Trimesh
-        About 3000 faces, vertices unmerged so that colours change sharply between parts.
+        About 3000 faces, vertices unmerged so that colors change sharply between parts.
     """
     if int(sections) < 8:
         raise ValueError(f"sections must be >= 8; got {sections}")
@@ -153,12 +158,12 @@ def make_tool_mesh(sections: int = 96) -> trimesh.Trimesh:
     # a dark label on the body's -y side and a dark grip band: texture that breaks the symmetry of the shading
     rgb[(np.abs(ang + np.pi / 2) < 0.45) & (z > -0.035) & (z < 0.030)] = _DARK
     rgb[(z > 0.062) & (z < 0.080)] = _DARK
-    parts = [_coloured(lathe, np.array([_srgb8(x) for x in rgb]))]
+    parts = [_colored(lathe, np.array([_srgb8(x) for x in rgb]))]
 
-    def box(extents, centre, colour):
+    def box(extents, centre, color):
         b = trimesh.creation.box(extents=extents)
         b.apply_translation(centre)
-        return _coloured(b, np.tile(_srgb8(colour), (len(b.faces), 1)))
+        return _colored(b, np.tile(_srgb8(color), (len(b.faces), 1)))
 
     # switch block on +x, embedded 4 mm into the body
     parts.append(box((0.024, 0.022, 0.072), (0.036 + 0.012 - 0.004, 0.0, 0.010), _DARK))
@@ -170,14 +175,14 @@ def make_tool_mesh(sections: int = 96) -> trimesh.Trimesh:
     cord = trimesh.creation.cylinder(radius=0.0065, height=0.036, sections=24)
     cord.apply_transform(trimesh.transformations.rotation_matrix(-0.5, [0, 1, 0]))
     cord.apply_translation((-0.008, 0.0, 0.133))
-    parts.append(_coloured(cord, np.tile(_srgb8(_GREY), (len(cord.faces), 1))))
+    parts.append(_colored(cord, np.tile(_srgb8(_GREY), (len(cord.faces), 1))))
     mesh = trimesh.util.concatenate(parts)
     mesh.apply_translation(-mesh.bounds.mean(axis=0))
     return mesh
 
 
 def face_albedo(mesh: trimesh.Trimesh) -> np.ndarray:
-    """Linear reflectance (F, 3) of each face from the mesh's colours; grey where it has none."""
+    """Linear reflectance (F, 3) of each face from the mesh's colors; grey where it has none."""
     try:
         kind = mesh.visual.kind
     except AttributeError:
@@ -203,26 +208,6 @@ def _tangent_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a = np.cross(n, helper)
     a /= np.linalg.norm(a, axis=1, keepdims=True)
     return a, np.cross(n, a)
-
-
-def _first_hit(mesh: trimesh.Trimesh, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-    """Distance to the first hit along each ray (inf for a miss), with embree when it is installed."""
-    try:
-        from embreex import mesh_construction, rtcore_scene
-
-        scene = rtcore_scene.EmbreeScene()
-        mesh_construction.TriangleMesh(scene, mesh.triangles.astype(np.float32))
-        res = scene.run(origins.astype(np.float32), dirs.astype(np.float32), output=1)
-        t = res["tfar"].astype(np.float64)
-        t[res["geomID"] < 0] = np.inf
-        return t
-    except ImportError:
-        from trimesh.ray.ray_triangle import RayMeshIntersector
-
-        loc, idx_ray, _ = RayMeshIntersector(mesh).intersects_location(origins, dirs, multiple_hits=False)
-        t = np.full(len(origins), np.inf)
-        t[idx_ray] = np.linalg.norm(loc - origins[idx_ray], axis=1)
-        return t
 
 
 def surface_keypoints(
@@ -278,16 +263,17 @@ def surface_keypoints(
     for k in range(8):
         th = 2 * np.pi * k / 8
         dirs.append(0.6 * nrm + 0.8 * (np.cos(th) * a + np.sin(th) * b))
+    caster = RayCaster(mesh)
     escapes = np.zeros(len(pts), dtype=bool)
     for d in dirs:
-        escapes |= ~np.isfinite(_first_hit(mesh, pts + eps * nrm, d))
+        escapes |= ~np.isfinite(caster.first_hit(pts + eps * nrm, d))
     # (b) locally flat: rays cast back along -n from a ring around the point all hit its tangent plane
     lift = 2.0 * flat_radius
     flat = np.ones(len(pts), dtype=bool)
     for k in range(8):
         th = 2 * np.pi * k / 8
         o = pts + flat_radius * (np.cos(th) * a + np.sin(th) * b) + lift * nrm
-        t = _first_hit(mesh, o, -nrm)
+        t = caster.first_hit(o, -nrm)
         flat &= np.abs(t - lift) < 0.1 * flat_radius
     ok = escapes & flat
     if ok.sum() < n:
@@ -354,7 +340,7 @@ def models_info_entry(mesh: trimesh.Trimesh) -> dict:
         hull = hull[:: int(np.ceil(len(hull) / 4000))]
     d = np.sqrt(((hull[:, None, :] - hull[None, :, :]) ** 2).sum(-1)).max()
     lo, hi = v.min(axis=0), v.max(axis=0)
-    mm = hio.MM_PER_M
+    mm = io.MM_PER_M
     return {
         "diameter": float(d * mm),
         "min_x": float(lo[0] * mm),
@@ -367,7 +353,7 @@ def models_info_entry(mesh: trimesh.Trimesh) -> dict:
 
 
 def write_model_files(folder, obj: TwinObject, overwrite: bool = False) -> list[Path]:
-    """Write a BOP models folder for ``obj``: PLY (mm, vertex colours), models_info.json, keypoints JSON, .pp.
+    """Write a BOP models folder for ``obj``: PLY (mm, vertex colors), models_info.json, keypoints JSON, .pp.
 
     Returns the paths written.
     """
@@ -376,13 +362,13 @@ def write_model_files(folder, obj: TwinObject, overwrite: bool = False) -> list[
     oid = int(obj.obj_id)
     ply, info, kp_json, pp = (folder / f.format(oid) if "{" in f else folder / f for f in MODEL_FILES)
     mesh_mm = obj.mesh.copy()
-    mesh_mm.apply_scale(hio.MM_PER_M)
+    mesh_mm.apply_scale(io.MM_PER_M)
     data = mesh_mm.export(file_type="ply", encoding="binary")
-    hio.atomic_write_bytes(ply, data, overwrite=overwrite)
-    hio.write_json(info, {str(oid): models_info_entry(obj.mesh)}, overwrite=overwrite)
-    kp = hio.Keypoints(points=obj.keypoints, names=list(obj.names), obj_id=oid)
-    hio.write_keypoints(kp_json, kp, overwrite=overwrite)
-    hio.write_pp(pp, kp, overwrite=overwrite, mesh_name=ply.name)
+    io.atomic_write_bytes(ply, data, overwrite=overwrite)
+    io.write_json(info, {str(oid): models_info_entry(obj.mesh)}, overwrite=overwrite)
+    kp = io.Keypoints(points=obj.keypoints, names=list(obj.names), obj_id=oid)
+    io.write_keypoints(kp_json, kp, overwrite=overwrite)
+    io.write_pp(pp, kp, overwrite=overwrite, mesh_name=ply.name)
     return [ply, info, kp_json, pp]
 
 
@@ -394,18 +380,32 @@ def default_object(seed: int = 0) -> TwinObject:
     return TwinObject(mesh=mesh, albedo=face_albedo(mesh), keypoints=pts, keypoint_normals=nrm, names=names, obj_id=1)
 
 
-def load_object(mesh_path, keypoints_path=None, obj_id: int = 1, units: str = "mm", seed: int = 0) -> TwinObject:
+def obj_id_from_name(path) -> int | None:
+    """The BOP object id in a model file's name (``obj_000008.ply`` -> 8), or None for another name."""
+    m = re.fullmatch(r"obj_(\d+)", Path(path).stem)
+    return int(m.group(1)) if m else None
+
+
+def load_object(mesh_path, keypoints_path=None, obj_id: int | None = None, units: str = "mm",
+                seed: int = 0) -> TwinObject:
     """Load any PLY/OBJ mesh (``units`` on disk, BOP: mm) as a twin object.
 
-    Keypoints come from ``keypoints_path`` (a keypoints JSON or MeshLab .pp, mm) when given, else from
-    :func:`surface_keypoints`. A file that fails to load raises ValueError naming it.
+    ``obj_id`` defaults to the id in a BOP file name (``obj_000008.ply`` -> 8), else 1; an ``obj_id`` that
+    contradicts the file name raises ValueError. Keypoints come from ``keypoints_path`` (a keypoints JSON or
+    MeshLab .pp, mm) when given, else from :func:`surface_keypoints`. A file that fails to load raises
+    ValueError naming it.
     """
     mesh_path = Path(mesh_path)
-    mesh = hio.read_mesh(mesh_path, units=units)
+    named = obj_id_from_name(mesh_path)
+    if obj_id is None:
+        obj_id = 1 if named is None else named
+    elif named is not None and int(obj_id) != named:
+        raise ValueError(f"obj_id {obj_id} contradicts the model file name {mesh_path.name} (object {named})")
+    mesh = io.read_mesh(mesh_path, units=units)
     if not np.all(np.isfinite(mesh.vertices)):
         raise ValueError(f"{mesh_path} has non-finite vertices")
     if keypoints_path is not None:
-        kp = hio.read_keypoints(keypoints_path)
+        kp = io.read_keypoints(keypoints_path)
         pts = kp.points
         names = list(kp.names)
         nrm = _keypoint_normals(mesh, pts)
@@ -413,7 +413,7 @@ def load_object(mesh_path, keypoints_path=None, obj_id: int = 1, units: str = "m
         pts, nrm = surface_keypoints(mesh, N_KEYPOINTS, seed=seed)
         names = [f"kp{i:02d}" for i in range(len(pts))]
     return TwinObject(mesh=mesh, albedo=face_albedo(mesh), keypoints=pts, keypoint_normals=nrm, names=names,
-                      obj_id=obj_id)
+                      obj_id=int(obj_id))
 
 
 # --------------------------------------------------------------------------- textures
@@ -421,7 +421,7 @@ def load_object(mesh_path, keypoints_path=None, obj_id: int = 1, units: str = "m
 
 _PHOTOS = ("astronaut", "coffee", "chelsea", "rocket", "brick", "grass", "gravel", "camera", "coins", "moon")
 _PROCEDURAL = ("wood", "cloth", "felt", "marble")
-# colour tints for the grey photos (linear RGB)
+# color tints for the grey photos (linear RGB)
 _TINTS = {"brick": (0.85, 0.45, 0.32), "grass": (0.45, 0.75, 0.35), "gravel": (0.80, 0.74, 0.66)}
 
 
@@ -482,14 +482,16 @@ def load_texture(name: str) -> np.ndarray:
         return np.ascontiguousarray((img[..., :3].astype(np.float32) / 255.0) ** 2.2)
     p = Path(name)
     if p.is_file():
-        return np.ascontiguousarray((hio.read_image(p).astype(np.float32) / 255.0) ** 2.2)
+        return np.ascontiguousarray((io.read_image(p).astype(np.float32) / 255.0) ** 2.2)
     raise ValueError(f"unknown texture {name!r}: not a built-in ({texture_names()}) nor an image file")
 
 
 _IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
 
-def _background_files(folder) -> list[str]:
+def background_files(folder) -> list[str]:
+    """The image files of a folder of background photos, sorted; FileNotFoundError or ValueError when there are
+    none."""
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"background folder {folder} does not exist")
@@ -499,7 +501,7 @@ def _background_files(folder) -> list[str]:
     return files
 
 
-def _sample_texture(tex: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+def sample_texture(tex: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Bilinear lookup of ``tex`` at texel coordinates (N,) with mirrored tiling; returns (N, 3)."""
     h, w = tex.shape[:2]
     u = np.mod(u, 2 * w)
@@ -513,86 +515,3 @@ def _sample_texture(tex: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray
     mv = np.pad(v.astype(np.float32), (0, pad)).reshape(-1, cols)
     out = cv2.remap(tex, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
     return out.reshape(-1, 3)[:n]
-
-
-# --------------------------------------------------------------------------- ray casting
-
-
-class RayCaster:
-    """First-hit ray casting against a set of triangle meshes: embree when available, else trimesh's caster.
-
-    Parameters
-    ----------
-    meshes : list of (T, 3, 3) float arrays
-        Triangles of each geometry, metres; a hit reports which geometry (its index) and which triangle.
-    backend : {"auto", "embree", "trimesh"}
-        "trimesh" forces :class:`trimesh.ray.ray_triangle.RayMeshIntersector` (pure numpy, slow).
-    """
-
-    def __init__(self, meshes, backend: str = "auto"):
-        if backend not in ("auto", "embree", "trimesh"):
-            raise ValueError(f"backend must be 'auto', 'embree' or 'trimesh'; got {backend!r}")
-        self.tris = [np.asarray(t, dtype=np.float64).reshape(-1, 3, 3) for t in meshes]
-        self.offsets = np.cumsum([0] + [len(t) for t in self.tris])
-        self._embree = None
-        if backend in ("auto", "embree"):
-            try:
-                from embreex import mesh_construction, rtcore_scene
-
-                self._embree = rtcore_scene.EmbreeScene()
-                for t in self.tris:
-                    if len(t):
-                        mesh_construction.TriangleMesh(self._embree, t.astype(np.float32))
-                self._geom_ids = [i for i, t in enumerate(self.tris) if len(t)]
-            except ImportError:
-                if backend == "embree":
-                    raise
-                self._embree = None
-        if self._embree is None:
-            allt = np.concatenate(self.tris) if self.offsets[-1] else np.zeros((0, 3, 3))
-            self._mesh = trimesh.Trimesh(allt.reshape(-1, 3), np.arange(len(allt) * 3).reshape(-1, 3), process=False)
-            try:
-                import rtree  # noqa: F401  (trimesh's fallback caster indexes triangles with it)
-            except ImportError as e:
-                raise ImportError(
-                    "ray casting needs embreex (pip install embreex) or, for trimesh's slower fallback, rtree "
-                    "(pip install rtree)"
-                ) from e
-            from trimesh.ray.ray_triangle import RayMeshIntersector
-
-            self._rmi = RayMeshIntersector(self._mesh) if len(allt) else None
-        self.backend = "embree" if self._embree is not None else "trimesh"
-
-    def cast(self, origins, dirs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """First hits of rays (N, 3) origins and unit directions: (distance (N,) inf on a miss, geometry index
-        (N,) -1 on a miss, triangle index within that geometry (N,))."""
-        origins = np.ascontiguousarray(np.broadcast_to(origins, np.shape(dirs)))
-        n = len(dirs)
-        t = np.full(n, np.inf)
-        geom = np.full(n, -1, dtype=np.int64)
-        prim = np.full(n, -1, dtype=np.int64)
-        if n == 0 or self.offsets[-1] == 0:
-            return t, geom, prim
-        if self._embree is not None:
-            r = self._embree.run(origins.astype(np.float32), np.asarray(dirs, dtype=np.float32), output=1)
-            hit = r["geomID"] >= 0
-            t[hit] = r["tfar"][hit]
-            geom[hit] = np.asarray(self._geom_ids)[r["geomID"][hit]]
-            prim[hit] = r["primID"][hit]
-            return t, geom, prim
-        loc, idx_ray, idx_tri = self._rmi.intersects_location(origins, dirs, multiple_hits=False)
-        t[idx_ray] = np.einsum("ij,ij->i", loc - origins[idx_ray], np.asarray(dirs)[idx_ray])
-        g = np.searchsorted(self.offsets, idx_tri, side="right") - 1
-        geom[idx_ray] = g
-        prim[idx_ray] = idx_tri - self.offsets[g]
-        return t, geom, prim
-
-    def occluded(self, origins, dirs) -> np.ndarray:
-        """True (N,) where a ray hits anything."""
-        origins = np.ascontiguousarray(np.broadcast_to(origins, np.shape(dirs)))
-        if len(dirs) == 0 or self.offsets[-1] == 0:
-            return np.zeros(len(dirs), dtype=bool)
-        if self._embree is not None:
-            r = self._embree.run(origins.astype(np.float32), np.asarray(dirs, dtype=np.float32), query="OCCLUDED")
-            return np.asarray(r) >= 0
-        return self._rmi.intersects_any(origins, dirs)

@@ -1,5 +1,6 @@
 """Figures and 3D scenes for the notebooks (matplotlib, meshcat). Not a pipeline stage: it may import any stage."""
 
+from .clicks import ClickTool, canvas_to_image, click_tool, image_to_canvas  # noqa: F401
 from .figures import (  # noqa: F401
     keypoint_colors,
     draw_keypoints,
@@ -15,3 +16,4 @@ from .figures import (  # noqa: F401
     add_trajectory,
     save_html,
 )
+from .pose_figure import draw_pose_outlines, pose_outline  # noqa: F401

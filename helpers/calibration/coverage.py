@@ -1,0 +1,35 @@
+"""Corner coverage of a calibration: are the image borders, where lens distortion is strongest, measured?
+
+Where no view put a corner, the distortion polynomial is extrapolated, not fitted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["coverage_map", "coverage_report"]
+
+
+def coverage_map(corner_sets, image_size, cells=(8, 6)) -> np.ndarray:
+    """Corner counts per image cell: (cells_y, cells_x) int array over ``image_size`` (w, h).
+
+    ``corner_sets`` is a list of (N_i, 2) pixel arrays. Empty cells at the border mean the lens distortion
+    there is extrapolated, not measured.
+    """
+    w, h = (int(x) for x in image_size)
+    cx, cy = (int(x) for x in cells)
+    counts = np.zeros((cy, cx), dtype=int)
+    for c in corner_sets:
+        uv = np.asarray(c, dtype=np.float64).reshape(-1, 2)
+        ix = np.clip((uv[:, 0] / w * cx).astype(int), 0, cx - 1)
+        iy = np.clip((uv[:, 1] / h * cy).astype(int), 0, cy - 1)
+        np.add.at(counts, (iy, ix), 1)
+    return counts
+
+
+def coverage_report(counts) -> dict:
+    """``fraction`` of all cells and ``border_fraction`` of the outer ring of cells holding >= 1 corner."""
+    counts = np.asarray(counts)
+    border = np.ones_like(counts, dtype=bool)
+    border[1:-1, 1:-1] = False
+    return {"fraction": float((counts > 0).mean()), "border_fraction": float((counts[border] > 0).mean())}

@@ -1,0 +1,71 @@
+"""``python -m helpers label``: clicks -> ``T_marker_obj`` -> labels, the report and the masks of a video."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..core import io
+from .label_report import label_report
+from .labels import LABEL_FILES, label_scene, write_labels
+from .visibility import MeshCaster
+
+__all__ = ["main"]
+
+
+def _find_mesh(kp_path: Path, scene_root: Path, obj_id: int) -> Path | None:
+    name = f"obj_{obj_id:06d}.ply"
+    for d in (kp_path.parent, kp_path.parent / "models", scene_root.parent / "models", scene_root / "models"):
+        if (d / name).is_file():
+            return d / name
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m helpers label SCENE --clicks C --keypoints KP [--mesh M] --out OUT [--overwrite]``."""
+    ap = argparse.ArgumentParser(prog="python -m helpers label",
+                                 description="clicks -> T_marker_obj -> labels for every frame of SCENE (a BOP "
+                                             "scene whose scene_camera.json holds T_cam_marker)")
+    ap.add_argument("scene", type=Path, help="BOP scene folder (scene_camera.json with cam_R_w2c/cam_t_w2c, rgb/)")
+    ap.add_argument("--clicks", type=Path, required=True, help="click file (JSON: frame -> keypoint -> [u, v])")
+    ap.add_argument("--keypoints", type=Path, required=True, help="model keypoints (JSON in mm, or MeshLab .pp)")
+    ap.add_argument("--mesh", type=Path, default=None, help="model mesh in mm (default: obj_XXXXXX.ply beside the "
+                                                           "keypoints or in models/)")
+    ap.add_argument("--obj-id", type=int, default=None, help="object id (default: the click file's)")
+    ap.add_argument("--out", type=Path, required=True, help="output folder (a BOP scene of labels)")
+    ap.add_argument("--sigma-px", type=float, default=2.0, help="click noise, px (default 2)")
+    ap.add_argument("--marker-sigma-deg", type=float, default=0.1, help="marker rotation error per axis, deg")
+    ap.add_argument("--marker-sigma-mm", type=float, default=1.0, help="marker translation error per axis, mm")
+    ap.add_argument("--mc-samples", type=int, default=100, help="Monte-Carlo samples for the report")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-occlusion", action="store_true", help="skip the visibility tests")
+    ap.add_argument("--no-appearance", action="store_true", help="skip the image check for a moved object")
+    ap.add_argument("--drop-flagged", action="store_true", help="leave frames the report flags out of the labels")
+    ap.add_argument("--overwrite", action="store_true", help="replace existing labels in OUT")
+    a = ap.parse_args(argv)
+    scene = io.BopScene(a.scene)
+    clicks = io.read_clicks(a.clicks)
+    obj_id = a.obj_id if a.obj_id is not None else clicks.obj_id
+    kp = io.read_keypoints(a.keypoints, obj_id=obj_id)
+    mesh_path = a.mesh if a.mesh is not None else _find_mesh(a.keypoints, a.scene, kp.obj_id)
+    mesh = io.read_mesh(mesh_path) if mesh_path is not None else None
+    out = Path(a.out)
+    existing = [n for n in LABEL_FILES if (out / n).exists()]
+    if existing and not a.overwrite:
+        raise FileExistsError(f"{out} already holds labels ({', '.join(existing)}); pass --overwrite to replace them")
+    caster = MeshCaster(mesh) if mesh is not None else None
+    labels = label_scene(scene, clicks, kp, mesh, sigma_px=a.sigma_px, occlusion=not a.no_occlusion, caster=caster)
+    report = label_report(labels, scene, mesh, sigma_px=a.sigma_px, marker_sigma_deg=a.marker_sigma_deg,
+                          marker_sigma_mm=a.marker_sigma_mm, n_mc=a.mc_samples, seed=a.seed,
+                          check_appearance=not a.no_appearance)
+    write_labels(labels, scene, out, mesh, report=report, names=kp.names, overwrite=a.overwrite, caster=caster,
+                 drop_flagged=a.drop_flagged)
+    fl = report["flagged"]
+    print(f"labelled {len(labels.frame_ids)} frames of {scene.root} -> {out}")
+    print(f"  T_marker_obj from {len(labels.triangulation.points)} keypoints, {labels.clicks.n_clicks()} clicks; "
+          f"click residual median {report['clicks']['label_px_median']:.2f} px; predicted label sigma median "
+          f"{report['uncertainty']['sigma_px_median']:.2f} px")
+    print(f"  flagged: no pose {len(fl['no_camera_pose'])}, marker unreliable {len(fl['marker_unreliable'])}, "
+          f"object moved {len(fl['object_moved'])}, inconsistent clicked frames {fl['clicked_frame_inconsistent']}")
+    print(f"  next frame worth annotating: {report['next_frame']['frame']}")
+    return 0

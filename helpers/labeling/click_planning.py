@@ -1,0 +1,262 @@
+"""Which frames and keypoints to click, and simulated clicks from ground truth (the sample click files).
+
+The paper chooses the annotated frames by hand ("viewpoints distinct but at least 6 common keypoints visible
+in all frames", Section IV-A). :func:`choose_click_frames` makes that choice by the label error it predicts;
+:func:`simulate_clicks` clicks like a careful annotator from a scene's ground truth (how the committed
+``data_samples/clicks/*.json`` were made, :func:`make_sample_click_files`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..core import io
+from ..core.geometry import invert_T, project_points, transform_points
+from .ground_truth import ground_truth_pose
+from .labels import scene_image_size
+from .uncertainty import pose_jacobians
+from .visibility import MeshCaster, keypoint_visibility
+
+__all__ = [
+    "SAMPLE_CLICK_SCENES",
+    "simulate_clicks",
+    "choose_click_frames",
+    "write_sample_clicks",
+    "make_sample_click_files",
+]
+
+
+def simulate_clicks(scene, keypoints: io.Keypoints, frames: Sequence[int], kp_indices: Sequence[int],
+                    noise_px: float = 2.0, seed: int = 0, obj_id: int | None = None) -> io.Clicks:
+    """Clicks a careful annotator would make, from ground truth: the GT projection of each keypoint plus noise.
+
+    Parameters
+    ----------
+    scene : BopScene (or folder) with scene_gt.json (the true ``T_cam_obj``) and scene_camera.json (K, dist).
+    keypoints : model keypoints; ``obj_id`` defaults to ``keypoints.obj_id``.
+    frames, kp_indices : which frames and keypoints to click.
+    noise_px : standard deviation (px) of isotropic Gaussian click noise.
+    seed : seed of the noise.
+
+    Returns
+    -------
+    io.Clicks with ``frames[f][k] = uv`` (as captured, i.e. with the lens distortion of the images).
+    """
+    if not isinstance(scene, io.BopScene):
+        scene = io.BopScene(scene)
+    obj_id = int(keypoints.obj_id if obj_id is None else obj_id)
+    rng = np.random.default_rng(seed)
+    P = np.asarray(keypoints.points)[list(kp_indices)]
+    out: dict[int, dict[int, np.ndarray]] = {}
+    for fid in frames:
+        T = ground_truth_pose(scene, fid, obj_id)
+        if T is None:
+            raise ValueError(f"frame {fid} has no ground truth of obj_id {obj_id}")
+        cam = scene.cameras[int(fid)]
+        uv = project_points(transform_points(T, P), cam.K, cam.dist) + rng.normal(0.0, noise_px, (len(P), 2))
+        out[int(fid)] = {int(k): uv[i] for i, k in enumerate(kp_indices)}
+    return io.Clicks(obj_id=obj_id, frames=out)
+
+
+def _choose_by_uncertainty(vis, P, n, n_kp, sigma_px, max_combos, T_cam_obj, Ks, start=None):
+    """The frames and keypoints (indices) with the smallest predicted label error, or None.
+
+    The score is the mean over the candidate frames of the first-order pixel spread of all model keypoints,
+    for the maximum-likelihood pose (:func:`ml_pose_covariance`) from ``sigma_px`` clicks on the chosen
+    keypoints in the chosen frames (object frame = marker frame, ground-truth ``T_cam_obj``). Exhaustive when
+    there are at most ``max_combos`` frame combinations (keypoint subsets too, up to 30 per combination);
+    else local search (single-frame swaps) from ``start``, keypoints by farthest-point sampling.
+    """
+    import itertools
+
+    m = len(T_cam_obj)
+    G = pose_jacobians(T_cam_obj, Ks, np.eye(4), P)  # (m, K, 2, 6)
+    info_fk = np.einsum("fkai,fkaj->fkij", G, G)  # (m, K, 6, 6), per px^2
+    eval_sel = np.linspace(0, m - 1, min(m, 60)).round().astype(int)
+    G_eval = G[eval_sel]
+
+    def predicted(info):
+        cov6 = sigma_px**2 * np.linalg.pinv(info)
+        var = np.einsum("fnad,de,fnae->fn", G_eval, cov6, G_eval)
+        return float(np.mean(np.sqrt(np.mean(np.maximum(var, 0), axis=1))))
+
+    def score(c, all_subsets=True):
+        common = np.flatnonzero(np.logical_and.reduce(vis[c]))
+        if common.size < n_kp:
+            return np.inf, None
+        per_kp = info_fk[c].sum(axis=0)  # (K, 6, 6)
+        if all_subsets and math.comb(common.size, n_kp) <= 30:
+            subsets = [list(s) for s in itertools.combinations(common.tolist(), n_kp)]
+        else:
+            subsets = [_farthest(P, common, n_kp)]
+        return min(((predicted(per_kp[ks].sum(axis=0)), ks) for ks in subsets), key=lambda t: t[0])
+
+    if math.comb(m, n) <= max_combos:
+        best, best_err = None, np.inf
+        for combo in itertools.combinations(range(m), n):
+            e, ks = score(list(combo))
+            if e < best_err:
+                best, best_err = (list(combo), ks), e
+        return best
+    if start is None:
+        return None
+    # Too many combinations: improve a start set by swapping one frame at a time while the error drops.
+    c = list(start)
+    err = score(c, all_subsets=False)[0]
+    for _ in range(3):
+        improved = False
+        for j in range(n):
+            for alt in range(m):
+                if alt in c:
+                    continue
+                trial = c[:j] + [alt] + c[j + 1:]
+                e = score(trial, all_subsets=False)[0]
+                if e < err:
+                    c, err, improved = trial, e, True
+        if not improved:
+            break
+    e, ks = score(c)
+    return (c, ks) if ks is not None else None
+
+
+def _farthest(P: np.ndarray, idx: np.ndarray, n: int) -> list[int]:
+    """``n`` of the keypoints ``idx`` spread out in 3D (farthest-point sampling from the most outlying)."""
+    pts = P[idx]
+    pick = [int(np.argmax(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))]
+    while len(pick) < n:
+        dmin = np.linalg.norm(pts[:, None] - pts[pick][None], axis=2).min(axis=1)
+        pick.append(int(np.argmax(dmin)))
+    return [int(idx[i]) for i in pick]
+
+
+def _spread_frames(ang: np.ndarray, vis: np.ndarray, n: int, n_kp: int):
+    """Greedy farthest-point choice of n frames by view angle sharing >= n_kp visible keypoints (or None)."""
+    m = len(ang)
+    best, best_score = None, -1.0
+    for start in range(m):
+        chosen = [start]
+        common = vis[start].copy()
+        while len(chosen) < n:
+            ok = (vis & common).sum(axis=1) >= n_kp
+            ok[chosen] = False
+            if not ok.any():
+                break
+            nxt = int(np.argmax(np.where(ok, ang[:, chosen].min(axis=1), -1.0)))
+            chosen.append(nxt)
+            common &= vis[nxt]
+        if len(chosen) == n:
+            sc = ang[np.ix_(chosen, chosen)][np.triu_indices(n, 1)].min()
+            if sc > best_score:
+                best, best_score = chosen, sc
+    return best
+
+
+def choose_click_frames(scene, keypoints: io.Keypoints, mesh=None, n_frames: int = 5, n_keypoints: int = 6,
+                        candidates: Sequence[int] | None = None, obj_id: int | None = None,
+                        min_visib_fract: float = 0.3, image_size: tuple[int, int] | None = None,
+                        sigma_px: float = 2.0, max_combos: int = 20000) -> tuple[list[int], list[int]]:
+    """Pick the frames and keypoints to click: distinct viewpoints, keypoints visible in all (paper, IV-A).
+
+    With at most ``max_combos`` frame combinations, every combination (and every keypoint subset of up to 30)
+    is scored by the label error it predicts — the first-order pixel error of all model keypoints over the
+    candidate frames, for the pose fitted to ``sigma_px``-noisy clicks (ground-truth poses; the refined,
+    maximum-likelihood fit of :func:`label_scene`) — and the best is kept: widely spread views and keypoints
+    that pin the rotation. With more combinations, a greedy farthest-point choice of viewing directions is
+    improved by single-frame swaps under the same score.
+    Chosen keypoints are visible in every chosen frame: in the image, not self-occluded, and not occluded
+    per the scene's scene_kpts.json where it exists. Frames with ``visib_fract`` < ``min_visib_fract``
+    (scene_gt_info.json) are not candidates.
+
+    Returns (frame ids, keypoint indices), both sorted.
+    """
+    if not isinstance(scene, io.BopScene):
+        scene = io.BopScene(scene)
+    obj_id = int(keypoints.obj_id if obj_id is None else obj_id)
+    size = scene_image_size(scene, image_size)
+    caster = MeshCaster(mesh) if mesh is not None else None
+    P = np.asarray(keypoints.points)
+    cand, centres, vis_sets, T_co, Ks = [], [], [], [], []
+    for fid in (scene.frame_ids if candidates is None else candidates):
+        T = ground_truth_pose(scene, fid, obj_id)
+        if T is None or scene.cameras[int(fid)].T_cam_marker is None:
+            continue
+        inst = [i.obj_id for i in scene.gt[int(fid)]].index(obj_id)
+        if scene.gt_info is not None and scene.gt_info.get(int(fid)):
+            vf = scene.gt_info[int(fid)][inst].get("visib_fract")
+            if vf is not None and vf < min_visib_fract:
+                continue
+        cam = scene.cameras[int(fid)]
+        uv = project_points(transform_points(T, P), cam.K, cam.dist)
+        vis = keypoint_visibility(caster, T[None], P, uv[None], size)[0]
+        if scene.kpts is not None and scene.kpts.get(int(fid)):
+            rows = [r for r in scene.kpts[int(fid)] if r["obj_id"] == obj_id]
+            if rows and rows[0]["keypoints"].shape[0] == len(P):
+                vis &= rows[0]["keypoints"][:, 2] > 0
+        cand.append(int(fid))
+        centres.append(invert_T(T)[:3, 3])
+        vis_sets.append(vis)
+        T_co.append(T)
+        Ks.append(cam.K)
+    if len(cand) < n_frames:
+        raise ValueError(f"only {len(cand)} candidate frames show obj_id {obj_id}; {n_frames} requested")
+    centres, vis_sets = np.array(centres), np.array(vis_sets)
+    views = centres / np.linalg.norm(centres, axis=1, keepdims=True)
+    ang = np.degrees(np.arccos(np.clip(views @ views.T, -1, 1)))
+    start = _spread_frames(ang, vis_sets, n_frames, n_keypoints) if math.comb(len(cand), n_frames) > max_combos \
+        else None
+    pick = _choose_by_uncertainty(vis_sets, P, n_frames, n_keypoints, sigma_px, max_combos, np.array(T_co),
+                                  np.array(Ks), start)
+    if pick is None:
+        raise ValueError(f"no {n_frames} of the {len(cand)} candidate frames share {n_keypoints} visible keypoints; "
+                         "ask for fewer frames or keypoints")
+    return sorted(cand[i] for i in pick[0]), sorted(pick[1])
+
+
+def write_sample_clicks(scene, keypoints: io.Keypoints, mesh, out, n_frames: int = 5, n_keypoints: int = 6,
+                        noise_px: float = 2.0, seed: int = 0, overwrite: bool = False) -> Path:
+    """Write a simulated click file for a sample video (how data_samples/clicks/*.json were made).
+
+    Frames and keypoints come from :func:`choose_click_frames` over the frames of ``scene`` (use the quick
+    render: its frame ids exist in the full render too), the clicks from :func:`simulate_clicks` (ground-truth
+    projection + ``noise_px`` Gaussian noise, ``seed``). The file is a normal click file with a ``note``
+    saying that it was simulated and how.
+    """
+    if not isinstance(scene, io.BopScene):
+        scene = io.BopScene(scene)
+    frames, ks = choose_click_frames(scene, keypoints, mesh, n_frames=n_frames, n_keypoints=n_keypoints)
+    clicks = simulate_clicks(scene, keypoints, frames, ks, noise_px=noise_px, seed=seed)
+    manifest = scene.root.parent / ".complete"
+    renderer = io.read_json(manifest).get("renderer") if manifest.is_file() else None
+    data = {
+        "note": (f"simulated clicks, not a human's: ground-truth projection of keypoints {ks} in frames {frames} of "
+                 f"the rendered twin scene '{scene.root.name}' plus {noise_px:g} px Gaussian noise (seed {seed}); made "
+                 "by helpers.labeling.write_sample_clicks"),
+        "made_from": {"scene": scene.root.name, "renderer": renderer, "noise_px": noise_px, "seed": seed},
+        "obj_id": int(clicks.obj_id),
+        "frames": {str(f): {str(k): [round(float(x), 3) for x in uv] for k, uv in kps.items()}
+                   for f, kps in clicks.frames.items()},
+    }
+    return io.write_json(out, data, overwrite=overwrite)
+
+
+SAMPLE_CLICK_SCENES = ("train_a", "train_b", "train_c")
+
+
+def make_sample_click_files(generated=None, out=None, overwrite: bool = True) -> list[Path]:
+    """(Re)make data_samples/clicks/<scene>.json for the sample training videos (seeds 0, 1, 2).
+
+    Run it on the quick render (``WORKBOOK_QUICK=1``): its frame ids exist in the full render too. The files
+    record the renderer version they were made from; re-run this after the samples' renderer changes.
+    """
+    from ..core import config
+
+    generated = Path(generated) if generated is not None else config.GENERATED
+    out = Path(out) if out is not None else config.DATA_SAMPLES / "clicks"
+    kp = io.read_keypoints(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json")
+    mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
+    return [write_sample_clicks(generated / name, kp, mesh, out / f"{name}.json", seed=i, overwrite=overwrite)
+            for i, name in enumerate(SAMPLE_CLICK_SCENES)]

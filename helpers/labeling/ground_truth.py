@@ -1,0 +1,87 @@
+"""Labels against known poses: a test scene whose marker is an object's ground truth, and the label errors.
+
+For evaluation, beyond the paper: real frames with known camera motion (LM-O, where every object has ground
+truth) become a labelling problem by taking one object's pose as the marker; the labels of another are then
+compared with its ground truth.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..core import io
+from ..core.geometry import project_points, rotation_error_deg, transform_points
+from .labels import LabelSet
+
+__all__ = ["ground_truth_pose", "scene_with_object_as_marker", "label_errors"]
+
+
+def ground_truth_pose(scene, fid: int, obj_id: int) -> np.ndarray | None:
+    """The true ``T_cam_obj`` (4, 4) of ``obj_id`` in frame ``fid`` (scene_gt.json), or None where it is absent."""
+    if scene.gt is None:
+        raise ValueError(f"{scene.root} has no scene_gt.json to simulate clicks from")
+    for inst in scene.gt.get(int(fid), []):
+        if inst.obj_id == obj_id:
+            return inst.T_cam_obj
+    return None
+
+
+def scene_with_object_as_marker(src, marker_obj_id: int, out, keep_obj_ids: Sequence[int] | None = None,
+                                overwrite: bool = False) -> io.BopScene:
+    """A scene whose "marker" is one object's ground-truth pose: real frames with known camera motion.
+
+    Writes ``out/scene_camera.json`` with ``T_cam_marker = T_cam_obj`` of ``marker_obj_id`` (frames without
+    that object get no pose), ``out/scene_gt.json`` / ``scene_gt_info.json`` with the objects ``keep_obj_ids``
+    (all others by default) and links ``rgb/`` ``depth/``. Used for LM-O, where the camera moves around a
+    static table and every object has ground truth.
+    """
+    src_scene = io.BopScene(src)
+    if src_scene.gt is None:
+        raise ValueError(f"{src}: scene_gt.json is needed to take a marker from an object")
+    out = Path(out)
+    cams, gt, info = {}, {}, {}
+    for fid in src_scene.frame_ids:
+        cam = src_scene.cameras[fid]
+        T = ground_truth_pose(src_scene, fid, marker_obj_id)
+        cams[fid] = io.Camera(K=cam.K, depth_scale=cam.depth_scale, T_cam_marker=T, dist=cam.dist,
+                                   extra=dict(cam.extra))
+        insts = src_scene.gt.get(fid, [])
+        keep = [i for i, g in enumerate(insts) if g.obj_id != marker_obj_id
+                and (keep_obj_ids is None or g.obj_id in keep_obj_ids)]
+        gt[fid] = [insts[i] for i in keep]
+        if src_scene.gt_info is not None and fid in src_scene.gt_info:
+            info[fid] = [src_scene.gt_info[fid][i] for i in keep]
+    io.write_scene_camera(out / "scene_camera.json", cams, overwrite=overwrite)
+    io.write_scene_gt(out / "scene_gt.json", gt, overwrite=overwrite)
+    if info:
+        io.write_scene_gt_info(out / "scene_gt_info.json", info, overwrite=overwrite)
+    io.link_scene_images(src_scene.root, out)
+    return io.BopScene(out)
+
+
+def label_errors(labels: LabelSet, truth_scene, obj_id: int | None = None) -> dict:
+    """Compare labels with ground truth: per-frame keypoint pixel errors and the pose error.
+
+    ``truth_scene`` holds the true ``T_cam_obj`` (scene_gt.json) with the cameras of the labels. Returns
+    ``{"frame_ids" (F,), "px" (F, N) errors of every keypoint, "t_mm" (F,), "rot_deg" (F,)}`` over the labelled
+    frames that have ground truth.
+    """
+    if not isinstance(truth_scene, io.BopScene):
+        truth_scene = io.BopScene(truth_scene)
+    obj_id = labels.obj_id if obj_id is None else int(obj_id)
+    fids, px, t_mm, rot = [], [], [], []
+    for i, fid in enumerate(labels.frame_ids):
+        T = ground_truth_pose(truth_scene, int(fid), obj_id)
+        if T is None:
+            continue
+        cam = truth_scene.cameras[int(fid)]
+        uv = project_points(transform_points(T, labels.model_keypoints), cam.K, cam.dist)
+        fids.append(int(fid))
+        px.append(np.linalg.norm(labels.keypoints[i] - uv, axis=1))
+        t_mm.append(1000 * np.linalg.norm(labels.T_cam_obj[i, :3, 3] - T[:3, 3]))
+        rot.append(rotation_error_deg(T[:3, :3], labels.T_cam_obj[i, :3, :3]))
+    return {"frame_ids": np.array(fids, dtype=int), "px": np.array(px).reshape(len(fids), -1),
+            "t_mm": np.array(t_mm), "rot_deg": np.array(rot)}

@@ -1,0 +1,237 @@
+"""``python -m helpers train``: train the detector and the hourglass on labelled scene folders.
+
+The defaults (:class:`~helpers.networks.training.TrainConfig`, :class:`~helpers.networks.hourglass.HourglassConfig`,
+:class:`~helpers.networks.detector.DetectorConfig`) train both networks for any object; ``--preset samples``
+adds what is specific to the shipped checkpoints: the sample videos and composites, step counts and how many
+composites the detector sees (:data:`SAMPLE_PRESET`). ``--jobs 2`` trains the two networks at once, in two
+processes with a fixed thread count each, which uses a 2-core CPU better than one process of two threads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from ..core import io
+from ..core.config import GENERATED, QUICK
+from .checkpoint import load_checkpoint
+from .data import CropAugment, DetectionDataset, KeypointDataset, mix_items, preset_items, read_labelled_frames
+from .detector import DetectorConfig
+from .hourglass import HourglassConfig
+from .training import TrainConfig, train_model, write_curves
+
+__all__ = ["SAMPLE_PRESET", "train_networks", "main"]
+
+#: What the shipped checkpoints add to the defaults (``--preset samples``): data, step counts, threads. Quick
+#: mode shrinks the step counts only (and runs no "continue" phase). Each "continue" phase restarts warm-up +
+#: cosine decay from the previous phase's best weights.
+SAMPLE_PRESET = {
+    # 4 800 steps of batch 8: what fits the 30 minutes on one core beside the detector. Wider turns (45 or 180 deg)
+    # with shear and stretch scored no better on BG1 + BG2 in the same time (README); nor did stride-2 heatmaps
+    # from the upsampling head (body_stride 4).
+    "hourglass": {"train": {"steps": 4800, "batch_size": 8, "val_every": 500, "threads": 1}},
+    # the detector learns from the real frames and 600 of the composites: with all 2 000 its boxes on BG2 were
+    # worse (IoU >= 0.8 on 91 % of frames instead of 99 %)
+    "detector": {"n_composites": 600, "train": {"steps": 1200, "val_every": 200, "threads": 1},
+                 "continue": [{"steps": 2000, "lr": 1.5e-3}, {"steps": 2200, "lr": 1e-3}]},
+    "quick_steps": 6,
+    "train_scenes": ["train_a", "train_b", "train_c"],
+    "val_scenes": ["val_bg1", "val_bg2"],
+    # composites (python -m helpers composite): count (the paper's 2 000), background source, cut-outs drawn from
+    # (every training frame of the full samples: each composite can show any of their views)
+    "composites": {"n": 2000, "n_quick": 24, "backgrounds": "skimage", "max_cutouts": 900},
+}
+
+#: TrainConfig fields the command line can set
+OVERRIDES = ("steps", "batch_size", "lr", "val_every", "seed", "threads")
+
+
+def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=None, preset: dict | None = None,
+                   overrides: dict | None = None, obj_id: int = 1, dr_fraction: float | None = None,
+                   n_total: int | None = None, device=None, overwrite: bool = False, init=None,
+                   quick: bool = QUICK) -> dict:
+    """Train each network of ``kinds`` ("detector", "hourglass") on labelled scene folders; returns
+    {kind: history rows}.
+
+    Parameters
+    ----------
+    train_scenes, composite_scenes, val_scenes : labelled scene folders (real frames, composites, validation).
+    out : folder for ``<kind>.pt`` and ``<kind>_curves.csv``.
+    preset : per kind {"model": config values, "train": TrainConfig values, "n_composites", "continue": later
+        phases}, e.g. :data:`SAMPLE_PRESET`; None: the defaults. overrides : TrainConfig values that win over both.
+    dr_fraction, n_total : the real:DR mix (:func:`helpers.networks.data.mix_items`); None: every frame of both.
+    init : a checkpoint folder or file to start from. quick : a preset runs ``quick_steps`` steps and one phase.
+    """
+    _refuse_to_replace(out, kinds, overwrite)
+    preset, overrides = preset or {}, {k: v for k, v in (overrides or {}).items() if v is not None}
+    seed = overrides.get("seed", 0)
+    real = read_labelled_frames(train_scenes, obj_id=obj_id, source="real")
+    K = real[0].keypoints.shape[0]
+    dr = read_labelled_frames(composite_scenes, n_keypoints=K, obj_id=obj_id, source="dr") if composite_scenes else []
+    items = mix_items(real, dr, dr_fraction, n_total, seed=seed)
+    val = read_labelled_frames(val_scenes, n_keypoints=K, obj_id=obj_id) if val_scenes else None
+    print(f"training on {len(items)} frames ({len(real)} real, {len(dr)} composites available), "
+          f"validating on {len(val) if val else 0}")
+    histories = {}
+    for kind in kinds:
+        p = preset.get(kind, {})
+        kind_items = items
+        if "n_composites" in p and dr_fraction is None:
+            kind_items = preset_items(real, dr, p["n_composites"])
+            print(f"{kind}: {len(real)} real frames + {len(kind_items) - len(real)} of the composites")
+        tc = {**p.get("train", {}), **overrides}
+        if quick and preset and "steps" not in overrides:
+            tc["steps"] = tc["val_every"] = preset.get("quick_steps", 6)
+        tcfg = TrainConfig(**tc)
+        mc = dict(p.get("model", {}), obj_id=obj_id)
+        if kind == "hourglass":
+            hc = HourglassConfig(n_keypoints=K, **mc)
+            tr = KeypointDataset(kind_items, hc, augment=True, seed=tcfg.seed, progress=True,
+                                 geometry=CropAugment(**p.get("augment", {})))
+            va = KeypointDataset(val, hc, augment=False, progress=True) if val else None
+        else:
+            dc = DetectorConfig(**mc)
+            tr = DetectionDataset(kind_items, dc, augment=True, seed=tcfg.seed, progress=True)
+            va = DetectionDataset(val, dc, augment=False, progress=True) if val else None
+        model = None
+        if init is not None:
+            src = Path(init) / f"{kind}.pt" if Path(init).is_dir() else Path(init)
+            model, _ = load_checkpoint(src, kind=kind, expect=tr.config.to_dict())
+            print(f"{kind}: starting from the weights of {src}")
+        # a preset's later phases restart the schedule from the previous phase's best weights (warm restarts)
+        phases = [tcfg]
+        if preset and "steps" not in overrides and not quick:
+            phases += [replace(tcfg, **ph) for ph in p.get("continue", [])]
+        history, t_all = [], time.perf_counter()
+        for i, ph in enumerate(phases):
+            if i:
+                model, _ = load_checkpoint(Path(out) / f"{kind}.pt", kind=kind)
+            if model is not None:
+                model.train()
+            res = train_model(kind, tr, va, ph, out_dir=out, model=model, device=device, overwrite=overwrite or i > 0)
+            step0 = history[-1]["step"] if history else 0
+            t0 = history[-1]["time_s"] if history else 0.0
+            history += [dict(r, step=r["step"] + step0, time_s=round(r["time_s"] + t0, 2), phase=i + 1)
+                        for r in res["history"]]
+            print(f"{kind} phase {i + 1}/{len(phases)}: {ph.steps} steps; best {res['best']}")
+        if len(phases) > 1 and out is not None:
+            write_curves(Path(out) / f"{kind}_curves.csv", history)
+        print(f"{kind}: {sum(ph.steps for ph in phases)} steps in {time.perf_counter() - t_all:.0f} s -> "
+              f"{res['checkpoint']}")
+        histories[kind] = history
+    return histories
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m helpers train``: train the detector and/or the hourglass on labelled scene folders."""
+    ap = argparse.ArgumentParser(prog="python -m helpers train", description=main.__doc__)
+    ap.add_argument("--preset", choices=["samples"], help="samples: the shipped models, on data_samples/generated")
+    ap.add_argument("--kind", choices=["detector", "hourglass", "both"], default="both")
+    ap.add_argument("--train", nargs="+", type=Path, help="labelled scene folders (real frames)")
+    ap.add_argument("--composites", nargs="+", type=Path, help="composite (domain-randomized) scene folders")
+    ap.add_argument("--no-composites", action="store_true", help="--preset samples: train on real frames only")
+    ap.add_argument("--dr-fraction", type=float, help="fraction of composites in the mix (default: all of both)")
+    ap.add_argument("--n-total", type=int, help="dataset size with --dr-fraction")
+    ap.add_argument("--val", nargs="+", type=Path, help="validation scene folders")
+    ap.add_argument("--out", type=Path, required=True, help="folder for <kind>.pt and <kind>_curves.csv")
+    ap.add_argument("--steps", type=int)
+    ap.add_argument("--batch-size", type=int)
+    ap.add_argument("--lr", type=float)
+    ap.add_argument("--val-every", type=int)
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--threads", type=int, help="torch CPU threads (default 2; 1 per process with --jobs 2)")
+    ap.add_argument("--device", help="cpu, cuda, cuda:1 (default: CUDA when available)")
+    ap.add_argument("--obj-id", type=int, default=1)
+    ap.add_argument("--jobs", type=int, choices=[1, 2], help="with both kinds, 2 trains the two networks at once "
+                    "in two processes (the default with --preset)")
+    ap.add_argument("--init", type=Path, help="start from these weights (a checkpoint folder or file) of the same "
+                    "configuration, e.g. to train a shipped model further")
+    ap.add_argument("--overwrite", action="store_true", help="replace existing checkpoints in --out")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = ap.parse_args(argv)
+    kinds = ["detector", "hourglass"] if args.kind == "both" else [args.kind]
+    _refuse_to_replace(args.out, kinds, args.overwrite)
+    preset, train, val, comps = None, args.train, args.val or [], list(args.composites or [])
+    if args.preset == "samples":
+        missing = [GENERATED / s for s in SAMPLE_PRESET["train_scenes"] + SAMPLE_PRESET["val_scenes"]
+                   if not (GENERATED / s).is_dir()]
+        if missing:
+            raise FileNotFoundError(f"{missing[0]} does not exist: run `python -m helpers samples` first")
+        preset = SAMPLE_PRESET
+        train = train or [GENERATED / s for s in SAMPLE_PRESET["train_scenes"]]
+        val = args.val or [GENERATED / s for s in SAMPLE_PRESET["val_scenes"]]
+        if not comps and not args.no_composites:
+            comps = _sample_composites(train)
+    if not train:
+        raise ValueError("give --train SCENE [SCENE ...] (or --preset samples)")
+    if len(kinds) > 1 and (args.jobs or (2 if preset else 1)) == 2:
+        child = [*argv, "--threads", str(args.threads or 1), "--jobs", "1"]
+        return _train_in_two_processes(kinds, child + (["--composites", *map(str, comps)] if comps else []))
+    train_networks(kinds, train, comps, val, args.out, preset, {k: getattr(args, k) for k in OVERRIDES},
+                   obj_id=args.obj_id, dr_fraction=args.dr_fraction, n_total=args.n_total, device=args.device,
+                   overwrite=args.overwrite, init=args.init)
+    return 0
+
+
+def _refuse_to_replace(out, kinds, overwrite: bool) -> None:
+    """Stop before any work when a checkpoint would be replaced without ``overwrite``."""
+    for kind in kinds if out is not None and not overwrite else []:
+        if (Path(out) / f"{kind}.pt").exists():
+            raise FileExistsError(f"{Path(out) / f'{kind}.pt'} exists; pass overwrite=True (--overwrite) to replace it")
+
+
+def _train_in_two_processes(kinds, argv: list[str]) -> int:
+    """Run ``python -m helpers.networks.cli ARGV --kind K`` for each kind at once; the largest exit code.
+
+    argparse keeps the last value of a repeated option, so ``--kind``, ``--threads`` and ``--jobs`` appended
+    to the command line set each process's own.
+    """
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen([sys.executable, "-m", "helpers.networks.cli", *argv, "--kind", k]) for k in kinds]
+    codes = [p.wait() for p in procs]
+    print(f"trained {', '.join(kinds)} in two processes in {time.perf_counter() - t0:.0f} s; exit codes {codes}")
+    return max(codes)
+
+
+def _sample_composites(train_scenes) -> list[Path]:
+    """Composite scene for the preset: an existing ``GENERATED/composites`` or one made by the composite step.
+
+    The composite step runs as its own command line (``python -m helpers composite``), so this module does not
+    import it; when that step is not available the preset trains on the real frames alone and says so.
+    """
+    c = SAMPLE_PRESET["composites"]
+    n = c["n_quick"] if QUICK else c["n"]
+    out = GENERATED.parent / f"composites_{GENERATED.name}"  # beside the rendered videos, also git-ignored
+    # made from these renders (their manifest), so re-rendered videos get new composites
+    done = GENERATED / ".complete"
+    made_from = {"n": n, "max_cutouts": c["max_cutouts"], "samples": io.read_json(done) if done.is_file() else None,
+                 "scenes": [Path(s).name for s in train_scenes]}
+    stamp = out / ".made_from.json"
+    if (out / "scene_kpts.json").is_file() and stamp.is_file() and io.read_json(stamp) == made_from:
+        return [out]
+    cmd = [sys.executable, "-m", "helpers", "composite", *map(str, train_scenes), "--backgrounds", c["backgrounds"],
+           "--n", str(n), "--max-cutouts", str(c["max_cutouts"]), "--seed", "0", "--out", str(out), "--overwrite"]
+    print("making composites: " + " ".join(cmd[1:]))
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        print(f"composites not made ({e}); training on real frames only")
+        return []
+    if r.returncode != 0 or not (out / "scene_kpts.json").is_file():
+        print(f"composites not made (`{' '.join(cmd[1:])}` exited {r.returncode}: {r.stderr.strip()[-300:]}); "
+              "training on real frames only")
+        return []
+    io.write_json(stamp, made_from, overwrite=True)
+    return [out]
+
+
+if __name__ == "__main__":  # the processes of --jobs 2; report bad input as python -m helpers does
+    try:
+        sys.exit(main(sys.argv[1:]))
+    except (ValueError, FileNotFoundError, FileExistsError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(1)

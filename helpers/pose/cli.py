@@ -1,0 +1,199 @@
+"""``python -m helpers estimate``: a whole scene's poses from keypoints, written as a BOP19 results CSV.
+
+The keypoints come from a predictions file (``--keypoints-from``, what ``python -m helpers predict`` writes:
+scene_kpts.json format, with confidences) or, for controlled runs, from the scene's own labels plus noise
+(``--gt-keypoints-noise``). ``main(argv)`` is the command; ``estimate_scene`` and ``write_bop_results`` are what it
+runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..core import io
+from ..core.config import DATA_SAMPLES
+from ..core.geometry import as_transform
+from .color_turn import ColoredSurface, colored_surface
+from .keypoint_pose import PoseResult, _as_model, _fail, estimate_pose
+from .refinement import surface_points
+
+__all__ = ["estimate_scene", "keypoint_rows", "noisy_gt_keypoints", "write_bop_results", "main"]
+
+
+def _frame_keypoints(rows, obj_id: int):
+    for r in rows or []:
+        if int(r["obj_id"]) == obj_id:
+            kp = np.asarray(r["keypoints"], dtype=np.float64)
+            conf = r.get("confidence")
+            return kp, (None if conf is None else np.asarray(conf, dtype=np.float64).reshape(-1))
+    return None, None
+
+
+def estimate_scene(scene, keypoints: dict, model_kp, method: str = "pnp", icp: bool = False, model_points=None,
+                   reject: str | None = "eigen", obj_id: int = 1, seed: int = 0, frame_ids=None,
+                   color: ColoredSurface | None = None, **kwargs) -> dict[int, PoseResult]:
+    """``estimate_pose`` on every frame of a ``helpers.core.io.BopScene`` (with ``color``, each frame's image is
+    read for the color refinement).
+
+    ``keypoints``: {frame id: rows} as ``keypoint_rows`` / ``noisy_gt_keypoints`` give. Returns {frame id:
+    PoseResult} for every frame, failures included (a frame without keypoints fails with that reason).
+    """
+    model = _as_model(model_kp)
+    out = {}
+    for fid in scene.frame_ids if frame_ids is None else frame_ids:
+        kp, conf = _frame_keypoints(keypoints.get(fid), obj_id)
+        if kp is None:
+            out[fid] = _fail(len(model), "no keypoints for this frame", method)
+            continue
+        cam = scene.cameras[fid]
+        need_depth = method == "horn" or icp
+        depth = scene.depth(fid) if need_depth and scene.has_depth(fid) else None
+        image = scene.rgb(fid) if color is not None else None
+        out[fid] = estimate_pose(kp[:, :2], cam.K, model, method, depth, cam.dist, conf, icp and depth is not None,
+                                 model_points, reject=reject, seed=seed + int(fid), color=color, image=image,
+                                 **kwargs)
+    return out
+
+
+def write_bop_results(path, rows, overwrite: bool = False) -> Path:
+    """Write a BOP19 results CSV ``scene_id,im_id,obj_id,score,R,t,time`` (R row-major, t in mm, time s).
+
+    ``rows``: iterable of dicts with scene_id, im_id, obj_id, score, T_cam_obj (4, 4, metres), time (s; the
+    BOP toolkit wants the same time for every estimate of one image, -1 if unknown). Frames without a pose are
+    simply absent, as BOP expects; the evaluator counts them as failures.
+    """
+    lines = ["scene_id,im_id,obj_id,score,R,t,time"]
+    for r in rows:
+        T = as_transform(r["T_cam_obj"], f"T_cam_obj of image {r['im_id']}")
+        R_list = " ".join(f"{x:.8f}" for x in T[:3, :3].reshape(-1))
+        t = " ".join(f"{x:.4f}" for x in T[:3, 3] * io.MM_PER_M)
+        lines.append(f"{int(r['scene_id'])},{int(r['im_id'])},{int(r['obj_id'])},{float(r['score']):.6f},"
+                     f"{R_list},{t},{float(r.get('time', -1.0)):.6f}")
+    return io.atomic_write_text(path, "\n".join(lines) + "\n", overwrite)
+
+
+def keypoint_rows(predictions) -> dict:
+    """Predicted keypoints in one layout: {frame id: [{"obj_id", "keypoints" (K, 3), "confidence" (K,)}]}.
+
+    Accepts a scene_kpts.json path (what ``python -m helpers predict`` writes), its parsed form, or the networks'
+    in-memory predictions {frame id: {"obj_id", "keypoints" (K, 3) as u, v, confidence, ...}}.
+    """
+    if isinstance(predictions, (str, Path)):
+        return io.read_scene_kpts(predictions)
+    out = {}
+    for fid, v in predictions.items():
+        if isinstance(v, dict):
+            kp = np.asarray(v["keypoints"], dtype=np.float64)
+            conf = v.get("confidence", kp[:, 2] if kp.shape[1] > 2 else None)
+            v = [{"obj_id": int(v.get("obj_id", 1)), "keypoints": kp, "confidence": conf}]
+        out[int(fid)] = v
+    return out
+
+
+def noisy_gt_keypoints(scene, noise_px: float, rng: np.random.Generator) -> dict:
+    """The scene's exact keypoint labels (scene_kpts.json) plus Gaussian pixel noise of ``noise_px`` per axis,
+    in the layout of ``keypoint_rows`` (no confidences): a controlled stand-in for the networks."""
+    if scene.kpts is None:
+        raise FileNotFoundError(f"{scene.root / 'scene_kpts.json'} does not exist: GT keypoints need it")
+    out = {}
+    for fid, rows in scene.kpts.items():
+        new = []
+        for r in rows:
+            kp = np.asarray(r["keypoints"], dtype=np.float64).copy()
+            kp[:, :2] += rng.normal(scale=noise_px, size=(kp.shape[0], 2))
+            new.append({"obj_id": r["obj_id"], "keypoints": kp})
+        out[fid] = new
+    return out
+
+
+def _scene_id(scene_root: Path, given: int | None) -> int:
+    if given is not None:
+        return int(given)
+    try:
+        return int(scene_root.name)
+    except ValueError:
+        return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m helpers estimate",
+                                description="Object poses from 2D keypoints (PnP-RANSAC or Horn) -> BOP19 CSV.")
+    p.add_argument("scene", type=Path, help="BOP scene folder (rgb/, depth/, scene_camera.json)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--keypoints-from", type=Path,
+                     help="predicted keypoints, scene_kpts.json format with confidences (python -m helpers predict)")
+    src.add_argument("--gt-keypoints-noise", type=float, metavar="PX",
+                     help="controlled run: the scene's own scene_kpts.json plus Gaussian noise of PX pixels")
+    p.add_argument("--keypoints", type=Path, default=None,
+                   help="3D model keypoints (default data_samples/models/obj_<id>_keypoints.json)")
+    p.add_argument("--mesh", type=Path, default=None, help="model mesh for --icp (default data_samples/models)")
+    p.add_argument("--method", choices=("pnp", "horn", "both"), default="pnp")
+    p.add_argument("--reject", choices=("eigen", "sklearn", "none"), default="eigen",
+                   help="Horn's outlier rejection (default: principal eigenvector)")
+    p.add_argument("--icp", action="store_true", help="refine each pose by ICP on the depth image")
+    p.add_argument("--color", action="store_true",
+                   help="then turn each pose about the object's long axis to match the mesh's colors to the image "
+                   "(needs a colored --mesh; with --icp, ICP runs again after it)")
+    p.add_argument("--obj-id", type=int, default=1)
+    p.add_argument("--scene-id", type=int, default=None, help="BOP scene id in the CSV (default: folder name or 0)")
+    p.add_argument("--min-conf", type=float, default=0.0, help="ignore keypoints with a lower confidence")
+    p.add_argument("--px-noise", type=float, default=1.0,
+                   help="Horn: the keypoints' expected pixel error, sets the rejection's per-point scale")
+    p.add_argument("--ransac-px", type=float, default=6.0, help="PnP: RANSAC inlier threshold, px")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="results CSV (with --method both: _pnp/_horn suffixes)")
+    p.add_argument("--overwrite", action="store_true")
+    args = p.parse_args(argv)
+
+    scene = io.BopScene(args.scene)
+    methods = ["pnp", "horn"] if args.method == "both" else [args.method]
+    if "horn" in methods and not (scene.root / "depth").is_dir():
+        raise ValueError(f"scene {scene.root} has no depth/ folder: --method {args.method} needs depth images "
+                         "(Horn's method lifts the keypoints with them); use --method pnp")
+    kp_path = args.keypoints or DATA_SAMPLES / "models" / f"obj_{args.obj_id:06d}_keypoints.json"
+    model_kp = io.read_keypoints(kp_path, obj_id=args.obj_id).points
+    model_points, color = None, None
+    if args.icp or args.color:
+        mesh_path = args.mesh or DATA_SAMPLES / "models" / f"obj_{args.obj_id:06d}.ply"
+        mesh = io.read_mesh(mesh_path)
+        model_points = surface_points(mesh, 3000, seed=args.seed) if args.icp else None
+        if args.color:
+            try:
+                color = colored_surface(mesh, seed=args.seed)
+            except ValueError as e:
+                raise ValueError(f"{mesh_path}: {e}") from None
+    outs = {m: (args.out.with_name(f"{args.out.stem}_{m}{args.out.suffix}") if len(methods) > 1 else args.out)
+            for m in methods}
+    for o in outs.values():
+        if o.exists() and not args.overwrite:
+            raise FileExistsError(f"{o} exists; pass --overwrite to replace it")
+    if args.keypoints_from is not None:
+        preds = io.read_scene_kpts(args.keypoints_from)
+    else:
+        preds = noisy_gt_keypoints(scene, args.gt_keypoints_noise, np.random.default_rng(args.seed))
+    scene_id = _scene_id(scene.root, args.scene_id)
+    reject = None if args.reject == "none" else args.reject
+    for m in methods:
+        kw = {"keypoint_noise_px": args.px_noise} if m == "horn" else {"reprojection_error_px": args.ransac_px}
+        results = estimate_scene(scene, preds, model_kp, m, icp=args.icp, model_points=model_points, reject=reject,
+                                 obj_id=args.obj_id, seed=args.seed, min_conf=args.min_conf, color=color, **kw)
+        rows = [{"scene_id": scene_id, "im_id": fid, "obj_id": args.obj_id, "score": r.n_inliers / len(model_kp),
+                 "T_cam_obj": r.T_cam_obj, "time": r.info.get("time_s", -1.0) + r.info.get("icp_time_s", 0.0)}
+                for fid, r in results.items() if r.ok]
+        path = write_bop_results(outs[m], rows, overwrite=args.overwrite)
+        print(f"{m}: {len(rows)}/{len(results)} frames with a pose -> {path}")
+        reasons: dict[str, int] = {}
+        for r in results.values():
+            if not r.ok:
+                reasons[r.reason] = reasons.get(r.reason, 0) + 1
+        if reasons:
+            print(f"  {sum(reasons.values())} failures: " + "; ".join(f"{c} x {r}" for r, c in sorted(reasons.items())))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

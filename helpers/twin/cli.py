@@ -1,0 +1,65 @@
+"""``python -m helpers twin``: render one synthetic capture video (a BOP scene folder) with exact ground truth."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from .capture import render_calibration, render_scene
+from .objects import background_files, load_object, obj_id_from_name, write_model_files
+from .scene import SETTINGS, committed_object, positive_int
+
+__all__ = ["main"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m helpers twin --out DIR --frames N --seed S [--setting NAME] [--mesh PLY [--obj-id N]] ...``."""
+    ap = argparse.ArgumentParser(prog="python -m helpers twin", description="render a synthetic capture video (a BOP "
+                                 "scene folder) of a known object beside a checkerboard, with exact ground truth")
+    ap.add_argument("--out", required=True, help="scene folder to write (BOP layout)")
+    ap.add_argument("--frames", type=int, default=100, help="number of frames (default 100)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the video (default 0)")
+    ap.add_argument("--setting", default="flat", help=f"one of {', '.join(sorted(SETTINGS))} (default flat)")
+    ap.add_argument("--backgrounds", default=None, help="folder of photos for the table and surroundings")
+    ap.add_argument("--mesh", default=None, help="a PLY/OBJ mesh (mm) to use instead of the procedural tool")
+    ap.add_argument("--keypoints", default=None, help="keypoints file for --mesh (default: farthest-point sampled)")
+    ap.add_argument("--obj-id", type=int, default=None,
+                    help="BOP object id of the rendered object (default: from a mesh named obj_NNNNNN.*, else 1)")
+    ap.add_argument("--calibration", type=int, default=0, help="also render N board-only images to OUT/calibration")
+    ap.add_argument("--motion-blur", type=float, default=None, help="exposure as a fraction of a frame (default 0)")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing scene")
+    a = ap.parse_args(argv)
+    if a.setting not in SETTINGS:
+        raise ValueError(f"unknown setting {a.setting!r}; known settings: {sorted(SETTINGS)}")
+    positive_int(a.frames, "--frames")
+    if a.calibration < 0:
+        raise ValueError(f"--calibration must be >= 0; got {a.calibration}")
+    if a.obj_id is not None:
+        positive_int(a.obj_id, "--obj-id")
+        named = None if a.mesh is None else obj_id_from_name(a.mesh)
+        if named is not None and a.obj_id != named:
+            raise ValueError(f"--obj-id {a.obj_id} contradicts the mesh file name {Path(a.mesh).name} (object "
+                             f"{named}); drop --obj-id or rename the file")
+    setting = SETTINGS[a.setting]
+    if a.motion_blur is not None:
+        if a.motion_blur < 0:
+            raise ValueError(f"--motion-blur must be >= 0; got {a.motion_blur}")
+        setting = replace(setting, motion_blur=a.motion_blur)
+    out = Path(a.out)
+    if a.mesh is not None:
+        obj = load_object(a.mesh, a.keypoints, obj_id=a.obj_id)
+    else:
+        obj = committed_object() if a.obj_id is None else replace(committed_object(), obj_id=a.obj_id)
+    if a.backgrounds is not None:
+        background_files(a.backgrounds)
+    t0 = time.perf_counter()
+    render_scene(out, setting, a.seed, a.frames, obj=obj, backgrounds=a.backgrounds, overwrite=a.overwrite,
+                 progress=True)
+    write_model_files(out / "models", obj, overwrite=True)
+    if a.calibration:
+        render_calibration(out / "calibration", a.calibration, a.seed, overwrite=a.overwrite,
+                           backgrounds=a.backgrounds)
+    print(f"wrote {out} ({a.frames} frames, obj_id {obj.obj_id}, {time.perf_counter() - t0:.1f} s)")
+    return 0

@@ -1,0 +1,155 @@
+"""The workbook's sample data: five capture videos and a calibration set, rendered from their seeds into
+data_samples/generated/<mode> (``python -m helpers samples``, ``make samples``).
+
+Quick mode renders every k-th frame of the same videos (frame ids kept, pixels identical). A manifest written
+last (``.complete``) records what was rendered, so a folder is re-rendered only when the plan, the renderer's
+version or the object model changed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+from ..core import config, io
+from .capture import render_calibration, render_scene
+from .scene import ensure_models
+
+__all__ = ["RENDER_VERSION", "SAMPLE_SCENES", "CALIBRATION_SEED", "sample_plan", "render_samples", "ensure_samples",
+           "main_samples"]
+
+#: Bump when the renderer's output changes, so `make samples` re-renders.
+RENDER_VERSION = 9
+
+#: scene -> (setting, seed); the full videos have 300 (train) or 100 (val) frames, quick mode renders every k-th.
+SAMPLE_SCENES = {
+    "train_a": ("flat", 101),
+    "train_b": ("standing", 102),
+    "train_c": ("side", 103),
+    "val_bg1": ("bg1", 201),
+    "val_bg2": ("bg2", 202),
+}
+CALIBRATION_SEED = 7
+
+
+def sample_plan(quick: bool | None = None) -> dict:
+    """What ``make samples`` renders: per scene its setting, seed, full length and the frame ids rendered.
+
+    Quick mode renders every k-th frame of the same videos (ids kept, pixels identical)."""
+    quick = config.QUICK if quick is None else bool(quick)
+    n_train, n_val, n_cal = 300, 100, 15
+    step_train, step_val = (18, 8) if quick else (1, 1)
+    plan = {
+        "format": 1, "renderer": RENDER_VERSION, "mode": "quick" if quick else "full",
+        "calibration": {"seed": CALIBRATION_SEED, "n": n_cal, "ids": list(range(n_cal))},
+        "scenes": {},
+    }
+    for name, (setting, seed) in SAMPLE_SCENES.items():
+        n, step = (n_train, step_train) if name.startswith("train") else (n_val, step_val)
+        plan["scenes"][name] = {"setting": setting, "seed": seed, "n_frames": n, "frame_ids": list(range(0, n, step))}
+    return plan
+
+
+def _model_digest() -> str:
+    h = hashlib.sha256()
+    for f in ("obj_000001.ply", "obj_000001_keypoints.json"):
+        p = config.DATA_SAMPLES / "models" / f
+        h.update(p.read_bytes() if p.is_file() else b"none")
+    return h.hexdigest()[:16]
+
+
+
+def _manifest_matches(manifest: Path, plan: dict) -> bool:
+    if not manifest.is_file():
+        return False
+    try:
+        return io.read_json(manifest) == json.loads(json.dumps(plan))
+    except ValueError:
+        return False
+
+
+class _Lock:
+    """An exclusive lock on a file (POSIX flock), so concurrent `make samples` runs render once; elsewhere a
+    no-op."""
+
+    def __init__(self, path: Path):
+        self.path, self.f = Path(path), None
+
+    def __enter__(self):
+        try:
+            import fcntl
+        except ImportError:
+            return self
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.f = open(self.path, "a")
+        fcntl.flock(self.f.fileno(), fcntl.LOCK_EX)
+        return self
+
+    def __exit__(self, *exc):
+        if self.f is not None:
+            self.f.close()  # closing releases the lock
+        return False
+
+
+def render_samples(out=None, quick: bool | None = None, force: bool = False, progress: bool = True,
+                   plan: dict | None = None) -> Path:
+    """Render the workbook's sample data into ``out`` (default helpers.config.GENERATED, for the mode).
+
+    A no-op when ``out/.complete`` matches the plan. Otherwise everything is rendered into a temporary sibling
+    folder, the manifest is written last, and the folder is swapped in, so a half-written folder never looks
+    complete. Concurrent runs wait for each other (a lock file beside ``out``) and the later ones find the
+    samples done. ``plan`` (default :func:`sample_plan`) lists what to render."""
+    quick = config.QUICK if quick is None else bool(quick)
+    out = Path(out) if out is not None else (config.DATA_SAMPLES / "generated" / ("quick" if quick else "full"))
+    plan = dict(sample_plan(quick) if plan is None else plan)
+    manifest = out / ".complete"
+    with _Lock(out.parent / f".{out.name}.lock"):
+        ensure_models()
+        plan["model"] = _model_digest()
+        if not force and _manifest_matches(manifest, plan):
+            print(f"samples up to date in {out}")
+            return out
+        tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir(parents=True)
+        t0 = time.perf_counter()
+        try:
+            cal = plan["calibration"]
+            render_calibration(tmp / "calibration", cal["n"], cal["seed"], ids=cal["ids"])
+            for name, p in plan["scenes"].items():
+                render_scene(tmp / name, p["setting"], p["seed"], p["n_frames"], p["frame_ids"], progress=progress)
+                print(f"  {name}: {len(p['frame_ids'])} frames ({time.perf_counter() - t0:.0f} s)")
+            io.write_json(tmp / ".complete", plan)
+            old = out.parent / f".{out.name}.old-{os.getpid()}"
+            if out.exists():
+                out.rename(old)
+            tmp.rename(out)
+            if old.exists():
+                shutil.rmtree(old)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    print(f"samples rendered in {out} ({time.perf_counter() - t0:.0f} s)")
+    return out
+
+
+def ensure_samples(quick: bool | None = None) -> Path:
+    """The sample data folder for the mode, rendered first when missing or out of date (for notebooks)."""
+    return render_samples(quick=quick, progress=False)
+
+
+def main_samples(argv: list[str] | None = None) -> int:
+    """``python -m helpers samples [--force] [--out DIR]``: render data_samples/generated for the mode."""
+    ap = argparse.ArgumentParser(prog="python -m helpers samples", description="render the sample videos")
+    ap.add_argument("--out", default=None, help="folder (default helpers.config.GENERATED)")
+    ap.add_argument("--force", action="store_true", help="re-render even when the manifest matches")
+    ap.add_argument("--quick", action="store_true", default=None, help="quick mode (default: WORKBOOK_QUICK)")
+    a = ap.parse_args(argv)
+    render_samples(a.out, quick=a.quick, force=a.force)
+    return 0

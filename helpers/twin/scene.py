@@ -1,0 +1,439 @@
+"""The synthetic twin's scene: the capture settings, the board, the object at rest beside it, the strays that move
+between frames, the textures and the light.
+
+A digital twin of the paper's capture setup (Section IV): a printed checkerboard on a textured table, the
+object at a fixed pose next to it, a few stray objects that move between frames, ambient plus directional light
+with cast shadows, and a hand-held camera orbiting the scene (:mod:`.camera_paths`).
+
+Frames: ``marker`` is the world (OpenCV's board frame: inner corner (col, row) at (col, row, 0) * square, z
+into the table, so "up" is -z), ``cam`` is OpenCV's camera (x right, y down, z forward), ``obj`` the model's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from ..core import config, io
+from ..core.camera import Camera
+from ..core.geometry import R_z, make_T, transform_points
+from ..core.raycast import RayCaster
+from .objects import TwinObject, background_files, default_object, load_object, load_texture, write_model_files
+
+__all__ = [
+    "positive_int",
+    "IMAGE_SIZE",
+    "DEFAULT_CAMERA",
+    "DEFAULT_MARKER",
+    "Light",
+    "Setting",
+    "SETTINGS",
+    "Stray",
+    "TwinScene",
+    "object_pose",
+    "stray_pose",
+    "make_scene",
+    "committed_object",
+    "load_twin_scene",
+    "scene_geometry",
+    "ensure_models",
+]
+
+IMAGE_SIZE = (640, 480)
+
+
+def _read_only(a) -> np.ndarray:
+    a = np.array(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+#: The twin's camera: K (3, 3) px, OpenCV's (k1, k2, p1, p2, k3), 640 x 480 px (arrays read-only: it is shared).
+DEFAULT_CAMERA = Camera(
+    K=_read_only([[600.0, 0.0, 322.4], [0.0, 600.0, 238.7], [0.0, 0.0, 1.0]]),
+    dist=_read_only([-0.14, 0.06, 0.0006, -0.0004, 0.0]), width=IMAGE_SIZE[0], height=IMAGE_SIZE[1],
+)
+DEFAULT_MARKER = io.Marker(inner_corners=(9, 6), square=0.025)
+
+
+@dataclass(frozen=True)
+class Light:
+    """Ambient plus one directional light (marker frame; elevation above the table, azimuth about -z)."""
+
+    azimuth_deg: float = 40.0
+    elevation_deg: float = 55.0
+    intensity: float = 0.85
+    color: tuple = (1.0, 0.96, 0.88)
+    ambient: float = 0.32
+    ambient_color: tuple = (0.92, 0.95, 1.0)
+
+    def direction(self) -> np.ndarray:
+        """Unit vector from the scene towards the light, marker frame (z is down, so it has z < 0)."""
+        a, e = np.radians(self.azimuth_deg), np.radians(self.elevation_deg)
+        return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), -np.sin(e)])
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One capture setting: how the object lies, the table and surroundings, the light and the camera orbit.
+
+    ``pose`` is one of "flat", "standing", "side"; ``yaw_deg`` turns the object about the vertical.
+    Textures name a built-in (:func:`texture_names`) or, with ``--backgrounds``, are drawn from that folder.
+    ``orbit_*`` give the camera's radius (m), elevation above the table (deg), azimuth sweep (deg) and how
+    many times the elevation swings between its limits over the video.
+    ``noise`` scales the sensor noise, ``optics_blur`` is the lens's blur (Gaussian sigma, px) and
+    ``motion_blur`` the exposure as a fraction of a frame (0: none).
+    """
+
+    name: str
+    pose: str = "flat"
+    yaw_deg: float = 0.0
+    table: str = "wood"
+    surround: str = "coffee"
+    light: Light = field(default_factory=Light)
+    orbit_radius: tuple = (0.66, 0.88)
+    orbit_elevation_deg: tuple = (42.0, 68.0)
+    orbit_sweep_deg: float = 230.0
+    orbit_elevation_cycles: float = 1.5
+    n_strays: int = 3
+    motion_blur: float = 0.0
+    noise: float = 1.0
+    optics_blur: float = 0.7  # Gaussian sigma of the lens's point spread, pixels (0: none)
+
+
+SETTINGS: dict[str, Setting] = {
+    # The capture videos walk all the way round the object, so the networks see it from every side a robot
+    # may meet it (on a 230 deg arc, the validation videos' views lay up to 72 deg from any training view);
+    # all but the standing tool's, which hides the board from the far side (5 of 17 frames on a full circle).
+    # They swing the camera up and down 10.5 times over 300 frames, so each side is seen from every elevation
+    # of the orbit (with 1.5 swings over 100 frames, validation views lay up to 26 deg from any training view).
+    "flat": Setting(
+        "flat", pose="flat", yaw_deg=8.0, table="wood", surround="coffee",
+        light=Light(35.0, 58.0, 0.85, (1.0, 0.95, 0.86), 0.30), orbit_sweep_deg=360.0,
+        orbit_elevation_cycles=10.5,
+    ),
+    "standing": Setting(
+        "standing", pose="standing", yaw_deg=-30.0, table="brick", surround="chelsea",
+        light=Light(150.0, 48.0, 0.75, (0.90, 0.95, 1.0), 0.36), orbit_radius=(0.66, 0.88),
+        orbit_elevation_cycles=10.5,
+    ),
+    "side": Setting(
+        "side", pose="side", yaw_deg=20.0, table="cloth", surround="rocket",
+        light=Light(-60.0, 65.0, 0.95, (1.0, 0.90, 0.78), 0.26), orbit_sweep_deg=360.0,
+        orbit_elevation_cycles=10.5,
+    ),
+    "bg1": Setting(
+        "bg1", pose="side", yaw_deg=-55.0, table="grass", surround="astronaut",
+        light=Light(100.0, 52.0, 0.80, (1.0, 1.0, 0.95), 0.33),
+    ),
+    "bg2": Setting(
+        "bg2", pose="flat", yaw_deg=120.0, table="gravel", surround="camera",
+        light=Light(-130.0, 60.0, 0.90, (0.95, 0.92, 1.0), 0.30),
+    ),
+    "calibration": Setting(
+        "calibration", pose="flat", table="felt", surround="moon", n_strays=0,
+        light=Light(60.0, 70.0, 0.70, (1.0, 1.0, 1.0), 0.40),
+    ),
+}
+
+
+def positive_int(value, name: str) -> int:
+    """``value`` as an int, or ValueError naming ``name`` when it is not a positive integer."""
+    try:
+        v = int(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive integer; got {value!r}") from None
+    if v <= 0 or v != value:
+        raise ValueError(f"{name} must be a positive integer; got {value!r}")
+    return v
+
+
+# --------------------------------------------------------------------------- the scene
+
+
+@dataclass
+class Stray:
+    """A distractor on the table: a unit shape scaled, colored, moving along a small loop."""
+
+    tris: np.ndarray  # (T, 3, 3) in its own frame (bottom at z = 0, up is -z), metres
+    normals: np.ndarray  # (T, 3)
+    albedo: np.ndarray  # (3,)
+    centre: np.ndarray  # (2,) xy, marker frame
+    amplitude: np.ndarray  # (2,) metres
+    phase: np.ndarray  # (2,)
+    yaw0: float
+    spin: float
+    caster: RayCaster | None = None  # RayCaster of ``tris`` in the stray's own frame, built once
+    _albedo_faces: np.ndarray | None = None
+
+
+@dataclass
+class TwinScene:
+    """Everything that is fixed during one video. Build with :func:`make_scene`."""
+
+    setting: Setting
+    seed: int
+    n_frames: int
+    camera: Camera
+    marker: io.Marker
+    obj: TwinObject | None
+    T_marker_obj: np.ndarray | None
+    table_texture: np.ndarray
+    surround_texture: np.ndarray
+    light: Light
+    strays: list
+    target: np.ndarray  # (3,) the point the camera orbits, marker frame
+    table_tile: float = 0.45  # metres per texture tile on the table
+    table_half: float = 0.9  # the table is a square of this half side around the board, metres
+    paper_margin: float = 0.025  # white border around the squares, metres
+    first_square_black: bool = True  # square (-1, -1), diagonal to corner (0, 0), is black
+    backend: str = "auto"
+    _obj_tris: np.ndarray | None = None
+    _obj_normals: np.ndarray | None = None
+    _obj_caster: RayCaster | None = None
+    _table_tex2: np.ndarray | None = None  # the table texture mirrored into a 2 x 2 tile, for wrapped lookups
+    _noise_bank: np.ndarray | None = None
+    _obj_vertices: np.ndarray | None = None  # the object's distinct vertices, for bbox_obj
+
+    def paper_rect(self) -> tuple[float, float, float, float]:
+        """(x0, x1, y0, y1) of the printed sheet in the marker frame, metres."""
+        cols, rows = self.marker.inner_corners
+        s, m = self.marker.square, self.paper_margin
+        return -s - m, cols * s + m, -s - m, rows * s + m
+
+    def board_centre(self) -> np.ndarray:
+        cols, rows = self.marker.inner_corners
+        s = self.marker.square
+        return np.array([(cols - 1) * s / 2, (rows - 1) * s / 2, 0.0])
+
+
+def object_pose(obj: TwinObject, pose: str, yaw_deg: float, marker: io.Marker, gap: float = 0.05) -> np.ndarray:
+    """T_marker_obj: the object resting on the table beside the board (on its -y side), ``gap`` metres away.
+
+    ``pose`` "flat" lays the body axis (object z) horizontal along the board's x with the switch up,
+    "standing" sets it vertical on its rear end (bit up), "side" lays it horizontal turned a quarter turn about
+    its axis, so another face is down. The lowest vertex touches the table (z = 0).
+    """
+    # columns of R: the object's x, y, z axes in the marker frame (marker z points down into the table)
+    if pose == "flat":
+        R = np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]], dtype=float)  # axis along the board's x, switch up
+    elif pose == "standing":
+        R = np.eye(3)  # axis vertical, rear cap down, bit up
+    elif pose == "side":
+        R = np.array([[0, 0, 1], [1, 0, 0], [0, 1, 0]], dtype=float)  # axis along x, switch towards the board
+    else:
+        raise ValueError(f"unknown object pose {pose!r}; expected 'flat', 'standing' or 'side'")
+    R = R_z(np.radians(yaw_deg)) @ R
+    v = obj.mesh.vertices @ R.T
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    cols, rows = marker.inner_corners
+    s = marker.square
+    paper_y0 = -2 * s  # the sheet's -y edge (one square of white margin)
+    t = np.array(
+        [(cols - 1) * s / 2 - (lo[0] + hi[0]) / 2, paper_y0 - gap - hi[1], -hi[2]]  # rests on z = 0 (down is +z)
+    )
+    return make_T(R, t)
+
+
+_STRAY_SHAPES = ("box", "cylinder", "sphere", "cone")
+
+
+def _make_strays(rng: np.random.Generator, n: int, keep_out: list, target: np.ndarray) -> list:
+    """``n`` distractors placed on a ring around ``target``, never entering the ``keep_out`` rectangles."""
+    out = []
+    for _ in range(int(n)):
+        shape = _STRAY_SHAPES[int(rng.integers(len(_STRAY_SHAPES)))]
+        size = rng.uniform(0.03, 0.06)
+        if shape == "box":
+            m = trimesh.creation.box(extents=(size, rng.uniform(0.6, 1.4) * size, rng.uniform(0.5, 1.0) * size))
+        elif shape == "cylinder":
+            m = trimesh.creation.cylinder(radius=size / 2, height=rng.uniform(0.6, 1.2) * size, sections=32)
+        elif shape == "sphere":
+            m = trimesh.creation.icosphere(subdivisions=2, radius=size / 2)
+        else:
+            m = trimesh.creation.cone(radius=size / 2, height=size, sections=32)
+            m.apply_transform(trimesh.transformations.rotation_matrix(np.pi, [1, 0, 0]))
+        m.apply_translation([0, 0, -m.bounds[1, 2]])  # bottom on z = 0, the shape rises towards -z
+        hue = rng.random()
+        rgb = np.clip(np.abs(((hue * 6 + np.array([0, 4, 2])) % 6) - 3) - 1, 0, 1) * 0.7 + 0.08
+        amp = rng.uniform(0.01, 0.04, 2)
+        for _try in range(200):
+            ang = rng.uniform(0, 2 * np.pi)
+            rad = rng.uniform(0.30, 0.48)
+            c = target[:2] + rad * np.array([np.cos(ang), np.sin(ang)])
+            r = size * 0.8 + np.linalg.norm(amp)
+            if all(not (x0 - r < c[0] < x1 + r and y0 - r < c[1] < y1 + r) for x0, x1, y0, y1 in keep_out):
+                break
+        else:
+            continue
+        out.append(
+            Stray(
+                tris=m.triangles.copy(), normals=m.face_normals.copy(), albedo=rgb.astype(np.float32), centre=c,
+                amplitude=amp, phase=rng.uniform(0, 2 * np.pi, 2), yaw0=rng.uniform(0, 2 * np.pi),
+                spin=rng.uniform(-3, 3),
+            )
+        )
+    return out
+
+
+def stray_pose(s: Stray, t: float) -> np.ndarray:
+    """T_marker_stray at video time ``t`` in [0, 1): a slow loop plus a turn, so it moves between frames."""
+    xy = s.centre + s.amplitude * np.sin(2 * np.pi * t + s.phase)
+    return make_T(R_z(s.yaw0 + s.spin * t), [xy[0], xy[1], 0.0])
+
+
+def make_scene(
+    setting: str | Setting = "flat",
+    seed: int = 0,
+    n_frames: int = 100,
+    obj: TwinObject | None = None,
+    camera: Camera = DEFAULT_CAMERA,
+    marker: io.Marker = DEFAULT_MARKER,
+    backgrounds=None,
+    with_object: bool = True,
+    backend: str = "auto",
+) -> TwinScene:
+    """Build a scene: the board, the object at its setting's pose, strays, textures and light.
+
+    Parameters
+    ----------
+    setting : str or Setting
+        A name of :data:`SETTINGS` or a Setting.
+    seed : int
+        Seed of everything random in the video (strays, camera jitter, light jitter, sensor noise).
+    n_frames : int
+        Length of the full video: frame ``i`` is at time ``i / n_frames`` of the orbit.
+    obj : TwinObject, optional
+        The object (default: the procedural tool with the committed keypoints when present).
+    backgrounds : folder, optional
+        A folder of photos; the table and surroundings are drawn from it (by the seed) instead of the built-ins.
+    with_object : bool
+        False renders the board alone (the calibration set).
+    """
+    if isinstance(setting, str):
+        if setting not in SETTINGS:
+            raise ValueError(f"unknown setting {setting!r}; known settings: {sorted(SETTINGS)}")
+        setting = SETTINGS[setting]
+    if int(n_frames) <= 0:
+        raise ValueError(f"n_frames must be positive; got {n_frames}")
+    rng = np.random.default_rng([int(seed), 0x7417])
+    table_name, surround_name = setting.table, setting.surround
+    if backgrounds is not None:
+        files = background_files(backgrounds)
+        pick = rng.permutation(len(files))
+        table_name, surround_name = files[pick[0]], files[pick[min(1, len(files) - 1)]]
+    light = setting.light
+    light = replace(
+        light,
+        azimuth_deg=light.azimuth_deg + rng.uniform(-15, 15),
+        elevation_deg=float(np.clip(light.elevation_deg + rng.uniform(-6, 6), 25, 85)),
+        intensity=light.intensity * rng.uniform(0.92, 1.08),
+    )
+    T_marker_obj = None
+    if with_object:
+        if obj is None:
+            obj = committed_object()
+        T_marker_obj = object_pose(obj, setting.pose, setting.yaw_deg, marker)
+    else:
+        obj = None
+    sc = TwinScene(
+        setting=setting, seed=int(seed), n_frames=int(n_frames), camera=camera, marker=marker, obj=obj,
+        T_marker_obj=T_marker_obj, table_texture=load_texture(table_name),
+        surround_texture=load_texture(surround_name), light=light, strays=[], target=np.zeros(3), backend=backend,
+    )
+    tt = np.round(np.clip(sc.table_texture, 0, 1) ** (1 / 2.2) * 255).astype(np.uint8)  # sRGB 8 bit: fast lookups
+    top = np.concatenate([tt, tt[:, ::-1]], 1)
+    sc._table_tex2 = np.ascontiguousarray(np.concatenate([top, top[::-1]], 0))
+    x0, x1, y0, y1 = sc.paper_rect()
+    keep_out = [(x0 - 0.05, x1 + 0.05, y0 - 0.05, y1 + 0.05)]
+    centre = sc.board_centre()
+    if obj is not None:
+        tris = transform_points(T_marker_obj, obj.mesh.vertices)[obj.mesh.faces]
+        sc._obj_tris = tris
+        n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        sc._obj_normals = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-15)
+        sc._obj_caster = RayCaster([tris], backend=backend)
+        lo, hi = tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)
+        keep_out.append((lo[0] - 0.05, hi[0] + 0.05, lo[1] - 0.05, hi[1] + 0.05))
+        # orbit a point between the board and the object, lifted towards a tall object's middle
+        centre = 0.5 * (centre + np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0]))
+        centre[2] = 0.5 * lo[2]
+    sc.target = centre
+    sc.strays = _make_strays(rng, setting.n_strays, keep_out, centre)
+    for st in sc.strays:
+        st.caster = RayCaster([st.tris], backend=backend)
+        st._albedo_faces = np.tile(st.albedo, (len(st.tris), 1)).astype(np.float32)
+    return sc
+
+
+_OBJECT_CACHE: dict = {}  # models folder -> the object loaded from it
+
+
+def committed_object() -> TwinObject:
+    """The tool with the committed keypoints of data_samples/models, or computed ones when absent (cached)."""
+    models = config.DATA_SAMPLES / "models"
+    key = str(models)
+    if key not in _OBJECT_CACHE:
+        ply, kp = models / "obj_000001.ply", models / "obj_000001_keypoints.json"
+        if ply.is_file() and kp.is_file():
+            _OBJECT_CACHE[key] = load_object(ply, kp, obj_id=1)
+        else:
+            _OBJECT_CACHE[key] = default_object()
+    return _OBJECT_CACHE[key]
+
+
+def load_twin_scene(scene_dir) -> TwinScene:
+    """Rebuild the TwinScene of a rendered scene folder from its twin_gt.json (setting, seed, n_frames), e.g.
+    to draw its camera trajectory (:func:`camera_trajectory`) or its 3D layout (:func:`scene_geometry`).
+
+    Only scenes of the built-in settings and object can be rebuilt (those of ``make samples``)."""
+    scene_dir = Path(scene_dir)
+    tg = io.read_json(scene_dir / "twin_gt.json")
+    for key in ("setting", "seed", "n_frames"):
+        if key not in tg:
+            raise ValueError(f"{scene_dir / 'twin_gt.json'} is missing the key '{key}'")
+    sc = make_scene(tg["setting"], int(tg["seed"]), int(tg["n_frames"]))
+    if "T_marker_obj" in tg and not np.allclose(np.asarray(tg["T_marker_obj"]), sc.T_marker_obj, atol=1e-9):
+        raise ValueError(f"{scene_dir} was rendered with another object or pose than the built-in one")
+    return sc
+
+
+def scene_geometry(sc: TwinScene) -> dict:
+    """What a 3D view of the scene needs, marker frame, metres: the object mesh placed (``object_vertices``
+    (V, 3), ``object_faces`` (F, 3), ``object_colors`` (F, 3) sRGB in [0, 1]), the board's inner corners
+    ``corners`` (N, 3), the sheet's outline ``paper`` (4, 3), the squares ``squares`` (list of (4, 3) black
+    squares), ``T_marker_obj`` and the camera's ``K``, ``dist``, ``width``, ``height``."""
+    x0, x1, y0, y1 = sc.paper_rect()
+    cols, rows = sc.marker.inner_corners
+    s = sc.marker.square
+    squares = []
+    for i in range(-1, cols):
+        for j in range(-1, rows):
+            if (i + j) % 2 == 0:
+                squares.append(np.array([[i, j, 0], [i + 1, j, 0], [i + 1, j + 1, 0], [i, j + 1, 0]], float) * s)
+    out = {
+        "corners": sc.marker.object_points(),
+        "paper": np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]], float),
+        "squares": squares,
+        "K": np.array(sc.camera.K), "dist": None if sc.camera.dist is None else np.array(sc.camera.dist),
+        "width": sc.camera.width, "height": sc.camera.height,
+        "T_marker_obj": None if sc.T_marker_obj is None else sc.T_marker_obj.copy(),
+    }
+    if sc.obj is not None:
+        out["object_vertices"] = transform_points(sc.T_marker_obj, sc.obj.mesh.vertices)
+        out["object_faces"] = np.asarray(sc.obj.mesh.faces)
+        out["object_colors"] = np.clip(sc.obj.albedo, 0, 1) ** (1 / 2.2)
+    return out
+
+
+def ensure_models(folder=None, overwrite: bool = False) -> Path:
+    """Write data_samples/models (the procedural tool, models_info.json, keypoints JSON and .pp) if absent."""
+    folder = Path(folder) if folder is not None else config.DATA_SAMPLES / "models"
+    if overwrite or not (folder / "obj_000001.ply").is_file():
+        write_model_files(folder, default_object(), overwrite=True)
+        _OBJECT_CACHE.clear()
+    return folder
+
