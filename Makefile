@@ -45,8 +45,12 @@ notebooks: $(STAMP)
 	WORKBOOK_QUICK=1 $(BIN)/python -m helpers samples
 	WORKBOOK_QUICK=1 $(BIN)/python -m pytest --nbmake --nbmake-timeout=900 notebooks --durations=10
 
+# The click tool (notebook 03) needs ipympl's JupyterLab extension: installed with the package, checked here.
 lab: $(STAMP)
-	$(BIN)/jupyter lab notebooks
+	@$(BIN)/jupyter labextension list 2>&1 | grep -q "jupyter-matplotlib.*enabled.*OK" \
+	  || { echo "ipympl's JupyterLab extension is missing: $(BIN)/pip install --force-reinstall ipympl"; exit 1; }
+	@echo "JupyterLab starts below: open the http://127.0.0.1:8888/lab?token=... URL it prints (Ctrl-C stops it)"
+	$(BIN)/jupyter lab notebooks --no-browser --ip=127.0.0.1 --port=8888 $(if $(filter 0,$(shell id -u)),--allow-root)
 
 checkpoints: $(STAMP)
 	$(BIN)/python -m helpers samples

@@ -122,7 +122,7 @@ def traced_write(cutouts, size, n: int) -> tuple[float, float]:
         tracemalloc.start()
         comp = C.Compositor(cutouts, C.BackgroundPool(C.skimage_backgrounds(size, seed=0)), C.DRConfig(size=size),
                             seed=0)
-        C.write_composite_scene(os.path.join(out, "dr"), comp, None, n, seed=0)
+        C.write_composite_scene(os.path.join(out, "dr"), comp, n)
         del comp
         gc.collect()
         cur, peak = tracemalloc.get_traced_memory()
@@ -154,7 +154,7 @@ def main(argv=None) -> int:
         try:
             nw = max(20, n // 10)
             c0, t0 = time.process_time(), time.perf_counter()
-            C.write_composite_scene(os.path.join(tmp, "dr"), cutouts, pool_of(size), nw, seed=1, config=cfg)
+            C.write_composite_scene(os.path.join(tmp, "dr"), C.Compositor(cutouts, pool_of(size), cfg, seed=1), nw)
             write = (nw / (time.process_time() - c0), nw / (time.perf_counter() - t0))
         finally:
             shutil.rmtree(tmp)

@@ -18,7 +18,7 @@ import numpy as np
 
 import helpers.pose as pose
 from helpers.core import geometry as g
-from helpers.core import io as bio
+from helpers.core import io
 from helpers.core.config import DATA_SAMPLES, GENERATED
 
 #: The target for pose_horn with spectral rejection, ms per frame of 20 keypoints.
@@ -48,9 +48,9 @@ def synthetic_frames(n: int, rng):
 
 
 def twin_frames(n: int):
-    scene = bio.BopScene(GENERATED / "val_bg1")
-    kp = bio.read_keypoints(DATA_SAMPLES / "models" / "obj_000001_keypoints.json").points
-    mesh = bio.read_mesh(DATA_SAMPLES / "models" / "obj_000001.ply")
+    scene = io.BopScene(GENERATED / "val_bg1")
+    kp = io.read_keypoints(DATA_SAMPLES / "models" / "obj_000001_keypoints.json").points
+    mesh = io.read_mesh(DATA_SAMPLES / "models" / "obj_000001.ply")
     frames = []
     for fid in scene.frame_ids[:n]:
         cam = scene.cameras[fid]

@@ -129,7 +129,7 @@ def main() -> None:
     subprocess.run([sys.executable, "-m", "helpers", "composite", str(sets["train"]), "--backgrounds", "skimage",
                     "--n", "300", "--seed", "0", "--out", str(comp), "--overwrite"], check=True, capture_output=True)
     real = read_labelled_frames([sets["train"]], obj_id=OBJ)
-    dr = read_labelled_frames([comp], obj_id=OBJ, source="dr")
+    dr = read_labelled_frames([comp], obj_id=OBJ)
     p = SAMPLE_PRESET["hourglass"]
     hc = HourglassConfig(n_keypoints=real[0].keypoints.shape[0], obj_id=OBJ)
     ds = KeypointDataset(real + dr, hc, augment=True, seed=0)

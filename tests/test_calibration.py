@@ -11,8 +11,8 @@ from helpers import calibration as C
 from helpers.calibration.cli import main_calibrate
 from helpers.core.camera import Camera
 from helpers.core.config import GENERATED, SHARED_DATA
-from helpers.core.geometry import R_z, invert_T, look_at, make_T
-from helpers.core.io import Marker, read_intrinsics, read_marker, write_image, write_marker
+from helpers.core.geometry import R_z, as_camera_matrix, invert_T, look_at, make_T, undistort_pixels
+from helpers.core.io import Marker, read_intrinsics, read_marker, write_image, write_intrinsics, write_marker
 
 K_SYN = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 DIST_SYN = np.array([-0.25, 0.08, 0.0, 0.0, 0.0])
@@ -21,6 +21,56 @@ SQUARE = 0.025
 OPENCV = SHARED_DATA / "opencv_chessboard_left"
 # OpenCV's samples/data/left_intrinsics.yml (see SOURCES.md there)
 REF_F, REF_CX, REF_CY, REF_RMS = 535.9157, 342.2832, 235.5708, 0.3926
+
+
+def render_board_image(K, T_cam_marker, pattern=(9, 6), square: float = 0.025, image_size=(640, 480), dist=None,
+                       supersample: int = 3, first_square: str = "black", margin_squares: float = 1.0,
+                       background: int = 128) -> np.ndarray:
+    """A checkerboard seen by a known camera, for tests with a known answer: a grayscale uint8 image (h, w).
+
+    The board has (cols + 1) x (rows + 1) squares around its inner corners (corner (col, row) at
+    ``(col, row, 0) * square`` in the marker frame), a white margin of ``margin_squares`` squares, and the
+    square inside corner 0 colored ``first_square``. Each pixel is undistorted with ``dist``, its ray cut with
+    the board plane, and the board's color there averaged over ``supersample``^2 sub-pixels, so lens
+    distortion and anti-aliasing are exact up to the sub-pixel grid.
+    """
+    cols, rows = C.parse_pattern(pattern)
+    K = as_camera_matrix(K)
+    T = np.asarray(T_cam_marker, dtype=np.float64)
+    w, h = (int(x) for x in image_size)
+    s = int(supersample)
+    # Sub-pixel centres of the output pixels (OpenCV: integer coordinates at pixel centres).
+    offs = (np.arange(s) + 0.5) / s - 0.5
+    us = (np.arange(w)[:, None] + offs[None, :]).reshape(-1)
+    vs = (np.arange(h)[:, None] + offs[None, :]).reshape(-1)
+    uu, vv = np.meshgrid(us, vs)
+    uv = np.stack([uu.reshape(-1), vv.reshape(-1)], axis=1)
+    xy = undistort_pixels(uv, K, dist)
+    rays = np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=1)
+    # Ray in the marker frame: origin o, direction r; the board is z = 0.
+    R, t = T[:3, :3], T[:3, 3]
+    o = -R.T @ t
+    r = rays @ R  # (R.T @ ray) for every ray
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = -o[2] / r[:, 2]
+    X = o[0] + lam * r[:, 0]
+    Y = o[1] + lam * r[:, 1]
+    valid = np.isfinite(lam) & (lam > 0)
+    i = np.floor(X / square)  # square index: square (0, 0) spans corners (0, 0)..(1, 1)
+    j = np.floor(Y / square)
+    on_squares = valid & (i >= -1) & (i <= cols - 1) & (j >= -1) & (j <= rows - 1)
+    m = margin_squares
+    on_board = (valid & (X >= -(1 + m) * square) & (X <= (cols + m) * square)
+                & (Y >= -(1 + m) * square) & (Y <= (rows + m) * square))
+    dark_first = first_square == "black"
+    even = ((i + j) % 2) == 0
+    black = on_squares & (even == dark_first)
+    val = np.full(uv.shape[0], float(background))
+    val[on_board] = 255.0
+    val[black] = 0.0
+    img = val.reshape(h, s, w, s).mean(axis=(1, 3))
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
 
 
 def board_view_poses(n: int, seed: int = 0) -> list[np.ndarray]:
@@ -45,7 +95,7 @@ def project(T, P, K=K_SYN, dist=None) -> np.ndarray:
 def synthetic_views():
     """Six distorted renders of the board: (images, poses)."""
     poses = board_view_poses(6)
-    images = [C.render_board_image(K_SYN, T, PATTERN, SQUARE, dist=DIST_SYN, supersample=2) for T in poses]
+    images = [render_board_image(K_SYN, T, PATTERN, SQUARE, dist=DIST_SYN, supersample=2) for T in poses]
     return images, poses
 
 
@@ -70,7 +120,7 @@ def test_parse_pattern_and_flags():
         C.parse_pattern("1x6")
     assert C.calib_flags(["CALIB_FIX_ASPECT_RATIO"]) == cv2.CALIB_FIX_ASPECT_RATIO
     both = cv2.CALIB_FIX_ASPECT_RATIO | cv2.CALIB_ZERO_TANGENT_DIST
-    assert C.calib_flags("fix_aspect_ratio zero_tangent_dist") == both
+    assert C.calib_flags(["CALIB_FIX_ASPECT_RATIO", "CALIB_ZERO_TANGENT_DIST"]) == both
     with pytest.raises(ValueError, match="unknown calibration flag 'CALIB_NOPE'"):
         C.calib_flags(["CALIB_NOPE"])
     assert C.min_views_for(0) == 3
@@ -91,7 +141,7 @@ def test_board_object_points_by_hand():
 def test_fronto_parallel_corners_are_exact():
     # Board 0.5 m ahead, corner 0 at (-0.1, -0.06, 0.5): projects to (600 * -0.2 + 320, 600 * -0.12 + 240).
     T = make_T(np.eye(3), [-0.1, -0.06, 0.5])
-    img = C.render_board_image(K_SYN, T, PATTERN, SQUARE, supersample=4)
+    img = render_board_image(K_SYN, T, PATTERN, SQUARE, supersample=4)
     for method in ("sb", "classic"):
         c, used = C.detect_chessboard(img, PATTERN, method=method, subpix_win=None if method == "sb" else 11)
         assert used == method
@@ -102,7 +152,7 @@ def test_fronto_parallel_corners_are_exact():
 @pytest.mark.parametrize("roll_deg", [0, 90, 180, 270])
 def test_detection_order_is_canonical_in_every_orientation(roll_deg):
     T = make_T(R_z(np.radians(roll_deg)), [0.0, 0.0, 0.0]) @ make_T(np.eye(3), [-0.1, -0.06, 0.45])
-    img = C.render_board_image(K_SYN, T, PATTERN, SQUARE, supersample=2)
+    img = render_board_image(K_SYN, T, PATTERN, SQUARE, supersample=2)
     truth = project(T, C.board_object_points(PATTERN, SQUARE))
     for method in ("sb", "classic"):
         c, _ = C.detect_chessboard(img, PATTERN, method=method)
@@ -115,7 +165,7 @@ def test_detection_order_is_canonical_in_every_orientation(roll_deg):
 
 def test_canonical_order_on_a_symmetric_board_is_undecided():
     T = make_T(np.eye(3), [-0.08, -0.05, 0.45])
-    img = C.render_board_image(K_SYN, T, (7, 5), SQUARE, supersample=2)
+    img = render_board_image(K_SYN, T, (7, 5), SQUARE, supersample=2)
     c, _ = C.detect_chessboard(img, (7, 5), first_square=None)
     _, flipped, decided = C.canonical_corner_order(img, c, (7, 5))
     assert not decided and not flipped
@@ -220,7 +270,8 @@ def test_bad_folders(tmp_path, synthetic_views):
 
 def test_undistortion_straightens_the_board(synthetic_views):
     images, poses = synthetic_views
-    und, K_new = C.undistort_image(images[0], K_SYN, DIST_SYN, alpha=0.0)
+    K_new, _ = cv2.getOptimalNewCameraMatrix(K_SYN, DIST_SYN, (640, 480), 0.0)
+    und = cv2.undistort(images[0], K_SYN, DIST_SYN, None, K_new)
     assert und.shape == images[0].shape
     c, _ = C.detect_chessboard(und, PATTERN)
     ideal = project(poses[0], C.board_object_points(PATTERN, SQUARE), K_new, None)
@@ -233,8 +284,8 @@ def test_save_and_load_round_trip(tmp_path, synthetic_folder):
     views, size = C.detect_views(synthetic_folder, PATTERN, SQUARE)
     res = C.calibrate(views, size, flags=("CALIB_FIX_ASPECT_RATIO",), pattern=PATTERN, square=SQUARE)
     assert res.K[0, 0] == pytest.approx(res.K[1, 1])
-    path = C.save_intrinsics(tmp_path / "intr.yml", res)
-    intr = C.load_intrinsics(path)
+    path = write_intrinsics(tmp_path / "intr.yml", res.to_intrinsics())
+    intr = read_intrinsics(path)
     np.testing.assert_allclose(intr.K, res.K, rtol=1e-12)
     np.testing.assert_allclose(intr.dist, res.dist, rtol=1e-12)
     assert (intr.width, intr.height) == (640, 480) and intr.rms == pytest.approx(res.rms)
@@ -245,7 +296,7 @@ def test_save_and_load_round_trip(tmp_path, synthetic_folder):
     assert fs.getNode("camera_matrix").mat().shape == (3, 3)
     fs.release()
     with pytest.raises(FileExistsError):
-        C.save_intrinsics(path, res)
+        write_intrinsics(path, res.to_intrinsics())
 
 
 def test_cli_calibrate(tmp_path, synthetic_folder, capsys):

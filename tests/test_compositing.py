@@ -1,5 +1,5 @@
 """Tests of helpers.compositing: exact labels (dots under the keypoints), tight boxes, determinism, flat memory,
-backgrounds, the mixer, the CLI, and bad input."""
+backgrounds, the CLI, and bad input."""
 
 import json
 import shutil
@@ -203,7 +203,7 @@ def test_keypoints_land_on_their_dots(cutouts, flip):
         c = comp(i)
         assert c.record["flip"] == flip
         s = c.record["scale"]
-        mask = c.mask(visible=True)
+        mask = c.mask_visib
         for j, (u, v, vis) in enumerate(c.keypoints):
             r = DOT_RADIUS * s
             if not (r + 3 < u < 255 - r - 3 and r + 3 < v < 255 - r - 3):
@@ -230,8 +230,8 @@ def test_cv_warp_and_keypoints_share_the_matrix(cutouts):
 
 def test_boxes_masks_and_visibility_agree(tmp_path, cutouts):
     cfg = C.DRConfig(size=(200, 160), p_occluder=1.0, max_occluders=2, min_visible=0.3)
-    stats = C.write_composite_scene(tmp_path / "dr", cutouts, C.procedural_backgrounds((200, 160), seed=1), 16,
-                                    seed=4, config=cfg)
+    comp = C.Compositor(cutouts, C.procedural_backgrounds((200, 160), seed=1), cfg, seed=4)
+    stats = C.write_composite_scene(tmp_path / "dr", comp, 16)
     assert stats["composites"] == 16
     sc = io.BopScene(tmp_path / "dr")
     assert sc.frame_ids == list(range(16))
@@ -285,7 +285,7 @@ def test_memory_flat_in_n(tmp_path, cutouts):
         # a fixed background, so the figures measure the writer (labels, images) and not which photo was largest
         comp = C.Compositor(cutouts, flat_background(size=(64, 64)), C.DRConfig(size=(64, 64)), seed=0)
         tracemalloc.start()
-        C.write_composite_scene(out, comp, None, n, seed=0)
+        C.write_composite_scene(out, comp, n)
         cur, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         shutil.rmtree(out)
@@ -390,7 +390,7 @@ def test_cutout_larger_than_canvas_is_scaled_to_fit(cutouts):
     for i in range(5):
         c = comp(i)
         assert c.record["scale_clamped"]
-        x, y, w, h = mask_bbox(c.mask(False))
+        x, y, w, h = mask_bbox(c.mask)
         assert w <= 64 and h <= 48 and c.rgb.shape == (48, 64, 3)
     assert st["scale_clamped"] == 5
 
@@ -423,46 +423,31 @@ def test_skimage_and_procedural_backgrounds():
 
 def test_existing_output_is_not_overwritten(tmp_path, cutouts):
     out = tmp_path / "o"
-    C.write_composite_scene(out, cutouts, flat_background(size=(64, 64)), 2, config=plain_config(size=(64, 64)))
+
+    def comp():
+        return C.Compositor(cutouts, flat_background(size=(64, 64)), plain_config(size=(64, 64)))
+
+    C.write_composite_scene(out, comp(), 2)
     with pytest.raises(FileExistsError, match="overwrite"):
-        C.write_composite_scene(out, cutouts, flat_background(size=(64, 64)), 2, config=plain_config(size=(64, 64)))
-    C.write_composite_scene(out, cutouts, flat_background(size=(64, 64)), 3, config=plain_config(size=(64, 64)),
-                            overwrite=True)
+        C.write_composite_scene(out, comp(), 2)
+    with pytest.raises(ValueError, match="n must be >= 1"):
+        C.write_composite_scene(tmp_path / "none", comp(), 0)
+    C.write_composite_scene(out, comp(), 3, overwrite=True)
     assert io.BopScene(out).frame_ids == [0, 1, 2]
+    assert not list(out.glob(".*.tmp"))
 
 
-# --------------------------------------------------------------------------- mixer and CLI
-
-
-def test_mixer_ratio(tmp_path, scene, cutouts):
-    dr = tmp_path / "dr"
-    C.write_composite_scene(dr, cutouts, flat_background(size=(64, 64)), 12, config=plain_config(size=(64, 64)))
-    assert C.parse_ratio("1:3") == 0.25 and C.parse_ratio(None) is None and C.parse_ratio("0.5") == 0.5
-    with pytest.raises(ValueError, match="ratio"):
-        C.parse_ratio(1.5)
-    items = C.mix_dataset([scene], [dr], ratio="1:3")  # 4 real frames allow 4 real + 12 DR
-    assert sum(i["kind"] == "real" for i in items) == 4 and sum(i["kind"] == "dr" for i in items) == 12
-    items = C.mix_dataset([scene], [dr], ratio=0.5, n_total=8, seed=1)
-    assert sum(i["kind"] == "real" for i in items) == 4 and len({(i["scene"], i["frame"]) for i in items}) == 8
-    with pytest.raises(ValueError, match="needs"):
-        C.mix_dataset([scene], [dr], ratio=0.5, n_total=20)
-    idx = C.write_dataset_index(tmp_path / "dataset.json", [scene], [dr], ratio=0.25)
-    got = C.read_dataset_index(idx)
-    assert len(got) == 16 and all(p.is_dir() for p, _, _ in got)
-    assert {f for p, f, k in got if k == "real"} == {0, 2, 4, 6}
-    for p, f, _ in got:
-        assert f in io.BopScene(p).kpts
+# --------------------------------------------------------------------------- CLI
 
 
 def test_cli(tmp_path, scene, capsys):
     out = tmp_path / "cli"
     args = [str(scene), "--backgrounds", "procedural", "--n", "5", "--seed", "7", "--out", str(out),
-            "--ratio", "0.5", "--size", "128", "96"]
+            "--size", "128", "96"]
     assert C.main(args) == 0
     assert "wrote 5 composites" in capsys.readouterr().out
     sc = io.BopScene(out)
     assert sc.frame_ids == [0, 1, 2, 3, 4] and sc.rgb(0).shape == (96, 128, 3)
-    assert len(C.read_dataset_index(out / "dataset.json")) == 8  # 4 real + 4 DR at 1:1
     with pytest.raises(FileExistsError, match="overwrite"):  # exists: refused
         C.main(args)
     with pytest.raises(FileNotFoundError, match="does not exist"):
@@ -483,8 +468,8 @@ def test_twin_scene_composites(tmp_path):
     assert len(cos) >= 4 and all(c.source["hull_from"] in ("mask_hull", "mask") for c in cos)
     hull_cost = [C.hull_background_fraction(c.alpha, c.visib) for c in cos]
     assert all(0 <= f < 0.9 for f in hull_cost)
-    C.write_composite_scene(tmp_path / "tw", cos, C.skimage_backgrounds((320, 240)), 6, seed=0,
-                            config=C.DRConfig(size=(320, 240)))
+    C.write_composite_scene(tmp_path / "tw", C.Compositor(cos, C.skimage_backgrounds((320, 240)),
+                                                          C.DRConfig(size=(320, 240))), 6)
     sc = io.BopScene(tmp_path / "tw")
     for fid in sc.frame_ids:
         kp = sc.kpts[fid][0]["keypoints"]
@@ -535,7 +520,6 @@ def test_cutouts_cut_by_the_frame_border_are_skipped(tmp_path):
     io.write_image(root / "mask" / "000002_000000.png", m, overwrite=True)
     st = Counter()
     assert len(C.cutouts_from_scenes([root], stats=st)) == 2 and st["truncated"] == 1
-    assert len(C.cutouts_from_scenes([root], skip_truncated=False)) == 3
 
 
 def test_pool_streams_and_refreshes():

@@ -44,10 +44,9 @@ def test_transform_composition_follows_frame_names():
 
 
 def test_quaternion_hand_case():
-    # 90 degrees about z: q = (cos 45, 0, 0, sin 45).
-    q = g.quat_from_R(g.R_z(np.pi / 2))
-    assert np.allclose(q, [np.sqrt(0.5), 0, 0, np.sqrt(0.5)])
-    assert np.allclose(g.R_from_quat([1, 0, 0, 0]), np.eye(3))
+    # 90 degrees about z: q = (cos 45, 0, 0, sin 45); the quaternion is normalised first.
+    assert np.allclose(g.R_from_quat([np.sqrt(0.5), 0, 0, np.sqrt(0.5)]), g.R_z(np.pi / 2))
+    assert np.allclose(g.R_from_quat([2, 0, 0, 0]), np.eye(3))
 
 
 def test_rotation_error_hand_case():
@@ -193,11 +192,14 @@ def test_rpy_round_trip(roll, pitch, yaw):
 
 @settings(max_examples=60, deadline=None)
 @given(quats)
-def test_quaternion_round_trip(q):
+def test_quaternion_is_the_axis_angle_rotation(q):
+    # q = (cos(theta / 2), sin(theta / 2) k) is the rotation by theta about the unit axis k; q and -q are the same.
     q = np.asarray(q) / np.linalg.norm(q)
     R = g.R_from_quat(q)
-    q2 = g.quat_from_R(R)
-    assert np.allclose(q2, q if q[0] >= 0 else -q, atol=1e-7) or np.allclose(g.R_from_quat(q2), R, atol=1e-9)
+    theta = 2 * np.arccos(np.clip(q[0], -1, 1))
+    axis = q[1:] / max(np.linalg.norm(q[1:]), 1e-300)
+    assert np.allclose(R, cv2.Rodrigues(theta * axis)[0], atol=1e-9)
+    assert np.allclose(g.R_from_quat(-q), R)
     assert np.isclose(np.linalg.det(R), 1.0)
 
 
@@ -208,9 +210,8 @@ def test_T_rvec_round_trip(roll, pitch, yaw, x, y, z):
     rvec, tvec = g.rvec_tvec_from_T(T)
     assert np.allclose(g.T_from_rvec_tvec(rvec, tvec), T, atol=1e-9)
     assert np.allclose(g.R_from_rvec(rvec), cv2.Rodrigues(rvec)[0], atol=1e-9)
-    R, t = g.split_T(T)
-    assert np.allclose(g.make_T(R, t), T)
     assert np.allclose(g.invert_T(g.invert_T(T)), T)
+    assert np.allclose(g.invert_T(T) @ T, np.eye(4), atol=1e-9)
 
 
 @settings(max_examples=40, deadline=None)
@@ -245,12 +246,12 @@ def test_pixel_rays_pass_through_known_points(seed, with_dist):
 
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 2**31 - 1))
-def test_rotation_error_is_symmetric_and_matches_rvec(seed):
+def test_rotation_error_is_symmetric_and_matches_the_rodrigues_angle(seed):
     rng = np.random.default_rng(seed)
     Ra, Rb = random_T(rng)[:3, :3], random_T(rng)[:3, :3]
     e = g.rotation_error_deg(Ra, Rb)
     assert e == pytest.approx(g.rotation_error_deg(Rb, Ra), abs=1e-6)
-    assert e == pytest.approx(np.degrees(np.linalg.norm(g.rvec_from_R(Ra.T @ Rb))), abs=1e-5)
+    assert e == pytest.approx(np.degrees(np.linalg.norm(cv2.Rodrigues(Ra.T @ Rb)[0])), abs=1e-5)
 
 
 # ---------------------------------------------------------------- bad input

@@ -16,7 +16,6 @@ from helpers.networks.hourglass import (
     gaussian_heatmaps,
     heatmap_loss,
     heatmap_to_crop,
-    soft_argmax_loss,
 )
 from helpers.networks.network_tools import count_flops, fuse_conv_bn
 
@@ -28,35 +27,6 @@ def test_stacked_hourglass_shapes(stride, n_stacks, depth):
     out = net(torch.rand(2, 3, 64, 64))
     assert out.shape == (2, n_stacks, 7, 64 // stride, 64 // stride)
     assert cfg.heatmap_size == 64 // stride
-
-
-@pytest.mark.parametrize("n_stacks", [1, 2])
-def test_upsampling_head_gives_finer_heatmaps_from_coarser_hourglasses(n_stacks):
-    cfg = HourglassConfig(n_keypoints=5, n_stacks=n_stacks, features=16, depth=2, in_size=64, stride=2,
-                          body_stride=4)
-    assert cfg.upsampling_head and cfg.hourglass_stride == 4 and cfg.heatmap_size == 32
-    net = StackedHourglass(cfg)
-    assert net(torch.rand(2, 3, 64, 64)).shape == (2, n_stacks, 5, 32, 32)
-    seen = []  # the hourglasses themselves run at a quarter of the input's side
-    net.hgs[0].register_forward_hook(lambda m, i, o: seen.append(tuple(o.shape[-2:])))
-    net(torch.rand(1, 3, 64, 64))
-    assert seen == [(16, 16)]
-    plain = StackedHourglass(HourglassConfig(n_keypoints=5, n_stacks=n_stacks, features=16, depth=2, in_size=64,
-                                             stride=4))
-    x = torch.rand(1, 3, 64, 64)
-    assert count_flops(plain, x) < count_flops(net, x) < 1.6 * count_flops(plain, x)
-
-
-def test_body_stride_zero_is_the_plain_network_and_bad_values_are_named():
-    # a config written before body_stride existed (no such key) builds the same weights
-    a = StackedHourglass(HourglassConfig(features=16, depth=2, in_size=64, stride=4))
-    b = StackedHourglass(HourglassConfig(features=16, depth=2, in_size=64, stride=4, body_stride=4))
-    assert a.state_dict().keys() == b.state_dict().keys()
-    for bad in (2, 8):
-        with pytest.raises(ValueError, match=f"body_stride must be .*got {bad}"):
-            HourglassConfig(in_size=64, stride=4, body_stride=bad)
-    with pytest.raises(ValueError, match="hourglass side in_size/4"):
-        HourglassConfig(in_size=64, stride=2, body_stride=4, depth=5)
 
 
 def test_blocks_keep_resolution():
@@ -81,8 +51,8 @@ def test_coordinate_maps_hand_case():
 
 
 def test_gaussian_heatmaps_values():
-    hm = gaussian_heatmaps([[3, 2], [1.5, 1], [0, 0]], [1, 1, 0], (5, 6), sigma=1.0)
-    assert hm.shape == (3, 5, 6) and hm.dtype == np.float32
+    hm = gaussian_heatmaps([[3, 2], [1.5, 1], [0, 0]], [1, 1, 0], 6, sigma=1.0)
+    assert hm.shape == (3, 6, 6) and hm.dtype == np.float32
     assert hm[0, 2, 3] == pytest.approx(1.0)
     assert hm[0, 2, 4] == pytest.approx(np.exp(-0.5))  # one pixel right: exp(-1 / (2 sigma^2))
     assert hm[0, 3, 4] == pytest.approx(np.exp(-1.0))
@@ -127,7 +97,7 @@ def test_heatmap_loss_supervises_every_stack():
     pred = net(torch.rand(2, 3, 32, 32))
     target = torch.zeros(2, 3, 16, 16)
     assert float(heatmap_loss(target[:, None].repeat(1, 2, 1, 1, 1), target)) == 0.0
-    loss = heatmap_loss(pred, target, torch.ones(2, 3))
+    loss = heatmap_loss(pred, target)
     loss.backward()
     assert net.outs[0].weight.grad.abs().sum() > 0  # the first stack's head is supervised too
     with pytest.raises(ValueError, match="does not match target"):
@@ -150,19 +120,6 @@ def test_fuse_conv_bn_keeps_outputs():
     assert torch.allclose(net(x), ref, atol=1e-4)
 
 
-def test_fuse_conv_bn_keeps_outputs_with_the_upsampling_head():
-    torch.manual_seed(0)
-    net = StackedHourglass(HourglassConfig(n_keypoints=4, features=16, depth=2, in_size=32, stride=2, body_stride=4))
-    net.train()
-    for _ in range(3):
-        net(torch.rand(4, 3, 32, 32) * 2)
-    net.eval()
-    x = torch.rand(2, 3, 32, 32)
-    ref = net(x).detach()
-    fuse_conv_bn(net)
-    assert torch.allclose(net(x), ref, atol=1e-4)
-
-
 def test_count_flops_hand_case():
     conv = torch.nn.Conv2d(3, 8, 3, padding=1)
     assert count_flops(conv, torch.rand(1, 3, 10, 10)) == 2 * 27 * 8 * 100
@@ -178,19 +135,3 @@ def test_heatmap_loss_foreground_weight_hand_case():
     assert float(heatmap_loss(pred, target, fg_weight=10.0)) == pytest.approx(11 * plain)
     assert float(heatmap_loss(target[:, None], target, fg_weight=10.0)) == 0.0
 
-
-def test_soft_argmax_loss_hand_cases():
-    # a flat heatmap: the soft-argmax is the centre (31.5, 31.5) of a 64 x 64 map -> L1 to (10, 20) = 21.5 + 11.5
-    flat = torch.zeros(1, 1, 64, 64)
-    xy = torch.tensor([[[10.0, 20.0]]])
-    on = torch.tensor([[True]])
-    assert float(soft_argmax_loss(flat, xy, on)) == pytest.approx(33.0)
-    # a tall narrow peak at the keypoint: ~0; masked-out keypoints do not count
-    peak = torch.full((1, 2, 64, 64), -1.0)
-    peak[0, :, 20, 10] = 2.0
-    xy2 = torch.tensor([[[10.0, 20.0], [50.0, 50.0]]])
-    assert float(soft_argmax_loss(peak, xy2, torch.tensor([[True, False]]))) < 1e-6
-    # it is differentiable in the peak's position: moving mass toward the keypoint lowers it
-    h = torch.zeros(1, 1, 64, 64, requires_grad=True)
-    soft_argmax_loss(h, xy, on).backward()
-    assert float(h.grad[0, 0, 20, 10]) < 0 < float(h.grad[0, 0, 60, 60])

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_calibration import render_board_image
 
 from helpers import calibration as C
 from helpers.calibration.cli import main_marker_poses
@@ -90,7 +91,7 @@ def test_frame_pose_in_every_roll_and_flip_guard():
     flipped_seen = False
     for roll in (0.0, 90.0, 180.0, 270.0):
         T = make_T(R_z(np.radians(roll)), [0, 0, 0]) @ truth
-        img = C.render_board_image(K, T, (9, 6), 0.025, dist=DIST, supersample=2)
+        img = render_board_image(K, T, (9, 6), 0.025, dist=DIST, supersample=2)
         for method in ("sb", "classic"):
             p = C.estimate_frame_pose(img, MARKER, K, DIST, method=method)
             assert p.status == "found" and p.orientation == "color", (roll, method, p.reason)
@@ -104,7 +105,7 @@ def test_rejected_frames_have_reasons():
     blank = np.full((480, 640), 128, np.uint8)
     p = C.estimate_frame_pose(blank, MARKER, K, DIST, frame_id=7)
     assert (p.frame_id, p.status, p.reason, p.T_cam_marker) == (7, "rejected", "board not detected", None)
-    img = C.render_board_image(K, orbit_poses(1)[0], dist=DIST, supersample=2)
+    img = render_board_image(K, orbit_poses(1)[0], dist=DIST, supersample=2)
     wrong = np.array([0.8, 0.0, 0.0, 0.0, 0.0])  # a badly wrong lens model: large residuals
     p = C.estimate_frame_pose(img, MARKER, K, wrong, max_rms_px=0.5)
     assert p.status == "rejected" and "reprojection RMS" in p.reason and p.T_cam_marker is None
@@ -132,7 +133,7 @@ def test_symmetric_board_video_follows_its_first_frame():
     # A 7x5 board looks the same turned by 180 degrees: the colors cannot decide, the video can.
     marker = Marker((7, 5), 0.025)
     poses = orbit_poses(4, (7, 5), sweep_deg=60)
-    frames = [(i * 3, C.render_board_image(K, T, (7, 5), 0.025, dist=DIST, supersample=2))
+    frames = [(i * 3, render_board_image(K, T, (7, 5), 0.025, dist=DIST, supersample=2))
               for i, T in enumerate(poses)]
     est = C.estimate_poses(frames, marker, K, DIST)
     assert list(est) == [0, 3, 6, 9]  # ids kept, not assumed contiguous
@@ -177,7 +178,7 @@ def tiny_scene(tmp_path_factory):
     poses = orbit_poses(4)
     cams = {}
     for fid, T in zip((0, 5, 10, 15), poses, strict=True):
-        img = C.render_board_image(K, T, dist=DIST, supersample=2)
+        img = render_board_image(K, T, dist=DIST, supersample=2)
         if fid == 10:
             img[:] = 128
         write_image(root / "rgb" / f"{fid:06d}.png", np.dstack([img] * 3))

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 import helpers.pose as pose
 from helpers.core import geometry as g
-from helpers.core import io as bio
+from helpers.core import io
 from helpers.core.config import GENERATED, SHARED_DATA
 from helpers.core.procrustes import horn
 from helpers.pose import metrics
@@ -172,7 +172,7 @@ def test_backproject_window_is_robust_to_a_few_missing_pixels():
     depth = np.full((480, 640), 0.8, dtype=np.float32)
     depth[200, 200] = 0.0  # the keypoint's own pixel has no depth
     depth[201, 199] = 0.0
-    pts, valid = pose.backproject_keypoints([[200.0, 200.0]], depth, K, agg="median")
+    pts, valid = pose.backproject_keypoints([[200.0, 200.0]], depth, K)
     assert valid[0] and pts[0, 2] == pytest.approx(0.8)
 
 
@@ -181,11 +181,10 @@ def test_backproject_plane_fit_is_subpixel_on_a_slanted_surface():
     vv, uu = np.mgrid[0:480, 0:640]
     depth = (0.5 + 0.002 * (uu - 300)).astype(np.float64)
     uv = np.array([[300.4, 200.0]])
-    pts_plane, _ = pose.backproject_keypoints(uv, depth, K, agg="plane")
-    pts_med, _ = pose.backproject_keypoints(uv, depth, K, agg="median")
+    pts_plane, _ = pose.backproject_keypoints(uv, depth, K)
     z_true = 0.5 + 0.002 * 0.4
     assert abs(pts_plane[0, 2] - z_true) < 1e-6
-    assert abs(pts_med[0, 2] - z_true) > 5e-4
+    assert abs(depth[200, 300] - z_true) > 5e-4  # the nearest pixel's depth is off by the slope
 
 
 def test_backproject_with_distortion_undistorts_the_pixel(problems):
@@ -210,7 +209,7 @@ def test_backproject_plane_depth_matches_least_squares(seed, holes, edge):
     good = rng.random(du.size) >= holes
     depth = np.where(good, patch, 0.0).reshape(5, 5)
     frac = rng.uniform(-0.5, 0.5, 2)
-    pts, valid, slope = pose.backproject_keypoints([2.0 + frac], depth, K, agg="plane", return_slope=True)
+    pts, valid, slope = pose.backproject_keypoints([2.0 + frac], depth, K, return_slope=True)
     if good.mean() < 0.3:  # too few depths in the window: invalid, never zero-filled
         assert not valid[0] and np.isnan(pts[0]).all()
         return
@@ -229,7 +228,7 @@ def test_backproject_window_at_the_image_border_counts_only_pixels_inside():
     depth = np.full((480, 640), 0.8)
     depth[:, :2] = 3.0  # a far wall at the left edge, inside the window of a keypoint at u = 0
     pts, valid = pose.backproject_keypoints([[0.2, 100.0], [639.4, 479.4], [640.6, 100.0], [1e30, 5.0]],
-                                            depth, K, agg="median")
+                                            depth, K)
     assert valid.tolist() == [True, True, False, False]
     assert pts[0, 2] == pytest.approx(3.0)  # 10 of the 15 pixels inside are the wall's (clipped ones ignored)
     assert pts[1, 2] == pytest.approx(0.8)
@@ -404,11 +403,11 @@ LMO = SHARED_DATA / "lmo_scene2_dev"
 def test_real_lmo_depth_horn_with_rejection_beats_without():
     if not (LMO / "depth" / "000003.png").is_file():
         pytest.skip(f"real LM-O frame {LMO / 'depth' / '000003.png'} absent")
-    scene = bio.BopScene(LMO)
+    scene = io.BopScene(LMO)
     D, cam = scene.depth(3), scene.cameras[3]
     t_rej, t_none = [], []
     for oid in (5, 8, 9, 12):  # the well-visible objects of frame 3
-        kp = bio.read_keypoints(LMO / "keypoints_lmo.json", obj_id=oid).points
+        kp = io.read_keypoints(LMO / "keypoints_lmo.json", obj_id=oid).points
         T = next(x.T_cam_obj for x in scene.gt[3] if x.obj_id == oid)
         uv = g.project_points(g.transform_points(T, kp), cam.K)
         assert errs(pose.pose_pnp(uv, kp, cam.K), T)[0] < 1e-5
@@ -427,16 +426,16 @@ def _write_scene(root, problems, n=6, depth=True):
     box, kp = problems[0][0], problems[0][1]
     for i, (_, _, T, _) in enumerate(problems[:n]):
         fid = 3 * i  # ids are not contiguous
-        cams[fid] = bio.Camera(K=K)
-        gt[fid] = [bio.GTInstance(1, T)]
+        cams[fid] = io.Camera(K=K)
+        gt[fid] = [io.GTInstance(1, T)]
         uv = uv_of(kp, T)
         kpts[fid] = [{"obj_id": 1, "keypoints": np.c_[uv, np.ones(20)]}]
         if depth:
-            bio.write_depth(root / "depth" / f"{fid:06d}.png", render_depth(box, T, K))
-    bio.write_scene_camera(root / "scene_camera.json", cams)
-    bio.write_scene_gt(root / "scene_gt.json", gt)
-    bio.write_scene_kpts(root / "scene_kpts.json", kpts)
-    bio.write_keypoints(root / "kp.json", bio.Keypoints(kp, [f"kp{i:02d}" for i in range(20)]))
+            io.write_depth(root / "depth" / f"{fid:06d}.png", render_depth(box, T, K))
+    io.write_scene_camera(root / "scene_camera.json", cams)
+    io.write_scene_gt(root / "scene_gt.json", gt)
+    io.write_scene_kpts(root / "scene_kpts.json", kpts)
+    io.write_keypoints(root / "kp.json", io.Keypoints(kp, [f"kp{i:02d}" for i in range(20)]))
     mesh_mm = box.copy()
     mesh_mm.apply_scale(1000.0)
     mesh_mm.export(root / "box.ply")
@@ -474,8 +473,8 @@ def test_cli_keypoints_from_predictions_with_confidence(tmp_path, problems):
     root = tmp_path / "scene"
     fids = _write_scene(root, problems, n=3, depth=False)
     preds = {fid: [{"obj_id": 1, "keypoints": r[0]["keypoints"], "confidence": [0.9] * 20}]
-             for fid, r in bio.read_scene_kpts(root / "scene_kpts.json").items()}
-    bio.write_scene_kpts(tmp_path / "pred.json", preds)
+             for fid, r in io.read_scene_kpts(root / "scene_kpts.json").items()}
+    io.write_scene_kpts(tmp_path / "pred.json", preds)
     out = tmp_path / "p.csv"
     assert pose.main([str(root), "--keypoints-from", str(tmp_path / "pred.json"), "--keypoints",
                       str(root / "kp.json"), "--out", str(out), "--min-conf", "0.5"]) == 0
@@ -494,8 +493,8 @@ def test_cli_on_data_samples_val_bg1(tmp_path):
     assert pose.main([str(scene_dir), "--gt-keypoints-noise", "1", "--method", "both", "--out", str(out)]) == 0
     for m in ("pnp", "horn"):
         rows = metrics.read_bop_results(tmp_path / f"bg1_{m}.csv")
-        scene = bio.BopScene(scene_dir)
-        pts = metrics.model_points(bio.read_mesh(kp.parent / "obj_000001.ply"))
+        scene = io.BopScene(scene_dir)
+        pts = metrics.model_points(io.read_mesh(kp.parent / "obj_000001.ply"))
         s = metrics.summarize(metrics.evaluate_scene(rows, scene, pts), metrics.model_diameter(pts))
         assert s["n_failed"] <= 0.1 * s["n_frames"] and s["median_t"] < 0.01, (m, s)
 
@@ -505,12 +504,12 @@ def test_twin_gt_keypoints_1px_both_methods_under_5mm_and_1deg(tmp_path):
     kp = GENERATED.parent.parent / "models" / "obj_000001_keypoints.json"
     if not (GENERATED / ".complete").is_file() or not kp.is_file():
         pytest.skip(f"rendered samples {GENERATED / '.complete'} or {kp} absent (make samples)")
-    pts = metrics.model_points(bio.read_mesh(kp.parent / "obj_000001.ply"))
+    pts = metrics.model_points(io.read_mesh(kp.parent / "obj_000001.ply"))
     for name in ("val_bg1", "val_bg2"):
         out = tmp_path / f"{name}.csv"
         args = [str(GENERATED / name), "--gt-keypoints-noise", "1", "--method", "both", "--out", str(out)]
         assert pose.main(args) == 0
-        scene = bio.BopScene(GENERATED / name)
+        scene = io.BopScene(GENERATED / name)
         for m in ("pnp", "horn"):
             rows = metrics.read_bop_results(tmp_path / f"{name}_{m}.csv")
             s = metrics.summarize(metrics.evaluate_scene(rows, scene, pts), metrics.model_diameter(pts))
@@ -747,7 +746,7 @@ def test_color_refinement_on_the_twin_lowers_the_yaw_error(tmp_path):
     if not (GENERATED / ".complete").is_file() or not (ck / "hourglass.pt").is_file():
         pytest.skip(f"rendered samples {GENERATED / '.complete'} or shipped checkpoints {ck} absent")
     pipeline = pytest.importorskip("helpers.pipeline")
-    pts = metrics.model_points(bio.read_mesh(kp.parent / "obj_000001.ply"))
+    pts = metrics.model_points(io.read_mesh(kp.parent / "obj_000001.ply"))
     for name in ("val_bg1", "val_bg2"):
         yaw = {}
         for extra in ([], ["--color"]):
@@ -755,7 +754,7 @@ def test_color_refinement_on_the_twin_lowers_the_yaw_error(tmp_path):
             # the networks' predictions, then the pose stage: the command line's glue (python -m helpers estimate)
             assert pipeline.estimate([str(GENERATED / name), "--checkpoint", str(ck), "--method", "horn", "--icp",
                                       *extra, "--out", str(out)]) == 0
-            errors = metrics.evaluate_scene(metrics.read_bop_results(out), bio.BopScene(GENERATED / name), pts)
+            errors = metrics.evaluate_scene(metrics.read_bop_results(out), io.BopScene(GENERATED / name), pts)
             yaw[bool(extra)] = np.mean([abs(e.yaw) for e in errors])
         print(f"{name}: mean |yaw| {yaw[False]:.2f} -> {yaw[True]:.2f} deg with the color turn")
         assert yaw[True] < yaw[False], yaw

@@ -4,6 +4,7 @@ the shipped networks' measured floor. Scenes are tiny toy scenes written in tmp_
 
 import functools
 import json
+import os
 
 import numpy as np
 import pytest
@@ -11,20 +12,19 @@ import torch
 
 from helpers.core import io
 from helpers.networks.checkpoint import load_checkpoint, save_checkpoint
-from helpers.networks.cli import main, train_networks
+from helpers.networks.cli import main, preset_items, train_networks
 from helpers.networks.data import (
     CropAugment,
     DetectionDataset,
     KeypointDataset,
     mix_items,
-    preset_items,
     read_labelled_frames,
 )
 from helpers.networks.detector import DetectorConfig, crop_image, crop_to_frame, decode_detection
 from helpers.networks.hourglass import HourglassConfig, StackedHourglass, decode_heatmaps, heatmap_to_crop
 from helpers.networks.predict import evaluate_scene, main_predict, pck, predict_scene
 from helpers.networks.toy import make_toy_scene
-from helpers.networks.training import TrainConfig, read_curves, train_distributed, train_model
+from helpers.networks.training import TrainConfig, read_curves, train_model
 
 HC = dict(n_keypoints=20, features=16, depth=2, in_size=64, stride=4, sigma=1.0)
 DC = dict(width=8, in_w=80, in_h=64)
@@ -98,21 +98,16 @@ def test_keypoint_targets_land_on_the_labels(scenes, augment):
         assert np.abs(uv[ok] - kp[ok, :2]).max() < 0.02
 
 
-SHEARED = CropAugment(rotation_deg=45.0, scale=(0.75, 1.33), shear=0.3, aspect=0.3)
-
-
-@pytest.mark.parametrize("geometry", [CropAugment(), SHEARED])
+@pytest.mark.parametrize("geometry", [CropAugment(), CropAugment(rotation_deg=45.0, scale=(0.75, 1.33))])
 def test_augmented_crops_keep_image_and_labels_together(scenes, geometry):
-    """Sheared / stretched crops: the targets decode back to the labels and the image is the frame warped by
-    the returned affine (the cached region's warp composes with it exactly)."""
+    """Augmented crops: the targets decode back to the labels and the image is the frame warped by the returned
+    affine (the cached region's warp composes with it exactly)."""
     cfg = HourglassConfig(**dict(HC, sigma=1.5))
     items = read_labelled_frames([scenes[0]])
     ds = KeypointDataset(items, cfg, augment=True, seed=9, geometry=geometry)
-    n_sheared = 0
     for i in range(6):
         s = ds[i]
         A = s["A"].numpy()
-        n_sheared += abs(float(np.dot(A[0, :2], A[1, :2]))) / float(np.linalg.norm(A[0, :2]) ** 2) > 0.02
         xyc = decode_heatmaps(s["target"])
         uv = crop_to_frame(heatmap_to_crop(xyc[:, :2], cfg.stride), A)
         ok = (xyc[:, 2] > 0.8) & (xyc[:, :2] >= 1).all(1) & (xyc[:, :2] <= 14).all(1)
@@ -120,14 +115,13 @@ def test_augmented_crops_keep_image_and_labels_together(scenes, geometry):
         direct = crop_image(io.read_image(items[i].rgb_path), A, cfg.in_size).astype(float).mean(axis=2)
         got = s["image"].numpy().mean(axis=0)
         assert np.corrcoef(direct.ravel(), got.ravel())[0, 1] > 0.9  # equal up to the color jitter
-    assert (n_sheared > 0) == (geometry is SHEARED)  # non-orthogonal rows: a shear or stretch was applied
 
 
 def test_crop_augment_rejects_bad_settings():
     with pytest.raises(ValueError, match="scale"):
         CropAugment(scale=(1.2, 0.8))
-    with pytest.raises(ValueError, match="shear"):
-        CropAugment(shear=-0.1)
+    with pytest.raises(ValueError, match="rotation_deg must be >= 0"):
+        CropAugment(rotation_deg=-1.0)
 
 
 def test_hidden_keypoints_targets(tmp_path, scenes):
@@ -136,7 +130,6 @@ def test_hidden_keypoints_targets(tmp_path, scenes):
     items[0].keypoints[0, 2] = 0  # a self-occluded keypoint
     cfg = HourglassConfig(**HC)
     assert float(KeypointDataset(items, cfg, augment=False)[0]["target"][0].max()) > 0.5
-    assert float(KeypointDataset(items, cfg, augment=False, hidden_targets=False)[0]["target"][0].max()) == 0.0
 
 
 def test_detection_targets_decode_to_the_box(scenes):
@@ -231,21 +224,12 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
         save_checkpoint(p, net, "hourglass")
 
 
-def test_checkpoint_round_trip_with_the_upsampling_head_and_an_older_config(tmp_path):
-    torch.manual_seed(0)
-    net = StackedHourglass(HourglassConfig(**dict(HC, stride=2, body_stride=4))).eval()
-    p = save_checkpoint(tmp_path / "hourglass.pt", net, "hourglass")
-    model, _ = load_checkpoint(p, kind="hourglass")
-    x = torch.rand(1, 3, 64, 64)
-    assert model.config.body_stride == 4 and torch.equal(model(x), net(x))
-    # a checkpoint written before body_stride existed has no such key: it loads as the plain network
-    plain = StackedHourglass(HourglassConfig(**HC)).eval()
-    raw = {"format": torch.load(p, weights_only=True)["format"], "kind": "hourglass",
-           "config": {k: v for k, v in HourglassConfig(**HC).to_dict().items() if k != "body_stride"},
-           "state_dict": plain.state_dict()}
-    torch.save(raw, tmp_path / "old.pt")
-    old, _ = load_checkpoint(tmp_path / "old.pt", kind="hourglass", expect=HourglassConfig(**HC).to_dict())
-    assert old.config.body_stride == 0 and torch.equal(old(x), plain(x))
+def _ddp_rank(rank, world, port, dataset_factory, config, out):
+    """One process of a two-process DDP run on the CPU, as ``torchrun`` would start it (gloo)."""
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
+                      LOCAL_RANK=str(rank))
+    model = train_model("hourglass", dataset_factory(), config=config, progress=False)["model"]
+    torch.save(model.state_dict(), out.format(rank=rank))
 
 
 def test_ddp_two_cpu_processes_end_identical(scenes, tmp_path):
@@ -253,8 +237,8 @@ def test_ddp_two_cpu_processes_end_identical(scenes, tmp_path):
     tiny = HourglassConfig(n_keypoints=20, features=8, depth=1, in_size=32, stride=4, sigma=1.0)
     factory = functools.partial(KeypointDataset, items, tiny, True, 0)
     cfg = TrainConfig(steps=3, batch_size=4, val_every=100, threads=1)
-    train_distributed(2, "hourglass", factory, port=29611, config=cfg, progress=False,
-                      rank_state_out=str(tmp_path / "rank{rank}.pt"))
+    torch.multiprocessing.start_processes(_ddp_rank, args=(2, 29611, factory, cfg, str(tmp_path / "rank{rank}.pt")),
+                                          nprocs=2, join=True, start_method="spawn")
     a = torch.load(tmp_path / "rank0.pt", weights_only=True)
     b = torch.load(tmp_path / "rank1.pt", weights_only=True)
     assert a.keys() == b.keys()

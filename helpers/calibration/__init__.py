@@ -1,9 +1,9 @@
 """Stage 1-2 (paper Section III-A): camera intrinsics from a checkerboard, and T_cam_marker for every frame.
 
 The paper's path: ``board`` (the checkerboard and its object points), ``intrinsics`` (corners, cv2.calibrateCamera,
-reprojection errors, the OpenCV YAML), ``markers`` (solvePnP per frame, the scene files). Beyond it:
+reprojection errors), ``markers`` (solvePnP per frame). Beyond it:
 ``board_orientation`` (the 180-degree corner-order ambiguity), ``charuco`` (ChArUco boards), ``coverage`` (corner
-coverage of the image), ``board_render`` (synthetic boards with a known answer), ``cli`` (the command line).
+coverage of the image), ``cli`` (the command line).
 
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
@@ -15,7 +15,6 @@ from .board_orientation import (  # noqa: F401
     flip_transform,
     resolve_orientations,
 )
-from .board_render import render_board_image  # noqa: F401
 from .charuco import (  # noqa: F401
     charuco_board_from_marker,
     charuco_object_points,
@@ -33,18 +32,14 @@ from .intrinsics import (  # noqa: F401
     detect_chessboard,
     detect_views,
     list_images,
-    load_intrinsics,
     min_views_for,
     reprojection_errors,
-    save_intrinsics,
-    undistort_image,
     view_rms,
 )
 from .markers import (  # noqa: F401
     STATUSES,
     MarkerPose,
     board_pose,
-    detect_marker,
     estimate_frame_pose,
     estimate_poses,
     estimate_scene_poses,

@@ -1,14 +1,11 @@
 """The checkerboard's 180-degree ambiguity, settled by the board's colors and by the video's continuity.
 
-A 9x6 checkerboard looks the same after a 180-degree turn except for the color of its squares, and OpenCV's
-two detectors disagree on the order (findChessboardCorners and findChessboardCornersSB return reversed lists on
-OpenCV's own samples). A reversed list turns the estimated marker frame by 180 degrees about the board normal:
-a consistent but wrong pose that would corrupt every later label. Two guards:
-
-* :func:`canonical_corner_order`: the square just inside corner 0 (between corners 0, 1, cols and cols + 1) is
-  black, the order of OpenCV's classic detector on its sample images and so of OpenCV's published extrinsics;
-* :func:`resolve_orientations`: each frame's rotation against its neighbours' over a video, which also orients
-  a board whose colors cannot tell (cols + rows even, e.g. 7x5).
+A 9x6 checkerboard looks the same after a 180-degree turn except for the color of its squares, and OpenCV's two
+detectors return reversed lists on OpenCV's own samples: a reversed list turns the marker frame by 180 degrees
+about the board normal, a consistent but wrong pose that would corrupt every later label. Two guards:
+:func:`canonical_corner_order` (the square just inside corner 0 is black, the order of OpenCV's classic detector
+and of its published extrinsics) and :func:`resolve_orientations` (each frame's rotation against its neighbours'
+over a video, which also orients a board whose colors cannot tell, cols + rows even, e.g. 7x5).
 """
 
 from __future__ import annotations
@@ -22,12 +19,9 @@ __all__ = ["board_orientation", "canonical_corner_order", "flip_transform", "res
 
 
 def board_orientation(image, corners, pattern) -> float:
-    """Signed contrast telling which of the two 180-degree corner orders ``corners`` (N, 2) is in.
-
-    Looks at the inner squares: those with (col + row) even (the one inside corner 0 among them) against the
-    odd ones. Returns ``(mean_odd - mean_even) / (mean_odd + mean_even)`` in [-1, 1]: > 0 means the square
-    inside corner 0 is dark (the canonical order), < 0 the reversed order. For a board with cols + rows even
-    (e.g. 7x5) both orders give the same answer, so the sign cannot tell them apart.
+    """Signed contrast (in [-1, 1]) telling which of the two 180-degree orders ``corners`` (N, 2) is in:
+    ``(mean_odd - mean_even) / (mean_odd + mean_even)`` over the inner squares by (col + row) parity; > 0: the
+    square inside corner 0 is dark (the canonical order). With cols + rows even both orders give the same sign.
     """
     cols, rows = parse_pattern(pattern)
     g = to_gray(image).astype(np.float32)
@@ -51,10 +45,9 @@ def board_orientation(image, corners, pattern) -> float:
 def canonical_corner_order(image, corners, pattern, first_square: str = "black", min_contrast: float = 0.05):
     """Put checkerboard corners (N, 2) in the canonical order; returns (corners, flipped, decided).
 
-    ``first_square`` is the color of the square just inside corner 0 in the canonical order ("black" for
-    boards printed like OpenCV's pattern). Reversing a row-major list is the 180-degree turn of the board.
-    ``decided`` is False where the board's colors cannot tell the two orders apart (cols + rows even, or a
-    contrast below ``min_contrast``); the corners are then returned unchanged.
+    ``first_square``: the color of the square just inside corner 0 ("black" for OpenCV's pattern). Reversing a
+    row-major list is the 180-degree turn. ``decided`` is False where the colors cannot tell (cols + rows even, or
+    a contrast below ``min_contrast``); the corners are then returned unchanged.
     """
     if first_square not in ("black", "white"):
         raise ValueError(f"first_square must be 'black' or 'white'; got {first_square!r}")
@@ -85,14 +78,12 @@ def _angle_deg(T_a, T_b) -> float:
 
 
 def resolve_orientations(poses: list, marker) -> list:
-    """Temporal guard against the 180-degree flip over a video (``markers.MarkerPose`` list in capture order).
+    """Temporal guard against the 180-degree flip over a video (``MarkerPose`` list in capture order).
 
-    A checkerboard pose whose orientation the colors settled is compared with its nearest neighbours that
-    have a pose: if every such neighbour is closer to the flipped pose than to it, the frame is rejected
-    (colors and motion disagree). A pose left "as detected" takes whichever of the pose and its flip is
-    closer to the nearest settled neighbours, and becomes "partial"; a video where nothing settled the
-    orientation keeps the first frame's order and chains from it. ChArUco poses (ids) are never ambiguous.
-    Returns the same list, updated in place.
+    A color-settled checkerboard pose is rejected when every nearest neighbour with a pose is closer to its flip
+    than to it. A pose left "as detected" takes whichever of it and its flip is closer to the nearest settled
+    neighbours (else the previous frame) and becomes "partial". ChArUco poses are never ambiguous. Updates the
+    list in place and returns it.
     """
     if marker.type == "charuco":
         return poses

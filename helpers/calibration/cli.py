@@ -10,7 +10,7 @@ import cv2
 from ..core import io
 from .board import parse_pattern
 from .charuco import make_charuco_board
-from .intrinsics import CalibrationResult, calibrate, detect_views, save_intrinsics
+from .intrinsics import CalibrationResult, calibrate, detect_views
 from .markers import estimate_scene_poses, scene_frames, write_marker_poses
 
 __all__ = ["main_calibrate", "main_marker_poses"]
@@ -83,7 +83,7 @@ def main_calibrate(argv: list[str] | None = None) -> int:
     res = calibrate(views, size, names, reject_outliers=not a.no_reject,
                     pattern=None if board is not None else pattern, square=square_mm / 1000.0)
     _print_result(res)
-    save_intrinsics(out, res, overwrite=a.overwrite)
+    io.write_intrinsics(out, res.to_intrinsics(), overwrite=a.overwrite)
     print(f"wrote {out}")
     return 0
 

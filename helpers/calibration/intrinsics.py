@@ -1,12 +1,10 @@
 """Camera calibration from checkerboard images: stage 1 of the pipeline (Zhang's method, as OpenCV runs it).
 
 Detect the board's inner corners in every image (``cv2.findChessboardCornersSB``, ``cv2.findChessboardCorners``
-as a fallback, refined by ``cv2.cornerSubPix``), pair them with the board's object points (corner (col, row) at
-``(col, row, 0) * square``, metres) and solve ``cv2.calibrateCamera`` for the camera matrix ``K`` (3, 3) px and
-OpenCV's distortion coefficients. Around that core, what a careful user does by hand: a status for every image
-(unreadable, wrong size, board not found), the RMS reprojection error of every view, the rejection of outlier
-views with the reason recorded, and the OpenCV YAML of GUIDE. Corners come back in one canonical order
-(:mod:`.board_orientation`); ChArUco boards are read by :mod:`.charuco`.
+as a fallback, refined by ``cv2.cornerSubPix``), pair them with the board's object points and solve
+``cv2.calibrateCamera`` for ``K`` (3, 3) px and the distortion coefficients. Around that core: a status for every
+image, the RMS reprojection error of every view and the rejection of outlier views with the reason recorded.
+Corners come back in one canonical order (:mod:`.board_orientation`); ChArUco boards are read by :mod:`.charuco`.
 """
 
 from __future__ import annotations
@@ -17,8 +15,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from tqdm.auto import tqdm
 
-from ..core import io
 from ..core.camera import Camera
 from ..core.geometry import as_camera_matrix, as_dist
 from .board import IMAGE_SUFFIXES, board_object_points, parse_pattern, to_gray
@@ -26,33 +24,17 @@ from .board_orientation import canonical_corner_order
 from .charuco import charuco_object_points, detect_charuco
 from .coverage import coverage_map, coverage_report
 
-__all__ = [
-    "CALIB_FLAG_NAMES",
-    "ViewDetection",
-    "CalibrationResult",
-    "calib_flags",
-    "min_views_for",
-    "detect_chessboard",
-    "list_images",
-    "detect_views",
-    "reprojection_errors",
-    "view_rms",
-    "calibrate_views",
-    "calibrate",
-    "undistort_image",
-    "save_intrinsics",
-    "load_intrinsics",
-]
+__all__ = ["CALIB_FLAG_NAMES", "ViewDetection", "CalibrationResult", "calib_flags", "min_views_for",
+           "detect_chessboard", "list_images", "detect_views", "reprojection_errors", "view_rms", "calibrate_views",
+           "calibrate"]
 
 #: The calibration flags this module accepts by name (cv2.calibrateCamera's ``flags``).
-CALIB_FLAG_NAMES = (
-    "CALIB_FIX_ASPECT_RATIO",
-    "CALIB_ZERO_TANGENT_DIST",
-    "CALIB_RATIONAL_MODEL",
-    "CALIB_FIX_PRINCIPAL_POINT",
-    "CALIB_FIX_K3",
-)
+CALIB_FLAG_NAMES = ("CALIB_FIX_ASPECT_RATIO", "CALIB_ZERO_TANGENT_DIST", "CALIB_RATIONAL_MODEL",
+                    "CALIB_FIX_PRINCIPAL_POINT", "CALIB_FIX_K3")
 
+#: calibrate: a view is an outlier above OUTLIER_FACTOR x the median view RMS and OUTLIER_MIN_PX; at most
+#: MAX_REJECTED_FRACTION of the views are dropped.
+OUTLIER_FACTOR, OUTLIER_MIN_PX, MAX_REJECTED_FRACTION = 3.0, 0.5, 0.3
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
 
@@ -71,12 +53,10 @@ def detect_chessboard(image, pattern=(9, 6), method: str = "auto", subpix_win: i
                       first_square: str | None = "black", clamp_window: bool = True):
     """Find a checkerboard's inner corners; returns (corners (N, 2) float64 or None, method used).
 
-    ``method``: "sb" (cv2.findChessboardCornersSB), "classic" (cv2.findChessboardCorners) or "auto" (SB
-    first, classic as a fallback). The corners are then refined with cv2.cornerSubPix in a half-window of
-    ``subpix_win`` px (OpenCV's calibration sample uses 11; it is shrunk on small boards so that it never
-    reaches halfway to a neighbouring corner unless ``clamp_window`` is False, OpenCV's sample behaviour;
-    None skips the refinement of SB corners). With ``first_square`` set, the corners come back in the
-    canonical order (``board_orientation.canonical_corner_order``).
+    ``method``: "sb" (cv2.findChessboardCornersSB), "classic" (cv2.findChessboardCorners) or "auto" (SB, then
+    classic). cv2.cornerSubPix refines them in a half-window of ``subpix_win`` px (OpenCV's sample: 11), shrunk on
+    small boards to stay clear of the neighbouring corners unless ``clamp_window`` is False (None: SB corners
+    unrefined). With ``first_square``, the corners come in the canonical order (``canonical_corner_order``).
     """
     cols, rows = parse_pattern(pattern)
     if method not in ("auto", "sb", "classic"):
@@ -110,9 +90,8 @@ def detect_chessboard(image, pattern=(9, 6), method: str = "auto", subpix_win: i
 
 @dataclass
 class ViewDetection:
-    """One calibration image: ``name`` (file name), ``status`` ("found", "no_board", "unreadable",
-    "wrong_size", then "used" or "rejected" after calibration), ``reason``, ``corners`` (N, 2) px,
-    ``object_points`` (N, 3) m, ``ids`` (N,) for ChArUco, ``method``, and ``rms`` px once calibrated."""
+    """One calibration image: ``status`` "found", "no_board", "unreadable", "wrong_size", then "used" or
+    "rejected"; ``corners`` (N, 2) px, ``object_points`` (N, 3) m, ``ids`` (N,) for ChArUco, ``rms`` px."""
 
     name: str
     status: str
@@ -125,7 +104,7 @@ class ViewDetection:
 
 
 def list_images(images) -> list[Path]:
-    """The image files of a folder (sorted by name) or a list of paths; FileNotFoundError if there are none."""
+    """The image files of a folder (by name) or a list of paths; FileNotFoundError if there are none."""
     if isinstance(images, (str, Path)):
         root = Path(images)
         if not root.is_dir():
@@ -143,27 +122,17 @@ def list_images(images) -> list[Path]:
 def detect_views(images, pattern=(9, 6), square: float = 0.025, charuco=None, method: str = "auto",
                  subpix_win: int | None = 11, first_square: str = "black", clamp_window: bool = True,
                  progress: bool = False):
-    """Detect the board in every image; returns (views: list[ViewDetection], image_size (w, h)).
+    """Detect the board in every image of a folder or list of paths; returns (views, image_size (w, h)).
 
-    ``images`` is a folder or a list of paths. The first readable image fixes the size; an unreadable file or
-    one of another size gets a status naming it instead of stopping the run. ``charuco`` is a
-    cv2.aruco.CharucoBoard (then ``pattern``/``square`` are ignored); the detector options are those of
-    :func:`detect_chessboard`; ``progress`` shows a tqdm bar. Raises ValueError when no image can be
-    read or the board is found in none of them.
+    The first readable image fixes the size; an unreadable file or one of another size gets a status instead of
+    stopping the run. ``charuco``: a cv2.aruco.CharucoBoard (``pattern``/``square`` ignored). Raises ValueError
+    when no image can be read or the board is found in none.
     """
     paths = list_images(images)
     if charuco is None:
         obj = board_object_points(pattern, square)
     views, size = [], None
-    items = paths
-    if progress:
-        try:
-            from tqdm.auto import tqdm
-
-            items = tqdm(paths, desc="board detection")
-        except ImportError:
-            pass
-    for p in items:
+    for p in tqdm(paths, desc="board detection", disable=not progress):
         img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) if p.is_file() else None
         if img is None:
             views.append(ViewDetection(p.name, "unreadable", f"{p} could not be read as an image"))
@@ -217,38 +186,25 @@ def view_rms(errors) -> float:
 
 
 def calib_flags(names=()) -> int:
-    """OR together calibration flags given by name, e.g. ``("CALIB_FIX_ASPECT_RATIO",)``.
-
-    Names may omit the ``CALIB_`` prefix and are case-insensitive.
-    """
-    if isinstance(names, str):
-        names = [n for n in names.replace(",", " ").split() if n]
+    """OR together ``cv2.calibrateCamera`` flags given by name, e.g. ``("CALIB_FIX_ASPECT_RATIO",)``."""
     flags = 0
     for n in names:
-        key = n.strip().upper()
-        key = key if key.startswith("CALIB_") else "CALIB_" + key
-        if key not in CALIB_FLAG_NAMES:
+        if n not in CALIB_FLAG_NAMES:
             raise ValueError(f"unknown calibration flag {n!r}; use one of {', '.join(CALIB_FLAG_NAMES)}")
-        flags |= int(getattr(cv2, key))
+        flags |= int(getattr(cv2, n))
     return flags
 
 
 def min_views_for(flags: int = 0) -> int:
-    """Fewest views this module accepts for a calibration with ``flags``.
-
-    Each view of a plane pins two constraints on the intrinsics (Zhang), so 2 views fix fx, fy, cx, cy in
-    theory; we ask for 3 to have one to spare, and 5 for the 8-coefficient rational model.
-    """
+    """Fewest views accepted with ``flags``: each view of a plane pins two constraints on the intrinsics
+    (Zhang), so 2 fix fx, fy, cx, cy; 3 keep one to spare, 5 for the 8-coefficient rational model."""
     return 5 if flags & cv2.CALIB_RATIONAL_MODEL else 3
 
 
-def calibrate_views(object_points, image_points, image_size, flags: int = 0, K_init=None):
-    """``cv2.calibrateCamera`` on lists of (N_i, 3) object points and (N_i, 2) pixels.
-
-    Returns a dict: ``rms`` (px, over all points), ``K`` (3, 3), ``dist`` (5,) or (8,) with
-    CALIB_RATIONAL_MODEL, ``rvecs``/``tvecs`` (V, 3) (T_cam_marker of each view), ``per_view_rms`` (V,) px.
-    With CALIB_FIX_ASPECT_RATIO the ratio fx / fy of ``K_init`` is kept (1 when ``K_init`` is None).
-    """
+def calibrate_views(object_points, image_points, image_size, flags: int = 0):
+    """``cv2.calibrateCamera`` on lists of (N_i, 3) object points and (N_i, 2) pixels; returns a dict of
+    ``rms`` (px), ``K`` (3, 3), ``dist`` (5,) (or (8,) with CALIB_RATIONAL_MODEL), ``rvecs``/``tvecs`` (V, 3)
+    (T_cam_marker of each view) and ``per_view_rms`` (V,) px."""
     if len(object_points) != len(image_points):
         raise ValueError(f"{len(object_points)} object point sets for {len(image_points)} image point sets")
     need = min_views_for(flags)
@@ -260,10 +216,7 @@ def calibrate_views(object_points, image_points, image_size, flags: int = 0, K_i
     for k, (o, i) in enumerate(zip(obj, img, strict=True)):
         if o.shape[0] != i.shape[0] or o.shape[0] < 4:
             raise ValueError(f"view {k}: {o.shape[0]} object points for {i.shape[0]} pixels (need >= 4 pairs)")
-    K0 = np.eye(3) if K_init is None else as_camera_matrix(K_init).copy()
-    if K_init is not None:
-        flags |= cv2.CALIB_USE_INTRINSIC_GUESS
-    rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, (w, h), K0, None, flags=flags)
+    rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, (w, h), np.eye(3), None, flags=flags)
     rvecs = np.asarray(rvecs, dtype=np.float64).reshape(-1, 3)
     tvecs = np.asarray(tvecs, dtype=np.float64).reshape(-1, 3)
     dist = np.asarray(dist, dtype=np.float64).reshape(-1)
@@ -276,12 +229,8 @@ def calibrate_views(object_points, image_points, image_size, flags: int = 0, K_i
 
 @dataclass
 class CalibrationResult:
-    """A calibration and its report.
-
-    ``K`` (3, 3) px, ``dist`` OpenCV coefficients, ``rms`` px over the used views, ``image_size`` (w, h),
-    ``views`` every image's ViewDetection (status "used"/"rejected"/...; ``rms`` set for used and rejected
-    views), ``rvecs``/``tvecs`` (V, 3) of the used views in order, ``flags`` (int), ``warnings`` (list[str]).
-    """
+    """A calibration and its report: ``K`` (3, 3) px, ``dist``, ``rms`` px over the used views, ``image_size``
+    (w, h), ``views`` (every image's ViewDetection), ``rvecs``/``tvecs`` (V, 3) of the used views, ``warnings``."""
 
     K: np.ndarray
     dist: np.ndarray
@@ -314,15 +263,12 @@ class CalibrationResult:
         return "\n".join(lines)
 
     def to_intrinsics(self) -> Camera:
-        """The calibrated Camera, with OpenCV's sample keys; per-view errors and extrinsics go in ``extra``."""
+        """The calibrated Camera; per-view errors and extrinsics in ``extra`` (OpenCV's sample keys)."""
         used = self.used
-        extra = {
-            "nframes": float(len(used)),
-            "flags": float(self.flags),
-            "per_view_reprojection_errors": self.per_view_rms.reshape(-1, 1),
-            "extrinsic_parameters": np.concatenate([self.rvecs, self.tvecs], axis=1),
-            "view_names": ",".join(v.name for v in used),
-        }
+        extra = {"nframes": float(len(used)), "flags": float(self.flags),
+                 "per_view_reprojection_errors": self.per_view_rms.reshape(-1, 1),
+                 "extrinsic_parameters": np.concatenate([self.rvecs, self.tvecs], axis=1),
+                 "view_names": ",".join(v.name for v in used)}
         if self.pattern is not None:
             extra["board_width"], extra["board_height"] = float(self.pattern[0]), float(self.pattern[1])
         if self.square is not None:
@@ -334,17 +280,14 @@ class CalibrationResult:
                       rms=self.rms, extra=extra)
 
 
-def calibrate(views, image_size, flags=(), reject_outliers: bool = True,
-              outlier_factor: float = 3.0, outlier_min_px: float = 0.5, max_rejected_fraction: float = 0.3,
-              pattern=None, square=None) -> CalibrationResult:
-    """Calibrate from detected views, rejecting outlier views one at a time.
+def calibrate(views, image_size, flags=(), reject_outliers: bool = True, pattern=None,
+              square=None) -> CalibrationResult:
+    """Calibrate from detected views (status "found", or "used"/"rejected" of an earlier calibration, which
+    are reconsidered), rejecting outlier views one at a time; ``flags``: names (:func:`calib_flags`) or an int.
 
-    ``views`` from :func:`detect_views` (those with a board: status "found", or "used"/"rejected" from an
-    earlier calibration, which are reconsidered); ``flags`` are names (see :func:`calib_flags`) or an int. A
-    view is an outlier when its RMS exceeds both ``outlier_factor`` times the median view RMS and
-    ``outlier_min_px``; the worst one is dropped, the camera recalibrated, and so on, never below
-    :func:`min_views_for` views nor beyond ``max_rejected_fraction`` of them. Each dropped view keeps its RMS
-    and the reason. Raises ValueError with too few views.
+    A view is an outlier when its RMS exceeds OUTLIER_FACTOR times the median view RMS and OUTLIER_MIN_PX; the
+    worst is dropped and the camera recalibrated, never below :func:`min_views_for` views nor beyond
+    MAX_REJECTED_FRACTION of them. Each dropped view keeps its RMS and the reason.
     """
     flags = calib_flags(flags) if not isinstance(flags, (int, np.integer)) else int(flags)
     views = [ViewDetection(**vars(v)) for v in views]  # never mutate the caller's list
@@ -355,7 +298,7 @@ def calibrate(views, image_size, flags=(), reject_outliers: bool = True,
     if len(active) < need:
         raise ValueError(f"the board was found in {len(active)} of {len(views)} images; calibration with these "
                          f"flags needs at least {need} views ({', '.join(v.name for v in views[:5])}...)")
-    max_reject = int(math.floor(max_rejected_fraction * len(active)))
+    max_reject = int(math.floor(MAX_REJECTED_FRACTION * len(active)))
     while True:
         res = calibrate_views([v.object_points for v in active], [v.corners for v in active], image_size, flags)
         for v, e in zip(active, res["per_view_rms"], strict=True):
@@ -363,14 +306,14 @@ def calibrate(views, image_size, flags=(), reject_outliers: bool = True,
         if not reject_outliers or len(active) <= need or sum(v.status == "rejected" for v in views) >= max_reject:
             break
         med = float(np.median(res["per_view_rms"]))
-        limit = max(outlier_factor * med, outlier_min_px)
+        limit = max(OUTLIER_FACTOR * med, OUTLIER_MIN_PX)
         worst = int(np.argmax(res["per_view_rms"]))
         if res["per_view_rms"][worst] <= limit:
             break
         v = active.pop(worst)
         v.status = "rejected"
-        v.reason = (f"outlier: RMS {v.rms:.3f} px > max({outlier_factor:g} x median {med:.3f}, "
-                    f"{outlier_min_px:g}) = {limit:.3f} px")
+        v.reason = (f"outlier: RMS {v.rms:.3f} px > max({OUTLIER_FACTOR:g} x median {med:.3f}, "
+                    f"{OUTLIER_MIN_PX:g}) = {limit:.3f} px")
     warnings = []
     if len(active) < 10:
         warnings.append(f"only {len(active)} views; 10-20 well spread views give a steadier calibration")
@@ -382,31 +325,3 @@ def calibrate(views, image_size, flags=(), reject_outliers: bool = True,
                              views=views, rvecs=res["rvecs"], tvecs=res["tvecs"], flags=flags,
                              pattern=None if pattern is None else parse_pattern(pattern), square=square,
                              warnings=warnings)
-
-
-def undistort_image(image, K, dist, alpha: float = 0.0):
-    """Undistort an image; returns (image, K_new (3, 3)).
-
-    ``alpha`` as in cv2.getOptimalNewCameraMatrix: 0 keeps only valid pixels (crops), 1 keeps all source
-    pixels (black borders).
-    """
-    img = np.asarray(image)
-    K = as_camera_matrix(K)
-    d = as_dist(dist)
-    h, w = img.shape[:2]
-    K_new, _ = cv2.getOptimalNewCameraMatrix(K, d, (w, h), float(alpha), (w, h))
-    m1, m2 = cv2.initUndistortRectifyMap(K, d, None, K_new, (w, h), cv2.CV_32FC1)
-    return cv2.remap(img, m1, m2, cv2.INTER_LINEAR), np.asarray(K_new, dtype=np.float64)
-
-
-# --------------------------------------------------------------------------- files
-
-
-def save_intrinsics(path, result: CalibrationResult, overwrite: bool = False) -> Path:
-    """Write a calibration as OpenCV YAML (GUIDE): K, dist, size, RMS, per-view errors and extrinsics."""
-    return io.write_intrinsics(path, result.to_intrinsics(), overwrite=overwrite)
-
-
-def load_intrinsics(path) -> Camera:
-    """Read intrinsics written by :func:`save_intrinsics` or by OpenCV's calibration sample."""
-    return io.read_intrinsics(path)

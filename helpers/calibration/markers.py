@@ -1,17 +1,11 @@
 """Every frame's camera pose ``T_cam_marker`` from the checkerboard in view: stage 2 of the pipeline.
 
-The paper "deduce[s] the camera poses by placing a checkerboard marker anywhere in the scene" (Section III-C):
-the marker frame is the world of a capture video. Per frame this module detects the board, solves the
-planar PnP problem (``cv2.SOLVEPNP_IPPE``, made for planes, then ``cv2.solvePnPRefineLM``), measures the
-reprojection error and gives the frame a status:
-
-* ``found``: the whole board, a pose within ``max_rms_px`` and an orientation the board itself confirms;
-* ``partial``: a pose from part of a ChArUco board, or one whose orientation only the neighbouring frames
-  could settle (a board whose colors look the same after a 180-degree turn);
-* ``rejected``: no pose, with the reason (board not found, too few corners, reprojection error too large,
-  orientation contradicting the neighbouring frames).
-
-The 180-degree flip of a checkerboard's corner order is guarded in :mod:`.board_orientation`.
+The paper "deduce[s] the camera poses by placing a checkerboard marker anywhere in the scene" (Section III-C).
+Per frame: detect the board, solve the planar PnP problem (``cv2.SOLVEPNP_IPPE``, then ``cv2.solvePnPRefineLM``),
+measure the reprojection error and give the frame a status: ``found`` (whole board, RMS within ``max_rms_px``,
+orientation confirmed by the board's colors), ``partial`` (part of a ChArUco board, or an orientation only the
+neighbouring frames settled) or ``rejected`` (no pose, with the reason). The 180-degree flip of a checkerboard's
+corner order is guarded in :mod:`.board_orientation`.
 """
 
 from __future__ import annotations
@@ -22,6 +16,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from tqdm.auto import tqdm
 
 from ..core import io
 from ..core.camera import Camera
@@ -31,32 +26,17 @@ from .board_orientation import canonical_corner_order, resolve_orientations
 from .charuco import charuco_board_from_marker, charuco_object_points, detect_charuco
 from .intrinsics import detect_chessboard, reprojection_errors, view_rms
 
-__all__ = [
-    "STATUSES",
-    "MarkerPose",
-    "marker_object_points",
-    "board_pose",
-    "detect_marker",
-    "estimate_frame_pose",
-    "estimate_poses",
-    "scene_frames",
-    "estimate_scene_poses",
-    "pose_errors",
-    "write_marker_poses",
-]
+__all__ = ["STATUSES", "MarkerPose", "marker_object_points", "board_pose", "estimate_frame_pose", "estimate_poses",
+           "scene_frames", "estimate_scene_poses", "pose_errors", "write_marker_poses"]
 
 STATUSES = ("found", "partial", "rejected")
 
 
 @dataclass
 class MarkerPose:
-    """One frame's marker pose and its status.
-
-    ``T_cam_marker`` (4, 4) metres or None; ``rms_px`` RMS reprojection error of the board's corners;
-    ``n_corners`` detected (of ``n_board``); ``corners`` (N, 2) px in marker-frame order; ``flipped`` True when
-    the detector's corner order was turned by 180 degrees; ``orientation`` how the order was settled
-    ("color", "ids", "neighbours", "as detected").
-    """
+    """One frame's marker pose and its status: ``T_cam_marker`` (4, 4) metres or None, ``rms_px`` of the
+    board's corners, ``n_corners`` of ``n_board``, ``corners`` (N, 2) px in marker-frame order, ``flipped`` (the
+    detector's order turned by 180 degrees), ``orientation`` ("color", "ids", "neighbours", "as detected")."""
 
     frame_id: int
     status: str
@@ -92,11 +72,8 @@ def marker_object_points(marker: io.Marker) -> np.ndarray:
 
 
 def board_pose(image_points, object_points, K, dist=None) -> tuple[np.ndarray, float]:
-    """``T_cam_marker`` (4, 4) and the RMS reprojection error (px) of a planar board.
-
-    ``image_points`` (N, 2) px, ``object_points`` (N, 3) metres with z = 0, N >= 4. IPPE (the planar PnP
-    solution) gives the start; Levenberg-Marquardt then minimises the reprojection error.
-    """
+    """``T_cam_marker`` (4, 4) and the RMS reprojection error (px) of a planar board: IPPE (the planar PnP
+    solution), then Levenberg-Marquardt. ``image_points`` (N, 2) px, ``object_points`` (N, 3) m, z = 0, N >= 4."""
     uv = np.asarray(image_points, dtype=np.float64).reshape(-1, 2)
     P = np.asarray(object_points, dtype=np.float64).reshape(-1, 3)
     if uv.shape[0] != P.shape[0] or uv.shape[0] < 4:
@@ -119,35 +96,23 @@ def board_pose(image_points, object_points, K, dist=None) -> tuple[np.ndarray, f
     return T_from_rvec_tvec(rvec.reshape(3), tvec.reshape(3)), view_rms(err)
 
 
-def detect_marker(image, marker: io.Marker, method: str = "auto", subpix_win: int | None = 11):
-    """Corners of the marker's board in an image, in marker-frame order, without any orientation fix.
-
-    Returns (corners (N, 2), object_points (N, 3), ids (N,) or None), or (None, None, None).
-    """
-    if marker.type == "charuco":
-        board = charuco_board_from_marker(marker)
-        c, ids = detect_charuco(image, board)
-        if c is None:
-            return None, None, None
-        return c, charuco_object_points(board, ids), ids
-    if marker.type != "checkerboard":
-        raise ValueError(f"marker type must be 'checkerboard' or 'charuco'; got {marker.type!r}")
-    c, _ = detect_chessboard(image, marker.inner_corners, method, subpix_win, first_square=None)
-    if c is None:
-        return None, None, None
-    return c, board_object_points(marker.inner_corners, marker.square), None
-
-
 def estimate_frame_pose(image, marker: io.Marker, K, dist=None, frame_id: int = 0, max_rms_px: float = 2.0,
                         min_corners: int = 6, method: str = "auto", min_contrast: float = 0.05) -> MarkerPose:
     """Detect the board in one image and estimate ``T_cam_marker``; returns a MarkerPose with a status.
 
-    For a checkerboard the corner order is checked against the square colors (``marker.extra
-    ["first_square"]``, default "black"); where the colors cannot decide, the pose is kept "as detected"
-    and :func:`resolve_orientations` settles it from the neighbouring frames.
+    A checkerboard's corner order is checked against the square colors (``marker.extra["first_square"]``,
+    default "black"); where they cannot decide, :func:`resolve_orientations` settles it from the neighbours.
     """
     n_board = len(marker_object_points(marker))
-    c, P, ids = detect_marker(image, marker, method)
+    if marker.type == "charuco":
+        board = charuco_board_from_marker(marker)
+        c, ids = detect_charuco(image, board)
+        P = None if c is None else charuco_object_points(board, ids)
+    elif marker.type == "checkerboard":
+        c, _ = detect_chessboard(image, marker.inner_corners, method, first_square=None)
+        P, ids = board_object_points(marker.inner_corners, marker.square), None
+    else:
+        raise ValueError(f"marker type must be 'checkerboard' or 'charuco'; got {marker.type!r}")
     if c is None:
         return MarkerPose(frame_id, "rejected", "board not detected", n_board=n_board)
     if len(c) < min_corners:
@@ -177,20 +142,10 @@ def estimate_frame_pose(image, marker: io.Marker, K, dist=None, frame_id: int = 
 
 def estimate_poses(frames, marker: io.Marker, K, dist=None, max_rms_px: float = 2.0, method: str = "auto",
                    progress: bool = False) -> dict[int, MarkerPose]:
-    """Marker poses for ``frames``, an iterable of (frame_id, image) in capture order; frame id -> MarkerPose.
-
-    An image given as None (an unreadable file) yields a rejected frame.
-    """
-    items = frames
-    if progress:
-        try:
-            from tqdm.auto import tqdm
-
-            items = tqdm(frames, desc="marker poses", total=len(frames) if hasattr(frames, "__len__") else None)
-        except ImportError:
-            pass
+    """Marker poses for ``frames``, (frame_id, image) in capture order (None: an unreadable file, rejected);
+    frame id -> MarkerPose."""
     poses = []
-    for fid, img in items:
+    for fid, img in tqdm(frames, desc="marker poses", disable=not progress):
         if img is None:  # an unreadable file costs its frame, not the video
             poses.append(MarkerPose(int(fid), "rejected", "image could not be read",
                                     n_board=len(marker_object_points(marker))))
@@ -233,30 +188,15 @@ def estimate_scene_poses(scene, K, dist=None, marker: io.Marker | None = None, m
         if not mp.is_file():
             raise FileNotFoundError(f"{mp} does not exist; pass marker= (pattern and square size)")
         marker = io.read_marker(mp)
-    frames = scene_frames(scene)
-
-    class _Images:  # lazy, with a length for the progress bar
-        def __len__(self):
-            return len(frames)
-
-        def __iter__(self):
-            for fid, path in frames:
-                yield fid, cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-
-    return estimate_poses(_Images(), marker, K, dist, max_rms_px, method, progress)
-
-
-# --------------------------------------------------------------------------- files
+    frames = ((fid, cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)) for fid, path in scene_frames(scene))
+    return estimate_poses(frames, marker, K, dist, max_rms_px, method, progress)
 
 
 def write_marker_poses(out_dir, poses: dict[int, MarkerPose], K, dist, scene=None, marker: io.Marker | None = None,
                        overwrite: bool = False, depth_scales: dict[int, float] | None = None) -> Path:
-    """Write ``out_dir/scene_camera.json`` and ``out_dir/marker_status.json``; returns out_dir.
-
-    Every frame is kept: cam_K / cam_dist from the calibration, cam_R_w2c / cam_t_w2c (T_cam_marker) where
-    the frame has a pose, and its "marker_status". With ``scene`` (the source folder) its marker.json is
-    copied and rgb/ depth/ are symlinked (``io.link_scene_images``) unless ``out_dir`` is the scene.
-    """
+    """Write ``out_dir/scene_camera.json`` (every frame: cam_K / cam_dist, T_cam_marker where it has a pose,
+    its "marker_status") and ``out_dir/marker_status.json``; returns out_dir. With ``scene`` (the source folder,
+    not ``out_dir``) its marker.json is copied and rgb/ depth/ symlinked (``io.link_scene_images``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     K = as_camera_matrix(K)
@@ -290,12 +230,9 @@ def write_marker_poses(out_dir, poses: dict[int, MarkerPose], K, dist, scene=Non
 
 
 def pose_errors(estimated: dict, truth: dict) -> dict:
-    """Errors of estimated ``T_cam_marker`` against ground truth, over frames with both.
-
-    ``estimated``: frame id -> MarkerPose or (4, 4) (None / no pose skipped); ``truth``: frame id -> (4, 4)
-    or Camera. Returns ``frame_ids`` (M,), ``t_err_m`` (M,) translation error, ``r_err_deg`` (M,)
-    geodesic rotation error, and ``center_err_m`` (M,) error of the camera centre in the marker frame.
-    """
+    """Errors of estimated ``T_cam_marker`` (frame id -> MarkerPose or (4, 4)) against ``truth`` (frame id ->
+    (4, 4) or Camera) over frames with both: ``frame_ids``, ``t_err_m``, ``r_err_deg`` (geodesic) and
+    ``center_err_m`` (camera centre in the marker frame), each (M,)."""
     fids, te, re, ce = [], [], [], []
     for fid, e in sorted(estimated.items()):
         T_e = e.T_cam_marker if isinstance(e, MarkerPose) else e

@@ -1,9 +1,9 @@
 """Stage 4 (paper Section III-C): cut the labelled object out and paste it on background photos.
 
 The paper's path: ``cutouts`` (the hull-masked object of each labelled frame), ``backgrounds`` (photos streamed
-from disk), ``compositor`` (the paste's affine, the keypoint transform, the color jitter, the scene writer),
-``dataset`` (the real:DR mix) and ``cli``. Beyond the paper: ``procedural`` (texture backgrounds), ``occluders``,
-``effects`` (feathered edges, blur, noise) and ``label_checks``. Imports ``helpers.core`` and this folder only,
+from disk), ``compositor`` (the paste's affine, the keypoint transform, the color jitter, the scene writer) and
+``cli``. Beyond the paper: ``procedural`` (texture backgrounds), ``occluders``, ``effects`` (feathered edges,
+blur, noise) and ``label_checks``. Imports ``helpers.core`` and this folder only,
 so ``core/`` plus this folder can be copied into a lab project.
 """
 
@@ -28,8 +28,7 @@ from .compositor import (  # noqa: F401
     write_composite_scene,
 )
 from .cutouts import CutOut, cutouts_from_scenes, load_cutout, silhouette_hull  # noqa: F401
-from .dataset import mix_dataset, parse_ratio, read_dataset_index, write_dataset_index  # noqa: F401
-from .effects import add_noise, blur, feathered_paste, noise_tile  # noqa: F401
+from .effects import add_noise, blur, feathered_paste, noise_tile, sensor_effects  # noqa: F401
 from .label_checks import affine_label_error, hull_background_fraction  # noqa: F401
 from .occluders import draw_occluders  # noqa: F401
 from .procedural import procedural_background, procedural_backgrounds  # noqa: F401

@@ -13,62 +13,27 @@ import numpy as np
 
 from .procedural import procedural_backgrounds
 
-__all__ = [
-    "IMAGE_EXTS",
-    "SKIMAGE_PHOTOS",
-    "folder_backgrounds",
-    "skimage_backgrounds",
-    "background_source",
-    "BackgroundPool",
-]
+__all__ = ["IMAGE_EXTS", "SKIMAGE_PHOTOS", "folder_backgrounds", "skimage_backgrounds", "background_source",
+           "BackgroundPool"]
 
 IMAGE_EXTS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 
-#: Photos shipped inside scikit-image (``skimage/data``), all public domain or CC0 per their docstrings in
-#: ``skimage.data``; read from the installed package, never downloaded.
-SKIMAGE_PHOTOS = (
-    "astronaut.png",
-    "brick.png",
-    "camera.png",
-    "chelsea.png",
-    "clock_motion.png",
-    "coffee.png",
-    "coins.png",
-    "grass.png",
-    "gravel.png",
-    "hubble_deep_field.jpg",
-    "ihc.png",
-    "retina.jpg",
-    "rocket.jpg",
-)
+#: Photos inside scikit-image (``skimage/data``), public domain or CC0 per ``skimage.data``'s docstrings.
+SKIMAGE_PHOTOS = ("astronaut.png", "brick.png", "camera.png", "chelsea.png", "clock_motion.png", "coffee.png",
+                  "coins.png", "grass.png", "gravel.png", "hubble_deep_field.jpg", "ihc.png", "retina.jpg",
+                  "rocket.jpg")
+
+_MIN_SIDE = 32  # px: smaller files are skipped
 
 
-def _fit_background(img: np.ndarray, size, zoom: float, stats: Counter) -> np.ndarray:
-    """Resize so the image covers ``size`` = (W, H) at ``zoom`` (>= 1) times the covering scale, aspect kept."""
-    W, H = int(size[0]), int(size[1])
-    h, w = img.shape[:2]
-    cover = max(W / w, H / h)
-    if cover > 1:
-        stats["backgrounds_upscaled"] += 1
-    s = cover * zoom
-    new = (max(W, int(np.ceil(w * s))), max(H, int(np.ceil(h * s))))
-    interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
-    return cv2.resize(img, new, interpolation=interp)
+def folder_backgrounds(paths, size, seed: int = 0, stats: Counter | None = None) -> Iterator[tuple[str, np.ndarray]]:
+    """Stream (name, RGB uint8 image) from a folder (searched recursively) or a list of files, forever.
 
-
-def folder_backgrounds(
-    paths, size, seed: int = 0, stats: Counter | None = None, min_side: int = 32, zoom=(1.0, 1.5)
-) -> Iterator[tuple[str, np.ndarray]]:
-    """Stream backgrounds from a folder (or an explicit list of files), forever, one decoded image at a time.
-
-    Files are visited in a seeded random order, reshuffled each pass. Unreadable files are skipped and counted
-    (``stats["backgrounds_unreadable"]``, each file once), as are images with a side under ``min_side`` px
-    (``backgrounds_small``). Each image is resized so it covers the output ``size`` = (W, H) at a random 1-1.5x
-    of the covering scale (upscaled when smaller than the output, counted in ``backgrounds_upscaled``; never
-    stretched); the compositor then takes a random crop. Yields (name, RGB uint8 image).
-
-    Raises FileNotFoundError for a missing folder and ValueError for a folder without images, or when a whole
-    pass finds no readable image.
+    Files come in a seeded random order, reshuffled each pass. Each image is resized, aspect kept, to cover
+    ``size`` = (W, H) at a random 1-1.5x of the covering scale (the compositor then crops it). Counted in
+    ``stats``: ``backgrounds_read``, ``backgrounds_upscaled`` and, each file once, ``backgrounds_unreadable``
+    and ``backgrounds_small`` (a side under 32 px), which are skipped. Raises FileNotFoundError for a missing
+    folder and ValueError for a folder without images, or when a whole pass finds no readable image.
     """
     stats = Counter() if stats is None else stats
     if isinstance(paths, (str, Path)):
@@ -80,48 +45,45 @@ def folder_backgrounds(
         if not files:
             raise ValueError(f"background folder {folder} holds no images (looked for {', '.join(IMAGE_EXTS)})")
     else:
-        files = [Path(p) for p in paths]
-        where = "the background list"
+        files, where = [Path(p) for p in paths], "the background list"
         if not files:
             raise ValueError("the background list is empty")
-    bad: set[str] = set()
-    small: set[str] = set()
+    W, H = int(size[0]), int(size[1])
+    skipped: dict[Path, str] = {}
     n_pass = n_read = 0
     while True:
-        order = np.random.default_rng([int(seed), 101, n_pass]).permutation(len(files))
         good = 0
-        for j in order:
+        for j in np.random.default_rng([int(seed), 101, n_pass]).permutation(len(files)):
             p = files[int(j)]
-            if str(p) in bad or str(p) in small:
+            if p in skipped:
                 continue
             # BGR, swapped to RGB only after resizing: a large photo costs one copy
             img = cv2.imread(str(p), cv2.IMREAD_COLOR) if p.is_file() else None
-            if img is None:
-                bad.add(str(p))
-                stats["backgrounds_unreadable"] += 1
-                continue
-            if min(img.shape[:2]) < min_side:
-                small.add(str(p))
-                stats["backgrounds_small"] += 1
+            why = "unreadable" if img is None else "small" if min(img.shape[:2]) < _MIN_SIDE else None
+            if why:
+                skipped[p] = why
+                stats[f"backgrounds_{why}"] += 1
                 continue
             good += 1
             n_read += 1
             stats["backgrounds_read"] += 1
-            z = float(np.random.default_rng([int(seed), 103, n_read]).uniform(*zoom))
-            fitted = _fit_background(img, size, z, stats)
-            del img
-            yield p.name, cv2.cvtColor(fitted, cv2.COLOR_BGR2RGB, dst=fitted)
+            h, w = img.shape[:2]
+            cover = max(W / w, H / h)
+            if cover > 1:
+                stats["backgrounds_upscaled"] += 1
+            s = cover * float(np.random.default_rng([int(seed), 103, n_read]).uniform(1.0, 1.5))
+            new = (max(W, int(np.ceil(w * s))), max(H, int(np.ceil(h * s))))
+            img = cv2.resize(img, new, interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
+            yield p.name, cv2.cvtColor(img, cv2.COLOR_BGR2RGB, dst=img)
         if good == 0:
-            raise ValueError(
-                f"no readable background image in {where}: {len(bad)} unreadable, {len(small)} smaller than "
-                f"{min_side} px, of {len(files)} files"
-            )
+            n_bad = list(skipped.values()).count("unreadable")
+            raise ValueError(f"no readable background image in {where}: {n_bad} unreadable, {len(skipped) - n_bad} "
+                             f"smaller than {_MIN_SIDE} px, of {len(files)} files")
         n_pass += 1
 
 
 def skimage_backgrounds(size, seed: int = 0, stats: Counter | None = None) -> Iterator[tuple[str, np.ndarray]]:
-    """Stream the public-domain/CC0 photos shipped inside scikit-image (:data:`SKIMAGE_PHOTOS`), read from the
-    installed package's data folder (no download); grayscale ones become 3-channel."""
+    """Stream :data:`SKIMAGE_PHOTOS` from the installed scikit-image (no download); grey ones become RGB."""
     import skimage.data
 
     folder = Path(skimage.data.__file__).parent
@@ -141,11 +103,10 @@ def background_source(spec, size, seed: int = 0, stats: Counter | None = None):
 
 
 class BackgroundPool:
-    """A few decoded backgrounds held at once, one replaced from the stream every ``reuse`` draws.
+    """A few decoded backgrounds (``slots``) held at once, one replaced from the stream every ``reuse`` draws.
 
-    So N composites decode about N / ``reuse`` photos and memory stays at ``slots`` images whatever N is. The
-    contents at draw ``i`` depend on ``i`` only (draws must come in order 0, 1, 2, ...), so a composite is the
-    same for a seed whatever N.
+    So N composites decode about N / ``reuse`` photos, whatever N. The contents at draw ``i`` depend on ``i``
+    only (draws come in order 0, 1, 2, ...), so a composite is the same for a seed whatever N.
     """
 
     def __init__(self, stream: Iterator[tuple[str, np.ndarray]], slots: int = 8, reuse: int = 4):
@@ -169,8 +130,6 @@ class BackgroundPool:
         while self._last < i:
             self._last += 1
             if self._last % self.reuse == 0:
-                k = (self._last // self.reuse - 1) % len(self.slots)
-                self.slots[k] = self._next()
+                self.slots[(self._last // self.reuse - 1) % len(self.slots)] = self._next()
         # int(uniform(0, n)) rather than integers(n): every draw of a composite takes one double of its stream
         return self.slots[int(rng.uniform(0, len(self.slots)))]
-

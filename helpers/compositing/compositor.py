@@ -1,23 +1,10 @@
 """Domain randomization (Section III-C): paste cut-outs on backgrounds "at varying orientations and color
 intensities", with the labels carried along exactly.
 
-* :func:`paste_affine`, :func:`transform_keypoints`: the 2x3 similarity of a paste (rotation, scale,
-  translation, optional mirror) and the keypoint transform. :class:`Compositor` uses the *same* matrix for
-  ``cv2.warpAffine`` (pixel centres at integers, as the keypoints), so transformed keypoints land exactly where
-  the warped pixels go.
-* :func:`color_matrix`, :func:`apply_color`: a color jitter (hue, saturation, brightness, contrast) as one 3x4
-  matrix, for the object and for the background separately.
-* :class:`Compositor`: composite ``i`` from its own random stream; only the object's region is warped, in uint8.
-  Beyond the paper it adds occluders (:mod:`.occluders`), feathered edges, blur and noise (:mod:`.effects`).
-
-Conventions: pixels (u, v) = (right, down), integer coordinates at pixel centres; boxes are ``[x, y, w, h]``
-with ``w = x_max - x_min + 1`` over the pixels of the mask (``cv2.boundingRect``, as the twin's labels). A
-pasted pixel is one where the warped cut-out alpha is at least 50 %: image and mask use the same rule. A
-composite's mask is the pasted region and its visible mask the part no occluder covers (BOP's full / visible
-pair); a keypoint is visible when it was visible at the source, lands inside the frame on a pasted pixel, and no
-occluder covers it; its coordinates are kept either way. Integer draws are ``int(rng.uniform(0, n))``: one
-double of the stream each, like every real draw, so a seed gives the composites the shipped networks were
-trained on.
+One 2x3 similarity (:func:`paste_affine`) drives both ``cv2.warpAffine`` and :func:`transform_keypoints`, pixel
+centres at integers in both. A pasted pixel is one where the warped alpha is at least 50 %, in image and mask
+alike; boxes are ``[x, y, w, h]`` over a mask's pixels. Integer draws are ``int(rng.uniform(0, n))``, one double
+each like every real draw, so a seed gives the composites the shipped networks saw.
 """
 
 from __future__ import annotations
@@ -25,7 +12,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -38,23 +24,13 @@ from ..core import io
 from ..core.masks import mask_bbox
 from .backgrounds import BackgroundPool
 from .cutouts import CutOut
-from .effects import NOISE_MARGIN, add_noise, blur, feathered_paste, noise_tile
+from .effects import feathered_paste, noise_tile, sensor_effects
 from .occluders import draw_occluders
 
-__all__ = [
-    "paste_affine",
-    "transform_keypoints",
-    "ColorJitter",
-    "color_matrix",
-    "apply_color",
-    "DRConfig",
-    "Composite",
-    "Compositor",
-    "write_composite_scene",
-]
+__all__ = ["paste_affine", "transform_keypoints", "ColorJitter", "color_matrix", "apply_color", "DRConfig",
+           "Composite", "Compositor", "write_composite_scene"]
 
-# A label pixel is "object" where the warped alpha is at least half: the same rule for image and mask.
-_ALPHA_THRESHOLD = 127
+_ALPHA_THRESHOLD = 127  # a pixel is pasted where the warped alpha is at least half
 
 
 def paste_affine(angle_deg: float, scale: float, center_src, center_dst, flip: bool = False) -> np.ndarray:
@@ -62,7 +38,7 @@ def paste_affine(angle_deg: float, scale: float, center_src, center_dst, flip: b
     move ``center_src`` to ``center_dst`` (both (2,) px). ``flip`` mirrors left-right about ``center_src`` first.
 
     Angles follow ``cv2.getRotationMatrix2D``: positive turns the image counter-clockwise as displayed (v down).
-    ``uv_dst = A[:, :2] @ uv_src + A[:, 2]``; the same matrix drives ``cv2.warpAffine``.
+    ``uv_dst = A[:, :2] @ uv_src + A[:, 2]``.
     """
     c = np.asarray(center_src, dtype=np.float64).reshape(2)
     d = np.asarray(center_dst, dtype=np.float64).reshape(2)
@@ -89,9 +65,6 @@ def transform_keypoints(uv, A) -> np.ndarray:
     return out
 
 
-# --------------------------------------------------------------------------- color
-
-
 @dataclass(frozen=True)
 class ColorJitter:
     """Ranges of a color jitter: hue rotation (deg, +-), saturation, brightness and contrast factors (lo, hi)."""
@@ -103,12 +76,8 @@ class ColorJitter:
 
     def sample(self, rng: np.random.Generator) -> dict:
         """One draw: the keyword arguments of :func:`color_matrix`."""
-        return {
-            "hue_deg": rng.uniform(-self.hue_deg, self.hue_deg),
-            "saturation": rng.uniform(*self.saturation),
-            "brightness": rng.uniform(*self.brightness),
-            "contrast": rng.uniform(*self.contrast),
-        }
+        return {"hue_deg": rng.uniform(-self.hue_deg, self.hue_deg), "saturation": rng.uniform(*self.saturation),
+                "brightness": rng.uniform(*self.brightness), "contrast": rng.uniform(*self.contrast)}
 
 
 _LUMA = (0.299, 0.587, 0.114)
@@ -117,7 +86,7 @@ _LUMA = (0.299, 0.587, 0.114)
 def color_matrix(hue_deg: float = 0.0, saturation: float = 1.0, brightness: float = 1.0, contrast: float = 1.0):
     """3x4 matrix ``M`` with ``rgb_out = M[:, :3] @ rgb + M[:, 3]`` (0-255 scale) applying, in order: a hue
     rotation about the grey axis, a saturation change about the luma, a contrast change about mid-grey (128) and
-    a brightness gain. One ``cv2.transform`` applies it to a uint8 image with saturation.
+    a brightness gain.
     """
     # Rodrigues rotation about the grey axis k = (1, 1, 1) / sqrt(3): R = c I + s [k]x + (1 - c) k k^T. It keeps
     # grey, so R @ S = sat R + (1 - sat) 1 luma^T for S = sat I + (1 - sat) 1 luma^T.
@@ -138,20 +107,15 @@ def apply_color(img: np.ndarray, M) -> np.ndarray:
     return cv2.transform(img, np.asarray(M, dtype=np.float32))
 
 
-# --------------------------------------------------------------------------- compositing
-
-
 @dataclass(frozen=True)
 class DRConfig:
     """Parameters of the randomization (sizes in px; probabilities in [0, 1]).
 
     ``size`` (W, H) of the output. ``scale_mode`` "canvas": the object's longer side becomes ``size_range``
-    times the canvas's shorter side; "source": scaled by ``scale_range`` from its size in the source frame.
-    Either way a cut-out whose rotated box would not fit the canvas is scaled down to fit (counted in
-    ``scale_clamped``). ``max_outside``: at most this fraction of the rotated box may leave the canvas (keypoints
-    that leave get visible 0). ``flip_perm``: keypoint permutation of a mirror image; flips happen only when
-    given (a mirrored object is not the object unless its keypoints map onto each other). The occluder, edge,
-    blur and noise parameters go beyond the paper (:mod:`.occluders`, :mod:`.effects`).
+    times the canvas's shorter side; "source": scaled by ``scale_range``. A cut-out whose rotated box would not
+    fit the canvas is scaled down to fit. At most ``max_outside`` of the rotated box may leave the canvas.
+    ``flip_perm``: keypoint permutation of a mirror image; no flips without it (a mirrored object is not the
+    object unless its keypoints map onto each other). Occluders and effects: :mod:`.occluders`, :mod:`.effects`.
     """
 
     size: tuple[int, int] = (640, 480)
@@ -189,67 +153,40 @@ class DRConfig:
         if not 0 <= self.max_outside < 0.5:
             raise ValueError(f"max_outside must be in [0, 0.5); got {self.max_outside}")
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
 
 @dataclass
 class Composite:
-    """One composite image with exact labels.
-
-    ``rgb`` (H, W, 3) uint8; ``keypoints`` (K, 3) u, v, visible in composite pixels; ``roi`` (x0, y0, x1, y1) the
-    region the object was pasted in; ``mask_roi`` / ``visib_roi`` (y1-y0, x1-x0) bool the pasted mask before
-    and after occluders; ``affine`` (2, 3) maps source-frame pixels to composite pixels; ``bbox_obj`` the box of
-    the whole transformed object (it may reach past the border); ``record`` the drawn parameters (JSON-able).
+    """One composite image with exact labels: ``rgb`` (H, W, 3) uint8; ``keypoints`` (K, 3) u, v, visible in
+    composite pixels; ``mask`` / ``mask_visib`` (H, W) bool the pasted object before and after occluders;
+    ``affine`` (2, 3) source-frame pixels -> composite pixels; ``bbox_obj`` the box of the whole transformed
+    object (it may reach past the border); ``record`` the drawn parameters (JSON-able).
     """
 
     rgb: np.ndarray
     keypoints: np.ndarray
     obj_id: int
-    roi: tuple[int, int, int, int]
-    mask_roi: np.ndarray
-    visib_roi: np.ndarray
+    mask: np.ndarray
+    mask_visib: np.ndarray
     affine: np.ndarray
     bbox_obj: list[int]
     record: dict
 
-    def mask(self, visible: bool = True) -> np.ndarray:
-        """Full-size (H, W) bool mask of the pasted object (``visible``: minus occluders)."""
-        out = np.zeros(self.rgb.shape[:2], bool)
-        x0, y0, x1, y1 = self.roi
-        out[y0:y1, x0:x1] = self.visib_roi if visible else self.mask_roi
-        return out
-
     @property
     def bbox_visib(self) -> list[int]:
         """Box ``[x, y, w, h]`` of the visible pasted mask; ``[-1, -1, -1, -1]`` when all of it is occluded."""
-        x, y, w, h = mask_bbox(self.visib_roi)
-        return [x, y, w, h] if x < 0 else [x + self.roi[0], y + self.roi[1], w, h]
+        return mask_bbox(self.mask_visib)
 
     def gt_info(self) -> dict:
         """The BOP ``scene_gt_info.json`` row of this composite."""
-        n_all = int(np.count_nonzero(self.mask_roi))
-        n_vis = int(np.count_nonzero(self.visib_roi))
-        return {
-            "bbox_obj": self.bbox_obj,
-            "bbox_visib": self.bbox_visib,
-            "px_count_all": n_all,
-            "px_count_valid": n_all,
-            "px_count_visib": n_vis,
-            "visib_fract": float(n_vis / n_all) if n_all else 0.0,
-        }
+        n_all, n_vis = int(np.count_nonzero(self.mask)), int(np.count_nonzero(self.mask_visib))
+        return {"bbox_obj": self.bbox_obj, "bbox_visib": self.bbox_visib, "px_count_all": n_all,
+                "px_count_valid": n_all, "px_count_visib": n_vis, "visib_fract": float(n_vis / n_all) if n_all else 0.0}
 
 
 class Compositor:
-    """Make composites: ``comp(i)`` for i = 0, 1, 2, ... (in order), deterministic for ``seed``.
-
-    Parameters
-    ----------
-    cutouts : list of CutOut (e.g. from :func:`~.cutouts.cutouts_from_scenes`).
-    backgrounds : a BackgroundPool, or a stream of (name, image) (wrapped in a pool).
-    config : DRConfig.
-    seed : int. Composite ``i`` draws from ``np.random.default_rng([seed, i])``.
-    stats : a Counter of adjusted draws (``scale_clamped``, ``empty_paste_redrawn``).
+    """Composites ``comp(i)`` for i = 0, 1, 2, ... (in order): composite ``i`` draws from
+    ``np.random.default_rng([seed, i])``. ``backgrounds`` is a BackgroundPool or a stream of (name, image);
+    ``stats`` counts adjusted draws (``scale_clamped``, ``empty_paste_redrawn``).
     """
 
     def __init__(self, cutouts: Sequence[CutOut], backgrounds, config: DRConfig = DRConfig(), seed: int = 0,
@@ -267,35 +204,30 @@ class Compositor:
             if any(n != len(perm) for n in nk) or sorted(perm.tolist()) != list(range(len(perm))):
                 raise ValueError(f"flip_perm must be a permutation of the {sorted(nk)} keypoints; got {perm.tolist()}")
         self.noise = noise_tile(self.seed, config.size)
-        self.centers = [c.center for c in self.cutouts]
-        self.sizes = [c.size for c in self.cutouts]
-        self._boxes = [mask_bbox(c.alpha) for c in self.cutouts]
         # RGBA copies: one warp moves color and alpha together
         self._rgba = [np.ascontiguousarray(np.dstack([c.rgb, c.alpha])) for c in self.cutouts]
 
     def draw_affine(self, k: int, rng: np.random.Generator, size_px: float | None = None) -> tuple[np.ndarray, dict]:
         """A random paste of cut-out ``k``: its affine (2x3, crop pixels -> canvas) and its record.
 
-        A rotation in ``rotation_deg``, a scale (``scale_mode``), a mirror when ``flip_perm`` is given, and a
-        centre that keeps at least ``1 - max_outside`` of the rotated box on the canvas. ``size_px`` pins the
-        cut-out's longer side (px), as for an occluder, whose clamping is not counted.
+        ``size_px`` pins the cut-out's longer side (px), as for an occluder, whose clamping is not counted.
         """
         cfg = self.config
         W, H = (int(s) for s in cfg.size)
-        _, _, bw, bh = self._boxes[k]
+        co = self.cutouts[k]
+        _, _, bw, bh = mask_bbox(co.alpha)
         angle = rng.uniform(*cfg.rotation_deg)
         if size_px is not None:
-            s = size_px / self.sizes[k]
+            s = size_px / co.size
         elif cfg.scale_mode == "canvas":
-            s = rng.uniform(*cfg.size_range) * min(W, H) / self.sizes[k]
+            s = rng.uniform(*cfg.size_range) * min(W, H) / co.size
         else:
             s = rng.uniform(*cfg.scale_range)
         flip = cfg.flip_perm is not None and rng.random() < cfg.p_flip
         c, si = abs(np.cos(np.deg2rad(angle))), abs(np.sin(np.deg2rad(angle)))
-        ext = np.array([bw * c + bh * si, bw * si + bh * c])
+        ext = np.array([bw * c + bh * si, bw * si + bh * c])  # the rotated box
         fit = min(W / (s * ext[0]), H / (s * ext[1]))
-        clamped = fit < 1
-        if clamped:  # the cut-out would not fit the canvas: scale it down (policy, counted)
+        if fit < 1:
             s *= fit * 0.999
             if size_px is None:
                 self.stats["scale_clamped"] += 1
@@ -303,20 +235,18 @@ class Compositor:
         lo = ext * (0.5 - cfg.max_outside) - 0.5
         hi = np.array([W, H]) - 0.5 - ext * (0.5 - cfg.max_outside)
         dst = np.array([rng.uniform(lo[0], max(lo[0], hi[0])), rng.uniform(lo[1], max(lo[1], hi[1]))])
-        A = paste_affine(angle, s, self.centers[k], dst, flip=flip)
         rec = {"rotation_deg": angle, "scale": float(s), "flip": bool(flip), "center": dst.tolist(),
-               "scale_clamped": bool(clamped)}
-        return A, rec
+               "scale_clamped": bool(fit < 1)}
+        return paste_affine(angle, s, co.center, dst, flip=flip), rec
 
     def warp(self, k: int, A: np.ndarray, pad: int, M=None):
-        """Warp cut-out ``k`` by ``A`` (crop -> canvas) into its canvas region only, color matrix ``M`` (3x4) applied.
+        """Warp cut-out ``k`` by ``A`` (crop -> canvas) into its canvas region only, color matrix ``M`` applied.
 
-        Returns ((x0, y0, x1, y1), rgb (h, w, 3) uint8, mask (h, w) uint8 0/255) or None if off the canvas.
+        Returns ((x0, y0, x1, y1), rgb (h, w, 3) uint8, mask (h, w) uint8 0/255), or None off the canvas.
         """
         W, H = (int(s) for s in self.config.size)
         h, w = self._rgba[k].shape[:2]
-        corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
-        q = corners @ A[:, :2].T + A[:, 2]
+        q = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]]) @ A[:, :2].T + A[:, 2]
         x0 = max(0, int(np.floor(q[:, 0].min())) - pad)
         y0 = max(0, int(np.floor(q[:, 1].min())) - pad)
         x1 = min(W, int(np.ceil(q[:, 0].max())) + 1 + pad)
@@ -329,12 +259,10 @@ class Compositor:
                             borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0, 0))
         _, m = cv2.threshold(cv2.extractChannel(wa, 3), _ALPHA_THRESHOLD, 255, cv2.THRESH_BINARY)
         rgb = cv2.cvtColor(wa, cv2.COLOR_RGBA2RGB)  # (cv2.transform of 4 channels is several times slower)
-        if M is not None:
-            rgb = apply_color(rgb, M)
-        return (x0, y0, x1, y1), rgb, m
+        return (x0, y0, x1, y1), (rgb if M is None else apply_color(rgb, M)), m
 
     def __call__(self, i: int) -> Composite:
-        """Composite ``i``: background, paste, occluders, effects and labels, drawn from ``default_rng([seed, i])``."""
+        """Composite ``i``: background, paste, occluders, effects and labels."""
         cfg = self.config
         W, H = (int(s) for s in cfg.size)
         rng = np.random.default_rng([self.seed, int(i)])
@@ -366,31 +294,20 @@ class Compositor:
             feathered_paste(canvas[y0:y1, x0:x1], rgb, m, edge_sigma)
         else:
             cv2.copyTo(rgb, m, canvas[y0:y1, x0:x1])
-        mask = m > 0
         occ, occ_rec = draw_occluders(self, canvas, roi, m, k, rec["scale"], rng)
-        visib = mask & ~(occ > 0)
-        # sensor effects on the whole frame (they move no label)
-        blur_sigma = rng.uniform(*cfg.blur_sigma) if rng.random() < cfg.p_blur else 0.0
-        if blur_sigma > 0:
-            blur(canvas, blur_sigma)
-        noise_sigma = rng.uniform(*cfg.noise_sigma) if rng.random() < cfg.p_noise else 0.0
-        if noise_sigma > 0:
-            ny, nx = int(rng.uniform(0, NOISE_MARGIN + 1)), int(rng.uniform(0, NOISE_MARGIN + 1))
-            canvas = add_noise(canvas, self.noise, noise_sigma, (nx, ny))
+        canvas, blur_sigma, noise_sigma = sensor_effects(canvas, cfg, self.noise, rng)  # they move no label
         # labels: the paste's affine from source-frame pixels (crop pixels = frame pixels - origin)
         A_frame = A.copy()
         A_frame[:, 2] -= A[:, :2] @ co.origin
         kp = transform_keypoints(co.keypoints, A_frame)
         if rec["flip"]:
             kp = kp[np.asarray(cfg.flip_perm, dtype=int)]
+        # visible: visible at the source, on a pasted pixel (the ROI lies inside the canvas), under no occluder
         ui, vi = np.round(kp[:, 0]).astype(np.int64), np.round(kp[:, 1]).astype(np.int64)
-        in_roi = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H) & (ui >= x0) & (ui < x1) & (vi >= y0) & (vi < y1)
-        occluded = np.zeros(len(kp), bool)
-        on_obj = np.zeros(len(kp), bool)
-        occluded[in_roi] = occ[vi[in_roi] - y0, ui[in_roi] - x0] > 0
-        on_obj[in_roi] = m[vi[in_roi] - y0, ui[in_roi] - x0] > 0
-        # visible: visible at the source, inside the canvas, on the pasted pixels, under no occluder
-        kp[:, 2] = ((kp[:, 2] > 0) & in_roi & on_obj & ~occluded).astype(np.float64)
+        in_roi = (ui >= x0) & (ui < x1) & (vi >= y0) & (vi < y1)
+        shown = np.zeros(len(kp), bool)
+        shown[in_roi] = (m > occ)[vi[in_roi] - y0, ui[in_roi] - x0]
+        kp[:, 2] = ((kp[:, 2] > 0) & shown).astype(np.float64)
         # bbox_obj: the whole transformed object (it may reach past the border), and at least the pasted mask
         bx, by, bw, bh = mask_bbox(m)
         lo, hi = np.array([bx + x0, by + y0]), np.array([bx + x0 + bw - 1, by + y0 + bh - 1])
@@ -398,149 +315,85 @@ class Compositor:
             q = transform_keypoints(co.outline, A_frame)
             lo = np.minimum(lo, np.round(q.min(axis=0)).astype(int))
             hi = np.maximum(hi, np.round(q.max(axis=0)).astype(int))
+        rec.update({"index": int(i), "source": dict(co.source), "cutout": k, "affine": A_frame.tolist(),
+                    "background": bg_name, "background_crop": [ox, oy], "background_flip": bg_flip,
+                    "bg_jitter": bg_jitter, "obj_jitter": obj_jitter, "edge_blend_sigma": edge_sigma,
+                    "occluders": occ_rec, "blur_sigma": blur_sigma, "noise_sigma": noise_sigma})
+        full, visib = np.zeros((H, W), bool), np.zeros((H, W), bool)
+        full[y0:y1, x0:x1], visib[y0:y1, x0:x1] = m > 0, m > occ
         bbox_obj = [int(lo[0]), int(lo[1]), int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)]
-        rec.update({
-            "index": int(i),
-            "source": dict(co.source),
-            "cutout": k,
-            "affine": A_frame.tolist(),
-            "background": bg_name,
-            "background_crop": [ox, oy],
-            "background_flip": bg_flip,
-            "bg_jitter": bg_jitter,
-            "obj_jitter": obj_jitter,
-            "edge_blend_sigma": edge_sigma,
-            "occluders": occ_rec,
-            "blur_sigma": blur_sigma,
-            "noise_sigma": noise_sigma,
-        })
-        return Composite(rgb=canvas, keypoints=kp, obj_id=co.obj_id, roi=roi, mask_roi=mask, visib_roi=visib,
-                         affine=A_frame, bbox_obj=bbox_obj, record=rec)
-
-
-# --------------------------------------------------------------------------- writing
+        return Composite(rgb=canvas, keypoints=kp, obj_id=co.obj_id, mask=full, mask_visib=visib, affine=A_frame,
+                         bbox_obj=bbox_obj, record=rec)
 
 
 class _JsonStream:
-    """Write a JSON object ``{"0": ..., "1": ...}`` one entry at a time to a temporary file, renamed on close."""
+    """A JSON object ``{"0": ..., "1": ...}`` written one entry at a time to a hidden file, renamed on close;
+    with ``head``, those entries come first and the streamed ones go in ``"frames"``."""
 
-    def __init__(self, path: Path, overwrite: bool, head: dict | None = None):
-        self.path = Path(path)
-        if self.path.exists() and not overwrite:
-            raise FileExistsError(f"{self.path} exists; pass overwrite=True to replace it")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, self.tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
-        self.f = os.fdopen(fd, "w", encoding="utf-8")
+    def __init__(self, path: Path, head: dict | None = None):
+        self.path, self.tmp = path, path.with_name(f".{path.name}.tmp")
+        self.f = open(self.tmp, "w", encoding="utf-8")
         self.f.write("{")
-        self.first = True
-        self.nested = head is not None
-        if head is not None:
-            for k, v in head.items():
-                self._entry(k, v)
-            self._raw('"frames": {')
-            self.first = True
-
-    def _raw(self, text: str) -> None:
-        self.f.write(("" if self.first else ",") + "\n" + text)
-        self.first = False
-
-    def _entry(self, key, value) -> None:
-        self._raw(json.dumps(str(key)) + ": " + json.dumps(value))
+        self.sep, self.nested = "\n", head is not None
+        for k, v in (head or {}).items():
+            self.add(k, v)
+        if self.nested:
+            self.f.write(self.sep + '"frames": {')
+            self.sep = "\n"
 
     def add(self, key, value) -> None:
-        self._entry(key, value)
+        self.f.write(self.sep + json.dumps(str(key)) + ": " + json.dumps(value))
+        self.sep = ",\n"
 
     def close(self, tail: dict | None = None) -> None:
-        """Finish the file (``tail`` entries go after the frames of a nested stream) and rename it in place."""
         if self.nested:
             self.f.write("\n}")
-            self.first = False
-            for k, v in (tail or {}).items():
-                self._entry(k, v)
+            self.sep = ",\n"
+        for k, v in (tail or {}).items():
+            self.add(k, v)
         self.f.write("\n}\n")
         self.f.close()
         os.replace(self.tmp, self.path)
 
-    def abort(self) -> None:
-        self.f.close()
-        if os.path.exists(self.tmp):
-            os.unlink(self.tmp)
 
-
-def write_composite_scene(
-    out,
-    cutouts,
-    backgrounds,
-    n: int,
-    seed: int = 0,
-    config: DRConfig = DRConfig(),
-    overwrite: bool = False,
-    stats: Counter | None = None,
-    progress: bool = False,
-) -> Counter:
-    """Write ``n`` composites as a BOP-like scene in ``out`` and return the counters.
-
-    Writes ``rgb/NNNNNN.png``, ``mask/NNNNNN_000000.png`` (pasted mask), ``mask_visib/NNNNNN_000000.png`` (minus
-    occluders), ``scene_kpts.json``, ``scene_gt_info.json`` (bbox_visib tight to the visible pasted mask;
-    bbox_obj of the transformed full object), ``scene_camera.json`` (the source frame's cam_K, ``"composite":
-    true``, no camera pose: a composite is no pinhole view) and ``composites.json`` (per image: source scene and
-    frame, the 2x3 affine source -> composite, every drawn parameter; and the counters). Streams: one composite
-    in memory at a time, labels written entry by entry. Refuses to replace an existing scene unless
-    ``overwrite``.
-
-    ``cutouts`` is a list of CutOut (then ``backgrounds``, ``config`` and ``seed`` make the Compositor) or a
-    ready Compositor (then those three are ignored).
+def write_composite_scene(out, comp: Compositor, n: int, overwrite: bool = False) -> Counter:
+    """Write composites 0..n-1 of ``comp`` as a BOP-like scene in ``out`` (``rgb/``, ``mask/``, ``mask_visib/``,
+    ``scene_kpts.json``, ``scene_gt_info.json``, ``scene_camera.json`` with the source cam_K and no pose: a
+    composite is no pinhole view; ``composites.json``: every drawn parameter). One composite in memory at a time,
+    labels streamed. Refuses to replace a scene unless ``overwrite``. Returns ``comp.stats``.
     """
-    out = Path(out)
-    n = int(n)
+    out, n, stats = Path(out), int(n), comp.stats
     if n < 1:
         raise ValueError(f"n must be >= 1; got {n}")
     if (out / "scene_camera.json").exists() and not overwrite:
         raise FileExistsError(f"{out} already holds a scene; pass overwrite=True (--overwrite) to replace it")
-    if isinstance(cutouts, Compositor):  # a ready compositor: its config, seed and counters
-        comp = cutouts
-        stats = comp.stats if stats is None else stats
-        seed = comp.seed
-    else:
-        stats = Counter() if stats is None else stats
-        comp = Compositor(cutouts, backgrounds, config, seed, stats)
-    head = {"seed": int(seed), "n": n, "config": comp.config.to_dict(),
+    out.mkdir(parents=True, exist_ok=True)
+    head = {"seed": comp.seed, "n": n, "config": asdict(comp.config),
             "sources": sorted({c.source.get("scene", "") for c in comp.cutouts})}
     streams = {}
     try:
-        streams = {
-            "kpts": _JsonStream(out / "scene_kpts.json", overwrite),
-            "info": _JsonStream(out / "scene_gt_info.json", overwrite),
-            "cam": _JsonStream(out / "scene_camera.json", overwrite),
-            "rec": _JsonStream(out / "composites.json", overwrite, head=head),
-        }
-        it = range(n)
-        if progress:
-            from tqdm.auto import tqdm
-
-            it = tqdm(it, desc="composites")
-        for i in it:
+        for key, name in (("kpts", "scene_kpts"), ("info", "scene_gt_info"), ("cam", "scene_camera")):
+            streams[key] = _JsonStream(out / f"{name}.json")
+        streams["rec"] = _JsonStream(out / "composites.json", head=head)
+        for i in range(n):
             c = comp(i)
-            name = f"{i:06d}"
-            io.write_image(out / "rgb" / f"{name}.png", c.rgb, overwrite=overwrite)
-            io.write_image(out / "mask" / f"{name}_000000.png", c.mask(False).astype(np.uint8) * 255, overwrite)
-            io.write_image(out / "mask_visib" / f"{name}_000000.png", c.mask(True).astype(np.uint8) * 255,
-                            overwrite)
+            io.write_image(out / "rgb" / f"{i:06d}.png", c.rgb, overwrite=overwrite)
+            for sub, m in (("mask", c.mask), ("mask_visib", c.mask_visib)):
+                io.write_image(out / sub / f"{i:06d}_000000.png", m.astype(np.uint8) * 255, overwrite)
             kp = [[float(u), float(v), int(vis)] for u, v, vis in c.keypoints]
             streams["kpts"].add(i, [{"obj_id": c.obj_id, "keypoints": kp}])
             streams["info"].add(i, [c.gt_info()])
             K = comp.cutouts[c.record["cutout"]].K
-            cam = {"cam_K": (K if K is not None else np.eye(3)).reshape(-1).tolist(), "depth_scale": 1.0,
-                   "composite": True}
-            streams["cam"].add(i, cam)
+            streams["cam"].add(i, {"cam_K": (np.eye(3) if K is None else K).reshape(-1).tolist(), "depth_scale": 1.0,
+                                   "composite": True})
             streams["rec"].add(i, c.record)
             stats["composites"] += 1
-        streams["rec"].close(tail={"stats": dict(stats)})
-        for key in ("kpts", "info", "cam"):
-            streams[key].close()
+        streams.pop("rec").close(tail={"stats": dict(stats)})
+        for s in streams.values():
+            s.close()
     except BaseException:
         for s in streams.values():
-            if not s.f.closed:
-                s.abort()
+            s.f.close()
+            Path(s.tmp).unlink(missing_ok=True)
         raise
     return stats

@@ -10,7 +10,7 @@ import math
 import cv2
 import numpy as np
 
-__all__ = ["feathered_paste", "blur", "noise_tile", "add_noise"]
+__all__ = ["feathered_paste", "blur", "noise_tile", "add_noise", "sensor_effects"]
 
 
 def _odd_kernel(sigma: float) -> int:
@@ -57,3 +57,16 @@ def add_noise(img: np.ndarray, tile: np.ndarray, sigma: float, offset) -> np.nda
     x, y = int(offset[0]), int(offset[1])
     g = sigma / 32.0
     return cv2.addWeighted(img, 1.0, tile[y:y + H, x:x + W], g, -128.0 * g)
+
+
+def sensor_effects(img: np.ndarray, cfg, tile: np.ndarray, rng: np.random.Generator):
+    """Blur (probability ``cfg.p_blur``) then noise (``cfg.p_noise``) of ``img`` (H, W, 3) uint8, sigmas drawn
+    from ``cfg.blur_sigma`` / ``cfg.noise_sigma`` (0 when not applied). Returns (image, blur_sigma, noise_sigma)."""
+    blur_sigma = rng.uniform(*cfg.blur_sigma) if rng.random() < cfg.p_blur else 0.0
+    if blur_sigma > 0:
+        blur(img, blur_sigma)
+    noise_sigma = rng.uniform(*cfg.noise_sigma) if rng.random() < cfg.p_noise else 0.0
+    if noise_sigma > 0:
+        ny, nx = int(rng.uniform(0, NOISE_MARGIN + 1)), int(rng.uniform(0, NOISE_MARGIN + 1))
+        img = add_noise(img, tile, noise_sigma, (nx, ny))
+    return img, blur_sigma, noise_sigma

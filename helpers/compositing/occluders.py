@@ -26,7 +26,7 @@ def draw_occluders(comp, canvas: np.ndarray, roi, mask: np.ndarray, k: int, scal
     records = []
     n_occ = 1 + int(rng.uniform(0, cfg.max_occluders)) if rng.random() < cfg.p_occluder else 0
     n_obj = max(1, int(np.count_nonzero(mask)))
-    obj_size = comp.sizes[k] * scale
+    obj_size = comp.cutouts[k].size * scale
     for _ in range(n_occ):
         r = rng.uniform(*cfg.occluder_size) * obj_size
         for _ in range(32):  # rejection-sample a pixel of the object in the box of the ROI
@@ -38,7 +38,7 @@ def draw_occluders(comp, canvas: np.ndarray, roi, mask: np.ndarray, k: int, scal
             k2 = int(rng.uniform(0, len(comp.cutouts) - 1))
             k2 += k2 >= k  # any cut-out but the object's own
             A2, _ = comp.draw_affine(k2, rng, size_px=2 * r)
-            A2[:, 2] += np.array([cx, cy]) - (A2[:, :2] @ comp.centers[k2] + A2[:, 2])
+            A2[:, 2] += np.array([cx, cy]) - (A2[:, :2] @ comp.cutouts[k2].center + A2[:, 2])
             got = comp.warp(k2, A2, 0)
             if got is None:
                 continue

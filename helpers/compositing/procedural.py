@@ -50,14 +50,14 @@ def procedural_background(rng: np.random.Generator, size) -> np.ndarray:
     return out
 
 
-def procedural_backgrounds(size, seed: int = 0, stats: Counter | None = None, zoom=(1.0, 1.5)):
-    """Stream procedural textures (:func:`procedural_background`), forever, deterministic from ``seed``."""
+def procedural_backgrounds(size, seed: int = 0, stats: Counter | None = None):
+    """Stream procedural textures (:func:`procedural_background`) 1-1.5x ``size``, forever, from ``seed``."""
     stats = Counter() if stats is None else stats
     W, H = int(size[0]), int(size[1])
     i = 0
     while True:
         rng = np.random.default_rng([int(seed), 107, i])
-        z = float(rng.uniform(*zoom))
+        z = float(rng.uniform(1.0, 1.5))
         stats["backgrounds_read"] += 1
         yield f"procedural_{i:06d}", procedural_background(rng, (int(np.ceil(W * z)), int(np.ceil(H * z))))
         i += 1

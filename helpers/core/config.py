@@ -9,15 +9,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["QUICK", "REPO_ROOT", "DATA_SAMPLES", "GENERATED", "RESULTS", "SHARED_DATA", "is_quick"]
+__all__ = ["QUICK", "REPO_ROOT", "DATA_SAMPLES", "GENERATED", "RESULTS", "SHARED_DATA"]
 
-
-def is_quick() -> bool:
-    """True when the environment variable WORKBOOK_QUICK is set to 1/true/yes."""
-    return os.environ.get("WORKBOOK_QUICK", "0").strip().lower() in ("1", "true", "yes", "on")
-
-
-QUICK: bool = is_quick()
+#: WORKBOOK_QUICK set to 1/true/yes/on.
+QUICK: bool = os.environ.get("WORKBOOK_QUICK", "0").strip().lower() in ("1", "true", "yes", "on")
 
 REPO_ROOT: Path = Path(__file__).resolve().parents[2]
 #: Small committed inputs (models, click files, checkpoints).

@@ -22,17 +22,12 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
-def _check_target(path: Path, overwrite: bool) -> Path:
+def atomic_write_bytes(path, data: bytes, overwrite: bool = False) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
     path = Path(path)
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
     path.parent.mkdir(parents=True, exist_ok=True)
-    return path
-
-
-def atomic_write_bytes(path, data: bytes, overwrite: bool = False) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = _check_target(Path(path), overwrite)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
@@ -85,9 +80,9 @@ def numbers(x, n: int, path: Path, where: str) -> np.ndarray:
     return a
 
 
-def int_id(k, path: Path) -> int:
-    """A JSON key (frame or object id) as an int, or a ValueError naming the file."""
+def int_id(k, path: Path, what: str = "frame id") -> int:
+    """A JSON key (frame id, object id, keypoint index) as an int, or a ValueError naming the file."""
     try:
         return int(k)
     except (TypeError, ValueError):
-        raise ValueError(f"{path}: frame id '{k}' is not an integer") from None
+        raise ValueError(f"{path}: {what} '{k}' is not an integer") from None

@@ -18,35 +18,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = [
-    "as_points",
-    "as_pixels",
-    "as_rotation",
-    "as_transform",
-    "as_camera_matrix",
-    "as_dist",
-    "make_T",
-    "split_T",
-    "invert_T",
-    "transform_points",
-    "R_x",
-    "R_y",
-    "R_z",
-    "R_from_rpy",
-    "rpy_from_R",
-    "quat_from_R",
-    "R_from_quat",
-    "rvec_from_R",
-    "R_from_rvec",
-    "T_from_rvec_tvec",
-    "rvec_tvec_from_T",
-    "rotation_error_deg",
-    "project_points",
-    "backproject",
-    "undistort_pixels",
-    "pixel_rays",
-    "look_at",
-]
+__all__ = ["as_points", "as_pixels", "as_rotation", "as_transform", "as_camera_matrix", "as_dist", "make_T", "invert_T",
+           "transform_points", "R_x", "R_y", "R_z", "R_from_rpy", "rpy_from_R", "R_from_quat", "R_from_rvec",
+           "T_from_rvec_tvec", "rvec_tvec_from_T", "rotation_error_deg", "project_points", "backproject",
+           "undistort_pixels", "pixel_rays", "look_at"]
 
 ORTHONORMAL_TOL = 1e-5
 
@@ -78,22 +53,22 @@ def as_pixels(uv, name: str = "uv") -> np.ndarray:
     return as_points(a, name, dim=2)
 
 
-def as_rotation(R, name: str = "R", tol: float = ORTHONORMAL_TOL) -> np.ndarray:
+def as_rotation(R, name: str = "R") -> np.ndarray:
     """Return ``R`` as a (3, 3) float64 proper rotation, or raise if it is not orthonormal with det +1."""
     a = np.asarray(R, dtype=np.float64)
     if a.shape != (3, 3):
         raise ValueError(f"{name} must have shape (3, 3); got {a.shape}")
     _finite(a, name)
     err = np.abs(a.T @ a - np.eye(3)).max()
-    if err > tol:
-        raise ValueError(f"{name} is not orthonormal: max |R^T R - I| = {err:.3g} > {tol:g}")
+    if err > ORTHONORMAL_TOL:
+        raise ValueError(f"{name} is not orthonormal: max |R^T R - I| = {err:.3g} > {ORTHONORMAL_TOL:g}")
     det = np.linalg.det(a)
     if det < 0:
         raise ValueError(f"{name} is a reflection (det = {det:.3f}), not a rotation")
     return a
 
 
-def as_transform(T, name: str = "T", tol: float = ORTHONORMAL_TOL) -> np.ndarray:
+def as_transform(T, name: str = "T") -> np.ndarray:
     """Return ``T`` as a (4, 4) float64 rigid transform, or raise naming ``name``."""
     a = np.asarray(T, dtype=np.float64)
     if a.shape != (4, 4):
@@ -101,7 +76,7 @@ def as_transform(T, name: str = "T", tol: float = ORTHONORMAL_TOL) -> np.ndarray
     _finite(a, name)
     if np.abs(a[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-9:
         raise ValueError(f"{name} must have last row [0, 0, 0, 1]; got {a[3].tolist()}")
-    as_rotation(a[:3, :3], f"{name}[:3, :3]", tol)
+    as_rotation(a[:3, :3], f"{name}[:3, :3]")
     return a
 
 
@@ -152,19 +127,11 @@ def make_T(R, t) -> np.ndarray:
     return T
 
 
-def split_T(T) -> tuple[np.ndarray, np.ndarray]:
-    """Return (R (3, 3), t (3,)) of a 4x4 transform."""
-    T = as_transform(T)
-    return T[:3, :3].copy(), T[:3, 3].copy()
-
-
 def invert_T(T) -> np.ndarray:
     """Invert a rigid transform: ``invert_T(T_a_b) == T_b_a``, using R^T rather than a general inverse."""
-    R, t = split_T(T)
-    out = np.eye(4)
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ t
-    return out
+    T = as_transform(T)
+    R, t = T[:3, :3], T[:3, 3]
+    return make_T(R.T, -R.T @ t)
 
 
 def transform_points(T, P) -> np.ndarray:
@@ -181,18 +148,18 @@ def transform_points(T, P) -> np.ndarray:
     return P @ T[:3, :3].T + T[:3, 3]
 
 
-def _as_transforms(T: np.ndarray, name: str = "T", tol: float = ORTHONORMAL_TOL) -> np.ndarray:
+def _as_transforms(T: np.ndarray) -> np.ndarray:
     """The checks of :func:`as_transform` on a stack (F, 4, 4), vectorised."""
     if T.shape[1:] != (4, 4):
-        raise ValueError(f"{name} must have shape (4, 4) or (F, 4, 4); got {T.shape}")
-    _finite(T, name)
+        raise ValueError(f"T must have shape (4, 4) or (F, 4, 4); got {T.shape}")
+    _finite(T, "T")
     if np.abs(T[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(initial=0.0) > 1e-9:
-        raise ValueError(f"{name} must have last rows [0, 0, 0, 1]")
+        raise ValueError("T must have last rows [0, 0, 0, 1]")
     R = T[:, :3, :3]
     err = np.abs(np.matmul(R.transpose(0, 2, 1), R) - np.eye(3)).max(axis=(1, 2))
-    if np.any(err > tol):
+    if np.any(err > ORTHONORMAL_TOL):
         f = int(np.argmax(err))
-        raise ValueError(f"{name}[{f}, :3, :3] is not orthonormal: max |R^T R - I| = {err[f]:.3g} > {tol:g}")
+        raise ValueError(f"T[{f}, :3, :3] is not orthonormal: max |R^T R - I| = {err[f]:.3g} > {ORTHONORMAL_TOL:g}")
     return T
 
 
@@ -249,27 +216,6 @@ def rpy_from_R(R) -> np.ndarray:
     return np.array([roll, pitch, yaw])
 
 
-def quat_from_R(R) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (Shepperd's method)."""
-    R = as_rotation(R)
-    tr = np.trace(R)
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    q = np.asarray(q)
-    q /= np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
-
-
 def R_from_quat(q) -> np.ndarray:
     """Rotation matrix of a quaternion (w, x, y, z); it is normalised first and must not be zero."""
     q = np.asarray(q, dtype=np.float64)
@@ -280,34 +226,17 @@ def R_from_quat(q) -> np.ndarray:
     if n < 1e-12:
         raise ValueError("q must not be the zero quaternion")
     w, x, y, z = q / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def R_from_rvec(rvec) -> np.ndarray:
-    """Rotation matrix of a Rodrigues vector (3,) (axis times angle in radians), as cv2.Rodrigues."""
+    """Rotation matrix (3, 3) of a Rodrigues vector (3,): axis times angle in radians."""
     r = np.asarray(rvec, dtype=np.float64).reshape(-1)
     if r.shape != (3,):
         raise ValueError(f"rvec must have 3 elements; got shape {np.shape(rvec)}")
-    _finite(r, "rvec")
-    theta = np.linalg.norm(r)
-    if theta < 1e-12:
-        return np.eye(3)
-    k = r / theta
-    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(theta) * Kx + (1 - np.cos(theta)) * Kx @ Kx
-
-
-def rvec_from_R(R) -> np.ndarray:
-    """Rodrigues vector (3,) of a rotation matrix; angle in [0, pi]."""
-    R = as_rotation(R)
-    rvec, _ = cv2.Rodrigues(R)
-    return rvec.reshape(3)
+    return cv2.Rodrigues(_finite(r, "rvec"))[0]
 
 
 def T_from_rvec_tvec(rvec, tvec) -> np.ndarray:
@@ -316,9 +245,11 @@ def T_from_rvec_tvec(rvec, tvec) -> np.ndarray:
 
 
 def rvec_tvec_from_T(T) -> tuple[np.ndarray, np.ndarray]:
-    """OpenCV's (rvec (3,), tvec (3,)) of a 4x4 transform."""
-    R, t = split_T(T)
-    return rvec_from_R(R), t
+    """OpenCV's (rvec (3,), tvec (3,)) of a 4x4 transform; the rotation angle |rvec| lies in [0, pi]."""
+    from scipy.spatial.transform import Rotation  # (cv2.Rodrigues rounds angles below 1e-5 rad to 0)
+
+    T = as_transform(T)
+    return Rotation.from_matrix(T[:3, :3]).as_rotvec(), T[:3, 3].copy()
 
 
 def rotation_error_deg(R_a, R_b) -> float:
@@ -374,11 +305,7 @@ def _dist_rows(dist, n_frames: int) -> np.ndarray | None:
     a = np.asarray(dist, dtype=np.float64)
     if a.ndim <= 1 or a.shape[0] == 1:
         d = as_dist(a)
-        if d is None:
-            return None
-        out = np.zeros((n_frames, 14))
-        out[:, : d.size] = d
-        return out
+        return None if d is None else np.tile(np.pad(d, (0, 14 - d.size)), (n_frames, 1))
     if a.ndim != 2 or a.shape[0] != n_frames:
         raise ValueError(f"dist must have shape (n,) or ({n_frames}, n); got {a.shape}")
     if a.shape[1] not in (4, 5, 8, 12, 14):
@@ -404,17 +331,10 @@ def _distort(x: np.ndarray, y: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, n
 def project_points(P_cam, K, dist=None, behind: str = "raise") -> np.ndarray:
     """Project camera-frame points to pixels with OpenCV's lens model (as ``cv2.projectPoints``).
 
-    Parameters
-    ----------
-    P_cam : (N, 3) points, metres, or (F, N, 3): N points in each of F frames.
-    K : (3, 3) camera matrix, or (F, 3, 3) one per frame. Its skew K[0, 1] is ignored, as OpenCV does.
-    dist : None, (n,) or (F, n) coefficients in OpenCV's order (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4 [tx ty]]]]).
-    behind : "raise" (points with z <= 0 raise ValueError) or "nan" (their pixels are NaN, as are those of
-        non-finite points).
-
-    Returns
-    -------
-    uv : (N, 2) or (F, N, 2) pixels.
+    ``P_cam`` (N, 3) metres, or (F, N, 3): N points in each of F frames; ``K`` (3, 3), or (F, 3, 3) one per frame
+    (its skew K[0, 1] ignored, as OpenCV does); ``dist`` None, (n,) or (F, n) in OpenCV's order (k1 k2 p1 p2
+    [k3 [k4 k5 k6 [s1 s2 s3 s4 [tx ty]]]]); ``behind`` "raise" (points with z <= 0 raise ValueError) or "nan"
+    (their pixels, and those of non-finite points, are NaN). Returns pixels (N, 2) or (F, N, 2).
 
     With x = X/Z, y = Y/Z, r^2 = x^2 + y^2, the distorted point is (OpenCV's documentation)
     ``x' = x (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6) + 2 p1 x y + p2 (r^2 + 2 x^2)
@@ -474,28 +394,18 @@ def backproject(uv, depth, K) -> np.ndarray:
     return np.stack([x * z, y * z, z], axis=1)
 
 
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+
+
 def undistort_pixels(uv, K, dist) -> np.ndarray:
     """Normalised image coordinates (N, 2) (x/z, y/z) of distorted pixels ``uv`` (N, 2)."""
-    return _undistort(as_pixels(uv), as_camera_matrix(K), as_dist(dist))
-
-
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-_HAS_UNDISTORT_ITER = hasattr(cv2, "undistortPointsIter")  # OpenCV 4.x; 5.x folded it into undistortPoints
-
-
-def _undistort(uv: np.ndarray, K: np.ndarray, dist: np.ndarray | None) -> np.ndarray:
-    """``undistort_pixels`` on inputs already checked by ``as_pixels``, ``as_camera_matrix`` and ``as_dist``
-    (for per-frame inner loops, where the checks cost more than the undistortion)."""
-    if uv.shape[0] == 0:
-        return np.zeros((0, 2))
-    if dist is None:
+    uv, K, dist = as_pixels(uv), as_camera_matrix(K), as_dist(dist)
+    if dist is None or uv.shape[0] == 0:
         return (uv - K[:2, 2]) / K[[0, 1], [0, 1]]  # K's skew ignored, as cv2.undistortPoints does
     # Iterative undistortion; more iterations than the default 5 so strong lens distortion converges.
-    src = uv.reshape(-1, 1, 2)
-    if _HAS_UNDISTORT_ITER:
-        xy = cv2.undistortPointsIter(src, K, dist, None, None, _UNDISTORT_CRITERIA)
-    else:
-        xy = cv2.undistortPoints(src, K, dist, R=None, P=None, criteria=_UNDISTORT_CRITERIA)
+    # (OpenCV 4.x names the variant that takes the criteria undistortPointsIter; 5.x folded it into undistortPoints.)
+    undistort = getattr(cv2, "undistortPointsIter", None) or cv2.undistortPoints
+    xy = undistort(uv.reshape(-1, 1, 2), K, dist, R=None, P=None, criteria=_UNDISTORT_CRITERIA)
     return xy.reshape(-1, 2)
 
 

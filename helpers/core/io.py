@@ -2,9 +2,8 @@
 here so that every stage reads formats from this one module, the object's files (keypoints, MeshLab .pp,
 clicks, models_info, meshes: :mod:`.object_files`) and the calibration YAML (:mod:`.camera`).
 
-Millimetres on disk, metres in memory: only these modules convert. Frame ids are kept as the files have them
-(ints, not assumed contiguous). Writes are atomic (a temporary file, then a rename) and refuse to replace an
-existing file unless ``overwrite=True``.
+Millimetres on disk, metres in memory. Frame ids are kept as the files have them (ints, not assumed
+contiguous). Writes are atomic and refuse to replace an existing file unless ``overwrite=True`` (:mod:`.files`).
 """
 
 from __future__ import annotations
@@ -17,16 +16,7 @@ import cv2
 import numpy as np
 
 from .camera import Camera, read_intrinsics, write_intrinsics
-from .files import (
-    MM_PER_M,
-    atomic_write_bytes,
-    atomic_write_text,
-    int_id,
-    numbers,
-    read_json,
-    require,
-    write_json,
-)
+from .files import MM_PER_M, atomic_write_bytes, atomic_write_text, int_id, numbers, read_json, require, write_json
 from .geometry import ORTHONORMAL_TOL, as_camera_matrix, as_dist, as_transform, make_T
 from .object_files import (
     Clicks,
@@ -46,46 +36,12 @@ from .object_files import (
 #: this tolerance the matrix is refused. Below ORTHONORMAL_TOL (rounding of the stored decimals) no warning.
 ROTATION_TOL = 0.02
 
-__all__ = [
-    "Camera",
-    "GTInstance",
-    "Keypoints",
-    "Clicks",
-    "Marker",
-    "BopScene",
-    "atomic_write_bytes",
-    "atomic_write_text",
-    "read_json",
-    "write_json",
-    "read_scene_camera",
-    "write_scene_camera",
-    "read_scene_gt",
-    "write_scene_gt",
-    "read_scene_gt_info",
-    "write_scene_gt_info",
-    "read_scene_kpts",
-    "write_scene_kpts",
-    "read_keypoints",
-    "write_keypoints",
-    "read_pp",
-    "write_pp",
-    "read_clicks",
-    "write_clicks",
-    "read_intrinsics",
-    "write_intrinsics",
-    "read_marker",
-    "write_marker",
-    "read_models_info",
-    "read_mesh",
-    "read_image",
-    "write_image",
-    "read_depth",
-    "write_depth",
-    "link_scene_images",
-]
-
-
-# --------------------------------------------------------------------------- poses in BOP files
+__all__ = ["Camera", "GTInstance", "Keypoints", "Clicks", "Marker", "BopScene", "atomic_write_bytes",
+           "atomic_write_text", "read_json", "write_json", "read_scene_camera", "write_scene_camera", "read_scene_gt",
+           "write_scene_gt", "read_scene_gt_info", "write_scene_gt_info", "read_scene_kpts", "write_scene_kpts",
+           "read_keypoints", "write_keypoints", "read_pp", "write_pp", "read_clicks", "write_clicks", "read_intrinsics",
+           "write_intrinsics", "read_marker", "write_marker", "read_models_info", "read_mesh", "read_image",
+           "write_image", "read_depth", "write_depth", "link_scene_images"]
 
 
 def _bop_pose(d: dict, r_key: str, t_key: str, path: Path, where: str, fixed: list) -> np.ndarray:
@@ -117,9 +73,6 @@ def _pose_lists(T: np.ndarray) -> tuple[list, list]:
     return T[:3, :3].reshape(-1).tolist(), (T[:3, 3] * MM_PER_M).tolist()
 
 
-# --------------------------------------------------------------------------- scene_camera.json
-
-
 def read_scene_camera(path) -> dict[int, Camera]:
     """Read a BOP ``scene_camera.json``: frame id -> Camera (cam_R_w2c/cam_t_w2c become T_cam_marker)."""
     path = Path(path)
@@ -135,12 +88,9 @@ def read_scene_camera(path) -> dict[int, Camera]:
         scale = float(d.get("depth_scale", 1.0))
         if not scale > 0:
             raise ValueError(f"{path}: {where}.depth_scale must be > 0; got {scale}")
-        T = None
-        if "cam_R_w2c" in d or "cam_t_w2c" in d:
-            T = _bop_pose(d, "cam_R_w2c", "cam_t_w2c", path, where, fixed)
-        dist = None
-        if "cam_dist" in d:
-            dist = as_dist(d["cam_dist"], f"{path} {where}.cam_dist")
+        has_pose = "cam_R_w2c" in d or "cam_t_w2c" in d
+        T = _bop_pose(d, "cam_R_w2c", "cam_t_w2c", path, where, fixed) if has_pose else None
+        dist = as_dist(d.get("cam_dist"), f"{path} {where}.cam_dist")
         known = ("cam_K", "depth_scale", "cam_R_w2c", "cam_t_w2c", "cam_dist")
         extra = {k2: v for k2, v in d.items() if k2 not in known}
         out[fid] = Camera(K=K, depth_scale=scale, T_cam_marker=T, dist=dist, extra=extra)
@@ -163,9 +113,6 @@ def write_scene_camera(path, cameras: dict[int, Camera], overwrite: bool = False
     return write_json(path, data, overwrite)
 
 
-# --------------------------------------------------------------------------- scene_gt.json / scene_gt_info.json
-
-
 @dataclass
 class GTInstance:
     """One object instance in one frame: ``obj_id`` and ``T_cam_obj`` (4, 4), metres."""
@@ -174,111 +121,98 @@ class GTInstance:
     T_cam_obj: np.ndarray
 
 
-def read_scene_gt(path) -> dict[int, list[GTInstance]]:
-    """Read BOP ``scene_gt.json``: frame id -> list of GTInstance, in file order (the instance index)."""
-    path = Path(path)
-    data = read_json(path)
-    out, fixed = {}, []
-    for k, insts in data.items():
+def _read_frames(path: Path, row) -> dict[int, list]:
+    """A BOP per-frame file: frame id -> [row(d, where) for each instance dict d], sorted by frame id."""
+    out = {}
+    for k, insts in read_json(path).items():
         fid = int_id(k, path)
         if not isinstance(insts, list):
             raise ValueError(f"{path}: frame {k} must hold a list of instances")
-        out[fid] = []
-        for i, d in enumerate(insts):
-            obj_id = int(require(d, "obj_id", path, f"frame {k} instance {i}"))
-            where = f"frame {k} instance {i} (obj_id {obj_id})"
-            out[fid].append(GTInstance(obj_id, _bop_pose(d, "cam_R_m2c", "cam_t_m2c", path, where, fixed)))
-    _warn_fixed(path, fixed)
+        out[fid] = [row(d, f"frame {k} instance {i}") for i, d in enumerate(insts)]
     return dict(sorted(out.items()))
+
+
+def _write_frames(path, frames: dict, row, overwrite: bool) -> Path:
+    """Write frame id -> [row(fid, i, instance) for each instance] as JSON, in frame order."""
+    data = {str(int(fid)): [row(fid, i, d) for i, d in enumerate(rows)] for fid, rows in sorted(frames.items())}
+    return write_json(path, data, overwrite)
+
+
+def _lists(d: dict) -> dict:
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
+
+
+def read_scene_gt(path) -> dict[int, list[GTInstance]]:
+    """Read BOP ``scene_gt.json``: frame id -> list of GTInstance, in file order (the instance index)."""
+    path, fixed = Path(path), []
+
+    def row(d, where):
+        obj_id = int(require(d, "obj_id", path, where))
+        return GTInstance(obj_id, _bop_pose(d, "cam_R_m2c", "cam_t_m2c", path, f"{where} (obj_id {obj_id})", fixed))
+
+    out = _read_frames(path, row)
+    _warn_fixed(path, fixed)
+    return out
 
 
 def write_scene_gt(path, gt: dict[int, list[GTInstance]], overwrite: bool = False) -> Path:
     """Write BOP ``scene_gt.json`` (translations in mm)."""
-    data = {}
-    for fid, insts in sorted(gt.items()):
-        rows = []
-        for inst in insts:
-            R, t = _pose_lists(inst.T_cam_obj)
-            rows.append({"cam_R_m2c": R, "cam_t_m2c": t, "obj_id": int(inst.obj_id)})
-        data[str(int(fid))] = rows
-    return write_json(path, data, overwrite)
+
+    def row(fid, i, inst):
+        R, t = _pose_lists(inst.T_cam_obj)
+        return {"cam_R_m2c": R, "cam_t_m2c": t, "obj_id": int(inst.obj_id)}
+
+    return _write_frames(path, gt, row, overwrite)
 
 
 def read_scene_gt_info(path) -> dict[int, list[dict]]:
     """Read BOP ``scene_gt_info.json``: frame id -> list of dicts (bbox_obj, bbox_visib as x, y, w, h px; ...)."""
     path = Path(path)
-    data = read_json(path)
-    out = {}
-    for k, insts in data.items():
-        fid = int_id(k, path)
-        rows = []
-        for i, d in enumerate(insts):
-            for key in ("bbox_obj", "bbox_visib"):
-                numbers(require(d, key, path, f"frame {k} instance {i}"), 4, path, f"frame {k} instance {i}.{key}")
-            rows.append(dict(d))
-        out[fid] = rows
-    return dict(sorted(out.items()))
+
+    def row(d, where):
+        for key in ("bbox_obj", "bbox_visib"):
+            numbers(require(d, key, path, where), 4, path, f"{where}.{key}")
+        return dict(d)
+
+    return _read_frames(path, row)
 
 
 def write_scene_gt_info(path, info: dict[int, list[dict]], overwrite: bool = False) -> Path:
     """Write BOP ``scene_gt_info.json``; each dict needs bbox_obj and bbox_visib (x, y, w, h)."""
-    data = {}
-    for fid, rows in sorted(info.items()):
-        out_rows = []
-        for i, d in enumerate(rows):
-            for key in ("bbox_obj", "bbox_visib"):
-                if key not in d:
-                    raise ValueError(f"scene_gt_info frame {fid} instance {i} is missing '{key}'")
-            out_rows.append({k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()})
-        data[str(int(fid))] = out_rows
-    return write_json(path, data, overwrite)
 
+    def row(fid, i, d):
+        for key in ("bbox_obj", "bbox_visib"):
+            if key not in d:
+                raise ValueError(f"scene_gt_info frame {fid} instance {i} is missing '{key}'")
+        return _lists(d)
 
-# --------------------------------------------------------------------------- scene_kpts.json
+    return _write_frames(path, info, row, overwrite)
 
 
 def read_scene_kpts(path) -> dict[int, list[dict]]:
     """Read ``scene_kpts.json``: frame id -> list of {"obj_id": int, "keypoints": (K, 3) array of u, v, visible}."""
     path = Path(path)
-    data = read_json(path)
-    out = {}
-    for k, insts in data.items():
-        fid = int_id(k, path)
-        rows = []
-        for i, d in enumerate(insts):
-            where = f"frame {k} instance {i}"
-            kp = np.asarray(require(d, "keypoints", path, where), dtype=np.float64)
-            if kp.ndim != 2 or kp.shape[1] != 3:
-                raise ValueError(f"{path}: {where}.keypoints must be a list of [u, v, visible]; got shape {kp.shape}")
-            row = dict(d)
-            row["obj_id"] = int(require(d, "obj_id", path, where))
-            row["keypoints"] = kp
-            rows.append(row)
-        out[fid] = rows
-    return dict(sorted(out.items()))
+
+    def row(d, where):
+        kp = np.asarray(require(d, "keypoints", path, where), dtype=np.float64)
+        if kp.ndim != 2 or kp.shape[1] != 3:
+            raise ValueError(f"{path}: {where}.keypoints must be a list of [u, v, visible]; got shape {kp.shape}")
+        return {**d, "obj_id": int(require(d, "obj_id", path, where)), "keypoints": kp}
+
+    return _read_frames(path, row)
 
 
 def write_scene_kpts(path, kpts: dict[int, list[dict]], overwrite: bool = False) -> Path:
     """Write ``scene_kpts.json``; keypoints rows are (u, v, visible) with visible in {0, 1}."""
-    data = {}
-    for fid, rows in sorted(kpts.items()):
-        out_rows = []
-        for d in rows:
-            kp = np.asarray(d["keypoints"], dtype=np.float64)
-            if kp.ndim != 2 or kp.shape[1] != 3:
-                raise ValueError(f"frame {fid}: keypoints must have shape (K, 3); got {kp.shape}")
-            row = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items() if k != "keypoints"}
-            row["obj_id"] = int(d["obj_id"])
-            row["keypoints"] = [[float(u), float(v), int(vis)] for u, v, vis in kp]
-            out_rows.append(row)
-        data[str(int(fid))] = out_rows
-    return write_json(path, data, overwrite)
 
+    def row(fid, i, d):
+        kp = np.asarray(d["keypoints"], dtype=np.float64)
+        if kp.ndim != 2 or kp.shape[1] != 3:
+            raise ValueError(f"frame {fid}: keypoints must have shape (K, 3); got {kp.shape}")
+        out = _lists({k: v for k, v in d.items() if k != "keypoints"})
+        return {**out, "obj_id": int(d["obj_id"]), "keypoints": [[float(u), float(v), int(vis)] for u, v, vis in kp]}
 
-# --------------------------------------------------------------------------- intrinsics (OpenCV YAML)
-
-
-# --------------------------------------------------------------------------- marker.json, models
+    return _write_frames(path, kpts, row, overwrite)
 
 
 @dataclass
@@ -319,18 +253,21 @@ def write_marker(path, marker: Marker, overwrite: bool = False) -> Path:
     return write_json(path, d, overwrite)
 
 
-# --------------------------------------------------------------------------- images and depth
+def _imread(path, flags: int, what: str) -> np.ndarray:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist")
+    img = cv2.imread(str(path), flags)
+    if img is None:
+        raise ValueError(f"{path} could not be decoded as {what}")
+    return img
 
 
 def read_image(path, color: bool = True) -> np.ndarray:
     """Read an image as RGB uint8 (H, W, 3), or grayscale (H, W) with ``color=False``."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist")
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise ValueError(f"{path} could not be decoded as an image")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if color else img
+    if color:
+        return cv2.cvtColor(_imread(path, cv2.IMREAD_COLOR, "an image"), cv2.COLOR_BGR2RGB)
+    return _imread(path, cv2.IMREAD_GRAYSCALE, "an image")
 
 
 def write_image(path, img: np.ndarray, overwrite: bool = False) -> Path:
@@ -349,12 +286,7 @@ def write_image(path, img: np.ndarray, overwrite: bool = False) -> Path:
 
 def read_depth(path, depth_scale: float = 1.0) -> np.ndarray:
     """Read a BOP depth PNG (uint16, ``depth_scale`` mm per unit) as float32 metres (H, W); 0 means no depth."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist")
-    d = cv2.imread(str(path), cv2.IMREAD_ANYDEPTH)
-    if d is None:
-        raise ValueError(f"{path} could not be decoded as a depth image")
+    d = _imread(path, cv2.IMREAD_ANYDEPTH, "a depth image")
     if d.dtype != np.uint16:
         raise ValueError(f"{path} must be a 16-bit depth image; got {d.dtype}")
     return d.astype(np.float32) * np.float32(depth_scale / MM_PER_M)
@@ -369,9 +301,6 @@ def write_depth(path, depth_m: np.ndarray, depth_scale: float = 1.0, overwrite: 
     if units.max(initial=0) > 65535:
         raise ValueError(f"depth up to {d[np.isfinite(d)].max():.2f} m overflows uint16 at depth_scale {depth_scale}")
     return write_image(path, units.astype(np.uint16), overwrite)
-
-
-# --------------------------------------------------------------------------- a whole scene
 
 
 class BopScene:
@@ -390,13 +319,14 @@ class BopScene:
             raise FileNotFoundError(f"{cam_path} does not exist: not a BOP scene folder")
         self.cameras = read_scene_camera(cam_path)
         self.frame_ids = list(self.cameras)
-        self.gt = read_scene_gt(self.root / "scene_gt.json") if (self.root / "scene_gt.json").is_file() else None
-        p = self.root / "scene_gt_info.json"
-        self.gt_info = read_scene_gt_info(p) if p.is_file() else None
-        p = self.root / "scene_kpts.json"
-        self.kpts = read_scene_kpts(p) if p.is_file() else None
-        p = self.root / "marker.json"
-        self.marker = read_marker(p) if p.is_file() else None
+
+        def optional(name, read):
+            return read(self.root / name) if (self.root / name).is_file() else None
+
+        self.gt = optional("scene_gt.json", read_scene_gt)
+        self.gt_info = optional("scene_gt_info.json", read_scene_gt_info)
+        self.kpts = optional("scene_kpts.json", read_scene_kpts)
+        self.marker = optional("marker.json", read_marker)
 
     def __repr__(self) -> str:
         return f"BopScene({str(self.root)!r}, {len(self.frame_ids)} frames)"
@@ -414,9 +344,6 @@ class BopScene:
     def depth_path(self, fid: int) -> Path:
         return self._image_path("depth", fid)
 
-    def mask_path(self, fid: int, inst: int = 0, visible: bool = False) -> Path:
-        return self.root / ("mask_visib" if visible else "mask") / f"{int(fid):06d}_{int(inst):06d}.png"
-
     def rgb(self, fid: int) -> np.ndarray:
         """RGB uint8 (H, W, 3) of frame ``fid``."""
         return read_image(self.rgb_path(fid))
@@ -429,12 +356,13 @@ class BopScene:
         return self.depth_path(fid).is_file()
 
     def mask(self, fid: int, inst: int = 0, visible: bool = False) -> np.ndarray:
-        """Boolean mask (H, W) of instance ``inst`` in frame ``fid``."""
-        return read_image(self.mask_path(fid, inst, visible), color=False) > 127
+        """Boolean mask (H, W) of instance ``inst`` in frame ``fid`` (``visible``: BOP's mask_visib)."""
+        path = self.root / ("mask_visib" if visible else "mask") / f"{int(fid):06d}_{int(inst):06d}.png"
+        return read_image(path, color=False) > 127
 
 
-def link_scene_images(src, dst, subdirs=("rgb", "depth")) -> list[Path]:
-    """Make ``dst`` a scene that shares ``src``'s images: symlink each of ``subdirs`` that ``src`` has.
+def link_scene_images(src, dst) -> list[Path]:
+    """Make ``dst`` a scene that shares ``src``'s images: symlink its ``rgb`` and ``depth`` folders, where it has them.
 
     Used when a stage writes new labels or camera poses for existing frames, so images are never copied or
     overwritten. An existing ``dst/<sub>`` is left as it is. Returns the links made.
@@ -444,12 +372,9 @@ def link_scene_images(src, dst, subdirs=("rgb", "depth")) -> list[Path]:
         raise FileNotFoundError(f"scene folder {src} does not exist")
     dst.mkdir(parents=True, exist_ok=True)
     made = []
-    for sub in subdirs:
-        target = src / sub
-        link = dst / sub
+    for sub in ("rgb", "depth"):
+        target, link = src / sub, dst / sub
         if target.is_dir() and not link.exists() and not link.is_symlink():
-            if target.is_symlink():
-                target = target.resolve()
-            link.symlink_to(target, target_is_directory=True)
+            link.symlink_to(target.resolve(), target_is_directory=True)
             made.append(link)
     return made

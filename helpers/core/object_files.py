@@ -16,9 +16,6 @@ __all__ = ["Keypoints", "Clicks", "read_keypoints", "write_keypoints", "read_pp"
            "write_clicks", "read_models_info", "read_mesh"]
 
 
-# --------------------------------------------------------------------------- keypoints files and MeshLab .pp
-
-
 @dataclass
 class Keypoints:
     """3D keypoints of one object: ``points`` (N, 3) metres in the model frame, ``names`` (N,), ``obj_id``."""
@@ -114,21 +111,11 @@ def read_pp(path, obj_id: int = 1) -> Keypoints:
 def write_pp(path, kp: Keypoints, overwrite: bool = False, mesh_name: str = "") -> Path:
     """Write keypoints as a MeshLab picked-points ``.pp`` file, in mm."""
     pts = as_points(kp.points, "kp.points") * MM_PER_M
-    lines = [
-        "<!DOCTYPE PickedPoints>",
-        "<PickedPoints>",
-        " <DocumentData>",
-        f'  <DataFileName name="{mesh_name}"/>',
-        '  <templateName name=""/>',
-        " </DocumentData>",
-    ]
-    for (x, y, z), name in zip(pts, kp.names):
-        lines.append(f' <point x="{x:.6f}" y="{y:.6f}" z="{z:.6f}" name="{name}" active="1"/>')
-    lines.append("</PickedPoints>")
+    points = [f' <point x="{x:.6f}" y="{y:.6f}" z="{z:.6f}" name="{name}" active="1"/>'
+              for (x, y, z), name in zip(pts, kp.names)]
+    lines = ["<!DOCTYPE PickedPoints>", "<PickedPoints>", " <DocumentData>", f'  <DataFileName name="{mesh_name}"/>',
+             '  <templateName name=""/>', " </DocumentData>", *points, "</PickedPoints>"]
     return atomic_write_text(path, "\n".join(lines) + "\n", overwrite)
-
-
-# --------------------------------------------------------------------------- clicks
 
 
 @dataclass
@@ -156,11 +143,7 @@ def read_clicks(path) -> Clicks:
             raise ValueError(f"{path}: frame {fk} must map keypoint index -> [u, v]")
         row = {}
         for kk, uv in kps.items():
-            try:
-                ki = int(kk)
-            except ValueError:
-                raise ValueError(f"{path}: frame {fk} keypoint index '{kk}' is not an integer") from None
-            row[ki] = numbers(uv, 2, path, f"frame {fk} keypoint {kk}")
+            row[int_id(kk, path, f"frame {fk} keypoint index")] = numbers(uv, 2, path, f"frame {fk} keypoint {kk}")
         frames[fid] = dict(sorted(row.items()))
     return Clicks(obj_id=int(data.get("obj_id", 1)), frames=dict(sorted(frames.items())))
 
@@ -175,16 +158,13 @@ def write_clicks(path, clicks: Clicks, overwrite: bool = False) -> Path:
     return write_json(path, {"obj_id": int(clicks.obj_id), "frames": frames}, overwrite)
 
 
-# --------------------------------------------------------------------------- BOP models
-
-
 def read_models_info(path) -> dict[int, dict]:
     """Read BOP ``models_info.json``: obj id -> dict with lengths converted to metres (diameter, min_*, size_*)."""
     path = Path(path)
     data = read_json(path)
     out = {}
     for k, d in data.items():
-        oid = int_id(k, path)
+        oid = int_id(k, path, "object id")
         require(d, "diameter", path, f"object {k}")
         row = dict(d)
         for key in ("diameter", "min_x", "min_y", "min_z", "size_x", "size_y", "size_z", "max_x", "max_y", "max_z"):

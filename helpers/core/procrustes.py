@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import R_from_quat, as_points
+from .geometry import R_from_quat, as_points, make_T
 
 __all__ = ["horn", "horn_quaternion_matrix", "kabsch", "rms_residual"]
 
@@ -59,27 +59,17 @@ def horn_quaternion_matrix(S: np.ndarray) -> np.ndarray:
     if S.shape != (3, 3):
         raise ValueError(f"S must have shape (3, 3); got {S.shape}")
     (Sxx, Sxy, Sxz), (Syx, Syy, Syz), (Szx, Szy, Szz) = S
-    return np.array(
-        [
-            [Sxx + Syy + Szz, Syz - Szy, Szx - Sxz, Sxy - Syx],
-            [Syz - Szy, Sxx - Syy - Szz, Sxy + Syx, Szx + Sxz],
-            [Szx - Sxz, Sxy + Syx, -Sxx + Syy - Szz, Syz + Szy],
-            [Sxy - Syx, Szx + Sxz, Syz + Szy, -Sxx - Syy + Szz],
-        ]
-    )
+    return np.array([[Sxx + Syy + Szz, Syz - Szy, Szx - Sxz, Sxy - Syx],
+                     [Syz - Szy, Sxx - Syy - Szz, Sxy + Syx, Szx + Sxz],
+                     [Szx - Sxz, Sxy + Syx, -Sxx + Syy - Szz, Syz + Szy],
+                     [Sxy - Syx, Szx + Sxz, Syz + Szy, -Sxx - Syy + Szz]])
 
 
 def horn(P, Q, weights=None) -> np.ndarray:
     """Rigid transform ``T`` (4, 4) with ``Q ≈ T @ P`` by Horn's closed-form unit-quaternion method (1987).
 
-    Parameters
-    ----------
-    P, Q : (N, 3) matched points, N >= 3, not collinear (metres).
-    weights : (N,) non-negative weights or None (all equal).
-
-    Returns
-    -------
-    T : (4, 4) proper rigid transform (det R = +1 always: a quaternion cannot encode a reflection).
+    ``P``, ``Q`` (N, 3) matched points in metres, N >= 3, not collinear; ``weights`` (N,) >= 0 or None (equal).
+    det R = +1 always: a quaternion cannot encode a reflection.
     """
     P, Q, w = _check_pair(P, Q, weights)
     # 1. centroids (Horn, Section 2.C): the translation maps the weighted centroid of P onto that of Q
@@ -91,25 +81,16 @@ def horn(P, Q, weights=None) -> np.ndarray:
     evals, evecs = np.linalg.eigh(horn_quaternion_matrix(S))
     R = R_from_quat(evecs[:, np.argmax(evals)])
     # 4. translation from the centroids: t = q0 - R p0
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = q0 - R @ p0
-    return T
+    return make_T(R, q0 - R @ p0)
 
 
 def kabsch(P, Q, weights=None) -> np.ndarray:
     """The same transform by SVD (Kabsch/Umeyama without scale), for comparison with ``horn``."""
     P, Q, w = _check_pair(P, Q, weights)
-    p0 = w @ P
-    q0 = w @ Q
-    H = (P - p0).T @ ((Q - q0) * w[:, None])
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = q0 - R @ p0
-    return T
+    p0, q0 = w @ P, w @ Q
+    U, _, Vt = np.linalg.svd((P - p0).T @ ((Q - q0) * w[:, None]))
+    R = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+    return make_T(R, q0 - R @ p0)
 
 
 def rms_residual(T, P, Q) -> float:

@@ -25,19 +25,10 @@ def _triangles(mesh) -> np.ndarray:
 class RayCaster:
     """First-hit ray casting against a set of triangle meshes.
 
-    Parameters
-    ----------
-    meshes : a trimesh.Trimesh, or a list of Trimesh and/or (T, 3, 3) triangle arrays
-        The geometries; a hit reports which geometry (its index in the list, 0 for a single mesh) and which
-        triangle of it.
-    backend : {"auto", "embree", "trimesh"}
-        "auto" takes embree when embreex imports; "trimesh" forces
-        :class:`trimesh.ray.ray_triangle.RayMeshIntersector` (pure numpy, slower, needs rtree).
-
-    Attributes
-    ----------
-    backend : "embree" or "trimesh", the caster in use.
-    tris : list of (T_i, 3, 3) float64 triangles, one per geometry.
+    ``meshes`` is a trimesh.Trimesh or a list of Trimesh and/or (T, 3, 3) triangle arrays; a hit reports the
+    geometry (its index in the list) and the triangle of it. ``backend`` "auto" takes embree when embreex
+    imports, "trimesh" forces trimesh's pure-numpy caster (slower, needs rtree). Attributes: ``backend`` (the
+    caster in use) and ``tris`` (one (T_i, 3, 3) float64 array per geometry).
     """
 
     def __init__(self, meshes, backend: str = "auto"):
@@ -60,26 +51,24 @@ class RayCaster:
             except ImportError:
                 if backend == "embree":
                     raise
-                self._embree = None
         if self._embree is None:
             allt = np.concatenate(self.tris) if self.offsets[-1] else np.zeros((0, 3, 3))
             try:
                 import rtree  # noqa: F401  (trimesh's fallback caster indexes triangles with it)
             except ImportError as e:
-                raise ImportError(
-                    "ray casting needs embreex (pip install embreex) or, for trimesh's slower fallback, rtree "
-                    "(pip install rtree)"
-                ) from e
+                raise ImportError("ray casting needs embreex (pip install embreex) or, for trimesh's slower "
+                                  "fallback, rtree (pip install rtree)") from e
             from trimesh.ray.ray_triangle import RayMeshIntersector
 
             mesh = trimesh.Trimesh(allt.reshape(-1, 3), np.arange(len(allt) * 3).reshape(-1, 3), process=False)
             self._rmi = RayMeshIntersector(mesh) if len(allt) else None
         self.backend = "embree" if self._embree is not None else "trimesh"
 
-    @staticmethod
-    def _rays(origins, dirs) -> tuple[np.ndarray, np.ndarray]:
-        dirs = np.asarray(dirs, dtype=np.float64).reshape(-1, 3)
-        origins = np.ascontiguousarray(np.broadcast_to(np.asarray(origins, dtype=np.float64), dirs.shape))
+    def _rays(self, origins, dirs) -> tuple[np.ndarray, np.ndarray]:
+        # embree takes float32 rays: convert once, from whatever the caller has (float32 for the twin's renders)
+        dtype = np.float32 if self._embree is not None else np.float64
+        dirs = np.ascontiguousarray(dirs, dtype=dtype).reshape(-1, 3)
+        origins = np.ascontiguousarray(np.broadcast_to(np.asarray(origins, dtype=dtype), dirs.shape))
         return origins, dirs
 
     def cast(self, origins, dirs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -96,7 +85,7 @@ class RayCaster:
         if n == 0 or self.offsets[-1] == 0:
             return t, geom, prim
         if self._embree is not None:
-            r = self._embree.run(origins.astype(np.float32), dirs.astype(np.float32), output=1)
+            r = self._embree.run(origins, dirs, output=1)
             hit = r["geomID"] >= 0
             t[hit] = r["tfar"][hit]
             geom[hit] = self._geom_ids[r["geomID"][hit]]
@@ -119,6 +108,6 @@ class RayCaster:
         if len(dirs) == 0 or self.offsets[-1] == 0:
             return np.zeros(len(dirs), dtype=bool)
         if self._embree is not None:
-            r = self._embree.run(origins.astype(np.float32), dirs.astype(np.float32), query="OCCLUDED")
+            r = self._embree.run(origins, dirs, query="OCCLUDED")
             return np.asarray(r) >= 0
         return self._rmi.intersects_any(origins, dirs)

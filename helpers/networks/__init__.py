@@ -24,8 +24,6 @@ from .data import (  # noqa: F401
     LabelledFrame,
     color_jitter,
     mix_items,
-    preset_items,
-    progress_bar,
     read_labelled_frames,
     rgb_path,
     scene_frame_ids,
@@ -60,7 +58,6 @@ from .hourglass import (  # noqa: F401
     gaussian_heatmaps,
     heatmap_loss,
     heatmap_to_crop,
-    soft_argmax_loss,
 )
 from .network_tools import count_flops, fuse_conv_bn, layer_table  # noqa: F401
 from .predict import (  # noqa: F401
@@ -77,7 +74,6 @@ from .training import (  # noqa: F401
     plot_curves,
     read_curves,
     select_device,
-    train_distributed,
     train_model,
     write_curves,
 )

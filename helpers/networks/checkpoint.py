@@ -6,7 +6,6 @@ from __future__ import annotations
 import io as stdio
 from pathlib import Path
 
-import numpy as np
 import torch
 from torch import nn
 
@@ -18,18 +17,6 @@ __all__ = ["CHECKPOINT_FORMAT", "KINDS", "build_model", "save_checkpoint", "load
 
 CHECKPOINT_FORMAT = 1
 KINDS = ("detector", "hourglass")
-
-
-def _plain(x):
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, int | float | str | bool) or x is None:
-        return x
-    return str(x)
 
 
 def build_model(kind: str, config: dict) -> nn.Module:
@@ -49,10 +36,10 @@ def save_checkpoint(path, model: nn.Module, kind: str, meta: dict | None = None,
     ckpt = {
         "format": CHECKPOINT_FORMAT,
         "kind": kind,
-        "config": _plain(model.config.to_dict()),
+        "config": model.config.to_dict(),
         # contiguous: a model trained channels-last stores its weights in the usual layout
         "state_dict": {k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()},
-        "meta": _plain(meta or {}),
+        "meta": meta or {},
     }
     buf = stdio.BytesIO()
     torch.save(ckpt, buf)
@@ -60,7 +47,7 @@ def save_checkpoint(path, model: nn.Module, kind: str, meta: dict | None = None,
 
 
 def load_checkpoint(path, kind: str | None = None, expect: dict | None = None, device=None):
-    """Load a checkpoint with ``torch.load(weights_only=True)``: returns (model in eval mode, meta dict).
+    """(model in eval mode, meta dict) from a checkpoint file.
 
     kind : "detector" / "hourglass", checked when given. expect : config values the caller needs (e.g.
     {"n_keypoints": 20}); any difference, or weights that do not fit the stored config, is a ValueError naming
@@ -79,11 +66,7 @@ def load_checkpoint(path, kind: str | None = None, expect: dict | None = None, d
         raise ValueError(f"{path}: checkpoint format {ckpt.get('format')} (this code reads {CHECKPOINT_FORMAT})")
     if kind is not None and ckpt["kind"] != kind:
         raise ValueError(f"{path} holds a {ckpt['kind']} checkpoint; expected a {kind}")
-    config = dict(ckpt["config"])
-    # settings added to the code after the checkpoint was written take their defaults
-    defaults = {"hourglass": HourglassConfig, "detector": DetectorConfig}.get(ckpt["kind"])
-    if defaults is not None:
-        config = {**defaults().to_dict(), **config}
+    config, weights = ckpt["config"], ckpt["state_dict"]
     for k, v in (expect or {}).items():
         if config.get(k) != v:
             raise ValueError(f"{path}: checkpoint has {k}={config.get(k)!r}, expected {k}={v!r}")
@@ -92,17 +75,13 @@ def load_checkpoint(path, kind: str | None = None, expect: dict | None = None, d
     except TypeError as e:
         raise ValueError(f"{path}: checkpoint config {config} does not fit this code's {ckpt['kind']}: {e}") from e
     own = model.state_dict()
-    missing = sorted(set(own) - set(ckpt["state_dict"]))
-    extra = sorted(set(ckpt["state_dict"]) - set(own))
-    if missing or extra:
-        raise ValueError(
-            f"{path}: weights do not match the {ckpt['kind']} config {config}: missing {missing[:3]}, unexpected "
-            f"{extra[:3]}"
-        )
-    for k, v in ckpt["state_dict"].items():
-        if tuple(v.shape) != tuple(own[k].shape):
+    if set(own) != set(weights):
+        raise ValueError(f"{path}: weights do not match the {ckpt['kind']} config {config}: missing "
+                         f"{sorted(set(own) - set(weights))[:3]}, unexpected {sorted(set(weights) - set(own))[:3]}")
+    for k, v in weights.items():
+        if v.shape != own[k].shape:
             raise ValueError(f"{path}: weight {k} has shape {tuple(v.shape)}, the config gives {tuple(own[k].shape)}")
-    model.load_state_dict(ckpt["state_dict"])
+    model.load_state_dict(weights)
     model.eval()
     if device is not None:
         model.to(device)
@@ -112,9 +91,9 @@ def load_checkpoint(path, kind: str | None = None, expect: dict | None = None, d
 def load_models(checkpoint, device=None) -> tuple[nn.Module, nn.Module]:
     """(detector, hourglass) from a checkpoint folder (detector.pt, hourglass.pt) or one of those files."""
     p = Path(checkpoint)
-    folder = p if p.is_dir() else p.parent
     if not p.exists():
         raise FileNotFoundError(f"checkpoint {p} does not exist")
+    folder = p if p.is_dir() else p.parent
     det, _ = load_checkpoint(folder / "detector.pt", kind="detector", device=device)
     hg, _ = load_checkpoint(folder / "hourglass.pt", kind="hourglass", device=device)
     return det, hg

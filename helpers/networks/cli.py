@@ -19,20 +19,19 @@ from pathlib import Path
 from ..core import io
 from ..core.config import GENERATED, QUICK
 from .checkpoint import load_checkpoint
-from .data import CropAugment, DetectionDataset, KeypointDataset, mix_items, preset_items, read_labelled_frames
+from .data import CropAugment, DetectionDataset, KeypointDataset, mix_items, read_labelled_frames
 from .detector import DetectorConfig
 from .hourglass import HourglassConfig
 from .training import TrainConfig, train_model, write_curves
 
-__all__ = ["SAMPLE_PRESET", "train_networks", "main"]
+__all__ = ["SAMPLE_PRESET", "preset_items", "train_networks", "main"]
 
 #: What the shipped checkpoints add to the defaults (``--preset samples``): data, step counts, threads. Quick
 #: mode shrinks the step counts only (and runs no "continue" phase). Each "continue" phase restarts warm-up +
 #: cosine decay from the previous phase's best weights.
 SAMPLE_PRESET = {
     # 4 800 steps of batch 8: what fits the 30 minutes on one core beside the detector. Wider turns (45 or 180 deg)
-    # with shear and stretch scored no better on BG1 + BG2 in the same time (README); nor did stride-2 heatmaps
-    # from the upsampling head (body_stride 4).
+    # with shear and stretch, or stride-2 heatmaps from an upsampling head, scored no better on BG1 + BG2 (README).
     "hourglass": {"train": {"steps": 4800, "batch_size": 8, "val_every": 500, "threads": 1}},
     # the detector learns from the real frames and 600 of the composites: with all 2 000 its boxes on BG2 were
     # worse (IoU >= 0.8 on 91 % of frames instead of 99 %)
@@ -48,6 +47,14 @@ SAMPLE_PRESET = {
 
 #: TrainConfig fields the command line can set
 OVERRIDES = ("steps", "batch_size", "lr", "val_every", "seed", "threads")
+
+
+def preset_items(real: list, dr: list, n_composites: int) -> list:
+    """All real items and the first ``n_composites`` of the composites (all of them when there are fewer), for a
+    network that learns from fewer composites than the other (``--dr-fraction`` overrides it)."""
+    if int(n_composites) < 0:
+        raise ValueError(f"n_composites must be >= 0; got {n_composites}")
+    return list(real) + list(dr[:int(n_composites)])
 
 
 def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=None, preset: dict | None = None,
@@ -69,9 +76,9 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
     _refuse_to_replace(out, kinds, overwrite)
     preset, overrides = preset or {}, {k: v for k, v in (overrides or {}).items() if v is not None}
     seed = overrides.get("seed", 0)
-    real = read_labelled_frames(train_scenes, obj_id=obj_id, source="real")
+    real = read_labelled_frames(train_scenes, obj_id=obj_id)
     K = real[0].keypoints.shape[0]
-    dr = read_labelled_frames(composite_scenes, n_keypoints=K, obj_id=obj_id, source="dr") if composite_scenes else []
+    dr = read_labelled_frames(composite_scenes, n_keypoints=K, obj_id=obj_id) if composite_scenes else []
     items = mix_items(real, dr, dr_fraction, n_total, seed=seed)
     val = read_labelled_frames(val_scenes, n_keypoints=K, obj_id=obj_id) if val_scenes else None
     print(f"training on {len(items)} frames ({len(real)} real, {len(dr)} composites available), "

@@ -1,12 +1,11 @@
 """Labelled frames and the two training datasets: square crops with Gaussian targets (hourglass) and downscaled
 frames with centre targets (detector).
 
-Data: any list of BOP-like scene folders with ``rgb/``, ``scene_kpts.json`` (keypoints u, v, visible) and
-``scene_gt_info.json`` (``bbox_visib``): the labelled capture videos and the domain-randomized composites (read as
-files, in the same layout), mixed in any proportion (:func:`mix_items`, the paper's real:DR experiment, Section
-IV). Frames are read once and cached at the resolution training needs (a square region around the object for the
-hourglass, the downscaled frame for the detector); augmentation (zoom, shift, in-plane rotation, color, noise) is
-applied on the fly with a generator seeded by (seed, epoch, index), so a run is reproducible.
+Data: BOP-like scene folders with ``rgb/``, ``scene_kpts.json`` (keypoints u, v, visible) and
+``scene_gt_info.json`` (``bbox_visib``), the labelled videos and the domain-randomized composites alike, mixed in
+any proportion (:func:`mix_items`, the paper's real:DR experiment, Section IV). Frames are read once and cached at
+the resolution training needs; augmentation is applied on the fly with a generator seeded by (seed, epoch,
+index), so a run is reproducible.
 """
 
 from __future__ import annotations
@@ -18,6 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from ..core import io
 from .detector import (
@@ -39,12 +39,10 @@ __all__ = [
     "rgb_path",
     "scene_frame_ids",
     "mix_items",
-    "preset_items",
     "color_jitter",
     "CropAugment",
     "KeypointDataset",
     "DetectionDataset",
-    "progress_bar",
 ]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif")
@@ -62,7 +60,6 @@ class LabelledFrame:
     bbox: np.ndarray
     rgb_path: Path
     obj_id: int = 1
-    source: str = "real"
 
 
 def rgb_path(scene, frame_id: int) -> Path:
@@ -86,18 +83,13 @@ def scene_frame_ids(scene) -> list[int]:
     return ids
 
 
-def read_labelled_frames(scenes, n_keypoints: int | None = None, obj_id: int = 1, source: str = "real",
+def read_labelled_frames(scenes, n_keypoints: int | None = None, obj_id: int = 1,
                          min_visible: int = 1) -> list[LabelledFrame]:
-    """Every labelled instance of ``obj_id`` in the scene folders ``scenes`` (in order).
+    """Every labelled instance of ``obj_id`` in the scene folders ``scenes`` (rgb/, scene_kpts.json and
+    scene_gt_info.json, instance order shared), in order.
 
-    Parameters
-    ----------
-    scenes : scene folders, each with rgb/, scene_kpts.json and scene_gt_info.json (instance order shared).
-    n_keypoints : expected keypoint count; a label file with another count is an error naming it.
-    min_visible : frames with fewer visible keypoints, or an empty visible box, are left out.
-
-    Raises FileNotFoundError naming a missing folder, label file or image; ValueError on a keypoint count
-    mismatch or when nothing is labelled.
+    n_keypoints: the expected keypoint count (default: the first label's). Instances with fewer than
+    ``min_visible`` visible keypoints, or an empty visible box, are left out.
     """
     if isinstance(scenes, str | Path):
         scenes = [scenes]
@@ -132,7 +124,7 @@ def read_labelled_frames(scenes, n_keypoints: int | None = None, obj_id: int = 1
                 rgb = rgb_path(scene, fid)
                 if not rgb.is_file():
                     raise FileNotFoundError(f"{rgb} does not exist: {kp_path} labels frame {fid}, its image is missing")
-                items.append(LabelledFrame(scene, fid, kp, bbox, rgb, obj_id, source))
+                items.append(LabelledFrame(scene, fid, kp, bbox, rgb, obj_id))
     if not items:
         raise ValueError(f"no labelled frames of obj_id {obj_id} in {[str(s) for s in scenes]}: the dataset is empty")
     return items
@@ -165,27 +157,19 @@ def mix_items(real: list, dr: list, dr_fraction: float | None = None, n_total: i
     return out
 
 
-def preset_items(real: list, dr: list, n_composites: int) -> list:
-    """All real items and the first ``n_composites`` of the composites (all of them when there are fewer), for a
-    network that learns from fewer composites than the other (``--dr-fraction`` overrides it)."""
-    if int(n_composites) < 0:
-        raise ValueError(f"n_composites must be >= 0; got {n_composites}")
-    return list(real) + list(dr[:int(n_composites)])
-
-
 # --------------------------------------------------------------------------- augmentation
 
 
-def color_jitter(img: np.ndarray, rng: np.random.Generator, strength: float = 1.0) -> np.ndarray:
+def color_jitter(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Brightness, contrast, per-channel gain, Gaussian noise and (sometimes) blur on a uint8 RGB image (H, W, 3)."""
     x = img.astype(np.float32)
     mean = x.mean()
-    contrast = 1 + strength * rng.uniform(-0.3, 0.3)
-    gain = (1 + strength * rng.uniform(-0.25, 0.25)) * (1 + strength * rng.uniform(-0.1, 0.1, 3))
+    contrast = 1 + rng.uniform(-0.3, 0.3)
+    gain = (1 + rng.uniform(-0.25, 0.25)) * (1 + rng.uniform(-0.1, 0.1, 3))
     x = ((x - mean) * contrast + mean) * gain.astype(np.float32)
-    if rng.random() < 0.3 * strength:
+    if rng.random() < 0.3:
         x = cv2.GaussianBlur(x, (0, 0), rng.uniform(0.5, 1.2))
-    x += rng.normal(0, strength * rng.uniform(0, 6), x.shape).astype(np.float32)
+    x += rng.normal(0, rng.uniform(0, 6), x.shape).astype(np.float32)
     return np.clip(x, 0, 255).astype(np.uint8)
 
 
@@ -206,7 +190,7 @@ class _CachedDataset(torch.utils.data.Dataset):
         first = {}
         for i, k in enumerate(self._keys):
             first.setdefault(k, i)
-        for k, i in progress_bar(list(first.items()), desc=desc, disable=not progress):
+        for k, i in tqdm(list(first.items()), desc=desc, disable=not progress, leave=False):
             self._cache[k] = self._prepare(self.items[i])
 
     def set_epoch(self, epoch: int) -> None:
@@ -222,19 +206,16 @@ class _CachedDataset(torch.utils.data.Dataset):
 @dataclass(frozen=True)
 class CropAugment:
     """Random geometry of the training crops: in-plane rotation up to +-``rotation_deg``, zoom in ``scale``
-    (min, max), centre shift up to +-``shift`` of the side, shear up to +-``shear`` and a stretch of the two axes
-    by exp(+-``aspect``) in opposite senses (area kept)."""
+    (min, max), centre shift up to +-``shift`` of the side."""
 
     rotation_deg: float = 20.0
     scale: tuple[float, float] = (0.8, 1.25)
     shift: float = 0.08
-    shear: float = 0.0
-    aspect: float = 0.0
 
     def __post_init__(self):
         if not 0 < self.scale[0] <= self.scale[1]:
             raise ValueError(f"CropAugment.scale must be (min, max) with 0 < min <= max; got {self.scale}")
-        for name in ("rotation_deg", "shift", "shear", "aspect"):
+        for name in ("rotation_deg", "shift"):
             if getattr(self, name) < 0:
                 raise ValueError(f"CropAugment.{name} must be >= 0; got {getattr(self, name)}")
 
@@ -242,21 +223,18 @@ class CropAugment:
 class KeypointDataset(_CachedDataset):
     """Square crops around each labelled box, with Gaussian target heatmaps, for the hourglass.
 
-    ``__getitem__`` returns {"image": (3, S, S) float in [0, 1], "target": (K, h, h), "weight": (K,),
-    "A": (2, 3) frame->crop affine, "keypoints": (K, 3) frame labels}. With ``augment`` the crop is zoomed,
-    shifted, rotated (and sheared / stretched) as ``geometry`` (a :class:`CropAugment`; default x0.8-1.25,
-    +-8 % of the side, +-20 deg) says, and color-jittered, which also trains the network for a detector's
-    imprecise boxes. ``hidden_targets``: keypoints labelled invisible (self-occluded) but
-    inside the crop get a target as well (default); False gives them an empty map.
+    ``__getitem__`` returns {"image": (3, S, S) float in [0, 1], "target": (K, h, h), "A": (2, 3) frame->crop
+    affine, "keypoints": (K, 3) frame labels}. With ``augment`` the crop is zoomed, shifted and rotated as
+    ``geometry`` (a :class:`CropAugment`) says, and color-jittered, which also trains the network for a
+    detector's imprecise boxes.
     """
 
     CACHE_FACTOR = 2.6  # cached region side / longer box side: room for zoom-out, shift and rotation
 
     def __init__(self, items, config: HourglassConfig, augment: bool = True, seed: int = 0, progress: bool = False,
-                 hidden_targets: bool = True, geometry: CropAugment | None = None):
+                 geometry: CropAugment | None = None):
         self.config = config
         self.geometry = geometry or CropAugment()
-        self.hidden_targets = hidden_targets
         self.cache_px = int(round(config.in_size * self.CACHE_FACTOR / config.margin / 16) * 16)
         super().__init__(items, augment, seed, progress, "caching keypoint crops")
         for it in self.items:
@@ -278,18 +256,11 @@ class KeypointDataset(_CachedDataset):
             return square_crop(it.bbox, self.config.in_size, self.config.margin)
         rng = self._rng(index)
         g = self.geometry
-        A = square_crop(
+        return square_crop(
             it.bbox, self.config.in_size, self.config.margin, rotation=np.deg2rad(rng.uniform(-1, 1) * g.rotation_deg),
             scale=float(np.exp(rng.uniform(np.log(g.scale[0]), np.log(g.scale[1])))),
             shift=tuple(rng.uniform(-g.shift, g.shift, 2)),
         )
-        if g.shear == 0 and g.aspect == 0:
-            return A
-        # a view from a slightly different direction foreshortens the object: shear and stretch about the centre
-        a = float(np.exp(rng.uniform(-g.aspect, g.aspect)))
-        S = np.array([[np.sqrt(a), rng.uniform(-g.shear, g.shear)], [0.0, 1.0 / np.sqrt(a)]])
-        m = (self.config.in_size - 1) / 2
-        return np.column_stack([S @ A[:, :2], S @ (A[:, 2] - m) + m])
 
     def __getitem__(self, index: int) -> dict:
         c = self.config
@@ -302,18 +273,13 @@ class KeypointDataset(_CachedDataset):
         if self.augment:
             img = color_jitter(img, self._rng(index + 7919 * 1000003))
         uv = frame_to_crop(it.keypoints[:, :2], A)
-        # hidden (self-occluded) keypoints get a target too when their position is known, as labelled joints
-        # do in human-pose training; what PCK scores is the visible ones
-        labelled = np.ones(len(uv), bool) if self.hidden_targets else it.keypoints[:, 2] > 0
-        vis = labelled & (uv >= -0.5).all(1) & (uv <= c.in_size - 0.5).all(1)
-        xy_hm = crop_to_heatmap(uv, c.stride)
-        target = gaussian_heatmaps(xy_hm, vis, c.heatmap_size, c.sigma)
+        # hidden (self-occluded) keypoints inside the crop get a target too, as labelled joints do in human-pose
+        # training; what PCK scores is the visible ones
+        in_crop = (uv >= -0.5).all(1) & (uv <= c.in_size - 0.5).all(1)
+        target = gaussian_heatmaps(crop_to_heatmap(uv, c.stride), in_crop, c.heatmap_size, c.sigma)
         return {
             "image": image_to_tensor(img),
             "target": torch.from_numpy(target),
-            "xy_hm": torch.from_numpy(np.where(vis[:, None], xy_hm, 0.0).astype(np.float32)),
-            "in_crop": torch.from_numpy(vis),
-            "weight": torch.ones(c.n_keypoints),
             "A": torch.from_numpy(A),
             "keypoints": torch.from_numpy(it.keypoints),
         }
@@ -404,14 +370,4 @@ class DetectionDataset(_CachedDataset):
             "bbox": torch.from_numpy(np.asarray(it.bbox, dtype=np.float64)),
             "scale": torch.tensor([sx, sy], dtype=torch.float64),
         }
-
-
-def progress_bar(iterable, desc: str = "", disable: bool = False, total: int | None = None):
-    """A tqdm progress bar over ``iterable`` (the iterable itself when tqdm is missing)."""
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:  # tqdm is a dependency; keep working without it
-        return iterable
-    return tqdm(iterable, desc=desc, disable=disable, total=total, leave=False)
-
 

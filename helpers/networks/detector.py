@@ -50,10 +50,9 @@ RGB_STD = (0.229, 0.224, 0.225)
 class DetectorConfig:
     """Plain settings of a :class:`CenterNet`; stored in checkpoints as a dict.
 
-    in_w, in_h: the size the frame is resized to (px). stride: input px per output cell. width: channels of the
-    first layer (doubling twice deeper). obj_id: the object it detects. zoom: 0 = one pass over the whole frame;
-    > 0 = a second pass over a window ``zoom`` times the first box (:func:`zoom_window`, :func:`detect`), which
-    sees the object at up to a few times the resolution; the network is trained on both kinds of input.
+    in_w, in_h: the input size the frame is resized to (px). stride: input px per output cell. width: channels of
+    the first layer. zoom: 0 = one pass over the whole frame; > 0 = a second pass over a window ``zoom`` x the
+    first box (:func:`detect`), which sees the object at a few times the resolution.
     """
 
     in_w: int = 160
@@ -149,17 +148,11 @@ def box_center_side(bbox, margin: float = 1.25) -> tuple[float, float, float]:
 
 def square_crop(bbox, out_size: int, margin: float = 1.25, rotation: float = 0.0, scale: float = 1.0,
                 shift=(0.0, 0.0)) -> np.ndarray:
-    """Affine map (2, 3) from frame pixels to the pixels of a square ``out_size`` crop around ``bbox``.
+    """Affine map (2, 3) from frame px to the px of a square ``out_size`` crop around a BOP box (x, y, w, h).
 
-    Parameters
-    ----------
-    bbox : (x, y, w, h) BOP box in frame pixels.
-    out_size : crop side in pixels (the network's input).
-    margin : crop side / longer box side.
-    rotation : in-plane rotation of the crop (radians, augmentation); scale: extra zoom (> 1 zooms in);
-    shift : (du, dv) of the crop centre as fractions of the side (augmentation).
-
-    The crop's centre pixel ``(out_size - 1) / 2`` sees the box centre (plus shift).
+    The crop's side is ``margin`` x the longer box side and its centre pixel ``(out_size - 1) / 2`` sees the box
+    centre. Augmentation: ``rotation`` (radians, in-plane), ``scale`` (> 1 zooms in), ``shift`` (du, dv) of the
+    centre as fractions of the side.
     """
     cu, cv, side = box_center_side(bbox, margin)
     cu += shift[0] * side
@@ -207,12 +200,10 @@ def detector_input(img: np.ndarray, config: DetectorConfig) -> tuple[np.ndarray,
 
 def zoom_window(bbox, config: DetectorConfig, zoom: float, frame_size: tuple[int, int] | None = None,
                 center_shift=(0.0, 0.0)) -> tuple[int, int, int, int]:
-    """The frame window (x0, y0, w, h), integer px with the detector's aspect, ``zoom`` x a box (x, y, w, h).
+    """The frame window (x0, y0, w, h), integer px in the detector's aspect, ``zoom`` x a box (x, y, w, h).
 
-    The window is centred on the box (moved by ``center_shift`` x the box's size) and its width is ``zoom`` x
-    the larger of the box's width and its height in the detector's aspect, so the box fits with a margin. It
-    is never larger than needed to see the whole frame (``frame_size`` = (W, H)); it may reach past the frame's
-    edge (padded with black by :func:`window_input`).
+    Centred on the box (moved by ``center_shift`` x its size), ``zoom`` x the box's longer side in the detector's
+    aspect, never larger than the frame (``frame_size`` = (W, H)); it may reach past the frame's edge.
     """
     x, y, w, h = (float(b) for b in np.asarray(bbox, dtype=np.float64).reshape(4))
     aspect = config.in_w / config.in_h
@@ -265,11 +256,9 @@ def detect(img: np.ndarray, detector: nn.Module, device=None) -> dict:
 
 
 def detector_targets(bbox_in, config: DetectorConfig) -> dict[str, np.ndarray]:
-    """Targets for one box (x, y, w, h) given in detector-input pixels.
-
-    Returns {"heatmap": (out_h, out_w) float32 Gaussian at the centre (1 at the centre cell), "size": (2,) log w,
-    log h, "offset": (2,) sub-cell offset, "index": (2,) int cell (col, row), "valid": bool}.
-    """
+    """Targets for one box (x, y, w, h) in detector-input px: {"heatmap": (out_h, out_w) float32 Gaussian, 1 at
+    the centre cell, "size": (2,) log w, log h, "offset": (2,) sub-cell offset, "index": (2,) cell (col, row),
+    "valid": bool}."""
     c = config
     x, y, w, h = (float(b) for b in np.asarray(bbox_in, dtype=np.float64).reshape(4))
     cu, cv = x + (w - 1) / 2, y + (h - 1) / 2
@@ -296,8 +285,7 @@ def detector_loss(out: torch.Tensor, heatmap: torch.Tensor, size: torch.Tensor, 
                   index: torch.Tensor, valid: torch.Tensor, size_weight: float = 1.0) -> torch.Tensor:
     """CenterNet loss: penalty-reduced focal loss on the centre heatmap + L1 on log-size and offset at the centre.
 
-    out (B, 5, h, w) from :class:`CenterNet`; heatmap (B, h, w); size, offset (B, 2); index (B, 2) (col, row);
-    valid (B,) bool.
+    out (B, 5, h, w); heatmap (B, h, w); size, offset (B, 2); index (B, 2) (col, row); valid (B,) bool.
     """
     logit = out[:, 0]
     p = torch.sigmoid(logit).clamp(1e-4, 1 - 1e-4)
@@ -316,14 +304,9 @@ def detector_loss(out: torch.Tensor, heatmap: torch.Tensor, size: torch.Tensor, 
 
 
 def decode_detection(out: torch.Tensor | np.ndarray, config: DetectorConfig, scale=(1.0, 1.0)) -> list[dict]:
-    """Top-1 box per image from the network's output (B, 5, h, w).
-
-    ``scale`` = (sx, sy) input px per frame px (from :func:`detector_input`); returns per image
-    {"bbox": [x, y, w, h] frame px (floats), "score": peak probability in [0, 1]}.
-    """
-    if isinstance(out, np.ndarray):
-        out = torch.from_numpy(out)
-    out = out.detach().float().cpu()
+    """Top-1 box per image from the network's output (B, 5, h, w): [{"bbox": [x, y, w, h] frame px, "score": peak
+    probability}]; ``scale`` = (sx, sy) input px per frame px (:func:`detector_input`)."""
+    out = torch.as_tensor(out).detach().float().cpu()
     if out.ndim != 4 or out.shape[1] != 5:
         raise ValueError(f"detector output must be (B, 5, h, w); got {tuple(out.shape)}")
     B, _, h, w = out.shape
@@ -341,12 +324,8 @@ def decode_detection(out: torch.Tensor | np.ndarray, config: DetectorConfig, sca
         # detector-input px -> frame px (pixel centres: u_in + 0.5 = sx (u + 0.5))
         cu_f, cv_f = (cu + 0.5) / sx - 0.5, (cv + 0.5) / sy - 0.5
         bw_f, bh_f = bw / sx, bh / sy
-        res.append({
-            "bbox": [cu_f - (bw_f - 1) / 2, cv_f - (bh_f - 1) / 2, float(bw_f), float(bh_f)],
-            "score": float(score[i]),
-        })
-    for r in res:
-        r["bbox"] = [float(b) for b in r["bbox"]]
+        bbox = [cu_f - (bw_f - 1) / 2, cv_f - (bh_f - 1) / 2, bw_f, bh_f]
+        res.append({"bbox": [float(b) for b in bbox], "score": float(score[i])})
     return res
 
 

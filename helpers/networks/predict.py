@@ -14,10 +14,11 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
+from tqdm.auto import tqdm
 
 from ..core import io
 from .checkpoint import load_models
-from .data import progress_bar, read_labelled_frames, rgb_path, scene_frame_ids
+from .data import read_labelled_frames, rgb_path, scene_frame_ids
 from .detector import box_iou, crop_image, crop_to_frame, detect, image_to_tensor, square_crop
 from .hourglass import decode_heatmaps, heatmap_to_crop
 from .network_tools import fuse_conv_bn
@@ -37,8 +38,9 @@ def predict_frame(img: np.ndarray, detector: nn.Module, hourglass: nn.Module, de
     dev = next(detector.parameters()).device if device is None else torch.device(device)
     hc = hourglass.config
     det = detect(img, detector, dev)
-    A = square_crop(det["bbox"], hc.in_size, hc.margin) if min(det["bbox"][2:]) > 0 else None
-    if A is None:
+    if min(det["bbox"][2:]) > 0:
+        A = square_crop(det["bbox"], hc.in_size, hc.margin)
+    else:  # no box: the whole frame
         A = square_crop([0, 0, img.shape[1], img.shape[0]], hc.in_size, 1.0)
     crop = crop_image(img, A, hc.in_size)
     hms = hourglass(image_to_tensor(crop)[None].to(dev))[0]
@@ -63,11 +65,9 @@ def predict_scene(scene_dir, checkpoint_dir_or_file, device=None, frame_ids=None
     det, hg = load_models(checkpoint_dir_or_file, device=dev)
     det, hg = fuse_conv_bn(det), fuse_conv_bn(hg)
     out = {}
-    for fid in progress_bar(ids, desc=f"predict {scene.name}", disable=not progress):
-        p = rgb_path(scene, fid)
-        r = predict_frame(io.read_image(p), det, hg, device=dev)
-        r.pop("A")
-        out[fid] = r
+    for fid in tqdm(ids, desc=f"predict {scene.name}", disable=not progress, leave=False):
+        out[fid] = predict_frame(io.read_image(rgb_path(scene, fid)), det, hg, device=dev)
+        out[fid].pop("A")
     return out
 
 

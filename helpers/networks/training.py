@@ -20,18 +20,17 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
+from tqdm.auto import tqdm
 
 from ..core import io
 from .checkpoint import KINDS, build_model, save_checkpoint
-from .data import progress_bar
-from .detector import box_iou, crop_to_frame, decode_detection, detect, detector_loss
-from .hourglass import decode_heatmaps, heatmap_loss, heatmap_to_crop, soft_argmax_loss
+from .detector import box_iou, crop_to_frame, detect, detector_loss
+from .hourglass import decode_heatmaps, heatmap_loss, heatmap_to_crop
 
 __all__ = [
     "TrainConfig",
     "select_device",
     "train_model",
-    "train_distributed",
     "write_curves",
     "read_curves",
     "plot_curves",
@@ -45,10 +44,8 @@ class TrainConfig:
     steps: optimizer updates. batch_size: global batch. lr: peak learning rate (AdamW, cosine decay after
     ``warmup`` steps). val_every: validate every that many steps, on at most ``max_val`` items. threads: torch's
     CPU threads. fg_weight (hourglass): extra weight of the heatmap loss on the target's foreground
-    (:func:`helpers.networks.hourglass.heatmap_loss`); without it a map of mostly background pixels is learnt as
-    background only. coord_weight (hourglass): weight of the soft-argmax coordinate term (0 = heatmaps alone).
-    size_weight (detector): weight of the box-size term. channels_last: the network runs in NHWC memory layout
-    (the same maths, about 10 % faster on a CPU; saved weights are in the usual layout).
+    (:func:`~helpers.networks.hourglass.heatmap_loss`). size_weight (detector): weight of the box-size term.
+    channels_last: NHWC memory layout (the same maths, about 10 % faster on a CPU).
     """
 
     steps: int = 2000
@@ -62,7 +59,6 @@ class TrainConfig:
     max_val: int = 100
     fg_weight: float = 10.0
     size_weight: float = 5.0
-    coord_weight: float = 0.0
     channels_last: bool = True
 
 
@@ -84,14 +80,9 @@ def _collate(samples: list[dict]) -> dict:
 
 def _step_loss(kind: str, model: nn.Module, batch: dict, device, cfg: TrainConfig) -> torch.Tensor:
     """The training loss of one batch: weighted heatmap loss (hourglass) or CenterNet loss (detector)."""
-    if kind == "hourglass":
-        pred = model(batch["image"].to(device))
-        loss = heatmap_loss(pred, batch["target"].to(device), batch["weight"].to(device), fg_weight=cfg.fg_weight)
-        if cfg.coord_weight:
-            loss = loss + cfg.coord_weight * soft_argmax_loss(pred[:, -1], batch["xy_hm"].to(device),
-                                                              batch["in_crop"].to(device))
-        return loss
     out = model(batch["image"].to(device))
+    if kind == "hourglass":
+        return heatmap_loss(out, batch["target"].to(device), fg_weight=cfg.fg_weight)
     return detector_loss(out, *(batch[k].to(device) for k in ("heatmap", "size", "offset", "index", "valid")),
                          size_weight=cfg.size_weight)
 
@@ -106,7 +97,7 @@ def _validate(kind: str, model: nn.Module, ds, device, batch_size: int = 32) -> 
         batch = _collate([ds[i] for i in range(s, min(s + batch_size, len(ds)))])
         if kind == "hourglass":
             out = model(batch["image"].to(device))  # one pass for both the loss and the keypoints
-            loss = heatmap_loss(out, batch["target"].to(device), batch["weight"].to(device))
+            loss = heatmap_loss(out, batch["target"].to(device))
             losses.append(float(loss) * len(batch["image"]))
             xyc = decode_heatmaps(out[:, -1], blur_sigma=1.0)
             cfg = ds.config
@@ -119,15 +110,9 @@ def _validate(kind: str, model: nn.Module, ds, device, batch_size: int = 32) -> 
         out = model(batch["image"].to(device))
         loss = detector_loss(out, *(batch[k].to(device) for k in ("heatmap", "size", "offset", "index", "valid")))
         losses.append(float(loss) * len(batch["image"]))
-        if ds.config.zoom > 0:  # both passes, as predict_frame runs them
-            for j in range(len(batch["image"])):
-                base, i = (ds.dataset, int(ds.indices[s + j])) if hasattr(ds, "indices") else (ds, s + j)
-                d = detect(base.frame(i), model, device)
-                metrics.append(box_iou(d["bbox"], batch["bbox"][j].numpy()))
-        else:
-            for j in range(out.shape[0]):
-                d = decode_detection(out[j:j + 1], ds.config, tuple(batch["scale"][j].tolist()))[0]
-                metrics.append(box_iou(d["bbox"], batch["bbox"][j].numpy()))
+        for j in range(len(batch["image"])):  # the boxes as predict_frame finds them (both passes)
+            base, i = (ds.dataset, int(ds.indices[s + j])) if hasattr(ds, "indices") else (ds, s + j)
+            metrics.append(box_iou(detect(base.frame(i), model, device)["bbox"], batch["bbox"][j].numpy()))
     model.train()
     m = np.asarray(metrics, dtype=np.float64)
     res = {"val_loss": float(np.sum(losses) / len(ds))}
@@ -150,8 +135,7 @@ def write_curves(path, rows: list[dict]) -> None:
 
 
 def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = None, out_dir=None,
-                model: nn.Module | None = None, device=None, progress: bool = True, overwrite: bool = False,
-                rank_state_out: str | None = None) -> dict:
+                model: nn.Module | None = None, device=None, progress: bool = True, overwrite: bool = False) -> dict:
     """Train the detector or the hourglass; returns {"model", "history" (list of dicts), "best", "checkpoint"}.
 
     Parameters
@@ -161,7 +145,6 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
         PCK@5px or by the IoU>=0.8 rate, then mean IoU) is saved as ``out_dir/<kind>.pt``.
     out_dir : where ``<kind>.pt`` and ``<kind>_curves.csv`` go (None: nothing written).
     model : start from these weights (default: a fresh model from the dataset's config).
-    rank_state_out : a path with ``{rank}``: every rank writes its final weights there (for tests of DDP).
 
     Under ``torchrun`` (WORLD_SIZE > 1) the process group is set up here (gloo on CPU, nccl on CUDA) and
     every global batch of ``config.batch_size`` is split among the ranks.
@@ -219,7 +202,7 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
     if val_ds is not None and len(val_ds) > cfg.max_val:
         val_sub = torch.utils.data.Subset(val_ds, np.linspace(0, len(val_ds) - 1, cfg.max_val).astype(int))
         val_sub.config = val_ds.config
-    bar = progress_bar(range(cfg.steps), desc=f"train {kind}", disable=not progress or rank != 0)
+    bar = tqdm(range(cfg.steps), desc=f"train {kind}", disable=not progress or rank != 0, leave=False)
     for step in bar:
         # every rank draws the same global batch and takes its slice, so no sampler state is needed
         idx = []
@@ -254,8 +237,7 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
             history.append(row)
             if rank == 0 and csv_path is not None:
                 write_curves(csv_path, history)
-            if hasattr(bar, "set_postfix"):
-                bar.set_postfix({k: round(v, 4) for k, v in row.items() if k.startswith(("train_loss", "val_"))})
+            bar.set_postfix({k: round(v, 4) for k, v in row.items() if k.startswith(("train_loss", "val_"))})
     if distributed:
         # BatchNorm running statistics are per process; give every rank rank 0's
         for b in model.buffers():
@@ -263,32 +245,10 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
         torch.distributed.barrier()
     if rank == 0 and ckpt_path is not None and val_ds is None:
         save_checkpoint(ckpt_path, model, kind, meta={"last": history[-1], "train": vars(cfg)}, overwrite=True)
-    if rank_state_out is not None:
-        torch.save({k: v.detach().cpu() for k, v in model.state_dict().items()}, str(rank_state_out).format(rank=rank))
     if distributed:
         torch.distributed.destroy_process_group()
     model.eval()
     return {"model": model, "history": history, "best": best, "checkpoint": ckpt_path}
-
-
-def _ddp_worker(rank: int, world: int, port: int, kwargs: dict) -> None:
-    """Entry point of one process in :func:`train_distributed` (torch.multiprocessing spawn)."""
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
-                      LOCAL_RANK=str(rank))
-    kwargs = dict(kwargs)
-    ds = kwargs.pop("dataset_factory")()
-    train_model(kwargs.pop("kind"), ds, **kwargs)
-
-
-def train_distributed(world: int, kind: str, dataset_factory, port: int = 29533, **kwargs) -> None:
-    """Run :func:`train_model` in ``world`` CPU processes (gloo) on one machine, as ``torchrun`` would.
-
-    ``dataset_factory`` is a picklable callable building the training dataset in each process.
-    """
-    import torch.multiprocessing as mp
-
-    mp.start_processes(_ddp_worker, args=(world, port, dict(kwargs, kind=kind, dataset_factory=dataset_factory)),
-                       nprocs=world, join=True, start_method="spawn")
 
 
 # --------------------------------------------------------------------------- curves

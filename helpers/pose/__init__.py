@@ -6,7 +6,7 @@ the long axis from the mesh's colors) and ``trials`` (controlled corruptions) go
 this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
 
-from .cli import estimate_scene, keypoint_rows, main, noisy_gt_keypoints, write_bop_results  # noqa: F401
+from .cli import estimate_pose, estimate_scene, keypoint_rows, main, noisy_gt_keypoints, write_bop_results  # noqa: F401
 from .color_turn import (  # noqa: F401
     COLOR_DEPTH_TOL_M,
     COLOR_MIN_POINTS,
@@ -29,7 +29,6 @@ from .keypoint_pose import (  # noqa: F401
     PoseResult,
     backproject_keypoints,
     consistency_affinity,
-    estimate_pose,
     pose_horn,
     pose_pnp,
     spectral_inliers,
@@ -55,5 +54,14 @@ from .metrics import (  # noqa: F401
     summarize,
     translation_error,
 )
-from .refinement import IcpResult, depth_points_near, refine_icp, refine_rgbd, surface_points  # noqa: F401
+from .refinement import (  # noqa: F401
+    IcpResult,
+    depth_points_near,
+    keypoint_agreement,
+    most_agreeing,
+    refine_horn_rgbd,
+    refine_icp,
+    refine_rgbd,
+    surface_points,
+)
 from .trials import SOLVERS, add_occluder, controlled_trials, perturb_keypoints, scene_frames  # noqa: F401

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -17,11 +19,60 @@ import numpy as np
 from ..core import io
 from ..core.config import DATA_SAMPLES
 from ..core.geometry import as_transform
-from .color_turn import ColoredSurface, colored_surface
-from .keypoint_pose import PoseResult, _as_model, _fail, estimate_pose
-from .refinement import surface_points
+from .color_turn import ColoredSurface, colored_surface, refine_roll_color
+from .keypoint_pose import PoseResult, _as_model, _as_uv, _fail, pose_horn, pose_pnp
+from .refinement import depth_points_near, refine_icp, surface_points
 
-__all__ = ["estimate_scene", "keypoint_rows", "noisy_gt_keypoints", "write_bop_results", "main"]
+__all__ = ["estimate_pose", "estimate_scene", "keypoint_rows", "noisy_gt_keypoints", "write_bop_results", "main"]
+
+
+def estimate_pose(uv, K, model_kp, method: str = "pnp", depth=None, dist=None, conf=None, icp: bool = False,
+                  model_points=None, reject: str | None = "eigen", seed: int = 0, color: ColoredSurface | None = None,
+                  image=None, **kwargs) -> PoseResult:
+    """One frame: ``method`` "pnp" or "horn" (needs ``depth``, metres), then optionally ICP (``icp``, needs
+    depth and ``model_points`` (M, 3); a failed ICP keeps the pose, ``info["icp"]``) and the turn about the long
+    axis from the mesh's colors (``color``, a ``ColoredSurface``, with ``image`` (H, W, 3) RGB; ICP once more
+    after it). ``kwargs`` go to the solver. ``info["time_s"]``: the solver's time, ``info["icp_time_s"]``: ICP's
+    and the color step's."""
+    t0 = time.perf_counter()
+    if method == "pnp":
+        res = pose_pnp(uv, model_kp, K, dist, conf, seed=seed, **kwargs)
+    elif method == "horn":
+        if depth is None:
+            return _fail(len(_as_uv(uv)), "no depth image for Horn's method", "horn")
+        res = pose_horn(uv, depth, K, model_kp, dist, conf, reject=reject, seed=seed, **kwargs)
+    else:
+        raise ValueError(f"method must be 'pnp' or 'horn'; got {method!r}")
+    res.info["time_s"] = time.perf_counter() - t0
+    if not res.ok:
+        return res
+    if icp and (depth is None or model_points is None):
+        raise ValueError("icp=True needs depth and model_points")
+    if color is not None and image is None:
+        raise ValueError("color refinement needs the image")
+    t1 = time.perf_counter()
+
+    def run_icp(key):
+        r = refine_icp(res.T_cam_obj, model_points, depth_points_near(depth, K, res.T_cam_obj, model_points, dist))
+        res.info[key] = {"ok": r.ok, "reason": r.reason, "cost": r.cost, "n_points": r.n_points}
+        if r.ok:
+            res.T_cam_obj = r.T_cam_obj
+        return r.ok
+
+    if icp and run_icp("icp"):
+        res.method += "+icp"
+    if color is not None:
+        c = refine_roll_color(res.T_cam_obj, color, image, K, depth, dist)
+        res.info["color"] = {"ok": c.ok, "reason": c.reason, "angle_deg": c.angle_deg, "score": c.score,
+                             "score_before": c.score_before}
+        if c.ok:
+            res.T_cam_obj = c.T_cam_obj
+            res.method += "+color"
+            if icp:
+                run_icp("icp_after_color")
+    if icp or color is not None:
+        res.info["icp_time_s"] = time.perf_counter() - t1
+    return res
 
 
 def _frame_keypoints(rows, obj_id: int):
@@ -110,15 +161,6 @@ def noisy_gt_keypoints(scene, noise_px: float, rng: np.random.Generator) -> dict
     return out
 
 
-def _scene_id(scene_root: Path, given: int | None) -> int:
-    if given is not None:
-        return int(given)
-    try:
-        return int(scene_root.name)
-    except ValueError:
-        return 0
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m helpers estimate",
                                 description="Object poses from 2D keypoints (PnP-RANSAC or Horn) -> BOP19 CSV.")
@@ -175,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         preds = io.read_scene_kpts(args.keypoints_from)
     else:
         preds = noisy_gt_keypoints(scene, args.gt_keypoints_noise, np.random.default_rng(args.seed))
-    scene_id = _scene_id(scene.root, args.scene_id)
+    scene_id = args.scene_id if args.scene_id is not None else int(scene.root.name) if scene.root.name.isdigit() else 0
     reject = None if args.reject == "none" else args.reject
     for m in methods:
         kw = {"keypoint_noise_px": args.px_noise} if m == "horn" else {"reprojection_error_px": args.ransac_px}
@@ -186,10 +228,7 @@ def main(argv: list[str] | None = None) -> int:
                 for fid, r in results.items() if r.ok]
         path = write_bop_results(outs[m], rows, overwrite=args.overwrite)
         print(f"{m}: {len(rows)}/{len(results)} frames with a pose -> {path}")
-        reasons: dict[str, int] = {}
-        for r in results.values():
-            if not r.ok:
-                reasons[r.reason] = reasons.get(r.reason, 0) + 1
+        reasons = Counter(r.reason for r in results.values() if not r.ok)
         if reasons:
             print(f"  {sum(reasons.values())} failures: " + "; ".join(f"{c} x {r}" for r, c in sorted(reasons.items())))
     return 0

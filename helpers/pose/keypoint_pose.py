@@ -1,25 +1,14 @@
-"""The object pose from 2D keypoints (paper Section III-E): PnP-RANSAC, or back-projection + spectral outlier
-rejection + Horn's method.
+"""The object pose from 2D keypoints (paper Section III-E): PnP-RANSAC (``pose_pnp``: EPnP in
+``cv2.solvePnPRansac``, then LM), or ``pose_horn``: keypoints lifted to 3D from the depth image (Eq. 1-2,
+``backproject_keypoints``), those that break the rigid-body distances rejected (``consistency_affinity``,
+``spectral_inliers``) and Horn's closed form (``helpers.core.procrustes.horn``) on the rest.
 
-Two routes from the keypoints ``uv`` (N, 2) found in an image to ``T_cam_obj`` (4, 4):
-
-* ``pose_pnp``: EPnP inside OpenCV's RANSAC (``cv2.solvePnPRansac``), then Levenberg-Marquardt on the inliers.
-* ``pose_horn``: where a depth image exists, each keypoint is lifted to 3D (Eq. 1-2, ``backproject_keypoints``),
-  points that break the rigid-body distances are rejected (``consistency_affinity``, ``spectral_inliers``), and
-  Horn's closed form (``helpers.core.procrustes.horn``) aligns the model keypoints to the rest.
-
-``estimate_pose`` runs either on one frame, optionally followed by ICP (``refinement``) and the turn about the
-long axis from the mesh's colors (``color_turn``).
-
-No solver raises on bad data: each returns a ``PoseResult`` whose ``ok`` is False and whose ``reason`` says why
-(too few keypoints, NaN keypoints, all depths invalid, collinear inliers, a model with another number of
-keypoints). A ``PoseResult`` unpacks as ``T_cam_obj, inliers = pose_pnp(...)``; ``T_cam_obj`` is None on failure.
-Only programming errors (a K that is not a camera matrix, say) raise ``ValueError``.
+No solver raises on bad data: a ``PoseResult`` with ``ok`` False says why; only programming errors raise
+``ValueError``. ``cli.estimate_pose`` runs either on one frame, then ICP and the color turn.
 """
 
 from __future__ import annotations
 
-import time
 import warnings
 from dataclasses import dataclass, field
 
@@ -32,16 +21,14 @@ from ..core.geometry import (
     as_dist,
     backproject,
     project_points,
-    rotation_error_deg,
     transform_points,
     undistort_pixels,
 )
 from ..core.procrustes import horn
-from .color_turn import ColoredSurface, refine_roll_color
-from .refinement import depth_points_near, refine_icp, refine_rgbd
+from .refinement import keypoint_agreement, keypoint_depths, most_agreeing, refine_horn_rgbd, refit_inliers
 
 __all__ = ["PoseResult", "PNP_METHODS", "DEGENERATE_RATIO", "pose_pnp", "backproject_keypoints",
-           "consistency_affinity", "spectral_inliers", "pose_horn", "estimate_pose"]
+           "consistency_affinity", "spectral_inliers", "pose_horn"]
 
 #: PnP solvers by name; OpenCV's flags, never their numbers.
 PNP_METHODS: dict[str, int] = {"epnp": cv2.SOLVEPNP_EPNP, "sqpnp": cv2.SOLVEPNP_SQPNP, "ippe": cv2.SOLVEPNP_IPPE,
@@ -52,29 +39,19 @@ PNP_METHODS: dict[str, int] = {"epnp": cv2.SOLVEPNP_EPNP, "sqpnp": cv2.SOLVEPNP_
 DEGENERATE_RATIO = 1e-3
 #: spectral_inliers: a pair agrees when |d_obs - d_model| is within GATE_SIGMAS of its sigma; a point is kept when
 #: it agrees with AGREE_FRACTION of the points kept before it.
-GATE_SIGMAS = 2.0
-AGREE_FRACTION = 0.8
+GATE_SIGMAS, AGREE_FRACTION = 2.0, 0.8
 #: pose_horn: the consistent set must hold MIN_CONSISTENT points and MIN_CONSISTENT_FRACTION of those with a depth,
 #: else the rejection is rerun with its scales doubled, then quadrupled (keypoints noisier than assumed).
 MIN_CONSISTENT, MIN_CONSISTENT_FRACTION = 4, 0.2
-#: pose_horn's refit: points within 3 robust std of the inliers' residuals, clipped to this range (m), are refitted.
-REFIT_RANGE_M = (0.003, 0.008)
-#: pose_horn's check against the 2D keypoints: below VERIFY_FRACTION reprojecting within verify_px, other
-#: consistent sets (VERIFY_ALTERNATIVES of them, and the first less one point each) are tried; below
-#: VERIFY_MIN_FRACTION the frame fails.
+#: pose_horn's 2D check: below VERIFY_FRACTION of the keypoints within verify_px, VERIFY_ALTERNATIVES other
+#: consistent sets (and the first less one point each) are tried; below VERIFY_MIN_FRACTION the frame fails.
 VERIFY_FRACTION, VERIFY_MIN_FRACTION, VERIFY_ALTERNATIVES = 0.75, 0.4, 6
-#: pose_horn keeps refine_rgbd's pose only when it moves the closed form's by less than this (m, degrees).
-REFINE_MAX_MOVE = (0.05, 20.0)
-MAD_TO_STD = 1.4826  # a median absolute deviation times this is a robust standard deviation
 
 
 @dataclass
 class PoseResult:
-    """What a solver found: ``T_cam_obj`` (4, 4) metres or None, ``inliers`` (N,) bool, ``ok``, ``reason``.
-
-    ``info`` holds figures such as ``rms_px`` (PnP reprojection RMS on inliers) or ``rms_m`` (Horn residual),
-    ``n_usable`` and ``n_inliers``. Iterating gives ``(T_cam_obj, inliers)``.
-    """
+    """What a solver found: ``T_cam_obj`` (4, 4) metres or None, ``inliers`` (N,) bool, ``ok``, ``reason``,
+    ``info`` (``rms_px`` or ``rms_m``, ``n_usable``, ``n_inliers``). Unpacks as ``T_cam_obj, inliers``."""
 
     T_cam_obj: np.ndarray | None
     inliers: np.ndarray
@@ -130,28 +107,15 @@ def _degenerate(P: np.ndarray) -> bool:
     return bool(s[0] < 1e-9 or s[1] / s[0] < DEGENERATE_RATIO)
 
 
-# --------------------------------------------------------------------------- PnP
-
-
 def pose_pnp(uv, model_kp, K, dist=None, conf=None, method: str = "epnp", refine: bool = True,
              reprojection_error_px: float = 6.0, iterations: int = 200, confidence: float = 0.999,
              min_conf: float = 0.0, seed: int = 0) -> PoseResult:
     """The pose by PnP inside RANSAC (the paper's "PnP approach based on 2D keypoints").
 
-    Parameters
-    ----------
-    uv : (N, 2) keypoint pixels as captured (distorted); NaN rows are missing keypoints.
-    model_kp : (N, 3) model keypoints, metres, object frame (or a ``helpers.core.io.Keypoints``).
-    K : (3, 3) camera matrix; dist : OpenCV distortion coefficients or None.
-    conf : (N,) per-keypoint confidences or None; keypoints below ``min_conf`` are not used.
-    method : "epnp" (default, the paper's), "sqpnp", "ippe" (planar models only) or "iterative".
-    refine : Levenberg-Marquardt (``cv2.solvePnPRefineLM``) on the RANSAC inliers.
-    reprojection_error_px : RANSAC inlier threshold; iterations, confidence : RANSAC's.
-    seed : seeds OpenCV's RNG so RANSAC is reproducible.
-
-    Returns
-    -------
-    PoseResult with ``T_cam_obj`` (4, 4) and ``inliers`` (N,) bool; ``info["rms_px"]`` on the inliers.
+    uv : (N, 2) px as captured (distorted), NaN = missing; model_kp : (N, 3) m, object frame (or ``io.Keypoints``);
+    conf (N,) or None (below ``min_conf`` unused); method : "epnp" (the paper's), "sqpnp", "ippe" (planar) or
+    "iterative"; ``refine``: ``cv2.solvePnPRefineLM`` on the inliers; ``seed`` makes RANSAC reproducible.
+    Returns a PoseResult; ``info["rms_px"]`` is the reprojection RMS on the inliers.
     """
     name = f"pnp-{method}"
     if method not in PNP_METHODS:
@@ -196,72 +160,21 @@ def pose_pnp(uv, model_kp, K, dist=None, conf=None, method: str = "epnp", refine
     return PoseResult(T, inliers, True, "", name, info)
 
 
-# --------------------------------------------------------------------------- back-projection (Eq. 1-2)
-
-
-def backproject_keypoints(uv, depth_m, K, dist=None, window_px: int = 2, agg: str = "plane",
-                          min_valid_fraction: float = 0.3, depth_range_m: tuple[float, float] = (0.05, 10.0),
-                          edge_tol_m: float = 0.01, return_slope: bool = False):
+def backproject_keypoints(uv, depth_m, K, dist=None, return_slope: bool = False):
     """3D keypoints in the camera frame from pixels and a depth image (Eq. 1-2).
 
-    The depth at each keypoint comes from the valid depths (within ``depth_range_m``) in a (2 window_px + 1)^2
-    pixel window: by default (``agg="plane"``) a least-squares plane ``z = a + b du + c dv`` through the window
-    pixels within ``edge_tol_m`` of the window's median (so a depth edge does not bend it), evaluated at the
-    keypoint's sub-pixel position; or the median (``"median"``), the nearest (``"min"``) or the centre value
-    (``"center"``). A keypoint whose window has fewer than ``min_valid_fraction`` valid depths, or that lies outside
-    the image, is invalid (its point is NaN), never zero-filled. Then ``helpers.core.geometry.backproject``:
-    ``X = Z (u - cx) / fx``, ``Y = Z (v - cy) / fy`` (Eq. 1-2), on the pixel undistorted first when ``dist`` is
-    given (the depth image must be registered to the color image, as BOP's are).
-
-    Parameters
-    ----------
-    uv : (N, 2) pixels (NaN = missing); depth_m : (H, W) metres along the optical axis, 0 or NaN = none.
-    K : (3, 3); dist : distortion of the image the pixels were found in, or None.
-
-    Returns
-    -------
-    points : (N, 3) metres, NaN where invalid; valid : (N,) bool; with ``return_slope`` also slope (N,): the
-    fitted plane's depth change in metres per pixel (0 where no plane fits), which turns a pixel error into depth.
+    The depth at each keypoint comes from its pixel window (``refinement.keypoint_depths``: a plane fitted
+    through the window, sub-pixel); then ``X = Z (u - cx) / fx``, ``Y = Z (v - cy) / fy`` (``geometry.backproject``)
+    on the undistorted pixel. uv : (N, 2) px (NaN = missing); depth_m : (H, W) metres registered to the image,
+    0 or NaN = none. Returns points (N, 3) metres (NaN where invalid, never zero-filled), valid (N,) bool; with
+    ``return_slope`` also the depth slope (N,) m/px, which turns a pixel error into depth.
     """
     uv, K, dist = _as_uv(uv), as_camera_matrix(K), as_dist(dist)
     D = np.asarray(depth_m)
     if D.ndim != 2:
         raise ValueError(f"depth must be an (H, W) image in metres; got shape {D.shape}")
-    if agg not in ("plane", "median", "min", "center"):
-        raise ValueError(f"agg must be 'plane', 'median', 'min' or 'center'; got {agg!r}")
-    n, (H, W) = uv.shape[0], D.shape
-    z, slope = np.full(n, np.nan), np.zeros(n)
-    finite = np.isfinite(uv).all(axis=1)
-    # the nearest pixel centre (clipped first, so a huge coordinate cannot overflow the integer conversion)
-    col = np.rint(np.clip(np.where(finite, uv[:, 0], -1.0), -1.0, W)).astype(np.int64)
-    row = np.rint(np.clip(np.where(finite, uv[:, 1], -1.0), -1.0, H)).astype(np.int64)
-    idx = np.flatnonzero(finite & (col >= 0) & (col < W) & (row >= 0) & (row < H))
-    dv, du = (a.reshape(-1) for a in np.mgrid[-window_px:window_px + 1, -window_px:window_px + 1])
-    rr, cc = row[idx, None] + dv, col[idx, None] + du  # (M, P) window pixels, row by row
-    on = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)  # pixels off the image count as invalid
-    patch = np.where(on, D[np.clip(rr, 0, H - 1), np.clip(cc, 0, W - 1)].astype(np.float64), np.nan)
-    with np.errstate(invalid="ignore"):
-        patch[~((patch >= depth_range_m[0]) & (patch <= depth_range_m[1]))] = np.nan
-    good = np.isfinite(patch)
-    if agg == "center":
-        z[idx] = patch[:, du.size // 2]
-    else:
-        keep = good.mean(axis=1) >= max(min_valid_fraction, 1e-12)
-        sub, p = idx[keep], patch[keep]
-        z[sub] = np.nanmin(p, axis=1) if agg == "min" else np.nanmedian(p, axis=1)
-        # the plane through the pixels near the median: its value at the keypoint and its slope
-        A = np.column_stack([np.ones(du.size), du, dv])  # (P, 3)
-        w = (np.abs(np.nan_to_num(p, nan=np.inf) - z[sub, None]) <= edge_tol_m).astype(np.float64)
-        normal = (A.T[None] * w[:, None, :]) @ A  # (M, 3, 3) normal matrices of the weighted fits
-        rhs = (A.T[None] * w[:, None, :]) @ np.nan_to_num(p)[..., None]  # (M, 3, 1)
-        n_px = w.sum(axis=1)
-        # a plane needs pixels spread in both directions: a well-conditioned normal matrix
-        fits = (n_px >= 6) & (np.linalg.det(normal) > 1e-3 * n_px**3)
-        if fits.any():
-            a, gu, gv = np.linalg.solve(normal[fits], rhs[fits])[..., 0].T
-            slope[sub[fits]] = np.hypot(gu, gv)
-            if agg == "plane":
-                z[sub[fits]] = a + gu * (uv[sub[fits], 0] - col[sub[fits]]) + gv * (uv[sub[fits], 1] - row[sub[fits]])
+    z, slope = keypoint_depths(uv, D)
+    n = uv.shape[0]
     valid = np.isfinite(z) & (z > 0)
     pts = np.full((n, 3), np.nan)
     if valid.any():
@@ -272,9 +185,6 @@ def backproject_keypoints(uv, depth_m, K, dist=None, window_px: int = 2, agg: st
     return (pts, valid, slope) if return_slope else (pts, valid)
 
 
-# --------------------------------------------------------------------------- spectral outlier rejection
-
-
 def _pairwise(P: np.ndarray) -> np.ndarray:
     return np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
 
@@ -282,11 +192,10 @@ def _pairwise(P: np.ndarray) -> np.ndarray:
 def consistency_affinity(obs, model, sigma_m: float = 0.01, point_sigma_m=None) -> np.ndarray:
     """Pairwise rigid-consistency affinity (M, M): ``A_ij = exp(-(|d_obs_ij - d_model_ij| / sigma_ij)^2)``.
 
-    ``d_obs_ij`` is the distance between observed points i and j (M, 3), ``d_model_ij`` between the matching
-    model keypoints, both metres. A rigid motion keeps every distance, so correct matches are mutually
-    consistent (A near 1) while a wrong point disagrees with almost all others. The diagonal is 0.
-    ``sigma_ij = sigma_m``, or with ``point_sigma_m`` (M,) (each observed point's own uncertainty, m)
-    ``sqrt(sigma_m^2 + point_sigma_m_i^2 + point_sigma_m_j^2)``.
+    ``d_obs_ij``: distance between observed points i and j (M, 3), ``d_model_ij``: between their model keypoints,
+    metres. A rigid motion keeps every distance, so correct matches agree (A near 1) while a wrong point disagrees
+    with almost all others. ``sigma_ij = sqrt(sigma_m^2 + s_i^2 + s_j^2)`` with ``point_sigma_m`` s (M,) or 0.
+    The diagonal is 0.
     """
     P, Q = np.asarray(obs, dtype=np.float64), np.asarray(model, dtype=np.float64)
     if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
@@ -306,17 +215,12 @@ def spectral_inliers(obs, model, valid=None, sigma_m: float = 0.005, point_sigma
                      seed: int = 0, start_rank: int = 0) -> np.ndarray:
     """Inlier mask (N,) of 3D keypoint matches that agree with one rigid motion.
 
-    The affinity of ``consistency_affinity`` is clustered by its principal eigenvector (``method="eigen"``,
-    Leordeanu & Hebert 2005: the eigenvector's large entries mark the dominant mutually consistent set), or by
-    scikit-learn's ``SpectralClustering(affinity="precomputed")`` into two groups, keeping the one with the larger
-    total affinity (``method="sklearn"``). A greedy pass then walks the points in that order (``start_rank`` k > 0:
-    from the eigenvector's k-th point on, an alternative consistent set) and keeps a point when its distances to
-    at least AGREE_FRACTION of the points kept so far match the model's within GATE_SIGMAS of the pair's sigma.
-
-    Parameters
-    ----------
-    obs : (N, 3) observed points (camera frame), NaN where unknown; model : (N, 3) model keypoints.
-    valid : (N,) bool or None (finite rows). sigma_m, point_sigma_m : as in ``consistency_affinity``.
+    The affinity of ``consistency_affinity`` is ordered by its principal eigenvector (``method="eigen"``, Leordeanu
+    & Hebert 2005: its large entries mark the dominant consistent set), or split by scikit-learn's
+    ``SpectralClustering`` into two groups, keeping the one of larger total affinity (``"sklearn"``). A greedy pass
+    walks the points in that order (``start_rank`` k > 0: from the eigenvector's k-th point on) and keeps a point
+    whose distances to AGREE_FRACTION of those kept match the model's within GATE_SIGMAS sigma. obs, model : (N, 3),
+    NaN where unknown; valid : (N,) bool or None.
     """
     P, Q = np.asarray(obs, dtype=np.float64), np.asarray(model, dtype=np.float64)
     if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
@@ -354,41 +258,25 @@ def spectral_inliers(obs, model, valid=None, sigma_m: float = 0.005, point_sigma
     return mask
 
 
-# --------------------------------------------------------------------------- Horn
-
-
 def pose_horn(uv, depth_m, K, model_kp, dist=None, conf=None, reject: str | None = "eigen", sigma_m: float = 0.005,
               keypoint_noise_px: float = 1.0, depth_noise_m: float = 0.001, verify_px: float | None = 10.0,
               refine: bool = True, min_conf: float = 0.0, seed: int = 0) -> PoseResult:
     """The pose by back-projection, outlier rejection and Horn's method (the paper's "Orthogonal Procrustes
     analysis based on 3D keypoints").
 
-    1. ``backproject_keypoints`` lifts each usable keypoint to 3D (Eq. 1-2). A pixel error of
-       ``keypoint_noise_px`` moves the lifted point by ``keypoint_noise_px * hypot(z / fx, depth slope per px)``:
-       each point's own sigma, which widens its affinity scale and thresholds and lowers its Horn weight
-       ``1 / (depth_noise_m^2 + sigma^2)``.
-    2. ``spectral_inliers`` keeps the rigidly consistent points (``reject`` "eigen" or "sklearn"; None: every
-       point with a depth, the ablation without rejection); a set smaller than MIN_CONSISTENT (or
-       MIN_CONSISTENT_FRACTION of the points) is sought again with the scales doubled, then quadrupled.
-    3. ``helpers.core.procrustes.horn`` fits the model keypoints to them (weighted by ``conf`` where given); then
-       the points closer to that fit than three robust std of the inliers' residuals (within REFIT_RANGE_M)
-       become the inliers and Horn runs again, twice at most.
-    4. With ``verify_px``, the pose must reproject VERIFY_FRACTION of the usable 2D keypoints (hidden ones too)
-       within ``verify_px`` px; when it does not, the other consistent sets are fitted and the best-agreeing pose
-       kept; below VERIFY_MIN_FRACTION the frame fails rather than return a pose that contradicts the image.
-    5. With ``refine``, ``refinement.refine_rgbd`` fits every usable keypoint's pixel and the inliers' depths,
-       each with its own noise, as PnP's LM step refines EPnP (kept when it moves the pose by < REFINE_MAX_MOVE).
+    1. ``backproject_keypoints`` lifts each usable keypoint to 3D (Eq. 1-2); a pixel error of ``keypoint_noise_px``
+       moves it by ``keypoint_noise_px * hypot(z / fx, depth slope per px)``, its own sigma, which widens its
+       affinity scale and lowers its Horn weight ``1 / (depth_noise_m^2 + sigma^2)``.
+    2. ``spectral_inliers`` keeps the rigidly consistent points (``reject`` "eigen" or "sklearn"; None: all with a
+       depth); a set under MIN_CONSISTENT (or MIN_CONSISTENT_FRACTION) is sought again with wider scales.
+    3. ``horn`` fits the model keypoints to them (weighted by ``conf``), then ``refinement.refit_inliers``.
+    4. With ``verify_px``: ``refinement.most_agreeing`` among other consistent sets when the pose reprojects
+       under VERIFY_FRACTION of the usable keypoints within ``verify_px`` px; below VERIFY_MIN_FRACTION it fails.
+    5. With ``refine``, ``refinement.refine_horn_rgbd`` fits every usable pixel and the inliers' depths.
 
-    Parameters
-    ----------
-    uv : (N, 2) keypoint pixels (NaN = missing); depth_m : (H, W) metres registered to the image (0 = none).
-    K, dist : the image's camera; model_kp : (N, 3) metres, object frame.
-    conf : (N,) confidences or None: below ``min_conf`` unused, otherwise Horn's weights.
-    sigma_m : the affinity scale of ``spectral_inliers``; seed : for ``reject="sklearn"``.
-
-    Returns
-    -------
-    PoseResult; ``info["rms_m"]`` is the RMS 3D residual of the inliers.
+    uv : (N, 2) px (NaN = missing); depth_m : (H, W) metres registered to the image (0 = none); model_kp (N, 3) m;
+    conf : (N,) or None (below ``min_conf`` unused, else Horn's weights); seed : for ``reject="sklearn"``.
+    Returns a PoseResult; ``info["rms_m"]`` is the RMS 3D residual of the inliers.
     """
     name = "horn" + (f"+{reject}" if reject else "")
     K, dist, uv, model = as_camera_matrix(K), as_dist(dist), _as_uv(uv), _as_model(model_kp)
@@ -411,9 +299,7 @@ def pose_horn(uv, depth_m, K, model_kp, dist=None, conf=None, reject: str | None
     # sideways z px / f, along the ray the depth slope of the surface (a grazing surface turns a pixel into cm)
     point_sigma = keypoint_noise_px * np.hypot(np.where(valid, obs[:, 2], 0.0) / K[0, 0], slope)
 
-    def fit(mask, check_obs=True):
-        # (a refit keeps points within millimetres of a rigid fit: its observed set is as (non-)collinear as the
-        # model's)
+    def fit(mask, check_obs=True):  # a refit's points lie within mm of a rigid fit: no need to check them
         if mask.sum() < 3:
             return None, f"fewer than 3 inliers ({int(mask.sum())})"
         if _degenerate(model[mask]) or (check_obs and _degenerate(obs[mask])):
@@ -435,32 +321,16 @@ def pose_horn(uv, depth_m, K, model_kp, dist=None, conf=None, reject: str | None
                 break
         T, why = fit(inl)
         T_first, inl_first = T, inl
-        for _ in range(2 if T is not None else 0):  # the refit
-            res = np.full(n, np.inf)
-            res[valid] = np.linalg.norm(transform_points(T, model[valid]) - obs[valid], axis=1)
-            thr = np.clip(3.0 * MAD_TO_STD * np.median(res[inl]), *REFIT_RANGE_M)
-            new = valid & (res < np.hypot(thr, 3.0 * point_sigma))
-            T_new = None if np.array_equal(new, inl) else fit(new, check_obs=False)[0]
-            if T_new is None:
-                break
-            T, inl = T_new, new
+        T, inl = refit_inliers(T, inl, lambda m: fit(m, check_obs=False)[0], model, obs, valid, point_sigma)
         if verify_px is not None:
-            def agreement(T_):  # how many usable keypoints the pose reprojects within verify_px
-                if T_ is None:
-                    return -1
-                uv_ = project_points(transform_points(T_, model[use]), K, dist, behind="nan")
-                return int(np.count_nonzero(np.linalg.norm(uv_ - uv[use], axis=1) < verify_px))
-
-            agree = agreement(T)
+            args = (model[use], uv[use], K, dist, verify_px)
+            agree = keypoint_agreement(T, *args)
             if agree < VERIFY_FRACTION * n_use:
                 sets = [spectral_inliers(obs, model, valid, sigma_m, point_sigma, start_rank=k)
                         for k in range(min(VERIFY_ALTERNATIVES, int(valid.sum()) - 1) + 1)]
                 if inl_first.sum() >= 5:  # the first set less one point each: one wrong point bends the whole fit
                     sets += [inl_first & (np.arange(n) != i) for i in np.flatnonzero(inl_first)]
-                for T_c, c in [(T_first, inl_first)] + [(fit(c)[0], c) for c in sets]:
-                    a = agreement(T_c)
-                    if a > agree:
-                        T, inl, agree, why = T_c, c, a, ""
+                T, inl, agree = most_agreeing([(T, inl), (T_first, inl_first)] + [(fit(c)[0], c) for c in sets], *args)
             if T is not None and agree < VERIFY_MIN_FRACTION * n_use:
                 return _fail(n, f"pose disagrees with the 2D keypoints ({agree} of {n_use} within {verify_px} px)",
                              name, **counts)
@@ -469,74 +339,12 @@ def pose_horn(uv, depth_m, K, model_kp, dist=None, conf=None, reject: str | None
         return _fail(n, why, name, **{k: counts[k] for k in ("n_usable", "n_depth")})
     if T[2, 3] <= 0:
         return _fail(n, "Horn solution puts the object behind the camera", name)
-    refined = False
+    T_r = None
     if refine and reject is not None and inl.sum() >= 3:
-        # every usable keypoint's pixel, the inliers' depths (the others' depth is that of whatever hides them);
-        # the pixels' std from their robust scatter about Horn's pose where that exceeds keypoint_noise_px
-        xy = undistort_pixels(uv[use], K, dist)
-        X = transform_points(T, model[use])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r_px = np.abs((X[:, :2] / X[:, 2:3] - xy) * K[0, 0])
-        r_px = r_px[np.isfinite(r_px)]
-        s_px = max(keypoint_noise_px, MAD_TO_STD * np.median(r_px)) if r_px.size else keypoint_noise_px
-        T_r = refine_rgbd(T, model[use], xy, np.where(inl[use], obs[use, 2], np.nan), s_px / K[0, 0],
-                          np.hypot(depth_noise_m, keypoint_noise_px * slope[use]))
-        moved_m, moved_deg = np.linalg.norm(T_r[:3, 3] - T[:3, 3]), rotation_error_deg(T[:3, :3], T_r[:3, :3])
-        if T_r[2, 3] > 0 and moved_m < REFINE_MAX_MOVE[0] and moved_deg < REFINE_MAX_MOVE[1]:
-            T, refined = T_r, True
+        # every usable keypoint's pixel, the inliers' depths (the others' depth is that of whatever hides them)
+        T_r = refine_horn_rgbd(T, model[use], uv[use], K, dist, np.where(inl[use], obs[use, 2], np.nan),
+                               np.hypot(depth_noise_m, keypoint_noise_px * slope[use]), keypoint_noise_px)
+        T = T if T_r is None else T_r
     rms = float(np.sqrt(np.mean(np.sum((transform_points(T, model[inl]) - obs[inl]) ** 2, axis=1))))
     return PoseResult(T, inl.copy(), True, "", name, {"rms_m": rms, **counts, "n_inliers": int(inl.sum()),
-                                                      "refined": refined})
-
-
-# --------------------------------------------------------------------------- one frame, both routes
-
-
-def estimate_pose(uv, K, model_kp, method: str = "pnp", depth=None, dist=None, conf=None, icp: bool = False,
-                  model_points=None, reject: str | None = "eigen", seed: int = 0, color: ColoredSurface | None = None,
-                  image=None, **kwargs) -> PoseResult:
-    """One frame: ``method`` "pnp" or "horn" (needs ``depth``, metres), optionally + ICP (needs depth and
-    ``model_points`` (M, 3), object frame). ICP's outcome is in ``info["icp"]``; a failed ICP keeps the pose.
-    With ``color`` (a ``ColoredSurface``) and ``image`` (H, W, 3) RGB, the pose is then turned about the long axis
-    by ``refine_roll_color`` (``info["color"]``) and, with ``icp``, ICP runs once more. ``kwargs`` go to
-    ``pose_pnp`` or ``pose_horn``. ``info["time_s"]`` is the solver's time, ``info["icp_time_s"]`` ICP's and the
-    color step's."""
-    t0 = time.perf_counter()
-    if method == "pnp":
-        res = pose_pnp(uv, model_kp, K, dist, conf, seed=seed, **kwargs)
-    elif method == "horn":
-        if depth is None:
-            return _fail(len(_as_uv(uv)), "no depth image for Horn's method", "horn")
-        res = pose_horn(uv, depth, K, model_kp, dist, conf, reject=reject, seed=seed, **kwargs)
-    else:
-        raise ValueError(f"method must be 'pnp' or 'horn'; got {method!r}")
-    res.info["time_s"] = time.perf_counter() - t0
-    if not res.ok:
-        return res
-    if icp and (depth is None or model_points is None):
-        raise ValueError("icp=True needs depth and model_points")
-    if color is not None and image is None:
-        raise ValueError("color refinement needs the image")
-    t1 = time.perf_counter()
-
-    def run_icp(key):
-        r = refine_icp(res.T_cam_obj, model_points, depth_points_near(depth, K, res.T_cam_obj, model_points, dist))
-        res.info[key] = {"ok": r.ok, "reason": r.reason, "cost": r.cost, "n_points": r.n_points}
-        if r.ok:
-            res.T_cam_obj = r.T_cam_obj
-        return r.ok
-
-    if icp and run_icp("icp"):
-        res.method += "+icp"
-    if color is not None:
-        c = refine_roll_color(res.T_cam_obj, color, image, K, depth, dist)
-        res.info["color"] = {"ok": c.ok, "reason": c.reason, "angle_deg": c.angle_deg, "score": c.score,
-                             "score_before": c.score_before}
-        if c.ok:
-            res.T_cam_obj = c.T_cam_obj
-            res.method += "+color"
-            if icp:
-                run_icp("icp_after_color")
-    if icp or color is not None:
-        res.info["icp_time_s"] = time.perf_counter() - t1
-    return res
+                                                      "refined": T_r is not None})

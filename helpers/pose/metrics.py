@@ -1,17 +1,10 @@
 """Pose errors and the paper's tables (Section IV, Tables I and II).
 
-Per pose: translation error (m), geodesic rotation error (deg), the signed roll/pitch/yaw of the error rotation
-``R_gt.T @ R_est`` (GUIDE convention ``R = Rz(yaw) Ry(pitch) Rx(roll)``, degrees), ADD and ADD-S (m; pass below
-0.1 x the model diameter), the mean 2D projection error of the model points (px; pass below 5 px) and
-5 cm / 5 degree.
-
-Per validation set (``summarize``): the paper's Table I (mean position error and mean signed RPY error) and
-Table II (peak position error and peak |RPY| error), plus mean |RPY|, medians, pass rates, and the number of
-frames without a pose. Frames without a pose are failures: they are counted and reported, never dropped from
-the denominators of the pass rates.
-
-The command line ``python -m helpers evaluate RESULTS.csv SCENE`` reads a BOP19 results CSV and prints the
-tables next to the paper's numbers.
+Per pose: translation error (m), geodesic rotation error (deg), the signed roll/pitch/yaw of ``R_gt.T @ R_est``
+(GUIDE: ``R = Rz(yaw) Ry(pitch) Rx(roll)``, deg), ADD and ADD-S (m; pass below 0.1 x the model diameter), the mean
+2D projection error of the model points (px; pass below 5 px) and 5 cm / 5 deg. Per validation set
+(``summarize``): Table I (mean position and signed RPY error), Table II (peak errors), medians and pass rates.
+Frames without a pose count as failures in every rate. ``python -m helpers evaluate RESULTS.csv SCENE``.
 """
 
 from __future__ import annotations
@@ -21,63 +14,39 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.distance import pdist
 
-from ..core import io as bio
+from ..core import io
 from ..core.config import DATA_SAMPLES
 from ..core.geometry import as_points, as_transform, project_points, rotation_error_deg, rpy_from_R, transform_points
 
-__all__ = [
-    "PAPER_TABLE_I",
-    "PAPER_TABLE_II",
-    "translation_error",
-    "rotation_error",
-    "rpy_error",
-    "add_error",
-    "adds_error",
-    "projection_error",
-    "model_points",
-    "model_diameter",
-    "PoseErrors",
-    "pose_errors",
-    "read_bop_results",
-    "evaluate_scene",
-    "summarize",
-    "format_tables",
-    "main",
-]
+__all__ = ["PAPER_TABLE_I", "PAPER_TABLE_II", "translation_error", "rotation_error", "rpy_error", "add_error",
+           "adds_error", "projection_error", "model_points", "model_diameter", "PoseErrors", "pose_errors",
+           "read_bop_results", "evaluate_scene", "summarize", "format_tables", "main"]
 
 #: The paper's Table I (average errors): position (m) and roll, pitch, yaw (deg), per validation set.
 PAPER_TABLE_I = {"BG1": (0.03, (-2.275, -3.266, 0.944)), "BG2": (0.027, (-3.357, 9.561, 1.53))}
 #: The paper's Table II (peak errors).
 PAPER_TABLE_II = {"BG1": (0.036, (8.723, 10.364, 5.206)), "BG2": (0.033, (7.084, 11.057, 3.437))}
 
-ADD_FRACTION = 0.1
-PROJ_PX = 5.0
-CM_DEG = (0.05, 5.0)
-
-
-# --------------------------------------------------------------------------- single-pose errors
-
-
-def _Rt(T, name):
-    T = as_transform(T, name)
-    return T[:3, :3], T[:3, 3]
+#: Pass thresholds: ADD(-S) below ADD_FRACTION x the diameter, 2D error below PROJ_PX, CM_DEG (m, deg).
+ADD_FRACTION, PROJ_PX, CM_DEG = 0.1, 5.0, (0.05, 5.0)
 
 
 def translation_error(T_est, T_gt) -> float:
     """|t_est - t_gt| in metres."""
-    return float(np.linalg.norm(_Rt(T_est, "T_est")[1] - _Rt(T_gt, "T_gt")[1]))
+    return float(np.linalg.norm(as_transform(T_est, "T_est")[:3, 3] - as_transform(T_gt, "T_gt")[:3, 3]))
 
 
 def rotation_error(T_est, T_gt) -> float:
     """Geodesic angle (deg) of ``R_gt.T @ R_est``."""
-    return rotation_error_deg(_Rt(T_gt, "T_gt")[0], _Rt(T_est, "T_est")[0])
+    return rotation_error_deg(as_transform(T_gt, "T_gt")[:3, :3], as_transform(T_est, "T_est")[:3, :3])
 
 
 def rpy_error(T_est, T_gt) -> np.ndarray:
     """Signed roll, pitch, yaw (deg, (3,)) of the error rotation ``R_gt.T @ R_est`` (R = Rz Ry Rx)."""
-    R_est, R_gt = _Rt(T_est, "T_est")[0], _Rt(T_gt, "T_gt")[0]
-    R_err = R_gt.T @ R_est
+    R_err = as_transform(T_gt, "T_gt")[:3, :3].T @ as_transform(T_est, "T_est")[:3, :3]
     u, _, vt = np.linalg.svd(R_err)  # re-orthonormalise the product against rounding
     return np.degrees(rpy_from_R(u @ vt))
 
@@ -90,8 +59,6 @@ def add_error(T_est, T_gt, points) -> float:
 
 def adds_error(T_est, T_gt, points) -> float:
     """ADD-S (m): mean distance from each point under the GT pose to the closest point under the estimate."""
-    from scipy.spatial import cKDTree
-
     P = as_points(points, "points")
     d, _ = cKDTree(transform_points(T_est, P)).query(transform_points(T_gt, P))
     return float(np.mean(d))
@@ -115,21 +82,14 @@ def model_points(mesh, max_points: int = 3000, seed: int = 0) -> np.ndarray:
 
 
 def model_diameter(points) -> float:
-    """Largest distance between two points (m), via the convex hull."""
-    from scipy.spatial import ConvexHull
-    from scipy.spatial.distance import pdist
-
+    """Largest distance between two points (M, 3) (m)."""
     P = as_points(points, "points")
-    try:
-        P = P[ConvexHull(P).vertices]
-    except Exception:  # degenerate (flat) point sets: use them all  # noqa: BLE001
-        pass
     return float(pdist(P).max()) if P.shape[0] > 1 else 0.0
 
 
 @dataclass
 class PoseErrors:
-    """All errors of one estimate (or a failure: ``ok`` False and NaN errors, ``reason`` set)."""
+    """All errors of one estimate (m, deg, px), or a failure: ``ok`` False, NaN errors, ``reason`` set."""
 
     im_id: int
     ok: bool
@@ -148,14 +108,9 @@ def pose_errors(T_est, T_gt, points, K, dist=None, im_id: int = -1) -> PoseError
     """Every error of one estimate against its ground truth (``T_est`` None gives a failure record)."""
     if T_est is None:
         return PoseErrors(im_id, False, reason="no pose")
-    rpy = rpy_error(T_est, T_gt)
-    return PoseErrors(
-        im_id, True, translation_error(T_est, T_gt), rotation_error(T_est, T_gt), *map(float, rpy),
-        add_error(T_est, T_gt, points), adds_error(T_est, T_gt, points), projection_error(T_est, T_gt, points, K, dist),
-    )
-
-
-# --------------------------------------------------------------------------- BOP19 CSV and a whole scene
+    return PoseErrors(im_id, True, translation_error(T_est, T_gt), rotation_error(T_est, T_gt),
+                      *map(float, rpy_error(T_est, T_gt)), add_error(T_est, T_gt, points),
+                      adds_error(T_est, T_gt, points), projection_error(T_est, T_gt, points, K, dist))
 
 
 def read_bop_results(path) -> list[dict]:
@@ -173,36 +128,26 @@ def read_bop_results(path) -> list[dict]:
             raise ValueError(f"{path} line {i}: expected 7 comma-separated fields; got {len(parts)}")
         try:
             R = np.array(parts[4].split(), dtype=np.float64).reshape(3, 3)
-            t = np.array(parts[5].split(), dtype=np.float64).reshape(3) / bio.MM_PER_M
+            t = np.array(parts[5].split(), dtype=np.float64).reshape(3) / io.MM_PER_M
         except ValueError:
             raise ValueError(f"{path} line {i}: R must hold 9 numbers and t 3 (mm)") from None
         u, _, vt = np.linalg.svd(R)
         T = np.eye(4)
-        T[:3, :3] = u @ vt
-        T[:3, 3] = t
+        T[:3, :3], T[:3, 3] = u @ vt, t  # the nearest rotation to the printed digits
         rows.append({"scene_id": int(parts[0]), "im_id": int(parts[1]), "obj_id": int(parts[2]),
                      "score": float(parts[3]), "T_cam_obj": T, "time": float(parts[6])})
     return rows
 
 
 def evaluate_scene(estimates, scene, points, obj_id: int = 1, frame_ids=None) -> list[PoseErrors]:
-    """Errors for every ground-truth frame of ``scene`` (a ``helpers.io.BopScene``).
-
-    ``estimates``: {im_id: T_cam_obj or None} or rows of ``read_bop_results`` (the best score per image wins).
-    A frame with ground truth but no estimate becomes a failure record ("no pose").
-    """
+    """Errors for every ground-truth frame of ``scene`` (an ``io.BopScene``); ``estimates``: {im_id: T_cam_obj
+    or None} or rows of ``read_bop_results`` (the best score per image wins). No estimate: a "no pose" failure."""
     if scene.gt is None:
         raise FileNotFoundError(f"{scene.root / 'scene_gt.json'} does not exist: no ground truth to score against")
-    if isinstance(estimates, dict):
-        est = dict(estimates)
-    else:
-        est, best = {}, {}
-        for r in estimates:
-            if int(r["obj_id"]) != obj_id:
-                continue
-            if r["im_id"] not in best or r["score"] > best[r["im_id"]]:
-                best[r["im_id"]] = r["score"]
-                est[r["im_id"]] = r["T_cam_obj"]
+    est = dict(estimates) if isinstance(estimates, dict) else {}
+    if not isinstance(estimates, dict):  # the first of the best-scored rows of each image
+        for r in sorted((r for r in estimates if int(r["obj_id"]) == obj_id), key=lambda r: -r["score"]):
+            est.setdefault(r["im_id"], r["T_cam_obj"])
     fids = scene.frame_ids if frame_ids is None else list(frame_ids)
     out = []
     for fid in fids:
@@ -215,21 +160,17 @@ def evaluate_scene(estimates, scene, points, obj_id: int = 1, frame_ids=None) ->
 
 
 def summarize(errors: list[PoseErrors], diameter: float) -> dict:
-    """Table I/II figures and pass rates of a list of ``PoseErrors``.
-
-    Keys: n_frames, n_failed, mean_t / peak_t / median_t (m), mean_rpy (signed, deg, (3,)), mean_abs_rpy,
-    peak_rpy (max |error|), median_r / mean_r (geodesic, deg), and the rates (over all frames, failures count
-    as misses) add_rate, adds_rate (< 0.1 x ``diameter``), proj_rate (< 5 px), cm_deg_rate (< 5 cm and 5 deg).
-    """
+    """Table I/II figures and pass rates of ``PoseErrors``: n_frames, n_failed, mean_t / peak_t / median_t (m),
+    mean_rpy (signed), mean_abs_rpy, peak_rpy (max |error|), median_r / mean_r (geodesic, deg), and the rates over
+    all frames (failures count as misses): add_rate, adds_rate (< 0.1 x ``diameter``), proj_rate, cm_deg_rate."""
     n = len(errors)
     ok = [e for e in errors if e.ok]
     s = {"n_frames": n, "n_failed": n - len(ok), "diameter": float(diameter)}
     if not ok:
-        nan3 = [float("nan")] * 3
-        s.update(mean_t=float("nan"), peak_t=float("nan"), median_t=float("nan"), mean_rpy=nan3, mean_abs_rpy=nan3,
-                 peak_rpy=nan3, median_r=float("nan"), mean_r=float("nan"), add_rate=0.0, adds_rate=0.0,
-                 proj_rate=0.0, cm_deg_rate=0.0)
-        return s
+        nan, nan3 = float("nan"), [float("nan")] * 3
+        return {**s, "mean_t": nan, "peak_t": nan, "median_t": nan, "mean_rpy": nan3, "mean_abs_rpy": nan3,
+                "peak_rpy": nan3, "median_r": nan, "mean_r": nan, "add_rate": 0.0, "adds_rate": 0.0,
+                "proj_rate": 0.0, "cm_deg_rate": 0.0}
     t = np.array([e.t_err for e in ok])
     rpy = np.array([[e.roll, e.pitch, e.yaw] for e in ok])
     r = np.array([e.r_err for e in ok])
@@ -246,11 +187,7 @@ def summarize(errors: list[PoseErrors], diameter: float) -> dict:
 
 
 def _paper_key(name: str) -> str | None:
-    low = name.lower()
-    for k in ("BG1", "BG2"):
-        if k.lower() in low:
-            return k
-    return None
+    return next((k for k in ("BG1", "BG2") if k.lower() in name.lower()), None)
 
 
 def format_tables(summaries: dict[str, dict]) -> str:
@@ -280,40 +217,31 @@ def format_tables(summaries: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-# --------------------------------------------------------------------------- command line
-
-
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m helpers evaluate",
-                                description="Score a BOP19 results CSV against a scene's ground truth; print the "
-                                            "paper's Tables I and II.")
+    p = argparse.ArgumentParser(prog="python -m helpers evaluate", description="Score a BOP19 results CSV against "
+                                "a scene's ground truth; print the paper's Tables I and II.")
     p.add_argument("results", type=Path, help="BOP19 results CSV (python -m helpers estimate)")
     p.add_argument("scene", type=Path, help="BOP scene folder with scene_gt.json")
     p.add_argument("--mesh", type=Path, default=None, help="model mesh (default data_samples/models/obj_<id>.ply)")
     p.add_argument("--obj-id", type=int, default=1)
-    p.add_argument("--name", default=None, help="row label (default: the scene folder name)")
     p.add_argument("--json", type=Path, default=None, help="also write the summary and per-frame errors as JSON")
     p.add_argument("--overwrite", action="store_true")
     args = p.parse_args(argv)
 
-    scene = bio.BopScene(args.scene)
+    scene = io.BopScene(args.scene)
     mesh_path = args.mesh or DATA_SAMPLES / "models" / f"obj_{args.obj_id:06d}.ply"
-    pts = model_points(bio.read_mesh(mesh_path))
+    pts = model_points(io.read_mesh(mesh_path))
     info_path = mesh_path.parent / "models_info.json"
-    diameter = None
-    if info_path.is_file():
-        diameter = bio.read_models_info(info_path).get(args.obj_id, {}).get("diameter")
-    diameter = float(diameter) if diameter else model_diameter(pts)
+    info = io.read_models_info(info_path).get(args.obj_id, {}) if info_path.is_file() else {}
+    diameter = float(info.get("diameter") or model_diameter(pts))
     errors = evaluate_scene(read_bop_results(args.results), scene, pts, args.obj_id)
-    name = args.name or f"{scene.root.name} ({args.results.stem})"
     summary = summarize(errors, diameter)
-    print(format_tables({name: summary}))
+    print(format_tables({f"{scene.root.name} ({args.results.stem})": summary}))
     failed = [e.im_id for e in errors if not e.ok]
     if failed:
         print(f"frames without a pose ({len(failed)}): {failed[:20]}{' ...' if len(failed) > 20 else ''}")
     if args.json is not None:
-        bio.write_json(args.json, {"summary": summary, "frames": [asdict(e) for e in errors]},
-                       overwrite=args.overwrite)
+        io.write_json(args.json, {"summary": summary, "frames": [asdict(e) for e in errors]}, overwrite=args.overwrite)
         print(f"wrote {args.json}")
     return 0
 

@@ -1,7 +1,9 @@
-"""Beyond the paper: refining a pose from keypoints.
+"""Beyond the paper: measuring, checking and refining a pose from keypoints.
 
-* ``refine_rgbd``: Gauss-Newton on every keypoint's pixel and depth, each weighed by its own noise (what
-  ``pose_horn`` runs after Horn's closed form, as PnP's LM step refines EPnP).
+* ``keypoint_depths``: a keypoint's depth from a plane through its pixel window (sub-pixel, robust to holes).
+* ``keypoint_agreement``, ``most_agreeing``: how many 2D keypoints a pose reprojects (``pose_horn``'s check).
+* ``refine_rgbd``: Gauss-Newton on every keypoint's pixel and depth, each weighed by its own noise;
+  ``refine_horn_rgbd`` is what ``pose_horn`` runs after Horn's closed form, as PnP's LM step refines EPnP.
 * ICP (the paper mentions it for PnP failures): ``surface_points`` samples the model, ``depth_points_near`` crops
   the depth image around the estimate, ``refine_icp`` aligns them with ``trimesh.registration.icp``.
 """
@@ -19,11 +21,121 @@ from ..core.geometry import (
     as_transform,
     invert_T,
     project_points,
+    rotation_error_deg,
     transform_points,
     undistort_pixels,
 )
 
-__all__ = ["refine_rgbd", "IcpResult", "surface_points", "depth_points_near", "refine_icp"]
+__all__ = ["keypoint_depths", "refit_inliers", "keypoint_agreement", "most_agreeing", "refine_rgbd",
+           "refine_horn_rgbd", "IcpResult", "surface_points", "depth_points_near", "refine_icp"]
+
+#: keypoint_depths: the window's half-size (px), the depths it trusts (m), the fraction of them it needs, and how
+#: far from the window's median a pixel may lie to enter the plane fit (m).
+WINDOW_PX, DEPTH_RANGE_M, MIN_VALID_FRACTION, EDGE_TOL_M = 2, (0.05, 10.0), 0.3, 0.01
+#: refit_inliers: points within 3 robust std of the inliers' residuals, clipped to this range (m), are refitted.
+REFIT_RANGE_M = (0.003, 0.008)
+#: refine_horn_rgbd keeps the refined pose only when it moves Horn's by less than this (m, degrees).
+REFINE_MAX_MOVE = (0.05, 20.0)
+MAD_TO_STD = 1.4826  # a median absolute deviation times this is a robust standard deviation
+
+
+def keypoint_depths(uv, depth_m):
+    """The depth (N,) metres at keypoint pixels ``uv`` (N, 2) (NaN = missing) of ``depth_m`` (H, W), and its
+    slope (N,) m/px (0 where no plane fits).
+
+    A least-squares plane ``z = a + b du + c dv`` through the valid depths (within DEPTH_RANGE_M) of the keypoint's
+    (2 WINDOW_PX + 1)^2 window that lie within EDGE_TOL_M of the window's median (so a depth edge does not bend
+    it), evaluated at the sub-pixel keypoint; the median where no plane fits; NaN with fewer than
+    MIN_VALID_FRACTION valid depths or off the image.
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    D = np.asarray(depth_m)
+    n, (H, W) = uv.shape[0], D.shape
+    z, slope = np.full(n, np.nan), np.zeros(n)
+    finite = np.isfinite(uv).all(axis=1)
+    # the nearest pixel centre (clipped first, so a huge coordinate cannot overflow the integer conversion)
+    col = np.rint(np.clip(np.where(finite, uv[:, 0], -1.0), -1.0, W)).astype(np.int64)
+    row = np.rint(np.clip(np.where(finite, uv[:, 1], -1.0), -1.0, H)).astype(np.int64)
+    idx = np.flatnonzero(finite & (col >= 0) & (col < W) & (row >= 0) & (row < H))
+    dv, du = (a.reshape(-1) for a in np.mgrid[-WINDOW_PX:WINDOW_PX + 1, -WINDOW_PX:WINDOW_PX + 1])
+    rr, cc = row[idx, None] + dv, col[idx, None] + du  # (M, P) window pixels, row by row
+    on = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)  # pixels off the image count as invalid
+    patch = np.where(on, D[np.clip(rr, 0, H - 1), np.clip(cc, 0, W - 1)].astype(np.float64), np.nan)
+    with np.errstate(invalid="ignore"):
+        patch[~((patch >= DEPTH_RANGE_M[0]) & (patch <= DEPTH_RANGE_M[1]))] = np.nan
+    keep = np.isfinite(patch).mean(axis=1) >= MIN_VALID_FRACTION
+    sub, p = idx[keep], patch[keep]
+    z[sub] = np.nanmedian(p, axis=1)
+    # the plane through the pixels near the median: its value at the keypoint and its slope
+    A = np.column_stack([np.ones(du.size), du, dv])  # (P, 3)
+    w = (np.abs(np.nan_to_num(p, nan=np.inf) - z[sub, None]) <= EDGE_TOL_M).astype(np.float64)
+    normal = (A.T[None] * w[:, None, :]) @ A  # (M, 3, 3) normal matrices of the weighted fits
+    rhs = (A.T[None] * w[:, None, :]) @ np.nan_to_num(p)[..., None]  # (M, 3, 1)
+    n_px = w.sum(axis=1)
+    # a plane needs pixels spread in both directions: a well-conditioned normal matrix
+    fits = (n_px >= 6) & (np.linalg.det(normal) > 1e-3 * n_px**3)
+    if fits.any():
+        a, gu, gv = np.linalg.solve(normal[fits], rhs[fits])[..., 0].T
+        f = sub[fits]
+        slope[f] = np.hypot(gu, gv)
+        z[f] = a + gu * (uv[f, 0] - col[f]) + gv * (uv[f, 1] - row[f])
+    return z, slope
+
+
+def refit_inliers(T_cam_obj, inliers, fit, model_pts, obs, valid, point_sigma_m, rounds: int = 2):
+    """Horn again on the points (N,) closer to the fit than three robust std of the inliers' residuals (clipped to
+    REFIT_RANGE_M, widened by each point's 3 ``point_sigma_m``), ``rounds`` times at most; ``fit(mask)`` gives a
+    pose or None. ``model_pts``, ``obs`` (N, 3) m, ``valid`` (N,) bool. Returns (T_cam_obj, inliers)."""
+    T, inl = T_cam_obj, inliers
+    for _ in range(rounds if T is not None else 0):
+        res = np.full(len(obs), np.inf)
+        res[valid] = np.linalg.norm(transform_points(T, model_pts[valid]) - obs[valid], axis=1)
+        thr = np.clip(3.0 * MAD_TO_STD * np.median(res[inl]), *REFIT_RANGE_M)
+        new = valid & (res < np.hypot(thr, 3.0 * point_sigma_m))
+        T_new = None if np.array_equal(new, inl) else fit(new)
+        if T_new is None:
+            break
+        T, inl = T_new, new
+    return T, inl
+
+
+def keypoint_agreement(T_cam_obj, model_pts, uv, K, dist, verify_px: float) -> int:
+    """How many keypoints ``uv`` (M, 2) px the pose reprojects from ``model_pts`` (M, 3) within ``verify_px``;
+    -1 for no pose."""
+    if T_cam_obj is None:
+        return -1
+    uv_ = project_points(transform_points(T_cam_obj, model_pts), K, dist, behind="nan")
+    return int(np.count_nonzero(np.linalg.norm(uv_ - uv, axis=1) < verify_px))
+
+
+def most_agreeing(candidates, model_pts, uv, K, dist, verify_px: float):
+    """The first of ``candidates`` [(T_cam_obj or None, inliers)] with the highest ``keypoint_agreement``;
+    returns (T_cam_obj, inliers, agreement)."""
+    best = None
+    for T, inl in candidates:
+        a = keypoint_agreement(T, model_pts, uv, K, dist, verify_px)
+        if best is None or a > best[2]:
+            best = (T, inl, a)
+    return best
+
+
+def refine_horn_rgbd(T_cam_obj, model_pts, uv, K, dist, z_m, sigma_z_m, keypoint_noise_px: float):
+    """``refine_rgbd`` from a closed-form pose: keypoint pixels ``uv`` (M, 2), depths ``z_m`` (M,) (NaN: pixel
+    only) with std ``sigma_z_m`` (M,); the pixels' std is their robust scatter about the pose where that exceeds
+    ``keypoint_noise_px``. Returns the refined T_cam_obj (4, 4), or None where it moves the pose by
+    REFINE_MAX_MOVE or more or puts the object behind the camera."""
+    xy = undistort_pixels(uv, K, dist)
+    X = transform_points(T_cam_obj, model_pts)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_px = np.abs((X[:, :2] / X[:, 2:3] - xy) * K[0, 0])
+    r_px = r_px[np.isfinite(r_px)]
+    s_px = max(keypoint_noise_px, MAD_TO_STD * np.median(r_px)) if r_px.size else keypoint_noise_px
+    T_r = refine_rgbd(T_cam_obj, model_pts, xy, z_m, s_px / K[0, 0], sigma_z_m)
+    moved_m = np.linalg.norm(T_r[:3, 3] - T_cam_obj[:3, 3])
+    moved_deg = rotation_error_deg(T_cam_obj[:3, :3], T_r[:3, :3])
+    if T_r[2, 3] > 0 and moved_m < REFINE_MAX_MOVE[0] and moved_deg < REFINE_MAX_MOVE[1]:
+        return T_r
+    return None
 
 
 def refine_rgbd(T_cam_obj, model_pts, xy_norm, z_m, sigma_xy, sigma_z_m, iterations: int = 3,

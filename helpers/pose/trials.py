@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .keypoint_pose import _as_model, _as_uv, estimate_pose
+from .cli import estimate_pose
+from .keypoint_pose import _as_model, _as_uv
 from .refinement import depth_points_near, refine_icp
 
 __all__ = ["perturb_keypoints", "add_occluder", "SOLVERS", "scene_frames", "controlled_trials"]

@@ -2,18 +2,18 @@
 
 from .clicks import ClickTool, canvas_to_image, click_tool, image_to_canvas  # noqa: F401
 from .figures import (  # noqa: F401
-    keypoint_colors,
-    draw_keypoints,
-    draw_bbox,
-    draw_axes,
-    image_grid,
-    new_scene,
     add_frustum,
+    add_mesh,
     add_points,
     add_rays,
-    add_mesh,
-    add_triad,
     add_trajectory,
+    add_triad,
+    draw_axes,
+    draw_bbox,
+    draw_keypoints,
+    image_grid,
+    keypoint_colors,
+    new_scene,
     save_html,
 )
 from .pose_figure import draw_pose_outlines, pose_outline  # noqa: F401

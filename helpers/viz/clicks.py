@@ -24,6 +24,7 @@ def _image_transform(ax):
     """The image drawn on ``ax``: (display -> data transform, extent (left, right, bottom, top), (W, H))."""
     if not ax.images:
         raise ValueError("the axes show no image")
+    ax.apply_aspect()  # the layout a draw would give (an image just shown changes the aspect before it is drawn)
     im = ax.images[-1]
     h, w = im.get_array().shape[:2]
     return ax.transData, im.get_extent(), (w, h)

@@ -20,8 +20,8 @@ NOTEBOOKS = REPO_ROOT / "notebooks"
 
 
 def notebook_copy(name: str, dest: Path, upto: str, replace: dict[str, str] | None = None,
-                  extra: list[str] | None = None) -> Path:
-    """Copy notebook ``name`` to ``dest`` with its cells up to the first code cell containing ``upto``.
+                  extra: list[str] | None = None, as_name: str | None = None) -> Path:
+    """Copy notebook ``name`` to ``dest`` (as ``as_name``) with its cells up to the first code cell containing ``upto``.
 
     ``replace`` maps old -> new text in that last cell (each old text must be there); ``extra`` are code cells
     appended after it. Outputs are stripped; the committed notebook is not touched.
@@ -44,7 +44,7 @@ def notebook_copy(name: str, dest: Path, upto: str, replace: dict[str, str] | No
         if c["cell_type"] == "code":
             c["outputs"], c["execution_count"] = [], None
     nb["cells"] = cells
-    out = dest / name
+    out = dest / (as_name or name)
     out.write_text(json.dumps(nb, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
     return out
 

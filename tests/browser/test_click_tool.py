@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 import pytest
-from lab_driver import kernel, kernel_json, notebook_copy, open_notebook, run_all, screenshot, wait_for
+from lab_driver import kernel_json, notebook_copy, open_notebook, run_all, screenshot, wait_for
 
 from helpers.core import io
 from helpers.core.config import DATA_SAMPLES
@@ -55,9 +55,9 @@ def _until(driver, test, what, timeout=20):
 class Mouse:
     """Real pointer input at image pixels: image -> canvas (the figure's transform) -> viewport CSS px.
 
-    The browser reports whole CSS pixels; ipympl subtracts the canvas's (fractional) corner and matplotlib keeps
-    the whole display pixel (``int``) of the result. ``aim`` picks the viewport pixel whose display pixel is the
-    one nearest the target, and says which canvas position the tool will see.
+    The browser reports whole CSS pixels; ipympl subtracts the canvas's (fractional) corner, multiplies by the
+    device pixel ratio, and matplotlib keeps the whole display pixel (``int``) of the result. ``aim`` picks the
+    viewport pixel whose display pixel is the one nearest the target, and says which canvas position the tool sees.
     """
 
     def __init__(self, driver):
@@ -76,10 +76,12 @@ class Mouse:
             if len(reads) >= 6 and all(r == now for r in reads[-6:]):
                 break
             time.sleep(0.05)
-        rect = reads[-1]
-        fig_w, fig_h = kernel_json(d, NB, "[tool.fig.bbox.width, tool.fig.bbox.height]")
-        left, top, width = rect
-        return left, top, width / fig_w, fig_h
+        left, top = reads[-1][:2]
+        # ipympl scales the offset from the canvas's corner by the device pixel ratio (not canvas width / figure
+        # width: the canvas is the figure's width cut to whole pixels, 819 CSS px for 8.2 in at 100 dpi)
+        css_per_px = 1.0 / d.execute_script("return window.devicePixelRatio || 1;")
+        fig_h = kernel_json(d, NB, "tool.fig.bbox.height")
+        return left, top, css_per_px, fig_h
 
     def at_canvas(self, canvas_xy):
         """Viewport pixels (N, 2) for canvas positions, and the canvas positions the tool will see there."""
@@ -162,12 +164,12 @@ def test_click_undo_skip_save_and_label(tool, lab, screenshots, tmp_path):
 
     aimed, hit = {}, {}
     hidden = {(frames[0], kp_ids[2])}  # shown as hidden, whatever the committed file says
-    _click_frames(mouse, driver, frames[:1], committed, kp_ids, hidden, aimed, hit)
-    # a wrong click on frame 2's first keypoint, taken back with 'u'
-    mouse.click(mouse.aim([[600, 30]])[0][0])
-    _until(driver, lambda s: s["current"] == [frames[1], kp_ids[1]], "the wrong click")
+    # a wrong click, taken back with 'u'
+    mouse.click_image([600, 30])
+    _until(driver, lambda s: s["current"] == [frames[0], kp_ids[1]], "the wrong click")
     mouse.key("u")
-    _until(driver, lambda s: s["current"] == [frames[1], kp_ids[0]], "the undo")
+    _until(driver, lambda s: s["current"] == [frames[0], kp_ids[0]], "the undo")
+    _click_frames(mouse, driver, frames[:1], committed, kp_ids, hidden, aimed, hit)
     _click_frames(mouse, driver, frames[1:2], committed, kp_ids, hidden, aimed, hit)
     _until(driver, lambda s: s["current"] == [frames[2], kp_ids[0]], "two frames clicked")
     screenshot(driver, screenshots / "03_click_tool.png")
@@ -187,7 +189,8 @@ def test_click_undo_skip_save_and_label(tool, lab, screenshots, tmp_path):
         assert np.abs(saved.frames[f][k] - target).max() <= 0.5, (f, k, saved.frames[f][k], target)
     got = np.array([saved.frames[f][k] for f, k in aimed])
     # and exactly where the mouse was: the canvas -> image chain is the one the browser and ipympl apply
-    expect = np.array(kernel_json(driver, NB, f"viz.canvas_to_image(tool.ax, {np.array(list(hit.values())).tolist()}).tolist()"))
+    seen = np.array(list(hit.values())).tolist()
+    expect = np.array(kernel_json(driver, NB, f"viz.canvas_to_image(tool.ax, {seen}).tolist()"))
     assert np.abs(got - expect).max() < 0.01
     for f, k in hidden:
         assert k not in saved.frames[f]
