@@ -2,7 +2,7 @@
 
     python bench/run_all.py [--only render pose ...] [--small]
 
-Each benchmark runs in its own process (so one's memory and threads never colour another's) and prints its own
+Each benchmark runs in its own process (so one's memory and threads never affect another's) and prints its own
 figures with their baselines measured in the same run (embree vs trimesh's fallback ray caster, batched vs
 per-frame label propagation, object-region uint8 vs naive float32 compositing, PnP vs Horn, ...). The closing
 table collects each benchmark's summary lines and wall time. Benchmarks are not part of the test suite.

@@ -2,8 +2,11 @@
 
 ``python -m helpers demo`` (what ``make demo`` runs) calibrates, recovers the marker poses, labels every frame
 from the committed clicks, composites, loads the shipped networks (or trains them with ``--train``), estimates
-poses on the validation videos with PnP and with Horn, and evaluates them. Every intermediate file is written
-in the workbook's formats under ``--out`` (default ``results/``), with ``report.md`` and the figures beside them.
+poses with PnP and with Horn, and evaluates them: on the tuning videos (``--validation``: checkpoints and every
+tuned setting were chosen on them) and, apart, on held-out test videos (``--test``: seeds and background textures
+used for nothing else, so their figures say how the pipeline does on a scene it has never seen). Every
+intermediate file is written in the workbook's formats under ``--out`` (default ``results/``), with ``report.md``
+and the figures beside them.
 
 This module orchestrates the stages through their command lines and files, so it imports the stage modules
 only when a stage runs; it is the one module that is not meant to be copied on its own.
@@ -17,20 +20,18 @@ import json
 import shutil
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .core import config, geometry, io
+from .report import make_figures, target_table, write_report
 
 __all__ = ["StageInputError", "DemoConfig", "run_demo", "main"]
 
 OUT_MARKER = ".workbook_demo"
-PAPER_TABLES = {
-    "mean": {"BG1": (0.03, (-2.275, -3.266, 0.944)), "BG2": (0.027, (-3.357, 9.561, 1.53))},
-    "peak": {"BG1": (0.036, (8.723, 10.364, 5.206)), "BG2": (0.033, (7.084, 11.057, 3.437))},
-}
 
 
 class StageInputError(FileNotFoundError):
@@ -48,10 +49,12 @@ class DemoConfig:
     out: Path = field(default_factory=lambda: config.RESULTS)
     calibration: Path | None = None
     videos: list[Path] = field(default_factory=list)
-    clicks: list[Path] = field(default_factory=list)
+    clicks: list[Path] = field(default_factory=list)  # per video: a click file, or "a.json,b.json" per segment
+    segments: list[str] = field(default_factory=list)  # per video: "-" (whole video) or "0-386,387-611"
     mesh: Path | None = None
     keypoints: Path | None = None
     validation: list[Path] = field(default_factory=list)
+    test: list[Path] = field(default_factory=list)
     checkpoints: Path | None = None
     pattern: str = "9x6"
     square_mm: float = 25.0
@@ -103,27 +106,23 @@ def _fresh(path: Path) -> Path:
 
 
 class _Timer:
+    """Stage timings: ``with timer.stage(name):`` appends (name, seconds, note) to ``rows`` and prints them."""
+
     def __init__(self):
         self.rows: list[tuple[str, float, str]] = []
 
+    @contextmanager
     def stage(self, name: str):
-        timer = self
-
-        class _Ctx:
-            def __enter__(self):
-                self.t0 = time.perf_counter()
-                print(f"[{name}] ...", flush=True)
-                self.note = ""
-                return self
-
-            def __exit__(self, exc_type, exc, tb):
-                dt = time.perf_counter() - self.t0
-                status = "failed" if exc_type else "done"
-                timer.rows.append((name, dt, self.note if not exc_type else f"{status}: {exc}"))
-                print(f"[{name}] {status} in {dt:.1f} s {self.note}", flush=True)
-                return False
-
-        return _Ctx()
+        t0, status = time.perf_counter(), "done"
+        print(f"[{name}] ...", flush=True)
+        try:
+            yield
+        except BaseException as exc:
+            status = f"failed: {exc}"
+            raise
+        finally:
+            self.rows.append((name, time.perf_counter() - t0, "" if status == "done" else status))
+            print(f"[{name}] {status} in {time.perf_counter() - t0:.1f} s", flush=True)
 
 
 def _pct(a: np.ndarray, q: float) -> float:
@@ -134,13 +133,13 @@ def _pct(a: np.ndarray, q: float) -> float:
 
 
 def _defaults(cfg: DemoConfig) -> DemoConfig:
-    gen = config.GENERATED
-    models = config.DATA_SAMPLES / "models"
+    gen, models = config.GENERATED, config.DATA_SAMPLES / "models"
     if cfg.samples:
         cfg.calibration = cfg.calibration or gen / "calibration"
         cfg.videos = cfg.videos or [gen / n for n in ("train_a", "train_b", "train_c")]
         cfg.clicks = cfg.clicks or [config.DATA_SAMPLES / "clicks" / f"{Path(v).name}.json" for v in cfg.videos]
         cfg.validation = cfg.validation or [gen / "val_bg1", gen / "val_bg2"]
+        cfg.test = cfg.test or [gen / n for n in TEST_VIDEOS]
     cfg.mesh = cfg.mesh or models / "obj_000001.ply"
     cfg.keypoints = cfg.keypoints or models / "obj_000001_keypoints.json"
     cfg.checkpoints = cfg.checkpoints or config.DATA_SAMPLES / "checkpoints"
@@ -197,13 +196,17 @@ def stage_marker_poses(cfg: DemoConfig, out: Path) -> dict:
 
 def stage_label(cfg: DemoConfig, out: Path) -> dict:
     summary = {}
-    for video, clicks in zip(cfg.videos, cfg.clicks):
+    segments = cfg.segments or ["-"] * len(cfg.videos)
+    for video, clicks, ranges in zip(cfg.videos, cfg.clicks, segments):
         poses = _require("label", out / "poses" / Path(video).name / "scene_camera.json",
                          "python -m helpers marker-poses SCENE --intrinsics intrinsics.yml --out DIR")
-        clicks = _require("label", clicks, "the notebook 03 click tool (or write the click file by hand)")
+        click_files = [_require("label", Path(c), "the notebook 03 click tool (or write the click file by hand)")
+                       for c in str(clicks).split(",")]
         dst = _fresh(out / "labels" / Path(video).name)
-        _run_cli("label", [poses.parent, "--clicks", clicks, "--keypoints", cfg.keypoints, "--mesh", cfg.mesh,
-                           "--out", dst])
+        args = [poses.parent, "--clicks", *click_files]
+        if ranges != "-":  # one click file and one frame range per segment of the video
+            args += ["--segments", *ranges.split(",")]
+        _run_cli("label", [*args, "--keypoints", cfg.keypoints, "--mesh", cfg.mesh, "--out", dst])
         summary[Path(video).name] = _label_errors(Path(video), dst) if cfg.samples else {}
     return summary
 
@@ -253,17 +256,18 @@ def stage_networks(cfg: DemoConfig, out: Path) -> dict:
     return {"checkpoints": str(ck.parent)}
 
 
+#: the held-out test videos of the samples: one per capture setting, never used for training or tuning
+TEST_VIDEOS = ("test_flat", "test_side", "test_standing", "test_bg1", "test_bg2")
 #: the estimate files of each validation video (suffix of estimates_<video>_<suffix>.csv) and their table rows
 ESTIMATES = {"pnp": "PNP", "horn": "HORN", "icp_pnp": "PNP+ICP", "icp_horn": "HORN+ICP",
              "color_pnp": "PNP+ICP+COL", "color_horn": "HORN+ICP+COL"}
 
 
-def stage_estimate(cfg: DemoConfig, out: Path) -> dict:
+def stage_estimate(cfg: DemoConfig, out: Path, videos: list[Path] | None = None) -> dict:
     summary = {}
-    for val in cfg.validation:
+    for val in cfg.validation if videos is None else videos:
         val = _require("estimate", val, "python -m helpers samples (or a validation video with depth)")
-        # the networks run once per video; their keypoints then feed PnP and Horn, without and with ICP, and with
-        # ICP + the color turn about the long axis (+ ICP again)
+        # the networks run once per video; their keypoints feed PnP and Horn, alone, +ICP, +ICP+the color turn
         predictions = _fresh(out / f"keypoints_{val.name}.json")
         _run_cli("predict", [val, "--checkpoint", cfg.checkpoints, "--out", predictions])
         for method in ESTIMATES:
@@ -278,24 +282,62 @@ def stage_estimate(cfg: DemoConfig, out: Path) -> dict:
     return summary
 
 
-def stage_evaluate(cfg: DemoConfig, out: Path) -> dict:
+def long_axis(points) -> np.ndarray:
+    """The model's long axis (3,), unit, object frame: the principal axis of the points (M, 3) with the largest
+    spread (the tool's body axis), the turn about which keypoints and depth pin least."""
+    P = np.asarray(points, dtype=np.float64)
+    return np.linalg.eigh(np.cov((P - P.mean(0)).T))[1][:, -1]
+
+
+def long_axis_turn_deg(R_gt, R_est, axis) -> float:
+    """|turn| (deg) about ``axis`` (3,) of the error rotation ``R_gt.T @ R_est`` (3, 3): the twist of its
+    swing-twist decomposition, ``2 atan2(q_xyz . axis, q_w)`` of its quaternion, in [0, 180]."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(np.asarray(R_gt).T @ np.asarray(R_est)).as_quat()
+    return abs(float(np.degrees(2 * np.arctan2(np.dot([x, y, z], axis), w)) + 180) % 360 - 180)
+
+
+def _evaluate_videos(cfg: DemoConfig, out: Path, videos: list[Path], paper_names: bool = False) -> dict:
+    """Tables I/II of every estimate file of ``videos`` (rows "<video> <method>"; BG1 / BG2 for a video so named,
+    with ``paper_names``), the shipped networks' PCK@5px per video (and pooled, ``"all"``), and per row the largest
+    turn about the long axis (deg), the frames turned more than 20 deg and the frames with a pose."""
+    from .networks.predict import evaluate_scene as keypoint_errors
     from .pose import metrics
 
-    mesh = io.read_mesh(cfg.mesh)
-    points = metrics.model_points(mesh)
-    diameter = metrics.model_diameter(points)
-    summaries = {}
-    for val in cfg.validation:
+    points = metrics.model_points(io.read_mesh(cfg.mesh))
+    diameter, axis = metrics.model_diameter(points), long_axis(points)
+    summaries, turns, pck, errs = {}, {}, {}, []
+    for val in videos:
         scene = io.BopScene(val)
         if scene.gt is None:
             continue
+        video = scene.root.name
+        kp = {f: rows[0] for f, rows in io.read_scene_kpts(out / f"keypoints_{video}.json").items()}
+        errs.append(keypoint_errors(val, kp)["errors"])
+        pck[video] = float(np.mean(errs[-1] <= 5.0))
         for method, label in ESTIMATES.items():
-            csv = _require("evaluate", out / f"estimates_{Path(val).name}_{method}.csv", "python -m helpers estimate")
-            errors = metrics.evaluate_scene(metrics.read_bop_results(csv), scene, points)
-            name = "BG1" if "bg1" in Path(val).name.lower() else "BG2" if "bg2" in Path(val).name.lower() \
-                else Path(val).name
-            summaries[f"{name} {label}"] = metrics.summarize(errors, diameter)
-    return {"summaries": summaries, "tables": metrics.format_tables(summaries)}
+            rows = metrics.read_bop_results(_require("evaluate", out / f"estimates_{video}_{method}.csv",
+                                                     "python -m helpers estimate"))
+            name = next((k for k in ("BG1", "BG2") if paper_names and k.lower() in video.lower()), video) + f" {label}"
+            summaries[name] = metrics.summarize(metrics.evaluate_scene(rows, scene, points), diameter)
+            # as metrics.evaluate_scene: per image the first of its best-scored rows (written last, so it stays)
+            best = {r["im_id"]: r["T_cam_obj"] for r in sorted(rows, key=lambda r: -r["score"])[::-1]}
+            a = np.array([long_axis_turn_deg(scene.gt[f][0].T_cam_obj[:3, :3], T[:3, :3], axis)
+                          for f, T in best.items() if scene.gt.get(f)])
+            turns[name] = {"max_deg": float(a.max(initial=0)), "n_over_20": int((a > 20).sum()), "n_frames": len(a)}
+    pck["all"] = float(np.mean(np.concatenate(errs) <= 5.0)) if errs else float("nan")
+    return {"summaries": summaries, "tables": metrics.format_tables(summaries), "pck5": pck, "long_axis": turns}
+
+
+def stage_evaluate(cfg: DemoConfig, out: Path) -> dict:
+    return _evaluate_videos(cfg, out, cfg.validation, paper_names=True)
+
+
+def stage_test(cfg: DemoConfig, out: Path) -> dict:
+    """The held-out test videos: predicted, estimated and evaluated as the tuning videos; nothing is chosen here."""
+    return {"estimate": stage_estimate(cfg, out, cfg.test), **_evaluate_videos(cfg, out, cfg.test)} \
+        if cfg.test else {}
 
 
 STAGES = [
@@ -306,144 +348,8 @@ STAGES = [
     ("networks", stage_networks),
     ("estimate", stage_estimate),
     ("evaluate", stage_evaluate),
+    ("test", stage_test),
 ]
-
-
-# --------------------------------------------------------------------------- report
-
-
-def _md_table(header: list[str], rows: list[list]) -> str:
-    def fmt(v):
-        return f"{v:.3g}" if isinstance(v, float) else str(v)
-
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
-def write_report(out: Path, results: dict, timings: list, figures: list[tuple[str, str]]) -> Path:
-    """Write ``out/report.md``: stage timings, per-stage figures and the measured tables."""
-    lines = ["# Pose-estimation workbook: demo report", "",
-             f"Mode: {'quick' if config.QUICK else 'full'}. Every number below was measured by this run.", "",
-             "## Stage timings", "", _md_table(["stage", "seconds", "note"], [[n, round(t, 1), s] for n, t, s in
-                                                                               timings]), ""]
-    if "calibrate" in results:
-        c = results["calibrate"]
-        lines += ["## Calibration", "", _md_table(list(c), [list(c.values())]), ""]
-    if "marker-poses" in results:
-        rows = [[k, *v.values()] for k, v in results["marker-poses"].items()]
-        header = ["video", *next(iter(results["marker-poses"].values())).keys()]
-        lines += ["## Marker poses against ground truth", "", _md_table(header, rows), ""]
-    if results.get("label"):
-        rows = [[k, *v.values()] for k, v in results["label"].items() if v]
-        if rows:
-            header = ["video", *next(v for v in results["label"].values() if v).keys()]
-            lines += ["## Label error (all frames, all 20 keypoints, against the twin's exact labels)", "",
-                      _md_table(header, rows), ""]
-    if "evaluate" in results:
-        lines += ["## Tables I and II: pose error on the validation videos, beside the paper's", "", "```",
-                  results["evaluate"]["tables"], "```", ""]
-    for title, rel in figures:
-        lines += [f"### {title}", "", f"![{title}]({rel})", ""]
-    missing = [n for n, _ in STAGES if n not in results]
-    if missing:
-        lines += ["## Stages not run", "", ", ".join(missing), ""]
-    return io.atomic_write_text(out / "report.md", "\n".join(lines), overwrite=True)
-
-
-def make_figures(cfg: DemoConfig, out: Path, results: dict) -> list[tuple[str, str]]:
-    """One figure per stage that ran, drawn from the files on disk; returns (title, relative path) pairs."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from . import viz
-
-    figs = []
-    fig_dir = out / "figures"
-    fig_dir.mkdir(exist_ok=True)
-
-    def save(fig, name, title):
-        path = fig_dir / f"{name}.png"
-        fig.savefig(path, dpi=90, bbox_inches="tight")
-        plt.close(fig)
-        figs.append((title, f"figures/{name}.png"))
-
-    intr_path = out / "intrinsics.yml"
-    if "calibrate" in results and intr_path.is_file():
-        intr = io.read_intrinsics(intr_path)
-        errs = np.asarray(intr.extra.get("per_view_reprojection_errors", []), float).reshape(-1)
-        if errs.size:
-            fig, ax = plt.subplots(figsize=(6, 2.6))
-            ax.bar(np.arange(errs.size), errs)
-            ax.axhline(intr.rms or 0, color="k", ls="--", label=f"overall RMS {intr.rms:.3f} px")
-            ax.set_xlabel("calibration view")
-            ax.set_ylabel("RMS reprojection error (px)")
-            ax.legend()
-            save(fig, "01_calibration", "Calibration: per-view reprojection error")
-    if "marker-poses" in results and cfg.videos:
-        video = Path(cfg.videos[0])
-        cams = io.read_scene_camera(out / "poses" / video.name / "scene_camera.json")
-        fig = plt.figure(figsize=(5, 4))
-        ax = fig.add_subplot(projection="3d")
-        c = np.array([geometry.invert_T(cam.T_cam_marker)[:3, 3] for cam in cams.values() if cam.T_cam_marker
-                      is not None])
-        if len(c):
-            ax.plot(c[:, 0], c[:, 1], c[:, 2], ".-")
-        ax.set_title(f"camera centres in the marker frame ({video.name})")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.set_zlabel("z (m)")
-        save(fig, "02_trajectory", "Marker poses: the camera trajectory")
-    if "label" in results and cfg.videos:
-        scene = io.BopScene(out / "labels" / Path(cfg.videos[0]).name)
-        fids = scene.frame_ids[:: max(1, len(scene.frame_ids) // 4)][:4]
-        fig, axes = viz.image_grid([scene.rgb(f) for f in fids], [f"frame {f}" for f in fids], cols=4)
-        for ax, f in zip(axes, fids):
-            k = scene.kpts[f][0]["keypoints"]
-            viz.draw_keypoints(ax, k[:, :2], visible=k[:, 2], size=12)
-            viz.draw_bbox(ax, scene.gt_info[f][0]["bbox_obj"])
-        save(fig, "03_labels", "Labels propagated from the clicks (keypoints and boxes)")
-    if "composite" in results and (out / "composites" / "scene_kpts.json").is_file():
-        scene = io.BopScene(out / "composites")
-        fids = scene.frame_ids[:4]
-        fig, axes = viz.image_grid([scene.rgb(f) for f in fids], [f"composite {f}" for f in fids], cols=4)
-        for ax, f in zip(axes, fids):
-            k = scene.kpts[f][0]["keypoints"]
-            viz.draw_keypoints(ax, k[:, :2], visible=k[:, 2], size=12)
-        save(fig, "04_composites", "Domain randomization: composites with their labels")
-    curves = [(Path(cfg.checkpoints) / f"{k}_curves.csv", k) for k in ("detector", "hourglass")]
-    curves = [(p, k) for p, k in curves if p.is_file()]
-    if curves:
-        fig, axes = plt.subplots(1, len(curves), figsize=(5 * len(curves), 3), squeeze=False)
-        for ax, (p, kind) in zip(axes[0], curves):
-            data = np.genfromtxt(p, delimiter=",", names=True)
-            ax.plot(data["step"], data["train_loss"], label="train loss")
-            ax.plot(data["step"], data["val_loss"], label="validation loss")
-            ax.set_yscale("log")
-            ax.set_xlabel("step")
-            ax.set_title(kind)
-            ax.legend()
-        save(fig, "05_training", "Networks: training and validation loss of the shipped checkpoints")
-    if "estimate" in results and cfg.validation:
-        from .pose import metrics
-
-        val = io.BopScene(cfg.validation[0])
-        shown = ("pnp", "horn", "icp_horn", "color_horn")
-        rows = {m: {r["im_id"]: r for r in metrics.read_bop_results(out / f"estimates_{val.root.name}_{m}.csv")}
-                for m in shown}
-        fids = [f for f in val.frame_ids if f in rows["horn"] and val.gt and f in val.gt]
-        if fids:
-            f = fids[len(fids) // 2]
-            mesh = io.read_mesh(cfg.mesh)
-            cam = val.cameras[f]
-            poses = {ESTIMATES[m]: rows[m][f]["T_cam_obj"] if f in rows[m] else None for m in shown}
-            fig = viz.draw_pose_outlines(val.rgb(f), cam.K, mesh.vertices, poses, T_gt=val.gt[f][0].T_cam_obj,
-                                         dist=cam.dist)
-            fig.suptitle(f"{val.root.name} frame {f}: each estimate's model outline (dashed) over the truth's")
-            save(fig, "06_poses", "Estimated poses: the model's outline per method, on a crop around the object")
-    return figs
 
 
 # --------------------------------------------------------------------------- entry points
@@ -460,56 +366,62 @@ def run_demo(cfg: DemoConfig) -> dict:
         ensure_samples()
     timer = _Timer()
     results: dict = {}
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:  # tqdm is a dependency; progress is optional all the same
-        def tqdm(x, **_):
-            return x
+    from tqdm.auto import tqdm
 
     for name, func in tqdm(STAGES, desc="demo", unit="stage"):
-        with timer.stage(name) as st:
+        with timer.stage(name):
             results[name] = func(cfg, out)
-            st.note = ""
-    figures = make_figures(cfg, out, results)
-    report = write_report(out, results, timer.rows, figures)
-    io.write_json(out / "demo_summary.json", json.loads(json.dumps(
-        {k: v for k, v in results.items() if k != "evaluate"}, default=str)), overwrite=True)
+    figures = make_figures(cfg, out, results, ESTIMATES)
+    report = write_report(out, results, timer.rows, figures, [n for n, _ in STAGES])
+    summary = {k: {a: b for a, b in v.items() if a != "tables"} for k, v in results.items()}  # figures, no tables
+    io.write_json(out / "demo_summary.json", json.loads(json.dumps(summary, default=str)), overwrite=True)
     print()
     if results.get("label"):
         print("Label error against the exact labels:")
         for k, v in results["label"].items():
             print(f"  {k}: " + ", ".join(f"{a} {b:.3g}" if isinstance(b, float) else f"{a} {b}" for a, b in v.items()))
     if "evaluate" in results:
-        print(results["evaluate"]["tables"])
+        print("Tuning videos:\n" + results["evaluate"]["tables"])
+    if results.get("test"):
+        print("\nHeld-out test videos:\n" + results["test"]["tables"])
+        print(target_table(results["test"], results.get("evaluate")))
     print(f"\nreport: {report}")
     return results
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m helpers demo [--out DIR] [--train] [--calibration DIR --videos DIR... --clicks FILE... ...]``."""
+    """``python -m helpers demo [--out DIR] [--train] [--calibration DIR --videos DIR... --clicks FILE... ...
+    --validation DIR... --test DIR...]``."""
     ap = argparse.ArgumentParser(prog="python -m helpers demo", description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=config.RESULTS, help="output folder (default results/)")
     ap.add_argument("--train", action="store_true", help="train the networks instead of loading the shipped ones")
     ap.add_argument("--calibration", type=Path, help="folder of checkerboard images (your own data)")
     ap.add_argument("--videos", type=Path, nargs="+", default=[], help="capture videos (BOP scene folders)")
-    ap.add_argument("--clicks", type=Path, nargs="+", default=[], help="one click file per video")
+    ap.add_argument("--clicks", nargs="+", default=[], help="per video: a click file, or one per segment "
+                    "joined by commas (a.json,b.json)")
+    ap.add_argument("--segments", nargs="+", default=[], help="per video: '-' (the whole video) or the segments' "
+                    "frame ranges joined by commas (0-386,387-611), one per click file")
     ap.add_argument("--mesh", type=Path, help="object mesh, PLY/OBJ in mm")
     ap.add_argument("--keypoints", type=Path, help="3D keypoints file (JSON or MeshLab .pp), mm")
-    ap.add_argument("--validation", type=Path, nargs="+", default=[], help="validation videos with depth")
+    ap.add_argument("--validation", type=Path, nargs="+", default=[], help="tuning videos with depth")
+    ap.add_argument("--test", type=Path, nargs="+", default=[], help="held-out test videos with depth (reported "
+                    "apart; nothing is chosen on them)")
     ap.add_argument("--checkpoints", type=Path, help="folder with detector.pt and hourglass.pt")
     ap.add_argument("--pattern", default="9x6", help="checkerboard inner corners, COLSxROWS (default 9x6)")
     ap.add_argument("--square-mm", type=float, default=25.0, help="checkerboard square side in mm (default 25)")
     ap.add_argument("--n-composites", type=int, default=0, help="number of composites (default 60 quick / 600)")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
-    own = bool(a.calibration or a.videos or a.validation)
+    own = bool(a.calibration or a.videos or a.validation or a.test)
     if own and not (a.calibration and a.videos and a.clicks and a.mesh and a.keypoints):
         raise ValueError("your own data needs --calibration, --videos, --clicks, --mesh and --keypoints "
                          "(and --validation for the pose tables)")
-    cfg = DemoConfig(out=a.out, calibration=a.calibration, videos=a.videos, clicks=a.clicks, mesh=a.mesh,
-                     keypoints=a.keypoints, validation=a.validation, checkpoints=a.checkpoints, pattern=a.pattern,
-                     square_mm=a.square_mm, train=a.train, n_composites=a.n_composites, seed=a.seed,
-                     samples=not own)
+    if a.segments and len(a.segments) != len(a.videos):
+        raise ValueError(f"give one --segments entry per --videos folder ('-' for a whole video); got "
+                         f"{len(a.segments)} for {len(a.videos)}")
+    names = ("out", "calibration", "videos", "clicks", "segments", "mesh", "keypoints", "validation", "test",
+             "checkpoints", "pattern", "square_mm", "train", "n_composites", "seed")
+    cfg = DemoConfig(**{k: getattr(a, k) for k in names}, samples=not own)
     try:
         run_demo(cfg)
     except StageInputError as e:

@@ -5,6 +5,7 @@ Three kinds of data: numpy/trimesh-synthetic scenes built here (exact answers), 
 """
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -518,3 +519,174 @@ def test_click_session_headless(tmp_path):
     assert sorted(c.frames[4]) == [0, 5] and c.frames[8][5].tolist() == [5.0, 6.0]
     with pytest.raises(FileExistsError):
         s.save(tmp_path / "c.json")
+
+
+# --------------------------------------------------------------------------- a video in segments
+
+
+@pytest.fixture(scope="module")
+def moved(tmp_path_factory):
+    """The synthetic video with the box moved from its 12th frame (id 33) on: two captures, 0-30 and 33-45."""
+    scene, mesh = make_scene(tmp_path_factory.mktemp("moved_seg"), n=16, moved_from=11)
+    kp = box_keypoints()
+    clicks = []
+    for cand, n in (([0, 6, 12, 18, 24, 30], 5), ([33, 36, 39, 42, 45], 4)):
+        frames, ks = L.choose_click_frames(scene, kp, mesh, candidates=cand, n_frames=n, n_keypoints=6)
+        clicks.append(L.simulate_clicks(scene, kp, frames, ks, 1.0, seed=len(clicks)))
+    return scene, mesh, kp, clicks
+
+
+def test_segments_label_each_capture_from_its_own_clicks(moved, tmp_path):
+    scene, mesh, kp, clicks = moved
+    seg = L.label_segments(scene, clicks, ["0-31", (32, 45)], kp, mesh, sigma_px=1.0)
+    assert seg.ranges == [(0, 31), (32, 45)] and seg.outside == []
+    assert [p.frame_ids.tolist() for p in seg.parts] == [list(range(0, 31, 3)), list(range(33, 46, 3))]
+    assert seg.frame_ids.tolist() == scene.frame_ids and seg.segment_of(33) == 1
+    for part in seg.parts:  # each capture's labels are as good as a one-capture video's
+        err = L.label_errors(part, scene)
+        assert np.median(err["px"]) < 1.0 and np.percentile(err["px"], 95) < 2.0
+    one = L.label_scene(scene, clicks[0], kp, mesh, sigma_px=1.0)  # one T_marker_obj for the whole video
+    assert np.median(L.label_errors(one, scene)["px"][11:]) > 10
+    rep = L.segments_report(seg, scene, mesh, sigma_px=1.0, n_mc=10)
+    assert [s["frame_range"] for s in rep["segments"]] == [[0, 31], [32, 45]]
+    assert rep["flagged"]["object_moved"] == [] and rep["n_frames_labelled"] == 16
+    assert rep["segments"][1]["next_frame"]["frame"] in range(32, 46)
+    out = L.write_segment_labels(seg, scene, tmp_path / "labels", mesh, report=rep, names=kp.names)
+    s = io.BopScene(out)
+    assert s.frame_ids == scene.frame_ids  # one scene, every frame
+    for part in seg.parts:
+        for i, f in enumerate(part.frame_ids):
+            np.testing.assert_allclose(s.gt[int(f)][0].T_cam_obj, part.T_cam_obj[i], atol=1e-6)
+    assert io.read_json(out / "label_report.json")["segments"][0]["frame_range"] == [0, 31]
+    assert len(io.read_json(out / "coco_keypoints.json")["images"]) == 16
+
+
+def test_one_segment_over_the_whole_video_is_label_scene(synth):
+    scene, mesh, kp, clicks = synth
+    seg = L.label_segments(scene, [clicks], ["0-45"], kp, mesh)
+    one = L.label_scene(scene, clicks, kp, mesh)
+    np.testing.assert_array_equal(seg.parts[0].keypoints, one.keypoints)
+    np.testing.assert_array_equal(seg.parts[0].T_marker_obj, one.T_marker_obj)
+    first = min(clicks.frames)  # the frames before the first clicked one in no segment: not labelled
+    part = L.label_segments(scene, [clicks], [f"{first}-45"], kp, mesh)
+    assert first > 0 and part.outside == list(range(0, first, 3)) and part.frame_ids.min() == first
+
+
+def test_segments_bad_input_names_the_value_and_writes_nothing(moved, tmp_path, capsys):
+    scene, mesh, kp, (c0, c1) = moved
+    io.write_keypoints(tmp_path / "kp.json", kp)
+    mesh_mm = mesh.copy()
+    mesh_mm.apply_scale(1000.0)
+    mesh_mm.export(tmp_path / "obj_000003.ply")
+    io.write_clicks(tmp_path / "a.json", c0)
+    io.write_clicks(tmp_path / "b.json", c1)
+    io.write_clicks(tmp_path / "empty.json", io.Clicks(3, {}))
+    out = tmp_path / "out"
+    base = ["label", str(scene.root), "--keypoints", str(tmp_path / "kp.json"), "--out", str(out), "--mc-samples", "5"]
+    a, b, empty = (str(tmp_path / n) for n in ("a.json", "b.json", "empty.json"))
+    first_b = min(c1.frames)
+    cases = [
+        (["--clicks", a, empty, "--segments", "0-31", "32-45"], r"segment 32-45 has no clicks \(.*empty.json"),
+        (["--clicks", a, b, "--segments", "0-33", "30-45"], r"segments 0-33 and 30-45 overlap \(frames 30-33\)"),
+        (["--clicks", a, b, "--segments", "0-31", "40-45"],
+         rf"b.json: clicks on frame {first_b}, outside its segment 40-45"),
+        (["--clicks", a, b, "--segments", "0-31"], r"2 click files but 1 segments \(0-31\)"),
+        (["--clicks", a, b, "--segments", "0-31", "32-45", "46-50"], r"2 click files but 3 segments"),
+        (["--clicks", a, b], r"2 click files need --segments"),
+        (["--clicks", a, b, "--segments", "0-31", "32:45"], r"segment '32:45' is not a frame range FIRST-LAST"),
+        (["--clicks", a, b, "--segments", "0-31", "45-32"], r"segment '45-32': the first frame \(45\) must be"),
+        (["--clicks", a, b, "--segments", "0-31", "32-40-45"], r"segment .32-40-45. is not a frame range"),
+    ]
+    for extra, msg in cases:
+        assert cli(base + extra) == 1, extra
+        err = capsys.readouterr().err
+        assert re.search(msg, err), (extra, err)
+        assert not out.exists(), extra  # nothing written
+    # The library refuses the same (the CLI calls it).
+    with pytest.raises(ValueError, match="overlap"):
+        L.label_segments(scene, [c0, c1], ["0-33", "30-45"], kp, mesh)
+    with pytest.raises(ValueError, match=rf"click file 2: clicks on frame {first_b}, outside its segment 40-45"):
+        L.label_segments(scene, [c0, c1], ["0-31", (40, 45)], kp, mesh)
+    with pytest.raises(ValueError, match=r"different objects \(obj_id \[3, 4\]\)"):
+        L.label_segments(scene, [c0, io.Clicks(4, c1.frames)], ["0-31", "32-45"], kp, mesh)
+
+
+def test_cli_in_segments(moved, tmp_path, capsys):
+    scene, mesh, kp, (c0, c1) = moved
+    io.write_keypoints(tmp_path / "kp.json", kp)
+    io.write_clicks(tmp_path / "a.json", c0)
+    io.write_clicks(tmp_path / "b.json", c1)
+    out = tmp_path / "out"
+    assert cli(["label", str(scene.root), "--clicks", str(tmp_path / "a.json"), str(tmp_path / "b.json"),
+                "--segments", "0-31", "32-45", "--keypoints", str(tmp_path / "kp.json"), "--out", str(out),
+                "--mc-samples", "5", "--no-appearance", "--no-occlusion"]) == 0
+    text = capsys.readouterr().out
+    assert "labelled 16 frames" in text and "in 2 segments" in text and "segment 32-45" in text
+    rep = io.read_json(out / "label_report.json")
+    assert rep["n_segments"] == 2 and rep["segments"][1]["frame_range"] == [32, 45]
+    truth = {f: scene.gt[f][0].T_cam_obj for f in scene.frame_ids}
+    got = io.BopScene(out).gt
+    assert max(1000 * np.linalg.norm(got[f][0].T_cam_obj[:3, 3] - truth[f][:3, 3]) for f in truth) < 3.0
+
+
+def _doubled_with_a_move(src, root, T_move):
+    """The twin video twice in one scene: frames f and f + 1000, the object moved by ``T_move`` (marker frame)
+    in the second copy (the camera poses change by T_move^-1, the images stay: the camera sees the same)."""
+    cams, gt = {}, {}
+    for f in src.frame_ids:
+        cam = src.cameras[f]
+        cams[f] = cam
+        cams[f + 1000] = io.Camera(K=cam.K, depth_scale=cam.depth_scale, dist=cam.dist,
+                                   T_cam_marker=cam.T_cam_marker @ g.invert_T(T_move))
+        gt[f] = gt[f + 1000] = src.gt[f]
+        for sub in ("rgb", "depth"):
+            (root / sub).mkdir(parents=True, exist_ok=True)
+            for fid in (f, f + 1000):
+                (root / sub / f"{fid:06d}.png").symlink_to(src.root / sub / f"{f:06d}.png")
+    io.write_scene_camera(root / "scene_camera.json", cams)
+    io.write_scene_gt(root / "scene_gt.json", gt)
+    return io.BopScene(root)
+
+
+def test_twin_two_segments_with_the_same_clicks_give_the_same_labels(tmp_path):
+    scene = _twin("train_a")
+    clicks = io.read_clicks(config.DATA_SAMPLES / "clicks" / "train_a.json")
+    kp = io.read_keypoints(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json")
+    mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
+    T_move = g.make_T(g.R_from_rpy(0.0, 0.0, 1.2), [0.04, -0.03, 0.0])
+    two = _doubled_with_a_move(scene, tmp_path / "twice", T_move)
+    shifted = io.Clicks(clicks.obj_id, {f + 1000: kps for f, kps in clicks.frames.items()})
+    seg = L.label_segments(two, [clicks, shifted], ["0-999", "1000-1999"], kp, mesh)
+    one = L.label_scene(scene, clicks, kp, mesh)
+    for part in seg.parts:
+        np.testing.assert_allclose(part.keypoints, one.keypoints, atol=1e-6)
+        np.testing.assert_allclose(part.T_cam_obj, one.T_cam_obj, atol=1e-7)  # cameras re-written in mm
+        np.testing.assert_array_equal(part.visible, one.visible)
+    np.testing.assert_allclose(seg.parts[1].T_marker_obj, T_move @ one.T_marker_obj, atol=1e-7)
+    whole = L.label_scene(two, clicks, kp, mesh)  # one segment: the moved copy's labels are wrong
+    assert np.median(L.label_errors(whole, two)["px"][len(scene.frame_ids):]) > 20
+
+
+def test_lmo_segments_one_per_arrangement(lmo):
+    """LM-O's table is rearranged twice (obj 10 relative to obj 6 jumps after frames 387 and 589): a segment per
+    arrangement, each from simulated 2 px clicks on its own frames, labels each arrangement."""
+    scene, kp, mesh, _, _, _ = lmo
+    ranges, plan = [(0, 395), (396, 596), (597, 611)], [(5, 6), (5, 5), (2, 4)]  # the last shows obj 10 twice
+    clicks = []
+    for (a, b), (n_frames, n_kp) in zip(ranges, plan):
+        cand = [f for f in scene.frame_ids if a <= f <= b]
+        frames, ks = L.choose_click_frames(scene, kp, mesh, n_frames=n_frames, n_keypoints=n_kp, candidates=cand)
+        clicks.append(L.simulate_clicks(scene, kp, frames, ks, noise_px=2.0, seed=0))
+    seg = L.label_segments(scene, clicks, ranges, kp, mesh)
+    one = L.label_errors(L.label_scene(scene, clicks[0], kp, mesh), scene)
+    for r, part in zip(ranges, seg.parts):
+        err = L.label_errors(part, scene)
+        e, sel = err["px"], (one["frame_ids"] >= r[0]) & (one["frame_ids"] <= r[1])
+        print(f"LM-O {r[0]}-{r[1]}: {len(err['frame_ids'])} frames with ground truth, median {np.median(e):.2f} px, "
+              f"p95 {np.percentile(e, 95):.2f} px; one T_marker_obj for the video: median "
+              f"{np.median(one['px'][sel]):.2f} px")
+    e1, e2, e3 = (L.label_errors(p, scene)["px"] for p in seg.parts)
+    assert np.median(e1) < 1.5 and np.percentile(e1, 95) < 4.5  # the label target, in both long arrangements
+    assert np.median(e2) < 1.5 and np.percentile(e2, 95) < 4.5
+    assert np.median(e3) < 3.5  # 2 frames 4 degrees apart: the measured 3.10 px
+    assert np.median(one["px"][one["frame_ids"] > 395]) > 30  # one segment: the rearranged frames are wrong

@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from helpers.core import geometry as g
-from helpers.core import io as bio
+from helpers.core import io
 from helpers.pose import metrics
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
@@ -113,10 +113,10 @@ def test_read_bop_results_rejects_bad_files(tmp_path):
 
 
 def _scene(root):
-    cams = {0: bio.Camera(K=K), 4: bio.Camera(K=K), 8: bio.Camera(K=K)}
+    cams = {0: io.Camera(K=K), 4: io.Camera(K=K), 8: io.Camera(K=K)}
     T_gt = T_of((0.1, -0.2, 0.3), (0.02, -0.01, 0.7))
-    bio.write_scene_camera(root / "scene_camera.json", cams)
-    bio.write_scene_gt(root / "scene_gt.json", {f: [bio.GTInstance(1, T_gt)] for f in cams})
+    io.write_scene_camera(root / "scene_camera.json", cams)
+    io.write_scene_gt(root / "scene_gt.json", {f: [io.GTInstance(1, T_gt)] for f in cams})
     mesh = trimesh.creation.box(extents=(290.0, 110.0, 70.0))  # mm, as BOP files are
     mesh.export(root / "obj.ply")
     return T_gt
@@ -134,12 +134,12 @@ def test_evaluate_scene_and_cli(tmp_path, capsys):
         t = " ".join(f"{x:.4f}" for x in T_est[:3, 3] * 1000)
         lines.append(f"0,{fid},1,{score},{R},{t},0.01")
     csv.write_text("\n".join(lines) + "\n")
-    scene = bio.BopScene(root)
-    pts = metrics.model_points(bio.read_mesh(root / "obj.ply"))
+    scene = io.BopScene(root)
+    pts = metrics.model_points(io.read_mesh(root / "obj.ply"))
     errs = metrics.evaluate_scene(metrics.read_bop_results(csv), scene, pts)
     assert [e.im_id for e in errs] == [0, 4, 8] and [e.ok for e in errs] == [True, True, False]
     assert errs[0].t_err == pytest.approx(0.005, abs=1e-6) and errs[0].add == pytest.approx(0.005, abs=1e-6)
     assert metrics.main([str(csv), str(root), "--mesh", str(root / "obj.ply"), "--json", str(tmp_path / "e.json")]) == 0
     out = capsys.readouterr().out
     assert "paper BG2" in out and "1/3" in out and "frames without a pose (1): [8]" in out
-    assert bio.read_json(tmp_path / "e.json")["summary"]["n_failed"] == 1
+    assert io.read_json(tmp_path / "e.json")["summary"]["n_failed"] == 1

@@ -45,14 +45,11 @@ def test_two_skew_rays_midpoint_hand_computed():
     np.testing.assert_allclose(d, [0.5, 0.5], atol=1e-12)
 
 
-def test_direction_scale_does_not_matter_and_weights_pull():
+def test_direction_scale_does_not_matter():
     o = [[0, 0, 0], [0, 0, 1]]
     Q1, _ = triangulate_rays(o, [[1, 0, 0], [0, 1, 0]])
     Q2, _ = triangulate_rays(o, [[5, 0, 0], [0, 0.1, 0]])
     np.testing.assert_allclose(Q1, Q2, atol=1e-12)
-    # A heavy weight on the second ray pulls the point onto it (z -> 1).
-    Qw, dw = triangulate_rays(o, [[1, 0, 0], [0, 1, 0]], weights=[1.0, 1e6])
-    assert Qw[2] == pytest.approx(1.0, abs=1e-5) and dw[1] < 1e-5
 
 
 @settings(max_examples=40, deadline=None)
@@ -87,8 +84,6 @@ def test_bad_ray_input():
         triangulate_rays([[0, 0, 0], [1, 0, 0]], [[0, 0, 1]])
     with pytest.raises(ValueError, match="non-zero"):
         ray_angles_deg([[0, 0, 0], [0, 0, 1]])
-    with pytest.raises(ValueError, match="weights"):
-        triangulate_rays([[0, 0, 0], [0, 0, 1]], [[1, 0, 0], [0, 1, 0]], weights=[-1, 1])
 
 
 # --------------------------------------------------------------------------- against OpenCV's linear DLT
@@ -143,8 +138,6 @@ def test_covariance_matches_monte_carlo():
     ev_e = np.linalg.eigvalsh(emp)
     ev_p = np.linalg.eigvalsh(pred)
     np.testing.assert_allclose(np.sqrt(ev_p), np.sqrt(ev_e), rtol=0.25)
-    with pytest.raises(ValueError, match="sigma_perp"):
-        triangulation_covariance(np.vstack(O), np.vstack(D), X)
 
 
 # --------------------------------------------------------------------------- clicks

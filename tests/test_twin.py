@@ -302,6 +302,51 @@ def test_settings_differ_in_pose_light_and_table():
         assert v[:, 1].max() < y0
 
 
+def test_test_videos_are_held_out():
+    """The test videos: one per capture setting, the setting's pose, light and orbit, seeds used by no other video,
+    and table/surround textures that are procedural, used by no other setting, and none of the photos the other
+    videos or the compositing stage use."""
+    from helpers.compositing import SKIMAGE_PHOTOS
+
+    test = {n: v for n, v in twin.SAMPLE_SCENES.items() if n.startswith("test_")}
+    others = {n: v for n, v in twin.SAMPLE_SCENES.items() if not n.startswith("test_")}
+    assert sorted(test) == ["test_bg1", "test_bg2", "test_flat", "test_side", "test_standing"]
+    seeds = [seed for _, seed in twin.SAMPLE_SCENES.values()] + [twin.CALIBRATION_SEED]
+    assert len(set(seeds)) == len(seeds) and all(seed >= 9201 for _, seed in test.values())
+    used_elsewhere = {t for n, st in twin.SETTINGS.items() if not n.startswith("test_")
+                      for t in (st.table, st.surround)}
+    held = set()
+    for name, (setting, _) in test.items():
+        st = twin.SETTINGS[setting]
+        base = twin.SETTINGS[name.removeprefix("test_")]
+        assert replace(st, name=base.name, table=base.table, surround=base.surround) == base
+        held |= {st.table, st.surround}
+    assert held <= set(twin.HELD_OUT_TEXTURES) and len(held) == 2 * len(test)
+    assert not held & used_elsewhere and all(n.startswith("heldout_") for n in held)
+    assert not held & {Path(p).stem for p in SKIMAGE_PHOTOS}
+    assert {twin.SETTINGS[s].table for s, _ in others.values()}.isdisjoint(twin.HELD_OUT_TEXTURES)
+    # and in pixels: no held-out texture resembles any photo the compositing stage or the other videos use
+    import skimage.data
+
+    folder = Path(skimage.data.__file__).parent
+    photos = [cv2.imread(str(folder / n), cv2.IMREAD_GRAYSCALE) for n in SKIMAGE_PHOTOS if (folder / n).is_file()]
+    photos += [twin.load_texture(t).mean(-1) for t in used_elsewhere]
+
+    def unit(img):
+        g = cv2.resize(np.asarray(img, np.float32), (128, 128), interpolation=cv2.INTER_AREA).ravel()
+        g = g - g.mean()
+        return g / (np.linalg.norm(g) + 1e-9)
+
+    refs = np.stack([unit(p) for p in photos])
+    for name in held:
+        tex = twin.load_texture(name)
+        assert tex.shape == (512, 512, 3) and tex.dtype == np.float32 and 0 <= tex.min() and tex.max() <= 1
+        np.testing.assert_array_equal(tex, twin.held_out_texture(name))  # seeded by its name
+        assert np.abs(refs @ unit(tex.mean(-1))).max() < 0.5, name
+    with pytest.raises(ValueError, match="unknown held-out texture"):
+        twin.held_out_texture("coffee")
+
+
 def test_orbit_keeps_board_and_object_in_view():
     for name, seed in twin.SAMPLE_SCENES.values():
         sc = twin.make_scene(name, seed, 100)
@@ -551,6 +596,15 @@ def test_render_samples_noop_and_swap(tmp_path, monkeypatch):
     plan2["scenes"]["train_a"]["frame_ids"] = [18, 36]
     twin.render_samples(out, plan=plan2, progress=False)
     assert (out / "train_a" / "rgb" / "000036.png").is_file()
+    # a video added to the plan is rendered; the unchanged ones are kept as they are (the same files)
+    kept = (out / "train_a" / "rgb" / "000036.png").stat()
+    plan3 = json.loads(json.dumps(plan2))
+    plan3["scenes"]["test_flat"] = {"setting": "test_flat", "seed": 9201, "n_frames": 40, "frame_ids": [0]}
+    twin.render_samples(out, plan=plan3, progress=False)
+    assert (out / "test_flat" / "rgb" / "000000.png").is_file()
+    now = (out / "train_a" / "rgb" / "000036.png").stat()
+    assert (now.st_ino, now.st_mtime_ns) == (kept.st_ino, kept.st_mtime_ns)
+    assert json.loads((out / ".complete").read_text())["scenes"] == plan3["scenes"]
     left = sorted(p.name for p in tmp_path.iterdir() if p.is_dir())
     assert left == ["gen"], f"temporary folders left behind: {left}"
     # quick frames equal the same frames of the samples (when they are rendered)
@@ -563,11 +617,14 @@ def test_render_samples_noop_and_swap(tmp_path, monkeypatch):
 
 def test_sample_plan_quick_is_a_subset_of_full():
     q, f = twin.sample_plan(True), twin.sample_plan(False)
-    for name in ("train_a", "train_b", "train_c", "val_bg1", "val_bg2"):
+    assert list(q["scenes"]) == list(f["scenes"]) == list(twin.SAMPLE_SCENES)
+    for name in twin.SAMPLE_SCENES:
         assert set(q["scenes"][name]["frame_ids"]) < set(f["scenes"][name]["frame_ids"])
         assert q["scenes"][name]["n_frames"] == f["scenes"][name]["n_frames"]
     assert len(f["scenes"]["train_a"]["frame_ids"]) == 300  # the paper's videos: 300 frames on average
     assert len(f["scenes"]["val_bg1"]["frame_ids"]) == 100
+    for name in ("test_flat", "test_side", "test_standing", "test_bg1", "test_bg2"):
+        assert len(f["scenes"][name]["frame_ids"]) == 40 and len(q["scenes"][name]["frame_ids"]) == 4
     assert 12 <= len(q["scenes"]["train_a"]["frame_ids"]) <= 20
     assert 10 <= len(q["scenes"]["val_bg1"]["frame_ids"]) <= 14
     # both modes calibrate from all 15 views: fewer leave fx uncertain by ~0.1 % (1.5 mm at the board)

@@ -3,9 +3,9 @@
 The paper's method: :mod:`.triangulation` (Eq. 3) and :mod:`.labels` (Horn, propagation, box, hull mask,
 writing). Beyond it, each in a module named for what it adds: :mod:`.visibility` (ray-cast keypoint
 visibility, exact silhouettes), :mod:`.uncertainty` (predicted label error, next frame to click),
-:mod:`.label_report` (the label-quality report), :mod:`.click_planning` (which frames to click, simulated
-clicks), :mod:`.ground_truth` (labels against known poses), :mod:`.click_session` (the click tool's state),
-:mod:`.cli` (``python -m helpers label``).
+:mod:`.label_report` (the label-quality report), :mod:`.segments` (a video in segments, each capture from its own
+clicks), :mod:`.click_planning` (which frames to click, simulated clicks), :mod:`.ground_truth` (labels against
+known poses), :mod:`.click_session` (the click tool's state), :mod:`.cli` (``python -m helpers label``).
 
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
@@ -28,7 +28,6 @@ from .ground_truth import (  # noqa: F401
 from .label_report import (  # noqa: F401
     CONFIRM_PEAK_Z,
     CONFIRM_SHIFT_PX,
-    RELIABLE_MARKER_STATUS,
     appearance_scores,
     label_report,
 )
@@ -39,12 +38,21 @@ from .labels import (  # noqa: F401
     coco_keypoints,
     fit_T_marker_obj,
     label_scene,
-    labels_box_corners,
     propagate,
-    refine_T_marker_obj,
     scene_image_size,
     stack_dists,
     write_labels,
+)
+from .refinement import (  # noqa: F401
+    refine_T_marker_obj,
+)
+from .segments import (  # noqa: F401
+    SegmentedLabels,
+    check_segments,
+    label_segments,
+    parse_frame_range,
+    segments_report,
+    write_segment_labels,
 )
 from .triangulation import (  # noqa: F401
     MIN_RAY_ANGLE_DEG,
@@ -60,6 +68,7 @@ from .uncertainty import (  # noqa: F401
     ml_pose_covariance,
     monte_carlo_uncertainty,
     next_frame_to_annotate,
+    pixel_sigma,
     pixel_sigma_linear,
     pose_jacobians,
 )

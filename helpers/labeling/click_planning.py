@@ -18,7 +18,7 @@ from ..core import io
 from ..core.geometry import invert_T, project_points, transform_points
 from .ground_truth import ground_truth_pose
 from .labels import scene_image_size
-from .uncertainty import pose_jacobians
+from .uncertainty import pixel_sigma, pose_jacobians
 from .visibility import MeshCaster, keypoint_visibility
 
 __all__ = [
@@ -32,19 +32,11 @@ __all__ = [
 
 def simulate_clicks(scene, keypoints: io.Keypoints, frames: Sequence[int], kp_indices: Sequence[int],
                     noise_px: float = 2.0, seed: int = 0, obj_id: int | None = None) -> io.Clicks:
-    """Clicks a careful annotator would make, from ground truth: the GT projection of each keypoint plus noise.
+    """Clicks a careful annotator would make: the ground-truth projection of each keypoint plus noise.
 
-    Parameters
-    ----------
-    scene : BopScene (or folder) with scene_gt.json (the true ``T_cam_obj``) and scene_camera.json (K, dist).
-    keypoints : model keypoints; ``obj_id`` defaults to ``keypoints.obj_id``.
-    frames, kp_indices : which frames and keypoints to click.
-    noise_px : standard deviation (px) of isotropic Gaussian click noise.
-    seed : seed of the noise.
-
-    Returns
-    -------
-    io.Clicks with ``frames[f][k] = uv`` (as captured, i.e. with the lens distortion of the images).
+    ``scene`` (BopScene or folder) has scene_gt.json; ``frames``, ``kp_indices`` say what to click; ``noise_px``
+    the standard deviation (px) of isotropic Gaussian noise (``seed``). Returns io.Clicks with
+    ``frames[f][k] = uv`` (on the images as captured, lens distortion included).
     """
     if not isinstance(scene, io.BopScene):
         scene = io.BopScene(scene)
@@ -80,9 +72,7 @@ def _choose_by_uncertainty(vis, P, n, n_kp, sigma_px, max_combos, T_cam_obj, Ks,
     G_eval = G[eval_sel]
 
     def predicted(info):
-        cov6 = sigma_px**2 * np.linalg.pinv(info)
-        var = np.einsum("fnad,de,fnae->fn", G_eval, cov6, G_eval)
-        return float(np.mean(np.sqrt(np.mean(np.maximum(var, 0), axis=1))))
+        return float(np.mean(pixel_sigma(G_eval, sigma_px**2 * np.linalg.pinv(info))))
 
     def score(c, all_subsets=True):
         common = np.flatnonzero(np.logical_and.reduce(vis[c]))

@@ -10,7 +10,6 @@ and the next frame worth annotating.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -18,7 +17,8 @@ import numpy as np
 
 from ..core import io
 from ..core.geometry import project_points, transform_points
-from .labels import LabelSet, fit_T_marker_obj, refine_T_marker_obj
+from .labels import LabelSet, fit_T_marker_obj
+from .refinement import refine_T_marker_obj
 from .triangulation import MIN_RAY_ANGLE_DEG
 from .uncertainty import (
     linear_pose_covariance,
@@ -29,7 +29,7 @@ from .uncertainty import (
 )
 from .visibility import DEPTH_TOL, SELF_OCCLUSION_EPS, MeshCaster, keypoint_visibility, render_object
 
-__all__ = ["CONFIRM_PEAK_Z", "CONFIRM_SHIFT_PX", "RELIABLE_MARKER_STATUS", "appearance_scores", "label_report"]
+__all__ = ["CONFIRM_PEAK_Z", "CONFIRM_SHIFT_PX", "appearance_scores", "label_report"]
 
 #: The appearance test confirms a frame when the label's score peaks (robust z) within this many px of the label.
 CONFIRM_PEAK_Z = 1.8
@@ -39,23 +39,18 @@ CONFIRM_SHIFT_PX = 7.0
 # --------------------------------------------------------------------------- is the object still there?
 
 
-def appearance_scores(scene, labels: LabelSet, mesh, reference_frames: Sequence[int] | None = None,
-                      n_samples: int = 1500, max_shift_px: int = 24, step_px: int = 3, seed: int = 0,
-                      color_tol: float = 25.0) -> dict:
-    """Image evidence, per labelled frame, that the object is where its label puts it.
+def appearance_scores(scene, labels: LabelSet, mesh, n_samples: int = 1500, max_shift_px: int = 24,
+                      step_px: int = 3, seed: int = 0, color_tol: float = 25.0) -> dict:
+    """Image evidence, per labelled frame (F,), that the object is where its label puts it.
 
-    The model's surface is sampled (``n_samples`` points); each point's color is read in the reference
-    frames (the clicked ones, where the clicks vouch for the pose) where it is visible, and the median kept.
-    In every frame the visible points are projected with the label's pose and their colors compared with the
-    reference (after a per-frame gain); the score is the fraction that match within ``color_tol``. The same
-    score is computed with the projections shifted by every offset up to ``max_shift_px``: if the object is
-    there, the unshifted score is a peak; if it moved, it is not. Returns per frame ``score`` (match fraction
-    at the label), ``peak_z`` (the label's score above the median over shifts, in robust standard deviations),
-    ``best_shift_px`` (|offset| of the best score) and ``n_points`` (points compared; few means not
-    verifiable), plus ``confirmed`` (bool): peak_z >= CONFIRM_PEAK_Z and best shift <= CONFIRM_SHIFT_PX, with
-    >= 50 points.
-    Where a depth image exists, ``free_space`` is the fraction of model pixels where the measured depth is
-    behind the model (the camera sees through the labelled object: it is not there).
+    ``n_samples`` surface points get a reference color: their median over the clicked frames (where the clicks
+    vouch for the pose) that see them. In every frame the visible points, projected with the label's pose,
+    are compared with it (after a per-frame gain): ``score`` is the fraction within ``color_tol``. Shifting
+    the projections by every offset up to ``max_shift_px``, the label is a peak if the object is there:
+    ``peak_z`` (the label's score above the median over shifts, robust sigmas), ``best_shift_px``,
+    ``n_points`` (points compared) and ``confirmed`` (peak_z >= CONFIRM_PEAK_Z, best shift <=
+    CONFIRM_SHIFT_PX, >= 50 points). With depth, ``free_space`` is the fraction of model pixels where the
+    measured depth is behind the model (the camera sees through it: it is not there).
     """
     import trimesh
 
@@ -65,7 +60,7 @@ def appearance_scores(scene, labels: LabelSet, mesh, reference_frames: Sequence[
     pts, face = trimesh.sample.sample_surface(mesh, n_samples, seed=seed)
     nrm = mesh.face_normals[face]
     F, M = len(labels.frame_ids), len(pts)
-    refs = list(labels.clicks.frames) if reference_frames is None else list(reference_frames)
+    refs = list(labels.clicks.frames)
     sh = np.arange(-max_shift_px, max_shift_px + 1, step_px, dtype=np.float32)
     S = np.stack(np.meshgrid(sh, sh), -1).reshape(-1, 2)
     k0 = int(np.flatnonzero((S == 0).all(axis=1))[0])
@@ -185,41 +180,25 @@ def _moved_frames(labels: LabelSet, app: dict, p_confirm_in: float = 0.6, p_conf
 
 
 def _read_marker_status(scene) -> dict[int, dict]:
-    """Per-frame marker status: ``marker_status.json`` of the marker-poses step, else scene_camera's extra key.
-
-    Accepted: ``{"frames": {"<fid>": {"status": "found" | "partial" | "rejected", "reprojection_rms_px": ...}}}``
-    (what :mod:`helpers.calibration.markers` writes), a plain ``{"<fid>": {...}}``, or ``"marker_status"`` per frame in
-    scene_camera.json. Absent: no frame is known to be unreliable.
-    """
+    """Per-frame marker status: the ``frames`` of ``marker_status.json`` (:mod:`helpers.calibration.markers`),
+    else the ``marker_status`` that step also writes into scene_camera.json; absent: none is unreliable."""
     p = Path(scene.root) / "marker_status.json"
-    out: dict[int, dict] = {}
-    if p.is_file():
-        data = io.read_json(p)
-        data = data.get("frames", data) if isinstance(data, dict) else {}
-        for k, v in data.items():
-            try:
-                out[int(k)] = v if isinstance(v, dict) else {"status": str(v)}
-            except (TypeError, ValueError):
-                continue
+    out = {int(k): v for k, v in io.read_json(p)["frames"].items()} if p.is_file() else {}
     for f, cam in scene.cameras.items():
         if f not in out and "marker_status" in cam.extra:
             out[f] = {"status": str(cam.extra["marker_status"])}
     return out
 
 
-#: Marker statuses that count as reliable (helpers.calibration.markers: "found"; "partial" boards are flagged).
-RELIABLE_MARKER_STATUS = ("found", "ok", "good", "detected")
-
-
 def _marker_unreliable(entry: dict, max_reproj_px: float) -> str | None:
+    """Why a frame's marker pose is unreliable (any status but "found", or a large reprojection), else None."""
     st = entry.get("status")
-    if isinstance(st, str) and st.lower() not in RELIABLE_MARKER_STATUS:
+    if st != "found":
         reason = entry.get("reason")
         return f"marker status {st!r}" + (f" ({reason})" if reason else "")
-    for key in ("reprojection_rms_px", "rms_px", "reprojection_px"):
-        v = entry.get(key)
-        if isinstance(v, (int, float)) and v > max_reproj_px:
-            return f"marker reprojection {v:.2f} px > {max_reproj_px:g} px"
+    v = entry.get("reprojection_rms_px")
+    if v is not None and v > max_reproj_px:
+        return f"marker reprojection {v:.2f} px > {max_reproj_px:g} px"
     return None
 
 
@@ -266,13 +245,11 @@ def label_report(labels: LabelSet, scene, mesh=None, *, sigma_px: float = 2.0, m
                  max_marker_reproj_px: float = 1.0, min_angle_deg: float = MIN_RAY_ANGLE_DEG) -> dict:
     """The label-quality report (``label_report.json``); also stored in ``labels.report``.
 
-    Sections: ``clicks`` (residual of every click against its triangulated point and against the final
-    label), ``keypoints`` (per triangulated keypoint: views, widest ray angle, ray distances, 1-sigma axes of
-    its covariance, Horn residual), ``horn`` (RMS and a chi-square consistency test of the fit),
-    ``uncertainty`` (Monte Carlo, :func:`monte_carlo_uncertainty`), ``leave_one_out`` (each clicked frame
-    tested against the others), ``frames`` (per frame: predicted sigma, appearance evidence, flags),
-    ``flagged`` (frame lists: ``no_camera_pose``, ``marker_unreliable``, ``object_moved``,
-    ``clicked_frame_inconsistent``), and ``next_frame`` (the frame worth annotating next, with a ranking).
+    Sections: ``clicks`` (each click's residual against its triangulated point and the label), ``keypoints``
+    (views, widest ray angle, ray distances, covariance axes, Horn residual), ``horn`` (RMS, chi-square test),
+    ``uncertainty`` (Monte Carlo), ``leave_one_out``, ``frames`` (predicted sigma, appearance, flags),
+    ``flagged`` (``no_camera_pose``, ``marker_unreliable``, ``object_moved``, ``clicked_frame_inconsistent``)
+    and ``next_frame`` (with a ranking).
     """
     from scipy.stats import chi2
 

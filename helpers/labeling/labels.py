@@ -13,8 +13,7 @@ Outputs (:func:`write_labels`, the ``label`` step) form a BOP scene:
 ``depth/`` linked to the source.
 
 Beyond the paper, and marked where they enter: each keypoint's visibility flag (:mod:`.visibility`), and
-``label_scene(refine=True)`` (the default), which refines Horn's ``T_marker_obj`` on the clicks' reprojection
-error (the maximum-likelihood pose given the camera poses); ``refine=False`` is the paper's method.
+``label_scene(refine=True)`` (the default), which refines Horn's pose on the clicks (:mod:`.refinement`).
 """
 from __future__ import annotations
 
@@ -27,7 +26,7 @@ import cv2
 import numpy as np
 
 from ..core import io
-from ..core.geometry import R_from_rvec, as_dist, make_T, project_points, transform_points
+from ..core.geometry import as_dist, project_points, transform_points
 from ..core.masks import bbox_xywh, hull_mask, mask_bbox
 from ..core.procrustes import horn
 from .triangulation import MIN_RAY_ANGLE_DEG, ClickTriangulation, triangulate_clicks
@@ -40,11 +39,9 @@ __all__ = [
     "propagate",
     "bbox_batch",
     "fit_T_marker_obj",
-    "refine_T_marker_obj",
     "scene_image_size",
     "label_scene",
     "coco_keypoints",
-    "labels_box_corners",
     "write_labels",
 ]
 
@@ -67,16 +64,9 @@ def stack_dists(dists) -> np.ndarray | None:
 def propagate(T_marker_obj, T_cam_marker: np.ndarray, points_obj, K, dist=None):
     """Project object-frame points into many frames: ``T_cam_obj = T_cam_marker @ T_marker_obj``.
 
-    Parameters
-    ----------
-    T_marker_obj : (4, 4) object pose in the marker frame.
-    T_cam_marker : (F, 4, 4) camera poses.
-    points_obj : (N, 3) model points (keypoints or vertices), metres.
-    K : (3, 3) or (F, 3, 3) camera matrices; dist : None, (n,) or (F, n) (:func:`stack_dists`).
-
-    Returns
-    -------
-    uv : (F, N, 2) pixels (NaN behind the camera), P_cam : (F, N, 3) camera-frame points, T_cam_obj : (F, 4, 4).
+    ``T_marker_obj`` (4, 4), ``T_cam_marker`` (F, 4, 4), ``points_obj`` (N, 3) m, ``K`` (3, 3) or (F, 3, 3),
+    ``dist`` None, (n,) or (F, n) (:func:`stack_dists`). Returns ``uv`` (F, N, 2) px (NaN behind the camera),
+    ``P_cam`` (F, N, 3) m and ``T_cam_obj`` (F, 4, 4).
     """
     T_cam_obj = np.asarray(T_cam_marker, dtype=np.float64) @ np.asarray(T_marker_obj, dtype=np.float64)
     P_cam = transform_points(T_cam_obj, points_obj)
@@ -103,20 +93,12 @@ def bbox_batch(T_cam_obj: np.ndarray, vertices: np.ndarray, K, dist=None) -> np.
 
 def fit_T_marker_obj(clicks, cameras: Mapping[int, io.Camera], model_keypoints, sigma_px: float = 2.0,
                      image_size: tuple[int, int] | None = None, min_angle_deg: float = MIN_RAY_ANGLE_DEG):
-    """Triangulate the clicks and fit the model keypoints to them with Horn's method.
+    """Triangulate the clicks and fit the model keypoints (N, 3) m to them with Horn's method.
 
-    Parameters
-    ----------
-    clicks : ``io.Clicks`` (or a mapping frame id -> {keypoint index: (u, v)}).
-    cameras : frame id -> Camera with ``T_cam_marker``.
-    model_keypoints : (N, 3) keypoints in the object frame, metres.
-
-    Returns
-    -------
-    T_marker_obj : (4, 4); tri : ClickTriangulation (keypoints with < 2 views or parallel rays in ``skipped``).
-
-    Raises ValueError naming the frame / keypoint for clicks on frames without a pose, keypoint indices outside
-    the model, clicks outside the image, or fewer than 3 (or collinear) triangulated keypoints.
+    ``clicks``: ``io.Clicks`` or frame id -> {keypoint index: (u, v)}; ``cameras``: frame id -> Camera.
+    Returns ``T_marker_obj`` (4, 4) and the ClickTriangulation (keypoints with < 2 views or parallel rays in
+    ``skipped``). Raises ValueError naming the frame / keypoint for clicks on frames without a pose, keypoint
+    indices outside the model, clicks outside the image, or fewer than 3 (or collinear) triangulated keypoints.
     """
     frames = clicks.frames if hasattr(clicks, "frames") else clicks
     P_model = np.asarray(model_keypoints, dtype=np.float64)
@@ -143,43 +125,6 @@ def fit_T_marker_obj(clicks, cameras: Mapping[int, io.Camera], model_keypoints, 
     except ValueError as e:
         raise ValueError(f"triangulated keypoints {idx.tolist()}: {e}") from None
     return T, tri
-
-
-def refine_T_marker_obj(T_marker_obj, clicks, cameras: Mapping[int, io.Camera], model_keypoints,
-                        max_iter: int = 50) -> np.ndarray:
-    """Maximum-likelihood ``T_marker_obj`` under Gaussian click noise: minimise the clicks' reprojection error.
-
-    Starts from Horn's fit and adjusts the 6 pose parameters so the model keypoints, projected with each
-    clicked frame's ``T_cam_marker``, K and distortion, land on the clicks (Levenberg-Marquardt, scipy).
-    Beyond the paper's triangulate-then-Horn: it uses the rigidity of the model while fitting, so the depth
-    uncertainty of each triangulated point no longer enters; the notebook compares both.
-    """
-    from scipy.optimize import least_squares
-
-    frames = clicks.frames if hasattr(clicks, "frames") else clicks
-    P = np.asarray(model_keypoints, dtype=np.float64)
-    T0 = np.asarray(T_marker_obj, dtype=np.float64)
-    T_co, Ks, Ds, Pk, uv = [], [], [], [], []
-    for f, kps in sorted(frames.items()):
-        cam = cameras[int(f)]
-        for k, c in sorted(kps.items()):
-            T_co.append(cam.T_cam_marker @ T0)
-            Ks.append(cam.K)
-            Ds.append(cam.dist)
-            Pk.append(P[int(k)])
-            uv.append(c)
-    T_co, Ks, Pk, uv = (np.array(a) for a in (T_co, Ks, Pk, uv))
-    Ds = stack_dists(Ds)
-
-    def residuals(x):
-        # Perturbation in the object frame, about the model origin: X_obj' = R(x[:3]) X_obj + x[3:].
-        Xo = Pk @ R_from_rvec(x[:3]).T + x[3:]
-        Xc = np.einsum("cij,cj->ci", T_co[:, :3, :3], Xo) + T_co[:, :3, 3]
-        return (project_points(Xc[:, None], Ks, Ds, behind="nan")[:, 0] - uv).ravel()
-
-    sol = least_squares(residuals, np.zeros(6), method="lm", max_nfev=max_iter * 7,
-                        x_scale=[1, 1, 1, 0.01, 0.01, 0.01])
-    return T0 @ make_T(R_from_rvec(sol.x[:3]), sol.x[3:])
 
 
 # --------------------------------------------------------------------------- the label set
@@ -250,24 +195,15 @@ def _as_clicks(clicks) -> io.Clicks:
 def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: float = 2.0,
                 occlusion: bool = True, image_size: tuple[int, int] | None = None,
                 min_angle_deg: float = MIN_RAY_ANGLE_DEG, caster: MeshCaster | None = None,
-                refine: bool = True) -> LabelSet:
-    """Labels for every frame of ``scene`` (a ``io.BopScene`` or its folder) from a few clicks.
+                refine: bool = True, frames: Sequence[int] | None = None) -> LabelSet:
+    """Labels (a LabelSet) for every frame of ``scene`` (a ``io.BopScene`` or its folder) from a few clicks.
 
-    Parameters
-    ----------
-    scene : BopScene or path; its scene_camera.json must carry cam_R_w2c / cam_t_w2c (``T_cam_marker``).
-    clicks : ``io.Clicks``, a click-file path, or frame id -> {keypoint index: (u, v)}.
-    keypoints : the object's model keypoints (``io.read_keypoints``).
-    mesh : trimesh.Trimesh in metres (``io.read_mesh``) or None; gives the bounding box (projected vertices)
-        and self-occlusion. Without it the box is that of the projected keypoints.
-    sigma_px : the assumed click noise (px), used for the covariances.
-    occlusion : test keypoints for self-occlusion (mesh) and scene occlusion (depth, where present).
-    refine : after Horn (the paper), refine the pose on the clicks' reprojection error
-        (:func:`refine_T_marker_obj`); False gives the paper's method alone.
-
-    Returns
-    -------
-    LabelSet (its ``report`` is filled by :func:`label_report`).
+    The scene's scene_camera.json carries ``T_cam_marker``; ``clicks`` is ``io.Clicks``, a click-file path or
+    frame id -> {keypoint index: (u, v)}; ``mesh`` (metres, or None) gives the box (projected vertices) and
+    self-occlusion, else the box is that of the keypoints. ``sigma_px``: the assumed click noise for the
+    covariances; ``occlusion``: test self-occlusion (mesh) and scene occlusion (depth, where present);
+    ``refine``: after Horn (the paper) refine the pose on the clicks, False gives the paper's method alone;
+    ``frames``: label only these frame ids (one segment of a video, :mod:`.segments`), default every frame.
     """
     if not isinstance(scene, io.BopScene):
         scene = io.BopScene(scene)
@@ -275,11 +211,18 @@ def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: 
     size = scene_image_size(scene, image_size)
     P_model = np.asarray(keypoints.points, dtype=np.float64)
     T_horn, tri = fit_T_marker_obj(clicks, scene.cameras, P_model, sigma_px, size, min_angle_deg)
-    T_marker_obj = refine_T_marker_obj(T_horn, clicks, scene.cameras, P_model) if refine else T_horn
-    fids = np.array([f for f in scene.frame_ids if scene.cameras[f].T_cam_marker is not None], dtype=int)
-    no_pose = [int(f) for f in scene.frame_ids if scene.cameras[f].T_cam_marker is None]
+    T_marker_obj = T_horn
+    if refine:  # beyond the paper; imported here because .refinement projects with this module's stack_dists
+        from .refinement import refine_T_marker_obj
+
+        T_marker_obj = refine_T_marker_obj(T_horn, clicks, scene.cameras, P_model)
+    todo = scene.frame_ids if frames is None else [f for f in scene.frame_ids if f in {int(g) for g in frames}]
+    fids = np.array([f for f in todo if scene.cameras[f].T_cam_marker is not None], dtype=int)
+    no_pose = [int(f) for f in todo if scene.cameras[f].T_cam_marker is None]
     if fids.size == 0:
-        raise ValueError(f"{scene.root}/scene_camera.json has no frame with a camera pose (cam_R_w2c/cam_t_w2c)")
+        where = "" if frames is None else " among the frames to label"
+        raise ValueError(f"{scene.root}/scene_camera.json has no frame with a camera pose (cam_R_w2c/cam_t_w2c)"
+                         f"{where}")
     T_cm = np.stack([scene.cameras[f].T_cam_marker for f in fids])
     Ks = np.stack([scene.cameras[f].K for f in fids])
     D = stack_dists([scene.cameras[f].dist for f in fids])
@@ -300,8 +243,7 @@ def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: 
 # --------------------------------------------------------------------------- COCO export and writing
 
 
-def coco_keypoints(labels: LabelSet, names: Sequence[str], areas: np.ndarray | None = None,
-                   file_names: Sequence[str] | None = None, category_name: str | None = None) -> dict:
+def coco_keypoints(labels: LabelSet, names: Sequence[str], areas: np.ndarray | None = None) -> dict:
     """The labels as a COCO keypoints dataset (one image per frame, one annotation per frame).
 
     COCO visibility: 2 = visible, 1 = in the image but occluded, 0 = outside the image (then x = y = 0, as
@@ -313,8 +255,7 @@ def coco_keypoints(labels: LabelSet, names: Sequence[str], areas: np.ndarray | N
     images, anns = [], []
     for i, f in enumerate(labels.frame_ids):
         f = int(f)
-        images.append({"id": f, "file_name": file_names[i] if file_names is not None else f"rgb/{f:06d}.png",
-                       "width": w, "height": h})
+        images.append({"id": f, "file_name": f"rgb/{f:06d}.png", "width": w, "height": h})
         uv = labels.keypoints[i]
         inside = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & \
             (uv[:, 1] <= h - 1)
@@ -322,24 +263,19 @@ def coco_keypoints(labels: LabelSet, names: Sequence[str], areas: np.ndarray | N
         kps = []
         for k in range(K):
             kps += [float(uv[k, 0]), float(uv[k, 1]), int(flag[k])] if flag[k] else [0.0, 0.0, 0]
-        box = bbox_xywh(np.asarray(labels_box_corners(labels.bbox_obj[i])), (w, h))
+        x, y, bw, bh = (float(v) for v in labels.bbox_obj[i])
+        box = bbox_xywh(np.array([[x, y], [x + bw, y + bh]]), (w, h))
         area = float(areas[i]) if areas is not None and areas[i] > 0 else float(max(box[2], 0) * max(box[3], 0))
         anns.append({"id": len(anns) + 1, "image_id": f, "category_id": labels.obj_id, "keypoints": kps,
                      "num_keypoints": int((flag > 0).sum()), "bbox": box, "area": area, "iscrowd": 0})
-    cat = {"id": labels.obj_id, "name": category_name or f"obj_{labels.obj_id:06d}", "supercategory": "object",
+    cat = {"id": labels.obj_id, "name": f"obj_{labels.obj_id:06d}", "supercategory": "object",
            "keypoints": list(names), "skeleton": []}
     return {"info": {"description": "keypoint labels propagated from clicks (helpers.labeling)"},
             "images": images, "annotations": anns, "categories": [cat]}
 
 
-def labels_box_corners(b) -> np.ndarray:
-    """The two corners (2, 2) of an (x, y, w, h) box."""
-    x, y, bw, bh = (float(v) for v in b)
-    return np.array([[x, y], [x + bw, y + bh]])
-
-
 def write_labels(labels: LabelSet, scene, out, mesh=None, *, report: dict | None = None, names=None,
-                 masks: bool = True, overwrite: bool = False, caster: MeshCaster | None = None,
+                 overwrite: bool = False, caster: MeshCaster | None = None,
                  drop_flagged: bool = False) -> Path:
     """Write the labels as a complete BOP scene under ``out`` (see the module docstring for the layout).
 
@@ -378,7 +314,7 @@ def write_labels(labels: LabelSet, scene, out, mesh=None, *, report: dict | None
         kp = np.concatenate([labels.keypoints[i], labels.visible[i][:, None].astype(float)], axis=1)
         kpts[f] = [{"obj_id": labels.obj_id, "keypoints": np.nan_to_num(kp, nan=-1.0)}]
         row = {"bbox_obj": [float(v) for v in labels.bbox_obj[i]], "label_flags": list(frame_flags.get(f, []))}
-        if caster is not None and masks:
+        if caster is not None:
             uv_hull = project_points(transform_points(labels.T_cam_obj[i], caster.hull_vertices), cam.K, cam.dist,
                                      behind="nan")
             rd = render_object(caster, labels.T_cam_obj[i], cam.K, cam.dist, size, uv_hull)

@@ -9,10 +9,8 @@ the least-squares sense::
 
 with ``T_l`` the camera centres and ``v_l`` the unit ray directions, all in the marker frame.
 
-This module also gives the point's covariance from the click noise (first order) and refuses ill-conditioned
-cases: fewer than two rays, or rays so close to parallel that the depth along them is undetermined.
-
-Imports from helpers: ``core.geometry`` only.
+Also: the point's first-order covariance from the click noise, and a refusal of ill-conditioned cases (fewer
+than two rays, or rays so close to parallel that the depth along them is undetermined).
 """
 
 from __future__ import annotations
@@ -76,57 +74,39 @@ def _check_rays(origins, directions, min_angle_deg: float) -> tuple[np.ndarray, 
     return o, d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
-def triangulate_rays(origins, directions, weights=None, min_angle_deg: float = MIN_RAY_ANGLE_DEG):
+def _perpendicular_projectors(d: np.ndarray) -> np.ndarray:
+    """``P_l = I - v_l v_l^T`` (N, 3, 3): projects onto the plane perpendicular to unit ray l."""
+    return np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+
+
+def triangulate_rays(origins, directions, min_angle_deg: float = MIN_RAY_ANGLE_DEG):
     """The point closest to N rays in the least-squares sense (Eq. 3) and its distance to each ray.
 
-    Parameters
-    ----------
-    origins : (N, 3) ray origins (camera centres ``T_l``), metres, N >= 2.
-    directions : (N, 3) ray directions ``v_l`` (normalised here).
-    weights : (N,) optional non-negative weights (e.g. 1 / sigma_l^2); None reproduces Eq. 3 exactly.
-    min_angle_deg : conditioning check: raise if the widest angle between any two rays is below this.
-
-    Returns
-    -------
-    Q : (3,) the closest point, metres.
-    distances : (N,) perpendicular distance (m) from ``Q`` to each ray.
+    ``origins`` (N, 3) camera centres ``T_l`` (m, N >= 2), ``directions`` (N, 3) ``v_l`` (normalised here);
+    raises if the widest angle between any two rays is below ``min_angle_deg``.
+    Returns ``Q`` (3,) m and ``distances`` (N,) m from ``Q`` to each ray.
     """
     o, d = _check_rays(origins, directions, min_angle_deg)
-    w = np.ones(o.shape[0]) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
-    if w.shape != (o.shape[0],) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
-        raise ValueError(f"weights must be {o.shape[0]} finite non-negative numbers, not all zero")
-    # P_l = I - v_l v_l^T projects onto the plane perpendicular to ray l.
-    P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
-    A = np.einsum("n,nij->ij", w, P)
-    b = np.einsum("n,nij,nj->i", w, P, o)
-    Q = np.linalg.solve(A, b)
+    P = _perpendicular_projectors(d)
+    Q = np.linalg.solve(P.sum(axis=0), np.einsum("nij,nj->i", P, o))
     r = np.einsum("nij,nj->ni", P, Q[None] - o)
     return Q, np.linalg.norm(r, axis=1)
 
 
-def triangulation_covariance(origins, directions, point, sigma_perp=None, sigma_px=None, focal_px=None) -> np.ndarray:
-    """First-order covariance (3, 3), m^2, of the Eq. 3 point from independent errors across each ray.
+def triangulation_covariance(origins, directions, point, sigma_px: float, focal_px: float) -> np.ndarray:
+    """First-order covariance (3, 3), m^2, of the Eq. 3 point from independent click noise on each ray.
 
-    Each ray l is displaced perpendicular to itself by isotropic noise of standard deviation ``sigma_perp[l]``
-    (m, at the point). For a click with pixel noise ``sigma_px`` and focal length ``focal_px`` at range
-    ``r_l`` this is ``sigma_px * r_l / focal_px`` (pass ``sigma_px`` and ``focal_px`` instead). The unweighted
-    estimator of Eq. 3 then has the sandwich covariance ``A^-1 (sum_l sigma_l^2 P_l) A^-1`` with
-    ``A = sum_l P_l`` and ``P_l = I - v_l v_l^T``.
+    A click with pixel noise ``sigma_px`` and focal length ``focal_px`` displaces ray l perpendicular to itself
+    by ``sigma_l = sigma_px * r_l / focal_px`` at range ``r_l``; Eq. 3 then has the sandwich covariance
+    ``A^-1 (sum_l sigma_l^2 P_l) A^-1`` with ``A = sum_l P_l`` and ``P_l = I - v_l v_l^T``.
     """
     o = as_points(origins, "origins")
     d = as_points(directions, "directions")
-    d = d / np.linalg.norm(d, axis=1, keepdims=True)
     Q = as_points(point, "point")[0]
-    if sigma_perp is None:
-        if sigma_px is None or focal_px is None:
-            raise ValueError("pass sigma_perp (m), or sigma_px and focal_px")
-        rng_m = np.linalg.norm(Q[None] - o, axis=1)
-        sigma_perp = float(sigma_px) * rng_m / float(focal_px)
-    s = np.broadcast_to(np.asarray(sigma_perp, dtype=np.float64), (o.shape[0],))
-    P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+    sigma_m = float(sigma_px) * np.linalg.norm(Q[None] - o, axis=1) / float(focal_px)
+    P = _perpendicular_projectors(d / np.linalg.norm(d, axis=1, keepdims=True))
     A_inv = np.linalg.inv(P.sum(axis=0))
-    B = np.einsum("n,nij->ij", s**2, P)
-    return A_inv @ B @ A_inv
+    return A_inv @ np.einsum("n,nij->ij", sigma_m**2, P) @ A_inv
 
 
 @dataclass
@@ -182,23 +162,13 @@ def triangulate_clicks(
     image_size: tuple[int, int] | None = None,
     strict: bool = True,
 ) -> ClickTriangulation:
-    """Triangulate every clicked keypoint in the marker frame.
+    """Triangulate every clicked keypoint in the marker frame (a :class:`ClickTriangulation`).
 
-    Parameters
-    ----------
-    clicks : ``helpers.core.io.Clicks`` or a mapping frame id -> {keypoint index: (u, v) pixel}.
-    T_cam_marker_by_frame : mapping frame id -> (4, 4) ``T_cam_marker`` (m) or None (no pose).
-    K : (3, 3) camera matrix, or a mapping frame id -> K.
-    dist : OpenCV distortion coefficients (or a mapping frame id -> coefficients, or None); clicks are on the
-        images as captured and are undistorted here.
-    sigma_px : click noise (px, standard deviation per axis) for the covariance.
-    min_angle_deg : conditioning limit passed to :func:`triangulate_rays`.
-    image_size : (width, height); when given, clicks outside the image raise.
-    strict : raise on a keypoint with fewer than 2 views or near-parallel rays; else record it in ``skipped``.
-
-    Returns
-    -------
-    ClickTriangulation
+    ``clicks``: ``io.Clicks`` or frame id -> {keypoint index: (u, v) px, on the image as captured};
+    ``T_cam_marker_by_frame``: frame id -> (4, 4) m or None; ``K`` (3, 3) and ``dist`` (OpenCV coefficients or
+    None), each also as a mapping frame id -> value; ``sigma_px`` the click noise for the covariance;
+    ``image_size`` (width, height): clicks outside raise. ``strict``: raise on a keypoint with fewer than 2
+    views or near-parallel rays, else record it in ``skipped``.
     """
     frames = clicks.frames if hasattr(clicks, "frames") else clicks
     if not isinstance(frames, Mapping) or not frames:

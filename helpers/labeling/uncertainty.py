@@ -14,30 +14,27 @@ import numpy as np
 
 from ..core import io
 from ..core.geometry import R_from_rvec, invert_T, rotation_error_deg
-from ..core.procrustes import horn
-from .labels import LabelSet, propagate, refine_T_marker_obj, stack_dists
-from .triangulation import MIN_RAY_ANGLE_DEG, triangulate_clicks
+from .labels import LabelSet, fit_T_marker_obj, propagate, stack_dists
+from .refinement import refine_T_marker_obj
+from .triangulation import MIN_RAY_ANGLE_DEG
 
 __all__ = [
     "monte_carlo_uncertainty",
     "linear_pose_covariance",
     "pose_jacobians",
+    "pixel_sigma",
     "pixel_sigma_linear",
     "ml_pose_covariance",
     "next_frame_to_annotate",
 ]
 
 
-def _small_rotations(rng: np.random.Generator, n: int, sigma_rad: float) -> np.ndarray:
-    """(n, 3, 3) rotations with Gaussian rotation vectors of ``sigma_rad`` per axis."""
-    return np.stack([R_from_rvec(r) for r in rng.normal(0.0, sigma_rad, (n, 3))]) if n else np.zeros((0, 3, 3))
-
-
 def _perturb_poses(T: np.ndarray, rng: np.random.Generator, sigma_rad: float, sigma_m: float) -> np.ndarray:
     """``T'`` = dT @ T with dT a random rotation (sigma_rad per axis) and translation (sigma_m per axis)."""
     n = T.shape[0]
     dT = np.tile(np.eye(4), (n, 1, 1))
-    dT[:, :3, :3] = _small_rotations(rng, n, sigma_rad)
+    for i, r in enumerate(rng.normal(0.0, sigma_rad, (n, 3))):
+        dT[i, :3, :3] = R_from_rvec(r)
     dT[:, :3, 3] = rng.normal(0.0, sigma_m, (n, 3))
     return dT @ T
 
@@ -49,15 +46,12 @@ def monte_carlo_uncertainty(labels: LabelSet, cameras: Mapping[int, io.Camera], 
 
     Each sample re-draws every click (Gaussian, ``sigma_px`` per axis) and every frame's ``T_cam_marker``
     (rotation ``marker_sigma_deg`` per axis, translation ``marker_sigma_mm`` per axis, in the camera frame),
-    re-triangulates, re-fits Horn and re-projects all model keypoints into every frame with that frame's drawn
-    marker pose (and re-refines when the labels were refined). The spread of the projections around the labels
-    is the predicted error.
+    re-fits the pose as the labels were (Horn, refined when they were) and re-projects all model keypoints
+    into every frame with that frame's drawn marker pose. The spread around the labels is the predicted error.
 
-    Returns
-    -------
-    dict with ``sigma_px`` (F,) the RMS 2D deviation over samples and keypoints per frame, ``kp_sigma_px``
-    (F, N), ``T_marker_obj`` (S, 4, 4) the sampled poses, ``pose_sigma_mm`` / ``pose_sigma_deg`` (the RMS
-    translation and rotation spread of ``T_marker_obj``) and ``n_samples`` (samples that gave a pose).
+    Returns ``sigma_px`` (F,) the RMS 2D deviation over samples and keypoints per frame, ``kp_sigma_px``
+    (F, N), ``T_marker_obj`` (S, 4, 4) the sampled poses, ``pose_sigma_mm`` / ``pose_sigma_deg`` (their RMS
+    translation and rotation spread) and ``n_samples`` (samples that gave a pose).
     """
     rng = np.random.default_rng(seed)
     idx = labels.triangulation.indices()
@@ -74,18 +68,12 @@ def monte_carlo_uncertainty(labels: LabelSet, cameras: Mapping[int, io.Camera], 
         frames = {}
         for f, kps in labels.clicks.frames.items():
             frames[f] = {k: uv + rng.normal(0.0, sigma_px, 2) for k, uv in kps.items() if k in set(idx.tolist())}
-        T_by = {f: T_cm[pos[f]] for f in frames}
-        tri = triangulate_clicks(frames, T_by, {f: cameras[f].K for f in frames}, {f: cameras[f].dist for f in frames},
-                                 min_angle_deg=min_angle_deg, strict=False)
-        j, Q, _ = tri.stacked()
-        if j.size < 3:
-            continue
+        cams_s = {f: io.Camera(K=cameras[f].K, T_cam_marker=T_cm[pos[f]], dist=cameras[f].dist) for f in frames}
         try:
-            T = horn(labels.model_keypoints[j], Q)
-        except ValueError:
+            T, _ = fit_T_marker_obj(frames, cams_s, labels.model_keypoints, sigma_px, None, min_angle_deg)
+        except ValueError:  # too few keypoints triangulated in this draw
             continue
         if labels.refined:
-            cams_s = {f: io.Camera(K=cameras[f].K, T_cam_marker=T_by[f], dist=cameras[f].dist) for f in frames}
             T = refine_T_marker_obj(T, frames, cams_s, labels.model_keypoints)
         Ts.append(T)
         uv, _, _ = propagate(T, T_cm, labels.model_keypoints, Ks, D)
@@ -100,22 +88,22 @@ def monte_carlo_uncertainty(labels: LabelSet, cameras: Mapping[int, io.Camera], 
             "pose_sigma_deg": float(np.sqrt(np.mean(dr**2))) if dr.size else float("nan"), "n_samples": len(Ts)}
 
 
-def _skew(a: np.ndarray) -> np.ndarray:
-    """Cross-product matrices (..., 3, 3) of vectors (..., 3)."""
-    z = np.zeros(a.shape[:-1])
-    return np.stack([np.stack([z, -a[..., 2], a[..., 1]], -1), np.stack([a[..., 2], z, -a[..., 0]], -1),
-                     np.stack([-a[..., 1], a[..., 0], z], -1)], -2)
+def _point_jacobians(Rp: np.ndarray) -> np.ndarray:
+    """(N, 3, 6) derivative of the marker-frame points ``R p + t`` w.r.t. ``[omega, tau]``: ``[-[R p]x, I]``."""
+    z = np.zeros(len(Rp))
+    x, y, w = Rp[:, 0], Rp[:, 1], Rp[:, 2]
+    skew = np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2)
+    return np.concatenate([-skew, np.broadcast_to(np.eye(3), (len(Rp), 3, 3))], axis=2)
 
 
 def linear_pose_covariance(T_marker_obj: np.ndarray, points_obj: np.ndarray, point_covs: np.ndarray) -> np.ndarray:
-    """First-order covariance (6, 6) of Horn's ``T_marker_obj`` from the covariances of the fitted points.
+    """First-order covariance (6, 6) of Horn's ``T_marker_obj`` from the covariances (M, 3, 3) of the fitted points.
 
     The perturbation is ``[omega, tau]`` applied on the left (marker frame): ``R' = exp([omega]x) R``,
     ``t' = t + tau``. For the unweighted least-squares fit, ``cov = H^-1 (sum_k J_k^T S_k J_k) H^-1`` with
-    ``J_k = [-[R p_k]x, I]``, ``H = sum_k J_k^T J_k`` and ``S_k`` the (3, 3) covariance of target point k.
+    ``J_k = [-[R p_k]x, I]``, ``H = sum_k J_k^T J_k`` and ``S_k`` the covariance of target point k.
     """
-    Rp = np.asarray(points_obj) @ np.asarray(T_marker_obj)[:3, :3].T
-    J = np.concatenate([-_skew(Rp), np.broadcast_to(np.eye(3), Rp.shape[:1] + (3, 3))], axis=2)  # (M, 3, 6)
+    J = _point_jacobians(np.asarray(points_obj) @ np.asarray(T_marker_obj)[:3, :3].T)  # (M, 3, 6)
     H_inv = np.linalg.pinv(np.einsum("mki,mkj->ij", J, J))
     B = np.einsum("mki,mkl,mlj->ij", J, point_covs, J)
     return H_inv @ B @ H_inv
@@ -128,8 +116,7 @@ def pose_jacobians(T_cam_marker: np.ndarray, K: np.ndarray, T_marker_obj, points
     pinhole projection (first order: lens distortion changes it little).
     """
     Xm = np.asarray(points_obj) @ T_marker_obj[:3, :3].T + T_marker_obj[:3, 3]
-    Rp = Xm - T_marker_obj[:3, 3]
-    J = np.concatenate([-_skew(Rp), np.broadcast_to(np.eye(3), Rp.shape[:1] + (3, 3))], axis=2)  # (N, 3, 6)
+    J = _point_jacobians(Xm - T_marker_obj[:3, 3])  # (N, 3, 6)
     R = T_cam_marker[:, :3, :3]
     Xc = np.einsum("fij,nj->fni", R, Xm) + T_cam_marker[:, None, :3, 3]
     Kf = np.broadcast_to(K, (R.shape[0], 3, 3)) if np.ndim(K) == 2 else K
@@ -143,11 +130,15 @@ def pose_jacobians(T_cam_marker: np.ndarray, K: np.ndarray, T_marker_obj, points
     return np.einsum("fnab,fbc,ncd->fnad", Jp, R, J)
 
 
-def pixel_sigma_linear(T_cam_marker: np.ndarray, K: np.ndarray, T_marker_obj, points_obj, cov6) -> np.ndarray:
-    """Per-frame RMS 2D std (F,) of the projected keypoints from a pose covariance (pinhole, first order)."""
-    G = pose_jacobians(T_cam_marker, K, T_marker_obj, points_obj)
+def pixel_sigma(G: np.ndarray, cov6: np.ndarray) -> np.ndarray:
+    """Per-frame RMS 2D std (F,) px of the points whose pixel Jacobians are ``G`` (F, N, 2, 6), pose cov (6, 6)."""
     var = np.einsum("fnad,de,fnae->fn", G, cov6, G)
     return np.sqrt(np.mean(np.maximum(var, 0.0), axis=1))
+
+
+def pixel_sigma_linear(T_cam_marker: np.ndarray, K: np.ndarray, T_marker_obj, points_obj, cov6) -> np.ndarray:
+    """Per-frame RMS 2D std (F,) of the projected keypoints from a pose covariance (pinhole, first order)."""
+    return pixel_sigma(pose_jacobians(T_cam_marker, K, T_marker_obj, points_obj), cov6)
 
 
 def _click_information(labels: LabelSet, cameras, frames: Mapping) -> np.ndarray:
@@ -197,9 +188,7 @@ def next_frame_to_annotate(labels: LabelSet, cameras: Mapping[int, io.Camera], s
         G_eval = G_all[eval_sel]
 
         def sigma_of(info):
-            cov6 = sigma_px**2 * np.linalg.pinv(info)
-            var = np.einsum("fnad,de,fnae->fn", G_eval, cov6, G_eval)
-            return float(np.mean(np.sqrt(np.mean(np.maximum(var, 0), axis=1))))
+            return float(np.mean(pixel_sigma(G_eval, sigma_px**2 * np.linalg.pinv(info))))
 
         now = sigma_of(info0)
         out = []

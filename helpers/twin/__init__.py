@@ -2,7 +2,8 @@
 
 Modules: :mod:`.objects` (the procedural tool, keypoints, model files, textures), :mod:`.scene` (settings,
 board, object pose, strays, light), :mod:`.camera_paths` (the orbit, the calibration poses), :mod:`.lens`
-(pixel rays, projection within the lens model's field), :mod:`.render` (one frame: RGB, depth, masks),
+(pixel rays, projection within the lens model's field), :mod:`.held_out` (the test videos' textures),
+:mod:`.render` (one frame: RGB, depth, masks),
 :mod:`.labels` (exact keypoints and gt_info), :mod:`.capture` (BOP scene folders, calibration sets),
 :mod:`.samples` (the workbook's sample data) and :mod:`.cli` (``python -m helpers twin``).
 
@@ -12,6 +13,7 @@ Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can
 from .camera_paths import calibration_poses, camera_pose, camera_trajectory
 from .capture import render_calibration, render_scene
 from .cli import main
+from .held_out import HELD_OUT_TEXTURES, held_out_texture
 from .labels import board_visible, frame_labels
 from .lens import lens_projection, pixel_directions, valid_radius
 from .objects import (
@@ -46,6 +48,7 @@ from .scene import (
     DEFAULT_MARKER,
     IMAGE_SIZE,
     SETTINGS,
+    TEST_TEXTURES,
     Light,
     Setting,
     Stray,
@@ -61,12 +64,13 @@ from .scene import (
 )
 
 __all__ = [
-    "CALIBRATION_SEED", "DEFAULT_CAMERA", "DEFAULT_MARKER", "Frame", "IMAGE_SIZE", "Light", "MODEL_FILES",
-    "N_KEYPOINTS", "RENDER_VERSION", "SAMPLE_SCENES", "SETTINGS", "Setting", "Stray", "TwinObject", "TwinScene",
-    "background_files", "board_visible", "calibration_poses", "camera_pose", "camera_trajectory",
-    "committed_object", "default_object", "ensure_models", "ensure_samples", "face_albedo", "frame_labels",
-    "lens_projection", "load_object", "load_texture", "load_twin_scene", "main", "main_samples", "make_scene",
-    "make_tool_mesh", "models_info_entry", "obj_id_from_name", "object_pose", "pixel_directions", "positive_int",
-    "render_calibration", "render_frame", "render_samples", "render_scene", "sample_plan", "sample_texture",
-    "scene_geometry", "stray_pose", "surface_keypoints", "texture_names", "valid_radius", "write_model_files",
+    "CALIBRATION_SEED", "DEFAULT_CAMERA", "DEFAULT_MARKER", "Frame", "HELD_OUT_TEXTURES", "IMAGE_SIZE", "Light",
+    "MODEL_FILES", "N_KEYPOINTS", "RENDER_VERSION", "SAMPLE_SCENES", "SETTINGS", "Setting", "Stray", "TEST_TEXTURES",
+    "TwinObject", "TwinScene", "background_files", "board_visible", "calibration_poses", "camera_pose",
+    "camera_trajectory", "committed_object", "default_object", "ensure_models", "ensure_samples", "face_albedo",
+    "frame_labels", "held_out_texture", "lens_projection", "load_object", "load_texture", "load_twin_scene", "main",
+    "main_samples", "make_scene", "make_tool_mesh", "models_info_entry", "obj_id_from_name", "object_pose",
+    "pixel_directions", "positive_int", "render_calibration", "render_frame", "render_samples", "render_scene",
+    "sample_plan", "sample_texture", "scene_geometry", "stray_pose", "surface_keypoints", "texture_names",
+    "valid_radius", "write_model_files",
 ]

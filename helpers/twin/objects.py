@@ -25,6 +25,7 @@ import trimesh
 
 from ..core import io
 from ..core.raycast import RayCaster
+from .held_out import HELD_OUT_TEXTURES, held_out_texture
 
 __all__ = [
     "TwinObject",
@@ -426,8 +427,9 @@ _TINTS = {"brick": (0.85, 0.45, 0.32), "grass": (0.45, 0.75, 0.35), "gravel": (0
 
 
 def texture_names() -> list[str]:
-    """Names of the built-in textures: scikit-image's CC0 photos and procedural ones."""
-    return list(_PHOTOS + _PROCEDURAL)
+    """Names of the built-in textures: scikit-image's CC0 photos, procedural ones and the held-out ones of the test
+    videos (:mod:`.held_out`)."""
+    return list(_PHOTOS + _PROCEDURAL) + list(HELD_OUT_TEXTURES)
 
 
 def _smooth_noise(rng: np.random.Generator, size: int, scale: float) -> np.ndarray:
@@ -467,10 +469,12 @@ def load_texture(name: str) -> np.ndarray:
     """A texture as linear RGB float32 (H, W, 3) in [0, 1]: a built-in name or the path of an image file.
 
     Built-ins are scikit-image's CC0 sample photos (``skimage.data``; grey ones are tinted) and procedural
-    textures (wood, cloth, felt, marble); nothing is downloaded.
+    textures (wood, cloth, felt, marble, and the test videos' ``heldout_*``); nothing is downloaded.
     """
     if name in _PROCEDURAL:
         return _procedural(name)
+    if name in HELD_OUT_TEXTURES:
+        return held_out_texture(name)
     if name in _PHOTOS:
         from skimage import data as skdata
 

@@ -1,9 +1,13 @@
-"""The workbook's sample data: five capture videos and a calibration set, rendered from their seeds into
+"""The workbook's sample data: ten capture videos and a calibration set, rendered from their seeds into
 data_samples/generated/<mode> (``python -m helpers samples``, ``make samples``).
+
+Three training videos (``train_*``: labels, composites, networks), two tuning videos (``val_*``: checkpoints and
+every tuned setting are chosen on them) and five held-out test videos (``test_*``: one per capture setting, seeds
+and textures (:mod:`.held_out`) used for nothing else; only reported on).
 
 Quick mode renders every k-th frame of the same videos (frame ids kept, pixels identical). A manifest written
 last (``.complete``) records what was rendered, so a folder is re-rendered only when the plan, the renderer's
-version or the object model changed.
+version or the object model changed; a video whose entry is unchanged is kept as it is.
 """
 
 from __future__ import annotations
@@ -26,13 +30,19 @@ __all__ = ["RENDER_VERSION", "SAMPLE_SCENES", "CALIBRATION_SEED", "sample_plan",
 #: Bump when the renderer's output changes, so `make samples` re-renders.
 RENDER_VERSION = 9
 
-#: scene -> (setting, seed); the full videos have 300 (train) or 100 (val) frames, quick mode renders every k-th.
+#: scene -> (setting, seed); the full videos have 300 (train), 100 (val) or 40 (test) frames, quick mode renders
+#: every k-th. The test videos' seeds and textures (settings ``test_*``) are used nowhere else.
 SAMPLE_SCENES = {
     "train_a": ("flat", 101),
     "train_b": ("standing", 102),
     "train_c": ("side", 103),
     "val_bg1": ("bg1", 201),
     "val_bg2": ("bg2", 202),
+    "test_flat": ("test_flat", 9201),
+    "test_side": ("test_side", 9202),
+    "test_standing": ("test_standing", 9203),
+    "test_bg1": ("test_bg1", 9204),
+    "test_bg2": ("test_bg2", 9205),
 }
 CALIBRATION_SEED = 7
 
@@ -42,15 +52,15 @@ def sample_plan(quick: bool | None = None) -> dict:
 
     Quick mode renders every k-th frame of the same videos (ids kept, pixels identical)."""
     quick = config.QUICK if quick is None else bool(quick)
-    n_train, n_val, n_cal = 300, 100, 15
-    step_train, step_val = (18, 8) if quick else (1, 1)
+    n_cal = 15
+    length = {"train": (300, 18 if quick else 1), "val": (100, 8 if quick else 1), "test": (40, 10 if quick else 1)}
     plan = {
         "format": 1, "renderer": RENDER_VERSION, "mode": "quick" if quick else "full",
         "calibration": {"seed": CALIBRATION_SEED, "n": n_cal, "ids": list(range(n_cal))},
         "scenes": {},
     }
     for name, (setting, seed) in SAMPLE_SCENES.items():
-        n, step = (n_train, step_train) if name.startswith("train") else (n_val, step_val)
+        n, step = length[name.split("_")[0]]
         plan["scenes"][name] = {"setting": setting, "seed": seed, "n_frames": n, "frame_ids": list(range(0, n, step))}
     return plan
 
@@ -64,13 +74,21 @@ def _model_digest() -> str:
 
 
 
-def _manifest_matches(manifest: Path, plan: dict) -> bool:
-    if not manifest.is_file():
-        return False
+def _read_manifest(manifest: Path) -> dict | None:
     try:
-        return io.read_json(manifest) == json.loads(json.dumps(plan))
+        return io.read_json(manifest) if manifest.is_file() else None
     except ValueError:
-        return False
+        return None
+
+
+def _kept(old: dict | None, plan: dict) -> set:
+    """The parts of an earlier render (``"calibration"`` and scene names) that ``plan`` would render the same:
+    same renderer, object model and mode, and the same entry."""
+    plan = json.loads(json.dumps(plan))
+    if not old or any(old.get(k) != plan.get(k) for k in ("format", "renderer", "mode", "model")):
+        return set()
+    kept = {"calibration"} if old.get("calibration") == plan["calibration"] else set()
+    return kept | {n for n, p in plan["scenes"].items() if old.get("scenes", {}).get(n) == p}
 
 
 class _Lock:
@@ -100,10 +118,11 @@ def render_samples(out=None, quick: bool | None = None, force: bool = False, pro
                    plan: dict | None = None) -> Path:
     """Render the workbook's sample data into ``out`` (default helpers.config.GENERATED, for the mode).
 
-    A no-op when ``out/.complete`` matches the plan. Otherwise everything is rendered into a temporary sibling
-    folder, the manifest is written last, and the folder is swapped in, so a half-written folder never looks
-    complete. Concurrent runs wait for each other (a lock file beside ``out``) and the later ones find the
-    samples done. ``plan`` (default :func:`sample_plan`) lists what to render."""
+    A no-op when ``out/.complete`` matches the plan. Otherwise the videos are rendered into a temporary sibling
+    folder (those whose entry, renderer and model are unchanged are kept, hard-linked, unless ``force``), the
+    manifest is written last, and the folder is swapped in, so a half-written folder never looks complete.
+    Concurrent runs wait for each other (a lock file beside ``out``) and the later ones find the samples done.
+    ``plan`` (default :func:`sample_plan`) lists what to render."""
     quick = config.QUICK if quick is None else bool(quick)
     out = Path(out) if out is not None else (config.DATA_SAMPLES / "generated" / ("quick" if quick else "full"))
     plan = dict(sample_plan(quick) if plan is None else plan)
@@ -111,18 +130,26 @@ def render_samples(out=None, quick: bool | None = None, force: bool = False, pro
     with _Lock(out.parent / f".{out.name}.lock"):
         ensure_models()
         plan["model"] = _model_digest()
-        if not force and _manifest_matches(manifest, plan):
+        old = _read_manifest(manifest)
+        if not force and old == json.loads(json.dumps(plan)):
             print(f"samples up to date in {out}")
             return out
+        kept = set() if force else _kept(old, plan)
         tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir(parents=True)
         t0 = time.perf_counter()
         try:
+            for name in kept:  # unchanged videos: hard links to the files already rendered (the same pixels)
+                shutil.copytree(out / name, tmp / name, copy_function=os.link)
             cal = plan["calibration"]
-            render_calibration(tmp / "calibration", cal["n"], cal["seed"], ids=cal["ids"])
+            if "calibration" not in kept:
+                render_calibration(tmp / "calibration", cal["n"], cal["seed"], ids=cal["ids"])
             for name, p in plan["scenes"].items():
+                if name in kept:
+                    print(f"  {name}: kept")
+                    continue
                 render_scene(tmp / name, p["setting"], p["seed"], p["n_frames"], p["frame_ids"], progress=progress)
                 print(f"  {name}: {len(p['frame_ids'])} frames ({time.perf_counter() - t0:.0f} s)")
             io.write_json(tmp / ".complete", plan)

@@ -31,6 +31,7 @@ __all__ = [
     "Light",
     "Setting",
     "SETTINGS",
+    "TEST_TEXTURES",
     "Stray",
     "TwinScene",
     "object_pose",
@@ -138,6 +139,18 @@ SETTINGS: dict[str, Setting] = {
         light=Light(60.0, 70.0, 0.70, (1.0, 1.0, 1.0), 0.40),
     ),
 }
+
+#: The held-out test videos' settings: each capture setting as it is (pose, light, orbit), dressed in textures
+#: used by nothing else (:mod:`.held_out`), so neither training nor tuning ever saw their table or surroundings.
+TEST_TEXTURES = {
+    "flat": ("heldout_slate", "heldout_terrazzo"),
+    "side": ("heldout_tiles", "heldout_plaid"),
+    "standing": ("heldout_cork", "heldout_mosaic"),
+    "bg1": ("heldout_concrete", "heldout_burlap"),
+    "bg2": ("heldout_linoleum", "heldout_stripes"),
+}
+SETTINGS.update({f"test_{base}": replace(SETTINGS[base], name=f"test_{base}", table=table, surround=surround)
+                 for base, (table, surround) in TEST_TEXTURES.items()})
 
 
 def positive_int(value, name: str) -> int:

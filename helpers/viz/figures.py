@@ -34,7 +34,7 @@ __all__ = [
 
 
 def keypoint_colors(n: int) -> np.ndarray:
-    """``n`` distinct RGB colours in [0, 1], (n, 3), one per keypoint index (stable across figures)."""
+    """``n`` distinct RGB colors in [0, 1], (n, 3), one per keypoint index (stable across figures)."""
     import matplotlib
 
     cmap = matplotlib.colormaps["tab20"]
