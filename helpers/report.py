@@ -189,6 +189,6 @@ def make_figures(cfg, out: Path, results: dict, estimates: dict[str, str]) -> li
             poses = {estimates[m]: rows[m][f]["T_cam_obj"] if f in rows[m] else None for m in shown}
             fig = viz.draw_pose_outlines(val.rgb(f), cam.K, mesh.vertices, poses, T_gt=val.gt[f][0].T_cam_obj,
                                          dist=cam.dist)
-            fig.suptitle(f"{val.root.name} frame {f}: each estimate's model outline (dashed) over the truth's")
-            save(fig, "06_poses", "Estimated poses: the model's outline per method, on a crop around the object")
+            title = f"Estimated poses, {val.root.name} frame {f}: each estimate's model outline (dashed) over the truth"
+            save(fig, "06_poses", title)
     return figs
