@@ -20,7 +20,7 @@ import numpy as np
 
 __all__ = ["as_points", "as_pixels", "as_rotation", "as_transform", "as_camera_matrix", "as_dist", "make_T", "invert_T",
            "transform_points", "R_x", "R_y", "R_z", "R_from_rpy", "rpy_from_R", "R_from_quat", "R_from_rvec",
-           "T_from_rvec_tvec", "rvec_tvec_from_T", "rotation_error_deg", "project_points", "backproject",
+           "T_from_rvec_tvec", "rvec_tvec_from_T", "rotation_error_deg", "stack_dists", "project_points", "backproject",
            "undistort_pixels", "pixel_rays", "look_at"]
 
 ORTHONORMAL_TOL = 1e-5
@@ -296,6 +296,15 @@ def _camera_matrices(K, n_frames: int | None) -> np.ndarray:
     if np.abs(a[:, 2] - [0.0, 0.0, 1.0]).max(initial=0.0) > 1e-9 or np.abs(a[:, 1, 0]).max(initial=0.0) > 1e-9:
         raise ValueError("K must be upper triangular with last row [0, 0, 1] in every frame")
     return a
+
+
+def stack_dists(dists) -> np.ndarray | None:
+    """Per-frame distortion coefficients (F, 14), zero-padded, from F frames' own (n,) or None; None when no frame
+    has any. The ``dist`` of a batched :func:`project_points` for frames with different lenses."""
+    rows = [as_dist(d) for d in dists]
+    if all(d is None for d in rows):
+        return None
+    return np.stack([np.zeros(14) if d is None else np.r_[d, np.zeros(14 - d.size)] for d in rows])
 
 
 def _dist_rows(dist, n_frames: int) -> np.ndarray | None:

@@ -26,9 +26,10 @@ import cv2
 import numpy as np
 
 from ..core import io
-from ..core.geometry import as_dist, project_points, transform_points
+from ..core.geometry import project_points, stack_dists, transform_points
 from ..core.masks import bbox_xywh, hull_mask, mask_bbox
 from ..core.procrustes import horn
+from .refinement import refine_T_marker_obj
 from .triangulation import MIN_RAY_ANGLE_DEG, ClickTriangulation, triangulate_clicks
 from .visibility import DEPTH_TOL, MeshCaster, keypoint_visibility, render_object
 
@@ -51,14 +52,6 @@ LABEL_FILES = ("scene_camera.json", "scene_gt.json", "scene_gt_info.json", "scen
 
 
 # --------------------------------------------------------------------------- projection, batched over frames
-
-
-def stack_dists(dists) -> np.ndarray | None:
-    """Per-frame distortion coefficients (F, 14), zero-padded, for :func:`propagate`; None when no frame has any."""
-    rows = [as_dist(d) for d in dists]
-    if all(d is None for d in rows):
-        return None
-    return np.stack([np.zeros(14) if d is None else np.r_[d, np.zeros(14 - d.size)] for d in rows])
 
 
 def propagate(T_marker_obj, T_cam_marker: np.ndarray, points_obj, K, dist=None):
@@ -212,9 +205,7 @@ def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: 
     P_model = np.asarray(keypoints.points, dtype=np.float64)
     T_horn, tri = fit_T_marker_obj(clicks, scene.cameras, P_model, sigma_px, size, min_angle_deg)
     T_marker_obj = T_horn
-    if refine:  # beyond the paper; imported here because .refinement projects with this module's stack_dists
-        from .refinement import refine_T_marker_obj
-
+    if refine:  # beyond the paper
         T_marker_obj = refine_T_marker_obj(T_horn, clicks, scene.cameras, P_model)
     todo = scene.frame_ids if frames is None else [f for f in scene.frame_ids if f in {int(g) for g in frames}]
     fids = np.array([f for f in todo if scene.cameras[f].T_cam_marker is not None], dtype=int)

@@ -12,8 +12,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..core import io
-from ..core.geometry import R_from_rvec, make_T, project_points
-from .labels import stack_dists
+from ..core.geometry import R_from_rvec, make_T, project_points, stack_dists
 
 __all__ = ["refine_T_marker_obj"]
 

@@ -13,8 +13,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from ..core import io
-from ..core.geometry import R_from_rvec, invert_T, rotation_error_deg
-from .labels import LabelSet, fit_T_marker_obj, propagate, stack_dists
+from ..core.geometry import R_from_rvec, invert_T, rotation_error_deg, stack_dists
+from .labels import LabelSet, fit_T_marker_obj, propagate
 from .refinement import refine_T_marker_obj
 from .triangulation import MIN_RAY_ANGLE_DEG
 
