@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 SAMPLES_STAMP := data_samples/generated/.complete
 PYTEST_OPTS ?=
 
-.PHONY: all demo test lint unit notebooks lab samples checkpoints bench clean strip
+.PHONY: all demo test lint unit notebooks lab samples checkpoints real-checkpoints bench clean strip
 
 all: test
 
@@ -55,6 +55,12 @@ lab: $(STAMP)
 checkpoints: $(STAMP)
 	$(BIN)/python -m helpers samples
 	$(BIN)/python -m helpers train --preset samples --out data_samples/checkpoints --overwrite
+
+# The real-frames study and the shipped LM-O networks (needs ../shared/data/lmo_scene2_dev; about 80 min on 2 cores):
+# three training mixes scored on a held-out arrangement, the held-out networks of the chosen mix, then that mix
+# trained on every arrangement.
+real-checkpoints: $(STAMP)
+	$(BIN)/python -m helpers real --out results/real_frames --final best --ship --overwrite
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py

@@ -24,7 +24,6 @@ import argparse
 import json
 import shutil
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -72,16 +71,7 @@ def make_labels(out: Path, split: int) -> dict:
     print(f"clicks in frames {frames}, keypoints {ks}; label error against LM-O's poses (frames <= {MOVED_AFTER}): "
           f"median {np.median(err['px'][sel]):.2f} px, p95 {np.percentile(err['px'][sel], 95):.2f} px")
     # the reference: LM-O's own poses, written as labels of every frame that has one
-    has = np.array([labeling.ground_truth_pose(scene, int(f), OBJ) is not None for f in lab.frame_ids])
-    lab = lab.subset(has)
-    T_gt = np.stack([labeling.ground_truth_pose(scene, int(f), OBJ) for f in lab.frame_ids])
-    Ks = np.stack([scene.cameras[int(f)].K for f in lab.frame_ids])
-    D = labeling.stack_dists([scene.cameras[int(f)].dist for f in lab.frame_ids])
-    uv, _, _ = labeling.propagate(np.eye(4), T_gt, lab.model_keypoints, Ks, D)
-    caster = labeling.MeshCaster(mesh)
-    vis = labeling.keypoint_visibility(caster, T_gt, lab.model_keypoints, uv, lab.image_size, None)
-    gt = replace(lab, T_cam_obj=T_gt, keypoints=uv, visible=vis,
-                 bbox_obj=labeling.bbox_batch(T_gt, caster.hull_vertices, Ks, D), report={})
+    gt = labeling.ground_truth_labels(lab, scene, mesh)
     labeling.write_labels(gt, scene, out / "gt", mesh, overwrite=True)
     sets = {"train": subset_scene(out / "labels", out / "train", lambda f: f <= split),
             "test_in": subset_scene(out / "gt", out / "test_in", lambda f: split < f <= MOVED_AFTER),

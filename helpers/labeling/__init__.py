@@ -21,8 +21,10 @@ from .click_session import (  # noqa: F401
     ClickSession,
 )
 from .ground_truth import (  # noqa: F401
+    ground_truth_labels,
     ground_truth_pose,
     label_errors,
+    object_arrangements,
     scene_with_object_as_marker,
 )
 from .label_report import (  # noqa: F401

@@ -8,15 +8,18 @@ compared with its ground truth.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ..core import io
-from ..core.geometry import project_points, rotation_error_deg, transform_points
-from .labels import LabelSet
+from ..core.geometry import invert_T, project_points, rotation_error_deg, stack_dists, transform_points
+from .labels import LabelSet, bbox_batch, propagate
+from .visibility import MeshCaster, keypoint_visibility
 
-__all__ = ["ground_truth_pose", "scene_with_object_as_marker", "label_errors"]
+__all__ = ["ground_truth_pose", "scene_with_object_as_marker", "label_errors", "object_arrangements",
+           "ground_truth_labels"]
 
 
 def ground_truth_pose(scene, fid: int, obj_id: int) -> np.ndarray | None:
@@ -85,3 +88,49 @@ def label_errors(labels: LabelSet, truth_scene, obj_id: int | None = None) -> di
         rot.append(rotation_error_deg(T[:3, :3], labels.T_cam_obj[i, :3, :3]))
     return {"frame_ids": np.array(fids, dtype=int), "px": np.array(px).reshape(len(fids), -1),
             "t_mm": np.array(t_mm), "rot_deg": np.array(rot)}
+
+
+def object_arrangements(scene, obj_id: int, tol_mm: float = 5.0, tol_deg: float = 2.0) -> list[tuple[int, int]]:
+    """The frame ranges over which ``obj_id`` stays put relative to the marker: one capture each.
+
+    ``scene`` (BopScene or folder) has ``T_cam_marker`` and ground truth of ``obj_id``. A new range starts at a
+    frame whose ``T_marker_obj`` moved more than ``tol_mm`` or turned more than ``tol_deg`` from the previous
+    frame's. Ranges ``(first, last)`` are inclusive and tile the frame ids from the first posed frame on: a range
+    ends the frame before the next one starts. Frames without a marker pose or without the object are skipped.
+    """
+    if not isinstance(scene, io.BopScene):
+        scene = io.BopScene(scene)
+    starts, prev = [], None
+    for fid in scene.frame_ids:
+        T_cam_obj, T_cam_marker = ground_truth_pose(scene, fid, obj_id), scene.cameras[fid].T_cam_marker
+        if T_cam_obj is None or T_cam_marker is None:
+            continue
+        T = invert_T(T_cam_marker) @ T_cam_obj
+        if prev is None or (1000 * np.linalg.norm(T[:3, 3] - prev[:3, 3]) > tol_mm
+                            or rotation_error_deg(T[:3, :3], prev[:3, :3]) > tol_deg):
+            starts.append(int(fid))
+        prev = T
+    if not starts:
+        raise ValueError(f"{scene.root}: no frame has both a marker pose and object {obj_id}")
+    last = int(scene.frame_ids[-1])
+    return [(a, b - 1) for a, b in zip(starts, starts[1:])] + [(starts[-1], last)]
+
+
+def ground_truth_labels(labels: LabelSet, truth_scene, mesh) -> LabelSet:
+    """``labels`` re-made from the true poses: every labelled frame that has ground truth, its keypoints, boxes
+    and self-visibility from ``T_cam_obj`` of ``truth_scene`` (a BopScene with the labels' cameras) — the
+    reference a network trained on click labels is scored against."""
+    if not isinstance(truth_scene, io.BopScene):
+        truth_scene = io.BopScene(truth_scene)
+    has = np.array([ground_truth_pose(truth_scene, int(f), labels.obj_id) is not None for f in labels.frame_ids])
+    if not has.any():
+        raise ValueError(f"{truth_scene.root}: no labelled frame has ground truth of object {labels.obj_id}")
+    sub = labels.subset(has)
+    T_gt = np.stack([ground_truth_pose(truth_scene, int(f), sub.obj_id) for f in sub.frame_ids])
+    Ks = np.stack([truth_scene.cameras[int(f)].K for f in sub.frame_ids])
+    D = stack_dists([truth_scene.cameras[int(f)].dist for f in sub.frame_ids])
+    uv, _, _ = propagate(np.eye(4), T_gt, sub.model_keypoints, Ks, D)
+    caster = MeshCaster(mesh)
+    vis = keypoint_visibility(caster, T_gt, sub.model_keypoints, uv, sub.image_size, None)
+    return replace(sub, T_cam_obj=T_gt, keypoints=uv, visible=vis,
+                   bbox_obj=bbox_batch(T_gt, caster.hull_vertices, Ks, D), report={})

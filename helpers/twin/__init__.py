@@ -12,7 +12,7 @@ Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can
 
 from .camera_paths import calibration_poses, camera_pose, camera_trajectory
 from .capture import render_calibration, render_scene
-from .cli import main
+from .cli import main, main_renders
 from .held_out import HELD_OUT_TEXTURES, held_out_texture
 from .labels import board_visible, frame_labels
 from .lens import lens_projection, pixel_directions, valid_radius
@@ -62,15 +62,17 @@ from .scene import (
     scene_geometry,
     stray_pose,
 )
+from .training_views import has_colors, random_setting, render_training_views
 
 __all__ = [
     "CALIBRATION_SEED", "DEFAULT_CAMERA", "DEFAULT_MARKER", "Frame", "HELD_OUT_TEXTURES", "IMAGE_SIZE", "Light",
-    "MODEL_FILES", "N_KEYPOINTS", "RENDER_VERSION", "SAMPLE_SCENES", "SETTINGS", "Setting", "Stray", "TEST_TEXTURES",
-    "TwinObject", "TwinScene", "background_files", "board_visible", "calibration_poses", "camera_pose",
-    "camera_trajectory", "committed_object", "default_object", "ensure_models", "ensure_samples", "face_albedo",
-    "frame_labels", "held_out_texture", "lens_projection", "load_object", "load_texture", "load_twin_scene", "main",
-    "main_samples", "make_scene", "make_tool_mesh", "models_info_entry", "obj_id_from_name", "object_pose",
-    "pixel_directions", "positive_int", "render_calibration", "render_frame", "render_samples", "render_scene",
-    "sample_plan", "sample_texture", "scene_geometry", "stray_pose", "surface_keypoints", "texture_names",
-    "valid_radius", "write_model_files",
+    "MODEL_FILES", "N_KEYPOINTS", "RENDER_VERSION", "SAMPLE_SCENES", "SETTINGS", "Setting", "Stray",
+    "TEST_TEXTURES", "TwinObject", "TwinScene", "background_files", "board_visible", "calibration_poses",
+    "camera_pose", "camera_trajectory", "committed_object", "default_object", "ensure_models", "ensure_samples",
+    "face_albedo", "frame_labels", "has_colors", "held_out_texture", "lens_projection", "load_object",
+    "load_texture", "load_twin_scene", "main", "main_renders", "main_samples", "make_scene", "make_tool_mesh",
+    "models_info_entry", "obj_id_from_name", "object_pose", "pixel_directions", "positive_int", "random_setting",
+    "render_calibration", "render_frame", "render_samples", "render_scene", "render_training_views", "sample_plan",
+    "sample_texture", "scene_geometry", "stray_pose", "surface_keypoints", "texture_names", "valid_radius",
+    "write_model_files",
 ]

@@ -11,7 +11,7 @@ from .capture import render_calibration, render_scene
 from .objects import background_files, load_object, obj_id_from_name, write_model_files
 from .scene import SETTINGS, committed_object, positive_int
 
-__all__ = ["main"]
+__all__ = ["main", "main_renders"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,4 +62,31 @@ def main(argv: list[str] | None = None) -> int:
         render_calibration(out / "calibration", a.calibration, a.seed, overwrite=a.overwrite,
                            backgrounds=a.backgrounds)
     print(f"wrote {out} ({a.frames} frames, obj_id {obj.obj_id}, {time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def main_renders(argv: list[str] | None = None) -> int:
+    """``python -m helpers renders --mesh PLY --out DIR [--videos 8 --frames 40 --keypoints KP --obj-id N]``."""
+    from .training_views import render_training_views
+
+    ap = argparse.ArgumentParser(prog="python -m helpers renders", description="render a mesh (mm, vertex colours) "
+                                 "in randomly drawn settings: labelled training videos (BOP scene folders)")
+    ap.add_argument("--mesh", required=True, help="the object's PLY/OBJ mesh, mm")
+    ap.add_argument("--keypoints", default=None, help="its keypoints file (default: farthest-point sampled)")
+    ap.add_argument("--obj-id", type=int, default=None, help="BOP object id (default: from obj_NNNNNN.ply, else 1)")
+    ap.add_argument("--out", required=True, help="folder for render_NN/ scene folders and models/")
+    ap.add_argument("--videos", type=int, default=8, help="number of videos, each in its own setting (default 8)")
+    ap.add_argument("--frames", type=int, default=40, help="frames per video (default 40)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--backgrounds", default=None, help="folder of photos for tables and surroundings")
+    ap.add_argument("--overwrite", action="store_true", help="replace existing videos")
+    a = ap.parse_args(argv)
+    positive_int(a.videos, "--videos")
+    positive_int(a.frames, "--frames")
+    obj = load_object(a.mesh, a.keypoints, obj_id=a.obj_id)
+    t0 = time.perf_counter()
+    scenes = render_training_views(a.out, obj, a.videos, a.frames, seed=a.seed, backgrounds=a.backgrounds,
+                                   overwrite=a.overwrite, progress=True)
+    print(f"wrote {len(scenes)} videos x {a.frames} frames of obj_id {obj.obj_id} to {a.out} "
+          f"({time.perf_counter() - t0:.1f} s)")
     return 0

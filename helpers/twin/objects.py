@@ -406,7 +406,9 @@ def load_object(mesh_path, keypoints_path=None, obj_id: int | None = None, units
     if not np.all(np.isfinite(mesh.vertices)):
         raise ValueError(f"{mesh_path} has non-finite vertices")
     if keypoints_path is not None:
-        kp = io.read_keypoints(keypoints_path)
+        per_object = Path(keypoints_path).suffix.lower() == ".json" and isinstance(
+            io.read_json(keypoints_path).get("keypoints"), dict)  # one file for many objects (LM-O's): pick ours
+        kp = io.read_keypoints(keypoints_path, obj_id=int(obj_id) if per_object else None)
         pts = kp.points
         names = list(kp.names)
         nrm = _keypoint_normals(mesh, pts)

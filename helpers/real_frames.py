@@ -1,0 +1,360 @@
+"""``python -m helpers real``: the whole pipeline on real frames, scored on an arrangement it never saw.
+
+The real data is ``../shared/data/lmo_scene2_dev`` (BOP LM-O, CC BY-SA 4.0): a Kinect moving round a cluttered
+table, every object with ground truth. Object 6 stands in for the marker (its pose gives ``T_cam_marker``), and
+the object is obj 8 (the driller, a hand tool like the paper's). The table was rearranged while filming: each
+arrangement is one capture of the paper, labelled from its own clicks.
+
+1. **Arrangements and clicks.** :func:`~helpers.labeling.object_arrangements` splits the video where the object
+   moved relative to the marker; each arrangement with at least :data:`MIN_FRAMES` frames gets simulated clicks
+   (the true projection plus 2 px noise; 5 frames x 6 keypoints where the views allow, else fewer) and is
+   labelled as one segment (:func:`~helpers.labeling.label_segments`).
+2. **Roles.** The last arrangement is the test set (scored against LM-O's own poses, used for nothing else), one
+   more is the tuning set (checkpoints and the choice of training sources are made on its click labels), the
+   rest are training frames.
+3. **Training sources.** The training frames, cut-and-paste composites of them on photos, and renders of the
+   scanned mesh (:func:`~helpers.twin.render_training_views`). ``--mixes`` trains one detector + hourglass per
+   mix of sources (``real``, ``composites`` = real + composites, ``renders`` = real + composites + renders).
+4. **Scoring.** Each mix's networks run on the test frames (``python -m helpers estimate --checkpoint ...
+   --method pnp``: LM-O's dev frames have no depth) -> BOP19 CSV -> ADD-0.1d against LM-O's poses, beside
+   PCK@10px and the detector's IoU on frames where the object is at least half visible.
+5. ``--final MIX`` (or ``best``: the best mix on the tuning arrangement) trains once more on every labelled
+   arrangement; ``--ship`` copies those networks to data_samples/checkpoints/lmo_obj8 and the same mix's
+   held-out networks (training arrangements only) to lmo_obj8_heldout.
+
+Quick mode (``WORKBOOK_QUICK=1``) makes a few composites and renders and trains a few steps: the same code on
+less data, for CI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import labeling, pipeline
+from .core import io
+from .core.config import DATA_SAMPLES, QUICK, RESULTS, SHARED_DATA
+
+__all__ = ["LMO", "OBJ_ID", "MARKER_OBJ_ID", "MIN_FRAMES", "MIXES", "SHIPPED", "SHIPPED_HELD_OUT",
+           "TRAIN_SETTINGS", "subset_scene",
+           "prepare", "train_mix", "evaluate", "format_scores", "main"]
+
+LMO = SHARED_DATA / "lmo_scene2_dev"
+OBJ_ID, MARKER_OBJ_ID = 8, 6
+#: an arrangement with fewer frames (marker and object both posed) is left unlabelled
+MIN_FRAMES = 5
+#: training sources of each mix
+MIXES = {"real": ("real",), "composites": ("real", "composites"), "renders": ("real", "composites", "renders")}
+#: the shipped networks trained on every arrangement of the dev frames
+SHIPPED = DATA_SAMPLES / "checkpoints" / "lmo_obj8"
+#: the same mix trained on the training arrangements only: the networks scored on the test arrangement
+SHIPPED_HELD_OUT = DATA_SAMPLES / "checkpoints" / "lmo_obj8_heldout"
+#: per network: steps, batch and validation of `python -m helpers train` (defaults for everything else); the two
+#: networks train at once in two processes (--jobs 2), within 30 minutes on a 2-core CPU
+TRAIN_SETTINGS = {"steps": 3000, "batch_size": 16, "val_every": 250, "quick_steps": 4}
+#: what is made for training: composites, rendered videos x frames (quick mode: a few of each)
+DATA_SIZES = {"composites": 600, "render_videos": 8, "render_frames": 40}
+QUICK_SIZES = {"composites": 12, "render_videos": 1, "render_frames": 4}
+
+
+def subset_scene(src: Path, dst: Path, keep) -> Path:
+    """A labelled scene folder with the frames ``keep(fid)`` of ``src``: label files filtered, images linked."""
+    dst = Path(dst)
+    shutil.rmtree(dst, ignore_errors=True)
+    dst.mkdir(parents=True)
+    for name in ("scene_camera.json", "scene_gt.json", "scene_gt_info.json", "scene_kpts.json"):
+        if (Path(src) / name).is_file():
+            rows = json.loads((Path(src) / name).read_text())
+            (dst / name).write_text(json.dumps({k: v for k, v in rows.items() if keep(int(k))}))
+    for sub in ("rgb", "depth", "mask", "mask_visib", "mask_hull"):  # links to the kept frames' files only
+        folder = Path(src) / sub
+        if folder.is_dir():
+            (dst / sub).mkdir()
+            for f in folder.iterdir():
+                if keep(int(f.name[:6])):
+                    (dst / sub / f.name).symlink_to(f.resolve())
+    return dst
+
+
+def _in(ranges):
+    return lambda fid: any(a <= fid <= b for a, b in ranges)
+
+
+def _click_plan(scene, kp, mesh, candidates, obj_id):
+    """The paper's 5 frames x 6 keypoints where the views allow it, else the nearest smaller plan: as an
+    annotator would, fewer keypoints first (each still seen in every clicked frame), then fewer frames."""
+    plans = [(f, k) for f in (5, 4, 3, 2) for k in (6, 5, 4) if f <= len(candidates)]
+    for n_frames, n_keypoints in plans:
+        try:
+            return labeling.choose_click_frames(scene, kp, mesh, n_frames=n_frames, n_keypoints=n_keypoints,
+                                                candidates=candidates, obj_id=obj_id)
+        except ValueError as e:
+            reason = e
+    raise ValueError(f"frames {candidates[0]}-{candidates[-1]}: no plan of 2-5 frames x 4-6 keypoints: {reason}")
+
+
+def prepare(out, data=LMO, obj_id: int = OBJ_ID, marker_obj_id: int = MARKER_OBJ_ID, tune: int = 2,
+            noise_px: float = 2.0, quick: bool = QUICK, seed: int = 0) -> dict:
+    """Labels from simulated clicks, the roles of the arrangements, composites and renders, under ``out``.
+
+    ``tune``: index (among the labelled arrangements) of the tuning arrangement; the last one is the test set.
+    Returns {"plan": the arrangements, roles, clicks and label errors (also written to ``out/plan.json``),
+    "scenes": {role or source: folder}}.
+    """
+    from . import twin
+
+    out, data = Path(out), Path(data)
+    if not (data / "scene_gt.json").is_file():
+        raise FileNotFoundError(f"{data / 'scene_gt.json'} does not exist: the real frames are absent")
+    scene = labeling.scene_with_object_as_marker(data, marker_obj_id, out / "scene", keep_obj_ids=[obj_id],
+                                                 overwrite=True)
+    kp = io.read_keypoints(data / "keypoints_lmo.json", obj_id=obj_id)
+    mesh_path = data / "models" / f"obj_{obj_id:06d}.ply"
+    mesh = io.read_mesh(mesh_path)
+
+    def posed(r):
+        return [f for f in scene.frame_ids if r[0] <= f <= r[1] and scene.cameras[f].T_cam_marker is not None
+                and labeling.ground_truth_pose(scene, f, obj_id) is not None]
+
+    every = labeling.object_arrangements(scene, obj_id)
+    ranges = [r for r in every if len(posed(r)) >= MIN_FRAMES]
+    if len(ranges) < 3:
+        raise ValueError(f"{data}: {len(ranges)} arrangements of object {obj_id} with >= {MIN_FRAMES} frames; "
+                         "a training, a tuning and a test arrangement are needed")
+    if not 0 <= tune < len(ranges) - 1:
+        raise ValueError(f"tune must index one of the first {len(ranges) - 1} labelled arrangements; got {tune}")
+    clicks = []
+    for i, r in enumerate(ranges):
+        frames, ks = _click_plan(scene, kp, mesh, posed(r), obj_id)
+        clicks.append(labeling.simulate_clicks(scene, kp, frames, ks, noise_px=noise_px, seed=seed + i,
+                                               obj_id=obj_id))
+        io.write_clicks(out / "clicks" / f"arrangement_{i}.json", clicks[-1], overwrite=True)
+    seg = labeling.label_segments(scene, clicks, ranges, kp, mesh)
+    rep = labeling.segments_report(seg, scene, mesh, marker_sigma_deg=0.0, marker_sigma_mm=0.0, n_mc=10)
+    labeling.write_segment_labels(seg, scene, out / "labels", mesh, report=rep, overwrite=True, drop_flagged=True)
+    gt = [labeling.ground_truth_labels(part, scene, mesh) for part in seg.parts]
+    labeling.write_segment_labels(labeling.SegmentedLabels(ranges=seg.ranges, parts=gt, outside=seg.outside),
+                                  scene, out / "gt", mesh, overwrite=True)
+    test, tuning = ranges[-1], ranges[tune]
+    train = [r for r in ranges if r not in (test, tuning)]
+    scenes = {"train": subset_scene(out / "labels", out / "train", _in(train)),
+              "tune": subset_scene(out / "labels", out / "tune", _in([tuning])),
+              "test": subset_scene(out / "gt", out / "test", _in([test])),
+              "all": out / "labels"}
+    errors = []
+    for r, part in zip(ranges, seg.parts):
+        e = labeling.label_errors(part, scene)["px"]
+        errors.append({"frames": [int(r[0]), int(r[1])], "n_labelled": int(len(part.frame_ids)),
+                       "clicked_frames": sorted(int(f) for f in part.clicks.frames),
+                       "median_px": round(float(np.median(e)), 2), "p95_px": round(float(np.percentile(e, 95)), 2)})
+    sizes = QUICK_SIZES if quick else DATA_SIZES
+    from .compositing.cli import main as composite
+
+    composite([str(scenes["train"]), "--backgrounds", "skimage", "--n", str(sizes["composites"]), "--seed",
+               str(seed), "--out", str(out / "composites"), "--mesh", str(mesh_path), "--overwrite"])
+    scenes["composites"] = out / "composites"
+    obj = twin.load_object(mesh_path, data / "keypoints_lmo.json", obj_id=obj_id)
+    scenes["renders"] = twin.render_training_views(out / "renders", obj, sizes["render_videos"],
+                                                   sizes["render_frames"], seed=seed, overwrite=True)
+    plan = {"data": str(data), "obj_id": obj_id, "marker_obj_id": marker_obj_id, "noise_px": noise_px,
+            "arrangements": [list(map(int, r)) for r in every], "labelled": errors,
+            "roles": {"train": [list(map(int, r)) for r in train], "tune": list(map(int, tuning)),
+                      "test": list(map(int, test))},
+            "sizes": sizes}
+    io.write_json(out / "plan.json", plan, overwrite=True)
+    return {"plan": plan, "scenes": scenes}
+
+
+def train_mix(scenes: dict, mix: str, out, obj_id: int = OBJ_ID, final: bool = False, quick: bool = QUICK,
+              overwrite: bool = False) -> Path:
+    """Train detector + hourglass on the sources of ``MIXES[mix]``; returns the checkpoint folder ``out``.
+
+    ``final``: train on every labelled arrangement (no tuning set; the last step's weights) instead of the
+    training arrangements (the checkpoint with the best tuning score).
+    """
+    from .networks.cli import main as train
+
+    if mix not in MIXES:
+        raise ValueError(f"unknown mix {mix!r}; choose one of {sorted(MIXES)}")
+    sources = MIXES[mix]
+    argv = ["--kind", "both", "--train", str(scenes["all" if final else "train"]), "--obj-id", str(obj_id),
+            "--out", str(out), "--batch-size", str(TRAIN_SETTINGS["batch_size"]), "--jobs", "1" if quick else "2"]
+    extra = ([scenes["composites"]] if "composites" in sources else []) + \
+        (list(scenes["renders"]) if "renders" in sources else [])
+    if extra:
+        argv += ["--composites", *map(str, extra)]
+    steps = TRAIN_SETTINGS["quick_steps"] if quick else TRAIN_SETTINGS["steps"]
+    argv += ["--steps", str(steps), "--val-every", str(steps if final or quick else TRAIN_SETTINGS["val_every"])]
+    if not final:
+        argv += ["--val", str(scenes["tune"])]
+    if overwrite:
+        argv.append("--overwrite")
+    t0 = time.perf_counter()
+    rc = train(argv)
+    if rc:
+        raise RuntimeError(f"training the {mix} mix failed (exit code {rc})")
+    print(f"{mix}: trained in {time.perf_counter() - t0:.0f} s -> {out}")
+    return Path(out)
+
+
+def _visible_fraction(data: Path, obj_id: int) -> dict:
+    """{frame id: visib_fract} of ``obj_id`` from the real scene's scene_gt_info.json."""
+    gt = json.loads((data / "scene_gt.json").read_text())
+    info = json.loads((data / "scene_gt_info.json").read_text())
+    return {int(k): i["visib_fract"] for k, rows in gt.items() for g, i in zip(rows, info[k]) if g["obj_id"] == obj_id}
+
+
+def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_visible: float = 0.5) -> dict:
+    """Predict + PnP on ``scene`` (``python -m helpers estimate --checkpoint``), then score it.
+
+    Returns ADD-0.1d over every frame of ``scene`` with ground truth (``add``, a frame without a pose counts as a
+    miss) and, on frames where the object is at least ``min_visible`` visible: ``add_visible``, ``pck10``
+    (keypoints within 10 px of the ground-truth projections, over self-visible keypoints), ``iou50`` (frames
+    whose detected box overlaps the true box by IoU >= 0.5), with the counts.
+    """
+    from .networks.predict import evaluate_scene as evaluate_keypoints
+    from .pose.metrics import evaluate_scene as evaluate_poses
+    from .pose.metrics import model_points, read_bop_results, summarize
+
+    data, out_csv = Path(data), Path(out_csv)
+    kp_path = data / "keypoints_lmo.json"
+    rc = pipeline.estimate([str(scene), "--checkpoint", str(checkpoint), "--method", "pnp", "--obj-id", str(obj_id),
+                            "--keypoints", str(kp_path), "--out", str(out_csv), "--overwrite"])
+    if rc:
+        raise RuntimeError(f"estimate failed on {scene} (exit code {rc})")
+    preds = io.read_scene_kpts(pipeline.predictions_path(out_csv))
+    preds = {f: {"keypoints": np.asarray(r[0]["keypoints"])[:, :2], "bbox": r[0]["bbox"]}
+             for f, r in preds.items() if r}
+    kps = evaluate_keypoints(scene, preds, obj_id=obj_id)
+    visib = _visible_fraction(data, obj_id)
+    half = {int(f) for f in kps["frame_ids"] if visib.get(int(f), 0.0) >= min_visible}
+    items = [labeling_item for labeling_item in _labelled(scene, obj_id) if labeling_item.frame_id in half]
+    errs = np.concatenate([np.linalg.norm(np.asarray(preds[it.frame_id]["keypoints"])[it.keypoints[:, 2] > 0]
+                                          - it.keypoints[it.keypoints[:, 2] > 0, :2], axis=1) for it in items])
+    iou = np.array([i for f, i in zip(kps["frame_ids"], kps["iou"]) if int(f) in half])
+    bop = io.BopScene(scene)
+    mesh = io.read_mesh(data / "models" / f"obj_{obj_id:06d}.ply")
+    pts = model_points(mesh)
+    diameter = float(io.read_json(data / "models" / "models_info.json")[str(obj_id)]["diameter"]) / io.MM_PER_M
+    rows = read_bop_results(out_csv)
+    every = summarize(evaluate_poses(rows, bop, pts, obj_id=obj_id), diameter)
+    visible = summarize(evaluate_poses(rows, bop, pts, obj_id=obj_id, frame_ids=sorted(half)), diameter)
+    return {"n_frames": every["n_frames"], "add": every["add_rate"], "n_visible": visible["n_frames"],
+            "add_visible": visible["add_rate"], "pck10": float(np.mean(errs <= 10.0)),
+            "pck5": float(np.mean(errs <= 5.0)), "median_px": float(np.median(errs)), "n_keypoints": int(errs.size),
+            "iou50": float(np.mean(iou >= 0.5)), "median_t_cm": 100 * every["median_t"],
+            "median_r_deg": every["median_r"], "n_failed": every["n_failed"]}
+
+
+def _labelled(scene, obj_id):
+    from .networks.data import read_labelled_frames
+
+    return read_labelled_frames([scene], obj_id=obj_id)
+
+
+def format_scores(scores: dict[str, dict]) -> str:
+    """A table of :func:`evaluate`'s figures, one row per network (mix)."""
+    head = (f"{'networks':<24} {'ADD-0.1d':>9} {'(>=1/2 vis)':>11} {'PCK@10px':>9} {'PCK@5px':>8} {'IoU>=0.5':>9} "
+            f"{'median t':>9} {'median R':>9}")
+    lines = [head]
+    for name, s in scores.items():
+        lines.append(f"{name:<24} {100 * s['add']:>8.1f}% {100 * s['add_visible']:>10.1f}% {100 * s['pck10']:>8.1f}% "
+                     f"{100 * s['pck5']:>7.1f}% {100 * s['iou50']:>8.1f}% {s['median_t_cm']:>7.2f}cm "
+                     f"{s['median_r_deg']:>7.2f}deg")
+    n = next(iter(scores.values()))
+    lines.append(f"({n['n_frames']} frames, {n['n_visible']} at least half visible, {n['n_keypoints']} keypoints)")
+    return "\n".join(lines)
+
+
+def _ship(ckpt: Path, dst: Path) -> None:
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in ("detector.pt", "hourglass.pt", "detector_curves.csv", "hourglass_curves.csv"):
+        if (ckpt / name).is_file():
+            shutil.copy2(ckpt / name, dst / name)
+    print(f"shipped {ckpt} -> {dst}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m helpers real [--out DIR] [--mixes real,composites,renders] [--final MIX] [--ship]``."""
+    ap = argparse.ArgumentParser(prog="python -m helpers real", description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=LMO, help=f"BOP scene with ground truth (default {LMO})")
+    ap.add_argument("--out", type=Path, default=RESULTS / "real_frames", help="work folder (default results/)")
+    ap.add_argument("--mixes", default="real,composites,renders",
+                    help=f"comma-separated training mixes to train and score ({', '.join(MIXES)}), or 'none'")
+    ap.add_argument("--final", choices=[*sorted(MIXES), "best"],
+                    help="then train this mix on every labelled arrangement; best: the mix with the best tuning "
+                    "scores (ADD-0.1d, then PCK@10px) among --mixes")
+    ap.add_argument("--ship", action="store_true",
+                    help=f"with --final: copy its networks to {SHIPPED} and, when --mixes trained it, its held-out "
+                    f"networks to {SHIPPED_HELD_OUT} (replacing them)")
+    ap.add_argument("--score", type=Path, nargs="*", default=[],
+                    help="also score these checkpoint folders on the test arrangement (e.g. the shipped ones)")
+    ap.add_argument("--skip-prepare", action="store_true", help="reuse the labels and sources already in --out")
+    ap.add_argument("--tune", type=int, default=2, help="index of the tuning arrangement (default 2)")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="retrain networks already in --out/networks (default: score them as they are)")
+    a = ap.parse_args(argv)
+    mixes = [] if a.mixes == "none" else [m.strip() for m in a.mixes.split(",") if m.strip()]
+    bad = [m for m in mixes if m not in MIXES]
+    if bad:
+        raise ValueError(f"unknown mix {bad[0]!r}; choose from {', '.join(MIXES)}")
+    if a.ship and not a.final:
+        raise ValueError("--ship copies the --final networks: give --final MIX")
+    if a.final == "best" and len(mixes) < 2:
+        raise ValueError("--final best chooses among the --mixes trained in this run: give two or more")
+    if not (Path(a.data) / "scene_gt.json").is_file():
+        print(f"skipped: the real frames {a.data} are absent")
+        return 0
+    t0 = time.perf_counter()
+    if a.skip_prepare:
+        plan = io.read_json(a.out / "plan.json")
+        scenes = {k: a.out / k for k in ("train", "tune", "test", "composites")}
+        scenes["all"] = a.out / "labels"
+        scenes["renders"] = sorted(p for p in (a.out / "renders").glob("render_*") if p.is_dir())
+    else:
+        prep = prepare(a.out, a.data, tune=a.tune)
+        plan, scenes = prep["plan"], prep["scenes"]
+    for row in plan["labelled"]:
+        print(f"arrangement {row['frames'][0]}-{row['frames'][1]}: {row['n_labelled']} frames labelled from clicks "
+              f"in {row['clicked_frames']}; label error median {row['median_px']} px, p95 {row['p95_px']} px")
+    print(f"roles: train {plan['roles']['train']}, tune {plan['roles']['tune']}, test {plan['roles']['test']}")
+    scores, tuning = {}, {}
+    for mix in mixes:
+        ckpt = a.out / "networks" / mix
+        if not a.overwrite and all((ckpt / f"{k}.pt").is_file() for k in ("detector", "hourglass")):
+            print(f"{mix}: reusing the networks in {ckpt} (--overwrite retrains them)")
+        else:
+            train_mix(scenes, mix, ckpt, overwrite=a.overwrite)
+        tuning[mix] = evaluate(ckpt, scenes["tune"], a.out / "networks" / mix / "tune_pnp.csv", a.data)
+        scores[mix] = evaluate(ckpt, scenes["test"], a.out / "networks" / mix / "test_pnp.csv", a.data)
+    if tuning:
+        print("tuning arrangement (click labels; the mixes are compared here):\n" + format_scores(tuning))
+    final = a.final
+    if final == "best":
+        final = max(tuning, key=lambda m: (tuning[m]["add"], tuning[m]["pck10"]))
+        print(f"chosen on the tuning arrangement: {final}")
+    if final:
+        ckpt = train_mix(scenes, final, a.out / "networks" / f"final_{final}", final=True, overwrite=a.overwrite)
+        if a.ship:
+            _ship(ckpt, SHIPPED)
+            if final in mixes:
+                _ship(a.out / "networks" / final, SHIPPED_HELD_OUT)
+    for folder in a.score:
+        scores[str(folder)] = evaluate(folder, scenes["test"], a.out / f"test_{Path(folder).name}_pnp.csv", a.data)
+    if scores:
+        text = "test arrangement (LM-O's poses; never trained or tuned on):\n" + format_scores(scores)
+        print(text)
+        name = "_".join(mixes + ([f"final_{final}"] if final else []) + ([f"{len(a.score)}_scored"] if a.score else []))
+        io.write_json(a.out / f"scores_{name}.json", {"tuning": tuning, "test": scores, "plan": plan}, overwrite=True)
+    print(f"done in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,83 @@
+"""Renders as a training source: the user's own mesh, seen in poses and light the capture videos never showed.
+
+Beyond the paper (which trains on real frames and cut-and-paste composites): the scanned model of the object
+(a BOP PLY with vertex colours, as LM-O's are) is rendered by the twin in short videos whose setting is drawn at
+random: resting pose (flat, on its side, standing), turn about the vertical, light direction, strength and
+colour, camera distance and height, table and surroundings (built-in photos and textures, or a folder of
+photos), and 3-6 moving distractors that occlude it. Every frame comes with exact labels (keypoints, boxes,
+masks), so the renders are read like any labelled scene folder.
+
+A mesh without colours is rendered in flat grey, and :func:`render_training_views` says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from .capture import render_scene
+from .held_out import HELD_OUT_TEXTURES
+from .objects import TwinObject, background_files, texture_names, write_model_files
+from .scene import SETTINGS, Light, Setting, positive_int
+
+__all__ = ["random_setting", "render_training_views", "has_colors"]
+
+_POSES = ("flat", "side", "standing")
+
+
+def has_colors(obj: TwinObject) -> bool:
+    """Whether the object's mesh carries vertex, face or texture colours (else the twin renders it grey)."""
+    try:
+        return obj.mesh.visual.kind in ("vertex", "face", "texture")
+    except AttributeError:
+        return False
+
+
+def random_setting(rng: np.random.Generator, name: str) -> Setting:
+    """One capture setting drawn at random (pose, yaw, light, orbit, strays, built-in table and surroundings).
+
+    The held-out test textures are never drawn.
+    """
+    pose = _POSES[int(rng.integers(len(_POSES)))]
+    textures = [t for t in texture_names() if t not in HELD_OUT_TEXTURES]
+    table, surround = rng.choice(textures, size=2, replace=False)
+    warm = rng.uniform(-0.12, 0.12)
+    light = Light(azimuth_deg=float(rng.uniform(-180, 180)), elevation_deg=float(rng.uniform(30, 80)),
+                  intensity=float(rng.uniform(0.55, 1.05)), color=(1.0 + warm / 2, 1.0, 1.0 - warm),
+                  ambient=float(rng.uniform(0.18, 0.45)))
+    r0 = float(rng.uniform(0.45, 0.8))
+    e0 = float(rng.uniform(20, 50))
+    return replace(SETTINGS[pose], name=name, yaw_deg=float(rng.uniform(-180, 180)), table=str(table),
+                   surround=str(surround), light=light, orbit_radius=(r0, r0 + float(rng.uniform(0.1, 0.35))),
+                   orbit_elevation_deg=(e0, min(e0 + float(rng.uniform(15, 40)), 85.0)), orbit_sweep_deg=360.0,
+                   orbit_elevation_cycles=float(rng.uniform(1.0, 3.0)), n_strays=int(rng.integers(3, 7)))
+
+
+def render_training_views(out, obj: TwinObject, n_videos: int = 6, n_frames: int = 50, seed: int = 0,
+                          backgrounds=None, overwrite: bool = False, progress: bool = False) -> list[Path]:
+    """Render ``n_videos`` videos of ``n_frames`` frames of ``obj``, each in a :func:`random_setting`.
+
+    Writes ``out/render_NN`` BOP scene folders (rgb, depth, masks, scene_gt, scene_gt_info, scene_kpts with
+    the object's ``obj_id``) and ``out/models``. ``backgrounds``: a folder of photos for tables and
+    surroundings (default: the built-in textures). Returns the scene folders.
+    """
+    positive_int(n_videos, "n_videos")
+    positive_int(n_frames, "n_frames")
+    out = Path(out)
+    if backgrounds is not None:
+        background_files(backgrounds)
+    if not has_colors(obj):
+        print(f"renders: the mesh of object {obj.obj_id} has no vertex colours; it is rendered in flat grey "
+              "(composites and real frames still show its true colours)")
+    rng = np.random.default_rng(seed)
+    scenes = []
+    for i in range(int(n_videos)):
+        name = f"render_{i:02d}"
+        setting = random_setting(rng, name)
+        video_seed = int(rng.integers(1, 2**31 - 1))
+        scenes.append(render_scene(out / name, setting, video_seed, int(n_frames), obj=obj, backgrounds=backgrounds,
+                                   overwrite=overwrite, progress=progress))
+    write_model_files(out / "models", obj, overwrite=True)
+    return scenes
