@@ -162,3 +162,31 @@ def test_real_walkthrough_runs_and_the_shipped_held_out_networks_keep_their_floo
 #: the shipped held-out networks' figures on the test arrangement, measured (docs/results.md), less a margin for
 #: the CPU's arithmetic; a regression below them fails
 FLOOR = {"add": 0.0, "pck10": 0.0, "iou50": 0.0}
+
+
+def test_arrangement_starts_by_hand():
+    """Four poses: still, 6 mm along x (a move), then 3 degrees about z (a turn); 1 mm and 1 degree are noise."""
+    T0 = g.make_T(np.eye(3), [0.1, 0.0, 0.0])
+    T1 = g.make_T(np.eye(3), [0.101, 0.0, 0.0])
+    T2 = g.make_T(np.eye(3), [0.107, 0.0, 0.0])
+    T3 = g.make_T(g.R_from_rpy(0.0, 0.0, np.radians(3.0)), [0.107, 0.0, 0.0])
+    T4 = g.make_T(g.R_from_rpy(0.0, 0.0, np.radians(4.0)), [0.107, 0.0, 0.0])
+    assert L.arrangement_starts(np.stack([T0, T1, T2, T3, T4])).tolist() == [0, 2, 3]
+    assert L.arrangement_starts(np.stack([T0, T1, T2, T3, T4]), tol_mm=10.0, tol_deg=5.0).tolist() == [0]
+    assert L.arrangement_starts(T0[None]).tolist() == [0]
+    with pytest.raises(ValueError, match=r"T_marker_obj must be \(F, 4, 4\) with F >= 1; got shape \(0, 4, 4\)"):
+        L.arrangement_starts(np.zeros((0, 4, 4)))
+
+
+def test_the_arrangement_grader_accepts_the_reference_and_refuses_a_translation_only_answer(capsys):
+    from helpers.exercises import check_arrangement_starts
+
+    assert check_arrangement_starts(L.arrangement_starts)
+
+    def moves_only(T, tol_mm, tol_deg):
+        d = 1000 * np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1)
+        return np.concatenate([[0], 1 + np.flatnonzero(d > tol_mm)])
+
+    assert not check_arrangement_starts(moves_only)
+    assert not check_arrangement_starts(lambda T, a, b: None)
+    assert "not attempted yet" in capsys.readouterr().out

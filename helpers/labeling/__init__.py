@@ -21,6 +21,7 @@ from .click_session import (  # noqa: F401
     ClickSession,
 )
 from .ground_truth import (  # noqa: F401
+    arrangement_starts,
     ground_truth_labels,
     ground_truth_pose,
     label_errors,

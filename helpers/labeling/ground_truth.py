@@ -18,8 +18,8 @@ from ..core.geometry import invert_T, project_points, rotation_error_deg, stack_
 from .labels import LabelSet, bbox_batch, propagate
 from .visibility import MeshCaster, keypoint_visibility
 
-__all__ = ["ground_truth_pose", "scene_with_object_as_marker", "label_errors", "object_arrangements",
-           "ground_truth_labels"]
+__all__ = ["ground_truth_pose", "scene_with_object_as_marker", "label_errors", "arrangement_starts",
+           "object_arrangements", "ground_truth_labels"]
 
 
 def ground_truth_pose(scene, fid: int, obj_id: int) -> np.ndarray | None:
@@ -90,28 +90,39 @@ def label_errors(labels: LabelSet, truth_scene, obj_id: int | None = None) -> di
             "t_mm": np.array(t_mm), "rot_deg": np.array(rot)}
 
 
+def arrangement_starts(T_marker_obj, tol_mm: float = 5.0, tol_deg: float = 2.0) -> np.ndarray:
+    """Indices (S,) of the poses that start a new arrangement: index 0, and every pose that moved more than
+    ``tol_mm`` or turned more than ``tol_deg`` from the one before it.
+
+    ``T_marker_obj`` (F, 4, 4), metres: the object's pose relative to the marker in consecutive frames.
+    """
+    T = np.asarray(T_marker_obj, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] != (4, 4) or len(T) == 0:
+        raise ValueError(f"T_marker_obj must be (F, 4, 4) with F >= 1; got shape {T.shape}")
+    moved_mm = 1000 * np.linalg.norm(T[1:, :3, 3] - T[:-1, :3, 3], axis=1)
+    turned_deg = np.array([rotation_error_deg(a[:3, :3], b[:3, :3]) for a, b in zip(T[1:], T[:-1])])
+    return np.concatenate([[0], 1 + np.flatnonzero((moved_mm > tol_mm) | (turned_deg > tol_deg))]).astype(int)
+
+
 def object_arrangements(scene, obj_id: int, tol_mm: float = 5.0, tol_deg: float = 2.0) -> list[tuple[int, int]]:
     """The frame ranges over which ``obj_id`` stays put relative to the marker: one capture each.
 
-    ``scene`` (BopScene or folder) has ``T_cam_marker`` and ground truth of ``obj_id``. A new range starts at a
-    frame whose ``T_marker_obj`` moved more than ``tol_mm`` or turned more than ``tol_deg`` from the previous
-    frame's. Ranges ``(first, last)`` are inclusive and tile the frame ids from the first posed frame on: a range
-    ends the frame before the next one starts. Frames without a marker pose or without the object are skipped.
+    ``scene`` (BopScene or folder) has ``T_cam_marker`` and ground truth of ``obj_id``. A new range starts where
+    ``T_marker_obj`` jumps (:func:`arrangement_starts`). Ranges ``(first, last)`` are inclusive and tile the
+    frame ids from the first posed frame on: a range ends the frame before the next one starts. Frames without a
+    marker pose or without the object are skipped.
     """
     if not isinstance(scene, io.BopScene):
         scene = io.BopScene(scene)
-    starts, prev = [], None
+    fids, poses = [], []
     for fid in scene.frame_ids:
         T_cam_obj, T_cam_marker = ground_truth_pose(scene, fid, obj_id), scene.cameras[fid].T_cam_marker
-        if T_cam_obj is None or T_cam_marker is None:
-            continue
-        T = invert_T(T_cam_marker) @ T_cam_obj
-        if prev is None or (1000 * np.linalg.norm(T[:3, 3] - prev[:3, 3]) > tol_mm
-                            or rotation_error_deg(T[:3, :3], prev[:3, :3]) > tol_deg):
-            starts.append(int(fid))
-        prev = T
-    if not starts:
+        if T_cam_obj is not None and T_cam_marker is not None:
+            fids.append(int(fid))
+            poses.append(invert_T(T_cam_marker) @ T_cam_obj)
+    if not fids:
         raise ValueError(f"{scene.root}: no frame has both a marker pose and object {obj_id}")
+    starts = [fids[i] for i in arrangement_starts(np.stack(poses), tol_mm, tol_deg)]
     last = int(scene.frame_ids[-1])
     return [(a, b - 1) for a, b in zip(starts, starts[1:])] + [(starts[-1], last)]
 
