@@ -14,7 +14,8 @@ arrangement is one capture of the paper, labelled from its own clicks.
    rest are training frames.
 3. **Training sources.** The training frames, cut-and-paste composites of them on photos, and renders of the
    scanned mesh (:func:`~helpers.twin.render_training_views`). ``--mixes`` trains one detector + hourglass per
-   mix of sources (``real``, ``composites`` = real + composites, ``renders`` = real + composites + renders).
+   mix of sources (``real``, ``composites`` = real + composites, ``renders`` = real + composites + renders; half
+   of each training set from the real frames, or, with ``_all``, every frame of each source as it comes).
 4. **Scoring.** Each mix's networks run on the test frames (``python -m helpers estimate --checkpoint ...
    --method pnp``: LM-O's dev frames have no depth) -> BOP19 CSV -> ADD-0.1d against LM-O's poses, beside
    PCK@10px and the detector's IoU on frames where the object is at least half visible.
@@ -49,8 +50,13 @@ LMO = SHARED_DATA / "lmo_scene2_dev"
 OBJ_ID, MARKER_OBJ_ID = 8, 6
 #: an arrangement with fewer frames (marker and object both posed) is left unlabelled
 MIN_FRAMES = 5
-#: training sources of each mix
-MIXES = {"real": ("real",), "composites": ("real", "composites"), "renders": ("real", "composites", "renders")}
+#: training sources of each mix. The mixes with "_all" train on every frame of each source as it comes (the real
+#: frames are then a few % of the data); the others draw half of the training set from the real frames
+#: (``--dr-fraction 0.5``, each real frame repeated with fresh augmentation).
+MIXES = {"real": ("real",), "composites": ("real", "composites"), "renders": ("real", "composites", "renders"),
+         "composites_all": ("real", "composites"), "renders_all": ("real", "composites", "renders")}
+#: the share of the training set drawn from the real frames in a mix of several sources (None: as they come)
+REAL_SHARE = {"composites": 0.5, "renders": 0.5}
 #: the shipped networks trained on every arrangement of the dev frames
 SHIPPED = DATA_SAMPLES / "checkpoints" / "lmo_obj8"
 #: the same mix trained on the training arrangements only: the networks scored on the test arrangement
@@ -189,6 +195,9 @@ def train_mix(scenes: dict, mix: str, out, obj_id: int = OBJ_ID, final: bool = F
         (list(scenes["renders"]) if "renders" in sources else [])
     if extra:
         argv += ["--composites", *map(str, extra)]
+        if REAL_SHARE.get(mix) is not None:
+            n_other = sum(len(io.read_scene_kpts(Path(e) / "scene_kpts.json")) for e in extra)
+            argv += ["--dr-fraction", str(1.0 - REAL_SHARE[mix]), "--n-total", str(2 * n_other)]
     steps = TRAIN_SETTINGS["quick_steps"] if quick else TRAIN_SETTINGS["steps"]
     argv += ["--steps", str(steps), "--val-every", str(steps if final or quick else TRAIN_SETTINGS["val_every"])]
     if not final:
@@ -216,7 +225,8 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     Returns ADD-0.1d over every frame of ``scene`` with ground truth (``add``, a frame without a pose counts as a
     miss) and, on frames where the object is at least ``min_visible`` visible: ``add_visible``, ``pck10``
     (keypoints within 10 px of the ground-truth projections, over self-visible keypoints), ``iou50`` (frames
-    whose detected box overlaps the true box by IoU >= 0.5), with the counts.
+    whose detected box overlaps the true box by IoU >= 0.5) and ``pck10_true_box`` (the hourglass cropping at the
+    true box: the keypoints alone), with the counts.
     """
     from .networks.predict import evaluate_scene as evaluate_keypoints
     from .pose.metrics import evaluate_scene as evaluate_poses
@@ -238,6 +248,7 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     errs = np.concatenate([np.linalg.norm(np.asarray(preds[it.frame_id]["keypoints"])[it.keypoints[:, 2] > 0]
                                           - it.keypoints[it.keypoints[:, 2] > 0, :2], axis=1) for it in items])
     iou = np.array([i for f, i in zip(kps["frame_ids"], kps["iou"]) if int(f) in half])
+    errs_true_box = _errors_at_true_boxes(checkpoint, items)
     bop = io.BopScene(scene)
     mesh = io.read_mesh(data / "models" / f"obj_{obj_id:06d}.ply")
     pts = model_points(mesh)
@@ -248,8 +259,22 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     return {"n_frames": every["n_frames"], "add": every["add_rate"], "n_visible": visible["n_frames"],
             "add_visible": visible["add_rate"], "pck10": float(np.mean(errs <= 10.0)),
             "pck5": float(np.mean(errs <= 5.0)), "median_px": float(np.median(errs)), "n_keypoints": int(errs.size),
-            "iou50": float(np.mean(iou >= 0.5)), "median_t_cm": 100 * every["median_t"],
+            "iou50": float(np.mean(iou >= 0.5)), "pck10_true_box": float(np.mean(errs_true_box <= 10.0)), "median_t_cm": 100 * every["median_t"],
             "median_r_deg": every["median_r"], "n_failed": every["n_failed"]}
+
+
+def _errors_at_true_boxes(checkpoint, items) -> np.ndarray:
+    """Pixel errors of the self-visible keypoints when the hourglass crops at the true box: the keypoints alone."""
+    from .networks.checkpoint import load_models
+    from .networks.predict import predict_frame
+
+    det, hg = load_models(checkpoint)
+    errs = []
+    for it in items:
+        p = predict_frame(io.read_image(it.rgb_path), det, hg, bbox=it.bbox)
+        v = it.keypoints[:, 2] > 0
+        errs.append(np.linalg.norm(p["keypoints"][v, :2] - it.keypoints[v, :2], axis=1))
+    return np.concatenate(errs)
 
 
 def _labelled(scene, obj_id):
@@ -261,11 +286,12 @@ def _labelled(scene, obj_id):
 def format_scores(scores: dict[str, dict]) -> str:
     """A table of :func:`evaluate`'s figures, one row per network (mix)."""
     head = (f"{'networks':<24} {'ADD-0.1d':>9} {'(>=1/2 vis)':>11} {'PCK@10px':>9} {'PCK@5px':>8} {'IoU>=0.5':>9} "
-            f"{'median t':>9} {'median R':>9}")
+            f"{'PCK@10 true box':>15} {'median t':>9} {'median R':>9}")
     lines = [head]
     for name, s in scores.items():
         lines.append(f"{name:<24} {100 * s['add']:>8.1f}% {100 * s['add_visible']:>10.1f}% {100 * s['pck10']:>8.1f}% "
-                     f"{100 * s['pck5']:>7.1f}% {100 * s['iou50']:>8.1f}% {s['median_t_cm']:>7.2f}cm "
+                     f"{100 * s['pck5']:>7.1f}% {100 * s['iou50']:>8.1f}% {100 * s['pck10_true_box']:>14.1f}% "
+                     f"{s['median_t_cm']:>7.2f}cm "
                      f"{s['median_r_deg']:>7.2f}deg")
     n = next(iter(scores.values()))
     lines.append(f"({n['n_frames']} frames, {n['n_visible']} at least half visible, {n['n_keypoints']} keypoints)")

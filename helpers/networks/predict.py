@@ -29,15 +29,18 @@ __all__ = ["predict_frame", "predict_scene", "write_predictions", "main_predict"
 
 @torch.no_grad()
 def predict_frame(img: np.ndarray, detector: nn.Module, hourglass: nn.Module, device=None,
-                  return_heatmaps: bool = False) -> dict:
+                  return_heatmaps: bool = False, bbox=None) -> dict:
     """Detector box, then hourglass keypoints, for one RGB frame (H, W, 3) uint8.
+
+    ``bbox`` [x, y, w, h] (frame px): crop there instead of at the detector's box (score 1), e.g. at the true box
+    to score the hourglass alone.
 
     Returns {"bbox": [x, y, w, h] frame px, "score", "keypoints": (K, 3) u, v frame px and confidence,
     "A": (2, 3) frame->crop affine} (+ "heatmaps" (S, K, h, h) with ``return_heatmaps``).
     """
     dev = next(detector.parameters()).device if device is None else torch.device(device)
     hc = hourglass.config
-    det = detect(img, detector, dev)
+    det = detect(img, detector, dev) if bbox is None else {"bbox": [float(b) for b in bbox], "score": 1.0}
     if min(det["bbox"][2:]) > 0:
         A = square_crop(det["bbox"], hc.in_size, hc.margin)
     else:  # no box: the whole frame
