@@ -259,8 +259,8 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     return {"n_frames": every["n_frames"], "add": every["add_rate"], "n_visible": visible["n_frames"],
             "add_visible": visible["add_rate"], "pck10": float(np.mean(errs <= 10.0)),
             "pck5": float(np.mean(errs <= 5.0)), "median_px": float(np.median(errs)), "n_keypoints": int(errs.size),
-            "iou50": float(np.mean(iou >= 0.5)), "pck10_true_box": float(np.mean(errs_true_box <= 10.0)), "median_t_cm": 100 * every["median_t"],
-            "median_r_deg": every["median_r"], "n_failed": every["n_failed"]}
+            "iou50": float(np.mean(iou >= 0.5)), "pck10_true_box": float(np.mean(errs_true_box <= 10.0)),
+            "median_t_cm": 100 * every["median_t"], "median_r_deg": every["median_r"], "n_failed": every["n_failed"]}
 
 
 def _errors_at_true_boxes(checkpoint, items) -> np.ndarray:
@@ -372,7 +372,8 @@ def main(argv: list[str] | None = None) -> int:
             if final in mixes:
                 _ship(a.out / "networks" / final, SHIPPED_HELD_OUT)
     for folder in a.score:
-        scores[str(folder)] = evaluate(folder, scenes["test"], a.out / f"test_{Path(folder).name}_pnp.csv", a.data)
+        name = Path(folder).name
+        scores[name] = evaluate(folder, scenes["test"], a.out / f"test_{name}_pnp.csv", a.data)
     if scores:
         text = "test arrangement (LM-O's poses; never trained or tuned on):\n" + format_scores(scores)
         print(text)

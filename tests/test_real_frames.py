@@ -151,7 +151,7 @@ def test_real_walkthrough_runs_and_the_shipped_held_out_networks_keep_their_floo
     # the test frames' CSV holds BOP19 rows of obj 8 only
     rows = (tmp_path / "networks" / "renders" / "test_pnp.csv").read_text().splitlines()
     assert rows[0] == "scene_id,im_id,obj_id,score,R,t,time" and all(r.split(",")[2] == "8" for r in rows[1:])
-    shipped = scores["test"][str(HELD_OUT_NETWORKS)]
+    shipped = scores["test"]["lmo_obj8_heldout"]
     assert shipped["n_frames"] == 16 and shipped["n_visible"] == 16
     print(real_frames.format_scores({"lmo_obj8_heldout": shipped}))
     assert shipped["add"] >= FLOOR["add"]
@@ -159,9 +159,10 @@ def test_real_walkthrough_runs_and_the_shipped_held_out_networks_keep_their_floo
     assert shipped["iou50"] >= FLOOR["iou50"]
 
 
-#: the shipped held-out networks' figures on the test arrangement, measured (docs/results.md), less a margin for
-#: the CPU's arithmetic; a regression below them fails
-FLOOR = {"add": 0.0, "pck10": 0.0, "iou50": 0.0}
+#: the shipped held-out networks' figures on the test arrangement (measured ADD-0.1d 4/16 frames, PCK@10px 34/70
+#: keypoints, IoU >= 0.5 9/16 frames; docs/results.md), one frame or three keypoints lower for PnP-RANSAC's and the
+#: CPU's run-to-run differences; a regression below them fails
+FLOOR = {"add": 3 / 16, "pck10": 31 / 70, "iou50": 8 / 16}
 
 
 def test_arrangement_starts_by_hand():
