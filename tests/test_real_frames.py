@@ -191,3 +191,20 @@ def test_the_arrangement_grader_accepts_the_reference_and_refuses_a_translation_
     assert not check_arrangement_starts(moves_only)
     assert not check_arrangement_starts(lambda T, a, b: None)
     assert "not attempted yet" in capsys.readouterr().out
+
+
+def test_real_final_best_trains_the_mix_chosen_on_the_tuning_arrangement(tmp_path, capsys):
+    """Quick mode: two mixes scored on the tuning arrangement, the best of them trained on every arrangement;
+    nothing is shipped without --ship."""
+    _needs_lmo()
+    with pytest.raises(ValueError, match="--final best chooses among the --mixes trained in this run"):
+        real_frames.main(["--out", str(tmp_path), "--mixes", "real", "--final", "best"])
+    shipped = sorted(p.stat().st_mtime for p in real_frames.SHIPPED.glob("*.pt"))
+    assert real_frames.main(["--out", str(tmp_path), "--mixes", "real,composites", "--final", "best"]) == 0
+    out = capsys.readouterr().out
+    scores = json.loads(next(tmp_path.glob("scores_real_composites_final_*.json")).read_text())
+    tuning = scores["tuning"]
+    best = max(tuning, key=lambda m: (tuning[m]["add"], tuning[m]["pck10"]))
+    assert f"chosen on the tuning arrangement: {best}" in out
+    assert all((tmp_path / "networks" / f"final_{best}" / f"{k}.pt").is_file() for k in ("detector", "hourglass"))
+    assert sorted(p.stat().st_mtime for p in real_frames.SHIPPED.glob("*.pt")) == shipped
