@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import time
 from pathlib import Path
 
@@ -38,22 +37,10 @@ from helpers.networks.detector import crop_image, crop_to_frame, image_to_tensor
 from helpers.networks.hourglass import HourglassConfig, decode_heatmaps, heatmap_to_crop
 from helpers.networks.network_tools import fuse_conv_bn
 from helpers.networks.training import TrainConfig, train_model
+from helpers.real_frames import subset_scene
 
 LMO = SHARED_DATA / "lmo_scene2_dev"
 OBJ, MARKER_OBJ, MOVED_AFTER = 10, 6, 387
-
-
-def subset_scene(src: Path, dst: Path, keep) -> Path:
-    """A scene folder with the frames ``keep(fid)`` of ``src`` (label files filtered, images linked)."""
-    shutil.rmtree(dst, ignore_errors=True)
-    dst.mkdir(parents=True)
-    for name in ("scene_camera.json", "scene_gt.json", "scene_gt_info.json", "scene_kpts.json"):
-        d = json.loads((src / name).read_text())
-        (dst / name).write_text(json.dumps({k: v for k, v in d.items() if keep(int(k))}))
-    for sub in ("rgb", "depth", "mask", "mask_visib", "mask_hull"):
-        if (src / sub).exists():
-            (dst / sub).symlink_to((src / sub).resolve())
-    return dst
 
 
 def make_labels(out: Path, split: int) -> dict:

@@ -228,7 +228,7 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     whose detected box overlaps the true box by IoU >= 0.5) and ``pck10_true_box`` (the hourglass cropping at the
     true box: the keypoints alone), with the counts.
     """
-    from .networks.predict import evaluate_scene as evaluate_keypoints
+    from .networks.data import read_labelled_frames
     from .pose.metrics import evaluate_scene as evaluate_poses
     from .pose.metrics import model_points, read_bop_results, summarize
 
@@ -238,17 +238,12 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
                             "--keypoints", str(kp_path), "--out", str(out_csv), "--overwrite"])
     if rc:
         raise RuntimeError(f"estimate failed on {scene} (exit code {rc})")
-    preds = io.read_scene_kpts(pipeline.predictions_path(out_csv))
-    preds = {f: {"keypoints": np.asarray(r[0]["keypoints"])[:, :2], "bbox": r[0]["bbox"]}
-             for f, r in preds.items() if r}
-    kps = evaluate_keypoints(scene, preds, obj_id=obj_id)
+    preds = {f: r[0] for f, r in io.read_scene_kpts(pipeline.predictions_path(out_csv)).items() if r}
     visib = _visible_fraction(data, obj_id)
-    half = {int(f) for f in kps["frame_ids"] if visib.get(int(f), 0.0) >= min_visible}
-    items = [labeling_item for labeling_item in _labelled(scene, obj_id) if labeling_item.frame_id in half]
-    errs = np.concatenate([np.linalg.norm(np.asarray(preds[it.frame_id]["keypoints"])[it.keypoints[:, 2] > 0]
-                                          - it.keypoints[it.keypoints[:, 2] > 0, :2], axis=1) for it in items])
-    iou = np.array([i for f, i in zip(kps["frame_ids"], kps["iou"]) if int(f) in half])
-    errs_true_box = _errors_at_true_boxes(checkpoint, items)
+    items = [it for it in read_labelled_frames([scene], obj_id=obj_id)
+             if it.frame_id in preds and visib.get(it.frame_id, 0.0) >= min_visible]
+    half = {it.frame_id for it in items}
+    errs, errs_true_box, iou = _keypoint_scores(checkpoint, items, preds)
     bop = io.BopScene(scene)
     mesh = io.read_mesh(data / "models" / f"obj_{obj_id:06d}.ply")
     pts = model_points(mesh)
@@ -263,24 +258,24 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
             "median_t_cm": 100 * every["median_t"], "median_r_deg": every["median_r"], "n_failed": every["n_failed"]}
 
 
-def _errors_at_true_boxes(checkpoint, items) -> np.ndarray:
-    """Pixel errors of the self-visible keypoints when the hourglass crops at the true box: the keypoints alone."""
+def _keypoint_scores(checkpoint, items, preds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Over the labelled ``items``: pixel errors of the self-visible keypoints as predicted (``preds``, the
+    predictions file's rows), the same when the hourglass crops at the true box (the keypoints alone), and
+    each frame's IoU of the detected box with the true one."""
     from .networks.checkpoint import load_models
+    from .networks.detector import box_iou
     from .networks.predict import predict_frame
 
     det, hg = load_models(checkpoint)
-    errs = []
+    errs, errs_true_box, iou = [], [], []
     for it in items:
-        p = predict_frame(io.read_image(it.rgb_path), det, hg, bbox=it.bbox)
         v = it.keypoints[:, 2] > 0
-        errs.append(np.linalg.norm(p["keypoints"][v, :2] - it.keypoints[v, :2], axis=1))
-    return np.concatenate(errs)
-
-
-def _labelled(scene, obj_id):
-    from .networks.data import read_labelled_frames
-
-    return read_labelled_frames([scene], obj_id=obj_id)
+        predicted = np.asarray(preds[it.frame_id]["keypoints"])[:, :2]
+        at_true_box = predict_frame(io.read_image(it.rgb_path), det, hg, bbox=it.bbox)["keypoints"][:, :2]
+        errs.append(np.linalg.norm(predicted[v] - it.keypoints[v, :2], axis=1))
+        errs_true_box.append(np.linalg.norm(at_true_box[v] - it.keypoints[v, :2], axis=1))
+        iou.append(box_iou(preds[it.frame_id]["bbox"], it.bbox))
+    return np.concatenate(errs), np.concatenate(errs_true_box), np.asarray(iou)
 
 
 def format_scores(scores: dict[str, dict]) -> str:
