@@ -9,9 +9,10 @@ from collections import Counter
 import numpy as np
 
 from ..core import io
-from .backgrounds import background_source
-from .compositor import Compositor, DRConfig, write_composite_scene
-from .cutouts import cutouts_from_scenes
+from .compositor import Compositor, DRConfig
+from .cutout_selection import cutouts_from_scenes
+from .sample_backgrounds import background_source
+from .scene_writer import write_composite_scene
 
 __all__ = ["main"]
 

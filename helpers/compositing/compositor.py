@@ -9,26 +9,22 @@ each like every real draw, so a seed gives the composites the shipped networks s
 
 from __future__ import annotations
 
-import json
 import math
-import os
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from ..core import io
 from ..core.masks import mask_bbox
-from .backgrounds import BackgroundPool
+from .background_pool import BackgroundPool
 from .cutouts import CutOut
 from .effects import feathered_paste, noise_tile, sensor_effects
 from .occluders import draw_occluders
 
 __all__ = ["paste_affine", "transform_keypoints", "ColorJitter", "color_matrix", "apply_color", "DRConfig",
-           "Composite", "Compositor", "write_composite_scene"]
+           "Composite", "Compositor"]
 
 _ALPHA_THRESHOLD = 127  # a pixel is pasted where the warped alpha is at least half
 
@@ -198,10 +194,9 @@ class Compositor:
         self.config = config
         self.seed = int(seed)
         self.stats = Counter() if stats is None else stats
-        nk = {len(c.keypoints) for c in self.cutouts}
         if config.flip_perm is not None:
-            perm = np.asarray(config.flip_perm, dtype=int)
-            if any(n != len(perm) for n in nk) or sorted(perm.tolist()) != list(range(len(perm))):
+            perm, nk = np.asarray(config.flip_perm, dtype=int), {len(c.keypoints) for c in self.cutouts}
+            if nk != {len(perm)} or sorted(perm.tolist()) != list(range(len(perm))):
                 raise ValueError(f"flip_perm must be a permutation of the {sorted(nk)} keypoints; got {perm.tolist()}")
         self.noise = noise_tile(self.seed, config.size)
         # RGBA copies: one warp moves color and alpha together
@@ -290,10 +285,7 @@ class Compositor:
         roi, rgb, m = got
         x0, y0, x1, y1 = roi
         edge_sigma = rng.uniform(*cfg.edge_sigma) if edge else 0.0
-        if edge:
-            feathered_paste(canvas[y0:y1, x0:x1], rgb, m, edge_sigma)
-        else:
-            cv2.copyTo(rgb, m, canvas[y0:y1, x0:x1])
+        feathered_paste(canvas[y0:y1, x0:x1], rgb, m, edge_sigma)  # sigma 0: the paper's hard paste
         occ, occ_rec = draw_occluders(self, canvas, roi, m, k, rec["scale"], rng)
         canvas, blur_sigma, noise_sigma = sensor_effects(canvas, cfg, self.noise, rng)  # they move no label
         # labels: the paste's affine from source-frame pixels (crop pixels = frame pixels - origin)
@@ -324,76 +316,3 @@ class Compositor:
         bbox_obj = [int(lo[0]), int(lo[1]), int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)]
         return Composite(rgb=canvas, keypoints=kp, obj_id=co.obj_id, mask=full, mask_visib=visib, affine=A_frame,
                          bbox_obj=bbox_obj, record=rec)
-
-
-class _JsonStream:
-    """A JSON object ``{"0": ..., "1": ...}`` written one entry at a time to a hidden file, renamed on close;
-    with ``head``, those entries come first and the streamed ones go in ``"frames"``."""
-
-    def __init__(self, path: Path, head: dict | None = None):
-        self.path, self.tmp = path, path.with_name(f".{path.name}.tmp")
-        self.f = open(self.tmp, "w", encoding="utf-8")
-        self.f.write("{")
-        self.sep, self.nested = "\n", head is not None
-        for k, v in (head or {}).items():
-            self.add(k, v)
-        if self.nested:
-            self.f.write(self.sep + '"frames": {')
-            self.sep = "\n"
-
-    def add(self, key, value) -> None:
-        self.f.write(self.sep + json.dumps(str(key)) + ": " + json.dumps(value))
-        self.sep = ",\n"
-
-    def close(self, tail: dict | None = None) -> None:
-        if self.nested:
-            self.f.write("\n}")
-            self.sep = ",\n"
-        for k, v in (tail or {}).items():
-            self.add(k, v)
-        self.f.write("\n}\n")
-        self.f.close()
-        os.replace(self.tmp, self.path)
-
-
-def write_composite_scene(out, comp: Compositor, n: int, overwrite: bool = False) -> Counter:
-    """Write composites 0..n-1 of ``comp`` as a BOP-like scene in ``out`` (``rgb/``, ``mask/``, ``mask_visib/``,
-    ``scene_kpts.json``, ``scene_gt_info.json``, ``scene_camera.json`` with the source cam_K and no pose: a
-    composite is no pinhole view; ``composites.json``: every drawn parameter). One composite in memory at a time,
-    labels streamed. Refuses to replace a scene unless ``overwrite``. Returns ``comp.stats``.
-    """
-    out, n, stats = Path(out), int(n), comp.stats
-    if n < 1:
-        raise ValueError(f"n must be >= 1; got {n}")
-    if (out / "scene_camera.json").exists() and not overwrite:
-        raise FileExistsError(f"{out} already holds a scene; pass overwrite=True (--overwrite) to replace it")
-    out.mkdir(parents=True, exist_ok=True)
-    head = {"seed": comp.seed, "n": n, "config": asdict(comp.config),
-            "sources": sorted({c.source.get("scene", "") for c in comp.cutouts})}
-    streams = {}
-    try:
-        for key, name in (("kpts", "scene_kpts"), ("info", "scene_gt_info"), ("cam", "scene_camera")):
-            streams[key] = _JsonStream(out / f"{name}.json")
-        streams["rec"] = _JsonStream(out / "composites.json", head=head)
-        for i in range(n):
-            c = comp(i)
-            io.write_image(out / "rgb" / f"{i:06d}.png", c.rgb, overwrite=overwrite)
-            for sub, m in (("mask", c.mask), ("mask_visib", c.mask_visib)):
-                io.write_image(out / sub / f"{i:06d}_000000.png", m.astype(np.uint8) * 255, overwrite)
-            kp = [[float(u), float(v), int(vis)] for u, v, vis in c.keypoints]
-            streams["kpts"].add(i, [{"obj_id": c.obj_id, "keypoints": kp}])
-            streams["info"].add(i, [c.gt_info()])
-            K = comp.cutouts[c.record["cutout"]].K
-            streams["cam"].add(i, {"cam_K": (np.eye(3) if K is None else K).reshape(-1).tolist(), "depth_scale": 1.0,
-                                   "composite": True})
-            streams["rec"].add(i, c.record)
-            stats["composites"] += 1
-        streams.pop("rec").close(tail={"stats": dict(stats)})
-        for s in streams.values():
-            s.close()
-    except BaseException:
-        for s in streams.values():
-            s.f.close()
-            Path(s.tmp).unlink(missing_ok=True)
-        raise
-    return stats

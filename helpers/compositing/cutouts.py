@@ -1,13 +1,12 @@
-"""The object cut out of labelled frames (Section III-C): the paper's convex-hull mask, or the exact silhouette.
+"""The object cut out of a labelled frame (Section III-C) inside the paper's convex-hull mask.
 
 The paper crops "the image inside a convex hull of the projected model vertices". The labelling stage writes that
 hull as ``mask_hull/``; where it is absent, the hull comes from the model vertices projected with the frame's pose
-label, or from the full silhouette ``mask/``, the same region up to rasterisation.
+label, or from the silhouette masks (:mod:`.silhouettes`). Cut-outs of whole scenes: :mod:`.cutout_selection`.
 """
 
 from __future__ import annotations
 
-from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,8 +16,9 @@ import numpy as np
 from ..core import io
 from ..core.geometry import project_points, transform_points
 from ..core.masks import hull_mask, mask_bbox
+from .silhouettes import silhouette_region
 
-__all__ = ["CutOut", "silhouette_hull", "load_cutout", "cutouts_from_scenes"]
+__all__ = ["CutOut", "load_cutout"]
 
 # margin (px) of a crop around its mask's box, so bilinear warps sample real pixels at the rim
 _PAD = 2
@@ -56,22 +56,6 @@ class CutOut:
         return float(max(mask_bbox(self.alpha)[2:]))
 
 
-def silhouette_hull(mask) -> np.ndarray:
-    """Convex hull (H, W) bool of a silhouette mask (H, W): the paper's mask where only a silhouette is at hand.
-
-    Rasterised with ``cv2.fillConvexPoly`` (rim pixels included): the cut-outs the shipped networks saw.
-    """
-    m = np.asarray(mask)
-    if m.ndim != 2:
-        raise ValueError(f"mask must be (H, W); got {m.shape}")
-    m8 = (m > 0).astype(np.uint8)
-    out = np.zeros_like(m8)
-    pts = cv2.findNonZero(m8)
-    if pts is not None:
-        cv2.fillConvexPoly(out, cv2.convexHull(pts).reshape(-1, 2), 1, lineType=cv2.LINE_8)
-    return (out > 0) | (m8 > 0)
-
-
 def _read_mask(path: Path) -> np.ndarray | None:
     return io.read_image(path, color=False) > 127 if path.is_file() else None
 
@@ -80,9 +64,9 @@ def load_cutout(scene, fid: int, mask: str = "hull", inst: int = 0, vertices=Non
     """Cut the object (instance ``inst``) out of frame ``fid`` of a labelled scene (a BopScene or its path).
 
     ``mask`` "hull" (the paper): from ``mask_hull/`` if present, else the hull of ``vertices`` (V, 3) m projected
-    with scene_gt.json, else the hull of ``mask/`` or of ``mask_visib/``; "visib": the exact ``mask_visib/``.
-    Raises FileNotFoundError when the needed masks are absent and ValueError when the mask is empty or the frame
-    has no keypoint labels.
+    with scene_gt.json, else (:mod:`.silhouettes`) the hull of ``mask/`` or of ``mask_visib/``; "visib": the
+    exact ``mask_visib/``. Raises FileNotFoundError when the needed masks are absent and ValueError when the mask
+    is empty or the frame has no keypoint labels.
     """
     if not isinstance(scene, io.BopScene):
         scene = io.BopScene(scene)
@@ -95,29 +79,20 @@ def load_cutout(scene, fid: int, mask: str = "hull", inst: int = 0, vertices=Non
         raise ValueError(f"{scene.root}: frame {fid} has no keypoint labels for instance {inst}")
     kp_row = scene.kpts[fid][inst]
     name = f"{fid:06d}_{inst:06d}.png"
-    full = _read_mask(scene.root / "mask" / name)
-    visib = _read_mask(scene.root / "mask_visib" / name)
+    full, visib = (_read_mask(scene.root / sub / name) for sub in ("mask", "mask_visib"))
     hull_file = _read_mask(scene.root / "mask_hull" / name) if mask == "hull" else None
     rgb = scene.rgb(fid)
     H, W = rgb.shape[:2]
-    if mask == "visib":
-        if visib is None:
-            raise FileNotFoundError(f"{scene.root / 'mask_visib' / name} does not exist (needed for mask='visib')")
-        alpha, hull_from = visib, "mask_visib"
-    elif hull_file is not None:  # written by the labelling stage
+    if hull_file is not None:  # written by the labelling stage
         alpha, hull_from = hull_file, "mask_hull"
-    elif vertices is not None and scene.gt is not None and fid in scene.gt and len(scene.gt[fid]) > inst:
+    elif mask == "hull" and vertices is not None and scene.gt is not None and len(scene.gt.get(fid, ())) > inst:
         cam = scene.cameras[fid]
         P = transform_points(scene.gt[fid][inst].T_cam_obj, np.asarray(vertices, dtype=np.float64))
         P = P[P[:, 2] > 1e-6]  # vertices behind the camera project nowhere
         uv = project_points(P, cam.K, cam.dist) if len(P) else np.zeros((0, 2))
         alpha, hull_from = hull_mask(uv, (W, H)), "vertices"
-    elif full is not None:
-        alpha, hull_from = silhouette_hull(full), "mask"
-    elif visib is not None:
-        alpha, hull_from = silhouette_hull(visib), "mask_visib"
     else:
-        raise FileNotFoundError(f"{scene.root}: frame {fid} has no mask_hull/, mask/ or mask_visib/ {name}")
+        alpha, hull_from = silhouette_region(scene.root, fid, name, mask, full, visib)
     if not alpha.any():
         raise ValueError(f"{scene.root}: frame {fid} has an empty {hull_from} mask")
     if alpha.shape != (H, W):
@@ -139,54 +114,3 @@ def load_cutout(scene, fid: int, mask: str = "hull", inst: int = 0, vertices=Non
         source={"scene": str(scene.root), "frame": fid, "inst": int(inst), "mask": mask, "hull_from": hull_from,
                 "frame_size": [int(W), int(H)]},
     )
-
-
-def cutouts_from_scenes(scenes, mask: str = "hull", max_cutouts: int | None = 400, vertices=None,
-                        stats: Counter | None = None) -> list[CutOut]:
-    """Cut-outs from every labelled frame of ``scenes`` (paths or BopScene), evenly thinned to ``max_cutouts``
-    (all cut-outs are held in memory).
-
-    Skipped and counted in ``stats``: frames without labels (``no_labels``), with a missing, empty or small
-    (under 64 px) mask (``missing_mask``, ``empty_mask``, ``small_mask``), and cut-outs touching the frame's
-    border (``truncated``: pasted elsewhere, the frame's straight edge would cut the object). Raises ValueError
-    when no frame gives a cut-out.
-    """
-    stats = Counter() if stats is None else stats
-    opened = [s if isinstance(s, io.BopScene) else io.BopScene(s) for s in scenes]
-    pairs = []
-    for sc in opened:
-        if sc.kpts is None:
-            raise ValueError(f"{sc.root} is not a labelled scene: scene_kpts.json is absent")
-        pairs += [(sc, fid) for fid in sc.frame_ids]
-    if max_cutouts is not None and len(pairs) > max_cutouts:
-        idx = np.unique(np.linspace(0, len(pairs) - 1, int(max_cutouts)).round().astype(int))
-        pairs = [pairs[i] for i in idx]
-    out = []
-    for sc, fid in pairs:
-        if not sc.kpts.get(fid):
-            stats["no_labels"] += 1
-            continue
-        try:
-            co = load_cutout(sc, fid, mask=mask, vertices=vertices)
-        except FileNotFoundError:
-            stats["missing_mask"] += 1
-            continue
-        except ValueError as e:
-            if "empty" not in str(e):
-                raise
-            stats["empty_mask"] += 1
-            continue
-        W, H = co.source["frame_size"]
-        x, y, w, h = mask_bbox(co.alpha)
-        x, y = x + int(co.origin[0]), y + int(co.origin[1])
-        if np.count_nonzero(co.alpha) < 64:
-            stats["small_mask"] += 1
-        elif x <= 0 or y <= 0 or x + w >= W or y + h >= H:
-            stats["truncated"] += 1
-        else:
-            out.append(co)
-    if not out:
-        roots = ", ".join(str(s.root) for s in opened)
-        raise ValueError(f"no usable cut-out in {roots or 'the given scenes'} (skipped: {dict(stats)})")
-    stats["cutouts"] = len(out)
-    return out

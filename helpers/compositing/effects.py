@@ -21,7 +21,11 @@ def _odd_kernel(sigma: float) -> int:
 def feathered_paste(view: np.ndarray, rgb: np.ndarray, mask: np.ndarray, sigma: float) -> None:
     """Blend ``rgb`` (h, w, 3) uint8 over ``view`` (h, w, 3) uint8, in place, through the hard ``mask`` (h, w) uint8
     0/255 blurred by a Gaussian of ``sigma`` px; at least half opaque inside the mask, so the label stays the mask.
+    ``sigma`` 0: the hard paste of the mask.
     """
+    if sigma <= 0:
+        cv2.copyTo(rgb, mask, view)
+        return
     k = _odd_kernel(sigma)
     a = cv2.max(cv2.GaussianBlur(mask, (k, k), sigma), cv2.min(mask, 128))
     a3 = cv2.merge((a, a, a))
