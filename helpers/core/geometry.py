@@ -106,9 +106,7 @@ def as_dist(dist, name: str = "dist") -> np.ndarray | None:
     if a.size not in (4, 5, 8, 12, 14):
         raise ValueError(f"{name} must have 4, 5, 8, 12 or 14 coefficients (OpenCV's model); got {a.size}")
     _finite(a, name)
-    if not a.any():
-        return None
-    return a
+    return a if a.any() else None  # all zero: an undistorted image
 
 
 # --------------------------------------------------------------------------- transforms
@@ -207,13 +205,9 @@ def rpy_from_R(R) -> np.ndarray:
     R = as_rotation(R)
     sp = -R[2, 0]
     pitch = np.arcsin(np.clip(sp, -1.0, 1.0))
-    if abs(sp) > 1.0 - 1e-12:
-        roll = 0.0
-        yaw = np.arctan2(-R[0, 1], R[1, 1])
-    else:
-        roll = np.arctan2(R[2, 1], R[2, 2])
-        yaw = np.arctan2(R[1, 0], R[0, 0])
-    return np.array([roll, pitch, yaw])
+    if abs(sp) > 1.0 - 1e-12:  # gimbal lock
+        return np.array([0.0, pitch, np.arctan2(-R[0, 1], R[1, 1])])
+    return np.array([np.arctan2(R[2, 1], R[2, 2]), pitch, np.arctan2(R[1, 0], R[0, 0])])
 
 
 def R_from_quat(q) -> np.ndarray:
@@ -241,7 +235,7 @@ def R_from_rvec(rvec) -> np.ndarray:
 
 def T_from_rvec_tvec(rvec, tvec) -> np.ndarray:
     """4x4 transform from OpenCV's (rvec, tvec) pair, as returned by solvePnP (tvec in the caller's units)."""
-    return make_T(R_from_rvec(rvec), np.asarray(tvec, dtype=np.float64).reshape(-1))
+    return make_T(R_from_rvec(rvec), tvec)
 
 
 def rvec_tvec_from_T(T) -> tuple[np.ndarray, np.ndarray]:
@@ -254,9 +248,7 @@ def rvec_tvec_from_T(T) -> tuple[np.ndarray, np.ndarray]:
 
 def rotation_error_deg(R_a, R_b) -> float:
     """Geodesic angle in degrees between two rotations: the angle of ``R_a.T @ R_b``."""
-    R_a = as_rotation(R_a, "R_a")
-    R_b = as_rotation(R_b, "R_b")
-    c = (np.trace(R_a.T @ R_b) - 1.0) / 2.0
+    c = (np.trace(as_rotation(R_a, "R_a").T @ as_rotation(R_b, "R_b")) - 1.0) / 2.0
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
@@ -368,19 +360,15 @@ def project_points(P_cam, K, dist=None, behind: str = "raise") -> np.ndarray:
         bad = np.argwhere(~front)
         where = f"frame {bad[0][0]} index {bad[0][1]}" if batch else f"index {bad[0][1]}"
         raise ValueError(f"P_cam has {len(bad)} points with z <= 0 (behind the camera), e.g. {where}")
-    if front.all():
-        x, y = P[..., 0] / z, P[..., 1] / z
-    else:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x, y = np.where(front, P[..., 0] / z, np.nan), np.where(front, P[..., 1] / z, np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):  # points not in front divide badly: NaN by np.where
+        x, y = np.where(front, P[..., 0] / z, np.nan), np.where(front, P[..., 1] / z, np.nan)
     if D is not None:
         x, y = _distort(x, y, D)
     uv = np.stack([K[:, 0, 0, None] * x + K[:, 0, 2, None], K[:, 1, 1, None] * y + K[:, 1, 2, None]], axis=-1)
-    if D is not None and np.any(D[:, 12:]):
-        for f in np.flatnonzero(np.any(D[:, 12:], axis=1)):  # tilted sensor: OpenCV's projection, frame by frame
-            if front[f].any():
-                d, _ = cv2.projectPoints(P[f][front[f]], np.zeros(3), np.zeros(3), K[f], D[f])
-                uv[f][front[f]] = d.reshape(-1, 2)
+    for f in [] if D is None else np.flatnonzero(D[:, 12:].any(axis=1)):  # tilted sensor: OpenCV's, per frame
+        if front[f].any():
+            d, _ = cv2.projectPoints(P[f][front[f]], np.zeros(3), np.zeros(3), K[f], D[f])
+            uv[f][front[f]] = d.reshape(-1, 2)
     return uv if batch else uv[0]
 
 
@@ -395,8 +383,8 @@ def backproject(uv, depth, K) -> np.ndarray:
     z = np.asarray(depth, dtype=np.float64).reshape(-1)
     if z.shape[0] != uv.shape[0]:
         raise ValueError(f"depth must have one value per pixel ({uv.shape[0]}); got {z.shape[0]}")
-    if not np.all(np.isfinite(z)) or np.any(z <= 0):
-        bad = np.flatnonzero(~np.isfinite(z) | (z <= 0))
+    bad = np.flatnonzero(~np.isfinite(z) | (z <= 0))
+    if bad.size:
         raise ValueError(f"depth must be finite and > 0; {bad.size} invalid, e.g. depth[{bad[0]}] = {z[bad[0]]}")
     x = (uv[:, 0] - K[0, 2]) / K[0, 0]  # K's skew ignored, as in project_points and OpenCV
     y = (uv[:, 1] - K[1, 2]) / K[1, 1]

@@ -30,11 +30,10 @@ def mask_bbox(mask) -> list[int]:
     m = np.asarray(mask)
     if m.ndim != 2:
         raise ValueError(f"mask must be (H, W); got {m.shape}")
-    m8 = m.astype(np.uint8) if m.dtype != np.uint8 else m
+    m8 = m.astype(np.uint8, copy=False)
     if cv2.countNonZero(m8) == 0:
         return [-1, -1, -1, -1]
-    x, y, w, h = cv2.boundingRect(m8)
-    return [int(x), int(y), int(w), int(h)]
+    return [int(v) for v in cv2.boundingRect(m8)]
 
 
 def bbox_xywh(uv, image_size: tuple[int, int] | None = None) -> list[float]:

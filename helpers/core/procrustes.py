@@ -73,8 +73,7 @@ def horn(P, Q, weights=None) -> np.ndarray:
     """
     P, Q, w = _check_pair(P, Q, weights)
     # 1. centroids (Horn, Section 2.C): the translation maps the weighted centroid of P onto that of Q
-    p0 = w @ P
-    q0 = w @ Q
+    p0, q0 = w @ P, w @ Q
     # 2. cross-covariance of the centred points, S = sum_i w_i p'_i q'_i^T (Section 4)
     S = (P - p0).T @ ((Q - q0) * w[:, None])
     # 3. the rotation is the unit quaternion of N's largest eigenvalue (Section 4.B); eigh sorts them ascending
