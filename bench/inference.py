@@ -29,8 +29,6 @@ from helpers.networks.detector import (
     detector_input,
     image_to_tensor,
     square_crop,
-    window_input,
-    zoom_window,
 )
 from helpers.networks.hourglass import (
     HourglassConfig,
@@ -39,6 +37,7 @@ from helpers.networks.hourglass import (
     heatmap_to_crop,
 )
 from helpers.networks.network_tools import count_flops, fuse_conv_bn
+from helpers.networks.zoom import window_input, zoom_window
 
 
 def main() -> None:

@@ -302,7 +302,7 @@ def _evaluate_videos(cfg: DemoConfig, out: Path, videos: list[Path], paper_names
     """Tables I/II of every estimate file of ``videos`` (rows "<video> <method>"; BG1 / BG2 for a video so named,
     with ``paper_names``), the shipped networks' PCK@5px per video (and pooled, ``"all"``), and per row the largest
     turn about the long axis (deg), the frames turned more than 20 deg and the frames with a pose."""
-    from .networks.predict import evaluate_scene as keypoint_errors
+    from .networks.evaluation import evaluate_scene as keypoint_errors
     from .pose import metrics
 
     points = metrics.model_points(io.read_mesh(cfg.mesh))

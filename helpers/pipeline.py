@@ -35,7 +35,7 @@ def estimate(argv: list[str] | None = None) -> int:
         return estimate_from_keypoints(argv)
     if known.scene is None or known.out is None:
         raise ValueError("estimate --checkpoint needs the SCENE folder and --out RESULTS.csv")
-    from .networks.predict import main_predict
+    from .networks.cli import main_predict
 
     keypoints = predictions_path(known.out)
     rc = main_predict([str(known.scene), "--checkpoint", str(known.checkpoint), "--out", str(keypoints),

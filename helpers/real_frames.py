@@ -263,7 +263,7 @@ def _keypoint_scores(checkpoint, items, preds) -> tuple[np.ndarray, np.ndarray, 
     predictions file's rows), the same when the hourglass crops at the true box (the keypoints alone), and
     each frame's IoU of the detected box with the true one."""
     from .networks.checkpoint import load_models
-    from .networks.detector import box_iou
+    from .networks.evaluation import box_iou
     from .networks.predict import predict_frame
 
     det, hg = load_models(checkpoint)

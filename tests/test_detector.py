@@ -10,7 +10,6 @@ from helpers.networks.detector import (
     CenterNet,
     DetectorConfig,
     box_center_side,
-    box_iou,
     crop_image,
     crop_to_frame,
     decode_detection,
@@ -19,9 +18,9 @@ from helpers.networks.detector import (
     detector_targets,
     frame_to_crop,
     square_crop,
-    window_input,
-    zoom_window,
 )
+from helpers.networks.evaluation import box_iou
+from helpers.networks.zoom import window_input, zoom_window
 
 
 def test_square_crop_hand_case():

@@ -11,20 +11,22 @@ import pytest
 import torch
 
 from helpers.core import io
+from helpers.networks.augment import CropAugment
 from helpers.networks.checkpoint import load_checkpoint, save_checkpoint
-from helpers.networks.cli import main, preset_items, train_networks
+from helpers.networks.cli import main, main_predict, preset_items, train_networks
+from helpers.networks.curves import read_curves
 from helpers.networks.data import (
-    CropAugment,
     DetectionDataset,
     KeypointDataset,
     mix_items,
     read_labelled_frames,
 )
 from helpers.networks.detector import DetectorConfig, crop_image, crop_to_frame, decode_detection
+from helpers.networks.evaluation import evaluate_scene, pck
 from helpers.networks.hourglass import HourglassConfig, StackedHourglass, decode_heatmaps, heatmap_to_crop
-from helpers.networks.predict import evaluate_scene, main_predict, pck, predict_scene
+from helpers.networks.predict import predict_scene
 from helpers.networks.toy import make_toy_scene
-from helpers.networks.training import TrainConfig, read_curves, train_model
+from helpers.networks.training import TrainConfig, train_model
 
 HC = dict(n_keypoints=20, features=16, depth=2, in_size=64, stride=4, sigma=1.0)
 DC = dict(width=8, in_w=80, in_h=64)

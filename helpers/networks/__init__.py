@@ -1,14 +1,19 @@
 """Stage 5 (paper Section III-D): the object detector and the stacked-hourglass keypoint network.
 
-``detector`` and ``hourglass`` are the two networks, ``data`` the labelled frames and training datasets,
-``training`` the loop (one device, or DDP under ``torchrun``), ``checkpoint`` the weights files, ``predict`` the
-keypoints of a scene and their evaluation; beyond the paper, ``network_tools`` (Conv+BN folding, FLOPs, a layer
-table) and ``toy`` (a tiny labelled scene for tests). The command line ``python -m helpers train`` lives in
-``helpers.networks.cli`` (not imported here, so ``python -m helpers.networks.cli`` runs it cleanly).
+The paper's path: ``detector`` and ``hourglass`` are the two networks, ``data`` the labelled frames and training
+datasets, ``training`` the loop, ``checkpoint`` the weights files, ``predict`` the keypoints of a scene.
+
+Beyond the paper: ``augment`` (training-time augmentation), ``zoom`` (the detector's second pass), ``subpixel``
+(sub-pixel heatmap peaks), ``evaluation`` (validation scores, PCK and box IoU of predictions), ``curves``
+(training curves: CSV and plot), ``distributed`` (DDP under ``torchrun``), ``network_tools`` (Conv+BN folding,
+FLOPs, a layer table) and ``toy`` (a tiny labelled scene for tests). The command lines ``python -m helpers train``
+and ``predict`` live in ``helpers.networks.cli`` (not imported here, so ``python -m helpers.networks.cli`` runs
+cleanly).
 
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
 
+from .augment import CropAugment, color_jitter, visible_part, zoom_shift  # noqa: F401
 from .checkpoint import (  # noqa: F401
     CHECKPOINT_FORMAT,
     KINDS,
@@ -17,12 +22,11 @@ from .checkpoint import (  # noqa: F401
     load_models,
     save_checkpoint,
 )
+from .curves import plot_curves, read_curves, write_curves  # noqa: F401
 from .data import (  # noqa: F401
-    CropAugment,
     DetectionDataset,
     KeypointDataset,
     LabelledFrame,
-    color_jitter,
     mix_items,
     read_labelled_frames,
     rgb_path,
@@ -34,7 +38,6 @@ from .detector import (  # noqa: F401
     CenterNet,
     DetectorConfig,
     box_center_side,
-    box_iou,
     crop_image,
     crop_to_frame,
     decode_detection,
@@ -45,9 +48,8 @@ from .detector import (  # noqa: F401
     frame_to_crop,
     image_to_tensor,
     square_crop,
-    window_input,
-    zoom_window,
 )
+from .evaluation import box_iou, evaluate_scene, pck, validate  # noqa: F401
 from .hourglass import (  # noqa: F401
     Hourglass,
     HourglassConfig,
@@ -60,20 +62,8 @@ from .hourglass import (  # noqa: F401
     heatmap_to_crop,
 )
 from .network_tools import count_flops, fuse_conv_bn, layer_table  # noqa: F401
-from .predict import (  # noqa: F401
-    evaluate_scene,
-    main_predict,
-    pck,
-    predict_frame,
-    predict_scene,
-    write_predictions,
-)
+from .predict import predict_frame, predict_scene, write_predictions  # noqa: F401
+from .subpixel import taylor_step  # noqa: F401
 from .toy import make_toy_scene  # noqa: F401
-from .training import (  # noqa: F401
-    TrainConfig,
-    plot_curves,
-    read_curves,
-    select_device,
-    train_model,
-    write_curves,
-)
+from .training import TrainConfig, select_device, train_model  # noqa: F401
+from .zoom import window_input, zoom_window, zoomed_sample  # noqa: F401

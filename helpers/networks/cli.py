@@ -1,4 +1,5 @@
-"""``python -m helpers train``: train the detector and the hourglass on labelled scene folders.
+"""``python -m helpers train``: train the detector and the hourglass on labelled scene folders; ``python -m helpers
+predict``: run them on a scene (:func:`main_predict`).
 
 The defaults (:class:`~helpers.networks.training.TrainConfig`, :class:`~helpers.networks.hourglass.HourglassConfig`,
 :class:`~helpers.networks.detector.DetectorConfig`) train both networks for any object; ``--preset samples``
@@ -18,13 +19,16 @@ from pathlib import Path
 
 from ..core import io
 from ..core.config import GENERATED, QUICK
+from .augment import CropAugment
 from .checkpoint import load_checkpoint
-from .data import CropAugment, DetectionDataset, KeypointDataset, mix_items, read_labelled_frames
+from .curves import write_curves
+from .data import DetectionDataset, KeypointDataset, mix_items, read_labelled_frames
 from .detector import DetectorConfig
 from .hourglass import HourglassConfig
-from .training import TrainConfig, train_model, write_curves
+from .predict import predict_scene, write_predictions
+from .training import TrainConfig, train_model
 
-__all__ = ["SAMPLE_PRESET", "preset_items", "train_networks", "main"]
+__all__ = ["SAMPLE_PRESET", "preset_items", "train_networks", "main", "main_predict"]
 
 #: What the shipped checkpoints add to the defaults (``--preset samples``): data, step counts, threads. Quick
 #: mode shrinks the step counts only (and runs no "continue" phase). Each "continue" phase restarts warm-up +
@@ -181,6 +185,26 @@ def main(argv: list[str] | None = None) -> int:
     train_networks(kinds, train, comps, val, args.out, preset, {k: getattr(args, k) for k in OVERRIDES},
                    obj_id=args.obj_id, dr_fraction=args.dr_fraction, n_total=args.n_total, device=args.device,
                    overwrite=args.overwrite, init=args.init)
+    return 0
+
+
+def main_predict(argv: list[str] | None = None) -> int:
+    """``python -m helpers predict SCENE --checkpoint C --out OUT``: boxes and keypoints for every frame, written
+    as a predictions file (scene_kpts.json format with confidences)."""
+    ap = argparse.ArgumentParser(prog="python -m helpers predict", description=main_predict.__doc__)
+    ap.add_argument("scene", type=Path, help="scene folder with rgb/")
+    ap.add_argument("--checkpoint", type=Path, required=True, help="folder with detector.pt and hourglass.pt")
+    ap.add_argument("--out", type=Path, required=True, help="output .json file, or a folder for scene_kpts.json")
+    ap.add_argument("--min-confidence", type=float, default=0.3)
+    ap.add_argument("--device")
+    ap.add_argument("--overwrite", action="store_true")
+    args = ap.parse_args(argv)
+    out = args.out if args.out.suffix == ".json" else args.out / "scene_kpts.json"
+    if out.exists() and not args.overwrite:
+        raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
+    preds = predict_scene(args.scene, args.checkpoint, device=args.device, progress=True)
+    write_predictions(out, preds, args.min_confidence, overwrite=args.overwrite)
+    print(f"wrote {out} ({len(preds)} frames)")
     return 0
 
 

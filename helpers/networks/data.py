@@ -2,10 +2,9 @@
 frames with centre targets (detector).
 
 Data: BOP-like scene folders with ``rgb/``, ``scene_kpts.json`` (keypoints u, v, visible) and
-``scene_gt_info.json`` (``bbox_visib``), the labelled videos and the domain-randomized composites alike, mixed in
-any proportion (:func:`mix_items`, the paper's real:DR experiment, Section IV). Frames are read once and cached at
-the resolution training needs; augmentation is applied on the fly with a generator seeded by (seed, epoch,
-index), so a run is reproducible.
+``scene_gt_info.json`` (``bbox_visib``), the labelled videos and the composites alike, mixed in any proportion
+(:func:`mix_items`, the paper's real:DR experiment, Section IV). Frames are read once and cached at the resolution
+training needs; augmentation (:mod:`.augment`) draws from a generator seeded by (seed, epoch, index).
 """
 
 from __future__ import annotations
@@ -14,12 +13,12 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
 from ..core import io
+from .augment import CropAugment, color_jitter, zoom_shift
 from .detector import (
     DetectorConfig,
     crop_image,
@@ -28,26 +27,14 @@ from .detector import (
     frame_to_crop,
     image_to_tensor,
     square_crop,
-    window_input,
-    zoom_window,
 )
 from .hourglass import HourglassConfig, crop_to_heatmap, gaussian_heatmaps
+from .zoom import zoomed_sample
 
-__all__ = [
-    "LabelledFrame",
-    "read_labelled_frames",
-    "rgb_path",
-    "scene_frame_ids",
-    "mix_items",
-    "color_jitter",
-    "CropAugment",
-    "KeypointDataset",
-    "DetectionDataset",
-]
+__all__ = ["LabelledFrame", "read_labelled_frames", "rgb_path", "scene_frame_ids", "mix_items", "KeypointDataset",
+           "DetectionDataset"]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif")
-
-# --------------------------------------------------------------------------- labelled frames
 
 
 @dataclass
@@ -83,13 +70,12 @@ def scene_frame_ids(scene) -> list[int]:
     return ids
 
 
-def read_labelled_frames(scenes, n_keypoints: int | None = None, obj_id: int = 1,
-                         min_visible: int = 1) -> list[LabelledFrame]:
+def read_labelled_frames(scenes, n_keypoints: int | None = None, obj_id: int = 1) -> list[LabelledFrame]:
     """Every labelled instance of ``obj_id`` in the scene folders ``scenes`` (rgb/, scene_kpts.json and
     scene_gt_info.json, instance order shared), in order.
 
-    n_keypoints: the expected keypoint count (default: the first label's). Instances with fewer than
-    ``min_visible`` visible keypoints, or an empty visible box, are left out.
+    n_keypoints: the expected keypoint count (default: the first label's). Instances without a visible keypoint,
+    or with an empty visible box, are left out.
     """
     if isinstance(scenes, str | Path):
         scenes = [scenes]
@@ -102,8 +88,7 @@ def read_labelled_frames(scenes, n_keypoints: int | None = None, obj_id: int = 1
         for p in (kp_path, info_path):
             if not p.is_file():
                 raise FileNotFoundError(f"{p} does not exist: {scene} is not a labelled scene")
-        kpts = io.read_scene_kpts(kp_path)
-        info = io.read_scene_gt_info(info_path)
+        kpts, info = io.read_scene_kpts(kp_path), io.read_scene_gt_info(info_path)
         for fid, rows in kpts.items():
             for inst, row in enumerate(rows):
                 if row["obj_id"] != obj_id:
@@ -112,14 +97,12 @@ def read_labelled_frames(scenes, n_keypoints: int | None = None, obj_id: int = 1
                 if n_keypoints is None:
                     n_keypoints = kp.shape[0]
                 if kp.shape[0] != n_keypoints:
-                    raise ValueError(
-                        f"{kp_path}: frame {fid} has {kp.shape[0]} keypoints; expected {n_keypoints} (the model's / "
-                        "the other scenes' count)"
-                    )
+                    raise ValueError(f"{kp_path}: frame {fid} has {kp.shape[0]} keypoints; expected {n_keypoints} "
+                                     "(the model's / the other scenes' count)")
                 if fid not in info or inst >= len(info[fid]):
                     raise ValueError(f"{info_path}: frame {fid} instance {inst} has keypoints but no box")
                 bbox = np.asarray(info[fid][inst]["bbox_visib"], dtype=np.float64)
-                if bbox[2] <= 0 or bbox[3] <= 0 or (kp[:, 2] > 0).sum() < min_visible:
+                if bbox[2] <= 0 or bbox[3] <= 0 or not (kp[:, 2] > 0).any():
                     continue
                 rgb = rgb_path(scene, fid)
                 if not rgb.is_file():
@@ -144,10 +127,9 @@ def mix_items(real: list, dr: list, dr_fraction: float | None = None, n_total: i
         raise ValueError(f"dr_fraction must be in [0, 1]; got {dr_fraction}")
     n_total = len(real) + len(dr) if n_total is None else int(n_total)
     n_dr = int(round(n_total * dr_fraction))
-    n_real = n_total - n_dr
     rng = np.random.default_rng(seed)
     out = []
-    for pool, n, name in ((real, n_real, "real"), (dr, n_dr, "DR")):
+    for pool, n, name in ((real, n_total - n_dr, "real"), (dr, n_dr, "DR")):
         if n == 0:
             continue
         if not pool:
@@ -155,25 +137,6 @@ def mix_items(real: list, dr: list, dr_fraction: float | None = None, n_total: i
         reps = [rng.permutation(len(pool)) for _ in range(int(math.ceil(n / len(pool))))]
         out += [pool[i] for i in np.concatenate(reps)[:n]]
     return out
-
-
-# --------------------------------------------------------------------------- augmentation
-
-
-def color_jitter(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Brightness, contrast, per-channel gain, Gaussian noise and (sometimes) blur on a uint8 RGB image (H, W, 3)."""
-    x = img.astype(np.float32)
-    mean = x.mean()
-    contrast = 1 + rng.uniform(-0.3, 0.3)
-    gain = (1 + rng.uniform(-0.25, 0.25)) * (1 + rng.uniform(-0.1, 0.1, 3))
-    x = ((x - mean) * contrast + mean) * gain.astype(np.float32)
-    if rng.random() < 0.3:
-        x = cv2.GaussianBlur(x, (0, 0), rng.uniform(0.5, 1.2))
-    x += rng.normal(0, rng.uniform(0, 6), x.shape).astype(np.float32)
-    return np.clip(x, 0, 255).astype(np.uint8)
-
-
-# --------------------------------------------------------------------------- datasets
 
 
 class _CachedDataset(torch.utils.data.Dataset):
@@ -203,23 +166,6 @@ class _CachedDataset(torch.utils.data.Dataset):
         return np.random.default_rng([self.seed, self.epoch, int(index)])
 
 
-@dataclass(frozen=True)
-class CropAugment:
-    """Random geometry of the training crops: in-plane rotation up to +-``rotation_deg``, zoom in ``scale``
-    (min, max), centre shift up to +-``shift`` of the side."""
-
-    rotation_deg: float = 20.0
-    scale: tuple[float, float] = (0.8, 1.25)
-    shift: float = 0.08
-
-    def __post_init__(self):
-        if not 0 < self.scale[0] <= self.scale[1]:
-            raise ValueError(f"CropAugment.scale must be (min, max) with 0 < min <= max; got {self.scale}")
-        for name in ("rotation_deg", "shift"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"CropAugment.{name} must be >= 0; got {getattr(self, name)}")
-
-
 class KeypointDataset(_CachedDataset):
     """Square crops around each labelled box, with Gaussian target heatmaps, for the hourglass.
 
@@ -239,34 +185,19 @@ class KeypointDataset(_CachedDataset):
         super().__init__(items, augment, seed, progress, "caching keypoint crops")
         for it in self.items:
             if it.keypoints.shape[0] != config.n_keypoints:
-                raise ValueError(
-                    f"{it.scene / 'scene_kpts.json'}: frame {it.frame_id} has {it.keypoints.shape[0]} keypoints; "
-                    f"the model has {config.n_keypoints}"
-                )
+                raise ValueError(f"{it.scene / 'scene_kpts.json'}: frame {it.frame_id} has {it.keypoints.shape[0]} "
+                                 f"keypoints; the model has {config.n_keypoints}")
 
     def _prepare(self, it: LabelledFrame):
-        img = io.read_image(it.rgb_path)
         A = square_crop(it.bbox, self.cache_px, margin=self.CACHE_FACTOR)
-        return crop_image(img, A, self.cache_px), A
-
-    def crop_affine(self, index: int) -> np.ndarray:
-        """Frame -> crop affine (2, 3) for item ``index`` this epoch (random when augmenting)."""
-        it = self.items[index]
-        if not self.augment:
-            return square_crop(it.bbox, self.config.in_size, self.config.margin)
-        rng = self._rng(index)
-        g = self.geometry
-        return square_crop(
-            it.bbox, self.config.in_size, self.config.margin, rotation=np.deg2rad(rng.uniform(-1, 1) * g.rotation_deg),
-            scale=float(np.exp(rng.uniform(np.log(g.scale[0]), np.log(g.scale[1])))),
-            shift=tuple(rng.uniform(-g.shift, g.shift, 2)),
-        )
+        return crop_image(io.read_image(it.rgb_path), A, self.cache_px), A
 
     def __getitem__(self, index: int) -> dict:
         c = self.config
         it = self.items[index]
         cached, A_cache = self._cache[self._keys[index]]
-        A = self.crop_affine(index)
+        jitter = self.geometry.draw(self._rng(index)) if self.augment else {}
+        A = square_crop(it.bbox, c.in_size, c.margin, **jitter)  # frame -> crop
         # crop = A o A_cache^-1 applied to the cached region
         M = np.vstack([A, [0, 0, 1]]) @ np.linalg.inv(np.vstack([A_cache, [0, 0, 1]]))
         img = crop_image(cached, M[:2], c.in_size)
@@ -277,12 +208,8 @@ class KeypointDataset(_CachedDataset):
         # training; what PCK scores is the visible ones
         in_crop = (uv >= -0.5).all(1) & (uv <= c.in_size - 0.5).all(1)
         target = gaussian_heatmaps(crop_to_heatmap(uv, c.stride), in_crop, c.heatmap_size, c.sigma)
-        return {
-            "image": image_to_tensor(img),
-            "target": torch.from_numpy(target),
-            "A": torch.from_numpy(A),
-            "keypoints": torch.from_numpy(it.keypoints),
-        }
+        return {"image": image_to_tensor(img), "target": torch.from_numpy(target), "A": torch.from_numpy(A),
+                "keypoints": torch.from_numpy(it.keypoints)}
 
 
 class DetectionDataset(_CachedDataset):
@@ -291,7 +218,7 @@ class DetectionDataset(_CachedDataset):
     ``__getitem__`` returns {"image": (3, in_h, in_w), "heatmap", "size", "offset", "index", "valid",
     "bbox": (4,) frame box, "scale": (2,) sx, sy}. With ``augment``: on 60 % of the samples a zoom x0.8-1.25
     about the centre and a shift of up to 15 % of the frame, and color jitter on all. With ``config.zoom`` > 0,
-    half of the training samples are second-pass windows instead (:meth:`_zoomed`), and the full frames are kept.
+    half of the training samples are second-pass windows instead (:func:`~helpers.networks.zoom.zoomed_sample`).
     """
 
     def __init__(self, items, config: DetectorConfig, augment: bool = True, seed: int = 0, progress: bool = False):
@@ -312,28 +239,6 @@ class DetectionDataset(_CachedDataset):
         full = self._cache[self._keys[index]][2]
         return full if full is not None else io.read_image(self.items[index].rgb_path)
 
-    def _zoomed(self, index: int, rng: np.random.Generator):
-        """A second-pass sample: the window around a box a first pass might have found, as the input."""
-        c = self.config
-        it = self.items[index]
-        full = self._cache[self._keys[index]][2]
-        x, y, w, h = it.bbox
-        # a first-pass box: off by up to 15 % of the size in position, x0.85-1.2 in size
-        guess = np.array([0, 0, w * np.exp(rng.uniform(-0.16, 0.18)), h * np.exp(rng.uniform(-0.16, 0.18))])
-        shift = rng.uniform(-0.15, 0.15, 2)
-        guess[:2] = [x + w / 2 - guess[2] / 2, y + h / 2 - guess[3] / 2]
-        win = zoom_window(guess, c, c.zoom * float(np.exp(rng.uniform(-0.15, 0.15))),
-                          (full.shape[1], full.shape[0]), center_shift=tuple(shift))
-        small, (sx, sy) = window_input(full, win, c)
-        return small, self._visible_part([(x - win[0]) * sx, (y - win[1]) * sy, w * sx, h * sy])
-
-    def _visible_part(self, box) -> np.ndarray:
-        """The part (x, y, w, h) of an input-pixel box inside the input, as a detector would see it."""
-        c = self.config
-        x1, y1 = np.clip(box[0], 0, c.in_w), np.clip(box[1], 0, c.in_h)
-        x2, y2 = np.clip(box[0] + box[2], 0, c.in_w), np.clip(box[1] + box[3], 0, c.in_h)
-        return np.array([x1, y1, x2 - x1, y2 - y1])
-
     def __getitem__(self, index: int) -> dict:
         c = self.config
         it = self.items[index]
@@ -343,31 +248,15 @@ class DetectionDataset(_CachedDataset):
         if self.augment:
             rng = self._rng(index)
             if c.zoom > 0 and rng.random() < self.ZOOM_FRACTION:
-                small, box = self._zoomed(index, rng)
+                small, box = zoomed_sample(self.frame(index), it.bbox, c, rng)
             elif rng.random() < 0.6:
-                s = float(np.exp(rng.uniform(np.log(0.8), np.log(1.25))))
-                tx, ty = rng.uniform(-0.15, 0.15) * c.in_w, rng.uniform(-0.15, 0.15) * c.in_h
-                cx, cy = c.in_w / 2, c.in_h / 2
-                # edges: e' = s (e - c) + c + t, in the pixel-edge coordinate (centre + 0.5)
-                A = np.array([[s, 0, (1 - s) * cx + tx + 0.5 * (s - 1)], [0, s, (1 - s) * cy + ty + 0.5 * (s - 1)]])
-                small = cv2.warpAffine(small, A, (c.in_w, c.in_h), flags=cv2.INTER_LINEAR,
-                                       borderMode=cv2.BORDER_REFLECT_101)
-                x0, y0 = s * (box[0] - cx) + cx + tx, s * (box[1] - cy) + cy + ty
-                # keep the visible part (a box pushed off the edge shrinks as a detector would see it)
-                box = self._visible_part([x0, y0, s * box[2], s * box[3]])
+                small, box = zoom_shift(small, box, c, rng)
             small = color_jitter(small, self._rng(index + 7919 * 1000003))
         t = detector_targets(box, c)
         if box[2] < 1 or box[3] < 1:
             t["valid"] = False
             t["heatmap"][:] = 0
-        return {
-            "image": image_to_tensor(small),
-            "heatmap": torch.from_numpy(t["heatmap"]),
-            "size": torch.from_numpy(t["size"]),
-            "offset": torch.from_numpy(t["offset"]),
-            "index": torch.from_numpy(t["index"]),
-            "valid": torch.tensor(t["valid"]),
-            "bbox": torch.from_numpy(np.asarray(it.bbox, dtype=np.float64)),
-            "scale": torch.tensor([sx, sy], dtype=torch.float64),
-        }
-
+        targets = {k: torch.from_numpy(t[k]) for k in ("heatmap", "size", "offset", "index")}
+        return {"image": image_to_tensor(small), **targets, "valid": torch.tensor(t["valid"]),
+                "bbox": torch.from_numpy(np.asarray(it.bbox, dtype=np.float64)),
+                "scale": torch.tensor([sx, sy], dtype=torch.float64)}

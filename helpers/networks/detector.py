@@ -1,16 +1,10 @@
 """A small single-object detector (the paper's "YOLO" stage, Section III-A) and the square crop it feeds.
 
-The detector is CenterNet-style (Zhou et al., "Objects as Points", 2019), sized for a CPU: the full frame is
-resized to ``in_w x in_h`` (160 x 120 for a 640 x 480 camera), a few strided convolutions with a small
-feature pyramid give, at 1/``stride`` of that size, a centre heatmap (one channel: the object), the box size
-(log of width and height in input pixels) and the sub-cell offset of the centre. The box of the highest peak
-is the detection; its heatmap value is the score. Trained from scratch on the same labels as the keypoint
-network (``bbox_visib`` of scene_gt_info.json).
-
-:func:`square_crop` turns a box into the affine map of the hourglass's square input crop (side = ``margin`` x
-the box's longer side), :func:`crop_image` applies it and :func:`crop_to_frame` maps crop pixels (e.g. the
-predicted keypoints) back to the frame. Pixel centres are integers (OpenCV's convention) throughout; a BOP box
-``(x, y, w, h)`` covers pixel centres x .. x + w - 1, so its centre is ``(x + (w - 1) / 2, y + (h - 1) / 2)``.
+CenterNet-style (Zhou et al., "Objects as Points", 2019), sized for a CPU: the frame resized to ``in_w x in_h``
+gives, at 1/``stride`` of that size, a centre heatmap, the box size (log w, log h in input px) and the sub-cell
+offset of the centre; the highest peak is the detection and its value the score. Trained from scratch on the
+keypoint labels' boxes (``bbox_visib``). :func:`square_crop` gives the affine map of the hourglass's square crop.
+Pixel centres are integers (OpenCV's convention); a BOP box ``(x, y, w, h)`` covers pixel centres x .. x + w - 1.
 """
 
 from __future__ import annotations
@@ -23,24 +17,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = [
-    "DetectorConfig",
-    "CenterNet",
-    "box_center_side",
-    "square_crop",
-    "crop_image",
-    "crop_to_frame",
-    "frame_to_crop",
-    "detector_input",
-    "image_to_tensor",
-    "zoom_window",
-    "window_input",
-    "detect",
-    "detector_targets",
-    "detector_loss",
-    "decode_detection",
-    "box_iou",
-]
+from .zoom import window_input, zoom_window
+
+__all__ = ["DetectorConfig", "CenterNet", "box_center_side", "square_crop", "crop_image", "crop_to_frame",
+           "frame_to_crop", "detector_input", "image_to_tensor", "detect", "detector_targets", "detector_loss",
+           "decode_detection"]
 
 RGB_MEAN = (0.485, 0.456, 0.406)
 RGB_STD = (0.229, 0.224, 0.225)
@@ -51,8 +32,7 @@ class DetectorConfig:
     """Plain settings of a :class:`CenterNet`; stored in checkpoints as a dict.
 
     in_w, in_h: the input size the frame is resized to (px). stride: input px per output cell. width: channels of
-    the first layer. zoom: 0 = one pass over the whole frame; > 0 = a second pass over a window ``zoom`` x the
-    first box (:func:`detect`), which sees the object at a few times the resolution.
+    the first layer. zoom: 0 = one pass over the whole frame; >= 1 = a second pass (:mod:`.zoom`).
     """
 
     in_w: int = 160
@@ -85,8 +65,10 @@ class DetectorConfig:
         return asdict(self)
 
 
-def _cbr(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
-    return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+def _conv_bn(cin: int, cout: int, k: int, stride: int = 1, relu: bool = True) -> nn.Sequential:
+    """Conv k x k (same padding, no bias) + BatchNorm (+ ReLU): the block of both networks."""
+    layers = [nn.Conv2d(cin, cout, k, stride, k // 2, bias=False), nn.BatchNorm2d(cout)]
+    return nn.Sequential(*layers, *([nn.ReLU(inplace=True)] if relu else []))
 
 
 class CenterNet(nn.Module):
@@ -99,22 +81,22 @@ class CenterNet(nn.Module):
     def __init__(self, config: DetectorConfig | None = None, **kwargs):
         super().__init__()
         self.config = config if config is not None else DetectorConfig(**kwargs)
-        c = self.config
-        w = c.width
+        c, w = self.config, self.config.width
         self.register_buffer("mean", torch.tensor(RGB_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(RGB_STD).view(1, 3, 1, 1), persistent=False)
-        self.s2 = nn.Sequential(_cbr(3, w, 2))  # 1/2
-        self.s4 = nn.Sequential(_cbr(w, 2 * w, 2), _cbr(2 * w, 2 * w))  # 1/4
-        self.s8 = nn.Sequential(_cbr(2 * w, 4 * w, 2), _cbr(4 * w, 4 * w))  # 1/8
-        self.s16 = nn.Sequential(_cbr(4 * w, 4 * w, 2), _cbr(4 * w, 4 * w), _cbr(4 * w, 4 * w))  # 1/16
+        self.s2 = nn.Sequential(_conv_bn(3, w, 3, 2))  # 1/2
+        self.s4 = nn.Sequential(_conv_bn(w, 2 * w, 3, 2), _conv_bn(2 * w, 2 * w, 3))  # 1/4
+        self.s8 = nn.Sequential(_conv_bn(2 * w, 4 * w, 3, 2), _conv_bn(4 * w, 4 * w, 3))  # 1/8
+        self.s16 = nn.Sequential(_conv_bn(4 * w, 4 * w, 3, 2), _conv_bn(4 * w, 4 * w, 3),
+                                 _conv_bn(4 * w, 4 * w, 3))  # 1/16
         self.lat8 = nn.Conv2d(4 * w, 4 * w, 1)
-        self.up8 = _cbr(4 * w, 2 * w)
+        self.up8 = _conv_bn(4 * w, 2 * w, 3)
         self.lat4 = nn.Conv2d(2 * w, 2 * w, 1)
-        self.up4 = _cbr(2 * w, 2 * w)
+        self.up4 = _conv_bn(2 * w, 2 * w, 3)
         if c.stride == 2:
             self.lat2 = nn.Conv2d(w, 2 * w, 1)
-            self.up2 = _cbr(2 * w, 2 * w)
-        self.head = nn.Sequential(_cbr(2 * w, 2 * w), nn.Conv2d(2 * w, 5, 1))
+            self.up2 = _conv_bn(2 * w, 2 * w, 3)
+        self.head = nn.Sequential(_conv_bn(2 * w, 2 * w, 3), nn.Conv2d(2 * w, 5, 1))
         nn.init.constant_(self.head[-1].bias, 0.0)
         with torch.no_grad():
             self.head[-1].bias[0] = -2.19  # prior 0.1 on the centre heatmap (focal-loss practice)
@@ -133,9 +115,6 @@ class CenterNet(nn.Module):
         if c.stride == 2:
             y = self.up2(self.lat2(x2) + F.interpolate(y, size=x2.shape[-2:], mode="nearest"))
         return self.head(y)
-
-
-# --------------------------------------------------------------------------- boxes and crops
 
 
 def box_center_side(bbox, margin: float = 1.25) -> tuple[float, float, float]:
@@ -164,12 +143,10 @@ def square_crop(bbox, out_size: int, margin: float = 1.25, rotation: float = 0.0
     return np.array([[c, -sn, m - c * cu + sn * cv], [sn, c, m - sn * cu - c * cv]], dtype=np.float64)
 
 
-def crop_image(img: np.ndarray, A: np.ndarray, out_size: int, border_value=(0, 0, 0)) -> np.ndarray:
-    """Warp ``img`` (H, W, 3) by the affine ``A`` (2, 3) into an ``out_size`` square (bilinear, constant border)."""
-    return cv2.warpAffine(
-        img, np.asarray(A, dtype=np.float64), (int(out_size), int(out_size)), flags=cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_CONSTANT, borderValue=border_value,
-    )
+def crop_image(img: np.ndarray, A: np.ndarray, out_size: int) -> np.ndarray:
+    """Warp ``img`` (H, W, 3) by the affine ``A`` (2, 3) into an ``out_size`` square (bilinear, black border)."""
+    return cv2.warpAffine(img, np.asarray(A, dtype=np.float64), (int(out_size), int(out_size)), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
 
 
 def frame_to_crop(uv, A) -> np.ndarray:
@@ -181,8 +158,7 @@ def frame_to_crop(uv, A) -> np.ndarray:
 
 def crop_to_frame(uv, A) -> np.ndarray:
     """Crop pixels (N, 2) -> frame pixels (N, 2): the inverse of :func:`frame_to_crop`."""
-    A = np.asarray(A, dtype=np.float64)
-    M = np.linalg.inv(np.vstack([A, [0.0, 0.0, 1.0]]))
+    M = np.linalg.inv(np.vstack([np.asarray(A, dtype=np.float64), [0.0, 0.0, 1.0]]))
     return frame_to_crop(uv, M[:2])
 
 
@@ -198,43 +174,12 @@ def detector_input(img: np.ndarray, config: DetectorConfig) -> tuple[np.ndarray,
     return small, (config.in_w / W, config.in_h / H)
 
 
-def zoom_window(bbox, config: DetectorConfig, zoom: float, frame_size: tuple[int, int] | None = None,
-                center_shift=(0.0, 0.0)) -> tuple[int, int, int, int]:
-    """The frame window (x0, y0, w, h), integer px in the detector's aspect, ``zoom`` x a box (x, y, w, h).
-
-    Centred on the box (moved by ``center_shift`` x its size), ``zoom`` x the box's longer side in the detector's
-    aspect, never larger than the frame (``frame_size`` = (W, H)); it may reach past the frame's edge.
-    """
-    x, y, w, h = (float(b) for b in np.asarray(bbox, dtype=np.float64).reshape(4))
-    aspect = config.in_w / config.in_h
-    ww = max(zoom * max(w, h * aspect), 8.0)
-    if frame_size is not None:
-        ww = min(ww, max(frame_size[0], frame_size[1] * aspect))
-    wi = int(round(ww))
-    hi = max(int(round(wi / aspect)), 1)
-    cu = x + w / 2 + center_shift[0] * w  # pixel-edge coordinates
-    cv = y + h / 2 + center_shift[1] * h
-    return int(round(cu - wi / 2)), int(round(cv - hi / 2)), wi, hi
-
-
-def window_input(img: np.ndarray, window, config: DetectorConfig) -> tuple[np.ndarray, tuple[float, float]]:
-    """The detector's input from a frame window (x0, y0, w, h) (black beyond the frame); (input, (sx, sy))."""
-    x0, y0, w, h = (int(v) for v in window)
-    H, W = img.shape[:2]
-    patch = np.zeros((h, w) + img.shape[2:], dtype=img.dtype)
-    u0, v0, u1, v1 = max(x0, 0), max(y0, 0), min(x0 + w, W), min(y0 + h, H)
-    if u1 > u0 and v1 > v0:
-        patch[v0 - y0:v1 - y0, u0 - x0:u1 - x0] = img[v0:v1, u0:u1]
-    small = cv2.resize(patch, (config.in_w, config.in_h), interpolation=cv2.INTER_AREA)
-    return small, (config.in_w / w, config.in_h / h)
-
-
 @torch.no_grad()
 def detect(img: np.ndarray, detector: nn.Module, device=None) -> dict:
     """The detection in a frame (H, W, 3) uint8: {"bbox": [x, y, w, h] frame px, "score", "first": pass-1 box}.
 
-    Pass 1 runs on the whole frame resized to the input; with ``config.zoom`` > 0, pass 2 runs on the window
-    ``zoom`` x the first box and its box replaces the first when its score is at least half the first's.
+    With ``config.zoom`` > 0 a second pass over the window ``zoom`` x the first box (:mod:`.zoom`) gives the box
+    when its score is at least half the first's.
     """
     c = detector.config
     dev = next(detector.parameters()).device if device is None else torch.device(device)
@@ -250,9 +195,6 @@ def detect(img: np.ndarray, detector: nn.Module, device=None) -> dict:
             det["bbox"] = [b[0] + win[0], b[1] + win[1], b[2], b[3]]
             det["score"] = d2["score"]
     return det
-
-
-# --------------------------------------------------------------------------- training targets and loss
 
 
 def detector_targets(bbox_in, config: DetectorConfig) -> dict[str, np.ndarray]:
@@ -272,13 +214,9 @@ def detector_targets(bbox_in, config: DetectorConfig) -> dict[str, np.ndarray]:
     hm = np.exp(-((xs[None] - ix) ** 2 + (ys[:, None] - iy) ** 2) / (2 * sigma**2)).astype(np.float32)
     if not valid:
         hm[:] = 0
-    return {
-        "heatmap": hm,
-        "size": np.log(np.maximum([w, h], 1.0)).astype(np.float32),
-        "offset": np.array([gx - ix + 0.5, gy - iy + 0.5], dtype=np.float32),
-        "index": np.array([ix, iy], dtype=np.int64),
-        "valid": bool(valid),
-    }
+    return {"heatmap": hm, "size": np.log(np.maximum([w, h], 1.0)).astype(np.float32),
+            "offset": np.array([gx - ix + 0.5, gy - iy + 0.5], dtype=np.float32),
+            "index": np.array([ix, iy], dtype=np.int64), "valid": bool(valid)}
 
 
 def detector_loss(out: torch.Tensor, heatmap: torch.Tensor, size: torch.Tensor, offset: torch.Tensor,
@@ -287,13 +225,11 @@ def detector_loss(out: torch.Tensor, heatmap: torch.Tensor, size: torch.Tensor, 
 
     out (B, 5, h, w); heatmap (B, h, w); size, offset (B, 2); index (B, 2) (col, row); valid (B,) bool.
     """
-    logit = out[:, 0]
-    p = torch.sigmoid(logit).clamp(1e-4, 1 - 1e-4)
+    p = torch.sigmoid(out[:, 0]).clamp(1e-4, 1 - 1e-4)
     pos = heatmap >= 0.999
     pos_loss = -(torch.log(p) * (1 - p) ** 2)[pos].sum()
     neg_loss = -(torch.log(1 - p) * p**2 * (1 - heatmap) ** 4)[~pos].sum()
-    n_pos = max(int(pos.sum()), 1)
-    focal = (pos_loss + neg_loss) / n_pos
+    focal = (pos_loss + neg_loss) / max(int(pos.sum()), 1)
     b = torch.arange(out.shape[0], device=out.device)
     at = out[b, :, index[:, 1], index[:, 0]]  # (B, 5)
     v = valid.float()
@@ -310,8 +246,7 @@ def decode_detection(out: torch.Tensor | np.ndarray, config: DetectorConfig, sca
     if out.ndim != 4 or out.shape[1] != 5:
         raise ValueError(f"detector output must be (B, 5, h, w); got {tuple(out.shape)}")
     B, _, h, w = out.shape
-    prob = torch.sigmoid(out[:, 0]).reshape(B, -1)
-    score, idx = prob.max(1)
+    score, idx = torch.sigmoid(out[:, 0]).reshape(B, -1).max(1)
     res = []
     sx, sy = scale
     for i in range(B):
@@ -327,14 +262,3 @@ def decode_detection(out: torch.Tensor | np.ndarray, config: DetectorConfig, sca
         bbox = [cu_f - (bw_f - 1) / 2, cv_f - (bh_f - 1) / 2, bw_f, bh_f]
         res.append({"bbox": [float(b) for b in bbox], "score": float(score[i])})
     return res
-
-
-def box_iou(a, b) -> float:
-    """Intersection over union of two boxes (x, y, w, h) (pixel-edge convention: [x, x + w) x [y, y + h))."""
-    ax, ay, aw, ah = (float(t) for t in np.asarray(a, dtype=np.float64).reshape(4))
-    bx, by, bw, bh = (float(t) for t in np.asarray(b, dtype=np.float64).reshape(4))
-    iw = max(0.0, min(ax + aw, bx + bw) - max(ax, bx))
-    ih = max(0.0, min(ay + ah, by + bh) - max(ay, by))
-    inter = iw * ih
-    union = aw * ah + bw * bh - inter
-    return inter / union if union > 0 else 0.0

@@ -1,39 +1,27 @@
-"""The stacked hourglass keypoint network (Section III-A), its Gaussian targets and a sub-pixel heatmap decoder.
+"""The stacked hourglass keypoint network (Section III-A), its Gaussian targets and the heatmap decoder.
 
 The network follows Newell et al. (2016) as in princeton-vl/pytorch_stacked_hourglass: bottleneck residual
 blocks, a recursive ``Hourglass(depth, features)`` that pools down ``depth`` times and comes back up with skip
 connections, and ``n_stacks`` hourglasses in a row, each one predicting one heatmap per keypoint (intermediate
-supervision) and feeding its prediction back into the next stack. The keypoint is the heatmap's peak, refined
-below the heatmap's pixel with a second-order Taylor step on the log-heatmap (Zhang et al., "DARK", 2020),
-which is exact for a Gaussian peak; the peak's height is the keypoint's confidence.
+supervision) and feeding it back into the next stack. The keypoint is the peak, its height the confidence.
 
-Coordinates: pixel centres are integers (OpenCV's convention). A heatmap of stride ``s`` over an input crop
-has its pixel ``j`` covering crop pixels ``[s*j - 0.5, s*(j+1) - 0.5]``, so crop coordinate ``c`` is heatmap
-coordinate ``(c + 0.5) / s - 0.5`` (:func:`crop_to_heatmap`).
+Coordinates: pixel centres are integers (OpenCV's convention). Heatmap pixel ``j`` of stride ``s`` covers crop
+pixels ``[s*j - 0.5, s*(j+1) - 0.5]``: crop coordinate ``c`` is heatmap coordinate ``(c + 0.5) / s - 0.5``.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-import cv2
 import numpy as np
 import torch
 from torch import nn
 
-from .detector import RGB_MEAN, RGB_STD  # both networks normalize their input the same way
+from .detector import RGB_MEAN, RGB_STD, _conv_bn  # both networks normalize their input the same way
+from .subpixel import taylor_step
 
-__all__ = [
-    "HourglassConfig",
-    "Residual",
-    "Hourglass",
-    "StackedHourglass",
-    "gaussian_heatmaps",
-    "crop_to_heatmap",
-    "heatmap_to_crop",
-    "decode_heatmaps",
-    "heatmap_loss",
-]
+__all__ = ["HourglassConfig", "Residual", "Hourglass", "StackedHourglass", "gaussian_heatmaps", "crop_to_heatmap",
+           "heatmap_to_crop", "decode_heatmaps", "heatmap_loss"]
 
 
 @dataclass
@@ -73,13 +61,6 @@ class HourglassConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def _conv_bn(cin: int, cout: int, k: int, stride: int = 1, relu: bool = True) -> nn.Sequential:
-    layers = [nn.Conv2d(cin, cout, k, stride, k // 2, bias=False), nn.BatchNorm2d(cout)]
-    if relu:
-        layers.append(nn.ReLU(inplace=True))
-    return nn.Sequential(*layers)
 
 
 class Residual(nn.Module):
@@ -122,8 +103,7 @@ class StackedHourglass(nn.Module):
     def __init__(self, config: HourglassConfig | None = None, **kwargs):
         super().__init__()
         self.config = config if config is not None else HourglassConfig(**kwargs)
-        c = self.config
-        f = c.features
+        c, f = self.config, self.config.features
         self.register_buffer("mean", torch.tensor(RGB_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(RGB_STD).view(1, 3, 1, 1), persistent=False)
         # stem: a 7x7/2 convolution, then a second /2 (max-pool) when the heatmaps are a quarter of the input
@@ -150,9 +130,6 @@ class StackedHourglass(nn.Module):
             if i < c.n_stacks - 1:
                 x = x + self.merge_features[i](feat) + self.merge_preds[i](preds[-1])
         return torch.stack(preds, 1)
-
-
-# --------------------------------------------------------------------------- targets and decoding
 
 
 def crop_to_heatmap(uv, stride: int) -> np.ndarray:
@@ -188,11 +165,8 @@ def gaussian_heatmaps(xy, visible, size: int, sigma: float) -> np.ndarray:
 def decode_heatmaps(heatmaps, refine: bool = True, blur_sigma: float = 0.0) -> np.ndarray:
     """Keypoints (..., K, 3) from heatmaps (..., K, H, W) (array or tensor): x, y in heatmap px and the confidence.
 
-    The integer argmax, then (``refine``) a Taylor step ``H d = -g`` with the gradient g and Hessian H of
-    ``log(heatmap)`` at it by central differences: exact for a Gaussian peak, limited to half a pixel; at the
-    border or where H is not negative definite the argmax is kept. ``blur_sigma`` > 0 (heatmap px) smooths the
-    maps before the step, which makes a network's ragged peaks closer to Gaussians (DARK's "modulation"); the
-    confidence, the map's maximum, is read before smoothing.
+    The integer argmax, then (``refine``) the sub-pixel step of :func:`~helpers.networks.subpixel.taylor_step`
+    (after smoothing by ``blur_sigma`` heatmap px), except at the border; the confidence is the map's maximum.
     """
     if isinstance(heatmaps, torch.Tensor):
         heatmaps = heatmaps.detach().float().cpu().numpy()
@@ -201,33 +175,12 @@ def decode_heatmaps(heatmaps, refine: bool = True, blur_sigma: float = 0.0) -> n
         raise ValueError(f"heatmaps must be (..., K, H, W); got shape {hm.shape}")
     lead, (H, W) = hm.shape[:-2], hm.shape[-2:]
     flat = hm.reshape(-1, H, W)
-    n = flat.shape[0]
-    idx = flat.reshape(n, -1).argmax(1)
+    idx = flat.reshape(len(flat), -1).argmax(1)
     y, x = np.divmod(idx, W)
-    conf = flat.reshape(n, -1)[np.arange(n), idx]
-    out = np.stack([x.astype(np.float64), y.astype(np.float64), conf], -1)
+    out = np.stack([x, y, flat.reshape(len(flat), -1).max(1)], -1).astype(np.float64)
     i = np.nonzero((x >= 1) & (x <= W - 2) & (y >= 1) & (y <= H - 2))[0]
     if refine and i.size:
-        m = np.stack([cv2.GaussianBlur(flat[j], (0, 0), blur_sigma) for j in i]) if blur_sigma > 0 else flat[i]
-        xi, yi = x[i], y[i]
-
-        def L(dy, dx):
-            return np.log(np.maximum(m[np.arange(i.size), yi + dy, xi + dx], 1e-10))
-
-        c0 = L(0, 0)
-        gx = 0.5 * (L(0, 1) - L(0, -1))
-        gy = 0.5 * (L(1, 0) - L(-1, 0))
-        hxx = L(0, 1) - 2 * c0 + L(0, -1)
-        hyy = L(1, 0) - 2 * c0 + L(-1, 0)
-        hxy = 0.25 * (L(1, 1) - L(1, -1) - L(-1, 1) + L(-1, -1))
-        det = hxx * hyy - hxy**2
-        ok = (hxx < 0) & (det > 1e-12)
-        safe = np.where(ok, det, 1.0)
-        dx = -(hyy * gx - hxy * gy) / safe
-        dy = -(hxx * gy - hxy * gx) / safe
-        ok &= np.isfinite(dx) & np.isfinite(dy)
-        out[i, 0] += np.clip(np.where(ok, dx, 0.0), -0.5, 0.5)
-        out[i, 1] += np.clip(np.where(ok, dy, 0.0), -0.5, 0.5)
+        out[i, :2] += taylor_step(flat[i], x[i], y[i], blur_sigma)
     return out.reshape(*lead, 3)
 
 

@@ -1,5 +1,5 @@
-"""Prediction and its evaluation: the detector's box, the hourglass on the square crop around it, keypoints back in
-the frame (Section III-D); ``python -m helpers predict`` writes them for the pose stage.
+"""Prediction: the detector's box, the hourglass on the square crop around it, keypoints back in the frame (Section
+III-D); ``python -m helpers predict`` (:mod:`.cli`) writes them for the pose stage.
 
 The predictions file is the labels' ``scene_kpts.json`` format with the network's confidences:
 ``{"<frame id>": [{"obj_id", "keypoints": [[u, v, visible], ...], "confidence": [...], "bbox": [x, y, w, h],
@@ -8,7 +8,6 @@ The predictions file is the labels' ``scene_kpts.json`` format with the network'
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -18,13 +17,13 @@ from tqdm.auto import tqdm
 
 from ..core import io
 from .checkpoint import load_models
-from .data import read_labelled_frames, rgb_path, scene_frame_ids
-from .detector import box_iou, crop_image, crop_to_frame, detect, image_to_tensor, square_crop
+from .data import rgb_path, scene_frame_ids
+from .detector import crop_image, crop_to_frame, detect, image_to_tensor, square_crop
 from .hourglass import decode_heatmaps, heatmap_to_crop
 from .network_tools import fuse_conv_bn
 from .training import select_device
 
-__all__ = ["predict_frame", "predict_scene", "write_predictions", "main_predict", "pck", "evaluate_scene"]
+__all__ = ["predict_frame", "predict_scene", "write_predictions"]
 
 
 @torch.no_grad()
@@ -74,75 +73,17 @@ def predict_scene(scene_dir, checkpoint_dir_or_file, device=None, frame_ids=None
     return out
 
 
-def pck(errors, thresholds) -> np.ndarray:
-    """Fraction of errors (px) at or below each threshold (px): (T,)."""
-    e = np.asarray(errors, dtype=np.float64).reshape(-1)
-    t = np.asarray(thresholds, dtype=np.float64).reshape(-1)
-    if e.size == 0:
-        return np.zeros_like(t)
-    return (e[None, :] <= t[:, None]).mean(1)
-
-
-def evaluate_scene(scene_dir, predictions: dict, obj_id: int = 1) -> dict:
-    """Compare predictions (from :func:`predict_scene`) with the scene's labels.
-
-    Returns {"errors": (M,) px of visible keypoints, "iou": (F,) per frame vs bbox_visib, "frame_ids": (F,),
-    "pck5": fraction of errors <= 5 px, "iou80": fraction of frames with IoU >= 0.8, "per_frame_err": (F,)
-    median error per frame}.
-    """
-    items = read_labelled_frames([scene_dir], obj_id=obj_id)
-    errors, ious, fids, per_frame = [], [], [], []
-    for it in items:
-        if it.frame_id not in predictions:
-            continue
-        p = predictions[it.frame_id]
-        vis = it.keypoints[:, 2] > 0
-        e = np.linalg.norm(np.asarray(p["keypoints"])[vis, :2] - it.keypoints[vis, :2], axis=1)
-        errors += list(e)
-        ious.append(box_iou(p["bbox"], it.bbox))
-        fids.append(it.frame_id)
-        per_frame.append(float(np.median(e)) if e.size else 0.0)
-    if not fids:
-        raise ValueError(f"no predicted frame of {scene_dir} has labels")
-    errors, ious = np.asarray(errors), np.asarray(ious)
-    return {"errors": errors, "iou": ious, "frame_ids": np.asarray(fids), "per_frame_err": np.asarray(per_frame),
-            "pck5": float(np.mean(errors <= 5.0)), "iou80": float(np.mean(ious >= 0.8))}
-
-
 def write_predictions(path, predictions: dict, min_confidence: float = 0.3, overwrite: bool = False) -> Path:
     """Write :func:`predict_scene`'s output as a predictions file (scene_kpts.json format, module docstring);
     a keypoint is marked visible when its confidence is >= ``min_confidence``."""
     rows = {}
     for fid, p in predictions.items():
         kp = np.asarray(p["keypoints"])
-        rows[fid] = [{
-            "obj_id": int(p["obj_id"]),
-            "keypoints": np.c_[kp[:, :2], (kp[:, 2] >= min_confidence).astype(float)],
-            "confidence": [round(float(c), 4) for c in kp[:, 2]],
-            "bbox": [round(float(b), 2) for b in p["bbox"]],
-            "score": round(float(p["score"]), 4),
-        }]
+        rows[fid] = [{"obj_id": int(p["obj_id"]),
+                      "keypoints": np.c_[kp[:, :2], (kp[:, 2] >= min_confidence).astype(float)],
+                      "confidence": [round(float(c), 4) for c in kp[:, 2]],
+                      "bbox": [round(float(b), 2) for b in p["bbox"]], "score": round(float(p["score"]), 4)}]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     io.write_scene_kpts(path, rows, overwrite=overwrite)
     return path
-
-
-def main_predict(argv: list[str] | None = None) -> int:
-    """``python -m helpers predict SCENE --checkpoint C --out OUT``: boxes and keypoints for every frame, written
-    as a predictions file (scene_kpts.json format with confidences)."""
-    ap = argparse.ArgumentParser(prog="python -m helpers predict", description=main_predict.__doc__)
-    ap.add_argument("scene", type=Path, help="scene folder with rgb/")
-    ap.add_argument("--checkpoint", type=Path, required=True, help="folder with detector.pt and hourglass.pt")
-    ap.add_argument("--out", type=Path, required=True, help="output .json file, or a folder for scene_kpts.json")
-    ap.add_argument("--min-confidence", type=float, default=0.3)
-    ap.add_argument("--device")
-    ap.add_argument("--overwrite", action="store_true")
-    args = ap.parse_args(argv)
-    out = args.out if args.out.suffix == ".json" else args.out / "scene_kpts.json"
-    if out.exists() and not args.overwrite:
-        raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
-    preds = predict_scene(args.scene, args.checkpoint, device=args.device, progress=True)
-    write_predictions(out, preds, args.min_confidence, overwrite=args.overwrite)
-    print(f"wrote {out} ({len(preds)} frames)")
-    return 0

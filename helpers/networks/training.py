@@ -1,18 +1,13 @@
-"""The training loop of the detector and the hourglass (Section III-D), on one device or under ``torchrun``.
+"""The training loop of the detector and the hourglass (Section III-D).
 
-:func:`train_model` is one loop: AdamW with a short warm-up and a cosine decay, a validation every
-``val_every`` steps (loss; PCK@5px on ground-truth boxes for the hourglass, IoU for the detector), the curves
-written to CSV and the best checkpoint kept. On one CPU or GPU it runs as it reads; started by ``torchrun``
-(environment ``WORLD_SIZE`` > 1) it wraps the model in DistributedDataParallel (gloo on CPUs, nccl on GPUs),
-gives each rank a slice of every global batch, and lets rank 0 validate, log and save.
+:func:`train_model` is one loop: AdamW with a short warm-up and a cosine decay, a validation every ``val_every``
+steps (:func:`~helpers.networks.evaluation.validate`), the curves written to CSV and the best checkpoint kept.
+Under ``torchrun`` it runs on several processes (:mod:`.distributed`).
 """
 
 from __future__ import annotations
 
-import csv
-import io as stdio
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,21 +15,17 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
+from torch.utils.data import default_collate
 from tqdm.auto import tqdm
 
-from ..core import io
+from . import distributed
 from .checkpoint import KINDS, build_model, save_checkpoint
-from .detector import box_iou, crop_to_frame, detect, detector_loss
-from .hourglass import decode_heatmaps, heatmap_loss, heatmap_to_crop
+from .curves import write_curves
+from .detector import detector_loss
+from .evaluation import validate
+from .hourglass import heatmap_loss
 
-__all__ = [
-    "TrainConfig",
-    "select_device",
-    "train_model",
-    "write_curves",
-    "read_curves",
-    "plot_curves",
-]
+__all__ = ["TrainConfig", "select_device", "train_model"]
 
 
 @dataclass
@@ -69,71 +60,6 @@ def select_device(device=None) -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
-def _dist_info() -> tuple[int, int, int]:
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    return int(os.environ.get("RANK", "0")), world, int(os.environ.get("LOCAL_RANK", "0"))
-
-
-def _collate(samples: list[dict]) -> dict:
-    return {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
-
-
-def _step_loss(kind: str, model: nn.Module, batch: dict, device, cfg: TrainConfig) -> torch.Tensor:
-    """The training loss of one batch: weighted heatmap loss (hourglass) or CenterNet loss (detector)."""
-    out = model(batch["image"].to(device))
-    if kind == "hourglass":
-        return heatmap_loss(out, batch["target"].to(device), fg_weight=cfg.fg_weight)
-    return detector_loss(out, *(batch[k].to(device) for k in ("heatmap", "size", "offset", "index", "valid")),
-                         size_weight=cfg.size_weight)
-
-
-@torch.no_grad()
-def _validate(kind: str, model: nn.Module, ds, device, batch_size: int = 32) -> dict:
-    """Mean loss (unweighted: heatmap loss with fg_weight 0, detector loss with size_weight 1) and the task
-    metric: PCK@5px (hourglass, ground-truth boxes) or mean IoU / IoU>=0.8 rate (detector)."""
-    model.eval()
-    losses, metrics = [], []
-    for s in range(0, len(ds), batch_size):
-        batch = _collate([ds[i] for i in range(s, min(s + batch_size, len(ds)))])
-        if kind == "hourglass":
-            out = model(batch["image"].to(device))  # one pass for both the loss and the keypoints
-            loss = heatmap_loss(out, batch["target"].to(device))
-            losses.append(float(loss) * len(batch["image"]))
-            xyc = decode_heatmaps(out[:, -1], blur_sigma=1.0)
-            cfg = ds.config
-            for j in range(xyc.shape[0]):
-                uv = crop_to_frame(heatmap_to_crop(xyc[j, :, :2], cfg.stride), batch["A"][j].numpy())
-                kp = batch["keypoints"][j].numpy()
-                vis = kp[:, 2] > 0
-                metrics += list(np.linalg.norm(uv[vis] - kp[vis, :2], axis=1))
-            continue
-        out = model(batch["image"].to(device))
-        loss = detector_loss(out, *(batch[k].to(device) for k in ("heatmap", "size", "offset", "index", "valid")))
-        losses.append(float(loss) * len(batch["image"]))
-        for j in range(len(batch["image"])):  # the boxes as predict_frame finds them (both passes)
-            base, i = (ds.dataset, int(ds.indices[s + j])) if hasattr(ds, "indices") else (ds, s + j)
-            metrics.append(box_iou(detect(base.frame(i), model, device)["bbox"], batch["bbox"][j].numpy()))
-    model.train()
-    m = np.asarray(metrics, dtype=np.float64)
-    res = {"val_loss": float(np.sum(losses) / len(ds))}
-    if kind == "hourglass":
-        res.update(val_pck5=float(np.mean(m <= 5.0)) if m.size else 0.0,
-                   val_err_px=float(np.median(m)) if m.size else 0.0)
-    else:
-        res.update(val_iou=float(np.mean(m)), val_iou80=float(np.mean(m >= 0.8)))
-    return res
-
-
-def write_curves(path, rows: list[dict]) -> None:
-    """Write history rows (dicts of numbers) as a ``<kind>_curves.csv`` (the union of their keys as columns)."""
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    buf = stdio.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys)
-    w.writeheader()
-    w.writerows(rows)
-    io.atomic_write_text(Path(path), buf.getvalue(), overwrite=True)
-
-
 def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = None, out_dir=None,
                 model: nn.Module | None = None, device=None, progress: bool = True, overwrite: bool = False) -> dict:
     """Train the detector or the hourglass; returns {"model", "history" (list of dicts), "best", "checkpoint"}.
@@ -146,21 +72,12 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
     out_dir : where ``<kind>.pt`` and ``<kind>_curves.csv`` go (None: nothing written).
     model : start from these weights (default: a fresh model from the dataset's config).
 
-    Under ``torchrun`` (WORLD_SIZE > 1) the process group is set up here (gloo on CPU, nccl on CUDA) and
-    every global batch of ``config.batch_size`` is split among the ranks.
+    Under ``torchrun`` (WORLD_SIZE > 1) every global batch of ``config.batch_size`` is split among the ranks.
     """
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}; got {kind!r}")
     cfg = config or TrainConfig()
-    rank, world, local_rank = _dist_info()
-    distributed = world > 1
-    if distributed and not torch.distributed.is_initialized():
-        use_cuda = torch.cuda.is_available() and (device is None or str(device).startswith("cuda"))
-        torch.distributed.init_process_group("nccl" if use_cuda else "gloo")
-    dev = select_device(device)
-    if distributed and dev.type == "cuda":
-        dev = torch.device("cuda", local_rank)
-        torch.cuda.set_device(dev)
+    rank, world, dev = distributed.setup(select_device(device))
     if dev.type == "cpu" and cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     torch.manual_seed(cfg.seed)
@@ -169,9 +86,7 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
     model.to(dev).train()
     if cfg.channels_last:
         model.to(memory_format=torch.channels_last)
-    net = model
-    if distributed:
-        net = nn.parallel.DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None)
+    net = distributed.wrap(model, world, dev)
     out_dir = Path(out_dir) if out_dir is not None else None
     ckpt_path = out_dir / f"{kind}.pt" if out_dir else None
     csv_path = out_dir / f"{kind}_curves.csv" if out_dir else None
@@ -198,10 +113,6 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
     train_ds.set_epoch(epoch)
     history, best, best_key = [], None, None
     running, t0 = [], time.perf_counter()
-    val_sub = None
-    if val_ds is not None and len(val_ds) > cfg.max_val:
-        val_sub = torch.utils.data.Subset(val_ds, np.linspace(0, len(val_ds) - 1, cfg.max_val).astype(int))
-        val_sub.config = val_ds.config
     bar = tqdm(range(cfg.steps), desc=f"train {kind}", disable=not progress or rank != 0, leave=False)
     for step in bar:
         # every rank draws the same global batch and takes its slice, so no sampler state is needed
@@ -214,21 +125,25 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
             take = min(cfg.batch_size - len(idx), n - pos)
             idx += list(order[pos:pos + take])
             pos += take
-        batch = _collate([train_ds[int(i)] for i in idx[rank * local_bs:(rank + 1) * local_bs]])
+        batch = default_collate([train_ds[int(i)] for i in idx[rank * local_bs:(rank + 1) * local_bs]])
         for g in opt.param_groups:
             g["lr"] = lr_at(step)
-        loss = _step_loss(kind, net, batch, dev, cfg)
+        out = net(batch["image"].to(dev))
+        if kind == "hourglass":
+            loss = heatmap_loss(out, batch["target"].to(dev), fg_weight=cfg.fg_weight)
+        else:
+            loss = detector_loss(out, *(batch[k].to(dev) for k in ("heatmap", "size", "offset", "index", "valid")),
+                                 size_weight=cfg.size_weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         running.append(float(loss.detach()))
-        last = step == cfg.steps - 1
-        if (step + 1) % cfg.val_every == 0 or last:
+        if (step + 1) % cfg.val_every == 0 or step == cfg.steps - 1:
             row = {"step": step + 1, "epoch": epoch, "lr": lr_at(step), "train_loss": float(np.mean(running)),
                    "time_s": round(time.perf_counter() - t0, 2)}
             running = []
             if rank == 0 and val_ds is not None:
-                row.update(_validate(kind, model, val_sub or val_ds, dev))
+                row.update(validate(kind, model, val_ds, dev, cfg.max_val))
                 key = (row["val_pck5"], -row["val_loss"]) if kind == "hourglass" else (row["val_iou80"], row["val_iou"])
                 if best_key is None or key > best_key:
                     best_key, best = key, dict(row)
@@ -238,50 +153,8 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
             if rank == 0 and csv_path is not None:
                 write_curves(csv_path, history)
             bar.set_postfix({k: round(v, 4) for k, v in row.items() if k.startswith(("train_loss", "val_"))})
-    if distributed:
-        # BatchNorm running statistics are per process; give every rank rank 0's
-        for b in model.buffers():
-            torch.distributed.broadcast(b, 0)
-        torch.distributed.barrier()
+    distributed.finish(model, world)
     if rank == 0 and ckpt_path is not None and val_ds is None:
         save_checkpoint(ckpt_path, model, kind, meta={"last": history[-1], "train": vars(cfg)}, overwrite=True)
-    if distributed:
-        torch.distributed.destroy_process_group()
     model.eval()
     return {"model": model, "history": history, "best": best, "checkpoint": ckpt_path}
-
-
-# --------------------------------------------------------------------------- curves
-
-
-def read_curves(path) -> list[dict]:
-    """Rows of a ``<kind>_curves.csv`` as dicts of floats."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist")
-    with open(path, newline="") as f:
-        return [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(f)]
-
-
-def plot_curves(rows: list[dict], ax=None, metric: str | None = None):
-    """Training and validation loss against the step (log scale) and, on a twin axis, the validation metric."""
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=(6, 3.5))
-    steps = [r["step"] for r in rows]
-    ax.plot(steps, [r["train_loss"] for r in rows], label="train loss")
-    if any("val_loss" in r for r in rows):
-        ax.plot(steps, [r.get("val_loss", np.nan) for r in rows], label="val loss")
-    ax.set_yscale("log")
-    ax.set_xlabel("step")
-    ax.set_ylabel("loss")
-    metric = metric or next((m for m in ("val_pck5", "val_iou80") if any(m in r for r in rows)), None)
-    if metric:
-        ax2 = ax.twinx()
-        ax2.plot(steps, [r.get(metric, np.nan) for r in rows], "k--", label=metric)
-        ax2.set_ylim(0, 1.02)
-        ax2.set_ylabel(metric)
-        ax2.legend(loc="center right")
-    ax.legend(loc="upper right")
-    return ax
