@@ -9,6 +9,7 @@ import trimesh
 from helpers.core import geometry as g
 from helpers.core import io
 from helpers.pose import metrics
+from helpers.pose.cli import main_evaluate
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 
@@ -139,7 +140,8 @@ def test_evaluate_scene_and_cli(tmp_path, capsys):
     errs = metrics.evaluate_scene(metrics.read_bop_results(csv), scene, pts)
     assert [e.im_id for e in errs] == [0, 4, 8] and [e.ok for e in errs] == [True, True, False]
     assert errs[0].t_err == pytest.approx(0.005, abs=1e-6) and errs[0].add == pytest.approx(0.005, abs=1e-6)
-    assert metrics.main([str(csv), str(root), "--mesh", str(root / "obj.ply"), "--json", str(tmp_path / "e.json")]) == 0
+    assert main_evaluate([str(csv), str(root), "--mesh", str(root / "obj.ply"), "--json",
+                          str(tmp_path / "e.json")]) == 0
     out = capsys.readouterr().out
     assert "paper BG2" in out and "1/3" in out and "frames without a pose (1): [8]" in out
     assert io.read_json(tmp_path / "e.json")["summary"]["n_failed"] == 1

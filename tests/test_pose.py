@@ -464,7 +464,7 @@ def test_cli_estimate_and_evaluate_on_a_synthetic_scene(tmp_path, problems, caps
     for m in ("pnp", "horn"):
         rows = metrics.read_bop_results(tmp_path / f"res_{m}.csv")
         assert {r["im_id"] for r in rows} <= set(fids) and len(rows) >= len(fids) - 1
-        assert metrics.main([str(tmp_path / f"res_{m}.csv"), str(root), "--mesh", str(root / "box.ply")]) == 0
+        assert pose.main_evaluate([str(tmp_path / f"res_{m}.csv"), str(root), "--mesh", str(root / "box.ply")]) == 0
         table = capsys.readouterr().out
         assert "Table I" in table and "Table II" in table and "ADD" in table
 

@@ -1,12 +1,23 @@
 """Stage 6 (paper Section III-E): pose from keypoints, PnP-RANSAC or depth + Horn, and its evaluation.
 
-``keypoint_pose`` is the paper's method; ``refinement`` (RGB-D Gauss-Newton, ICP), ``color_turn`` (the turn about
-the long axis from the mesh's colors) and ``trials`` (controlled corruptions) go beyond it; ``cli`` is
-``python -m helpers estimate``; ``metrics`` scores the results (the paper's tables). Imports ``helpers.core`` and
-this folder only, so ``core/`` plus this folder can be copied into a lab project.
+The paper's path: ``keypoint_pose`` (the paper's method) and ``metrics`` (scores the results: the paper's tables).
+Beyond the paper: ``horn_checks`` (``pose_horn``'s retries, refit and 2D check), ``refinement`` (keypoint depths,
+RGB-D Gauss-Newton, ICP), ``color_turn`` (the turn about the long axis from the mesh's colors), ``trials``
+(controlled corruptions) and ``add_scores`` (ADD, ADD-S, 2D error, 5 cm / 5 deg); ``cli`` is ``python -m helpers
+estimate`` and ``evaluate``. Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be
+copied into a lab project.
 """
 
-from .cli import estimate_pose, estimate_scene, keypoint_rows, main, noisy_gt_keypoints, write_bop_results  # noqa: F401
+from .add_scores import ADD_FRACTION, CM_DEG, PROJ_PX, add_error, adds_error, projection_error  # noqa: F401
+from .cli import (  # noqa: F401
+    estimate_pose,
+    estimate_scene,
+    keypoint_rows,
+    main,
+    main_evaluate,
+    noisy_gt_keypoints,
+    write_bop_results,
+)
 from .color_turn import (  # noqa: F401
     COLOR_DEPTH_TOL_M,
     COLOR_MIN_POINTS,
@@ -23,6 +34,7 @@ from .color_turn import (  # noqa: F401
     roll_angles_deg,
     roll_prior,
 )
+from .horn_checks import keypoint_agreement, most_agreeing  # noqa: F401
 from .keypoint_pose import (  # noqa: F401
     DEGENERATE_RATIO,
     PNP_METHODS,
@@ -34,20 +46,14 @@ from .keypoint_pose import (  # noqa: F401
     spectral_inliers,
 )
 from .metrics import (  # noqa: F401
-    ADD_FRACTION,
-    CM_DEG,
     PAPER_TABLE_I,
     PAPER_TABLE_II,
-    PROJ_PX,
     PoseErrors,
-    add_error,
-    adds_error,
     evaluate_scene,
     format_tables,
     model_diameter,
     model_points,
     pose_errors,
-    projection_error,
     read_bop_results,
     rotation_error,
     rpy_error,
@@ -57,8 +63,6 @@ from .metrics import (  # noqa: F401
 from .refinement import (  # noqa: F401
     IcpResult,
     depth_points_near,
-    keypoint_agreement,
-    most_agreeing,
     refine_horn_rgbd,
     refine_icp,
     refine_rgbd,

@@ -1,4 +1,5 @@
-"""``python -m helpers estimate``: a whole scene's poses from keypoints, written as a BOP19 results CSV.
+"""``python -m helpers estimate``: a whole scene's poses from keypoints, written as a BOP19 results CSV; and
+``python -m helpers evaluate`` (``main_evaluate``): such a CSV scored against the scene's ground truth.
 
 The keypoints come from a predictions file (``--keypoints-from``, what ``python -m helpers predict`` writes:
 scene_kpts.json format, with confidences) or, for controlled runs, from the scene's own labels plus noise
@@ -12,6 +13,7 @@ import argparse
 import sys
 import time
 from collections import Counter
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -19,11 +21,13 @@ import numpy as np
 from ..core import io
 from ..core.config import DATA_SAMPLES
 from ..core.geometry import as_transform
+from . import metrics
 from .color_turn import ColoredSurface, colored_surface, refine_roll_color
 from .keypoint_pose import PoseResult, _as_model, _as_uv, _fail, pose_horn, pose_pnp
 from .refinement import depth_points_near, refine_icp, surface_points
 
-__all__ = ["estimate_pose", "estimate_scene", "keypoint_rows", "noisy_gt_keypoints", "write_bop_results", "main"]
+__all__ = ["estimate_pose", "estimate_scene", "keypoint_rows", "noisy_gt_keypoints", "write_bop_results", "main",
+           "main_evaluate"]
 
 
 def estimate_pose(uv, K, model_kp, method: str = "pnp", depth=None, dist=None, conf=None, icp: bool = False,
@@ -231,6 +235,36 @@ def main(argv: list[str] | None = None) -> int:
         reasons = Counter(r.reason for r in results.values() if not r.ok)
         if reasons:
             print(f"  {sum(reasons.values())} failures: " + "; ".join(f"{c} x {r}" for r, c in sorted(reasons.items())))
+    return 0
+
+
+def main_evaluate(argv: list[str] | None = None) -> int:
+    """``python -m helpers evaluate RESULTS.csv SCENE``: the paper's Tables I and II of a results CSV."""
+    p = argparse.ArgumentParser(prog="python -m helpers evaluate", description="Score a BOP19 results CSV against "
+                                "a scene's ground truth; print the paper's Tables I and II.")
+    p.add_argument("results", type=Path, help="BOP19 results CSV (python -m helpers estimate)")
+    p.add_argument("scene", type=Path, help="BOP scene folder with scene_gt.json")
+    p.add_argument("--mesh", type=Path, default=None, help="model mesh (default data_samples/models/obj_<id>.ply)")
+    p.add_argument("--obj-id", type=int, default=1)
+    p.add_argument("--json", type=Path, default=None, help="also write the summary and per-frame errors as JSON")
+    p.add_argument("--overwrite", action="store_true")
+    args = p.parse_args(argv)
+
+    scene = io.BopScene(args.scene)
+    mesh_path = args.mesh or DATA_SAMPLES / "models" / f"obj_{args.obj_id:06d}.ply"
+    pts = metrics.model_points(io.read_mesh(mesh_path))
+    info_path = mesh_path.parent / "models_info.json"
+    info = io.read_models_info(info_path).get(args.obj_id, {}) if info_path.is_file() else {}
+    diameter = float(info.get("diameter") or metrics.model_diameter(pts))
+    errors = metrics.evaluate_scene(metrics.read_bop_results(args.results), scene, pts, args.obj_id)
+    summary = metrics.summarize(errors, diameter)
+    print(metrics.format_tables({f"{scene.root.name} ({args.results.stem})": summary}))
+    failed = [e.im_id for e in errors if not e.ok]
+    if failed:
+        print(f"frames without a pose ({len(failed)}): {failed[:20]}{' ...' if len(failed) > 20 else ''}")
+    if args.json is not None:
+        io.write_json(args.json, {"summary": summary, "frames": [asdict(e) for e in errors]}, overwrite=args.overwrite)
+        print(f"wrote {args.json}")
     return 0
 
 

@@ -1,7 +1,8 @@
 """The object pose from 2D keypoints (paper Section III-E): PnP-RANSAC (``pose_pnp``: EPnP in
 ``cv2.solvePnPRansac``, then LM), or ``pose_horn``: keypoints lifted to 3D from the depth image (Eq. 1-2,
 ``backproject_keypoints``), those that break the rigid-body distances rejected (``consistency_affinity``,
-``spectral_inliers``) and Horn's closed form (``helpers.core.procrustes.horn``) on the rest.
+``spectral_inliers``) and Horn's closed form (``helpers.core.procrustes.horn``) on the rest. What ``pose_horn``
+adds beyond the paper lives in ``horn_checks`` (retries, refit, 2D check) and ``refinement``.
 
 No solver raises on bad data: a ``PoseResult`` with ``ok`` False says why; only programming errors raise
 ``ValueError``. ``cli.estimate_pose`` runs either on one frame, then ICP and the color turn.
@@ -25,7 +26,8 @@ from ..core.geometry import (
     undistort_pixels,
 )
 from ..core.procrustes import horn
-from .refinement import keypoint_agreement, keypoint_depths, most_agreeing, refine_horn_rgbd, refit_inliers
+from .horn_checks import VERIFY_MIN_FRACTION, consistent_set, refit_inliers, verify_2d
+from .refinement import keypoint_depths, refine_horn_rgbd
 
 __all__ = ["PoseResult", "PNP_METHODS", "DEGENERATE_RATIO", "pose_pnp", "backproject_keypoints",
            "consistency_affinity", "spectral_inliers", "pose_horn"]
@@ -40,12 +42,6 @@ DEGENERATE_RATIO = 1e-3
 #: spectral_inliers: a pair agrees when |d_obs - d_model| is within GATE_SIGMAS of its sigma; a point is kept when
 #: it agrees with AGREE_FRACTION of the points kept before it.
 GATE_SIGMAS, AGREE_FRACTION = 2.0, 0.8
-#: pose_horn: the consistent set must hold MIN_CONSISTENT points and MIN_CONSISTENT_FRACTION of those with a depth,
-#: else the rejection is rerun with its scales doubled, then quadrupled (keypoints noisier than assumed).
-MIN_CONSISTENT, MIN_CONSISTENT_FRACTION = 4, 0.2
-#: pose_horn's 2D check: below VERIFY_FRACTION of the keypoints within verify_px, VERIFY_ALTERNATIVES other
-#: consistent sets (and the first less one point each) are tried; below VERIFY_MIN_FRACTION the frame fails.
-VERIFY_FRACTION, VERIFY_MIN_FRACTION, VERIFY_ALTERNATIVES = 0.75, 0.4, 6
 
 
 @dataclass
@@ -218,9 +214,9 @@ def spectral_inliers(obs, model, valid=None, sigma_m: float = 0.005, point_sigma
     The affinity of ``consistency_affinity`` is ordered by its principal eigenvector (``method="eigen"``, Leordeanu
     & Hebert 2005: its large entries mark the dominant consistent set), or split by scikit-learn's
     ``SpectralClustering`` into two groups, keeping the one of larger total affinity (``"sklearn"``). A greedy pass
-    walks the points in that order (``start_rank`` k > 0: from the eigenvector's k-th point on) and keeps a point
-    whose distances to AGREE_FRACTION of those kept match the model's within GATE_SIGMAS sigma. obs, model : (N, 3),
-    NaN where unknown; valid : (N,) bool or None.
+    walks the points in that order (``start_rank`` k > 0: from the eigenvector's k-th point on, for
+    ``horn_checks.verify_2d``) and keeps a point whose distances to AGREE_FRACTION of those kept match the model's
+    within GATE_SIGMAS sigma. obs, model : (N, 3), NaN where unknown; valid : (N,) bool or None.
     """
     P, Q = np.asarray(obs, dtype=np.float64), np.asarray(model, dtype=np.float64)
     if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
@@ -262,21 +258,19 @@ def pose_horn(uv, depth_m, K, model_kp, dist=None, conf=None, reject: str | None
               keypoint_noise_px: float = 1.0, depth_noise_m: float = 0.001, verify_px: float | None = 10.0,
               refine: bool = True, min_conf: float = 0.0, seed: int = 0) -> PoseResult:
     """The pose by back-projection, outlier rejection and Horn's method (the paper's "Orthogonal Procrustes
-    analysis based on 3D keypoints").
+    analysis based on 3D keypoints"): ``backproject_keypoints`` lifts the usable keypoints to 3D (Eq. 1-2),
+    ``spectral_inliers`` keeps the rigidly consistent ones (``reject`` "eigen" or "sklearn"; None: all with a
+    depth) and ``horn`` fits the model keypoints to them, weighted by ``conf``.
 
-    1. ``backproject_keypoints`` lifts each usable keypoint to 3D (Eq. 1-2); a pixel error of ``keypoint_noise_px``
-       moves it by ``keypoint_noise_px * hypot(z / fx, depth slope per px)``, its own sigma, which widens its
-       affinity scale and lowers its Horn weight ``1 / (depth_noise_m^2 + sigma^2)``.
-    2. ``spectral_inliers`` keeps the rigidly consistent points (``reject`` "eigen" or "sklearn"; None: all with a
-       depth); a set under MIN_CONSISTENT (or MIN_CONSISTENT_FRACTION) is sought again with wider scales.
-    3. ``horn`` fits the model keypoints to them (weighted by ``conf``), then ``refinement.refit_inliers``.
-    4. With ``verify_px``: ``refinement.most_agreeing`` among other consistent sets when the pose reprojects
-       under VERIFY_FRACTION of the usable keypoints within ``verify_px`` px; below VERIFY_MIN_FRACTION it fails.
-    5. With ``refine``, ``refinement.refine_horn_rgbd`` fits every usable pixel and the inliers' depths.
+    Beyond the paper, with ``reject``: a pixel error of ``keypoint_noise_px`` moves a lifted point by
+    ``keypoint_noise_px * hypot(z / fx, depth slope per px)``, its own sigma, which widens its affinity scale and
+    lowers its Horn weight to ``1 / (depth_noise_m^2 + sigma^2)``; ``horn_checks`` retries the rejection at wider
+    scales, refits, and with ``verify_px`` checks the pose against the 2D keypoints; with ``refine``,
+    ``refinement.refine_horn_rgbd`` fits every usable pixel and the inliers' depths.
 
     uv : (N, 2) px (NaN = missing); depth_m : (H, W) metres registered to the image (0 = none); model_kp (N, 3) m;
-    conf : (N,) or None (below ``min_conf`` unused, else Horn's weights); seed : for ``reject="sklearn"``.
-    Returns a PoseResult; ``info["rms_m"]`` is the RMS 3D residual of the inliers.
+    conf : (N,) or None (below ``min_conf`` unused); seed : for ``reject="sklearn"``. Returns a PoseResult;
+    ``info["rms_m"]`` is the RMS 3D residual of the inliers.
     """
     name = "horn" + (f"+{reject}" if reject else "")
     K, dist, uv, model = as_camera_matrix(K), as_dist(dist), _as_uv(uv), _as_model(model_kp)
@@ -314,23 +308,15 @@ def pose_horn(uv, depth_m, K, model_kp, dist=None, conf=None, reject: str | None
         inl = valid
     else:
         weight = weight / (depth_noise_m**2 + point_sigma**2)
-        need = max(MIN_CONSISTENT, int(np.ceil(MIN_CONSISTENT_FRACTION * valid.sum())))
-        for widen in (1.0, 2.0, 4.0):
-            inl = spectral_inliers(obs, model, valid, widen * sigma_m, widen * point_sigma, reject, seed)
-            if inl.sum() >= need:
-                break
+        inl = consistent_set(lambda w: spectral_inliers(obs, model, valid, w * sigma_m, w * point_sigma, reject, seed),
+                             counts["n_depth"])
         T, why = fit(inl)
-        T_first, inl_first = T, inl
+        first = (T, inl)
         T, inl = refit_inliers(T, inl, lambda m: fit(m, check_obs=False)[0], model, obs, valid, point_sigma)
         if verify_px is not None:
-            args = (model[use], uv[use], K, dist, verify_px)
-            agree = keypoint_agreement(T, *args)
-            if agree < VERIFY_FRACTION * n_use:
-                sets = [spectral_inliers(obs, model, valid, sigma_m, point_sigma, start_rank=k)
-                        for k in range(min(VERIFY_ALTERNATIVES, int(valid.sum()) - 1) + 1)]
-                if inl_first.sum() >= 5:  # the first set less one point each: one wrong point bends the whole fit
-                    sets += [inl_first & (np.arange(n) != i) for i in np.flatnonzero(inl_first)]
-                T, inl, agree = most_agreeing([(T, inl), (T_first, inl_first)] + [(fit(c)[0], c) for c in sets], *args)
+            T, inl, agree = verify_2d(T, inl, first, lambda m: fit(m)[0],
+                                      lambda k: spectral_inliers(obs, model, valid, sigma_m, point_sigma, start_rank=k),
+                                      counts["n_depth"], model[use], uv[use], K, dist, verify_px)
             if T is not None and agree < VERIFY_MIN_FRACTION * n_use:
                 return _fail(n, f"pose disagrees with the 2D keypoints ({agree} of {n_use} within {verify_px} px)",
                              name, **counts)

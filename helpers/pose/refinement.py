@@ -1,7 +1,6 @@
-"""Beyond the paper: measuring, checking and refining a pose from keypoints.
+"""Beyond the paper: measuring and refining a pose from keypoints.
 
 * ``keypoint_depths``: a keypoint's depth from a plane through its pixel window (sub-pixel, robust to holes).
-* ``keypoint_agreement``, ``most_agreeing``: how many 2D keypoints a pose reprojects (``pose_horn``'s check).
 * ``refine_rgbd``: Gauss-Newton on every keypoint's pixel and depth, each weighed by its own noise;
   ``refine_horn_rgbd`` is what ``pose_horn`` runs after Horn's closed form, as PnP's LM step refines EPnP.
 * ICP (the paper mentions it for PnP failures): ``surface_points`` samples the model, ``depth_points_near`` crops
@@ -26,14 +25,12 @@ from ..core.geometry import (
     undistort_pixels,
 )
 
-__all__ = ["keypoint_depths", "refit_inliers", "keypoint_agreement", "most_agreeing", "refine_rgbd",
-           "refine_horn_rgbd", "IcpResult", "surface_points", "depth_points_near", "refine_icp"]
+__all__ = ["keypoint_depths", "refine_rgbd", "refine_horn_rgbd", "IcpResult", "surface_points", "depth_points_near",
+           "refine_icp"]
 
 #: keypoint_depths: the window's half-size (px), the depths it trusts (m), the fraction of them it needs, and how
 #: far from the window's median a pixel may lie to enter the plane fit (m).
 WINDOW_PX, DEPTH_RANGE_M, MIN_VALID_FRACTION, EDGE_TOL_M = 2, (0.05, 10.0), 0.3, 0.01
-#: refit_inliers: points within 3 robust std of the inliers' residuals, clipped to this range (m), are refitted.
-REFIT_RANGE_M = (0.003, 0.008)
 #: refine_horn_rgbd keeps the refined pose only when it moves Horn's by less than this (m, degrees).
 REFINE_MAX_MOVE = (0.05, 20.0)
 MAD_TO_STD = 1.4826  # a median absolute deviation times this is a robust standard deviation
@@ -80,43 +77,6 @@ def keypoint_depths(uv, depth_m):
         slope[f] = np.hypot(gu, gv)
         z[f] = a + gu * (uv[f, 0] - col[f]) + gv * (uv[f, 1] - row[f])
     return z, slope
-
-
-def refit_inliers(T_cam_obj, inliers, fit, model_pts, obs, valid, point_sigma_m, rounds: int = 2):
-    """Horn again on the points (N,) closer to the fit than three robust std of the inliers' residuals (clipped to
-    REFIT_RANGE_M, widened by each point's 3 ``point_sigma_m``), ``rounds`` times at most; ``fit(mask)`` gives a
-    pose or None. ``model_pts``, ``obs`` (N, 3) m, ``valid`` (N,) bool. Returns (T_cam_obj, inliers)."""
-    T, inl = T_cam_obj, inliers
-    for _ in range(rounds if T is not None else 0):
-        res = np.full(len(obs), np.inf)
-        res[valid] = np.linalg.norm(transform_points(T, model_pts[valid]) - obs[valid], axis=1)
-        thr = np.clip(3.0 * MAD_TO_STD * np.median(res[inl]), *REFIT_RANGE_M)
-        new = valid & (res < np.hypot(thr, 3.0 * point_sigma_m))
-        T_new = None if np.array_equal(new, inl) else fit(new)
-        if T_new is None:
-            break
-        T, inl = T_new, new
-    return T, inl
-
-
-def keypoint_agreement(T_cam_obj, model_pts, uv, K, dist, verify_px: float) -> int:
-    """How many keypoints ``uv`` (M, 2) px the pose reprojects from ``model_pts`` (M, 3) within ``verify_px``;
-    -1 for no pose."""
-    if T_cam_obj is None:
-        return -1
-    uv_ = project_points(transform_points(T_cam_obj, model_pts), K, dist, behind="nan")
-    return int(np.count_nonzero(np.linalg.norm(uv_ - uv, axis=1) < verify_px))
-
-
-def most_agreeing(candidates, model_pts, uv, K, dist, verify_px: float):
-    """The first of ``candidates`` [(T_cam_obj or None, inliers)] with the highest ``keypoint_agreement``;
-    returns (T_cam_obj, inliers, agreement)."""
-    best = None
-    for T, inl in candidates:
-        a = keypoint_agreement(T, model_pts, uv, K, dist, verify_px)
-        if best is None or a > best[2]:
-            best = (T, inl, a)
-    return best
 
 
 def refine_horn_rgbd(T_cam_obj, model_pts, uv, K, dist, z_m, sigma_z_m, keypoint_noise_px: float):
