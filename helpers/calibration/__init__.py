@@ -2,8 +2,11 @@
 
 The paper's path: ``board`` (the checkerboard and its object points), ``intrinsics`` (corners, cv2.calibrateCamera,
 reprojection errors), ``markers`` (solvePnP per frame). Beyond it:
-``board_orientation`` (the 180-degree corner-order ambiguity), ``charuco`` (ChArUco boards), ``coverage`` (corner
-coverage of the image), ``cli`` (the command line).
+``board_orientation`` (the 180-degree corner-order ambiguity), ``charuco`` (ChArUco boards),
+``calibration_options`` (cv2.calibrateCamera's flags by name, a cornerSubPix window clear of the neighbouring
+corners, outlier views rejected), ``coverage`` (corner coverage of the image, the calibration's warnings),
+``marker_status`` (the marker-pose statuses and their report), ``pose_accuracy`` (marker poses against ground
+truth), ``cli`` (the command line).
 
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
@@ -13,29 +16,36 @@ from .board_orientation import (  # noqa: F401
     board_orientation,
     canonical_corner_order,
     flip_transform,
+    orient_corners,
     resolve_orientations,
+)
+from .calibration_options import (  # noqa: F401
+    CALIB_FLAG_NAMES,
+    calib_flags,
+    clamped_subpix_window,
+    min_views_for,
+    reject_outlier_view,
 )
 from .charuco import (  # noqa: F401
     charuco_board_from_marker,
     charuco_object_points,
+    charuco_view,
     detect_charuco,
     make_charuco_board,
 )
-from .coverage import coverage_map, coverage_report  # noqa: F401
+from .coverage import calibration_warnings, coverage_map, coverage_report  # noqa: F401
 from .intrinsics import (  # noqa: F401
-    CALIB_FLAG_NAMES,
     CalibrationResult,
     ViewDetection,
-    calib_flags,
     calibrate,
     calibrate_views,
     detect_chessboard,
     detect_views,
     list_images,
-    min_views_for,
     reprojection_errors,
     view_rms,
 )
+from .marker_status import grade_pose, marker_status  # noqa: F401
 from .markers import (  # noqa: F401
     STATUSES,
     MarkerPose,
@@ -44,7 +54,7 @@ from .markers import (  # noqa: F401
     estimate_poses,
     estimate_scene_poses,
     marker_object_points,
-    pose_errors,
     scene_frames,
     write_marker_poses,
 )
+from .pose_accuracy import pose_errors  # noqa: F401

@@ -16,28 +16,20 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 def parse_pattern(text) -> tuple[int, int]:
     """``"9x6"`` (or a pair) -> (cols, rows) of inner corners; both must be integers >= 2."""
-    if isinstance(text, str):
-        parts = text.lower().replace("*", "x").split("x")
-        try:
-            cols, rows = (int(p) for p in parts)
-        except ValueError:
-            raise ValueError(f"pattern must look like '9x6' (inner corners cols x rows); got {text!r}") from None
-    else:
-        try:
-            cols, rows = (int(p) for p in text)
-        except (TypeError, ValueError):
-            raise ValueError(f"pattern must be two integers (cols, rows); got {text!r}") from None
+    is_text = isinstance(text, str)
+    parts = text.lower().replace("*", "x").split("x") if is_text else text
+    try:
+        cols, rows = (int(p) for p in parts)
+    except (TypeError, ValueError):
+        want = "look like '9x6' (inner corners cols x rows)" if is_text else "be two integers (cols, rows)"
+        raise ValueError(f"pattern must {want}; got {text!r}") from None
     if cols < 2 or rows < 2:
         raise ValueError(f"pattern needs at least 2x2 inner corners; got {cols}x{rows}")
     return cols, rows
 
 
 def board_object_points(pattern=(9, 6), square: float = 0.025) -> np.ndarray:
-    """Inner corners of a checkerboard in the marker frame, (cols * rows, 3) metres, in detection order.
-
-    Corner (col, row) sits at ``(col * square, row * square, 0)``; the list is row-major (col runs fastest),
-    the order OpenCV's detectors return.
-    """
+    """Inner corners of a checkerboard in the marker frame, (cols * rows, 3) metres, in detection order (above)."""
     cols, rows = parse_pattern(pattern)
     if not square > 0:
         raise ValueError(f"square must be > 0 (metres); got {square}")

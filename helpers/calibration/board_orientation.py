@@ -15,7 +15,7 @@ import numpy as np
 from ..core.geometry import make_T, rotation_error_deg
 from .board import parse_pattern, to_gray
 
-__all__ = ["board_orientation", "canonical_corner_order", "flip_transform", "resolve_orientations"]
+__all__ = ["board_orientation", "canonical_corner_order", "orient_corners", "flip_transform", "resolve_orientations"]
 
 
 def board_orientation(image, corners, pattern) -> float:
@@ -61,6 +61,20 @@ def canonical_corner_order(image, corners, pattern, first_square: str = "black",
     if (s > 0) == (first_square == "black"):
         return c, False, True
     return c[::-1].copy(), True, True
+
+
+def orient_corners(image, corners, marker, ids=None):
+    """A frame's corners (N, 2) in the canonical order: (corners, flipped, orientation) for ``estimate_frame_pose``.
+
+    ``orientation``: "ids" (a ChArUco board, ``ids`` given: never ambiguous), "color" (the squares' colors settled
+    it, ``marker.extra["first_square"]``, default "black") or "as detected" (:func:`resolve_orientations` settles
+    it from the neighbouring frames).
+    """
+    if ids is not None:
+        return corners, False, "ids"
+    first = marker.extra.get("first_square", "black")
+    c, flipped, decided = canonical_corner_order(image, corners, marker.inner_corners, first)
+    return c, flipped, "color" if decided else "as detected"
 
 
 def flip_transform(pattern, square: float) -> np.ndarray:

@@ -1,7 +1,9 @@
 """ChArUco boards: a checkerboard with an ArUco marker in every white square (``cv2.aruco``, OpenCV >= 4.7).
 
 Each corner comes with its id, so a partly hidden board still calibrates and gives a pose, and its orientation
-is never ambiguous. The marker frame is the checkerboard's: inner corner 0 at the origin.
+is never ambiguous. The marker frame is the checkerboard's: inner corner 0 at the origin. The calibration
+(``detect_views(charuco=...)``) and the marker poses (``marker.json`` of type "charuco") read them through
+:func:`charuco_view`.
 """
 
 from __future__ import annotations
@@ -11,7 +13,8 @@ import numpy as np
 
 from .board import parse_pattern, to_gray
 
-__all__ = ["make_charuco_board", "charuco_board_from_marker", "charuco_object_points", "detect_charuco"]
+__all__ = ["make_charuco_board", "charuco_board_from_marker", "charuco_object_points", "detect_charuco",
+           "charuco_view"]
 
 
 def _require_charuco():
@@ -75,3 +78,10 @@ def detect_charuco(image, board, min_corners: int = 6):
     if c is None or ids is None or len(ids) < min_corners:
         return None, None
     return np.asarray(c, dtype=np.float64).reshape(-1, 2), np.asarray(ids, dtype=int).reshape(-1)
+
+
+def charuco_view(image, board):
+    """A ChArUco board in one image: (corners (N, 2) px, their object points (N, 3) m, ids (N,)), or
+    (None, None, None) under 6 corners."""
+    c, ids = detect_charuco(image, board)
+    return (None, None, None) if c is None else (c, charuco_object_points(board, ids), ids)

@@ -1,13 +1,14 @@
 """Corner coverage of a calibration: are the image borders, where lens distortion is strongest, measured?
 
-Where no view put a corner, the distortion polynomial is extrapolated, not fitted.
+Where no view put a corner, the distortion polynomial is extrapolated, not fitted. Beyond the paper:
+:func:`helpers.calibration.calibrate` warns (:func:`calibration_warnings`) of too few views or a bare border.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["coverage_map", "coverage_report"]
+__all__ = ["coverage_map", "coverage_report", "calibration_warnings"]
 
 
 def coverage_map(corner_sets, image_size, cells=(8, 6)) -> np.ndarray:
@@ -33,3 +34,16 @@ def coverage_report(counts) -> dict:
     border = np.ones_like(counts, dtype=bool)
     border[1:-1, 1:-1] = False
     return {"fraction": float((counts > 0).mean()), "border_fraction": float((counts[border] > 0).mean())}
+
+
+def calibration_warnings(corner_sets, image_size) -> list[str]:
+    """Warnings on the views a calibration used (list of (N_i, 2) px): fewer than 10, or corners in fewer than half
+    of the image's border cells."""
+    warnings = []
+    if len(corner_sets) < 10:
+        warnings.append(f"only {len(corner_sets)} views; 10-20 well spread views give a steadier calibration")
+    cov = coverage_report(coverage_map(corner_sets, image_size))
+    if cov["border_fraction"] < 0.5:
+        warnings.append(f"corners cover only {100 * cov['border_fraction']:.0f} % of the image border cells: "
+                        f"distortion near the edges is extrapolated")
+    return warnings

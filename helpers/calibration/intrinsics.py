@@ -2,14 +2,14 @@
 
 Detect the board's inner corners in every image (``cv2.findChessboardCornersSB``, ``cv2.findChessboardCorners``
 as a fallback, refined by ``cv2.cornerSubPix``), pair them with the board's object points and solve
-``cv2.calibrateCamera`` for ``K`` (3, 3) px and the distortion coefficients. Around that core: a status for every
-image, the RMS reprojection error of every view and the rejection of outlier views with the reason recorded.
-Corners come back in one canonical order (:mod:`.board_orientation`); ChArUco boards are read by :mod:`.charuco`.
+``cv2.calibrateCamera`` for ``K`` (3, 3) px and the distortion coefficients; a status for every image and the RMS
+reprojection error of every view. Beyond the paper, in their own modules: the canonical corner order
+(:mod:`.board_orientation`), ChArUco boards (:mod:`.charuco`), flags by name, the cornerSubPix window and outlier
+views (:mod:`.calibration_options`), coverage warnings (:mod:`.coverage`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,32 +21,17 @@ from ..core.camera import Camera
 from ..core.geometry import as_camera_matrix, as_dist
 from .board import IMAGE_SUFFIXES, board_object_points, parse_pattern, to_gray
 from .board_orientation import canonical_corner_order
-from .charuco import charuco_object_points, detect_charuco
-from .coverage import coverage_map, coverage_report
+from .calibration_options import calib_flags, clamped_subpix_window, min_views_for, reject_outlier_view
+from .charuco import charuco_view
+from .coverage import calibration_warnings
 
-__all__ = ["CALIB_FLAG_NAMES", "ViewDetection", "CalibrationResult", "calib_flags", "min_views_for",
-           "detect_chessboard", "list_images", "detect_views", "reprojection_errors", "view_rms", "calibrate_views",
-           "calibrate"]
+__all__ = ["ViewDetection", "CalibrationResult", "detect_chessboard", "list_images", "detect_views",
+           "reprojection_errors", "view_rms", "calibrate_views", "calibrate"]
 
-#: The calibration flags this module accepts by name (cv2.calibrateCamera's ``flags``).
-CALIB_FLAG_NAMES = ("CALIB_FIX_ASPECT_RATIO", "CALIB_ZERO_TANGENT_DIST", "CALIB_RATIONAL_MODEL",
-                    "CALIB_FIX_PRINCIPAL_POINT", "CALIB_FIX_K3")
-
-#: calibrate: a view is an outlier above OUTLIER_FACTOR x the median view RMS and OUTLIER_MIN_PX; at most
-#: MAX_REJECTED_FRACTION of the views are dropped.
-OUTLIER_FACTOR, OUTLIER_MIN_PX, MAX_REJECTED_FRACTION = 3.0, 0.5, 0.3
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
 
 # --------------------------------------------------------------------------- corners
-
-
-def _subpix_window(corners: np.ndarray, pattern, subpix_win: int) -> int:
-    cols, rows = parse_pattern(pattern)
-    c = corners.reshape(rows, cols, 2)
-    d = min(np.linalg.norm(np.diff(c, axis=1), axis=2).min(), np.linalg.norm(np.diff(c, axis=0), axis=2).min())
-    # The search window must not reach the neighbouring corners.
-    return int(max(2, min(subpix_win, math.floor(0.35 * d))))
 
 
 def detect_chessboard(image, pattern=(9, 6), method: str = "auto", subpix_win: int | None = 11,
@@ -62,26 +47,24 @@ def detect_chessboard(image, pattern=(9, 6), method: str = "auto", subpix_win: i
     if method not in ("auto", "sb", "classic"):
         raise ValueError(f"method must be 'auto', 'sb' or 'classic'; got {method!r}")
     g = to_gray(image)
-    corners, used = None, None
-    if method in ("auto", "sb"):
-        flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
-        ok, c = cv2.findChessboardCornersSB(g, (cols, rows), flags=flags)
+    detectors = {"sb": (cv2.findChessboardCornersSB,
+                        cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY),
+                 "classic": (cv2.findChessboardCorners, cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)}
+    for used in ("sb", "classic") if method == "auto" else (method,):
+        find, flags = detectors[used]
+        ok, c = find(g, (cols, rows), flags=flags)
         if ok and c is not None:
-            corners, used = c.reshape(-1, 2).astype(np.float64), "sb"
-    if corners is None and method in ("auto", "classic"):
-        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-        ok, c = cv2.findChessboardCorners(g, (cols, rows), flags=flags)
-        if ok and c is not None:
-            corners, used = c.reshape(-1, 2).astype(np.float64), "classic"
-    if corners is None:
+            break
+    else:
         return None, None
+    corners = c.reshape(-1, 2).astype(np.float64)
     win = subpix_win if subpix_win is not None else (5 if used == "classic" else None)
     if win is not None:
-        w = _subpix_window(corners, pattern, int(win)) if clamp_window else int(win)
+        w = clamped_subpix_window(corners, pattern, int(win)) if clamp_window else int(win)  # beyond the paper
         c32 = corners.astype(np.float32).reshape(-1, 1, 2)
         corners = cv2.cornerSubPix(g, c32, (w, w), (-1, -1), _SUBPIX_CRITERIA).reshape(-1, 2).astype(np.float64)
     if first_square is not None:
-        corners, _, _ = canonical_corner_order(g, corners, pattern, first_square)
+        corners, _, _ = canonical_corner_order(g, corners, pattern, first_square)  # beyond the paper
     return corners, used
 
 
@@ -131,6 +114,7 @@ def detect_views(images, pattern=(9, 6), square: float = 0.025, charuco=None, me
     paths = list_images(images)
     if charuco is None:
         obj = board_object_points(pattern, square)
+        cols, rows = parse_pattern(pattern)
     views, size = [], None
     for p in tqdm(paths, desc="board detection", disable=not progress):
         img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) if p.is_file() else None
@@ -143,23 +127,19 @@ def detect_views(images, pattern=(9, 6), square: float = 0.025, charuco=None, me
         elif (w, h) != size:
             views.append(ViewDetection(p.name, "wrong_size", f"{p} is {w}x{h}; the first image is {size[0]}x{size[1]}"))
             continue
-        if charuco is not None:
-            c, ids = detect_charuco(img, charuco)
-            if c is None:
-                views.append(ViewDetection(p.name, "no_board", f"no ChArUco corners (>= 6) found in {p}"))
-                continue
-            views.append(ViewDetection(p.name, "found", "", c, charuco_object_points(charuco, ids), ids, "charuco"))
+        if charuco is not None:  # beyond the paper: a ChArUco board (charuco)
+            c, P, ids = charuco_view(img, charuco)
+            used, what = "charuco", "ChArUco corners (>= 6)"
         else:
             c, used = detect_chessboard(img, pattern, method, subpix_win, first_square, clamp_window)
-            if c is None:
-                cols, rows = parse_pattern(pattern)
-                views.append(ViewDetection(p.name, "no_board", f"no {cols}x{rows} checkerboard found in {p}"))
-                continue
-            views.append(ViewDetection(p.name, "found", "", c, obj.copy(), None, used))
+            P, ids, what = obj.copy(), None, f"{cols}x{rows} checkerboard"
+        if c is None:
+            views.append(ViewDetection(p.name, "no_board", f"no {what} found in {p}"))
+            continue
+        views.append(ViewDetection(p.name, "found", "", c, P, ids, used))
     if size is None:
         raise ValueError(f"none of the {len(paths)} image files could be read (first: {paths[0]})")
     if not any(v.status == "found" for v in views):
-        cols, rows = parse_pattern(pattern)
         what = "ChArUco board" if charuco is not None else f"{cols}x{rows} checkerboard (inner corners)"
         raise ValueError(f"the {what} was found in none of the {len(paths)} images (e.g. {paths[0]}); "
                          f"check the pattern size: it counts inner corners, not squares")
@@ -183,22 +163,6 @@ def view_rms(errors) -> float:
     if e.size == 0:
         raise ValueError("view_rms needs at least one error")
     return float(np.sqrt(np.mean(e**2)))
-
-
-def calib_flags(names=()) -> int:
-    """OR together ``cv2.calibrateCamera`` flags given by name, e.g. ``("CALIB_FIX_ASPECT_RATIO",)``."""
-    flags = 0
-    for n in names:
-        if n not in CALIB_FLAG_NAMES:
-            raise ValueError(f"unknown calibration flag {n!r}; use one of {', '.join(CALIB_FLAG_NAMES)}")
-        flags |= int(getattr(cv2, n))
-    return flags
-
-
-def min_views_for(flags: int = 0) -> int:
-    """Fewest views accepted with ``flags``: each view of a plane pins two constraints on the intrinsics
-    (Zhang), so 2 fix fx, fy, cx, cy; 3 keep one to spare, 5 for the 8-coefficient rational model."""
-    return 5 if flags & cv2.CALIB_RATIONAL_MODEL else 3
 
 
 def calibrate_views(object_points, image_points, image_size, flags: int = 0):
@@ -283,11 +247,10 @@ class CalibrationResult:
 def calibrate(views, image_size, flags=(), reject_outliers: bool = True, pattern=None,
               square=None) -> CalibrationResult:
     """Calibrate from detected views (status "found", or "used"/"rejected" of an earlier calibration, which
-    are reconsidered), rejecting outlier views one at a time; ``flags``: names (:func:`calib_flags`) or an int.
+    are reconsidered); ``flags``: names (:func:`calib_flags`) or an int.
 
-    A view is an outlier when its RMS exceeds OUTLIER_FACTOR times the median view RMS and OUTLIER_MIN_PX; the
-    worst is dropped and the camera recalibrated, never below :func:`min_views_for` views nor beyond
-    MAX_REJECTED_FRACTION of them. Each dropped view keeps its RMS and the reason.
+    ``reject_outliers`` (beyond the paper, :mod:`.calibration_options`): drop the worst view while it is an outlier and
+    recalibrate; each dropped view keeps its RMS and the reason.
     """
     flags = calib_flags(flags) if not isinstance(flags, (int, np.integer)) else int(flags)
     views = [ViewDetection(**vars(v)) for v in views]  # never mutate the caller's list
@@ -298,30 +261,14 @@ def calibrate(views, image_size, flags=(), reject_outliers: bool = True, pattern
     if len(active) < need:
         raise ValueError(f"the board was found in {len(active)} of {len(views)} images; calibration with these "
                          f"flags needs at least {need} views ({', '.join(v.name for v in views[:5])}...)")
-    max_reject = int(math.floor(MAX_REJECTED_FRACTION * len(active)))
+    n_found = len(active)
     while True:
         res = calibrate_views([v.object_points for v in active], [v.corners for v in active], image_size, flags)
         for v, e in zip(active, res["per_view_rms"], strict=True):
             v.rms, v.status = float(e), "used"
-        if not reject_outliers or len(active) <= need or sum(v.status == "rejected" for v in views) >= max_reject:
+        if not (reject_outliers and reject_outlier_view(views, active, need, n_found)):
             break
-        med = float(np.median(res["per_view_rms"]))
-        limit = max(OUTLIER_FACTOR * med, OUTLIER_MIN_PX)
-        worst = int(np.argmax(res["per_view_rms"]))
-        if res["per_view_rms"][worst] <= limit:
-            break
-        v = active.pop(worst)
-        v.status = "rejected"
-        v.reason = (f"outlier: RMS {v.rms:.3f} px > max({OUTLIER_FACTOR:g} x median {med:.3f}, "
-                    f"{OUTLIER_MIN_PX:g}) = {limit:.3f} px")
-    warnings = []
-    if len(active) < 10:
-        warnings.append(f"only {len(active)} views; 10-20 well spread views give a steadier calibration")
-    cov = coverage_report(coverage_map([v.corners for v in active], image_size))
-    if cov["border_fraction"] < 0.5:
-        warnings.append(f"corners cover only {100 * cov['border_fraction']:.0f} % of the image border cells: "
-                        f"distortion near the edges is extrapolated")
     return CalibrationResult(K=res["K"], dist=res["dist"], rms=res["rms"], image_size=tuple(int(x) for x in image_size),
                              views=views, rvecs=res["rvecs"], tvecs=res["tvecs"], flags=flags,
                              pattern=None if pattern is None else parse_pattern(pattern), square=square,
-                             warnings=warnings)
+                             warnings=calibration_warnings([v.corners for v in active], image_size))

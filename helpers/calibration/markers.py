@@ -4,8 +4,10 @@ The paper "deduce[s] the camera poses by placing a checkerboard marker anywhere 
 Per frame: detect the board, solve the planar PnP problem (``cv2.SOLVEPNP_IPPE``, then ``cv2.solvePnPRefineLM``),
 measure the reprojection error and give the frame a status: ``found`` (whole board, RMS within ``max_rms_px``,
 orientation confirmed by the board's colors), ``partial`` (part of a ChArUco board, or an orientation only the
-neighbouring frames settled) or ``rejected`` (no pose, with the reason). The 180-degree flip of a checkerboard's
-corner order is guarded in :mod:`.board_orientation`.
+neighbouring frames settled) or ``rejected`` (no pose, with the reason). Beyond the paper, in their own modules:
+the 180-degree flip of a checkerboard's corner order (:mod:`.board_orientation`), ChArUco boards
+(:mod:`.charuco`), the statuses and their report (:mod:`.marker_status`), the poses against ground truth
+(:mod:`.pose_accuracy`).
 """
 
 from __future__ import annotations
@@ -20,16 +22,15 @@ from tqdm.auto import tqdm
 
 from ..core import io
 from ..core.camera import Camera
-from ..core.geometry import T_from_rvec_tvec, as_camera_matrix, as_dist, invert_T, rotation_error_deg
+from ..core.geometry import T_from_rvec_tvec, as_camera_matrix, as_dist
 from .board import IMAGE_SUFFIXES, board_object_points
-from .board_orientation import canonical_corner_order, resolve_orientations
-from .charuco import charuco_board_from_marker, charuco_object_points, detect_charuco
+from .board_orientation import orient_corners, resolve_orientations
+from .charuco import charuco_board_from_marker, charuco_object_points, charuco_view
 from .intrinsics import detect_chessboard, reprojection_errors, view_rms
+from .marker_status import STATUSES, grade_pose, marker_status
 
 __all__ = ["STATUSES", "MarkerPose", "marker_object_points", "board_pose", "estimate_frame_pose", "estimate_poses",
-           "scene_frames", "estimate_scene_poses", "pose_errors", "write_marker_poses"]
-
-STATUSES = ("found", "partial", "rejected")
+           "scene_frames", "estimate_scene_poses", "write_marker_poses"]
 
 
 @dataclass
@@ -55,10 +56,9 @@ class MarkerPose:
         return self.T_cam_marker is not None and self.status in ("found", "partial")
 
     def to_json(self) -> dict:
-        d = {"status": self.status, "reason": self.reason, "n_corners": int(self.n_corners),
-             "n_board": int(self.n_board), "flipped": bool(self.flipped), "orientation": self.orientation}
-        d["reprojection_rms_px"] = None if self.rms_px is None else round(float(self.rms_px), 4)
-        return d
+        return {"status": self.status, "reason": self.reason, "n_corners": int(self.n_corners),
+                "n_board": int(self.n_board), "flipped": bool(self.flipped), "orientation": self.orientation,
+                "reprojection_rms_px": None if self.rms_px is None else round(float(self.rms_px), 4)}
 
 
 # --------------------------------------------------------------------------- geometry of one frame
@@ -97,17 +97,16 @@ def board_pose(image_points, object_points, K, dist=None) -> tuple[np.ndarray, f
 
 
 def estimate_frame_pose(image, marker: io.Marker, K, dist=None, frame_id: int = 0, max_rms_px: float = 2.0,
-                        min_corners: int = 6, method: str = "auto", min_contrast: float = 0.05) -> MarkerPose:
+                        min_corners: int = 6, method: str = "auto") -> MarkerPose:
     """Detect the board in one image and estimate ``T_cam_marker``; returns a MarkerPose with a status.
 
     A checkerboard's corner order is checked against the square colors (``marker.extra["first_square"]``,
-    default "black"); where they cannot decide, :func:`resolve_orientations` settles it from the neighbours.
+    default "black", :func:`orient_corners`); where they cannot decide, :func:`resolve_orientations` settles it
+    from the neighbours.
     """
     n_board = len(marker_object_points(marker))
-    if marker.type == "charuco":
-        board = charuco_board_from_marker(marker)
-        c, ids = detect_charuco(image, board)
-        P = None if c is None else charuco_object_points(board, ids)
+    if marker.type == "charuco":  # beyond the paper: a ChArUco board (charuco)
+        c, P, ids = charuco_view(image, charuco_board_from_marker(marker))
     elif marker.type == "checkerboard":
         c, _ = detect_chessboard(image, marker.inner_corners, method, first_square=None)
         P, ids = board_object_points(marker.inner_corners, marker.square), None
@@ -118,23 +117,13 @@ def estimate_frame_pose(image, marker: io.Marker, K, dist=None, frame_id: int = 
     if len(c) < min_corners:
         return MarkerPose(frame_id, "rejected", f"only {len(c)} corners (< {min_corners})", n_corners=len(c),
                           n_board=n_board)
-    flipped, orientation = False, "ids" if ids is not None else "as detected"
-    if ids is None:
-        first = marker.extra.get("first_square", "black")
-        c, flipped, decided = canonical_corner_order(image, c, marker.inner_corners, first, min_contrast)
-        if decided:
-            orientation = "color"
+    c, flipped, orientation = orient_corners(image, c, marker, ids)  # beyond the paper: the 180-degree flip
     try:
         T, rms = board_pose(c, P, K, dist)
     except (ValueError, cv2.error) as e:
         return MarkerPose(frame_id, "rejected", f"PnP failed: {e}", n_corners=len(c), n_board=n_board, corners=c)
     mp = MarkerPose(frame_id, "found", "", T, rms, len(c), n_board, c, P, flipped, orientation)
-    if rms > max_rms_px:
-        mp.status, mp.reason = "rejected", f"reprojection RMS {rms:.2f} px > {max_rms_px:g} px"
-        mp.T_cam_marker = None
-    elif len(c) < n_board:
-        mp.status, mp.reason = "partial", f"{len(c)} of {n_board} corners"
-    return mp
+    return grade_pose(mp, max_rms_px)  # beyond the paper: "rejected" above max_rms_px, "partial" for part of a board
 
 
 # --------------------------------------------------------------------------- a video
@@ -163,10 +152,7 @@ def scene_frames(scene) -> list[tuple[int, Path]]:
     rgb = scene / "rgb"
     if not rgb.is_dir():
         raise FileNotFoundError(f"{rgb} does not exist: not a scene folder with rgb/ images")
-    files = {}
-    for p in sorted(rgb.iterdir()):
-        if p.suffix.lower() in IMAGE_SUFFIXES and p.stem.isdigit():
-            files[int(p.stem)] = p
+    files = {int(p.stem): p for p in sorted(rgb.iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES and p.stem.isdigit()}
     if (scene / "scene_camera.json").is_file():
         ids = list(io.read_scene_camera(scene / "scene_camera.json"))
         missing = [i for i in ids if i not in files]
@@ -199,23 +185,13 @@ def write_marker_poses(out_dir, poses: dict[int, MarkerPose], K, dist, scene=Non
     not ``out_dir``) its marker.json is copied and rgb/ depth/ symlinked (``io.link_scene_images``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    K = as_camera_matrix(K)
-    d = as_dist(dist)
-    scales = depth_scales or {}
-    cams = {}
-    for fid, p in sorted(poses.items()):
-        cams[fid] = Camera(K=K, depth_scale=float(scales.get(fid, 1.0)),
-                           T_cam_marker=p.T_cam_marker if p.has_pose else None, dist=d,
-                           extra={"marker_status": p.status})
-    counts = {s: sum(p.status == s for p in poses.values()) for s in STATUSES}
-    rms = [p.rms_px for p in poses.values() if p.has_pose]
-    status = {"summary": {**counts, "frames": len(poses), "flipped_corrected": sum(p.flipped for p in poses.values()),
-                          "median_rms_px": float(np.median(rms)) if rms else None},
-              "frames": {str(fid): p.to_json() for fid, p in sorted(poses.items())}}
+    K, d, scales = as_camera_matrix(K), as_dist(dist), depth_scales or {}
+    cams = {fid: Camera(K=K, depth_scale=float(scales.get(fid, 1.0)), dist=d, extra={"marker_status": p.status},
+                        T_cam_marker=p.T_cam_marker if p.has_pose else None) for fid, p in sorted(poses.items())}
     io.write_scene_camera(out / "scene_camera.json", cams, overwrite=overwrite)
-    io.write_json(out / "marker_status.json", status, overwrite=overwrite)
-    src_marker = None if scene is None else Path(scene) / "marker.json"
+    io.write_json(out / "marker_status.json", marker_status(poses), overwrite=overwrite)  # beyond the paper: a report
     if scene is not None and Path(scene).resolve() != out.resolve():
+        src_marker = Path(scene) / "marker.json"
         if src_marker.is_file():
             if (out / "marker.json").exists() and not overwrite:
                 raise FileExistsError(f"{out / 'marker.json'} exists; pass overwrite=True to replace it")
@@ -224,27 +200,3 @@ def write_marker_poses(out_dir, poses: dict[int, MarkerPose], K, dist, scene=Non
     if marker is not None and not (out / "marker.json").exists():
         io.write_marker(out / "marker.json", marker)
     return out
-
-
-# --------------------------------------------------------------------------- against ground truth
-
-
-def pose_errors(estimated: dict, truth: dict) -> dict:
-    """Errors of estimated ``T_cam_marker`` (frame id -> MarkerPose or (4, 4)) against ``truth`` (frame id ->
-    (4, 4) or Camera) over frames with both: ``frame_ids``, ``t_err_m``, ``r_err_deg`` (geodesic) and
-    ``center_err_m`` (camera centre in the marker frame), each (M,)."""
-    fids, te, re, ce = [], [], [], []
-    for fid, e in sorted(estimated.items()):
-        T_e = e.T_cam_marker if isinstance(e, MarkerPose) else e
-        if isinstance(e, MarkerPose) and not e.has_pose:
-            continue
-        g = truth.get(fid)
-        T_g = getattr(g, "T_cam_marker", g)
-        if T_e is None or T_g is None:
-            continue
-        fids.append(fid)
-        te.append(float(np.linalg.norm(T_e[:3, 3] - T_g[:3, 3])))
-        re.append(rotation_error_deg(T_g[:3, :3], T_e[:3, :3]))
-        ce.append(float(np.linalg.norm(invert_T(T_e)[:3, 3] - invert_T(T_g)[:3, 3])))
-    return {"frame_ids": np.array(fids, dtype=int), "t_err_m": np.array(te), "r_err_deg": np.array(re),
-            "center_err_m": np.array(ce)}

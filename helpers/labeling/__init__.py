@@ -1,8 +1,10 @@
 """Stage 3 (paper Section III-C, Eq. 3): clicks -> triangulated keypoints -> T_marker_obj -> labels in every frame.
 
 The paper's method: :mod:`.triangulation` (Eq. 3) and :mod:`.labels` (Horn, propagation, box, hull mask,
-writing). Beyond it, each in a module named for what it adds: :mod:`.visibility` (ray-cast keypoint
-visibility, exact silhouettes), :mod:`.uncertainty` (predicted label error, next frame to click),
+writing). Beyond it, each in a module named for what it adds: :mod:`.triangulation_quality` (bad clicks and
+ill-conditioned rays refused, the triangulated points' covariance), :mod:`.refinement` (Horn's pose refined on
+the clicks), :mod:`.visibility` (ray-cast keypoint visibility, exact silhouettes), :mod:`.coco_export` (the
+labels as COCO keypoints), :mod:`.uncertainty` (predicted label error, next frame to click),
 :mod:`.label_report` (the label-quality report), :mod:`.segments` (a video in segments, each capture from its own
 clicks), :mod:`.click_planning` (which frames to click, simulated clicks), :mod:`.ground_truth` (labels against
 known poses), :mod:`.click_session` (the click tool's state), :mod:`.cli` (``python -m helpers label``).
@@ -20,6 +22,7 @@ from .click_planning import (  # noqa: F401
 from .click_session import (  # noqa: F401
     ClickSession,
 )
+from .coco_export import coco_keypoints, write_coco_keypoints  # noqa: F401
 from .ground_truth import (  # noqa: F401
     arrangement_starts,
     ground_truth_labels,
@@ -38,7 +41,6 @@ from .labels import (  # noqa: F401
     LABEL_FILES,
     LabelSet,
     bbox_batch,
-    coco_keypoints,
     fit_T_marker_obj,
     label_scene,
     propagate,
@@ -58,12 +60,17 @@ from .segments import (  # noqa: F401
     write_segment_labels,
 )
 from .triangulation import (  # noqa: F401
-    MIN_RAY_ANGLE_DEG,
     ClickTriangulation,
     TriangulatedKeypoint,
-    ray_angles_deg,
     triangulate_clicks,
     triangulate_rays,
+)
+from .triangulation_quality import (  # noqa: F401
+    MIN_RAY_ANGLE_DEG,
+    check_click,
+    check_clicked_keypoints,
+    check_rays,
+    ray_angles_deg,
     triangulation_covariance,
 )
 from .uncertainty import (  # noqa: F401
@@ -80,6 +87,7 @@ from .visibility import (  # noqa: F401
     FACING_MIN,
     SELF_OCCLUSION_EPS,
     MeshCaster,
+    exact_masks,
     keypoint_visibility,
     render_object,
 )

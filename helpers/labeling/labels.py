@@ -4,16 +4,11 @@
 2. Horn's method fits the model keypoints to them: ``T_marker_obj`` (:func:`helpers.core.procrustes.horn`);
 3. every frame with a camera pose gets ``T_cam_obj = T_cam_marker @ T_marker_obj``, all 2D keypoints, the box
    of the projected model vertices (:func:`propagate`, :func:`bbox_batch`) and the convex hull of the
-   projected vertices as mask (:func:`hull_mask`).
+   projected vertices as mask (``mask_hull/``), written as a BOP scene by :func:`write_labels`.
 
-Outputs (:func:`write_labels`, the ``label`` step) form a BOP scene:
-``scene_camera.json`` (the camera poses used), ``scene_gt.json``, ``scene_gt_info.json``, ``scene_kpts.json``,
-``mask_hull/`` (the paper's mask), ``mask/`` and ``mask_visib/`` (the exact silhouette and its visible part,
-:mod:`.visibility`), ``label_report.json`` (:mod:`.label_report`), ``coco_keypoints.json``, and ``rgb/``
-``depth/`` linked to the source.
-
-Beyond the paper, and marked where they enter: each keypoint's visibility flag (:mod:`.visibility`), and
-``label_scene(refine=True)`` (the default), which refines Horn's pose on the clicks (:mod:`.refinement`).
+Beyond the paper, each in its own module and marked where it enters: the pose refined on the clicks
+(``refine=True``, :mod:`.refinement`), each keypoint's visibility and the exact masks ``mask/``, ``mask_visib/``
+(:mod:`.visibility`), ``label_report.json`` (:mod:`.label_report`) and ``coco_keypoints.json`` (:mod:`.coco_export`).
 """
 from __future__ import annotations
 
@@ -29,26 +24,48 @@ from ..core import io
 from ..core.geometry import project_points, stack_dists, transform_points
 from ..core.masks import bbox_xywh, hull_mask, mask_bbox
 from ..core.procrustes import horn
+from .coco_export import write_coco_keypoints
 from .refinement import refine_T_marker_obj
 from .triangulation import MIN_RAY_ANGLE_DEG, ClickTriangulation, triangulate_clicks
-from .visibility import DEPTH_TOL, MeshCaster, keypoint_visibility, render_object
+from .triangulation_quality import check_clicked_keypoints
+from .visibility import MeshCaster, exact_masks, keypoint_visibility
 
-__all__ = [
-    "LABEL_FILES",
-    "LabelSet",
-    "stack_dists",
-    "propagate",
-    "bbox_batch",
-    "fit_T_marker_obj",
-    "scene_image_size",
-    "label_scene",
-    "coco_keypoints",
-    "write_labels",
-]
+__all__ = ["LABEL_FILES", "LabelSet", "stack_dists", "propagate", "bbox_batch", "fit_T_marker_obj", "scene_image_size",
+           "label_scene", "write_labels"]
 
 #: Files the label step writes (refused without overwrite when any exists).
 LABEL_FILES = ("scene_camera.json", "scene_gt.json", "scene_gt_info.json", "scene_kpts.json", "label_report.json",
                "coco_keypoints.json")
+
+
+# --------------------------------------------------------------------------- clicks -> T_marker_obj
+
+
+def fit_T_marker_obj(clicks, cameras: Mapping[int, io.Camera], model_keypoints, sigma_px: float = 2.0,
+                     image_size: tuple[int, int] | None = None, min_angle_deg: float = MIN_RAY_ANGLE_DEG):
+    """Triangulate the clicks and fit the model keypoints (N, 3) m to them with Horn's method.
+
+    ``clicks``: ``io.Clicks`` or frame id -> {keypoint index: (u, v)}; ``cameras``: frame id -> Camera.
+    Returns ``T_marker_obj`` (4, 4) and the ClickTriangulation (keypoints with < 2 views or parallel rays in
+    ``skipped``). Raises ValueError naming the frame / keypoint for clicks on frames without a pose, keypoint
+    indices outside the model, clicks outside the image, or fewer than 3 (or collinear) triangulated keypoints.
+    """
+    frames = clicks.frames if hasattr(clicks, "frames") else clicks
+    P_model = np.asarray(model_keypoints, dtype=np.float64)
+    check_clicked_keypoints(frames, cameras, P_model.shape[0])  # beyond the paper: frames and keypoints exist
+    T_by, Ks = {f: c.T_cam_marker for f, c in cameras.items()}, {f: c.K for f, c in cameras.items()}
+    tri = triangulate_clicks(frames, T_by, Ks, {f: c.dist for f, c in cameras.items()}, sigma_px=sigma_px,
+                             min_angle_deg=min_angle_deg, image_size=image_size, strict=False)
+    idx, Q, _ = tri.stacked()
+    if idx.size < 3:
+        why = "; ".join(tri.skipped.values()) or "too few keypoints clicked"
+        raise ValueError(f"only {idx.size} keypoints could be triangulated ({idx.tolist()}); Horn's method needs "
+                         f"at least 3 non-collinear ones. {why}")
+    try:
+        T = horn(P_model[idx], Q)
+    except ValueError as e:
+        raise ValueError(f"triangulated keypoints {idx.tolist()}: {e}") from None
+    return T, tri
 
 
 # --------------------------------------------------------------------------- projection, batched over frames
@@ -79,45 +96,6 @@ def bbox_batch(T_cam_obj: np.ndarray, vertices: np.ndarray, K, dist=None) -> np.
     out = np.concatenate([lo, hi - lo], axis=1)
     out[~np.isfinite(out).all(axis=1)] = -1.0
     return out
-
-
-# --------------------------------------------------------------------------- clicks -> T_marker_obj
-
-
-def fit_T_marker_obj(clicks, cameras: Mapping[int, io.Camera], model_keypoints, sigma_px: float = 2.0,
-                     image_size: tuple[int, int] | None = None, min_angle_deg: float = MIN_RAY_ANGLE_DEG):
-    """Triangulate the clicks and fit the model keypoints (N, 3) m to them with Horn's method.
-
-    ``clicks``: ``io.Clicks`` or frame id -> {keypoint index: (u, v)}; ``cameras``: frame id -> Camera.
-    Returns ``T_marker_obj`` (4, 4) and the ClickTriangulation (keypoints with < 2 views or parallel rays in
-    ``skipped``). Raises ValueError naming the frame / keypoint for clicks on frames without a pose, keypoint
-    indices outside the model, clicks outside the image, or fewer than 3 (or collinear) triangulated keypoints.
-    """
-    frames = clicks.frames if hasattr(clicks, "frames") else clicks
-    P_model = np.asarray(model_keypoints, dtype=np.float64)
-    n_kp = P_model.shape[0]
-    for fid, kps in frames.items():
-        if int(fid) not in cameras:
-            raise ValueError(f"clicks on frame {fid}, which is not in the scene's scene_camera.json")
-        for k in kps:
-            if not 0 <= int(k) < n_kp:
-                raise ValueError(f"frame {fid}: keypoint index {k} is outside the model's {n_kp} keypoints "
-                                 f"(0..{n_kp - 1})")
-    T_by = {f: c.T_cam_marker for f, c in cameras.items()}
-    Ks = {f: c.K for f, c in cameras.items()}
-    dists = {f: c.dist for f, c in cameras.items()}
-    tri = triangulate_clicks(frames, T_by, Ks, dists, sigma_px=sigma_px, min_angle_deg=min_angle_deg,
-                             image_size=image_size, strict=False)
-    idx, Q, _ = tri.stacked()
-    if idx.size < 3:
-        why = "; ".join(tri.skipped.values()) or "too few keypoints clicked"
-        raise ValueError(f"only {idx.size} keypoints could be triangulated ({idx.tolist()}); Horn's method needs "
-                         f"at least 3 non-collinear ones. {why}")
-    try:
-        T = horn(P_model[idx], Q)
-    except ValueError as e:
-        raise ValueError(f"triangulated keypoints {idx.tolist()}: {e}") from None
-    return T, tri
 
 
 # --------------------------------------------------------------------------- the label set
@@ -204,9 +182,8 @@ def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: 
     size = scene_image_size(scene, image_size)
     P_model = np.asarray(keypoints.points, dtype=np.float64)
     T_horn, tri = fit_T_marker_obj(clicks, scene.cameras, P_model, sigma_px, size, min_angle_deg)
-    T_marker_obj = T_horn
-    if refine:  # beyond the paper
-        T_marker_obj = refine_T_marker_obj(T_horn, clicks, scene.cameras, P_model)
+    # Beyond the paper: refine Horn's pose on the clicks (refinement).
+    T_marker_obj = refine_T_marker_obj(T_horn, clicks, scene.cameras, P_model) if refine else T_horn
     todo = scene.frame_ids if frames is None else [f for f in scene.frame_ids if f in {int(g) for g in frames}]
     fids = np.array([f for f in todo if scene.cameras[f].T_cam_marker is not None], dtype=int)
     no_pose = [int(f) for f in todo if scene.cameras[f].T_cam_marker is None]
@@ -231,50 +208,20 @@ def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: 
                     refined=bool(refine))
 
 
-# --------------------------------------------------------------------------- COCO export and writing
-
-
-def coco_keypoints(labels: LabelSet, names: Sequence[str], areas: np.ndarray | None = None) -> dict:
-    """The labels as a COCO keypoints dataset (one image per frame, one annotation per frame).
-
-    COCO visibility: 2 = visible, 1 = in the image but occluded, 0 = outside the image (then x = y = 0, as
-    COCO requires). ``bbox`` is the projected-model box clipped to the image; ``area`` the visible mask's
-    pixel count (``areas``) or the box area. Image ids are the BOP frame ids.
-    """
-    w, h = labels.image_size
-    K = labels.keypoints.shape[1]
-    images, anns = [], []
-    for i, f in enumerate(labels.frame_ids):
-        f = int(f)
-        images.append({"id": f, "file_name": f"rgb/{f:06d}.png", "width": w, "height": h})
-        uv = labels.keypoints[i]
-        inside = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & \
-            (uv[:, 1] <= h - 1)
-        flag = np.where(inside, np.where(labels.visible[i], 2, 1), 0)
-        kps = []
-        for k in range(K):
-            kps += [float(uv[k, 0]), float(uv[k, 1]), int(flag[k])] if flag[k] else [0.0, 0.0, 0]
-        x, y, bw, bh = (float(v) for v in labels.bbox_obj[i])
-        box = bbox_xywh(np.array([[x, y], [x + bw, y + bh]]), (w, h))
-        area = float(areas[i]) if areas is not None and areas[i] > 0 else float(max(box[2], 0) * max(box[3], 0))
-        anns.append({"id": len(anns) + 1, "image_id": f, "category_id": labels.obj_id, "keypoints": kps,
-                     "num_keypoints": int((flag > 0).sum()), "bbox": box, "area": area, "iscrowd": 0})
-    cat = {"id": labels.obj_id, "name": f"obj_{labels.obj_id:06d}", "supercategory": "object",
-           "keypoints": list(names), "skeleton": []}
-    return {"info": {"description": "keypoint labels propagated from clicks (helpers.labeling)"},
-            "images": images, "annotations": anns, "categories": [cat]}
+# --------------------------------------------------------------------------- writing
 
 
 def write_labels(labels: LabelSet, scene, out, mesh=None, *, report: dict | None = None, names=None,
                  overwrite: bool = False, caster: MeshCaster | None = None,
                  drop_flagged: bool = False) -> Path:
-    """Write the labels as a complete BOP scene under ``out`` (see the module docstring for the layout).
+    """Write the labels as a complete BOP scene under ``out``: ``scene_camera.json`` (the camera poses used),
+    ``scene_gt.json``, ``scene_gt_info.json``, ``scene_kpts.json``, ``mask_hull/`` (the paper's mask), ``mask/`` and
+    ``mask_visib/``, ``label_report.json``, ``coco_keypoints.json``, and ``rgb/`` ``depth/`` linked to the source.
 
     Every frame with a camera pose is written; each scene_gt_info.json row carries ``label_flags`` (the
     report's flags for that frame, e.g. ``object_moved``) so a trainer can drop doubtful frames, or pass
-    ``drop_flagged=True`` to leave flagged frames out here. Existing label files are refused
-    (FileExistsError naming them) unless ``overwrite``; ``rgb/`` and ``depth/`` are symlinks to the source
-    scene's (``io.link_scene_images``). Without a mesh no masks are written and scene_gt_info's boxes are those
+    ``drop_flagged=True`` to leave flagged frames out here. Existing label files are refused (FileExistsError
+    naming them) unless ``overwrite``. Without a mesh no masks are written and scene_gt_info's boxes are those
     of the projected keypoints.
     """
     if not isinstance(scene, io.BopScene):
@@ -288,7 +235,6 @@ def write_labels(labels: LabelSet, scene, out, mesh=None, *, report: dict | None
     if mesh is not None and caster is None:
         caster = MeshCaster(mesh)
     size = labels.image_size
-    w, h = size
     cams, gt, info, kpts = {}, {}, {}, {}
     areas = np.zeros(len(labels.frame_ids))
     rep = report if report is not None else labels.report
@@ -308,22 +254,15 @@ def write_labels(labels: LabelSet, scene, out, mesh=None, *, report: dict | None
         if caster is not None:
             uv_hull = project_points(transform_points(labels.T_cam_obj[i], caster.hull_vertices), cam.K, cam.dist,
                                      behind="nan")
-            rd = render_object(caster, labels.T_cam_obj[i], cam.K, cam.dist, size, uv_hull)
-            full = rd > 0
-            visib = full.copy()
-            valid = full.copy()
-            if scene.has_depth(f):
-                meas = scene.depth(f)
-                valid = full & (meas > 0)
-                visib = full & ~((meas > 0) & (meas < rd - DEPTH_TOL))
-            hull = hull_mask(uv_hull, size)
+            hull = hull_mask(uv_hull, size)  # the paper's mask
+            # Beyond the paper: the exact silhouette and its visible part (visibility).
+            full, visib, exact = exact_masks(caster, labels.T_cam_obj[i], cam.K, cam.dist, size, uv_hull,
+                                             scene.depth(f) if scene.has_depth(f) else None)
             for sub, m in (("mask", full), ("mask_visib", visib), ("mask_hull", hull)):
                 io.write_image(out / sub / f"{f:06d}_000000.png", m.astype(np.uint8) * 255, overwrite=overwrite)
-            n_all, n_vis = int(full.sum()), int(visib.sum())
-            row.update({"bbox_visib": mask_bbox(visib), "px_count_all": n_all, "px_count_valid": int(valid.sum()),
-                        "px_count_visib": n_vis, "visib_fract": float(n_vis / n_all) if n_all else 0.0,
-                        "bbox_hull": mask_bbox(hull)})
-            areas[i] = n_vis
+            row.update(exact)
+            row["bbox_hull"] = mask_bbox(hull)
+            areas[i] = exact["px_count_visib"]
         else:
             row.update({"bbox_visib": bbox_xywh(labels.keypoints[i][labels.visible[i]], size),
                         "visib_fract": float(labels.visible[i].mean())})
@@ -332,10 +271,7 @@ def write_labels(labels: LabelSet, scene, out, mesh=None, *, report: dict | None
     io.write_scene_gt(out / "scene_gt.json", gt, overwrite=overwrite)
     io.write_scene_gt_info(out / "scene_gt_info.json", info, overwrite=overwrite)
     io.write_scene_kpts(out / "scene_kpts.json", kpts, overwrite=overwrite)
-    names = list(names) if names is not None else [f"kp{k:02d}" for k in range(labels.keypoints.shape[1])]
-    kept = labels if keep.all() else labels.subset(keep)
-    io.write_json(out / "coco_keypoints.json", coco_keypoints(kept, names, areas[keep] if areas.any() else None),
-                  overwrite=overwrite, indent=None)
+    write_coco_keypoints(out / "coco_keypoints.json", labels, names, areas, keep, overwrite)  # beyond the paper
     io.write_json(out / "label_report.json", rep, overwrite=overwrite)
     io.link_scene_images(scene.root, out)
     return out

@@ -7,10 +7,9 @@ the least-squares sense::
 
     Q = (sum_l (I - v_l v_l^T))^-1  sum_l (I - v_l v_l^T) T_l                                  (Eq. 3)
 
-with ``T_l`` the camera centres and ``v_l`` the unit ray directions, all in the marker frame.
-
-Also: the point's first-order covariance from the click noise, and a refusal of ill-conditioned cases (fewer
-than two rays, or rays so close to parallel that the depth along them is undetermined).
+with ``T_l`` the camera centres and ``v_l`` the unit ray directions, all in the marker frame. Beyond the paper
+(:mod:`.triangulation_quality`): bad clicks and ill-conditioned rays are refused, and each point gets its
+covariance.
 """
 
 from __future__ import annotations
@@ -20,63 +19,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.geometry import (
-    as_camera_matrix,
-    as_points,
-    as_transform,
-    invert_T,
-    pixel_rays,
-    project_points,
-    transform_points,
-)
+from ..core.geometry import as_camera_matrix, as_transform, invert_T, pixel_rays, project_points, transform_points
+from .triangulation_quality import MIN_RAY_ANGLE_DEG, check_click, check_rays, ray_angles_deg, triangulation_covariance
 
-__all__ = [
-    "MIN_RAY_ANGLE_DEG",
-    "TriangulatedKeypoint",
-    "ClickTriangulation",
-    "ray_angles_deg",
-    "triangulate_rays",
-    "triangulation_covariance",
-    "triangulate_clicks",
-]
-
-#: Default conditioning limit: rays whose widest pairwise angle is below this are "near-parallel".
-MIN_RAY_ANGLE_DEG = 2.0
-
-
-def ray_angles_deg(directions) -> np.ndarray:
-    """Pairwise angles (N, N) in degrees between ray directions (N, 3) (normalised here)."""
-    d = as_points(directions, "directions")
-    n = np.linalg.norm(d, axis=1)
-    if np.any(n < 1e-12):
-        raise ValueError(f"directions must be non-zero; direction {int(np.argmin(n))} has zero length")
-    d = d / n[:, None]
-    return np.degrees(np.arccos(np.clip(d @ d.T, -1.0, 1.0)))
-
-
-def _check_rays(origins, directions, min_angle_deg: float) -> tuple[np.ndarray, np.ndarray]:
-    o = as_points(origins, "origins")
-    d = as_points(directions, "directions")
-    if o.shape != d.shape:
-        raise ValueError(f"origins and directions must have the same shape; got {o.shape} and {d.shape}")
-    if o.shape[0] < 2:
-        raise ValueError(f"at least 2 rays are needed to triangulate a point; got {o.shape[0]}")
-    ang = ray_angles_deg(d)
-    np.fill_diagonal(ang, -1.0)
-    widest = float(ang.max())
-    if widest < min_angle_deg:
-        i, j = np.unravel_index(int(np.argmax(ang)), ang.shape)
-        raise ValueError(
-            f"rays are (near-)parallel: the widest angle between any two rays is {widest:.3f} deg "
-            f"(rays {i} and {j}) < min_angle_deg = {min_angle_deg:g}; the depth along them is undetermined — "
-            "annotate frames with more distinct viewpoints"
-        )
-    return o, d / np.linalg.norm(d, axis=1, keepdims=True)
-
-
-def _perpendicular_projectors(d: np.ndarray) -> np.ndarray:
-    """``P_l = I - v_l v_l^T`` (N, 3, 3): projects onto the plane perpendicular to unit ray l."""
-    return np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+__all__ = ["MIN_RAY_ANGLE_DEG", "TriangulatedKeypoint", "ClickTriangulation", "ray_angles_deg", "triangulate_rays",
+           "triangulation_covariance", "triangulate_clicks"]
 
 
 def triangulate_rays(origins, directions, min_angle_deg: float = MIN_RAY_ANGLE_DEG):
@@ -86,27 +33,11 @@ def triangulate_rays(origins, directions, min_angle_deg: float = MIN_RAY_ANGLE_D
     raises if the widest angle between any two rays is below ``min_angle_deg``.
     Returns ``Q`` (3,) m and ``distances`` (N,) m from ``Q`` to each ray.
     """
-    o, d = _check_rays(origins, directions, min_angle_deg)
-    P = _perpendicular_projectors(d)
+    o, d = check_rays(origins, directions, min_angle_deg)
+    P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]  # (N, 3, 3): onto the plane perpendicular to ray l
     Q = np.linalg.solve(P.sum(axis=0), np.einsum("nij,nj->i", P, o))
     r = np.einsum("nij,nj->ni", P, Q[None] - o)
     return Q, np.linalg.norm(r, axis=1)
-
-
-def triangulation_covariance(origins, directions, point, sigma_px: float, focal_px: float) -> np.ndarray:
-    """First-order covariance (3, 3), m^2, of the Eq. 3 point from independent click noise on each ray.
-
-    A click with pixel noise ``sigma_px`` and focal length ``focal_px`` displaces ray l perpendicular to itself
-    by ``sigma_l = sigma_px * r_l / focal_px`` at range ``r_l``; Eq. 3 then has the sandwich covariance
-    ``A^-1 (sum_l sigma_l^2 P_l) A^-1`` with ``A = sum_l P_l`` and ``P_l = I - v_l v_l^T``.
-    """
-    o = as_points(origins, "origins")
-    d = as_points(directions, "directions")
-    Q = as_points(point, "point")[0]
-    sigma_m = float(sigma_px) * np.linalg.norm(Q[None] - o, axis=1) / float(focal_px)
-    P = _perpendicular_projectors(d / np.linalg.norm(d, axis=1, keepdims=True))
-    A_inv = np.linalg.inv(P.sum(axis=0))
-    return A_inv @ np.einsum("n,nij->ij", sigma_m**2, P) @ A_inv
 
 
 @dataclass
@@ -152,16 +83,9 @@ def _per_frame(value, fid: int, what: str):
     return value
 
 
-def triangulate_clicks(
-    clicks,
-    T_cam_marker_by_frame: Mapping,
-    K,
-    dist=None,
-    sigma_px: float = 2.0,
-    min_angle_deg: float = MIN_RAY_ANGLE_DEG,
-    image_size: tuple[int, int] | None = None,
-    strict: bool = True,
-) -> ClickTriangulation:
+def triangulate_clicks(clicks, T_cam_marker_by_frame: Mapping, K, dist=None, sigma_px: float = 2.0,
+                       min_angle_deg: float = MIN_RAY_ANGLE_DEG, image_size: tuple[int, int] | None = None,
+                       strict: bool = True) -> ClickTriangulation:
     """Triangulate every clicked keypoint in the marker frame (a :class:`ClickTriangulation`).
 
     ``clicks``: ``io.Clicks`` or frame id -> {keypoint index: (u, v) px, on the image as captured};
@@ -184,14 +108,7 @@ def triangulate_clicks(
         Kf = as_camera_matrix(_per_frame(K, fid, "camera matrix K"), f"K of frame {fid}")
         df = _per_frame(dist, fid, "distortion") if dist is not None else None
         for k, uv in sorted(kps.items()):
-            uv = np.asarray(uv, dtype=np.float64).reshape(-1)
-            if uv.shape != (2,) or not np.all(np.isfinite(uv)):
-                raise ValueError(f"frame {fid} keypoint {k}: click must be a finite (u, v) pair; got {uv.tolist()}")
-            if image_size is not None:
-                w, h = image_size
-                if not (-0.5 <= uv[0] <= w - 0.5 and -0.5 <= uv[1] <= h - 0.5):
-                    raise ValueError(f"frame {fid} keypoint {k}: click ({uv[0]:.1f}, {uv[1]:.1f}) is outside the "
-                                     f"{w}x{h} image")
+            uv = check_click(uv, fid, k, image_size)  # beyond the paper: a finite pair inside the image
             o, d = pixel_rays(uv[None], Kf, df, T_marker_cam)
             rays.setdefault(int(k), []).append((fid, o[0], d[0], uv, Kf, df, T))
     out = ClickTriangulation()
@@ -215,8 +132,6 @@ def triangulate_clicks(
         focal = np.mean([0.5 * (r[4][0, 0] + r[4][1, 1]) for r in rs])
         cov = triangulation_covariance(O, D, Q, sigma_px=sigma_px, focal_px=focal)
         reproj = np.array([np.linalg.norm(project_points(transform_points(r[6], Q), r[4], r[5])[0] - r[3]) for r in rs])
-        out.points[k] = TriangulatedKeypoint(
-            index=k, point=Q, covariance=cov, frames=fids, ray_distances=dists, reprojection_px=reproj,
-            widest_angle_deg=float(ray_angles_deg(D).max()),
-        )
+        out.points[k] = TriangulatedKeypoint(index=k, point=Q, covariance=cov, frames=fids, ray_distances=dists,
+                                             reprojection_px=reproj, widest_angle_deg=float(ray_angles_deg(D).max()))
     return out

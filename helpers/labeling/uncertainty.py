@@ -169,7 +169,7 @@ def next_frame_to_annotate(labels: LabelSet, cameras: Mapping[int, io.Camera], s
     For refined labels (maximum likelihood), clicking frame c adds the Fisher information of every keypoint
     visible there (:func:`ml_pose_covariance`). For Horn's labels (``refined=False``), clicking frame c adds,
     for every triangulated keypoint visible in c, one more ray to its triangulation; the point covariances
-    shrink (:func:`.triangulation.triangulation_covariance`), the Horn pose covariance with them
+    shrink (:func:`.triangulation_quality.triangulation_covariance`), the Horn pose covariance with them
     (:func:`linear_pose_covariance`). Either way the score is the mean predicted pixel uncertainty over the
     video (click noise only). Returns the current value ``{"frame": None, "sigma_px_after": now}`` and then
     the ``top`` frames as ``{"frame", "sigma_px_after", "reduction_px"}``, best first.

@@ -14,9 +14,11 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..core.geometry import as_camera_matrix, pixel_rays, project_points, transform_points
+from ..core.masks import mask_bbox
 from ..core.raycast import RayCaster
 
-__all__ = ["SELF_OCCLUSION_EPS", "FACING_MIN", "DEPTH_TOL", "MeshCaster", "keypoint_visibility", "render_object"]
+__all__ = ["SELF_OCCLUSION_EPS", "FACING_MIN", "DEPTH_TOL", "MeshCaster", "keypoint_visibility", "render_object",
+           "exact_masks"]
 
 #: A keypoint is self-occluded when the mesh is hit more than this (m) before it along the camera ray.
 SELF_OCCLUSION_EPS = 0.003
@@ -159,3 +161,23 @@ def render_object(caster: MeshCaster, T_cam_obj, K, dist, image_size: tuple[int,
     z = np.where(np.isfinite(hit), hit * d_cam[:, 2], 0.0)
     out[y0 : y1 + 1, x0 : x1 + 1] = z.reshape(y1 - y0 + 1, x1 - x0 + 1)
     return out
+
+
+def exact_masks(caster: MeshCaster, T_cam_obj, K, dist, image_size: tuple[int, int], uv_hull=None, depth=None):
+    """The model's exact silhouette and its visible part in one frame, by ray casting (BOP's ``mask/`` and
+    ``mask_visib/``): (full (H, W) bool, visible (H, W) bool, their scene_gt_info.json entries).
+
+    ``depth`` (H, W) m, the measured depth or None: a pixel is hidden where it is more than DEPTH_TOL in front
+    of the model; ``uv_hull`` as for :func:`render_object`.
+    """
+    rd = render_object(caster, T_cam_obj, K, dist, image_size, uv_hull)
+    full = rd > 0
+    visib = full.copy()
+    valid = full.copy()
+    if depth is not None:
+        valid = full & (depth > 0)
+        visib = full & ~((depth > 0) & (depth < rd - DEPTH_TOL))
+    n_all, n_vis = int(full.sum()), int(visib.sum())
+    info = {"bbox_visib": mask_bbox(visib), "px_count_all": n_all, "px_count_valid": int(valid.sum()),
+            "px_count_visib": n_vis, "visib_fract": float(n_vis / n_all) if n_all else 0.0}
+    return full, visib, info
