@@ -105,24 +105,19 @@ def _fresh(path: Path) -> Path:
     return path
 
 
-class _Timer:
-    """Stage timings: ``with timer.stage(name):`` appends (name, seconds, note) to ``rows`` and prints them."""
-
-    def __init__(self):
-        self.rows: list[tuple[str, float, str]] = []
-
-    @contextmanager
-    def stage(self, name: str):
-        t0, status = time.perf_counter(), "done"
-        print(f"[{name}] ...", flush=True)
-        try:
-            yield
-        except BaseException as exc:
-            status = f"failed: {exc}"
-            raise
-        finally:
-            self.rows.append((name, time.perf_counter() - t0, "" if status == "done" else status))
-            print(f"[{name}] {status} in {time.perf_counter() - t0:.1f} s", flush=True)
+@contextmanager
+def _timed(rows: list[tuple[str, float, str]], name: str):
+    """Time one stage: appends (name, seconds, note) to ``rows`` and prints its start and end."""
+    t0, status = time.perf_counter(), "done"
+    print(f"[{name}] ...", flush=True)
+    try:
+        yield
+    except BaseException as exc:
+        status = f"failed: {exc}"
+        raise
+    finally:
+        rows.append((name, time.perf_counter() - t0, "" if status == "done" else status))
+        print(f"[{name}] {status} in {time.perf_counter() - t0:.1f} s", flush=True)
 
 
 def _pct(a: np.ndarray, q: float) -> float:
@@ -215,10 +210,8 @@ def _label_errors(video: Path, labels: Path) -> dict:
     """Label error against the twin's exact labels: px over every frame and keypoint, and T_marker_obj."""
     gt_k = io.read_scene_kpts(video / "scene_kpts.json")
     est_k = io.read_scene_kpts(labels / "scene_kpts.json")
-    errs = []
-    for fid, rows in est_k.items():
-        if fid in gt_k:
-            errs.append(np.linalg.norm(rows[0]["keypoints"][:, :2] - gt_k[fid][0]["keypoints"][:, :2], axis=1))
+    errs = [np.linalg.norm(rows[0]["keypoints"][:, :2] - gt_k[fid][0]["keypoints"][:, :2], axis=1)
+            for fid, rows in est_k.items() if fid in gt_k]
     e = np.concatenate(errs) if errs else np.zeros(0)
     row = {"frames": len(errs), "median_px": _pct(e, 50), "p95_px": _pct(e, 95), "max_px": float(e.max(initial=0))}
     twin_gt = video / "twin_gt.json"
@@ -364,15 +357,14 @@ def run_demo(cfg: DemoConfig) -> dict:
         from .twin import ensure_samples
 
         ensure_samples()
-    timer = _Timer()
-    results: dict = {}
     from tqdm.auto import tqdm
 
+    results, timings = {}, []
     for name, func in tqdm(STAGES, desc="demo", unit="stage"):
-        with timer.stage(name):
+        with _timed(timings, name):
             results[name] = func(cfg, out)
     figures = make_figures(cfg, out, results, ESTIMATES)
-    report = write_report(out, results, timer.rows, figures, [n for n, _ in STAGES])
+    report = write_report(out, results, timings, figures, [n for n, _ in STAGES])
     summary = {k: {a: b for a, b in v.items() if a != "tables"} for k, v in results.items()}  # figures, no tables
     io.write_json(out / "demo_summary.json", json.loads(json.dumps(summary, default=str)), overwrite=True)
     print()
@@ -419,11 +411,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.segments and len(a.segments) != len(a.videos):
         raise ValueError(f"give one --segments entry per --videos folder ('-' for a whole video); got "
                          f"{len(a.segments)} for {len(a.videos)}")
-    names = ("out", "calibration", "videos", "clicks", "segments", "mesh", "keypoints", "validation", "test",
-             "checkpoints", "pattern", "square_mm", "train", "n_composites", "seed")
-    cfg = DemoConfig(**{k: getattr(a, k) for k in names}, samples=not own)
     try:
-        run_demo(cfg)
+        run_demo(DemoConfig(**vars(a), samples=not own))
     except StageInputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -212,13 +212,6 @@ def train_mix(scenes: dict, mix: str, out, obj_id: int = OBJ_ID, final: bool = F
     return Path(out)
 
 
-def _visible_fraction(data: Path, obj_id: int) -> dict:
-    """{frame id: visib_fract} of ``obj_id`` from the real scene's scene_gt_info.json."""
-    gt = json.loads((data / "scene_gt.json").read_text())
-    info = json.loads((data / "scene_gt_info.json").read_text())
-    return {int(k): i["visib_fract"] for k, rows in gt.items() for g, i in zip(rows, info[k]) if g["obj_id"] == obj_id}
-
-
 def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_visible: float = 0.5) -> dict:
     """Predict + PnP on ``scene`` (``python -m helpers estimate --checkpoint``), then score it.
 
@@ -228,7 +221,10 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     whose detected box overlaps the true box by IoU >= 0.5) and ``pck10_true_box`` (the hourglass cropping at the
     true box: the keypoints alone), with the counts.
     """
+    from .networks.checkpoint import load_models
     from .networks.data import read_labelled_frames
+    from .networks.evaluation import evaluate_scene as keypoint_errors
+    from .networks.predict import predict_frame
     from .pose.metrics import evaluate_scene as evaluate_poses
     from .pose.metrics import model_points, read_bop_results, summarize
 
@@ -239,15 +235,23 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     if rc:
         raise RuntimeError(f"estimate failed on {scene} (exit code {rc})")
     preds = {f: r[0] for f, r in io.read_scene_kpts(pipeline.predictions_path(out_csv)).items() if r}
-    visib = _visible_fraction(data, obj_id)
+    gt, info = (json.loads((data / name).read_text()) for name in ("scene_gt.json", "scene_gt_info.json"))
+    visib = {int(k): i["visib_fract"] for k, rows in gt.items() for g, i in zip(rows, info[k]) if g["obj_id"] == obj_id}
     items = [it for it in read_labelled_frames([scene], obj_id=obj_id)
              if it.frame_id in preds and visib.get(it.frame_id, 0.0) >= min_visible]
     half = {it.frame_id for it in items}
-    errs, errs_true_box, iou = _keypoint_scores(checkpoint, items, preds)
+    scored = keypoint_errors(scene, {f: preds[f] for f in half}, obj_id=obj_id)  # self-visible keypoints, px
+    errs, iou = scored["errors"], scored["iou"]
+    det, hg = load_models(checkpoint)
+    errs_true_box = []  # the hourglass cropping at the true box: the keypoints alone
+    for it in items:
+        v = it.keypoints[:, 2] > 0
+        uv = predict_frame(io.read_image(it.rgb_path), det, hg, bbox=it.bbox)["keypoints"][:, :2]
+        errs_true_box.append(np.linalg.norm(uv[v] - it.keypoints[v, :2], axis=1))
+    errs_true_box = np.concatenate(errs_true_box)
     bop = io.BopScene(scene)
-    mesh = io.read_mesh(data / "models" / f"obj_{obj_id:06d}.ply")
-    pts = model_points(mesh)
-    diameter = float(io.read_json(data / "models" / "models_info.json")[str(obj_id)]["diameter"]) / io.MM_PER_M
+    pts = model_points(io.read_mesh(data / "models" / f"obj_{obj_id:06d}.ply"))
+    diameter = io.read_models_info(data / "models" / "models_info.json")[obj_id]["diameter"]
     rows = read_bop_results(out_csv)
     every = summarize(evaluate_poses(rows, bop, pts, obj_id=obj_id), diameter)
     visible = summarize(evaluate_poses(rows, bop, pts, obj_id=obj_id, frame_ids=sorted(half)), diameter)
@@ -258,26 +262,6 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
             "median_t_cm": 100 * every["median_t"], "median_r_deg": every["median_r"], "n_failed": every["n_failed"]}
 
 
-def _keypoint_scores(checkpoint, items, preds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Over the labelled ``items``: pixel errors of the self-visible keypoints as predicted (``preds``, the
-    predictions file's rows), the same when the hourglass crops at the true box (the keypoints alone), and
-    each frame's IoU of the detected box with the true one."""
-    from .networks.checkpoint import load_models
-    from .networks.evaluation import box_iou
-    from .networks.predict import predict_frame
-
-    det, hg = load_models(checkpoint)
-    errs, errs_true_box, iou = [], [], []
-    for it in items:
-        v = it.keypoints[:, 2] > 0
-        predicted = np.asarray(preds[it.frame_id]["keypoints"])[:, :2]
-        at_true_box = predict_frame(io.read_image(it.rgb_path), det, hg, bbox=it.bbox)["keypoints"][:, :2]
-        errs.append(np.linalg.norm(predicted[v] - it.keypoints[v, :2], axis=1))
-        errs_true_box.append(np.linalg.norm(at_true_box[v] - it.keypoints[v, :2], axis=1))
-        iou.append(box_iou(preds[it.frame_id]["bbox"], it.bbox))
-    return np.concatenate(errs), np.concatenate(errs_true_box), np.asarray(iou)
-
-
 def format_scores(scores: dict[str, dict]) -> str:
     """A table of :func:`evaluate`'s figures, one row per network (mix)."""
     head = (f"{'networks':<24} {'ADD-0.1d':>9} {'(>=1/2 vis)':>11} {'PCK@10px':>9} {'PCK@5px':>8} {'IoU>=0.5':>9} "
@@ -286,8 +270,7 @@ def format_scores(scores: dict[str, dict]) -> str:
     for name, s in scores.items():
         lines.append(f"{name:<24} {100 * s['add']:>8.1f}% {100 * s['add_visible']:>10.1f}% {100 * s['pck10']:>8.1f}% "
                      f"{100 * s['pck5']:>7.1f}% {100 * s['iou50']:>8.1f}% {100 * s['pck10_true_box']:>14.1f}% "
-                     f"{s['median_t_cm']:>7.2f}cm "
-                     f"{s['median_r_deg']:>7.2f}deg")
+                     f"{s['median_t_cm']:>7.2f}cm {s['median_r_deg']:>7.2f}deg")
     n = next(iter(scores.values()))
     lines.append(f"({n['n_frames']} frames, {n['n_visible']} at least half visible, {n['n_keypoints']} keypoints)")
     return "\n".join(lines)
@@ -352,8 +335,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{mix}: reusing the networks in {ckpt} (--overwrite retrains them)")
         else:
             train_mix(scenes, mix, ckpt, overwrite=a.overwrite)
-        tuning[mix] = evaluate(ckpt, scenes["tune"], a.out / "networks" / mix / "tune_pnp.csv", a.data)
-        scores[mix] = evaluate(ckpt, scenes["test"], a.out / "networks" / mix / "test_pnp.csv", a.data)
+        tuning[mix] = evaluate(ckpt, scenes["tune"], ckpt / "tune_pnp.csv", a.data)
+        scores[mix] = evaluate(ckpt, scenes["test"], ckpt / "test_pnp.csv", a.data)
     if tuning:
         print("tuning arrangement (click labels; the mixes are compared here):\n" + format_scores(tuning))
     final = a.final

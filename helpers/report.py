@@ -126,8 +126,7 @@ def make_figures(cfg, out: Path, results: dict, estimates: dict[str, str]) -> li
             fig, ax = plt.subplots(figsize=(6, 2.6))
             ax.bar(np.arange(errs.size), errs)
             ax.axhline(intr.rms or 0, color="k", ls="--", label=f"overall RMS {intr.rms:.3f} px")
-            ax.set_xlabel("calibration view")
-            ax.set_ylabel("RMS reprojection error (px)")
+            ax.set(xlabel="calibration view", ylabel="RMS reprojection error (px)")
             ax.legend()
             save(fig, "01_calibration", "Calibration: per-view reprojection error")
     if "marker-poses" in results and cfg.videos:
@@ -139,10 +138,8 @@ def make_figures(cfg, out: Path, results: dict, estimates: dict[str, str]) -> li
                       is not None])
         if len(c):
             ax.plot(c[:, 0], c[:, 1], c[:, 2], ".-")
-        ax.set_title(f"camera centres in the marker frame ({video.name})")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.set_zlabel("z (m)")
+        ax.set(title=f"camera centres in the marker frame ({video.name})", xlabel="x (m)", ylabel="y (m)",
+               zlabel="z (m)")
         save(fig, "02_trajectory", "Marker poses: the camera trajectory")
     if "label" in results and cfg.videos:
         scene = io.BopScene(out / "labels" / Path(cfg.videos[0]).name)
@@ -169,9 +166,7 @@ def make_figures(cfg, out: Path, results: dict, estimates: dict[str, str]) -> li
             data = np.genfromtxt(p, delimiter=",", names=True)
             ax.plot(data["step"], data["train_loss"], label="train loss")
             ax.plot(data["step"], data["val_loss"], label="validation loss")
-            ax.set_yscale("log")
-            ax.set_xlabel("step")
-            ax.set_title(kind)
+            ax.set(yscale="log", xlabel="step", title=kind)
             ax.legend()
         save(fig, "05_training", "Networks: training and validation loss of the shipped checkpoints")
     if "estimate" in results and cfg.validation:

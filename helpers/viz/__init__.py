@@ -11,9 +11,10 @@ from .figures import (  # noqa: F401
     draw_axes,
     draw_bbox,
     draw_keypoints,
+    draw_pose_outlines,
     image_grid,
     keypoint_colors,
     new_scene,
+    pose_outline,
     save_html,
 )
-from .pose_figure import draw_pose_outlines, pose_outline  # noqa: F401

@@ -30,39 +30,26 @@ def _image_transform(ax):
     return ax.transData, im.get_extent(), (w, h)
 
 
-def _data_to_pixel(xy, extent, size):
-    left, right, bottom, top = extent
-    w, h = size
-    # extent spans the outer edges of the pixels, so the centres sit half a pixel inside
-    u = (xy[:, 0] - left) / (right - left) * w - 0.5
-    v = (xy[:, 1] - top) / (bottom - top) * h - 0.5
-    return np.c_[u, v]
-
-
-def _pixel_to_data(uv, extent, size):
-    left, right, bottom, top = extent
-    w, h = size
-    x = left + (uv[:, 0] + 0.5) / w * (right - left)
-    y = top + (uv[:, 1] + 0.5) / h * (bottom - top)
-    return np.c_[x, y]
-
-
 def canvas_to_image(ax, xy_canvas) -> np.ndarray:
     """Canvas positions (N, 2) figure px (top-left origin, y down) -> image pixels (u, v) (N, 2) of ``ax``'s image.
 
     Works at any figure size, margins and axes limits (zoom, pan), and for any ``imshow`` extent.
     """
     xy = np.asarray(xy_canvas, float).reshape(-1, 2)
-    trans, extent, size = _image_transform(ax)
+    trans, (left, right, bottom, top), (w, h) = _image_transform(ax)
     display = np.c_[xy[:, 0], ax.figure.bbox.height - xy[:, 1]]  # matplotlib's display y points up
-    return _data_to_pixel(trans.inverted().transform(display), extent, size)
+    x, y = trans.inverted().transform(display).T
+    # extent spans the outer edges of the pixels, so the centres sit half a pixel inside
+    return np.c_[(x - left) / (right - left) * w - 0.5, (y - top) / (bottom - top) * h - 0.5]
 
 
 def image_to_canvas(ax, uv) -> np.ndarray:
     """Image pixels (u, v) (N, 2) -> canvas positions (N, 2) figure px (top-left origin, y down); inverse of above."""
     uv = np.asarray(uv, float).reshape(-1, 2)
-    trans, extent, size = _image_transform(ax)
-    display = trans.transform(_pixel_to_data(uv, extent, size))
+    trans, (left, right, bottom, top), (w, h) = _image_transform(ax)
+    x = left + (uv[:, 0] + 0.5) / w * (right - left)
+    y = top + (uv[:, 1] + 0.5) / h * (bottom - top)
+    display = trans.transform(np.c_[x, y])
     return np.c_[display[:, 0], ax.figure.bbox.height - display[:, 1]]
 
 
@@ -172,6 +159,5 @@ class ClickTool:
         return self.saved
 
 
-def click_tool(session, images, out_path, names=None, **kwargs) -> ClickTool:
-    """Open the click tool on ``session`` (see ``ClickTool``); in JupyterLab run ``%matplotlib widget`` first."""
-    return ClickTool(session, images, out_path, names=names, **kwargs)
+#: open the click tool on a session; in JupyterLab run ``%matplotlib widget`` first
+click_tool = ClickTool

@@ -1,4 +1,5 @@
-"""Figures: matplotlib overlays on images, and meshcat 3D scenes that can be saved as standalone HTML.
+"""Figures: matplotlib overlays on images (the pose figure of notebook 06 among them), and meshcat 3D scenes that
+can be saved as standalone HTML.
 
 meshcat's server runs without a browser, so the same cells run in CI; ``save_html`` packs a scene (viewer code
 included) into one file that any browser opens offline.
@@ -8,26 +9,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from ..core.geometry import as_camera_matrix, as_pixels, as_points, as_transform, project_points, transform_points
 from ..core.io import atomic_write_text
 
-__all__ = [
-    "keypoint_colors",
-    "draw_keypoints",
-    "draw_bbox",
-    "draw_axes",
-    "image_grid",
-    "new_scene",
-    "add_frustum",
-    "add_points",
-    "add_rays",
-    "add_mesh",
-    "add_triad",
-    "add_trajectory",
-    "save_html",
-]
+__all__ = ["keypoint_colors", "draw_keypoints", "draw_bbox", "draw_axes", "image_grid", "new_scene", "add_frustum",
+           "add_points", "add_rays", "add_mesh", "add_triad", "add_trajectory", "save_html",
+           "pose_outline", "draw_pose_outlines"]
 
 
 # --------------------------------------------------------------------------- matplotlib
@@ -41,17 +31,15 @@ def keypoint_colors(n: int) -> np.ndarray:
     return np.array([cmap(i % 20)[:3] for i in range(n)])
 
 
-def draw_keypoints(ax, uv, visible=None, names=None, size: float = 30, marker: str = "o", label: str | None = None,
-                   colors=None):
-    """Scatter keypoints ``uv`` (N, 2) px on a matplotlib axis; invisible ones (``visible`` (N,) falsy) hollow."""
+def draw_keypoints(ax, uv, visible=None, names=None, size: float = 30):
+    """Scatter keypoints ``uv`` (N, 2) px on a matplotlib axis, colored by index; invisible ones (``visible`` (N,)
+    falsy) hollow."""
     uv = as_pixels(uv)
-    n = uv.shape[0]
-    colors = keypoint_colors(n) if colors is None else np.broadcast_to(np.asarray(colors, float), (n, 3))
-    vis = np.ones(n, bool) if visible is None else np.asarray(visible).astype(bool).reshape(-1)
-    ax.scatter(uv[vis, 0], uv[vis, 1], s=size, c=colors[vis], marker=marker, edgecolors="k", linewidths=0.6,
-               label=label)
+    colors = keypoint_colors(len(uv))
+    vis = np.ones(len(uv), bool) if visible is None else np.asarray(visible).astype(bool).reshape(-1)
+    ax.scatter(uv[vis, 0], uv[vis, 1], s=size, c=colors[vis], marker="o", edgecolors="k", linewidths=0.6)
     if (~vis).any():
-        ax.scatter(uv[~vis, 0], uv[~vis, 1], s=size, facecolors="none", edgecolors=colors[~vis], marker=marker,
+        ax.scatter(uv[~vis, 0], uv[~vis, 1], s=size, facecolors="none", edgecolors=colors[~vis], marker="o",
                    linewidths=1.2)
     if names is not None:
         for (u, v), name in zip(uv, names):
@@ -104,6 +92,63 @@ def image_grid(images, titles=None, cols: int = 4, size: float = 3.0):
     return fig, axes
 
 
+# --------------------------------------------------------------------------- the pose figure of notebook 06
+
+
+#: Outline colors by method name (others cycle through matplotlib's defaults); the ground truth is drawn in each panel.
+OUTLINE_COLORS = {"gt": "lime", "pnp": "deepskyblue", "horn": "magenta", "horn+icp": "orange"}
+
+
+def pose_outline(T_cam_obj, model_points, K, dist=None) -> np.ndarray:
+    """The convex hull (M, 2) px of the model points (N, 3, object frame) projected under ``T_cam_obj``: the
+    object's silhouette outline (the paper's hull mask), closed (first point repeated); (0, 2) if none in front."""
+    uv = project_points(transform_points(T_cam_obj, model_points), K, dist, behind="nan")
+    uv = uv[np.isfinite(uv).all(axis=1)]
+    if len(uv) < 3:
+        return np.zeros((0, 2))
+    hull = cv2.convexHull(uv.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    return np.vstack([hull, hull[:1]])
+
+
+def draw_pose_outlines(image, K, model_points, poses: dict, T_gt=None, dist=None, margin_px: int = 40,
+                       titles: dict | None = None, size: float = 3.2):
+    """One panel per estimate: the image cropped around the object, the estimate's outline over the ground truth's.
+
+    ``image`` (H, W, 3) RGB with its camera ``K``, ``dist``; ``model_points`` (N, 3) metres, object frame (e.g.
+    mesh vertices); ``poses`` {method name: T_cam_obj (4, 4) or None (no pose: the panel says so)}, e.g. PnP,
+    HORN, HORN+ICP; ``T_gt`` (4, 4) ground truth, drawn in green in every panel (its extent sets the crop), or
+    None; ``titles`` {method name: panel title} (default the name). Returns the matplotlib figure.
+    """
+    import matplotlib.pyplot as plt
+
+    outlines = {name: None if T is None else pose_outline(T, model_points, K, dist) for name, T in poses.items()}
+    gt = None if T_gt is None else pose_outline(T_gt, model_points, K, dist)
+    pts = [o for o in [gt, *outlines.values()] if o is not None and len(o)]
+    H, W = image.shape[:2]
+    if pts:
+        lo = np.clip(np.min(np.vstack(pts), axis=0) - margin_px, 0, [W - 1, H - 1])
+        hi = np.clip(np.max(np.vstack(pts), axis=0) + margin_px, 0, [W - 1, H - 1])
+    else:
+        lo, hi = np.zeros(2), np.array([W - 1, H - 1])
+    fig, axes = plt.subplots(1, max(len(poses), 1), figsize=(size * max(len(poses), 1), size), squeeze=False)
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, (ax, (name, o)) in enumerate(zip(axes[0], outlines.items())):
+        ax.imshow(image)
+        if gt is not None and len(gt):
+            ax.plot(gt[:, 0], gt[:, 1], color=OUTLINE_COLORS["gt"], lw=1.5, label="ground truth")
+        if o is not None and len(o):
+            ax.plot(o[:, 0], o[:, 1], color=OUTLINE_COLORS.get(name.lower(), cycle[i % len(cycle)]), lw=1.5,
+                    ls="--", label=name)
+        title = (titles or {}).get(name, name)
+        ax.set_title(title if o is not None else f"{title}: no pose", fontsize=9)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(hi[1], lo[1])
+        ax.legend(loc="lower right", fontsize=7)
+        ax.axis("off")
+    fig.tight_layout()
+    return fig
+
+
 # --------------------------------------------------------------------------- meshcat
 
 
@@ -114,11 +159,11 @@ def _hex(color) -> int:
     return (r << 16) | (g << 8) | b
 
 
-def new_scene(zmq_url: str | None = None):
+def new_scene():
     """A fresh meshcat Visualizer (starts a local server; no browser needed) with the scene cleared."""
     import meshcat
 
-    vis = meshcat.Visualizer(zmq_url=zmq_url) if zmq_url else meshcat.Visualizer()
+    vis = meshcat.Visualizer()
     vis.delete()
     return vis
 
@@ -136,7 +181,8 @@ def add_frustum(vis, name: str, T_world_cam, K, image_size=(640, 480), depth: fl
     for i in range(4):
         segs += [np.zeros(3), base[i], base[i], base[(i + 1) % 4]]
     # a short tick marks the image's top edge (v = 0) so the camera's roll is readable
-    segs += [base[0] * 0.5 + base[1] * 0.5, (base[0] * 0.5 + base[1] * 0.5) * 1.0 + [0, -depth * 0.2, 0]]
+    top = 0.5 * (base[0] + base[1])
+    segs += [top, top + [0, -depth * 0.2, 0]]
     pts = np.asarray(segs).T.astype(np.float32)
     vis[name].set_object(mg.LineSegments(mg.PointsGeometry(pts), mg.LineBasicMaterial(color=_hex(color))))
     vis[name].set_transform(as_transform(T_world_cam, "T_world_cam"))
@@ -162,9 +208,7 @@ def add_rays(vis, name: str, origins, directions, length: float = 1.0, color=(1.
     d = as_points(directions, "directions")
     if o.shape != d.shape:
         raise ValueError(f"origins and directions must have the same shape; got {o.shape} and {d.shape}")
-    pts = np.empty((2 * len(o), 3))
-    pts[0::2] = o
-    pts[1::2] = o + length * d
+    pts = np.stack([o, o + length * d], axis=1).reshape(-1, 3)  # segment i: origin i -> its end
     vis[name].set_object(mg.LineSegments(mg.PointsGeometry(pts.T.astype(np.float32)),
                                          mg.LineBasicMaterial(color=_hex(color))))
     return vis[name]
