@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from .capture import render_calibration, render_scene
-from .objects import background_files, load_object, obj_id_from_name, write_model_files
+from .objects import load_object, obj_id_from_name, write_model_files
 from .scene import SETTINGS, committed_object, positive_int
 
 __all__ = ["main", "main_renders"]
@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--obj-id", type=int, default=None,
                     help="BOP object id of the rendered object (default: from a mesh named obj_NNNNNN.*, else 1)")
     ap.add_argument("--calibration", type=int, default=0, help="also render N board-only images to OUT/calibration")
-    ap.add_argument("--motion-blur", type=float, default=None, help="exposure as a fraction of a frame (default 0)")
+    ap.add_argument("--motion-blur", type=float, default=0.0, help="exposure as a fraction of a frame (default 0)")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing scene")
     a = ap.parse_args(argv)
     if a.setting not in SETTINGS:
@@ -42,18 +42,14 @@ def main(argv: list[str] | None = None) -> int:
         if named is not None and a.obj_id != named:
             raise ValueError(f"--obj-id {a.obj_id} contradicts the mesh file name {Path(a.mesh).name} (object "
                              f"{named}); drop --obj-id or rename the file")
-    setting = SETTINGS[a.setting]
-    if a.motion_blur is not None:
-        if a.motion_blur < 0:
-            raise ValueError(f"--motion-blur must be >= 0; got {a.motion_blur}")
-        setting = replace(setting, motion_blur=a.motion_blur)
+    if a.motion_blur < 0:
+        raise ValueError(f"--motion-blur must be >= 0; got {a.motion_blur}")
+    setting = replace(SETTINGS[a.setting], motion_blur=a.motion_blur)  # every setting's own is 0
     out = Path(a.out)
     if a.mesh is not None:
         obj = load_object(a.mesh, a.keypoints, obj_id=a.obj_id)
     else:
         obj = committed_object() if a.obj_id is None else replace(committed_object(), obj_id=a.obj_id)
-    if a.backgrounds is not None:
-        background_files(a.backgrounds)
     t0 = time.perf_counter()
     render_scene(out, setting, a.seed, a.frames, obj=obj, backgrounds=a.backgrounds, overwrite=a.overwrite,
                  progress=True)

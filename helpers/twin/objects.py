@@ -1,13 +1,12 @@
 """The synthetic twin's assets: a procedural hand tool, its 20 surface keypoints, the model files and the
-textures of tables and surroundings.
+textures of tables and surroundings, the test videos' held-out ones included.
 
 The default object is a hand tool in the spirit of the paper's drywall cutout tool (Section IV): a lathe-turned
 motor body with a bit, collet and rear cap, plus a switch block, a depth-guide plate and a cord that break its
 rotational symmetry. Any PLY/OBJ mesh can replace it (:func:`load_object`).
 
-Keypoints are chosen by farthest-point sampling on the surface ("evenly distributed on all faces", Section
-III-A), among surface points that can be seen from outside and whose neighbourhood is locally flat, so that a
-keypoint never sits on a crease or a hidden, embedded face.
+Keypoints are farthest-point samples of the visible, locally flat surface ("evenly distributed on all faces",
+Section III-A; :func:`surface_keypoints`).
 
 Units: metres in memory; the files written by :func:`write_model_files` are in millimetres (BOP).
 """
@@ -25,25 +24,10 @@ import trimesh
 
 from ..core import io
 from ..core.raycast import RayCaster
-from .held_out import HELD_OUT_TEXTURES, held_out_texture
 
-__all__ = [
-    "TwinObject",
-    "make_tool_mesh",
-    "face_albedo",
-    "surface_keypoints",
-    "models_info_entry",
-    "load_object",
-    "default_object",
-    "write_model_files",
-    "MODEL_FILES",
-    "N_KEYPOINTS",
-    "obj_id_from_name",
-    "load_texture",
-    "texture_names",
-    "background_files",
-    "sample_texture",
-]
+__all__ = ["TwinObject", "make_tool_mesh", "face_albedo", "surface_keypoints", "models_info_entry", "load_object",
+           "default_object", "write_model_files", "MODEL_FILES", "N_KEYPOINTS", "obj_id_from_name", "load_texture",
+           "texture_names", "background_files", "sample_texture", "HELD_OUT_TEXTURES", "held_out_texture"]
 
 #: The model files of object ``obj_id`` inside a models folder.
 MODEL_FILES = ("obj_{:06d}.ply", "models_info.json", "obj_{:06d}_keypoints.json", "obj_{:06d}.pp")
@@ -53,23 +37,9 @@ N_KEYPOINTS = 20
 
 @dataclass
 class TwinObject:
-    """An object the twin can render.
-
-    Attributes
-    ----------
-    mesh : trimesh.Trimesh
-        Triangles in the object frame, metres.
-    albedo : (F, 3) float32
-        Linear reflectance of each face in [0, 1].
-    keypoints : (K, 3) float
-        Keypoints in the object frame, metres.
-    keypoint_normals : (K, 3) float
-        Outward unit surface normals at the keypoints.
-    names : list of str
-        Keypoint names (kp00, kp01, ...).
-    obj_id : int
-        BOP object id.
-    """
+    """An object the twin can render: ``mesh`` (object frame, metres), ``albedo`` (F, 3) float32 (linear
+    reflectance of each face in [0, 1]), ``keypoints`` (K, 3) (object frame, metres), ``keypoint_normals`` (K, 3)
+    (outward unit surface normals), keypoint ``names`` (kp00, kp01, ...) and the BOP ``obj_id``."""
 
     mesh: trimesh.Trimesh
     albedo: np.ndarray
@@ -96,63 +66,35 @@ def _srgb8(rgb) -> np.ndarray:
 
 def _colored(mesh: trimesh.Trimesh, face_rgb: np.ndarray) -> trimesh.Trimesh:
     """Unmerge vertices so each face carries its own color exactly (BOP PLYs store vertex colors)."""
-    mesh = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
     v = mesh.vertices[mesh.faces].reshape(-1, 3)
     f = np.arange(len(v)).reshape(-1, 3)
     cols = np.repeat(np.asarray(face_rgb, dtype=np.uint8), 3, axis=0)
     return trimesh.Trimesh(v, f, vertex_colors=cols, process=False)
 
 
-def make_tool_mesh(sections: int = 96) -> trimesh.Trimesh:
+def make_tool_mesh() -> trimesh.Trimesh:
     """The default object: a procedural drywall-cutout-style hand tool, about 27 cm long, metres.
 
     The body axis is the object's z axis (bit towards -z), the switch block sits on +x, the depth-guide plate on
-    -x; the origin is the centre of the bounding box. Faces carry colors as vertex colors (sRGB).
-
-    Parameters
-    ----------
-    sections : int
-        Facets around the axis of the lathe-turned parts.
-
-    Returns
-    -------
-    trimesh.Trimesh
-        About 3000 faces, vertices unmerged so that colors change sharply between parts.
+    -x; the origin is the centre of the bounding box. About 3000 faces, 96 facets around the axis; colors are
+    vertex colors (sRGB) on unmerged vertices, so that they change sharply between parts.
     """
-    if int(sections) < 8:
-        raise ValueError(f"sections must be >= 8; got {sections}")
     # (radius, z) profile from the bit tip to the rear cap, metres.
-    profile = np.array(
-        [
-            [0.0, -0.136],
-            [0.0016, -0.136],
-            [0.0016, -0.112],  # bit
-            [0.0070, -0.112],
-            [0.0070, -0.098],  # collet nut
-            [0.0120, -0.097],
-            [0.0230, -0.084],  # nose taper
-            [0.0300, -0.082],
-            [0.0300, -0.064],  # collar
-            [0.0360, -0.062],
-            [0.0360, -0.035],
-            [0.0360, 0.030],  # motor body, front half (the label between -35 and +30 mm)
-            [0.0360, 0.040],
-            [0.0355, 0.046],  # a groove between the two shells
-            [0.0360, 0.052],
-            [0.0360, 0.062],
-            [0.0360, 0.080],  # motor body, rear half (the grip band between 62 and 80 mm)
-            [0.0360, 0.094],
-            [0.0330, 0.098],
-            [0.0330, 0.118],  # rear cap
-            [0.0200, 0.124],
-            [0.0, 0.125],
-        ]
-    )
-    lathe = trimesh.creation.revolve(profile, sections=int(sections))
+    profile = np.array([
+        [0.0, -0.136], [0.0016, -0.136], [0.0016, -0.112],  # bit
+        [0.0070, -0.112], [0.0070, -0.098],  # collet nut
+        [0.0120, -0.097], [0.0230, -0.084],  # nose taper
+        [0.0300, -0.082], [0.0300, -0.064],  # collar
+        [0.0360, -0.062], [0.0360, -0.035], [0.0360, 0.030],  # motor body, front half (the label, -35 to +30 mm)
+        [0.0360, 0.040], [0.0355, 0.046],  # a groove between the two shells
+        [0.0360, 0.052], [0.0360, 0.062], [0.0360, 0.080],  # motor body, rear half (the grip band, 62 to 80 mm)
+        [0.0360, 0.094], [0.0330, 0.098], [0.0330, 0.118],  # rear cap
+        [0.0200, 0.124], [0.0, 0.125],
+    ])
+    lathe = trimesh.creation.revolve(profile, sections=96)
     c = lathe.triangles_center
     z, ang = c[:, 2], np.arctan2(c[:, 1], c[:, 0])
-    rgb = np.empty((len(c), 3))
-    rgb[:] = _YELLOW
+    rgb = np.tile(_YELLOW, (len(c), 1))
     rgb[z < -0.097] = _STEEL
     rgb[(z >= -0.097) & (z < -0.062)] = _BLACK
     rgb[z > 0.096] = _BLACK
@@ -184,10 +126,7 @@ def make_tool_mesh(sections: int = 96) -> trimesh.Trimesh:
 
 def face_albedo(mesh: trimesh.Trimesh) -> np.ndarray:
     """Linear reflectance (F, 3) of each face from the mesh's colors; grey where it has none."""
-    try:
-        kind = mesh.visual.kind
-    except AttributeError:
-        kind = None
+    kind = getattr(mesh.visual, "kind", None)
     if kind in ("vertex", "face"):
         fc = np.asarray(mesh.visual.face_colors, dtype=np.float64)[:, :3] / 255.0
         return (fc**2.2).astype(np.float32)
@@ -204,75 +143,44 @@ def face_albedo(mesh: trimesh.Trimesh) -> np.ndarray:
 # --------------------------------------------------------------------------- keypoints
 
 
-def _tangent_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    a = np.cross(n, helper)
-    a /= np.linalg.norm(a, axis=1, keepdims=True)
-    return a, np.cross(n, a)
+def surface_keypoints(mesh: trimesh.Trimesh, n: int = N_KEYPOINTS, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` keypoints spread evenly over the visible surface of ``mesh`` (metres) by farthest-point sampling.
 
+    Candidates are 12000 random surface points (seeded) that (a) can be seen from outside the object (a ray from
+    the point escapes in some direction of its normal's hemisphere; points on faces buried inside another part do
+    not) and (b) lie on a locally flat patch of radius 3 mm (no crease, edge or part junction within it), so that
+    their depth and visibility are well defined in any image. The first keypoint is the candidate farthest from
+    the centroid; each next one is the candidate farthest from those chosen.
 
-def surface_keypoints(
-    mesh: trimesh.Trimesh, n: int = N_KEYPOINTS, seed: int = 0, n_candidates: int = 12000, flat_radius: float = 0.003
-) -> tuple[np.ndarray, np.ndarray]:
-    """``n`` keypoints spread evenly over the visible surface by farthest-point sampling.
-
-    Candidates are random surface points (seeded) that (a) can be seen from outside the object (a ray from the
-    point escapes in some direction of its normal's hemisphere; points on faces buried inside another part do
-    not) and (b) lie on a locally flat patch of radius ``flat_radius`` (no crease, edge or part junction
-    within it), so that their depth and visibility are well defined in any image. The first keypoint is the
-    candidate farthest from the centroid; each next one is the candidate farthest from those chosen.
-
-    Parameters
-    ----------
-    mesh : trimesh.Trimesh
-        Object mesh, metres.
-    n : int
-        Number of keypoints.
-    seed : int
-        Seed of the candidate sampling (the result is deterministic).
-    n_candidates : int
-        Surface points sampled before filtering.
-    flat_radius : float
-        Radius in metres of the neighbourhood that must be flat.
-
-    Returns
-    -------
-    points : (n, 3) float
-        Keypoints, metres, object frame.
-    normals : (n, 3) float
-        Outward unit normals at the keypoints.
+    Returns points (n, 3) (object frame, metres) and their outward unit normals (n, 3).
     """
     if int(n) <= 0:
         raise ValueError(f"n (number of keypoints) must be positive; got {n}")
-    if int(n_candidates) < int(n):
-        raise ValueError(f"n_candidates must be >= n ({n}); got {n_candidates}")
+    n_candidates, flat_radius = 12000, 0.003
     rng = np.random.default_rng(seed)
     areas = mesh.area_faces
     if areas.sum() <= 0:
         raise ValueError("mesh has zero surface area")
-    fid = rng.choice(len(areas), size=int(n_candidates), p=areas / areas.sum())
-    r1, r2 = rng.random(int(n_candidates)), rng.random(int(n_candidates))
+    fid = rng.choice(len(areas), size=n_candidates, p=areas / areas.sum())
+    r1, r2 = rng.random(n_candidates), rng.random(n_candidates)
     s = np.sqrt(r1)
     tri = mesh.triangles[fid]
     pts = tri[:, 0] * (1 - s)[:, None] + tri[:, 1] * (s * (1 - r2))[:, None] + tri[:, 2] * (s * r2)[:, None]
     nrm = mesh.face_normals[fid]
-    scale = float(mesh.scale)
-    eps = 1e-5 * max(scale, 1e-3)
-    # (a) seen from outside: some ray within the normal's hemisphere escapes the mesh
-    a, b = _tangent_basis(nrm)
-    dirs = [nrm]
-    for k in range(8):
-        th = 2 * np.pi * k / 8
-        dirs.append(0.6 * nrm + 0.8 * (np.cos(th) * a + np.sin(th) * b))
+    eps = 1e-5 * max(float(mesh.scale), 1e-3)
+    # (a) seen from outside: some ray within the normal's hemisphere escapes the mesh; (a, b) span the tangent plane
+    a = np.cross(nrm, np.where(np.abs(nrm[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]]))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(nrm, a)
     caster = RayCaster(mesh)
-    escapes = np.zeros(len(pts), dtype=bool)
-    for d in dirs:
-        escapes |= ~np.isfinite(caster.first_hit(pts + eps * nrm, d))
+    escapes = ~np.isfinite(caster.first_hit(pts + eps * nrm, nrm))
+    ring = 2 * np.pi * np.arange(8) / 8
+    for th in ring:
+        escapes |= ~np.isfinite(caster.first_hit(pts + eps * nrm, 0.6 * nrm + 0.8 * (np.cos(th) * a + np.sin(th) * b)))
     # (b) locally flat: rays cast back along -n from a ring around the point all hit its tangent plane
     lift = 2.0 * flat_radius
     flat = np.ones(len(pts), dtype=bool)
-    for k in range(8):
-        th = 2 * np.pi * k / 8
+    for th in ring:
         o = pts + flat_radius * (np.cos(th) * a + np.sin(th) * b) + lift * nrm
         t = caster.first_hit(o, -nrm)
         flat &= np.abs(t - lift) < 0.1 * flat_radius
@@ -289,40 +197,12 @@ def surface_keypoints(
     return pts[chosen].copy(), nrm[chosen].copy()
 
 
-def _closest_points_on_triangles(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """Closest point to ``p`` (3,) on each triangle (T, 3, 3) (Ericson, Real-Time Collision Detection 5.1.5)."""
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = (ab * ap).sum(1), (ac * ap).sum(1)
-    bp = p - b
-    d3, d4 = (ab * bp).sum(1), (ac * bp).sum(1)
-    cp = p - c
-    d5, d6 = (ab * cp).sum(1), (ac * cp).sum(1)
-    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
-    denom = va + vb + vc
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v = np.where(np.abs(denom) > 1e-30, vb / denom, 0.0)
-        w = np.where(np.abs(denom) > 1e-30, vc / denom, 0.0)
-        out = a + ab * v[:, None] + ac * w[:, None]  # inside the face
-        # regions of the vertices and edges
-        e_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-        out = np.where(e_ab[:, None], a + ab * (d1 / (d1 - d3))[:, None], out)
-        e_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-        out = np.where(e_ac[:, None], a + ac * (d2 / (d2 - d6))[:, None], out)
-        e_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
-        out = np.where(e_bc[:, None], b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None], out)
-    out = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, out)
-    out = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, out)
-    out = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, out)
-    return out
-
-
 def _keypoint_normals(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     """Normals (N, 3) of the faces nearest to ``points`` (N, 3), by brute force (no spatial index needed)."""
     tri = mesh.triangles
     out = np.empty((len(points), 3))
     for i, p in enumerate(np.asarray(points, dtype=np.float64)):
-        q = _closest_points_on_triangles(p, tri)
+        q = trimesh.triangles.closest_point(tri, np.tile(p, (len(tri), 1)))
         out[i] = mesh.face_normals[int(np.argmin(((q - p) ** 2).sum(1)))]
     return out
 
@@ -342,30 +222,20 @@ def models_info_entry(mesh: trimesh.Trimesh) -> dict:
     d = np.sqrt(((hull[:, None, :] - hull[None, :, :]) ** 2).sum(-1)).max()
     lo, hi = v.min(axis=0), v.max(axis=0)
     mm = io.MM_PER_M
-    return {
-        "diameter": float(d * mm),
-        "min_x": float(lo[0] * mm),
-        "min_y": float(lo[1] * mm),
-        "min_z": float(lo[2] * mm),
-        "size_x": float((hi - lo)[0] * mm),
-        "size_y": float((hi - lo)[1] * mm),
-        "size_z": float((hi - lo)[2] * mm),
-    }
+    return {"diameter": float(d * mm), **{f"min_{a}": float(lo[i] * mm) for i, a in enumerate("xyz")},
+            **{f"size_{a}": float((hi - lo)[i] * mm) for i, a in enumerate("xyz")}}
 
 
 def write_model_files(folder, obj: TwinObject, overwrite: bool = False) -> list[Path]:
-    """Write a BOP models folder for ``obj``: PLY (mm, vertex colors), models_info.json, keypoints JSON, .pp.
-
-    Returns the paths written.
-    """
+    """Write a BOP models folder for ``obj``: PLY (mm, vertex colors), models_info.json, keypoints JSON, .pp;
+    returns their paths."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     oid = int(obj.obj_id)
-    ply, info, kp_json, pp = (folder / f.format(oid) if "{" in f else folder / f for f in MODEL_FILES)
+    ply, info, kp_json, pp = (folder / f.format(oid) for f in MODEL_FILES)
     mesh_mm = obj.mesh.copy()
     mesh_mm.apply_scale(io.MM_PER_M)
-    data = mesh_mm.export(file_type="ply", encoding="binary")
-    io.atomic_write_bytes(ply, data, overwrite=overwrite)
+    io.atomic_write_bytes(ply, mesh_mm.export(file_type="ply", encoding="binary"), overwrite=overwrite)
     io.write_json(info, {str(oid): models_info_entry(obj.mesh)}, overwrite=overwrite)
     kp = io.Keypoints(points=obj.keypoints, names=list(obj.names), obj_id=oid)
     io.write_keypoints(kp_json, kp, overwrite=overwrite)
@@ -373,12 +243,11 @@ def write_model_files(folder, obj: TwinObject, overwrite: bool = False) -> list[
     return [ply, info, kp_json, pp]
 
 
-def default_object(seed: int = 0) -> TwinObject:
+def default_object() -> TwinObject:
     """The procedural tool (obj_id 1) with its 20 farthest-point keypoints, computed from scratch."""
     mesh = make_tool_mesh()
-    pts, nrm = surface_keypoints(mesh, N_KEYPOINTS, seed=seed)
-    names = [f"kp{i:02d}" for i in range(len(pts))]
-    return TwinObject(mesh=mesh, albedo=face_albedo(mesh), keypoints=pts, keypoint_normals=nrm, names=names, obj_id=1)
+    pts, nrm = surface_keypoints(mesh)
+    return TwinObject(mesh, face_albedo(mesh), pts, nrm, [f"kp{i:02d}" for i in range(len(pts))], obj_id=1)
 
 
 def obj_id_from_name(path) -> int | None:
@@ -387,9 +256,8 @@ def obj_id_from_name(path) -> int | None:
     return int(m.group(1)) if m else None
 
 
-def load_object(mesh_path, keypoints_path=None, obj_id: int | None = None, units: str = "mm",
-                seed: int = 0) -> TwinObject:
-    """Load any PLY/OBJ mesh (``units`` on disk, BOP: mm) as a twin object.
+def load_object(mesh_path, keypoints_path=None, obj_id: int | None = None) -> TwinObject:
+    """Load any PLY/OBJ mesh (mm on disk, as BOP's) as a twin object.
 
     ``obj_id`` defaults to the id in a BOP file name (``obj_000008.ply`` -> 8), else 1; an ``obj_id`` that
     contradicts the file name raises ValueError. Keypoints come from ``keypoints_path`` (a keypoints JSON or
@@ -402,21 +270,18 @@ def load_object(mesh_path, keypoints_path=None, obj_id: int | None = None, units
         obj_id = 1 if named is None else named
     elif named is not None and int(obj_id) != named:
         raise ValueError(f"obj_id {obj_id} contradicts the model file name {mesh_path.name} (object {named})")
-    mesh = io.read_mesh(mesh_path, units=units)
+    mesh = io.read_mesh(mesh_path)
     if not np.all(np.isfinite(mesh.vertices)):
         raise ValueError(f"{mesh_path} has non-finite vertices")
     if keypoints_path is not None:
         per_object = Path(keypoints_path).suffix.lower() == ".json" and isinstance(
             io.read_json(keypoints_path).get("keypoints"), dict)  # one file for many objects (LM-O's): pick ours
         kp = io.read_keypoints(keypoints_path, obj_id=int(obj_id) if per_object else None)
-        pts = kp.points
-        names = list(kp.names)
-        nrm = _keypoint_normals(mesh, pts)
+        pts, nrm, names = kp.points, _keypoint_normals(mesh, kp.points), list(kp.names)
     else:
-        pts, nrm = surface_keypoints(mesh, N_KEYPOINTS, seed=seed)
+        pts, nrm = surface_keypoints(mesh)
         names = [f"kp{i:02d}" for i in range(len(pts))]
-    return TwinObject(mesh=mesh, albedo=face_albedo(mesh), keypoints=pts, keypoint_normals=nrm, names=names,
-                      obj_id=int(obj_id))
+    return TwinObject(mesh, face_albedo(mesh), pts, nrm, names, obj_id=int(obj_id))
 
 
 # --------------------------------------------------------------------------- textures
@@ -429,14 +294,14 @@ _TINTS = {"brick": (0.85, 0.45, 0.32), "grass": (0.45, 0.75, 0.35), "gravel": (0
 
 
 def texture_names() -> list[str]:
-    """Names of the built-in textures: scikit-image's CC0 photos, procedural ones and the held-out ones of the test
-    videos (:mod:`.held_out`)."""
+    """Names of the built-in textures: scikit-image's CC0 photos, procedural ones and the held-out ones."""
     return list(_PHOTOS + _PROCEDURAL) + list(HELD_OUT_TEXTURES)
 
 
-def _smooth_noise(rng: np.random.Generator, size: int, scale: float) -> np.ndarray:
+def _noise(rng: np.random.Generator, size: int, sigma: float) -> np.ndarray:
+    """Smooth unit-variance noise (size, size), Gaussian-blurred white noise of scale ``sigma`` px."""
     n = rng.standard_normal((size, size)).astype(np.float32)
-    n = cv2.GaussianBlur(n, (0, 0), scale, borderType=cv2.BORDER_REFLECT)
+    n = cv2.GaussianBlur(n, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
     return (n - n.mean()) / (n.std() + 1e-9)
 
 
@@ -444,26 +309,89 @@ def _procedural(name: str, size: int = 512) -> np.ndarray:
     rng = np.random.default_rng(sum(map(ord, name)))
     y, x = np.mgrid[0:size, 0:size].astype(np.float32) / size
     if name == "wood":
-        warp = _smooth_noise(rng, size, 24) * 0.05
+        warp = _noise(rng, size, 24) * 0.05
         ring = np.sin(2 * np.pi * (x * 9 + warp * 6 + 0.3 * np.sin(2 * np.pi * y)))
-        fine = _smooth_noise(rng, size, 1.5) * 0.04
+        fine = _noise(rng, size, 1.5) * 0.04
         g = 0.5 + 0.18 * ring + fine
         rgb = np.stack([0.55 * g + 0.12, 0.33 * g + 0.06, 0.16 * g + 0.02], -1)
     elif name == "cloth":
         weave = 0.5 + 0.25 * np.sin(2 * np.pi * x * 160) * np.sin(2 * np.pi * y * 160)
-        blot = _smooth_noise(rng, size, 30) * 0.06
+        blot = _noise(rng, size, 30) * 0.06
         g = 0.35 + 0.12 * weave + blot
         rgb = np.stack([0.35 * g, 0.45 * g, 0.95 * g], -1)
     elif name == "felt":
-        g = 0.32 + 0.03 * _smooth_noise(rng, size, 2) + 0.04 * _smooth_noise(rng, size, 40)
+        g = 0.32 + 0.03 * _noise(rng, size, 2) + 0.04 * _noise(rng, size, 40)
         rgb = np.stack([0.55 * g, 0.75 * g, 0.60 * g], -1)
-    elif name == "marble":
-        veins = np.abs(np.sin(2 * np.pi * (x * 3 + y * 2 + _smooth_noise(rng, size, 20) * 0.3)))
-        g = 0.75 - 0.35 * veins**6 + 0.03 * _smooth_noise(rng, size, 3)
+    else:  # marble
+        veins = np.abs(np.sin(2 * np.pi * (x * 3 + y * 2 + _noise(rng, size, 20) * 0.3)))
+        g = 0.75 - 0.35 * veins**6 + 0.03 * _noise(rng, size, 3)
         rgb = np.stack([g, 0.97 * g, 0.94 * g], -1)
-    else:
-        raise ValueError(f"unknown procedural texture {name!r}; known: {list(_PROCEDURAL)}")
     return np.clip(rgb, 0, 1).astype(np.float32)
+
+
+# Held-out textures for the test videos: procedural, seeded, and used by nothing else. The training and tuning
+# videos dress the table and the surroundings in scikit-image's photos, the same photos the compositing stage pastes
+# behind the cut-outs, so a figure measured on them says little about a scene the networks have never seen. The
+# test videos (``test_*`` in :data:`.samples.SAMPLE_SCENES`) use these instead, drawn from their name's seed.
+
+#: name -> (kind, linear RGB base color); every name starts with "heldout_", so a setting says what it uses.
+HELD_OUT_TEXTURES = {
+    "heldout_slate": ("noise", (0.16, 0.19, 0.24)),
+    "heldout_terrazzo": ("speckle", (0.62, 0.58, 0.52)),
+    "heldout_tiles": ("tiles", (0.55, 0.30, 0.22)),
+    "heldout_plaid": ("plaid", (0.45, 0.08, 0.08)),
+    "heldout_cork": ("speckle", (0.42, 0.26, 0.12)),
+    "heldout_mosaic": ("cells", (0.30, 0.45, 0.55)),
+    "heldout_concrete": ("noise", (0.40, 0.40, 0.38)),
+    "heldout_burlap": ("weave", (0.50, 0.40, 0.22)),
+    "heldout_linoleum": ("cells", (0.25, 0.42, 0.20)),
+    "heldout_stripes": ("plaid", (0.15, 0.22, 0.45)),
+}
+
+
+def held_out_texture(name: str) -> np.ndarray:
+    """The held-out texture ``name`` (a key of :data:`HELD_OUT_TEXTURES`): linear RGB float32 (512, 512, 3) in
+    [0, 1], the same for a name on every run (seeded by the name)."""
+    if name not in HELD_OUT_TEXTURES:
+        raise ValueError(f"unknown held-out texture {name!r}; known: {sorted(HELD_OUT_TEXTURES)}")
+    kind, base = HELD_OUT_TEXTURES[name]
+    size = 512
+    rng = np.random.default_rng([sum(map(ord, name)), 0x4E1D])
+    base = np.asarray(base, np.float32)
+    y, x = np.mgrid[0:size, 0:size].astype(np.float32) / size
+    hue = 0.5 + 0.5 * rng.random(3).astype(np.float32)  # a second color the pattern mixes in
+    if kind == "noise":  # mottled stone: two scales of noise
+        g = 1 + 0.25 * _noise(rng, size, 30) + 0.10 * _noise(rng, size, 2)
+        mix = np.zeros((size, size), np.float32)
+    elif kind == "speckle":  # chips of another color in a fine-grained matrix
+        g = 1 + 0.08 * _noise(rng, size, 1.5)
+        mix = (_noise(rng, size, 3) > 1.3).astype(np.float32)
+    elif kind == "tiles":  # square tiles of varying shade, light grout between them
+        n = int(rng.integers(6, 10))
+        shade = rng.uniform(0.75, 1.25, (n, n)).astype(np.float32)
+        i, j = np.minimum((y * n).astype(int), n - 1), np.minimum((x * n).astype(int), n - 1)
+        g = shade[i, j] * (1 + 0.05 * _noise(rng, size, 2))
+        fy, fx = (y * n) % 1, (x * n) % 1
+        mix = ((np.minimum(fy, 1 - fy) < 0.04) | (np.minimum(fx, 1 - fx) < 0.04)).astype(np.float32)
+        hue = np.full(3, 0.8, np.float32)
+    elif kind == "plaid":  # crossing bands of two periods
+        p1, p2 = rng.integers(4, 9), rng.integers(12, 24)
+        g = 1 + 0.2 * np.sin(2 * np.pi * p2 * x) * np.sin(2 * np.pi * p2 * y) + 0.04 * _noise(rng, size, 1)
+        mix = 0.5 * ((np.sin(2 * np.pi * p1 * x) > 0.6).astype(np.float32) + (np.sin(2 * np.pi * p1 * y) > 0.6))
+    elif kind == "cells":  # irregular patches, each its own shade (nearest of jittered seeds)
+        n = int(rng.integers(5, 9))
+        small = rng.uniform(0.7, 1.3, (n, n)).astype(np.float32)
+        g = cv2.resize(small, (size, size), interpolation=cv2.INTER_NEAREST)
+        warp = (6 * _noise(rng, size, 12)).astype(np.float32)
+        gx, gy = np.meshgrid(np.arange(size, dtype=np.float32), np.arange(size, dtype=np.float32))
+        g = cv2.remap(g, gx + warp, gy + warp.T, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REFLECT)
+        mix = (g > 1.15).astype(np.float32)
+    else:  # "weave": a coarse over-under thread pattern
+        p = int(rng.integers(40, 70))
+        g = 1 + 0.3 * np.sign(np.sin(2 * np.pi * p * x)) * np.sin(2 * np.pi * p * y) + 0.06 * _noise(rng, size, 1)
+        mix = np.zeros((size, size), np.float32)
+    rgb = g[..., None] * base * (1 - mix[..., None]) + mix[..., None] * hue * 0.7
+    return np.ascontiguousarray(np.clip(rgb, 0, 1).astype(np.float32))
 
 
 @lru_cache(maxsize=32)

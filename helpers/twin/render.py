@@ -4,7 +4,7 @@ Rendering is ray casting with embree (:class:`helpers.core.raycast.RayCaster`; t
 fallback): one cast for the primary rays, one towards the light for shadows. The table and the board are
 intersected analytically, and the board's texture is box-filtered over each pixel's footprint so the corner
 detector sees an antialiased pattern. Each pixel's ray goes through the undistorted direction of that pixel
-(:func:`.lens.pixel_directions`), so the images carry the lens distortion of the camera's ``dist``. Shading:
+(:func:`.camera.pixel_directions`), so the images carry the lens distortion of the camera's ``dist``. Shading:
 ambient plus one directional light with Blinn-Phong highlights and cast shadows; then the lens's blur, an
 optional motion blur and signal-dependent sensor noise drawn from the seed and the frame id.
 """
@@ -20,8 +20,7 @@ import numpy as np
 
 from ..core.camera import Camera
 from ..core.geometry import as_transform, invert_T, transform_points
-from .camera_paths import camera_pose
-from .lens import lens_projection, pixel_directions
+from .camera import camera_pose, lens_projection, pixel_directions
 from .objects import sample_texture
 from .scene import TwinScene, stray_pose
 
@@ -30,17 +29,10 @@ __all__ = ["Frame", "render_frame"]
 
 @dataclass
 class Frame:
-    """One rendered frame.
-
-    Attributes
-    ----------
-    rgb : (H, W, 3) uint8
-    depth : (H, W) float32, metres along the optical axis, 0 where nothing is hit
-    mask : (H, W) bool, the object's full silhouette (ignoring occluders)
-    mask_visib : (H, W) bool, its visible part
-    T_cam_marker : (4, 4)
-    T_cam_obj : (4, 4) or None
-    """
+    """One rendered frame: ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float32 (metres along the optical axis, 0
+    where nothing is hit), ``mask`` (H, W) bool (the object's full silhouette, ignoring occluders), ``mask_visib``
+    (its visible part), ``T_cam_marker`` and ``T_cam_obj`` (4, 4) (None without an object); ``info["casters"]``
+    is the frame's geometry, for the labels."""
 
     rgb: np.ndarray
     depth: np.ndarray
@@ -51,7 +43,6 @@ class Frame:
     info: dict = field(default_factory=dict)
 
 
-_SUB = 4  # board supersampling: _SUB x _SUB samples per pixel footprint
 _PAPER, _INK = 0.82, 0.035  # reflectance of the white paper and the black squares
 
 
@@ -85,23 +76,21 @@ def _box_edge_points(flat: bool) -> np.ndarray:
 
 
 def _box_pixels(lo, hi, T_cam_marker, camera: Camera, pad: float = 4.0):
-    """Flat pixel indices whose rays may hit the axis-aligned box [lo, hi] (marker frame), or None for all.
+    """Flat pixel indices whose rays may hit the axis-aligned box [lo, hi] (marker frame), all when it is not
+    wholly in front of the camera.
 
     The box's edges are sampled and projected with the lens model; their bounding rectangle, padded, holds
     every pixel the box can cover."""
     P = lo + _box_edge_points(bool(hi[2] - lo[2] < 1e-3)) * (hi - lo)
     P_cam = transform_points(T_cam_marker, P)
     if np.any(P_cam[:, 2] <= 1e-3):
-        return None
+        return np.arange(camera.width * camera.height)
     uv, ok = lens_projection(P_cam, camera)
-    if not ok.all():
-        # parts outside the lens model's field: their pinhole projections lie beyond the image border in the
-        # right direction, which is all the bounding rectangle needs
-        uv[~ok] = np.clip(uv[~ok], -pad - 1, [camera.width + pad, camera.height + pad])
-    u0, v0 = np.floor(uv.min(0) - pad).astype(int)
-    u1, v1 = np.ceil(uv.max(0) + pad).astype(int)
-    u0, v0 = max(u0, 0), max(v0, 0)
-    u1, v1 = min(u1, camera.width - 1), min(v1, camera.height - 1)
+    # parts outside the lens model's field: their pinhole projections lie beyond the image border in the right
+    # direction, which is all the bounding rectangle needs
+    uv[~ok] = np.clip(uv[~ok], -pad - 1, [camera.width + pad, camera.height + pad])
+    u0, v0 = np.maximum(np.floor(uv.min(0) - pad).astype(int), 0)
+    u1, v1 = np.minimum(np.ceil(uv.max(0) + pad).astype(int), [camera.width - 1, camera.height - 1])
     if u1 < u0 or v1 < v0:
         return np.zeros(0, dtype=np.int64)
     vv, uu = np.mgrid[v0 : v1 + 1, u0 : u1 + 1]
@@ -125,10 +114,15 @@ class _Part:
         self.lo, self.hi = lo - 1e-4, hi + 1e-4
 
     def local_rays(self, o, dirs):
+        """Rays from ``o`` ((3,) or (N, 3)) along ``dirs`` (N, 3), brought into the part's own frame."""
         if self.T is None:
             return o, dirs
         R, t = self.T[:3, :3], self.T[:3, 3]
-        return R.T @ (o - t), np.asarray(dirs) @ R.astype(np.asarray(dirs).dtype)
+        return (o - t) @ R, np.asarray(dirs) @ R.astype(np.asarray(dirs).dtype)
+
+    def occluded(self, origins, dirs) -> np.ndarray:
+        """True (N,) where a ray hits the part."""
+        return self.caster.occluded(*self.local_rays(origins, dirs))
 
 
 class _Casters:
@@ -146,9 +140,7 @@ class _Casters:
         part = np.full(n, -1, dtype=np.int32)
         prim = np.full(n, -1, dtype=np.int32)
         for k, p in enumerate(self.parts):
-            sub = None if T_cam_marker is None else _box_pixels(p.lo, p.hi, T_cam_marker, camera)
-            if sub is None:
-                sub = np.arange(n)
+            sub = np.arange(n) if T_cam_marker is None else _box_pixels(p.lo, p.hi, T_cam_marker, camera)
             if len(sub) == 0:
                 continue
             ol, dl = p.local_rays(o, dirs[sub])
@@ -161,14 +153,6 @@ class _Casters:
     def first_hit(self, o, dirs):
         return self.cast(o, dirs)[0]
 
-    def occluded_by(self, k: int, origins, dirs) -> np.ndarray:
-        """True (N,) where a ray hits part ``k``."""
-        p = self.parts[k]
-        if p.T is None:
-            return p.caster.occluded(origins, dirs)
-        R, tt = p.T[:3, :3], p.T[:3, 3]
-        return p.caster.occluded((origins - tt) @ R, np.asarray(dirs) @ R)
-
     def occluded(self, origins, dirs, light_dir=None) -> np.ndarray:
         """True (N,) where a ray hits any part; with one ``light_dir`` only rays through a part's box are cast."""
         out = np.zeros(len(dirs), dtype=bool)
@@ -179,11 +163,7 @@ class _Casters:
                 cand = np.flatnonzero(_ray_box(origins, light_dir, p.lo, p.hi))
             cand = cand[~out[cand]]
             if len(cand):
-                if p.T is None:
-                    out[cand] = p.caster.occluded(origins[cand], dirs[cand])
-                else:
-                    R, tt = p.T[:3, :3], p.T[:3, 3]
-                    out[cand] = p.caster.occluded((origins[cand] - tt) @ R, np.asarray(dirs[cand]) @ R)
+                out[cand] = p.occluded(origins[cand], dirs[cand])
         return out
 
 
@@ -213,21 +193,9 @@ def _shadow_rect(lo, hi, light_dir) -> tuple[float, float, float, float]:
     return q[:, 0].min(), q[:, 0].max(), q[:, 1].min(), q[:, 1].max()
 
 
-@lru_cache(maxsize=1)
-def _srgb_to_linear() -> np.ndarray:
-    return ((np.arange(256, dtype=np.float64) / 255.0) ** 2.2).astype(np.float32).reshape(1, 256)
-
-
-@lru_cache(maxsize=1)
-def _gamma_lut() -> np.ndarray:
-    """Linear radiance quantised to 1/4096 -> sRGB-like uint8 (gamma 2.2)."""
-    return np.round((np.arange(4097, dtype=np.float64) / 4096) ** (1 / 2.2) * 255.0).astype(np.uint8)
-
-
-@lru_cache(maxsize=8)
-def _noise_sigma_lut(noise: float) -> np.ndarray:
-    """Noise sigma (DN) of each uint8 level, as a 1 x 256 float32 LUT for cv2.LUT."""
-    return (noise * np.sqrt(1.5 + 0.02 * np.arange(256, dtype=np.float64))).astype(np.float32).reshape(1, 256)
+_SRGB_TO_LINEAR = ((np.arange(256, dtype=np.float64) / 255.0) ** 2.2).astype(np.float32).reshape(1, 256)
+# linear radiance quantised to 1/4096 -> sRGB-like uint8 (gamma 2.2)
+_GAMMA_LUT = np.round((np.arange(4097, dtype=np.float64) / 4096) ** (1 / 2.2) * 255.0).astype(np.uint8)
 
 
 def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None = None) -> Frame:
@@ -253,17 +221,13 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
     R_mc, o = T_marker_cam[:3, :3], T_marker_cam[:3, 3]
     d_cam = pixel_directions(cam)
     d = d_cam @ R_mc.T.astype(np.float32)  # marker frame, float32 like embree
-    n_pix = len(d)
 
     # geometry: the object and each stray, each with a caster built with the scene (strays move: rays are
     # brought into their frames instead of rebuilding)
-    parts = []
+    parts = [_Part(s.caster, stray_pose(s, t_video), s.tris, s.normals, s._albedo_faces) for s in sc.strays]
     if sc._obj_caster is not None:
-        parts.append(_Part(sc._obj_caster, None, sc._obj_tris, sc._obj_normals, sc.obj.albedo))
-    for s in sc.strays:
-        parts.append(_Part(s.caster, stray_pose(s, t_video), s.tris, s.normals, s._albedo_faces))
+        parts.insert(0, _Part(sc._obj_caster, None, sc._obj_tris, sc._obj_normals, sc.obj.albedo))
     casters = _Casters(parts)
-    obj_k = 0 if sc._obj_caster is not None else -2
     tick("setup")
     t_mesh, part, prim = casters.cast(o, d, T_cam_marker=T_cam_marker, camera=cam)
     tick("primary rays (embree)")
@@ -294,23 +258,20 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
     mu -= np.floor(mu * np.float32(1.0 / tw)) * np.float32(tw)  # wrap into the mirrored tile
     mv -= np.floor(mv * np.float32(1.0 / th)) * np.float32(th)
     srgb = cv2.remap(tex, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-    alb = cv2.LUT(srgb, _srgb_to_linear()).reshape(-1, 3)  # a 256-entry float LUT gives float output
+    alb = cv2.LUT(srgb, _SRGB_TO_LINEAR).reshape(-1, 3)  # a 256-entry float LUT gives float output
     tick("table texture")
-    _board_sheet(sc, X, Y, on_table & ~use_mesh, alb, T_cam_marker)
+    table_px = on_table & ~use_mesh
+    _board_sheet(sc, X, Y, table_px, alb, T_cam_marker)
     tick("board (box filter)")
     lit = on_table.copy()
-    if casters.parts:
-        cand = on_table & ~use_mesh
-        for k_, p in enumerate(casters.parts):
-            rx0, rx1, ry0, ry1 = _shadow_rect(p.lo, p.hi, light_dir)
-            sub = _box_pixels(np.array([rx0, ry0, -1e-4]), np.array([rx1, ry1, 1e-4]), T_cam_marker, cam)
-            if sub is None:
-                sub = np.arange(n_pix)
-            xs, ys = X[sub], Y[sub]
-            sub = sub[(xs >= rx0) & (xs <= rx1) & (ys >= ry0) & (ys <= ry1) & cand[sub] & lit[sub]]
-            if len(sub):
-                P = np.stack([X[sub], Y[sub], np.full(len(sub), -2e-5, np.float32)], 1).astype(np.float64)
-                lit[sub] = ~casters.occluded_by(k_, P, np.broadcast_to(light_dir, (len(sub), 3)))
+    for p in casters.parts:
+        rx0, rx1, ry0, ry1 = _shadow_rect(p.lo, p.hi, light_dir)
+        sub = _box_pixels(np.array([rx0, ry0, -1e-4]), np.array([rx1, ry1, 1e-4]), T_cam_marker, cam)
+        xs, ys = X[sub], Y[sub]
+        sub = sub[(xs >= rx0) & (xs <= rx1) & (ys >= ry0) & (ys <= ry1) & table_px[sub] & lit[sub]]
+        if len(sub):
+            P = np.stack([X[sub], Y[sub], np.full(len(sub), -2e-5, np.float32)], 1).astype(np.float64)
+            lit[sub] = ~p.occluded(P, np.broadcast_to(light_dir, (len(sub), 3)))
     tick("table shadows")
     ndl_tab = np.float32(max(-light_dir[2], 0.0))
     rad = alb * np.take(np.stack([amb, amb + ndl_tab * light_col]), lit.view(np.uint8), axis=0)
@@ -358,25 +319,24 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
 
     tick("surroundings")
     idx = (np.clip(rad, 0, 1) * np.float32(4096)).astype(np.int32)
-    img = np.take(_gamma_lut(), idx).reshape(H, W, 3)  # sRGB uint8
+    img = np.take(_GAMMA_LUT, idx).reshape(H, W, 3)  # sRGB uint8
     if sc.setting.optics_blur > 0:
         img = cv2.GaussianBlur(img, (0, 0), sc.setting.optics_blur, borderType=cv2.BORDER_REFLECT)
     if sc.setting.motion_blur > 0:
         img = _motion_blur(sc, img, int(fid))
+    rgb = img
     if sc.setting.noise > 0:
         # signal-dependent Gaussian noise: sigma^2 = noise^2 (1.5 + 0.02 level) DN^2 (read + shot noise)
-        sigma = cv2.LUT(img, _noise_sigma_lut(float(sc.setting.noise)))
+        lut = float(sc.setting.noise) * np.sqrt(1.5 + 0.02 * np.arange(256, dtype=np.float64))  # sigma per level
+        sigma = cv2.LUT(img, lut.astype(np.float32).reshape(1, 256))
         np.multiply(sigma, _noise(sc, fid), out=sigma)
         np.add(sigma, img, out=sigma)
         np.clip(sigma, 0, 255, out=sigma)
         rgb = (sigma + np.float32(0.5)).astype(np.uint8)
-    else:
-        rgb = img
     tick("gamma, blur, noise")
 
     depth = np.where(hit, t_hit * d_cam[:, 2], np.float32(0)).astype(np.float32).reshape(H, W)
-    is_obj = part == obj_k
-    mask_visib = (use_mesh & is_obj).reshape(H, W)
+    mask_visib = (use_mesh & (part == 0) & (sc._obj_caster is not None)).reshape(H, W)  # part 0: the object
     mask = mask_visib.copy()
     if sc._obj_caster is not None and len(casters.parts) > 1:
         # pixels where a stray hides the object: cast against the object alone
@@ -418,8 +378,6 @@ def _board_sheet(sc: TwinScene, X, Y, table_px, alb, T_cam_marker) -> None:
     W, H = cam.width, cam.height
     x0, x1, y0, y1 = sc.paper_rect()
     pix = _box_pixels(np.array([x0, y0, -1e-4]), np.array([x1, y1, 1e-4]), T_cam_marker, cam, pad=3)
-    if pix is None:
-        pix = np.arange(W * H)
     if len(pix) == 0:
         return
     r0, r1 = pix[0] // W, pix[-1] // W

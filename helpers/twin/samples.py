@@ -3,7 +3,7 @@ data_samples/generated/<mode> (``python -m helpers samples``, ``make samples``).
 
 Three training videos (``train_*``: labels, composites, networks), two tuning videos (``val_*``: checkpoints and
 every tuned setting are chosen on them) and five held-out test videos (``test_*``: one per capture setting, seeds
-and textures (:mod:`.held_out`) used for nothing else; only reported on).
+and textures (:data:`.objects.HELD_OUT_TEXTURES`) used for nothing else; only reported on).
 
 Quick mode renders every k-th frame of the same videos (frame ids kept, pixels identical). A manifest written
 last (``.complete``) records what was rendered, so a folder is re-rendered only when the plan, the renderer's
@@ -18,6 +18,7 @@ import json
 import os
 import shutil
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from ..core import config, io
@@ -73,45 +74,19 @@ def _model_digest() -> str:
     return h.hexdigest()[:16]
 
 
-
-def _read_manifest(manifest: Path) -> dict | None:
-    try:
-        return io.read_json(manifest) if manifest.is_file() else None
-    except ValueError:
-        return None
-
-
-def _kept(old: dict | None, plan: dict) -> set:
-    """The parts of an earlier render (``"calibration"`` and scene names) that ``plan`` would render the same:
-    same renderer, object model and mode, and the same entry."""
-    plan = json.loads(json.dumps(plan))
-    if not old or any(old.get(k) != plan.get(k) for k in ("format", "renderer", "mode", "model")):
-        return set()
-    kept = {"calibration"} if old.get("calibration") == plan["calibration"] else set()
-    return kept | {n for n, p in plan["scenes"].items() if old.get("scenes", {}).get(n) == p}
-
-
-class _Lock:
+@contextmanager
+def _lock(path: Path):
     """An exclusive lock on a file (POSIX flock), so concurrent `make samples` runs render once; elsewhere a
     no-op."""
-
-    def __init__(self, path: Path):
-        self.path, self.f = Path(path), None
-
-    def __enter__(self):
-        try:
-            import fcntl
-        except ImportError:
-            return self
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.f = open(self.path, "a")
-        fcntl.flock(self.f.fileno(), fcntl.LOCK_EX)
-        return self
-
-    def __exit__(self, *exc):
-        if self.f is not None:
-            self.f.close()  # closing releases the lock
-        return False
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as f:  # closing it releases the lock
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+        yield
 
 
 def render_samples(out=None, quick: bool | None = None, force: bool = False, progress: bool = True,
@@ -125,19 +100,25 @@ def render_samples(out=None, quick: bool | None = None, force: bool = False, pro
     ``plan`` (default :func:`sample_plan`) lists what to render."""
     quick = config.QUICK if quick is None else bool(quick)
     out = Path(out) if out is not None else (config.DATA_SAMPLES / "generated" / ("quick" if quick else "full"))
-    plan = dict(sample_plan(quick) if plan is None else plan)
+    plan = sample_plan(quick) if plan is None else plan
     manifest = out / ".complete"
-    with _Lock(out.parent / f".{out.name}.lock"):
+    with _lock(out.parent / f".{out.name}.lock"):
         ensure_models()
-        plan["model"] = _model_digest()
-        old = _read_manifest(manifest)
-        if not force and old == json.loads(json.dumps(plan)):
+        plan = json.loads(json.dumps({**plan, "model": _model_digest()}))  # as the manifest reads back
+        try:
+            old = io.read_json(manifest) if manifest.is_file() else None
+        except ValueError:  # a damaged manifest: render again
+            old = None
+        if not force and old == plan:
             print(f"samples up to date in {out}")
             return out
-        kept = set() if force else _kept(old, plan)
+        # the parts of the earlier render that the plan renders the same (same renderer, model, mode and entry)
+        kept = set()
+        if not force and old and all(old.get(k) == plan.get(k) for k in ("format", "renderer", "mode", "model")):
+            kept = {"calibration"} if old.get("calibration") == plan["calibration"] else set()
+            kept |= {n for n, p in plan["scenes"].items() if old.get("scenes", {}).get(n) == p}
         tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-        if tmp.exists():
-            shutil.rmtree(tmp)
+        shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
         t0 = time.perf_counter()
         try:

@@ -1,9 +1,6 @@
-"""The synthetic twin's scene: the capture settings, the board, the object at rest beside it, the strays that move
-between frames, the textures and the light.
-
-A digital twin of the paper's capture setup (Section IV): a printed checkerboard on a textured table, the
-object at a fixed pose next to it, a few stray objects that move between frames, ambient plus directional light
-with cast shadows, and a hand-held camera orbiting the scene (:mod:`.camera_paths`).
+"""The synthetic twin's scene, a digital twin of the paper's capture setup (Section IV): the capture settings, a
+printed checkerboard on a textured table, the object at rest beside it, a few stray objects that move between
+frames, ambient plus directional light with cast shadows (the hand-held camera orbits it: :mod:`.camera`).
 
 Frames: ``marker`` is the world (OpenCV's board frame: inner corner (col, row) at (col, row, 0) * square, z
 into the table, so "up" is -z), ``cam`` is OpenCV's camera (x right, y down, z forward), ``obj`` the model's.
@@ -12,6 +9,7 @@ into the table, so "up" is -z), ``cam`` is OpenCV's camera (x right, y down, z f
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -23,25 +21,9 @@ from ..core.geometry import R_z, make_T, transform_points
 from ..core.raycast import RayCaster
 from .objects import TwinObject, background_files, default_object, load_object, load_texture, write_model_files
 
-__all__ = [
-    "positive_int",
-    "IMAGE_SIZE",
-    "DEFAULT_CAMERA",
-    "DEFAULT_MARKER",
-    "Light",
-    "Setting",
-    "SETTINGS",
-    "TEST_TEXTURES",
-    "Stray",
-    "TwinScene",
-    "object_pose",
-    "stray_pose",
-    "make_scene",
-    "committed_object",
-    "load_twin_scene",
-    "scene_geometry",
-    "ensure_models",
-]
+__all__ = ["positive_int", "IMAGE_SIZE", "DEFAULT_CAMERA", "DEFAULT_MARKER", "Light", "Setting", "SETTINGS",
+           "TEST_TEXTURES", "Stray", "TwinScene", "object_pose", "stray_pose", "make_scene", "committed_object",
+           "load_twin_scene", "scene_geometry", "ensure_models"]
 
 IMAGE_SIZE = (640, 480)
 
@@ -111,37 +93,22 @@ SETTINGS: dict[str, Setting] = {
     # all but the standing tool's, which hides the board from the far side (5 of 17 frames on a full circle).
     # They swing the camera up and down 10.5 times over 300 frames, so each side is seen from every elevation
     # of the orbit (with 1.5 swings over 100 frames, validation views lay up to 26 deg from any training view).
-    "flat": Setting(
-        "flat", pose="flat", yaw_deg=8.0, table="wood", surround="coffee",
-        light=Light(35.0, 58.0, 0.85, (1.0, 0.95, 0.86), 0.30), orbit_sweep_deg=360.0,
-        orbit_elevation_cycles=10.5,
-    ),
-    "standing": Setting(
-        "standing", pose="standing", yaw_deg=-30.0, table="brick", surround="chelsea",
-        light=Light(150.0, 48.0, 0.75, (0.90, 0.95, 1.0), 0.36), orbit_radius=(0.66, 0.88),
-        orbit_elevation_cycles=10.5,
-    ),
-    "side": Setting(
-        "side", pose="side", yaw_deg=20.0, table="cloth", surround="rocket",
-        light=Light(-60.0, 65.0, 0.95, (1.0, 0.90, 0.78), 0.26), orbit_sweep_deg=360.0,
-        orbit_elevation_cycles=10.5,
-    ),
-    "bg1": Setting(
-        "bg1", pose="side", yaw_deg=-55.0, table="grass", surround="astronaut",
-        light=Light(100.0, 52.0, 0.80, (1.0, 1.0, 0.95), 0.33),
-    ),
-    "bg2": Setting(
-        "bg2", pose="flat", yaw_deg=120.0, table="gravel", surround="camera",
-        light=Light(-130.0, 60.0, 0.90, (0.95, 0.92, 1.0), 0.30),
-    ),
-    "calibration": Setting(
-        "calibration", pose="flat", table="felt", surround="moon", n_strays=0,
-        light=Light(60.0, 70.0, 0.70, (1.0, 1.0, 1.0), 0.40),
-    ),
+    "flat": Setting("flat", pose="flat", yaw_deg=8.0, table="wood", surround="coffee", orbit_sweep_deg=360.0,
+                    light=Light(35.0, 58.0, 0.85, (1.0, 0.95, 0.86), 0.30), orbit_elevation_cycles=10.5),
+    "standing": Setting("standing", pose="standing", yaw_deg=-30.0, table="brick", surround="chelsea",
+                        light=Light(150.0, 48.0, 0.75, (0.90, 0.95, 1.0), 0.36), orbit_elevation_cycles=10.5),
+    "side": Setting("side", pose="side", yaw_deg=20.0, table="cloth", surround="rocket", orbit_sweep_deg=360.0,
+                    light=Light(-60.0, 65.0, 0.95, (1.0, 0.90, 0.78), 0.26), orbit_elevation_cycles=10.5),
+    "bg1": Setting("bg1", pose="side", yaw_deg=-55.0, table="grass", surround="astronaut",
+                   light=Light(100.0, 52.0, 0.80, (1.0, 1.0, 0.95), 0.33)),
+    "bg2": Setting("bg2", pose="flat", yaw_deg=120.0, table="gravel", surround="camera",
+                   light=Light(-130.0, 60.0, 0.90, (0.95, 0.92, 1.0), 0.30)),
+    "calibration": Setting("calibration", pose="flat", table="felt", surround="moon", n_strays=0,
+                           light=Light(60.0, 70.0, 0.70, (1.0, 1.0, 1.0), 0.40)),
 }
 
-#: The held-out test videos' settings: each capture setting as it is (pose, light, orbit), dressed in textures
-#: used by nothing else (:mod:`.held_out`), so neither training nor tuning ever saw their table or surroundings.
+#: The held-out test videos' settings: each capture setting as it is (pose, light, orbit), dressed in textures used
+#: by nothing else (:data:`.objects.HELD_OUT_TEXTURES`), so neither training nor tuning saw their table or surroundings.
 TEST_TEXTURES = {
     "flat": ("heldout_slate", "heldout_terrazzo"),
     "side": ("heldout_tiles", "heldout_plaid"),
@@ -179,8 +146,8 @@ class Stray:
     phase: np.ndarray  # (2,)
     yaw0: float
     spin: float
-    caster: RayCaster | None = None  # RayCaster of ``tris`` in the stray's own frame, built once
-    _albedo_faces: np.ndarray | None = None
+    caster: RayCaster  # of ``tris``, in the stray's own frame
+    _albedo_faces: np.ndarray  # (T, 3) float32
 
 
 @dataclass
@@ -203,7 +170,6 @@ class TwinScene:
     table_half: float = 0.9  # the table is a square of this half side around the board, metres
     paper_margin: float = 0.025  # white border around the squares, metres
     first_square_black: bool = True  # square (-1, -1), diagonal to corner (0, 0), is black
-    backend: str = "auto"
     _obj_tris: np.ndarray | None = None
     _obj_normals: np.ndarray | None = None
     _obj_caster: RayCaster | None = None
@@ -216,11 +182,6 @@ class TwinScene:
         cols, rows = self.marker.inner_corners
         s, m = self.marker.square, self.paper_margin
         return -s - m, cols * s + m, -s - m, rows * s + m
-
-    def board_centre(self) -> np.ndarray:
-        cols, rows = self.marker.inner_corners
-        s = self.marker.square
-        return np.array([(cols - 1) * s / 2, (rows - 1) * s / 2, 0.0])
 
 
 def object_pose(obj: TwinObject, pose: str, yaw_deg: float, marker: io.Marker, gap: float = 0.05) -> np.ndarray:
@@ -245,10 +206,8 @@ def object_pose(obj: TwinObject, pose: str, yaw_deg: float, marker: io.Marker, g
     cols, rows = marker.inner_corners
     s = marker.square
     paper_y0 = -2 * s  # the sheet's -y edge (one square of white margin)
-    t = np.array(
-        [(cols - 1) * s / 2 - (lo[0] + hi[0]) / 2, paper_y0 - gap - hi[1], -hi[2]]  # rests on z = 0 (down is +z)
-    )
-    return make_T(R, t)
+    t = [(cols - 1) * s / 2 - (lo[0] + hi[0]) / 2, paper_y0 - gap - hi[1], -hi[2]]  # rests on z = 0 (down is +z)
+    return make_T(R, np.array(t))
 
 
 _STRAY_SHAPES = ("box", "cylinder", "sphere", "cone")
@@ -282,13 +241,10 @@ def _make_strays(rng: np.random.Generator, n: int, keep_out: list, target: np.nd
                 break
         else:
             continue
-        out.append(
-            Stray(
-                tris=m.triangles.copy(), normals=m.face_normals.copy(), albedo=rgb.astype(np.float32), centre=c,
-                amplitude=amp, phase=rng.uniform(0, 2 * np.pi, 2), yaw0=rng.uniform(0, 2 * np.pi),
-                spin=rng.uniform(-3, 3),
-            )
-        )
+        tris, albedo = m.triangles.copy(), rgb.astype(np.float32)
+        out.append(Stray(tris=tris, normals=m.face_normals.copy(), albedo=albedo, centre=c, amplitude=amp,
+                         phase=rng.uniform(0, 2 * np.pi, 2), yaw0=rng.uniform(0, 2 * np.pi), spin=rng.uniform(-3, 3),
+                         caster=RayCaster([tris]), _albedo_faces=np.tile(albedo, (len(tris), 1)).astype(np.float32)))
     return out
 
 
@@ -303,28 +259,16 @@ def make_scene(
     seed: int = 0,
     n_frames: int = 100,
     obj: TwinObject | None = None,
-    camera: Camera = DEFAULT_CAMERA,
-    marker: io.Marker = DEFAULT_MARKER,
     backgrounds=None,
     with_object: bool = True,
-    backend: str = "auto",
 ) -> TwinScene:
     """Build a scene: the board, the object at its setting's pose, strays, textures and light.
 
-    Parameters
-    ----------
-    setting : str or Setting
-        A name of :data:`SETTINGS` or a Setting.
-    seed : int
-        Seed of everything random in the video (strays, camera jitter, light jitter, sensor noise).
-    n_frames : int
-        Length of the full video: frame ``i`` is at time ``i / n_frames`` of the orbit.
-    obj : TwinObject, optional
-        The object (default: the procedural tool with the committed keypoints when present).
-    backgrounds : folder, optional
-        A folder of photos; the table and surroundings are drawn from it (by the seed) instead of the built-ins.
-    with_object : bool
-        False renders the board alone (the calibration set).
+    ``setting`` is a name of :data:`SETTINGS` or a Setting; ``seed`` seeds everything random in the video (strays,
+    camera jitter, light jitter, sensor noise); frame ``i`` is at time ``i / n_frames`` of the orbit. ``obj``
+    defaults to the procedural tool with the committed keypoints (:func:`committed_object`); ``backgrounds``, a
+    folder of photos, replaces the built-in table and surroundings (drawn by the seed); ``with_object=False``
+    renders the board alone (the calibration set).
     """
     if isinstance(setting, str):
         if setting not in SETTINGS:
@@ -338,37 +282,33 @@ def make_scene(
         files = background_files(backgrounds)
         pick = rng.permutation(len(files))
         table_name, surround_name = files[pick[0]], files[pick[min(1, len(files) - 1)]]
-    light = setting.light
-    light = replace(
-        light,
-        azimuth_deg=light.azimuth_deg + rng.uniform(-15, 15),
-        elevation_deg=float(np.clip(light.elevation_deg + rng.uniform(-6, 6), 25, 85)),
-        intensity=light.intensity * rng.uniform(0.92, 1.08),
-    )
-    T_marker_obj = None
-    if with_object:
-        if obj is None:
-            obj = committed_object()
-        T_marker_obj = object_pose(obj, setting.pose, setting.yaw_deg, marker)
-    else:
+    L = setting.light
+    light = replace(L, azimuth_deg=L.azimuth_deg + rng.uniform(-15, 15),
+                    elevation_deg=float(np.clip(L.elevation_deg + rng.uniform(-6, 6), 25, 85)),
+                    intensity=L.intensity * rng.uniform(0.92, 1.08))
+    if not with_object:
         obj = None
+    elif obj is None:
+        obj = committed_object()
+    T_marker_obj = None if obj is None else object_pose(obj, setting.pose, setting.yaw_deg, DEFAULT_MARKER)
     sc = TwinScene(
-        setting=setting, seed=int(seed), n_frames=int(n_frames), camera=camera, marker=marker, obj=obj,
+        setting=setting, seed=int(seed), n_frames=int(n_frames), camera=DEFAULT_CAMERA, marker=DEFAULT_MARKER, obj=obj,
         T_marker_obj=T_marker_obj, table_texture=load_texture(table_name),
-        surround_texture=load_texture(surround_name), light=light, strays=[], target=np.zeros(3), backend=backend,
+        surround_texture=load_texture(surround_name), light=light, strays=[], target=np.zeros(3),
     )
     tt = np.round(np.clip(sc.table_texture, 0, 1) ** (1 / 2.2) * 255).astype(np.uint8)  # sRGB 8 bit: fast lookups
     top = np.concatenate([tt, tt[:, ::-1]], 1)
     sc._table_tex2 = np.ascontiguousarray(np.concatenate([top, top[::-1]], 0))
     x0, x1, y0, y1 = sc.paper_rect()
     keep_out = [(x0 - 0.05, x1 + 0.05, y0 - 0.05, y1 + 0.05)]
-    centre = sc.board_centre()
+    cols, rows = sc.marker.inner_corners
+    centre = np.array([(cols - 1) * sc.marker.square / 2, (rows - 1) * sc.marker.square / 2, 0.0])  # the board's
     if obj is not None:
         tris = transform_points(T_marker_obj, obj.mesh.vertices)[obj.mesh.faces]
         sc._obj_tris = tris
         n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
         sc._obj_normals = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-15)
-        sc._obj_caster = RayCaster([tris], backend=backend)
+        sc._obj_caster = RayCaster([tris])
         lo, hi = tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)
         keep_out.append((lo[0] - 0.05, hi[0] + 0.05, lo[1] - 0.05, hi[1] + 0.05))
         # orbit a point between the board and the object, lifted towards a tall object's middle
@@ -376,26 +316,15 @@ def make_scene(
         centre[2] = 0.5 * lo[2]
     sc.target = centre
     sc.strays = _make_strays(rng, setting.n_strays, keep_out, centre)
-    for st in sc.strays:
-        st.caster = RayCaster([st.tris], backend=backend)
-        st._albedo_faces = np.tile(st.albedo, (len(st.tris), 1)).astype(np.float32)
     return sc
 
 
-_OBJECT_CACHE: dict = {}  # models folder -> the object loaded from it
-
-
+@lru_cache(maxsize=1)
 def committed_object() -> TwinObject:
     """The tool with the committed keypoints of data_samples/models, or computed ones when absent (cached)."""
     models = config.DATA_SAMPLES / "models"
-    key = str(models)
-    if key not in _OBJECT_CACHE:
-        ply, kp = models / "obj_000001.ply", models / "obj_000001_keypoints.json"
-        if ply.is_file() and kp.is_file():
-            _OBJECT_CACHE[key] = load_object(ply, kp, obj_id=1)
-        else:
-            _OBJECT_CACHE[key] = default_object()
-    return _OBJECT_CACHE[key]
+    ply, kp = models / "obj_000001.ply", models / "obj_000001_keypoints.json"
+    return load_object(ply, kp, obj_id=1) if ply.is_file() and kp.is_file() else default_object()
 
 
 def load_twin_scene(scene_dir) -> TwinScene:
@@ -415,26 +344,13 @@ def load_twin_scene(scene_dir) -> TwinScene:
 
 
 def scene_geometry(sc: TwinScene) -> dict:
-    """What a 3D view of the scene needs, marker frame, metres: the object mesh placed (``object_vertices``
-    (V, 3), ``object_faces`` (F, 3), ``object_colors`` (F, 3) sRGB in [0, 1]), the board's inner corners
-    ``corners`` (N, 3), the sheet's outline ``paper`` (4, 3), the squares ``squares`` (list of (4, 3) black
-    squares), ``T_marker_obj`` and the camera's ``K``, ``dist``, ``width``, ``height``."""
+    """What a 3D view of the scene needs, marker frame, metres: the board's inner corners ``corners`` (N, 3), the
+    sheet's outline ``paper`` (4, 3), ``T_marker_obj`` and the object mesh placed (``object_vertices`` (V, 3),
+    ``object_faces`` (F, 3), ``object_colors`` (F, 3) sRGB in [0, 1]); the camera is ``sc.camera``."""
     x0, x1, y0, y1 = sc.paper_rect()
-    cols, rows = sc.marker.inner_corners
-    s = sc.marker.square
-    squares = []
-    for i in range(-1, cols):
-        for j in range(-1, rows):
-            if (i + j) % 2 == 0:
-                squares.append(np.array([[i, j, 0], [i + 1, j, 0], [i + 1, j + 1, 0], [i, j + 1, 0]], float) * s)
-    out = {
-        "corners": sc.marker.object_points(),
-        "paper": np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]], float),
-        "squares": squares,
-        "K": np.array(sc.camera.K), "dist": None if sc.camera.dist is None else np.array(sc.camera.dist),
-        "width": sc.camera.width, "height": sc.camera.height,
-        "T_marker_obj": None if sc.T_marker_obj is None else sc.T_marker_obj.copy(),
-    }
+    out = {"corners": sc.marker.object_points(),
+           "paper": np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]], float),
+           "T_marker_obj": None if sc.T_marker_obj is None else sc.T_marker_obj.copy()}
     if sc.obj is not None:
         out["object_vertices"] = transform_points(sc.T_marker_obj, sc.obj.mesh.vertices)
         out["object_faces"] = np.asarray(sc.obj.mesh.faces)
@@ -442,11 +358,11 @@ def scene_geometry(sc: TwinScene) -> dict:
     return out
 
 
-def ensure_models(folder=None, overwrite: bool = False) -> Path:
+def ensure_models() -> Path:
     """Write data_samples/models (the procedural tool, models_info.json, keypoints JSON and .pp) if absent."""
-    folder = Path(folder) if folder is not None else config.DATA_SAMPLES / "models"
-    if overwrite or not (folder / "obj_000001.ply").is_file():
+    folder = config.DATA_SAMPLES / "models"
+    if not (folder / "obj_000001.ply").is_file():
         write_model_files(folder, default_object(), overwrite=True)
-        _OBJECT_CACHE.clear()
+        committed_object.cache_clear()
     return folder
 

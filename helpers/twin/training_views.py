@@ -5,9 +5,7 @@ Beyond the paper (which trains on real frames and cut-and-paste composites): the
 random: resting pose (flat, on its side, standing), turn about the vertical, light direction, strength and
 colour, camera distance and height, table and surroundings (built-in photos and textures, or a folder of
 photos), and 3-6 moving distractors that occlude it. Every frame comes with exact labels (keypoints, boxes,
-masks), so the renders are read like any labelled scene folder.
-
-A mesh without colours is rendered in flat grey, and :func:`render_training_views` says so.
+masks), so the renders are read like any labelled scene folder. A mesh without colours is rendered in flat grey.
 """
 
 from __future__ import annotations
@@ -18,8 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .capture import render_scene
-from .held_out import HELD_OUT_TEXTURES
-from .objects import TwinObject, background_files, texture_names, write_model_files
+from .objects import HELD_OUT_TEXTURES, TwinObject, texture_names, write_model_files
 from .scene import SETTINGS, Light, Setting, positive_int
 
 __all__ = ["random_setting", "render_training_views", "has_colors"]
@@ -29,10 +26,7 @@ _POSES = ("flat", "side", "standing")
 
 def has_colors(obj: TwinObject) -> bool:
     """Whether the object's mesh carries vertex, face or texture colours (else the twin renders it grey)."""
-    try:
-        return obj.mesh.visual.kind in ("vertex", "face", "texture")
-    except AttributeError:
-        return False
+    return getattr(obj.mesh.visual, "kind", None) in ("vertex", "face", "texture")
 
 
 def random_setting(rng: np.random.Generator, name: str) -> Setting:
@@ -66,8 +60,6 @@ def render_training_views(out, obj: TwinObject, n_videos: int = 6, n_frames: int
     positive_int(n_videos, "n_videos")
     positive_int(n_frames, "n_frames")
     out = Path(out)
-    if backgrounds is not None:
-        background_files(backgrounds)
     if not has_colors(obj):
         print(f"renders: the mesh of object {obj.obj_id} has no vertex colours; it is rendered in flat grey "
               "(composites and real frames still show its true colours)")

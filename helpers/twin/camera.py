@@ -1,22 +1,82 @@
-"""The twin's camera paths: the hand-held orbit of a capture video and the board poses of a calibration set.
+"""The twin's camera: its lens (the ray through each pixel, projection within the lens model's field), the
+hand-held orbit of a capture video and the board poses of a calibration set.
 
-A capture video's camera orbits a point between the board and the object (radius, elevation and azimuth sweep
-from its :class:`.scene.Setting`) with a slow wobble and a hand-held shake; frame ``i`` of an ``n``-frame video
-is the pose at time ``i / n``, so a subset of frames has the same poses as the full video.
+Images are rendered *as captured*: each pixel's ray goes through the undistorted direction of that pixel, so the
+images carry the lens distortion that ``cam_dist`` in scene_camera.json describes. OpenCV's polynomial folds
+back far outside the field of view, so a point whose normalised radius exceeds the image corners' (plus 10 %)
+is flagged rather than projected with it.
+
+The orbit circles a point between the board and the object (radius, elevation and azimuth sweep from the
+:class:`.scene.Setting`) with a slow wobble and a hand-held shake; frame ``i`` of an ``n``-frame video is the pose
+at time ``i / n``, so a subset of frames has the same poses as the full video.
 """
 
 from __future__ import annotations
+
+from functools import lru_cache
 
 import cv2
 import numpy as np
 
 from ..core import io
 from ..core.camera import Camera
-from ..core.geometry import R_x, R_z, invert_T, look_at, make_T, transform_points, undistort_pixels
-from .lens import lens_projection
+from ..core.geometry import R_x, R_z, invert_T, look_at, make_T, project_points, transform_points, undistort_pixels
 from .scene import DEFAULT_CAMERA, DEFAULT_MARKER, TwinScene, positive_int
 
-__all__ = ["camera_pose", "camera_trajectory", "calibration_poses"]
+__all__ = ["pixel_directions", "valid_radius", "lens_projection", "camera_pose", "camera_trajectory",
+           "calibration_poses"]
+
+
+def _key(camera: Camera) -> tuple:
+    """What the pixel rays depend on, hashable: K, dist, width, height."""
+    K = np.ascontiguousarray(camera.K, dtype=np.float64)
+    dist = b"" if camera.dist is None else np.ascontiguousarray(camera.dist, dtype=np.float64).tobytes()
+    return K.tobytes(), dist, int(camera.width), int(camera.height)
+
+
+@lru_cache(maxsize=4)
+def _rays(K: bytes, dist: bytes, width: int, height: int) -> tuple[np.ndarray, float]:
+    """The pixel rays and the valid radius of a camera (see the two functions below)."""
+    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    D = np.frombuffer(dist, dtype=np.float64) if dist else None
+    xy = undistort_pixels(np.stack([u.ravel(), v.ravel()], 1), np.frombuffer(K, dtype=np.float64).reshape(3, 3), D)
+    d = np.concatenate([xy, np.ones((len(xy), 1))], 1)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    d = d.astype(np.float32)
+    d.setflags(write=False)
+    return d, float(1.1 * np.max(np.hypot(d[:, 0] / d[:, 2], d[:, 1] / d[:, 2])))
+
+
+def pixel_directions(camera: Camera) -> np.ndarray:
+    """Unit ray directions (H*W, 3) float32 in the camera frame through each pixel centre of the distorted image,
+    row by row (pixel (u, v) is row ``v * width + u``). Cached per camera; read-only."""
+    return _rays(*_key(camera))[0]
+
+
+def valid_radius(camera: Camera) -> float:
+    """Largest normalised radius (x/z, y/z) the image sees (at its corners), +10 %: beyond it the lens model is
+    not trusted."""
+    return _rays(*_key(camera))[1]
+
+
+def lens_projection(P_cam, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """Project camera-frame points (N, 3), metres; returns pixels (N, 2) and a mask (N,) of the points the lens
+    model covers.
+
+    Points behind the camera or outside the valid radius (where OpenCV's polynomial folds back) are projected
+    with the pinhole model and flagged False: their pixels lie beyond the image border in the right direction.
+    """
+    P = np.asarray(P_cam, dtype=np.float64).reshape(-1, 3)
+    z = P[:, 2]
+    front = z > 1e-6
+    zz = np.where(front, z, 1e-6)
+    x, y = P[:, 0] / zz, P[:, 1] / zz
+    ok = front & (np.hypot(x, y) < valid_radius(camera))
+    K = np.asarray(camera.K, dtype=np.float64)
+    uv = np.stack([K[0, 0] * x + K[0, 2], K[1, 1] * y + K[1, 2]], 1)
+    if ok.any():
+        uv[ok] = project_points(P[ok], K, camera.dist)
+    return uv, ok
 
 
 def _waves(rng: np.random.Generator, n: int, lo: float, hi: float):
@@ -81,24 +141,18 @@ def calibration_poses(n: int, seed: int = 0, camera: Camera = DEFAULT_CAMERA, ma
         rng = np.random.default_rng([int(seed), i, 0xCA1])
         for _try in range(500):
             if i < len(anchors):
-                au, av = anchors[i]
-                au, av = au + rng.uniform(-0.04, 0.04), av + rng.uniform(-0.04, 0.04)
+                au, av = np.array(anchors[i]) + rng.uniform(-0.04, 0.04, 2)
             else:
                 au, av = rng.uniform(0.25, 0.75), rng.uniform(0.25, 0.75)
             dist = rng.uniform(0.42, 0.62)
             tilt_axis = rng.uniform(0, 2 * np.pi)
             tilt = np.radians(rng.uniform(10, 40))
-            ax = np.array([np.cos(tilt_axis), np.sin(tilt_axis), 0.0])
-            R_tilt = cv2.Rodrigues(ax * tilt)[0]
+            R_tilt = cv2.Rodrigues(np.array([np.cos(tilt_axis), np.sin(tilt_axis), 0.0]) * tilt)[0]
             R = R_tilt @ R_z(np.radians(rng.uniform(-25, 25)) + (np.pi if rng.random() < 0.25 else 0.0))
             ray = undistort_pixels([[au * camera.width, av * camera.height]], camera.K, camera.dist)[0]
-            c_cam = np.array([ray[0], ray[1], 1.0]) * dist
-            t = c_cam - R @ centre
-            T = make_T(R, t)
+            T = make_T(R, np.array([ray[0], ray[1], 1.0]) * dist - R @ centre)  # the board's centre on that ray
             uv, ok = lens_projection(transform_points(T, P), camera)
-            m = 4.0
-            if ok.all() and uv[:, 0].min() > m and uv[:, 1].min() > m and uv[:, 0].max() < camera.width - 1 - m \
-                    and uv[:, 1].max() < camera.height - 1 - m:
+            if ok.all() and (uv > 4.0).all() and (uv < np.array([camera.width, camera.height]) - 5.0).all():
                 poses.append(T)
                 break
         else:
