@@ -14,7 +14,6 @@ from helpers.core import io
 from helpers.networks.augment import CropAugment
 from helpers.networks.checkpoint import load_checkpoint, save_checkpoint
 from helpers.networks.cli import main, main_predict, preset_items, train_networks
-from helpers.networks.curves import read_curves
 from helpers.networks.data import (
     DetectionDataset,
     KeypointDataset,
@@ -22,7 +21,7 @@ from helpers.networks.data import (
     read_labelled_frames,
 )
 from helpers.networks.detector import DetectorConfig, crop_image, crop_to_frame, decode_detection
-from helpers.networks.evaluation import evaluate_scene, pck
+from helpers.networks.evaluation import evaluate_scene, pck, read_curves
 from helpers.networks.hourglass import HourglassConfig, StackedHourglass, decode_heatmaps, heatmap_to_crop
 from helpers.networks.predict import predict_scene
 from helpers.networks.toy import make_toy_scene

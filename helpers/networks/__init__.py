@@ -4,11 +4,10 @@ The paper's path: ``detector`` and ``hourglass`` are the two networks, ``data`` 
 datasets, ``training`` the loop, ``checkpoint`` the weights files, ``predict`` the keypoints of a scene.
 
 Beyond the paper: ``augment`` (training-time augmentation), ``zoom`` (the detector's second pass), ``subpixel``
-(sub-pixel heatmap peaks), ``evaluation`` (validation scores, PCK and box IoU of predictions), ``curves``
-(training curves: CSV and plot), ``distributed`` (DDP under ``torchrun``), ``network_tools`` (Conv+BN folding,
-FLOPs, a layer table) and ``toy`` (a tiny labelled scene for tests). The command lines ``python -m helpers train``
-and ``predict`` live in ``helpers.networks.cli`` (not imported here, so ``python -m helpers.networks.cli`` runs
-cleanly).
+(sub-pixel heatmap peaks), ``evaluation`` (validation scores and training curves, PCK and box IoU of predictions),
+``distributed`` (DDP under ``torchrun``), ``network_tools`` (Conv+BN folding, FLOPs, a layer table) and ``toy`` (a
+tiny labelled scene for tests). The command lines ``python -m helpers train`` and ``predict`` live in
+``helpers.networks.cli`` (not imported here, so ``python -m helpers.networks.cli`` runs cleanly).
 
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
@@ -22,7 +21,6 @@ from .checkpoint import (  # noqa: F401
     load_models,
     save_checkpoint,
 )
-from .curves import plot_curves, read_curves, write_curves  # noqa: F401
 from .data import (  # noqa: F401
     DetectionDataset,
     KeypointDataset,
@@ -49,7 +47,7 @@ from .detector import (  # noqa: F401
     image_to_tensor,
     square_crop,
 )
-from .evaluation import box_iou, evaluate_scene, pck, validate  # noqa: F401
+from .evaluation import box_iou, evaluate_scene, pck, plot_curves, read_curves, validate, write_curves  # noqa: F401
 from .hourglass import (  # noqa: F401
     Hourglass,
     HourglassConfig,

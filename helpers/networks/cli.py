@@ -1,11 +1,7 @@
-"""``python -m helpers train``: train the detector and the hourglass on labelled scene folders; ``python -m helpers
-predict``: run them on a scene (:func:`main_predict`).
-
-The defaults (:class:`~helpers.networks.training.TrainConfig`, :class:`~helpers.networks.hourglass.HourglassConfig`,
-:class:`~helpers.networks.detector.DetectorConfig`) train both networks for any object; ``--preset samples``
-adds what is specific to the shipped checkpoints: the sample videos and composites, step counts and how many
-composites the detector sees (:data:`SAMPLE_PRESET`). ``--jobs 2`` trains the two networks at once, in two
-processes with a fixed thread count each, which uses a 2-core CPU better than one process of two threads.
+"""``python -m helpers train`` (``main``): the detector and the hourglass trained on labelled scene folders, with
+the configs' defaults (any object) or ``--preset samples`` (:data:`SAMPLE_PRESET`: the shipped checkpoints' data
+and step counts); ``--jobs 2`` trains both at once in two processes of a fixed thread count, which uses a 2-core
+CPU better than one process of two threads. ``python -m helpers predict`` (``main_predict``): run them on a scene.
 """
 
 from __future__ import annotations
@@ -21,9 +17,9 @@ from ..core import io
 from ..core.config import GENERATED, QUICK
 from .augment import CropAugment
 from .checkpoint import load_checkpoint
-from .curves import write_curves
 from .data import DetectionDataset, KeypointDataset, mix_items, read_labelled_frames
 from .detector import DetectorConfig
+from .evaluation import write_curves
 from .hourglass import HourglassConfig
 from .predict import predict_scene, write_predictions
 from .training import TrainConfig, train_model
@@ -65,17 +61,13 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
                    overrides: dict | None = None, obj_id: int = 1, dr_fraction: float | None = None,
                    n_total: int | None = None, device=None, overwrite: bool = False, init=None,
                    quick: bool = QUICK) -> dict:
-    """Train each network of ``kinds`` ("detector", "hourglass") on labelled scene folders; returns
-    {kind: history rows}.
+    """Train each network of ``kinds`` ("detector", "hourglass") on labelled scene folders (real frames,
+    composites, validation) into ``out`` (``<kind>.pt``, ``<kind>_curves.csv``); returns {kind: history rows}.
 
-    Parameters
-    ----------
-    train_scenes, composite_scenes, val_scenes : labelled scene folders (real frames, composites, validation).
-    out : folder for ``<kind>.pt`` and ``<kind>_curves.csv``.
-    preset : per kind {"model": config values, "train": TrainConfig values, "n_composites", "continue": later
-        phases}, e.g. :data:`SAMPLE_PRESET`; None: the defaults. overrides : TrainConfig values that win over both.
-    dr_fraction, n_total : the real:DR mix (:func:`helpers.networks.data.mix_items`); None: every frame of both.
-    init : a checkpoint folder or file to start from. quick : a preset runs ``quick_steps`` steps and one phase.
+    ``preset``: per kind {"model": config values, "train": TrainConfig values, "n_composites", "continue": later
+    phases}, e.g. :data:`SAMPLE_PRESET` (None: the defaults); ``overrides``: TrainConfig values that win over both;
+    ``dr_fraction``, ``n_total``: the real:DR mix (``data.mix_items``; None: every frame of both); ``init``: a
+    checkpoint folder or file to start from; ``quick``: a preset runs ``quick_steps`` steps and one phase.
     """
     _refuse_to_replace(out, kinds, overwrite)
     preset, overrides = preset or {}, {k: v for k, v in (overrides or {}).items() if v is not None}
@@ -149,11 +141,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-total", type=int, help="dataset size with --dr-fraction")
     ap.add_argument("--val", nargs="+", type=Path, help="validation scene folders")
     ap.add_argument("--out", type=Path, required=True, help="folder for <kind>.pt and <kind>_curves.csv")
-    ap.add_argument("--steps", type=int)
-    ap.add_argument("--batch-size", type=int)
-    ap.add_argument("--lr", type=float)
-    ap.add_argument("--val-every", type=int)
-    ap.add_argument("--seed", type=int)
+    for flag, kind in (("--steps", int), ("--batch-size", int), ("--lr", float), ("--val-every", int), ("--seed", int)):
+        ap.add_argument(flag, type=kind)
     ap.add_argument("--threads", type=int, help="torch CPU threads (default 2; 1 per process with --jobs 2)")
     ap.add_argument("--device", help="cpu, cuda, cuda:1 (default: CUDA when available)")
     ap.add_argument("--obj-id", type=int, default=1)
@@ -180,8 +169,14 @@ def main(argv: list[str] | None = None) -> int:
     if not train:
         raise ValueError("give --train SCENE [SCENE ...] (or --preset samples)")
     if len(kinds) > 1 and (args.jobs or (2 if preset else 1)) == 2:
-        child = [*argv, "--threads", str(args.threads or 1), "--jobs", "1"]
-        return _train_in_two_processes(kinds, child + (["--composites", *map(str, comps)] if comps else []))
+        # argparse keeps the last value of a repeated option: the appended ones set each process's own
+        composites = ["--composites", *map(str, comps)] if comps else []
+        child = [*argv, "--threads", str(args.threads or 1), "--jobs", "1", *composites]
+        t0 = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-m", "helpers.networks.cli", *child, "--kind", k]) for k in kinds]
+        codes = [p.wait() for p in procs]
+        print(f"trained {', '.join(kinds)} in two processes in {time.perf_counter() - t0:.0f} s; exit codes {codes}")
+        return max(codes)
     train_networks(kinds, train, comps, val, args.out, preset, {k: getattr(args, k) for k in OVERRIDES},
                    obj_id=args.obj_id, dr_fraction=args.dr_fraction, n_total=args.n_total, device=args.device,
                    overwrite=args.overwrite, init=args.init)
@@ -213,19 +208,6 @@ def _refuse_to_replace(out, kinds, overwrite: bool) -> None:
     for kind in kinds if out is not None and not overwrite else []:
         if (Path(out) / f"{kind}.pt").exists():
             raise FileExistsError(f"{Path(out) / f'{kind}.pt'} exists; pass overwrite=True (--overwrite) to replace it")
-
-
-def _train_in_two_processes(kinds, argv: list[str]) -> int:
-    """Run ``python -m helpers.networks.cli ARGV --kind K`` for each kind at once; the largest exit code.
-
-    argparse keeps the last value of a repeated option, so ``--kind``, ``--threads`` and ``--jobs`` appended
-    to the command line set each process's own.
-    """
-    t0 = time.perf_counter()
-    procs = [subprocess.Popen([sys.executable, "-m", "helpers.networks.cli", *argv, "--kind", k]) for k in kinds]
-    codes = [p.wait() for p in procs]
-    print(f"trained {', '.join(kinds)} in two processes in {time.perf_counter() - t0:.0f} s; exit codes {codes}")
-    return max(codes)
 
 
 def _sample_composites(train_scenes) -> list[Path]:

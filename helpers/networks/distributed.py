@@ -14,11 +14,8 @@ __all__ = ["setup", "wrap", "finish"]
 
 
 def setup(device: torch.device) -> tuple[int, int, torch.device]:
-    """(rank, world size, this process's device); (0, 1, device) outside ``torchrun``.
-
-    Under ``torchrun`` the process group is initialised (nccl for a CUDA device, else gloo) and a CUDA device
-    becomes ``cuda:LOCAL_RANK``.
-    """
+    """(rank, world size, this process's device); (0, 1, device) outside ``torchrun``. Under it the process group
+    is initialised (nccl for a CUDA device, else gloo) and a CUDA device becomes ``cuda:LOCAL_RANK``."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world == 1:
         return 0, 1, device

@@ -1,28 +1,32 @@
 """Scores of the two networks, beyond the paper's method: the validation that picks the best checkpoint during
-training (loss; PCK@5px on the true boxes, box IoU), and the errors of predicted keypoints and boxes on a
-labelled scene (notebook 05)."""
+training (loss; PCK@5px on the true boxes, box IoU), its history as training curves (``<kind>_curves.csv``,
+written during training, read back and plotted), and the errors of predicted keypoints and boxes on a labelled
+scene (notebook 05)."""
 
 from __future__ import annotations
+
+import csv
+import io as stdio
+from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 from torch.utils.data import default_collate
 
+from ..core import io
 from .data import read_labelled_frames
 from .detector import crop_to_frame, detect, detector_loss
 from .hourglass import decode_heatmaps, heatmap_loss, heatmap_to_crop
 
-__all__ = ["box_iou", "pck", "evaluate_scene", "validate"]
+__all__ = ["box_iou", "pck", "evaluate_scene", "validate", "write_curves", "read_curves", "plot_curves"]
 
 
 def box_iou(a, b) -> float:
     """Intersection over union of two boxes (x, y, w, h) (pixel-edge convention: [x, x + w) x [y, y + h))."""
     ax, ay, aw, ah = (float(t) for t in np.asarray(a, dtype=np.float64).reshape(4))
     bx, by, bw, bh = (float(t) for t in np.asarray(b, dtype=np.float64).reshape(4))
-    iw = max(0.0, min(ax + aw, bx + bw) - max(ax, bx))
-    ih = max(0.0, min(ay + ah, by + bh) - max(ay, by))
-    inter = iw * ih
+    inter = max(0.0, min(ax + aw, bx + bw) - max(ax, bx)) * max(0.0, min(ay + ah, by + bh) - max(ay, by))
     union = aw * ah + bw * bh - inter
     return inter / union if union > 0 else 0.0
 
@@ -101,3 +105,46 @@ def validate(kind: str, model: nn.Module, ds, device, max_items: int = 100, batc
     else:
         res.update(val_iou=float(np.mean(m)), val_iou80=float(np.mean(m >= 0.8)))
     return res
+
+
+def write_curves(path, rows: list[dict]) -> None:
+    """Write history rows (dicts of numbers) as a ``<kind>_curves.csv`` (the union of their keys as columns)."""
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    buf = stdio.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys)
+    w.writeheader()
+    w.writerows(rows)
+    io.atomic_write_text(Path(path), buf.getvalue(), overwrite=True)
+
+
+def read_curves(path) -> list[dict]:
+    """Rows of a ``<kind>_curves.csv`` as dicts of floats."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist")
+    with open(path, newline="") as f:
+        return [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(f)]
+
+
+def plot_curves(rows: list[dict], ax=None, metric: str | None = None):
+    """Training and validation loss against the step (log scale) and, on a twin axis, the validation metric."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 3.5))
+    steps = [r["step"] for r in rows]
+    ax.plot(steps, [r["train_loss"] for r in rows], label="train loss")
+    if any("val_loss" in r for r in rows):
+        ax.plot(steps, [r.get("val_loss", np.nan) for r in rows], label="val loss")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    metric = metric or next((m for m in ("val_pck5", "val_iou80") if any(m in r for r in rows)), None)
+    if metric:
+        ax2 = ax.twinx()
+        ax2.plot(steps, [r.get(metric, np.nan) for r in rows], "k--", label=metric)
+        ax2.set_ylim(0, 1.02)
+        ax2.set_ylabel(metric)
+        ax2.legend(loc="center right")
+    ax.legend(loc="upper right")
+    return ax

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from ..core import io
+from ..core.masks import mask_bbox
 
 __all__ = ["make_toy_scene"]
 
@@ -18,9 +19,8 @@ def make_toy_scene(root, n_frames: int = 8, n_keypoints: int = 20, size=(320, 24
     """Write a small BOP-like labelled scene: a four-colored square on a textured background.
 
     Each frame places the square with a random 2D rotation, scale and position; its ``n_keypoints`` keypoints
-    are fixed points of the square (corners first), so labels are exact. Writes rgb/, scene_kpts.json,
-    scene_gt_info.json (bbox_obj = bbox_visib) under ``root`` and returns ``root``. For tests and for trying the
-    training loop without rendered data; not a substitute for the twin.
+    are fixed points of the square (corners first), so labels are exact. Writes rgb/, scene_kpts.json and
+    scene_gt_info.json (bbox_obj = bbox_visib) under ``root`` and returns ``root``.
     """
     root = Path(root)
     rng = np.random.default_rng(seed)
@@ -50,8 +50,7 @@ def make_toy_scene(root, n_frames: int = 8, n_keypoints: int = 20, size=(320, 24
         uv = obj_pts @ R.T * side + c
         vis = ((uv >= 0) & (uv <= [W - 1, H - 1])).all(1)
         kpts[fid] = [{"obj_id": 1, "keypoints": np.c_[uv, vis.astype(float)]}]
-        ys, xs = np.nonzero(inside)
-        box = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
+        box = mask_bbox(inside)
         info[fid] = [{"bbox_obj": box, "bbox_visib": box, "px_count_visib": int(inside.sum()), "visib_fract": 1.0}]
         io.write_image(root / "rgb" / f"{fid:06d}.png", img, overwrite=overwrite)
     io.write_scene_kpts(root / "scene_kpts.json", kpts, overwrite=overwrite)

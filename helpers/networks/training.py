@@ -20,9 +20,8 @@ from tqdm.auto import tqdm
 
 from . import distributed
 from .checkpoint import KINDS, build_model, save_checkpoint
-from .curves import write_curves
 from .detector import detector_loss
-from .evaluation import validate
+from .evaluation import validate, write_curves
 from .hourglass import heatmap_loss
 
 __all__ = ["TrainConfig", "select_device", "train_model"]

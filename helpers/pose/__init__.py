@@ -34,7 +34,7 @@ from .color_turn import (  # noqa: F401
     roll_angles_deg,
     roll_prior,
 )
-from .horn_checks import keypoint_agreement, most_agreeing  # noqa: F401
+from .horn_checks import keypoint_agreement  # noqa: F401
 from .keypoint_pose import (  # noqa: F401
     DEGENERATE_RATIO,
     PNP_METHODS,

@@ -1,10 +1,6 @@
-"""``python -m helpers estimate``: a whole scene's poses from keypoints, written as a BOP19 results CSV; and
-``python -m helpers evaluate`` (``main_evaluate``): such a CSV scored against the scene's ground truth.
-
-The keypoints come from a predictions file (``--keypoints-from``, what ``python -m helpers predict`` writes:
-scene_kpts.json format, with confidences) or, for controlled runs, from the scene's own labels plus noise
-(``--gt-keypoints-noise``). ``main(argv)`` is the command; ``estimate_scene`` and ``write_bop_results`` are what it
-runs.
+"""``python -m helpers estimate`` (``main``): a scene's poses from keypoints (predicted, ``--keypoints-from``, or
+the scene's labels plus noise, ``--gt-keypoints-noise``) as a BOP19 results CSV; ``python -m helpers evaluate``
+(``main_evaluate``): such a CSV scored against the scene's ground truth.
 """
 
 from __future__ import annotations
@@ -79,34 +75,23 @@ def estimate_pose(uv, K, model_kp, method: str = "pnp", depth=None, dist=None, c
     return res
 
 
-def _frame_keypoints(rows, obj_id: int):
-    for r in rows or []:
-        if int(r["obj_id"]) == obj_id:
-            kp = np.asarray(r["keypoints"], dtype=np.float64)
-            conf = r.get("confidence")
-            return kp, (None if conf is None else np.asarray(conf, dtype=np.float64).reshape(-1))
-    return None, None
-
-
 def estimate_scene(scene, keypoints: dict, model_kp, method: str = "pnp", icp: bool = False, model_points=None,
                    reject: str | None = "eigen", obj_id: int = 1, seed: int = 0, frame_ids=None,
                    color: ColoredSurface | None = None, **kwargs) -> dict[int, PoseResult]:
-    """``estimate_pose`` on every frame of a ``helpers.core.io.BopScene`` (with ``color``, each frame's image is
-    read for the color refinement).
-
-    ``keypoints``: {frame id: rows} as ``keypoint_rows`` / ``noisy_gt_keypoints`` give. Returns {frame id:
-    PoseResult} for every frame, failures included (a frame without keypoints fails with that reason).
-    """
+    """``estimate_pose`` on every frame of a ``helpers.core.io.BopScene`` (with ``color``, on each frame's image)
+    from ``keypoints`` {frame id: rows} as ``keypoint_rows`` / ``noisy_gt_keypoints`` give. Returns {frame id:
+    PoseResult} for every frame, failures included (a frame without keypoints fails with that reason)."""
     model = _as_model(model_kp)
     out = {}
     for fid in scene.frame_ids if frame_ids is None else frame_ids:
-        kp, conf = _frame_keypoints(keypoints.get(fid), obj_id)
-        if kp is None:
+        rows = [r for r in keypoints.get(fid) or [] if int(r["obj_id"]) == obj_id]
+        if not rows:
             out[fid] = _fail(len(model), "no keypoints for this frame", method)
             continue
+        kp, conf = np.asarray(rows[0]["keypoints"], dtype=np.float64), rows[0].get("confidence")
+        conf = None if conf is None else np.asarray(conf, dtype=np.float64).reshape(-1)
         cam = scene.cameras[fid]
-        need_depth = method == "horn" or icp
-        depth = scene.depth(fid) if need_depth and scene.has_depth(fid) else None
+        depth = scene.depth(fid) if (method == "horn" or icp) and scene.has_depth(fid) else None
         image = scene.rgb(fid) if color is not None else None
         out[fid] = estimate_pose(kp[:, :2], cam.K, model, method, depth, cam.dist, conf, icp and depth is not None,
                                  model_points, reject=reject, seed=seed + int(fid), color=color, image=image,
@@ -154,14 +139,11 @@ def noisy_gt_keypoints(scene, noise_px: float, rng: np.random.Generator) -> dict
     in the layout of ``keypoint_rows`` (no confidences): a controlled stand-in for the networks."""
     if scene.kpts is None:
         raise FileNotFoundError(f"{scene.root / 'scene_kpts.json'} does not exist: GT keypoints need it")
-    out = {}
-    for fid, rows in scene.kpts.items():
-        new = []
+    out = {fid: [{"obj_id": r["obj_id"], "keypoints": np.array(r["keypoints"], dtype=np.float64)} for r in rows]
+           for fid, rows in scene.kpts.items()}
+    for rows in out.values():
         for r in rows:
-            kp = np.asarray(r["keypoints"], dtype=np.float64).copy()
-            kp[:, :2] += rng.normal(scale=noise_px, size=(kp.shape[0], 2))
-            new.append({"obj_id": r["obj_id"], "keypoints": kp})
-        out[fid] = new
+            r["keypoints"][:, :2] += rng.normal(scale=noise_px, size=(len(r["keypoints"]), 2))
     return out
 
 
@@ -217,10 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     for o in outs.values():
         if o.exists() and not args.overwrite:
             raise FileExistsError(f"{o} exists; pass --overwrite to replace it")
-    if args.keypoints_from is not None:
-        preds = io.read_scene_kpts(args.keypoints_from)
-    else:
-        preds = noisy_gt_keypoints(scene, args.gt_keypoints_noise, np.random.default_rng(args.seed))
+    preds = (io.read_scene_kpts(args.keypoints_from) if args.keypoints_from is not None
+             else noisy_gt_keypoints(scene, args.gt_keypoints_noise, np.random.default_rng(args.seed)))
     scene_id = args.scene_id if args.scene_id is not None else int(scene.root.name) if scene.root.name.isdigit() else 0
     reject = None if args.reject == "none" else args.reject
     for m in methods:

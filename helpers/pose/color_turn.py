@@ -22,10 +22,9 @@ __all__ = ["ColoredSurface", "colored_surface", "ColorResult", "ROLL_SPAN_DEG", 
 ROLL_SPAN_DEG, ROLL_STEP_DEG = 45.0, 1.5
 #: The prior subtracted from a turn's score: ROLL_PRIOR_WEIGHT * (angle / ROLL_PRIOR_DEG)^2.
 ROLL_PRIOR_DEG, ROLL_PRIOR_WEIGHT = 10.0, 0.02
-#: A model point counts as seen where the measured depth is within this of its own (metres) ...
-COLOR_DEPTH_TOL_M = 0.008
-#: ... and a turn with fewer points seen scores -1.
-COLOR_MIN_POINTS = 50
+#: A model point counts as seen where the measured depth is within COLOR_DEPTH_TOL_M (m) of its own; a turn with
+#: fewer than COLOR_MIN_POINTS points seen scores -1.
+COLOR_DEPTH_TOL_M, COLOR_MIN_POINTS = 0.008, 50
 
 
 @dataclass
@@ -93,9 +92,9 @@ def roll_angles_deg(span_deg: float = ROLL_SPAN_DEG, step_deg: float = ROLL_STEP
     return np.arange(-n_side, n_side + 1) * step_deg
 
 
-def roll_prior(angle_deg, prior_deg: float = ROLL_PRIOR_DEG, weight: float = ROLL_PRIOR_WEIGHT) -> np.ndarray:
-    """The penalty ``weight * (angle_deg / prior_deg)^2`` subtracted from each turn's score."""
-    return weight * (np.asarray(angle_deg, dtype=np.float64) / prior_deg) ** 2
+def roll_prior(angle_deg) -> np.ndarray:
+    """The penalty ``ROLL_PRIOR_WEIGHT * (angle_deg / ROLL_PRIOR_DEG)^2`` subtracted from each turn's score."""
+    return ROLL_PRIOR_WEIGHT * (np.asarray(angle_deg, dtype=np.float64) / ROLL_PRIOR_DEG) ** 2
 
 
 def axis_turns(T_cam_obj, surface: ColoredSurface, angles_rad) -> np.ndarray:
@@ -112,14 +111,13 @@ def axis_turns(T_cam_obj, surface: ColoredSurface, angles_rad) -> np.ndarray:
     return out
 
 
-def color_scores(poses, surface: ColoredSurface, image, K, depth_m=None, dist=None,
-                 depth_tol_m: float = COLOR_DEPTH_TOL_M, min_points: int = COLOR_MIN_POINTS):
+def color_scores(poses, surface: ColoredSurface, image, K, depth_m=None, dist=None):
     """How well each pose's model colors match the image: the mean over R, G, B of the correlation between the
     model's colors and the image's at the model points the camera sees (facing it; where ``depth_m`` (H, W) is
-    given, at the measured depth within ``depth_tol_m``).
+    given, at the measured depth within COLOR_DEPTH_TOL_M).
 
     ``poses`` (A, 4, 4) T_cam_obj; ``image`` (H, W, 3) RGB. Returns (scores (A,), counts (A,) of points seen); a
-    pose with fewer than ``min_points`` seen scores -1.
+    pose with fewer than COLOR_MIN_POINTS seen scores -1.
     """
     K, dist = as_camera_matrix(K), as_dist(dist)
     P = transform_points(np.asarray(poses, dtype=np.float64), surface.points)  # (A, N, 3)
@@ -131,7 +129,7 @@ def color_scores(poses, surface: ColoredSurface, image, K, depth_m=None, dist=No
         seen = ((normals * P).sum(axis=2) < 0) & (P[..., 2] > 1e-3) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
     u, v = np.where(seen, u, 0).astype(int), np.where(seen, v, 0).astype(int)
     if depth_m is not None:
-        seen &= np.abs(np.asarray(depth_m, dtype=np.float64)[v, u] - P[..., 2]) < depth_tol_m
+        seen &= np.abs(np.asarray(depth_m, dtype=np.float64)[v, u] - P[..., 2]) < COLOR_DEPTH_TOL_M
     w = seen[..., None].astype(np.float64)
     cnt = w.sum(axis=1)  # (A, 1)
     img = np.asarray(image, dtype=np.float64)[v, u]  # (A, N, 3)
@@ -142,17 +140,15 @@ def color_scores(poses, surface: ColoredSurface, image, K, depth_m=None, dist=No
         r = (a * b).sum(1) / np.sqrt((a * a).sum(1) * (b * b).sum(1))
     scores = np.nan_to_num(r, nan=0.0).mean(axis=1)
     counts = cnt[:, 0].astype(int)
-    scores[counts < min_points] = -1.0
+    scores[counts < COLOR_MIN_POINTS] = -1.0
     return scores, counts
 
 
 def refine_roll_color(T_cam_obj, surface: ColoredSurface, image, K, depth=None, dist=None,
-                      span_deg: float = ROLL_SPAN_DEG, step_deg: float = ROLL_STEP_DEG,
-                      prior_deg: float = ROLL_PRIOR_DEG, prior_weight: float = ROLL_PRIOR_WEIGHT,
-                      depth_tol_m: float = COLOR_DEPTH_TOL_M, min_points: int = COLOR_MIN_POINTS) -> ColorResult:
+                      step_deg: float = ROLL_STEP_DEG) -> ColorResult:
     """Turn the pose about the object's long axis to where the model's colors match the image best.
 
-    The candidates ``roll_angles_deg(span_deg, step_deg)`` are scored by :func:`color_scores` (``image`` (H, W, 3)
+    The candidates ``roll_angles_deg(ROLL_SPAN_DEG, step_deg)`` are scored by :func:`color_scores` (``image`` (H, W, 3)
     RGB uint8, ``depth`` (H, W) metres or None, ``K``, ``dist``); the chosen turn maximises the score minus
     ``roll_prior``, which keeps the input where the colors hardly tell the turns apart. Follow it by ICP (the
     turn is about the sampled centroid, not the depth's best fit).
@@ -166,12 +162,12 @@ def refine_roll_color(T_cam_obj, surface: ColoredSurface, image, K, depth=None, 
     if img.ndim != 3 or img.shape[2] != 3:
         return ColorResult(T, 0.0, float("nan"), float("nan"), 0, False,
                            f"the image must be (H, W, 3) RGB; got shape {img.shape}")
-    angles = roll_angles_deg(span_deg, step_deg)
+    angles = roll_angles_deg(ROLL_SPAN_DEG, step_deg)
     turns = axis_turns(T, surface, np.deg2rad(angles))
-    scores, counts = color_scores(turns, surface, img, K, depth, dist, depth_tol_m, min_points)
+    scores, counts = color_scores(turns, surface, img, K, depth, dist)
     i0 = len(angles) // 2
-    if counts[i0] < min_points:
+    if counts[i0] < COLOR_MIN_POINTS:
         return ColorResult(T, 0.0, float("nan"), float("nan"), int(counts[i0]), False,
-                           f"only {counts[i0]} model points seen at the input pose (need {min_points})")
-    best = int(np.argmax(scores - roll_prior(angles, prior_deg, prior_weight)))
+                           f"only {counts[i0]} model points seen at the input pose (need {COLOR_MIN_POINTS})")
+    best = int(np.argmax(scores - roll_prior(angles)))
     return ColorResult(turns[best], float(angles[best]), float(scores[best]), float(scores[i0]), int(counts[i0]), True)

@@ -7,7 +7,7 @@ The paper rejects the outliers once and fits Horn's method to the rest. Here (``
 * ``refit_inliers``: Horn again on every point close to the fit;
 * ``verify_2d``: hidden keypoints lifted onto the object's near side can agree with each other by chance, so the
   pose is checked against the 2D keypoints (``keypoint_agreement``); when too few agree, the poses of other
-  consistent sets compete (``most_agreeing``); below VERIFY_MIN_FRACTION ``pose_horn`` fails.
+  consistent sets compete; below VERIFY_MIN_FRACTION ``pose_horn`` fails.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 from ..core.geometry import project_points, transform_points
 from .refinement import MAD_TO_STD
 
-__all__ = ["consistent_set", "refit_inliers", "keypoint_agreement", "most_agreeing", "verify_2d"]
+__all__ = ["consistent_set", "refit_inliers", "keypoint_agreement", "verify_2d"]
 
 #: consistent_set: the set must hold MIN_CONSISTENT points and MIN_CONSISTENT_FRACTION of those with a depth.
 MIN_CONSISTENT, MIN_CONSISTENT_FRACTION = 4, 0.2
@@ -65,17 +65,6 @@ def keypoint_agreement(T_cam_obj, model_pts, uv, K, dist, verify_px: float) -> i
     return int(np.count_nonzero(np.linalg.norm(uv_ - uv, axis=1) < verify_px))
 
 
-def most_agreeing(candidates, model_pts, uv, K, dist, verify_px: float):
-    """The first of ``candidates`` [(T_cam_obj or None, inliers)] with the highest ``keypoint_agreement``;
-    returns (T_cam_obj, inliers, agreement)."""
-    best = None
-    for T, inl in candidates:
-        a = keypoint_agreement(T, model_pts, uv, K, dist, verify_px)
-        if best is None or a > best[2]:
-            best = (T, inl, a)
-    return best
-
-
 def verify_2d(T_cam_obj, inliers, first, fit, ranked, n_depth: int, model_pts, uv, K, dist, verify_px: float):
     """The pose's agreement with the keypoints ``uv`` (M, 2) px (``keypoint_agreement`` of ``model_pts`` (M, 3)).
 
@@ -93,4 +82,5 @@ def verify_2d(T_cam_obj, inliers, first, fit, ranked, n_depth: int, model_pts, u
     inl_first = first[1]
     if inl_first.sum() >= 5:
         sets += [inl_first & (np.arange(len(inl_first)) != i) for i in np.flatnonzero(inl_first)]
-    return most_agreeing([(T_cam_obj, inliers), first] + [(fit(c), c) for c in sets], *args)
+    candidates = [(T_cam_obj, inliers), first] + [(fit(c), c) for c in sets]
+    return max([(T, inl, keypoint_agreement(T, *args)) for T, inl in candidates], key=lambda c: c[2])

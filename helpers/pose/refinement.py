@@ -244,10 +244,8 @@ def refine_icp(T_cam_obj, model_points, scene_points, max_dist_m=(0.02, 0.01, 0.
                                  f"only {S.shape[0]} scene points within {md} m of the posed model")
             break
         try:
-            T_obj_cam, _, cost = trimesh.registration.icp(
-                S, M, initial=invert_T(T), threshold=threshold, max_iterations=n_it,
-                reflection=False, translation=True, scale=False,
-            )
+            T_obj_cam, _, cost = trimesh.registration.icp(S, M, initial=T_inv, threshold=threshold, max_iterations=n_it,
+                                                          reflection=False, translation=True, scale=False)
             T = invert_T(np.asarray(T_obj_cam, dtype=np.float64))
         except (ValueError, np.linalg.LinAlgError) as e:
             return IcpResult(as_transform(T_cam_obj), float("nan"), int(S.shape[0]), False, f"ICP failed: {e}")

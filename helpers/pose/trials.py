@@ -28,10 +28,8 @@ def perturb_keypoints(uv, rng: np.random.Generator, noise_px: float = 0.0, outli
     n = uv.shape[0]
     uv += rng.normal(scale=noise_px, size=uv.shape) if noise_px > 0 else 0.0
     perm = rng.permutation(n)
-    n_out = int(round(outlier_fraction * n))
-    n_miss = int(round(missing_fraction * n))
-    out = np.zeros(n, dtype=bool)
-    miss = np.zeros(n, dtype=bool)
+    n_out, n_miss = int(round(outlier_fraction * n)), int(round(missing_fraction * n))
+    out, miss = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
     out[perm[:n_out]] = True
     miss[perm[n_out:n_out + n_miss]] = True
     if n_out:
@@ -76,12 +74,8 @@ def add_occluder(depth, uv, fraction: float, rng: np.random.Generator, gap_m: fl
 
 
 #: Solvers of the controlled experiments by name: (method, reject).
-SOLVERS: dict[str, tuple[str, str | None]] = {
-    "pnp": ("pnp", None),
-    "horn": ("horn", None),
-    "horn+spectral": ("horn", "eigen"),
-    "horn+sklearn": ("horn", "sklearn"),
-}
+SOLVERS: dict[str, tuple[str, str | None]] = {"pnp": ("pnp", None), "horn": ("horn", None),
+                                               "horn+spectral": ("horn", "eigen"), "horn+sklearn": ("horn", "sklearn")}
 
 
 def scene_frames(scene, frame_ids=None, obj_id: int = 1) -> list[dict]:
@@ -112,10 +106,8 @@ def controlled_trials(frames: list[dict], model_kp, rng: np.random.Generator, n_
     same input. Returns {solver name: [T_cam_obj or None per trial]} (with ``icp``, also "<name>+icp": the
     same solve refined by ICP, None where the solve failed) and "T_gt": the trials' ground truth.
     """
-    out: dict[str, list] = {name: [] for name in solvers}
-    if icp:
-        out.update({f"{name}+icp": [] for name in solvers})
-    out["T_gt"] = []
+    names = list(solvers) + ([f"{name}+icp" for name in solvers] if icp else [])
+    out: dict[str, list] = {name: [] for name in names + ["T_gt"]}
     model = _as_model(model_kp)
     for i in range(int(n_trials)):
         f = frames[i % len(frames)]
@@ -129,12 +121,10 @@ def controlled_trials(frames: list[dict], model_kp, rng: np.random.Generator, n_
             method, reject = SOLVERS[name]
             res = estimate_pose(uv, f["K"], model, method, depth, f["dist"], reject=reject, seed=i)
             out[name].append(res.T_cam_obj)
-            if icp:
-                T = None
-                if res.ok:
-                    r = refine_icp(res.T_cam_obj, model_points,
-                                   depth_points_near(depth, f["K"], res.T_cam_obj, model_points, f["dist"]))
-                    T = r.T_cam_obj
-                out[f"{name}+icp"].append(T)
+            if icp and res.ok:
+                near = depth_points_near(depth, f["K"], res.T_cam_obj, model_points, f["dist"])
+                out[f"{name}+icp"].append(refine_icp(res.T_cam_obj, model_points, near).T_cam_obj)
+            elif icp:
+                out[f"{name}+icp"].append(None)
     return out
 
