@@ -1,5 +1,5 @@
 """Background photos streamed from disk, never all in memory (the paper pasted on 2000 COCO images): any folder of
-photos, each resized to cover the composite. Sample photos and textures: :mod:`.sample_backgrounds`."""
+photos, each resized to cover the composite. Sample photos and textures: :mod:`.background_sources`."""
 
 from __future__ import annotations
 

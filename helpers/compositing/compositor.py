@@ -18,10 +18,9 @@ import cv2
 import numpy as np
 
 from ..core.masks import mask_bbox
-from .background_pool import BackgroundPool
+from .background_sources import BackgroundPool
 from .cutouts import CutOut
-from .effects import feathered_paste, noise_tile, sensor_effects
-from .occluders import draw_occluders
+from .effects import draw_occluders, feathered_paste, noise_tile, sensor_effects
 
 __all__ = ["paste_affine", "transform_keypoints", "ColorJitter", "color_matrix", "apply_color", "DRConfig",
            "Composite", "Compositor"]
@@ -111,7 +110,7 @@ class DRConfig:
     times the canvas's shorter side; "source": scaled by ``scale_range``. A cut-out whose rotated box would not
     fit the canvas is scaled down to fit. At most ``max_outside`` of the rotated box may leave the canvas.
     ``flip_perm``: keypoint permutation of a mirror image; no flips without it (a mirrored object is not the
-    object unless its keypoints map onto each other). Occluders and effects: :mod:`.occluders`, :mod:`.effects`.
+    object unless its keypoints map onto each other). Occluders and effects: :mod:`.effects`.
     """
 
     size: tuple[int, int] = (640, 480)

@@ -16,8 +16,7 @@ __all__ = ["cutouts_from_scenes"]
 
 def cutouts_from_scenes(scenes, mask: str = "hull", max_cutouts: int | None = 400, vertices=None,
                         stats: Counter | None = None) -> list[CutOut]:
-    """Cut-outs from every labelled frame of ``scenes`` (paths or BopScene), evenly thinned to ``max_cutouts``
-    (all cut-outs are held in memory).
+    """Cut-outs from every labelled frame of ``scenes`` (paths or BopScene), evenly thinned to ``max_cutouts``.
 
     Skipped and counted in ``stats``: frames without labels (``no_labels``), with a missing, empty or small
     (under 64 px) mask (``missing_mask``, ``empty_mask``, ``small_mask``), and cut-outs touching the frame's

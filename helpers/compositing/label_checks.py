@@ -33,8 +33,7 @@ def affine_label_error(uv_src, A, out_size, sigma: float = 2.0) -> np.ndarray:
     W, H = int(out_size[0]), int(out_size[1])
     uv_dst = transform_keypoints(uv, A)
     r = int(np.ceil(4 * sigma))
-    lin = np.abs(np.linalg.det(A[:, :2])) ** 0.5
-    R = int(np.ceil(4 * sigma * lin)) + 2
+    R = int(np.ceil(4 * sigma * np.abs(np.linalg.det(A[:, :2])) ** 0.5)) + 2  # the spot's radius after the warp
     out = np.full(len(uv), np.nan)
     for j, ((u, v), (ud, vd)) in enumerate(zip(uv, uv_dst, strict=True)):
         x0, y0 = int(np.floor(u)) - r, int(np.floor(v)) - r
@@ -44,10 +43,8 @@ def affine_label_error(uv_src, A, out_size, sigma: float = 2.0) -> np.ndarray:
         if X0 < 0 or Y0 < 0 or X0 + 2 * R + 2 > W or Y0 + 2 * R + 2 > H:
             continue
         # spot patch at (x0, y0) -> output patch at (X0, Y0): the same matrix with both offsets folded in
-        Ap = A.copy()
-        Ap[:, 2] = A[:, :2] @ (x0, y0) + A[:, 2] - (X0, Y0)
-        w = cv2.warpAffine(spot, Ap, (2 * R + 2, 2 * R + 2), flags=cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        Ap = np.c_[A[:, :2], A[:, :2] @ (x0, y0) + A[:, 2] - (X0, Y0)]
+        w = cv2.warpAffine(spot, Ap, (2 * R + 2, 2 * R + 2))  # bilinear, zero border: the compositor's warp
         yy, xx = np.mgrid[0:2 * R + 2, 0:2 * R + 2]
         cu, cv = (w * xx).sum() / w.sum() + X0, (w * yy).sum() / w.sum() + Y0
         out[j] = float(np.hypot(cu - ud, cv - vd))

@@ -11,26 +11,22 @@ __all__ = ["silhouette_hull", "silhouette_region"]
 
 
 def silhouette_hull(mask) -> np.ndarray:
-    """Convex hull (H, W) bool of a silhouette mask (H, W): the paper's mask where only a silhouette is at hand.
-
-    Rasterised with ``cv2.fillConvexPoly`` (rim pixels included): the cut-outs the shipped networks saw.
-    """
+    """Convex hull (H, W) bool of a silhouette mask (H, W), the paper's mask where only a silhouette is at hand;
+    rasterised by ``cv2.fillConvexPoly`` (rim pixels included), as for the cut-outs the shipped networks saw."""
     m = np.asarray(mask)
     if m.ndim != 2:
         raise ValueError(f"mask must be (H, W); got {m.shape}")
-    m8 = (m > 0).astype(np.uint8)
-    out = np.zeros_like(m8)
-    pts = cv2.findNonZero(m8)
+    out = (m > 0).astype(np.uint8)
+    pts = cv2.findNonZero(out)
     if pts is not None:
         cv2.fillConvexPoly(out, cv2.convexHull(pts).reshape(-1, 2), 1, lineType=cv2.LINE_8)
-    return (out > 0) | (m8 > 0)
+    return out > 0
 
 
 def silhouette_region(root, fid: int, name: str, mask: str, full, visib) -> tuple[np.ndarray, str]:
-    """The pasted region (H, W) bool of frame ``fid`` of the scene at ``root`` and the mask it came from, given
-    its ``mask/`` and ``mask_visib/`` files ``name`` read as ``full`` and ``visib`` (H, W) bool or None: the exact
-    ``visib`` for ``mask`` "visib", else the hull of ``full`` or of ``visib``. Raises FileNotFoundError when the
-    needed mask is absent.
+    """The pasted region (H, W) bool of frame ``fid`` and the mask it came from, given its ``mask/`` and
+    ``mask_visib/`` files ``name`` (scene ``root``) read as ``full`` / ``visib`` (H, W) bool or None: ``visib`` for
+    ``mask`` "visib", else the hull of ``full`` or of ``visib``. Raises FileNotFoundError when the needed one is absent.
     """
     if mask == "visib":
         if visib is None:
