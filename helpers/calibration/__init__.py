@@ -26,13 +26,7 @@ from .calibration_options import (  # noqa: F401
     min_views_for,
     reject_outlier_view,
 )
-from .charuco import (  # noqa: F401
-    charuco_board_from_marker,
-    charuco_object_points,
-    charuco_view,
-    detect_charuco,
-    make_charuco_board,
-)
+from .charuco import charuco_board_from_marker, charuco_object_points, charuco_view, detect_charuco, make_charuco_board  # noqa: F401
 from .coverage import calibration_warnings, coverage_map, coverage_report  # noqa: F401
 from .intrinsics import (  # noqa: F401
     CalibrationResult,

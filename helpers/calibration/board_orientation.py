@@ -64,11 +64,9 @@ def canonical_corner_order(image, corners, pattern, first_square: str = "black",
 
 
 def orient_corners(image, corners, marker, ids=None):
-    """A frame's corners (N, 2) in the canonical order: (corners, flipped, orientation) for ``estimate_frame_pose``.
-
-    ``orientation``: "ids" (a ChArUco board, ``ids`` given: never ambiguous), "color" (the squares' colors settled
-    it, ``marker.extra["first_square"]``, default "black") or "as detected" (:func:`resolve_orientations` settles
-    it from the neighbouring frames).
+    """A frame's corners (N, 2) in the canonical order: (corners, flipped, orientation) for ``estimate_frame_pose``;
+    ``orientation`` is "ids" (a ChArUco board, ``ids`` given: never ambiguous), "color" (the squares' colors settled
+    it, ``marker.extra["first_square"]``, default "black") or "as detected" (left to :func:`resolve_orientations`).
     """
     if ids is not None:
         return corners, False, "ids"
@@ -78,13 +76,10 @@ def orient_corners(image, corners, marker, ids=None):
 
 
 def flip_transform(pattern, square: float) -> np.ndarray:
-    """``T_F`` (4, 4): the board's 180-degree turn mapping corner (c, r) to (cols-1-c, rows-1-r).
-
-    A pose estimated from a reversed corner list is ``T_cam_marker @ T_F``; ``T_F`` is its own inverse.
-    """
+    """``T_F`` (4, 4): the board's 180-degree turn mapping corner (c, r) to (cols-1-c, rows-1-r). A pose estimated
+    from a reversed corner list is ``T_cam_marker @ T_F``; ``T_F`` is its own inverse."""
     cols, rows = parse_pattern(pattern)
-    Rz = np.diag([-1.0, -1.0, 1.0])
-    return make_T(Rz, [(cols - 1) * square, (rows - 1) * square, 0.0])
+    return make_T(np.diag([-1.0, -1.0, 1.0]), [(cols - 1) * square, (rows - 1) * square, 0.0])
 
 
 def _angle_deg(T_a, T_b) -> float:
@@ -94,8 +89,8 @@ def _angle_deg(T_a, T_b) -> float:
 def resolve_orientations(poses: list, marker) -> list:
     """Temporal guard against the 180-degree flip over a video (``MarkerPose`` list in capture order).
 
-    A color-settled checkerboard pose is rejected when every nearest neighbour with a pose is closer to its flip
-    than to it. A pose left "as detected" takes whichever of it and its flip is closer to the nearest settled
+    A color-settled checkerboard pose is rejected when its nearest color-settled neighbours are all closer to its
+    flip than to it. A pose left "as detected" takes whichever of it and its flip is closer to the nearest settled
     neighbours (else the previous frame) and becomes "partial". ChArUco poses are never ambiguous. Updates the
     list in place and returns it.
     """
@@ -104,23 +99,21 @@ def resolve_orientations(poses: list, marker) -> list:
     F = flip_transform(marker.inner_corners, marker.square)
     n_all = marker.inner_corners[0] * marker.inner_corners[1]
 
-    def neighbours(i, settled_only):
+    def settled_neighbours(i):  # the poses of the nearest color-settled frames before and after frame i
         out = []
         for step in (-1, 1):
             j = i + step
-            while 0 <= j < len(poses):
-                q = poses[j]
-                if q.has_pose and (not settled_only or q.orientation == "color"):
-                    out.append(q.T_cam_marker)
-                    break
+            while 0 <= j < len(poses) and not (poses[j].has_pose and poses[j].orientation == "color"):
                 j += step
+            if 0 <= j < len(poses):
+                out.append(poses[j].T_cam_marker)
         return out
 
     # 1. Color-settled frames that contradict both settled neighbours.
     for i, p in enumerate(poses):
         if not (p.has_pose and p.orientation == "color"):
             continue
-        nb = neighbours(i, True)
+        nb = settled_neighbours(i)
         if nb and all(_angle_deg(q, p.T_cam_marker @ F) < _angle_deg(q, p.T_cam_marker) for q in nb):
             p.status = "rejected"
             p.reason = "orientation contradicts the neighbouring frames (a 180-degree corner-order flip?)"
@@ -132,7 +125,7 @@ def resolve_orientations(poses: list, marker) -> list:
             if p.has_pose:
                 prev = p.T_cam_marker
             continue
-        nb = neighbours(i, True) or ([prev] if prev is not None else [])
+        nb = settled_neighbours(i) or ([prev] if prev is not None else [])
         if nb:
             keep = sum(_angle_deg(q, p.T_cam_marker) for q in nb)
             turn = sum(_angle_deg(q, p.T_cam_marker @ F) for q in nb)

@@ -28,11 +28,8 @@ def _require_charuco():
 
 
 def make_charuco_board(squares=(5, 7), square: float = 0.04, marker: float = 0.03, dictionary: str = "DICT_4X4_50"):
-    """A ``cv2.aruco.CharucoBoard`` of ``squares`` (cols, rows) squares, sides in metres.
-
-    Its chessboard corners are the (cols - 1) x (rows - 1) inner corners; corner id i is inner corner
-    (i % (cols - 1), i // (cols - 1)).
-    """
+    """A ``cv2.aruco.CharucoBoard`` of ``squares`` (cols, rows) squares, sides in metres. Its chessboard corners are
+    the (cols - 1) x (rows - 1) inner corners; corner id i is inner corner (i % (cols - 1), i // (cols - 1))."""
     aruco = _require_charuco()
     sx, sy = parse_pattern(squares)
     if not (square > 0 and 0 < marker < square):
@@ -56,25 +53,17 @@ def charuco_board_from_marker(marker):
 
 
 def charuco_object_points(board, ids=None) -> np.ndarray:
-    """Inner corners of a ChArUco board in the marker frame, (N, 3) metres.
-
-    Shifted by one square so that inner corner 0 is the origin, as for a checkerboard (GUIDE marker frame).
-    ``ids`` selects corners (detection order); None gives all in id order.
-    """
-    P = np.asarray(board.getChessboardCorners(), dtype=np.float64).reshape(-1, 3)
+    """Inner corners of a ChArUco board in the marker frame, (N, 3) metres, shifted by one square so that inner
+    corner 0 is the origin, as for a checkerboard (GUIDE marker frame). ``ids`` selects corners (detection order);
+    None gives all in id order."""
     sq = float(board.getSquareLength())
-    P = P - np.array([sq, sq, 0.0])
-    if ids is None:
-        return P
-    ids = np.asarray(ids, dtype=int).reshape(-1)
-    return P[ids]
+    P = np.asarray(board.getChessboardCorners(), dtype=np.float64).reshape(-1, 3) - np.array([sq, sq, 0.0])
+    return P if ids is None else P[np.asarray(ids, dtype=int).reshape(-1)]
 
 
 def detect_charuco(image, board, min_corners: int = 6):
     """Detect a ChArUco board; returns (corners (N, 2), ids (N,)) or (None, None) under ``min_corners``."""
-    aruco = _require_charuco()
-    detector = aruco.CharucoDetector(board)
-    c, ids, _, _ = detector.detectBoard(to_gray(image))
+    c, ids, _, _ = _require_charuco().CharucoDetector(board).detectBoard(to_gray(image))
     if c is None or ids is None or len(ids) < min_corners:
         return None, None
     return np.asarray(c, dtype=np.float64).reshape(-1, 2), np.asarray(ids, dtype=int).reshape(-1)

@@ -10,20 +10,10 @@ import cv2
 from ..core import io
 from .board import parse_pattern
 from .charuco import make_charuco_board
-from .intrinsics import CalibrationResult, calibrate, detect_views
+from .intrinsics import calibrate, detect_views
 from .markers import estimate_scene_poses, scene_frames, write_marker_poses
 
 __all__ = ["main_calibrate", "main_marker_poses"]
-
-
-def _print_result(res: CalibrationResult) -> None:
-    K = res.K
-    print(f"RMS reprojection error: {res.rms:.4f} px over {len(res.used)} views")
-    print(f"K: fx={K[0, 0]:.3f} fy={K[1, 1]:.3f} cx={K[0, 2]:.3f} cy={K[1, 2]:.3f}")
-    print("dist: " + " ".join(f"{x:.6g}" for x in res.dist))
-    print(res.table())
-    for w in res.warnings:
-        print(f"warning: {w}")
 
 
 def main_calibrate(argv: list[str] | None = None) -> int:
@@ -68,13 +58,9 @@ def main_calibrate(argv: list[str] | None = None) -> int:
         if marker_mm is None:
             raise ValueError("--charuco needs --marker-mm (the ArUco marker side)")
         board = make_charuco_board(parse_pattern(pattern), square_mm / 1000.0, marker_mm / 1000.0, dictionary)
-    names = []
-    if a.fix_aspect:
-        names.append("CALIB_FIX_ASPECT_RATIO")
-    if a.zero_tangent:
-        names.append("CALIB_ZERO_TANGENT_DIST")
-    if a.rational:
-        names.append("CALIB_RATIONAL_MODEL")
+    chosen = {"CALIB_FIX_ASPECT_RATIO": a.fix_aspect, "CALIB_ZERO_TANGENT_DIST": a.zero_tangent,
+              "CALIB_RATIONAL_MODEL": a.rational}
+    names = [n for n, on in chosen.items() if on]
     out = Path(a.out)
     if out.exists() and not a.overwrite:
         raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
@@ -82,7 +68,13 @@ def main_calibrate(argv: list[str] | None = None) -> int:
                                clamp_window=not a.no_clamp, progress=True)
     res = calibrate(views, size, names, reject_outliers=not a.no_reject,
                     pattern=None if board is not None else pattern, square=square_mm / 1000.0)
-    _print_result(res)
+    K = res.K
+    print(f"RMS reprojection error: {res.rms:.4f} px over {len(res.used)} views")
+    print(f"K: fx={K[0, 0]:.3f} fy={K[1, 1]:.3f} cx={K[0, 2]:.3f} cy={K[1, 2]:.3f}")
+    print("dist: " + " ".join(f"{x:.6g}" for x in res.dist))
+    print(res.table())
+    for w in res.warnings:
+        print(f"warning: {w}")
     io.write_intrinsics(out, res.to_intrinsics(), overwrite=a.overwrite)
     print(f"wrote {out}")
     return 0

@@ -12,11 +12,8 @@ __all__ = ["coverage_map", "coverage_report", "calibration_warnings"]
 
 
 def coverage_map(corner_sets, image_size, cells=(8, 6)) -> np.ndarray:
-    """Corner counts per image cell: (cells_y, cells_x) int array over ``image_size`` (w, h).
-
-    ``corner_sets`` is a list of (N_i, 2) pixel arrays. Empty cells at the border mean the lens distortion
-    there is extrapolated, not measured.
-    """
+    """Corner counts per image cell, (cells_y, cells_x) int, over ``image_size`` (w, h) of ``corner_sets``, a list of
+    (N_i, 2) pixel arrays."""
     w, h = (int(x) for x in image_size)
     cx, cy = (int(x) for x in cells)
     counts = np.zeros((cy, cx), dtype=int)

@@ -6,21 +6,19 @@ ill-conditioned rays refused, the triangulated points' covariance), :mod:`.refin
 the clicks), :mod:`.visibility` (ray-cast keypoint visibility, exact silhouettes), :mod:`.coco_export` (the
 labels as COCO keypoints), :mod:`.uncertainty` (predicted label error, next frame to click),
 :mod:`.label_report` (the label-quality report), :mod:`.segments` (a video in segments, each capture from its own
-clicks), :mod:`.click_planning` (which frames to click, simulated clicks), :mod:`.ground_truth` (labels against
-known poses), :mod:`.click_session` (the click tool's state), :mod:`.cli` (``python -m helpers label``).
+clicks), :mod:`.click_planning` (which frames to click, the click tool's state, simulated clicks),
+:mod:`.ground_truth` (labels against known poses), :mod:`.cli` (``python -m helpers label``).
 
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
 
 from .click_planning import (  # noqa: F401
     SAMPLE_CLICK_SCENES,
+    ClickSession,
     choose_click_frames,
     make_sample_click_files,
     simulate_clicks,
     write_sample_clicks,
-)
-from .click_session import (  # noqa: F401
-    ClickSession,
 )
 from .coco_export import coco_keypoints, write_coco_keypoints  # noqa: F401
 from .ground_truth import (  # noqa: F401
@@ -31,12 +29,7 @@ from .ground_truth import (  # noqa: F401
     object_arrangements,
     scene_with_object_as_marker,
 )
-from .label_report import (  # noqa: F401
-    CONFIRM_PEAK_Z,
-    CONFIRM_SHIFT_PX,
-    appearance_scores,
-    label_report,
-)
+from .label_report import CONFIRM_PEAK_Z, CONFIRM_SHIFT_PX, appearance_scores, label_report  # noqa: F401
 from .labels import (  # noqa: F401
     LABEL_FILES,
     LabelSet,
@@ -48,9 +41,7 @@ from .labels import (  # noqa: F401
     stack_dists,
     write_labels,
 )
-from .refinement import (  # noqa: F401
-    refine_T_marker_obj,
-)
+from .refinement import refine_T_marker_obj  # noqa: F401
 from .segments import (  # noqa: F401
     SegmentedLabels,
     check_segments,
@@ -59,12 +50,7 @@ from .segments import (  # noqa: F401
     segments_report,
     write_segment_labels,
 )
-from .triangulation import (  # noqa: F401
-    ClickTriangulation,
-    TriangulatedKeypoint,
-    triangulate_clicks,
-    triangulate_rays,
-)
+from .triangulation import ClickTriangulation, TriangulatedKeypoint, triangulate_clicks, triangulate_rays  # noqa: F401
 from .triangulation_quality import (  # noqa: F401
     MIN_RAY_ANGLE_DEG,
     check_click,

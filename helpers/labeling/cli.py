@@ -16,10 +16,8 @@ __all__ = ["main"]
 
 def _find_mesh(kp_path: Path, scene_root: Path, obj_id: int) -> Path | None:
     name = f"obj_{obj_id:06d}.ply"
-    for d in (kp_path.parent, kp_path.parent / "models", scene_root.parent / "models", scene_root / "models"):
-        if (d / name).is_file():
-            return d / name
-    return None
+    places = (kp_path.parent, kp_path.parent / "models", scene_root.parent / "models", scene_root / "models")
+    return next((d / name for d in places if (d / name).is_file()), None)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,16 +64,26 @@ def main(argv: list[str] | None = None) -> int:
     if existing and not a.overwrite:
         raise FileExistsError(f"{out} already holds labels ({', '.join(existing)}); pass --overwrite to replace them")
     caster = MeshCaster(mesh) if mesh is not None else None
+    label_kw = dict(sigma_px=a.sigma_px, occlusion=not a.no_occlusion, caster=caster)
     report_kw = dict(sigma_px=a.sigma_px, marker_sigma_deg=a.marker_sigma_deg, marker_sigma_mm=a.marker_sigma_mm,
                      n_mc=a.mc_samples, seed=a.seed, check_appearance=not a.no_appearance)
-    if ranges is not None:
-        return _label_in_segments(a, scene, clicks_all, ranges, kp, mesh, caster, report_kw, out)
-    labels = label_scene(scene, clicks, kp, mesh, sigma_px=a.sigma_px, occlusion=not a.no_occlusion, caster=caster)
-    report = label_report(labels, scene, mesh, **report_kw)
-    write_labels(labels, scene, out, mesh, report=report, names=kp.names, overwrite=a.overwrite, caster=caster,
-                 drop_flagged=a.drop_flagged)
-    print(f"labelled {len(labels.frame_ids)} frames of {scene.root} -> {out}")
-    _print_report(labels, report)
+    write_kw = dict(names=kp.names, overwrite=a.overwrite, caster=caster, drop_flagged=a.drop_flagged)
+    if ranges is None:
+        labels = label_scene(scene, clicks, kp, mesh, **label_kw)
+        report = label_report(labels, scene, mesh, **report_kw)
+        write_labels(labels, scene, out, mesh, report=report, **write_kw)
+        print(f"labelled {len(labels.frame_ids)} frames of {scene.root} -> {out}")
+        _print_report(labels, report)
+        return 0
+    seg = label_segments(scene, clicks_all, ranges, kp, mesh, names=[str(c) for c in a.clicks], **label_kw)
+    report = segments_report(seg, scene, mesh, **report_kw)
+    write_segment_labels(seg, scene, out, mesh, report=report, **write_kw)
+    print(f"labelled {len(seg.frame_ids)} frames of {scene.root} in {len(ranges)} segments -> {out}")
+    for (first, last), part, rep, path in zip(ranges, seg.parts, report["segments"], a.clicks):
+        print(f"  segment {first}-{last} ({path}): {len(part.frame_ids)} frames")
+        _print_report(part, rep, indent="    ")
+    if seg.outside:
+        print(f"  not labelled, in no segment: {len(seg.outside)} frames {seg.outside}")
     return 0
 
 
@@ -87,18 +95,3 @@ def _print_report(labels, report: dict, indent: str = "  ") -> None:
     print(f"{indent}flagged: no pose {len(fl['no_camera_pose'])}, marker unreliable {len(fl['marker_unreliable'])}, "
           f"object moved {len(fl['object_moved'])}, inconsistent clicked frames {fl['clicked_frame_inconsistent']}")
     print(f"{indent}next frame worth annotating: {report['next_frame']['frame']}")
-
-
-def _label_in_segments(a, scene, clicks_all, ranges, kp, mesh, caster, report_kw, out) -> int:
-    seg = label_segments(scene, clicks_all, ranges, kp, mesh, names=[str(c) for c in a.clicks], caster=caster,
-                         sigma_px=a.sigma_px, occlusion=not a.no_occlusion)
-    report = segments_report(seg, scene, mesh, **report_kw)
-    write_segment_labels(seg, scene, out, mesh, report=report, names=kp.names, overwrite=a.overwrite, caster=caster,
-                         drop_flagged=a.drop_flagged)
-    print(f"labelled {len(seg.frame_ids)} frames of {scene.root} in {len(ranges)} segments -> {out}")
-    for (first, last), part, rep, path in zip(ranges, seg.parts, report["segments"], a.clicks):
-        print(f"  segment {first}-{last} ({path}): {len(part.frame_ids)} frames")
-        _print_report(part, rep, indent="    ")
-    if seg.outside:
-        print(f"  not labelled, in no segment: {len(seg.outside)} frames {seg.outside}")
-    return 0

@@ -1,33 +1,30 @@
-"""Which frames and keypoints to click, and simulated clicks from ground truth (the sample click files).
+"""Which frames and keypoints to click, the click tool's state, and simulated clicks from ground truth.
 
 The paper chooses the annotated frames by hand ("viewpoints distinct but at least 6 common keypoints visible
 in all frames", Section IV-A). :func:`choose_click_frames` makes that choice by the label error it predicts;
-:func:`simulate_clicks` clicks like a careful annotator from a scene's ground truth (how the committed
+:class:`ClickSession` is the notebook's click tool (which frame and keypoint come next, the clicks so far, undo,
+save); :func:`simulate_clicks` clicks like a careful annotator from a scene's ground truth (how the committed
 ``data_samples/clicks/*.json`` were made, :func:`make_sample_click_files`).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from ..core import io
+from ..core import config, io
 from ..core.geometry import invert_T, project_points, transform_points
 from .ground_truth import ground_truth_pose
 from .labels import scene_image_size
 from .uncertainty import pixel_sigma, pose_jacobians
 from .visibility import MeshCaster, keypoint_visibility
 
-__all__ = [
-    "SAMPLE_CLICK_SCENES",
-    "simulate_clicks",
-    "choose_click_frames",
-    "write_sample_clicks",
-    "make_sample_click_files",
-]
+__all__ = ["SAMPLE_CLICK_SCENES", "simulate_clicks", "choose_click_frames", "write_sample_clicks",
+           "make_sample_click_files", "ClickSession"]
 
 
 def simulate_clicks(scene, keypoints: io.Keypoints, frames: Sequence[int], kp_indices: Sequence[int],
@@ -38,8 +35,7 @@ def simulate_clicks(scene, keypoints: io.Keypoints, frames: Sequence[int], kp_in
     the standard deviation (px) of isotropic Gaussian noise (``seed``). Returns io.Clicks with
     ``frames[f][k] = uv`` (on the images as captured, lens distortion included).
     """
-    if not isinstance(scene, io.BopScene):
-        scene = io.BopScene(scene)
+    scene = scene if isinstance(scene, io.BopScene) else io.BopScene(scene)
     obj_id = int(keypoints.obj_id if obj_id is None else obj_id)
     rng = np.random.default_rng(seed)
     P = np.asarray(keypoints.points)[list(kp_indices)]
@@ -55,16 +51,10 @@ def simulate_clicks(scene, keypoints: io.Keypoints, frames: Sequence[int], kp_in
 
 
 def _choose_by_uncertainty(vis, P, n, n_kp, sigma_px, max_combos, T_cam_obj, Ks, start=None):
-    """The frames and keypoints (indices) with the smallest predicted label error, or None.
-
-    The score is the mean over the candidate frames of the first-order pixel spread of all model keypoints,
-    for the maximum-likelihood pose (:func:`ml_pose_covariance`) from ``sigma_px`` clicks on the chosen
-    keypoints in the chosen frames (object frame = marker frame, ground-truth ``T_cam_obj``). Exhaustive when
-    there are at most ``max_combos`` frame combinations (keypoint subsets too, up to 30 per combination);
-    else local search (single-frame swaps) from ``start``, keypoints by farthest-point sampling.
-    """
-    import itertools
-
+    """The frames and keypoints (indices) with the smallest predicted label error (:func:`choose_click_frames`), or
+    None. The object frame stands in for the marker frame (ground-truth ``T_cam_obj`` as camera poses). Exhaustive
+    up to ``max_combos`` frame combinations, else single-frame swaps from ``start`` (None without one), keypoints
+    by farthest-point sampling."""
     m = len(T_cam_obj)
     G = pose_jacobians(T_cam_obj, Ks, np.eye(4), P)  # (m, K, 2, 6)
     info_fk = np.einsum("fkai,fkaj->fkij", G, G)  # (m, K, 6, 6), per px^2
@@ -150,26 +140,22 @@ def choose_click_frames(scene, keypoints: io.Keypoints, mesh=None, n_frames: int
                         min_visib_fract: float = 0.3, image_size: tuple[int, int] | None = None,
                         sigma_px: float = 2.0, max_combos: int = 20000) -> tuple[list[int], list[int]]:
     """Pick the frames and keypoints to click: distinct viewpoints, keypoints visible in all (paper, IV-A).
+    Returns (frame ids, keypoint indices), both sorted.
 
     With at most ``max_combos`` frame combinations, every combination (and every keypoint subset of up to 30)
     is scored by the label error it predicts — the first-order pixel error of all model keypoints over the
-    candidate frames, for the pose fitted to ``sigma_px``-noisy clicks (ground-truth poses; the refined,
-    maximum-likelihood fit of :func:`label_scene`) — and the best is kept: widely spread views and keypoints
-    that pin the rotation. With more combinations, a greedy farthest-point choice of viewing directions is
-    improved by single-frame swaps under the same score.
-    Chosen keypoints are visible in every chosen frame: in the image, not self-occluded, and not occluded
-    per the scene's scene_kpts.json where it exists. Frames with ``visib_fract`` < ``min_visib_fract``
-    (scene_gt_info.json) are not candidates.
-
-    Returns (frame ids, keypoint indices), both sorted.
+    candidate frames for the refined pose of :func:`label_scene` fitted to ``sigma_px``-noisy clicks
+    (ground-truth poses) — and the best is kept: widely spread views and keypoints that pin the rotation. With
+    more, a greedy farthest-point choice of viewing directions is improved by single-frame swaps. Chosen
+    keypoints are visible in every chosen frame (in the image, not self-occluded, not occluded per
+    scene_kpts.json where it exists); frames with ``visib_fract`` < ``min_visib_fract`` are not candidates.
     """
-    if not isinstance(scene, io.BopScene):
-        scene = io.BopScene(scene)
+    scene = scene if isinstance(scene, io.BopScene) else io.BopScene(scene)
     obj_id = int(keypoints.obj_id if obj_id is None else obj_id)
     size = scene_image_size(scene, image_size)
     caster = MeshCaster(mesh) if mesh is not None else None
     P = np.asarray(keypoints.points)
-    cand, centres, vis_sets, T_co, Ks = [], [], [], [], []
+    found = []  # per candidate: (frame id, camera centre in the object frame, visible keypoints, T_cam_obj, K)
     for fid in (scene.frame_ids if candidates is None else candidates):
         T = ground_truth_pose(scene, fid, obj_id)
         if T is None or scene.cameras[int(fid)].T_cam_marker is None:
@@ -186,18 +172,15 @@ def choose_click_frames(scene, keypoints: io.Keypoints, mesh=None, n_frames: int
             rows = [r for r in scene.kpts[int(fid)] if r["obj_id"] == obj_id]
             if rows and rows[0]["keypoints"].shape[0] == len(P):
                 vis &= rows[0]["keypoints"][:, 2] > 0
-        cand.append(int(fid))
-        centres.append(invert_T(T)[:3, 3])
-        vis_sets.append(vis)
-        T_co.append(T)
-        Ks.append(cam.K)
-    if len(cand) < n_frames:
-        raise ValueError(f"only {len(cand)} candidate frames show obj_id {obj_id}; {n_frames} requested")
+        found.append((int(fid), invert_T(T)[:3, 3], vis, T, cam.K))
+    if len(found) < n_frames:
+        raise ValueError(f"only {len(found)} candidate frames show obj_id {obj_id}; {n_frames} requested")
+    cand, centres, vis_sets, T_co, Ks = zip(*found)
     centres, vis_sets = np.array(centres), np.array(vis_sets)
     views = centres / np.linalg.norm(centres, axis=1, keepdims=True)
     ang = np.degrees(np.arccos(np.clip(views @ views.T, -1, 1)))
-    start = _spread_frames(ang, vis_sets, n_frames, n_keypoints) if math.comb(len(cand), n_frames) > max_combos \
-        else None
+    many = math.comb(len(cand), n_frames) > max_combos
+    start = _spread_frames(ang, vis_sets, n_frames, n_keypoints) if many else None
     pick = _choose_by_uncertainty(vis_sets, P, n_frames, n_keypoints, sigma_px, max_combos, np.array(T_co),
                                   np.array(Ks), start)
     if pick is None:
@@ -208,15 +191,11 @@ def choose_click_frames(scene, keypoints: io.Keypoints, mesh=None, n_frames: int
 
 def write_sample_clicks(scene, keypoints: io.Keypoints, mesh, out, n_frames: int = 5, n_keypoints: int = 6,
                         noise_px: float = 2.0, seed: int = 0, overwrite: bool = False) -> Path:
-    """Write a simulated click file for a sample video (how data_samples/clicks/*.json were made).
-
-    Frames and keypoints come from :func:`choose_click_frames` over the frames of ``scene`` (use the quick
-    render: its frame ids exist in the full render too), the clicks from :func:`simulate_clicks` (ground-truth
-    projection + ``noise_px`` Gaussian noise, ``seed``). The file is a normal click file with a ``note``
-    saying that it was simulated and how.
+    """Write a simulated click file for a sample video (how data_samples/clicks/*.json were made): the frames and
+    keypoints of :func:`choose_click_frames` over ``scene`` (use the quick render: its frame ids exist in the full
+    render too), the clicks of :func:`simulate_clicks` (``noise_px``, ``seed``), and a ``note`` saying so.
     """
-    if not isinstance(scene, io.BopScene):
-        scene = io.BopScene(scene)
+    scene = scene if isinstance(scene, io.BopScene) else io.BopScene(scene)
     frames, ks = choose_click_frames(scene, keypoints, mesh, n_frames=n_frames, n_keypoints=n_keypoints)
     clicks = simulate_clicks(scene, keypoints, frames, ks, noise_px=noise_px, seed=seed)
     manifest = scene.root.parent / ".complete"
@@ -242,11 +221,87 @@ def make_sample_click_files(generated=None, out=None, overwrite: bool = True) ->
     Run it on the quick render (``WORKBOOK_QUICK=1``): its frame ids exist in the full render too. The files
     record the renderer version they were made from; re-run this after the samples' renderer changes.
     """
-    from ..core import config
-
     generated = Path(generated) if generated is not None else config.GENERATED
     out = Path(out) if out is not None else config.DATA_SAMPLES / "clicks"
     kp = io.read_keypoints(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json")
     mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
     return [write_sample_clicks(generated / name, kp, mesh, out / f"{name}.json", seed=i, overwrite=overwrite)
             for i, name in enumerate(SAMPLE_CLICK_SCENES)]
+
+
+class ClickSession:
+    """Click ``keypoints`` (indices, in order) in each of ``frames`` (ids, in order) of object ``obj_id``;
+    with ``image_size`` (width, height) a click outside the image raises.
+
+    Plain Python, wired by the notebook to matplotlib events (ipympl) or ipywidgets buttons, so the same code
+    runs headless (CI feeds it a committed click file) and is tested.
+    """
+
+    def __init__(self, frames: Sequence[int], keypoints: Sequence[int], obj_id: int = 1,
+                 image_size: tuple[int, int] | None = None):
+        if not frames or not keypoints:
+            raise ValueError("frames and keypoints to annotate must not be empty")
+        self.frames = [int(f) for f in frames]
+        self.keypoints = [int(k) for k in keypoints]
+        self.obj_id = int(obj_id)
+        self.image_size = image_size
+        self.clicks: dict[int, dict[int, np.ndarray]] = {}
+        self._pos = 0  # index into frames x keypoints
+        self._history: list[tuple[int, int, np.ndarray | None]] = []
+
+    @property
+    def done(self) -> bool:
+        return self._pos >= len(self.frames) * len(self.keypoints)
+
+    @property
+    def current(self) -> tuple[int, int] | None:
+        """(frame id, keypoint index) to click next, or None when done."""
+        if self.done:
+            return None
+        return self.frames[self._pos // len(self.keypoints)], self.keypoints[self._pos % len(self.keypoints)]
+
+    def click(self, u: float, v: float) -> tuple[int, int] | None:
+        """Record a click (u, v) px for the current keypoint and move on; returns what was clicked."""
+        if self.done:
+            raise ValueError("every keypoint of every frame is annotated; save or undo")
+        f, k = self.current
+        if self.image_size is not None:
+            w, h = self.image_size
+            if not (-0.5 <= u <= w - 0.5 and -0.5 <= v <= h - 0.5):
+                raise ValueError(f"frame {f} keypoint {k}: click ({u:.1f}, {v:.1f}) is outside the {w}x{h} image")
+        self._history.append((f, k, self.clicks.get(f, {}).get(k)))
+        self.clicks.setdefault(f, {})[k] = np.array([float(u), float(v)])
+        self._pos += 1
+        return f, k
+
+    def skip(self) -> tuple[int, int] | None:
+        """Move on without a click (the keypoint is not visible in this frame)."""
+        if self.done:
+            return None
+        f, k = self.current
+        self._history.append((f, k, self.clicks.get(f, {}).get(k)))
+        self.clicks.get(f, {}).pop(k, None)
+        self._pos += 1
+        return f, k
+
+    def undo(self) -> None:
+        """Take back the last click or skip."""
+        if not self._history:
+            return
+        f, k, before = self._history.pop()
+        if before is None:
+            self.clicks.get(f, {}).pop(k, None)
+        else:
+            self.clicks.setdefault(f, {})[k] = before
+        self._pos -= 1
+
+    def to_clicks(self) -> io.Clicks:
+        return io.Clicks(obj_id=self.obj_id, frames={f: dict(v) for f, v in self.clicks.items() if v})
+
+    def save(self, path, overwrite: bool = False) -> Path:
+        """Write the click file (GUIDE format). ValueError when nothing is clicked yet (no empty file is written),
+        FileExistsError when ``path`` exists unless ``overwrite``."""
+        clicks = self.to_clicks()
+        if not clicks.frames:
+            raise ValueError("nothing to save: no keypoint has been clicked yet")
+        return io.write_clicks(path, clicks, overwrite=overwrite)

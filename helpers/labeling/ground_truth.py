@@ -34,12 +34,11 @@ def ground_truth_pose(scene, fid: int, obj_id: int) -> np.ndarray | None:
 
 def scene_with_object_as_marker(src, marker_obj_id: int, out, keep_obj_ids: Sequence[int] | None = None,
                                 overwrite: bool = False) -> io.BopScene:
-    """A scene whose "marker" is one object's ground-truth pose: real frames with known camera motion.
+    """A scene whose "marker" is one object's ground-truth pose: real frames with known camera motion (LM-O).
 
     Writes ``out/scene_camera.json`` with ``T_cam_marker = T_cam_obj`` of ``marker_obj_id`` (frames without
     that object get no pose), ``out/scene_gt.json`` / ``scene_gt_info.json`` with the objects ``keep_obj_ids``
-    (all others by default) and links ``rgb/`` ``depth/``. Used for LM-O, where the camera moves around a
-    static table and every object has ground truth.
+    (all others by default) and links ``rgb/`` ``depth/``.
     """
     src_scene = io.BopScene(src)
     if src_scene.gt is None:
@@ -50,7 +49,7 @@ def scene_with_object_as_marker(src, marker_obj_id: int, out, keep_obj_ids: Sequ
         cam = src_scene.cameras[fid]
         T = ground_truth_pose(src_scene, fid, marker_obj_id)
         cams[fid] = io.Camera(K=cam.K, depth_scale=cam.depth_scale, T_cam_marker=T, dist=cam.dist,
-                                   extra=dict(cam.extra))
+                              extra=dict(cam.extra))
         insts = src_scene.gt.get(fid, [])
         keep = [i for i, g in enumerate(insts) if g.obj_id != marker_obj_id
                 and (keep_obj_ids is None or g.obj_id in keep_obj_ids)]
@@ -66,14 +65,10 @@ def scene_with_object_as_marker(src, marker_obj_id: int, out, keep_obj_ids: Sequ
 
 
 def label_errors(labels: LabelSet, truth_scene, obj_id: int | None = None) -> dict:
-    """Compare labels with ground truth: per-frame keypoint pixel errors and the pose error.
-
-    ``truth_scene`` holds the true ``T_cam_obj`` (scene_gt.json) with the cameras of the labels. Returns
-    ``{"frame_ids" (F,), "px" (F, N) errors of every keypoint, "t_mm" (F,), "rot_deg" (F,)}`` over the labelled
-    frames that have ground truth.
+    """Labels against ground truth (``truth_scene``: the true ``T_cam_obj`` with the labels' cameras) over the
+    labelled frames that have it: ``{"frame_ids" (F,), "px" (F, N) keypoint errors, "t_mm" (F,), "rot_deg" (F,)}``.
     """
-    if not isinstance(truth_scene, io.BopScene):
-        truth_scene = io.BopScene(truth_scene)
+    truth_scene = truth_scene if isinstance(truth_scene, io.BopScene) else io.BopScene(truth_scene)
     obj_id = labels.obj_id if obj_id is None else int(obj_id)
     fids, px, t_mm, rot = [], [], [], []
     for i, fid in enumerate(labels.frame_ids):
@@ -92,10 +87,8 @@ def label_errors(labels: LabelSet, truth_scene, obj_id: int | None = None) -> di
 
 def arrangement_starts(T_marker_obj, tol_mm: float = 5.0, tol_deg: float = 2.0) -> np.ndarray:
     """Indices (S,) of the poses that start a new arrangement: index 0, and every pose that moved more than
-    ``tol_mm`` or turned more than ``tol_deg`` from the one before it.
-
-    ``T_marker_obj`` (F, 4, 4), metres: the object's pose relative to the marker in consecutive frames.
-    """
+    ``tol_mm`` or turned more than ``tol_deg`` from the one before it. ``T_marker_obj`` (F, 4, 4), metres: the
+    object's pose relative to the marker in consecutive frames."""
     T = np.asarray(T_marker_obj, dtype=np.float64)
     if T.ndim != 3 or T.shape[1:] != (4, 4) or len(T) == 0:
         raise ValueError(f"T_marker_obj must be (F, 4, 4) with F >= 1; got shape {T.shape}")
@@ -112,8 +105,7 @@ def object_arrangements(scene, obj_id: int, tol_mm: float = 5.0, tol_deg: float 
     frame ids from the first posed frame on: a range ends the frame before the next one starts. Frames without a
     marker pose or without the object are skipped.
     """
-    if not isinstance(scene, io.BopScene):
-        scene = io.BopScene(scene)
+    scene = scene if isinstance(scene, io.BopScene) else io.BopScene(scene)
     fids, poses = [], []
     for fid in scene.frame_ids:
         T_cam_obj, T_cam_marker = ground_truth_pose(scene, fid, obj_id), scene.cameras[fid].T_cam_marker
@@ -131,8 +123,7 @@ def ground_truth_labels(labels: LabelSet, truth_scene, mesh) -> LabelSet:
     """``labels`` re-made from the true poses: every labelled frame that has ground truth, its keypoints, boxes
     and self-visibility from ``T_cam_obj`` of ``truth_scene`` (a BopScene with the labels' cameras) — the
     reference a network trained on click labels is scored against."""
-    if not isinstance(truth_scene, io.BopScene):
-        truth_scene = io.BopScene(truth_scene)
+    truth_scene = truth_scene if isinstance(truth_scene, io.BopScene) else io.BopScene(truth_scene)
     has = np.array([ground_truth_pose(truth_scene, int(f), labels.obj_id) is not None for f in labels.frame_ids])
     if not has.any():
         raise ValueError(f"{truth_scene.root}: no labelled frame has ground truth of object {labels.obj_id}")

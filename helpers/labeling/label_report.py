@@ -54,8 +54,7 @@ def appearance_scores(scene, labels: LabelSet, mesh, n_samples: int = 1500, max_
     """
     import trimesh
 
-    if not isinstance(scene, io.BopScene):
-        scene = io.BopScene(scene)
+    scene = scene if isinstance(scene, io.BopScene) else io.BopScene(scene)
     caster = MeshCaster(mesh)
     pts, face = trimesh.sample.sample_surface(mesh, n_samples, seed=seed)
     nrm = mesh.face_normals[face]
@@ -129,36 +128,17 @@ def appearance_scores(scene, labels: LabelSet, mesh, n_samples: int = 1500, max_
     return out
 
 
-def _in_place_interval(gain: np.ndarray, fixed: np.ndarray) -> np.ndarray:
-    """Frames (F,) bool "moved": outside the stretch [a, b] (time order) holding the ``fixed`` indices that
-    maximises the summed per-frame log-likelihood ratio ``gain`` (in place vs moved) inside it."""
-    F = len(gain)
-    moved = np.zeros(F, dtype=bool)
-    if F == 0:
-        return moved
-    i0, i1 = (int(fixed.min()), int(fixed.max())) if fixed.size else (int(np.argmax(gain)),) * 2
-    # Best start a <= i0: the largest suffix sum of gain[a:i0]; best end b >= i1: the largest prefix of gain[i1+1:].
-    left = np.concatenate([[0.0], np.cumsum(gain[:i0][::-1])])
-    right = np.concatenate([[0.0], np.cumsum(gain[i1 + 1:])])
-    a = i0 - int(np.argmax(left))
-    b = i1 + int(np.argmax(right))
-    moved[:a] = True
-    moved[b + 1:] = True
-    return moved
-
-
 def _moved_frames(labels: LabelSet, app: dict, p_confirm_in: float = 0.6, p_confirm_moved: float = 0.1,
                   free_space_max: float = 0.2) -> np.ndarray:
     """Frames (F,) bool where the object has moved relative to the marker, from the per-frame evidence.
 
-    The model: the object sat still for one stretch of the video — the one holding the clicked frames, which
-    vouch for the pose — and was elsewhere before and after it (put down late, rearranged; coming back to the
-    very same pose is not expected). The stretch is the one that best explains the per-frame evidence (frames
-    in time order, i.e. by frame id): depth where present (free-space violation > ``free_space_max`` says
-    moved, almost none says in place), else the appearance test (confirmed with probability ``p_confirm_in``
-    when in place — occlusion makes it fail — and ``p_confirm_moved`` when not); frames with too few visible
-    points carry no evidence. A repetitive texture can confirm a wrong pose now and then; a single stretch does
-    not let a few such frames bring the object back.
+    The model: the object sat still for one stretch of the video (frames by id) — the one holding the clicked
+    frames, which vouch for the pose — and was elsewhere before and after it (put down late, rearranged). The
+    stretch is the one that best explains the evidence: depth where present (free-space violation >
+    ``free_space_max`` says moved), else the appearance test (confirmed with probability ``p_confirm_in`` when
+    in place — occlusion makes it fail — and ``p_confirm_moved`` when not); frames with < 50 points compared
+    carry none. A single stretch keeps the few frames a repetitive texture wrongly confirms from bringing the
+    object back.
     """
     F = len(labels.frame_ids)
     ll = np.zeros((F, 2))
@@ -169,37 +149,40 @@ def _moved_frames(labels: LabelSet, app: dict, p_confirm_in: float = 0.6, p_conf
         elif app["n_points"][i] >= 50:
             c = app["confirmed"][i]
             ll[i] = np.log([p_confirm_in, p_confirm_moved]) if c else np.log([1 - p_confirm_in, 1 - p_confirm_moved])
-    order = np.argsort(labels.frame_ids, kind="stable")
+    order = np.argsort(labels.frame_ids, kind="stable")  # time order
+    gain = ll[order, 0] - ll[order, 1]  # log-likelihood ratio, in place vs moved
     fixed = np.flatnonzero(np.isin(labels.frame_ids[order], list(labels.clicks.frames)))
-    moved = np.zeros(F, dtype=bool)
-    moved[order] = _in_place_interval(ll[order, 0] - ll[order, 1], fixed)
+    i0, i1 = (int(fixed.min()), int(fixed.max())) if fixed.size else (int(np.argmax(gain)),) * 2
+    # The stretch [a, b] around i0..i1 with the largest summed gain: a <= i0 at the largest suffix sum of
+    # gain[a:i0], b >= i1 at the largest prefix sum of gain[i1+1:].
+    a = i0 - int(np.argmax(np.concatenate([[0.0], np.cumsum(gain[:i0][::-1])])))
+    b = i1 + int(np.argmax(np.concatenate([[0.0], np.cumsum(gain[i1 + 1:])])))
+    moved = np.ones(F, dtype=bool)
+    moved[order[a : b + 1]] = False
     return moved
 
 
 # --------------------------------------------------------------------------- the report
 
 
-def _read_marker_status(scene) -> dict[int, dict]:
-    """Per-frame marker status: the ``frames`` of ``marker_status.json`` (:mod:`helpers.calibration.markers`),
-    else the ``marker_status`` that step also writes into scene_camera.json; absent: none is unreliable."""
+def _marker_unreliable(scene, max_reproj_px: float) -> dict[int, str]:
+    """Frame id -> why its marker pose is unreliable (any status but "found", or a reprojection RMS above
+    ``max_reproj_px``), from the ``frames`` of ``marker_status.json`` (:mod:`helpers.calibration.markers`), else
+    the ``marker_status`` that step also writes into scene_camera.json; frames in neither are reliable."""
     p = Path(scene.root) / "marker_status.json"
-    out = {int(k): v for k, v in io.read_json(p)["frames"].items()} if p.is_file() else {}
+    status = {int(k): v for k, v in io.read_json(p)["frames"].items()} if p.is_file() else {}
     for f, cam in scene.cameras.items():
-        if f not in out and "marker_status" in cam.extra:
-            out[f] = {"status": str(cam.extra["marker_status"])}
+        if f not in status and "marker_status" in cam.extra:
+            status[f] = {"status": str(cam.extra["marker_status"])}
+    out = {}
+    for f, entry in status.items():
+        st, v = entry.get("status"), entry.get("reprojection_rms_px")
+        if st != "found":
+            reason = entry.get("reason")
+            out[f] = f"marker status {st!r}" + (f" ({reason})" if reason else "")
+        elif v is not None and v > max_reproj_px:
+            out[f] = f"marker reprojection {v:.2f} px > {max_reproj_px:g} px"
     return out
-
-
-def _marker_unreliable(entry: dict, max_reproj_px: float) -> str | None:
-    """Why a frame's marker pose is unreliable (any status but "found", or a large reprojection), else None."""
-    st = entry.get("status")
-    if st != "found":
-        reason = entry.get("reason")
-        return f"marker status {st!r}" + (f" ({reason})" if reason else "")
-    v = entry.get("reprojection_rms_px")
-    if v is not None and v > max_reproj_px:
-        return f"marker reprojection {v:.2f} px > {max_reproj_px:g} px"
-    return None
 
 
 def _leave_one_out(labels: LabelSet, cameras, sigma_px: float, min_angle_deg: float) -> dict[int, dict]:
@@ -253,8 +236,7 @@ def label_report(labels: LabelSet, scene, mesh=None, *, sigma_px: float = 2.0, m
     """
     from scipy.stats import chi2
 
-    if not isinstance(scene, io.BopScene):
-        scene = io.BopScene(scene)
+    scene = scene if isinstance(scene, io.BopScene) else io.BopScene(scene)
     cams = scene.cameras
     tri = labels.triangulation
     idx, Q, covs = tri.stacked()
@@ -288,7 +270,7 @@ def label_report(labels: LabelSet, scene, mesh=None, *, sigma_px: float = 2.0, m
                 "note": "chi-square of the Horn residuals against the triangulation covariances (click noise only)"}
     mc = monte_carlo_uncertainty(labels, cams, sigma_px, marker_sigma_deg, marker_sigma_mm, n_mc, seed, min_angle_deg)
     loo = _leave_one_out(labels, cams, sigma_px, min_angle_deg)
-    status = _read_marker_status(scene)
+    marker_why = _marker_unreliable(scene, max_marker_reproj_px)
     F = len(labels.frame_ids)
     if check_appearance and mesh is not None:
         app = appearance_scores(scene, labels, mesh, seed=seed)
@@ -300,7 +282,7 @@ def label_report(labels: LabelSet, scene, mesh=None, *, sigma_px: float = 2.0, m
     for i, f in enumerate(labels.frame_ids):
         f = int(f)
         flags = []
-        why = _marker_unreliable(status[f], max_marker_reproj_px) if f in status else None
+        why = marker_why.get(f)
         if why:
             flags.append("marker_unreliable")
             unreliable.append(f)

@@ -1,7 +1,5 @@
-"""Beyond the paper: refine Horn's ``T_marker_obj`` on the clicks' reprojection error (maximum likelihood).
-
-``label_scene(refine=True)`` (the default) uses it after the paper's triangulate-then-Horn; the notebook
-compares both.
+"""Beyond the paper: Horn's ``T_marker_obj`` refined on the clicks' reprojection error (maximum likelihood), as
+``label_scene(refine=True)`` (the default) does after the paper's triangulate-then-Horn; the notebook compares both.
 """
 
 from __future__ import annotations
@@ -24,22 +22,17 @@ def refine_T_marker_obj(T_marker_obj, clicks, cameras: Mapping[int, io.Camera], 
     Starts from Horn's fit and adjusts the 6 pose parameters so the model keypoints, projected with each
     clicked frame's ``T_cam_marker``, K and distortion, land on the clicks (Levenberg-Marquardt, scipy).
     Beyond the paper's triangulate-then-Horn: it uses the rigidity of the model while fitting, so the depth
-    uncertainty of each triangulated point no longer enters; the notebook compares both.
+    uncertainty of each triangulated point no longer enters.
     """
     frames = clicks.frames if hasattr(clicks, "frames") else clicks
     P = np.asarray(model_keypoints, dtype=np.float64)
     T0 = np.asarray(T_marker_obj, dtype=np.float64)
-    T_co, Ks, Ds, Pk, uv = [], [], [], [], []
-    for f, kps in sorted(frames.items()):
-        cam = cameras[int(f)]
-        for k, c in sorted(kps.items()):
-            T_co.append(cam.T_cam_marker @ T0)
-            Ks.append(cam.K)
-            Ds.append(cam.dist)
-            Pk.append(P[int(k)])
-            uv.append(c)
-    T_co, Ks, Pk, uv = (np.array(a) for a in (T_co, Ks, Pk, uv))
-    Ds = stack_dists(Ds)
+    rows = [(cameras[int(f)], int(k), c) for f, kps in sorted(frames.items()) for k, c in sorted(kps.items())]
+    T_co = np.array([cam.T_cam_marker @ T0 for cam, _, _ in rows])  # one row per click
+    Ks = np.array([cam.K for cam, _, _ in rows])
+    Ds = stack_dists([cam.dist for cam, _, _ in rows])
+    Pk = P[[k for _, k, _ in rows]]
+    uv = np.array([c for _, _, c in rows])
 
     def residuals(x):
         # Perturbation in the object frame, about the model origin: X_obj' = R(x[:3]) X_obj + x[3:].

@@ -2,11 +2,9 @@
 
 Beyond the paper, which films one video per capture (orientation, background, lighting) and labels each from
 its own ~30 clicks. A real scene is also rearranged within one video (the label report flags the frames after
-the move as ``object_moved``): each stretch between moves is a capture of its own. A segment is an inclusive
-frame-id range ``(first, last)`` with one click file; it is fitted from its clicks alone
-(:func:`~.labels.label_scene`) and propagated only into its own frames. The segments are written as ONE
-scene (every labelled frame in scene_gt.json, scene_kpts.json, the masks) with the label report of each
-segment in ``label_report.json["segments"]``.
+the move as ``object_moved``): each stretch between moves, an inclusive frame-id range ``(first, last)`` with one
+click file, is a capture of its own; the segments are written as ONE scene, each segment's label report in
+``label_report.json["segments"]``.
 """
 
 from __future__ import annotations
@@ -112,8 +110,7 @@ def label_segments(scene, clicks: Sequence, ranges: Sequence, keypoints: io.Keyp
     keyword arguments as :func:`~.labels.label_scene`. Every input is checked (:func:`check_segments`) before
     anything is fitted.
     """
-    if not isinstance(scene, io.BopScene):
-        scene = io.BopScene(scene)
+    scene = scene if isinstance(scene, io.BopScene) else io.BopScene(scene)
     if names is None:
         names = [str(c) if isinstance(c, (str, Path)) else f"click file {i + 1}" for i, c in enumerate(clicks)]
     clicks = [_as_clicks(c) for c in clicks]
@@ -133,9 +130,8 @@ def segments_report(segmented: SegmentedLabels, scene, mesh=None, **report_kw) -
     """The label report of each segment (:func:`~.label_report.label_report`, keyword arguments passed on) and
     their union: ``segments`` (each report with its ``frame_range``), ``frames`` (every labelled frame's row),
     ``flagged`` (each flag's frames over all segments, plus ``outside_segments``), ``n_frames_labelled``."""
-    reps = []
-    for r, part in zip(segmented.ranges, segmented.parts):
-        reps.append({"frame_range": list(r), **label_report(part, scene, mesh, **report_kw)})
+    reps = [{"frame_range": list(r), **label_report(part, scene, mesh, **report_kw)}
+            for r, part in zip(segmented.ranges, segmented.parts)]
     frames = {k: v for rep in reps for k, v in rep["frames"].items()}
     flagged = {key: sorted({int(f) for rep in reps for f in rep["flagged"][key]}) for key in reps[0]["flagged"]}
     flagged["outside_segments"] = list(segmented.outside)
@@ -143,9 +139,12 @@ def segments_report(segmented: SegmentedLabels, scene, mesh=None, **report_kw) -
             "segments": reps, "frames": dict(sorted(frames.items(), key=lambda kv: int(kv[0]))), "flagged": flagged}
 
 
-def _concat(segmented: SegmentedLabels) -> LabelSet:
-    """The segments' frames as one LabelSet in frame order, for writing. Its ``T_marker_obj`` is NaN: each
-    segment has its own (``parts``); every per-frame array (``T_cam_obj``, keypoints, ...) is exact."""
+def write_segment_labels(segmented: SegmentedLabels, scene, out, mesh=None, *, report: dict | None = None,
+                         **write_kw) -> Path:
+    """Write the segments as ONE BOP scene under ``out`` (:func:`~.labels.write_labels`, keyword arguments
+    passed on): every labelled frame with its own segment's pose, and ``report`` (:func:`segments_report`) as
+    label_report.json. What is written is one LabelSet in frame order whose ``T_marker_obj`` is NaN (each segment
+    has its own); every per-frame array (``T_cam_obj``, keypoints, ...) is exact."""
     parts = segmented.parts
     order = np.argsort(np.concatenate([p.frame_ids for p in parts]), kind="stable")
 
@@ -153,18 +152,9 @@ def _concat(segmented: SegmentedLabels) -> LabelSet:
         return np.concatenate([getattr(p, name) for p in parts])[order]
 
     clicks = io.Clicks(parts[0].obj_id, dict(sorted((f, k) for p in parts for f, k in p.clicks.frames.items())))
-    return LabelSet(obj_id=parts[0].obj_id, T_marker_obj=np.full((4, 4), np.nan), frame_ids=cat("frame_ids"),
-                    T_cam_marker=cat("T_cam_marker"), T_cam_obj=cat("T_cam_obj"), keypoints=cat("keypoints"),
-                    visible=cat("visible"), bbox_obj=cat("bbox_obj"), image_size=parts[0].image_size,
-                    triangulation=parts[0].triangulation, clicks=clicks,
-                    model_keypoints=parts[0].model_keypoints, no_pose=sorted(f for p in parts for f in p.no_pose))
-
-
-def write_segment_labels(segmented: SegmentedLabels, scene, out, mesh=None, *, report: dict | None = None,
-                         **write_kw) -> Path:
-    """Write the segments as ONE BOP scene under ``out`` (:func:`~.labels.write_labels`, keyword arguments
-    passed on): every labelled frame with its own segment's pose, and ``report`` (:func:`segments_report`) as
-    label_report.json."""
-    merged = _concat(segmented)
-    merged.report = report if report is not None else {}
+    merged = LabelSet(obj_id=parts[0].obj_id, T_marker_obj=np.full((4, 4), np.nan), frame_ids=cat("frame_ids"),
+                      T_cam_marker=cat("T_cam_marker"), T_cam_obj=cat("T_cam_obj"), keypoints=cat("keypoints"),
+                      visible=cat("visible"), bbox_obj=cat("bbox_obj"), image_size=parts[0].image_size,
+                      triangulation=parts[0].triangulation, clicks=clicks,
+                      model_keypoints=parts[0].model_keypoints, no_pose=sorted(f for p in parts for f in p.no_pose))
     return write_labels(merged, scene, out, mesh, report=report, **write_kw)

@@ -1,10 +1,8 @@
 """Beyond the paper: how well a keypoint is triangulated (Eq. 3), before and after.
 
 Before: bad clicks refused, so a bad click file fails naming the frame and the keypoint instead of giving a wrong
-pose (each click a finite (u, v) inside the image, on a frame of the scene, for a keypoint of the model:
-:func:`check_click`, :func:`check_clicked_keypoints`), and ill-conditioned rays (fewer than two, or so close to
-parallel that the depth along them is undetermined, :func:`check_rays`). After: the point's first-order
-covariance from the click noise, :func:`triangulation_covariance`.
+pose (:func:`check_click`, :func:`check_clicked_keypoints`), and ill-conditioned rays (:func:`check_rays`). After:
+the point's first-order covariance from the click noise (:func:`triangulation_covariance`).
 """
 
 from __future__ import annotations

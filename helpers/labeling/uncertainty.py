@@ -1,9 +1,6 @@
-"""How uncertain the labels are, and which frame to click next: Monte Carlo and first-order covariances.
-
-Beyond the paper: the labels' predicted pixel error per frame from the click noise and the marker-pose error
-(:func:`monte_carlo_uncertainty`), the first-order covariance of Horn's pose (:func:`linear_pose_covariance`)
-and of the refined one (:func:`ml_pose_covariance`), and the frame whose clicks would reduce the predicted
-error most (:func:`next_frame_to_annotate`).
+"""Beyond the paper: how uncertain the labels are, by Monte Carlo (:func:`monte_carlo_uncertainty`) and to first
+order (Horn's pose: :func:`linear_pose_covariance`, the refined one: :func:`ml_pose_covariance`), and the frame
+whose clicks would reduce the predicted error most (:func:`next_frame_to_annotate`).
 """
 
 from __future__ import annotations
@@ -18,15 +15,8 @@ from .labels import LabelSet, fit_T_marker_obj, propagate
 from .refinement import refine_T_marker_obj
 from .triangulation import MIN_RAY_ANGLE_DEG
 
-__all__ = [
-    "monte_carlo_uncertainty",
-    "linear_pose_covariance",
-    "pose_jacobians",
-    "pixel_sigma",
-    "pixel_sigma_linear",
-    "ml_pose_covariance",
-    "next_frame_to_annotate",
-]
+__all__ = ["monte_carlo_uncertainty", "linear_pose_covariance", "pose_jacobians", "pixel_sigma", "pixel_sigma_linear",
+           "ml_pose_covariance", "next_frame_to_annotate"]
 
 
 def _perturb_poses(T: np.ndarray, rng: np.random.Generator, sigma_rad: float, sigma_m: float) -> np.ndarray:
@@ -63,11 +53,11 @@ def monte_carlo_uncertainty(labels: LabelSet, cameras: Mapping[int, io.Camera], 
     dev2 = np.zeros((F, N))
     Ts = []
     pos = {int(f): i for i, f in enumerate(fids)}
+    kept = set(idx.tolist())
     for _ in range(n_samples):
         T_cm = _perturb_poses(labels.T_cam_marker, rng, sig_r, sig_t)
-        frames = {}
-        for f, kps in labels.clicks.frames.items():
-            frames[f] = {k: uv + rng.normal(0.0, sigma_px, 2) for k, uv in kps.items() if k in set(idx.tolist())}
+        frames = {f: {k: uv + rng.normal(0.0, sigma_px, 2) for k, uv in kps.items() if k in kept}
+                  for f, kps in labels.clicks.frames.items()}
         cams_s = {f: io.Camera(K=cameras[f].K, T_cam_marker=T_cm[pos[f]], dist=cameras[f].dist) for f in frames}
         try:
             T, _ = fit_T_marker_obj(frames, cams_s, labels.model_keypoints, sigma_px, None, min_angle_deg)
@@ -122,11 +112,9 @@ def pose_jacobians(T_cam_marker: np.ndarray, K: np.ndarray, T_marker_obj, points
     Kf = np.broadcast_to(K, (R.shape[0], 3, 3)) if np.ndim(K) == 2 else K
     fx, fy = Kf[:, 0, 0, None], Kf[:, 1, 1, None]
     x, y, z = Xc[..., 0], Xc[..., 1], Xc[..., 2]
-    Jp = np.zeros(Xc.shape[:2] + (2, 3))
-    Jp[..., 0, 0] = fx / z
-    Jp[..., 0, 2] = -fx * x / z**2
-    Jp[..., 1, 1] = fy / z
-    Jp[..., 1, 2] = -fy * y / z**2
+    Jp = np.zeros(Xc.shape[:2] + (2, 3))  # d(u, v) / d(x, y, z), pinhole
+    Jp[..., 0, 0], Jp[..., 0, 2] = fx / z, -fx * x / z**2
+    Jp[..., 1, 1], Jp[..., 1, 2] = fy / z, -fy * y / z**2
     return np.einsum("fnab,fbc,ncd->fnad", Jp, R, J)
 
 
@@ -141,10 +129,10 @@ def pixel_sigma_linear(T_cam_marker: np.ndarray, K: np.ndarray, T_marker_obj, po
     return pixel_sigma(pose_jacobians(T_cam_marker, K, T_marker_obj, points_obj), cov6)
 
 
-def _click_information(labels: LabelSet, cameras, frames: Mapping) -> np.ndarray:
-    """Fisher information (6, 6) of the clicks ``frames`` (frame -> keypoints) about the pose, per px^2."""
+def _click_information(labels: LabelSet, cameras) -> np.ndarray:
+    """Fisher information (6, 6) of the labels' clicks about the pose, per px^2."""
     info = np.zeros((6, 6))
-    for f, ks in frames.items():
+    for f, ks in labels.clicks.frames.items():
         cam = cameras[int(f)]
         ks = sorted(ks)
         G = pose_jacobians(cam.T_cam_marker[None], cam.K, labels.T_marker_obj, labels.model_keypoints[ks])[0]
@@ -152,14 +140,12 @@ def _click_information(labels: LabelSet, cameras, frames: Mapping) -> np.ndarray
     return info
 
 
-def ml_pose_covariance(labels: LabelSet, cameras: Mapping[int, io.Camera], sigma_px: float = 2.0,
-                       frames: Mapping | None = None) -> np.ndarray:
+def ml_pose_covariance(labels: LabelSet, cameras: Mapping[int, io.Camera], sigma_px: float = 2.0) -> np.ndarray:
     """First-order covariance (6, 6) of the refined (maximum-likelihood) pose: ``sigma^2 (G^T G)^-1``.
 
     ``G`` stacks the pixel Jacobians (:func:`linear_pose_covariance`'s perturbation) of every click.
     """
-    info = _click_information(labels, cameras, labels.clicks.frames if frames is None else frames)
-    return sigma_px**2 * np.linalg.pinv(info)
+    return sigma_px**2 * np.linalg.pinv(_click_information(labels, cameras))
 
 
 def next_frame_to_annotate(labels: LabelSet, cameras: Mapping[int, io.Camera], sigma_px: float = 2.0,
@@ -183,7 +169,7 @@ def next_frame_to_annotate(labels: LabelSet, cameras: Mapping[int, io.Camera], s
     clicked = set(labels.clicks.frames) | {int(f) for f in exclude}
     if labels.refined:
         # Maximum-likelihood pose: clicking frame c adds the information of its visible keypoints.
-        info0 = _click_information(labels, cameras, labels.clicks.frames)
+        info0 = _click_information(labels, cameras)
         G_all = pose_jacobians(labels.T_cam_marker, Ks, labels.T_marker_obj, labels.model_keypoints)
         G_eval = G_all[eval_sel]
 

@@ -1,10 +1,8 @@
 """What the camera sees of the model: ray casting the mesh for keypoint visibility and the exact silhouette.
 
 Beyond the paper, which projects every keypoint (visible or not) and boxes the projected vertices: a label
-says whether each keypoint is visible, and the masks are the model's exact silhouette and its visible part.
-A keypoint is visible when it is inside the image, not hidden by the object itself (a ray from the camera
-centre to the keypoint hits the mesh more than ``eps`` before it), on a surface that faces the camera, and,
-where a depth image exists, not hidden by the scene (the measured depth is more than ``depth_tol`` in front).
+says whether each keypoint is visible (:func:`keypoint_visibility`), and the masks are the model's exact
+silhouette and its visible part (:func:`exact_masks`).
 """
 
 from __future__ import annotations
@@ -29,11 +27,9 @@ DEPTH_TOL = 0.015
 
 
 class MeshCaster(RayCaster):
-    """The model mesh (object frame, metres) as :class:`helpers.core.raycast.RayCaster` sees it, plus what
-    labelling needs of its surface: the outward normals at the keypoints and the convex-hull vertices.
-
-    Rays are cast in the object frame, so one acceleration structure serves every frame.
-    """
+    """The model mesh (object frame, metres) as :class:`helpers.core.raycast.RayCaster` sees it, plus the outward
+    normals at the keypoints and the convex-hull vertices. Rays are cast in the object frame, so one acceleration
+    structure serves every frame."""
 
     def __init__(self, mesh):
         import trimesh
@@ -70,11 +66,8 @@ class MeshCaster(RayCaster):
                 rows.append(n[None] / max(np.linalg.norm(n), 1e-12))
                 continue
             # On an edge (2 vertices) or a vertex (1): every face that holds all of them.
-            verts = faces[i][on]
-            cand = set(m.vertex_faces[verts[0]][m.vertex_faces[verts[0]] >= 0].tolist())
-            for v in verts[1:]:
-                cand &= set(m.vertex_faces[v][m.vertex_faces[v] >= 0].tolist())
-            rows.append(m.face_normals[sorted(cand | {int(tri[i])})])
+            faces_of = [set(m.vertex_faces[v][m.vertex_faces[v] >= 0].tolist()) for v in faces[i][on]]
+            rows.append(m.face_normals[sorted(set.intersection(*faces_of) | {int(tri[i])})])
         width = max(len(r) for r in rows)
         out = np.stack([np.concatenate([r, np.repeat(r[:1], width - len(r), axis=0)]) for r in rows])
         self._normals[key] = out
@@ -125,19 +118,6 @@ def keypoint_visibility(caster: MeshCaster | None, T_cam_obj: np.ndarray, points
     return vis
 
 
-def _clip_box(uv: np.ndarray, image_size, pad: int = 2):
-    w, h = image_size
-    ok = np.isfinite(uv).all(axis=1)
-    if not ok.any():
-        return None
-    x0, y0 = np.floor(uv[ok].min(axis=0)).astype(int) - pad
-    x1, y1 = np.ceil(uv[ok].max(axis=0)).astype(int) + pad
-    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w - 1), min(y1, h - 1)
-    if x1 < x0 or y1 < y0:
-        return None
-    return x0, y0, x1, y1
-
-
 def render_object(caster: MeshCaster, T_cam_obj, K, dist, image_size: tuple[int, int], uv_hull=None) -> np.ndarray:
     """Depth (H, W) in metres of the model seen from the camera (0 where the model is not), by ray casting.
 
@@ -150,10 +130,14 @@ def render_object(caster: MeshCaster, T_cam_obj, K, dist, image_size: tuple[int,
     T = np.asarray(T_cam_obj, dtype=np.float64)
     if uv_hull is None:
         uv_hull = project_points(transform_points(T, caster.hull_vertices), K, dist, behind="nan")
-    box = _clip_box(uv_hull, image_size)
-    if box is None:
+    ok = np.isfinite(uv_hull).all(axis=1)
+    if not ok.any():
         return out
-    x0, y0, x1, y1 = box
+    x0, y0 = np.floor(uv_hull[ok].min(axis=0)).astype(int) - 2  # the hull's box, 2 px margin, clipped to the image
+    x1, y1 = np.ceil(uv_hull[ok].max(axis=0)).astype(int) + 2
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w - 1), min(y1, h - 1)
+    if x1 < x0 or y1 < y0:
+        return out
     uu, vv = np.meshgrid(np.arange(x0, x1 + 1, dtype=np.float64), np.arange(y0, y1 + 1, dtype=np.float64))
     _, d_cam = pixel_rays(np.stack([uu.ravel(), vv.ravel()], axis=1), K, dist)
     R, t = T[:3, :3], T[:3, 3]
