@@ -2,9 +2,7 @@
 hand-held orbit of a capture video and the board poses of a calibration set.
 
 Images are rendered *as captured*: each pixel's ray goes through the undistorted direction of that pixel, so the
-images carry the lens distortion that ``cam_dist`` in scene_camera.json describes. OpenCV's polynomial folds
-back far outside the field of view, so a point whose normalised radius exceeds the image corners' (plus 10 %)
-is flagged rather than projected with it.
+images carry the lens distortion that ``cam_dist`` in scene_camera.json describes.
 
 The orbit circles a point between the board and the object (radius, elevation and azimuth sweep from the
 :class:`.scene.Setting`) with a slow wobble and a hand-held shake; frame ``i`` of an ``n``-frame video is the pose

@@ -94,17 +94,9 @@ def frame_labels(sc: TwinScene, frame: Frame) -> dict:
     return out
 
 
-def render_scene(
-    out,
-    setting: str | Setting = "flat",
-    seed: int = 0,
-    n_frames: int = 100,
-    frame_ids=None,
-    obj: TwinObject | None = None,
-    backgrounds=None,
-    overwrite: bool = False,
-    progress: bool = False,
-) -> Path:
+def render_scene(out, setting: str | Setting = "flat", seed: int = 0, n_frames: int = 100, frame_ids=None,
+                 obj: TwinObject | None = None, backgrounds=None, overwrite: bool = False,
+                 progress: bool = False) -> Path:
     """Render one capture video as a BOP scene folder ``out`` with exact ground truth.
 
     Writes rgb/, depth/ (uint16 mm), mask/, mask_visib/, scene_camera.json (true K, dist, T_cam_marker and
@@ -123,8 +115,7 @@ def render_scene(
     sc = make_scene(setting, seed, n_frames, obj=obj, backgrounds=backgrounds)
     cam = sc.camera
     cameras, gts, infos, kpts, flags = {}, {}, {}, {}, {}
-    poses = camera_trajectory(sc, ids)
-    it = zip(ids, poses)
+    it = zip(ids, camera_trajectory(sc, ids))
     if progress:
         from tqdm.auto import tqdm
 
@@ -135,9 +126,8 @@ def render_scene(
         name = f"{fid:06d}"
         io.write_image(out / "rgb" / f"{name}.png", fr.rgb, overwrite=overwrite)
         io.write_depth(out / "depth" / f"{name}.png", fr.depth, overwrite=overwrite)
-        io.write_image(out / "mask" / f"{name}_000000.png", fr.mask.astype(np.uint8) * 255, overwrite=overwrite)
-        io.write_image(out / "mask_visib" / f"{name}_000000.png", fr.mask_visib.astype(np.uint8) * 255,
-                        overwrite=overwrite)
+        for kind, mask in (("mask", fr.mask), ("mask_visib", fr.mask_visib)):
+            io.write_image(out / kind / f"{name}_000000.png", mask.astype(np.uint8) * 255, overwrite=overwrite)
         cameras[fid] = io.Camera(K=cam.K, depth_scale=1.0, T_cam_marker=T, dist=cam.dist,
                                  extra={"board_visible": lab["board_visible"]})
         gts[fid] = [io.GTInstance(obj_id=sc.obj.obj_id, T_cam_obj=fr.T_cam_obj)]

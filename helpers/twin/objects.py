@@ -26,11 +26,8 @@ from ..core import io
 from ..core.raycast import RayCaster
 
 __all__ = ["TwinObject", "make_tool_mesh", "face_albedo", "surface_keypoints", "models_info_entry", "load_object",
-           "default_object", "write_model_files", "MODEL_FILES", "N_KEYPOINTS", "obj_id_from_name", "load_texture",
+           "default_object", "write_model_files", "N_KEYPOINTS", "obj_id_from_name", "load_texture",
            "texture_names", "background_files", "sample_texture", "HELD_OUT_TEXTURES", "held_out_texture"]
-
-#: The model files of object ``obj_id`` inside a models folder.
-MODEL_FILES = ("obj_{:06d}.ply", "models_info.json", "obj_{:06d}_keypoints.json", "obj_{:06d}.pp")
 
 N_KEYPOINTS = 20
 
@@ -168,22 +165,19 @@ def surface_keypoints(mesh: trimesh.Trimesh, n: int = N_KEYPOINTS, seed: int = 0
     pts = tri[:, 0] * (1 - s)[:, None] + tri[:, 1] * (s * (1 - r2))[:, None] + tri[:, 2] * (s * r2)[:, None]
     nrm = mesh.face_normals[fid]
     eps = 1e-5 * max(float(mesh.scale), 1e-3)
-    # (a) seen from outside: some ray within the normal's hemisphere escapes the mesh; (a, b) span the tangent plane
     a = np.cross(nrm, np.where(np.abs(nrm[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]]))
     a /= np.linalg.norm(a, axis=1, keepdims=True)
-    b = np.cross(nrm, a)
+    b = np.cross(nrm, a)  # (a, b) span the tangent plane
     caster = RayCaster(mesh)
     escapes = ~np.isfinite(caster.first_hit(pts + eps * nrm, nrm))
-    ring = 2 * np.pi * np.arange(8) / 8
-    for th in ring:
-        escapes |= ~np.isfinite(caster.first_hit(pts + eps * nrm, 0.6 * nrm + 0.8 * (np.cos(th) * a + np.sin(th) * b)))
-    # (b) locally flat: rays cast back along -n from a ring around the point all hit its tangent plane
     lift = 2.0 * flat_radius
     flat = np.ones(len(pts), dtype=bool)
-    for th in ring:
-        o = pts + flat_radius * (np.cos(th) * a + np.sin(th) * b) + lift * nrm
-        t = caster.first_hit(o, -nrm)
-        flat &= np.abs(t - lift) < 0.1 * flat_radius
+    for th in 2 * np.pi * np.arange(8) / 8:
+        tangent = np.cos(th) * a + np.sin(th) * b
+        # (a) seen from outside: some ray within the normal's hemisphere escapes the mesh
+        escapes |= ~np.isfinite(caster.first_hit(pts + eps * nrm, 0.6 * nrm + 0.8 * tangent))
+        # (b) locally flat: rays cast back along -n from a ring around the point all hit its tangent plane
+        flat &= np.abs(caster.first_hit(pts + flat_radius * tangent + lift * nrm, -nrm) - lift) < 0.1 * flat_radius
     ok = escapes & flat
     if ok.sum() < n:
         ok = escapes if escapes.sum() >= n else np.ones(len(pts), dtype=bool)
@@ -195,16 +189,6 @@ def surface_keypoints(mesh: trimesh.Trimesh, n: int = N_KEYPOINTS, seed: int = 0
         chosen.append(nxt)
         dmin = np.minimum(dmin, np.linalg.norm(pts - pts[nxt], axis=1))
     return pts[chosen].copy(), nrm[chosen].copy()
-
-
-def _keypoint_normals(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
-    """Normals (N, 3) of the faces nearest to ``points`` (N, 3), by brute force (no spatial index needed)."""
-    tri = mesh.triangles
-    out = np.empty((len(points), 3))
-    for i, p in enumerate(np.asarray(points, dtype=np.float64)):
-        q = trimesh.triangles.closest_point(tri, np.tile(p, (len(tri), 1)))
-        out[i] = mesh.face_normals[int(np.argmin(((q - p) ** 2).sum(1)))]
-    return out
 
 
 # --------------------------------------------------------------------------- model files
@@ -232,7 +216,8 @@ def write_model_files(folder, obj: TwinObject, overwrite: bool = False) -> list[
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     oid = int(obj.obj_id)
-    ply, info, kp_json, pp = (folder / f.format(oid) for f in MODEL_FILES)
+    ply, info = folder / f"obj_{oid:06d}.ply", folder / "models_info.json"
+    kp_json, pp = folder / f"obj_{oid:06d}_keypoints.json", folder / f"obj_{oid:06d}.pp"
     mesh_mm = obj.mesh.copy()
     mesh_mm.apply_scale(io.MM_PER_M)
     io.atomic_write_bytes(ply, mesh_mm.export(file_type="ply", encoding="binary"), overwrite=overwrite)
@@ -277,7 +262,11 @@ def load_object(mesh_path, keypoints_path=None, obj_id: int | None = None) -> Tw
         per_object = Path(keypoints_path).suffix.lower() == ".json" and isinstance(
             io.read_json(keypoints_path).get("keypoints"), dict)  # one file for many objects (LM-O's): pick ours
         kp = io.read_keypoints(keypoints_path, obj_id=int(obj_id) if per_object else None)
-        pts, nrm, names = kp.points, _keypoint_normals(mesh, kp.points), list(kp.names)
+        pts, names, tri = kp.points, list(kp.names), mesh.triangles
+        nrm = np.empty((len(pts), 3))
+        for i, p in enumerate(pts):  # the normal of the nearest face, by brute force (no spatial index needed)
+            q = trimesh.triangles.closest_point(tri, np.tile(p, (len(tri), 1)))
+            nrm[i] = mesh.face_normals[int(np.argmin(((q - p) ** 2).sum(1)))]
     else:
         pts, nrm = surface_keypoints(mesh)
         names = [f"kp{i:02d}" for i in range(len(pts))]
@@ -360,9 +349,9 @@ def held_out_texture(name: str) -> np.ndarray:
     base = np.asarray(base, np.float32)
     y, x = np.mgrid[0:size, 0:size].astype(np.float32) / size
     hue = 0.5 + 0.5 * rng.random(3).astype(np.float32)  # a second color the pattern mixes in
+    mix = np.zeros((size, size), np.float32)  # where it does
     if kind == "noise":  # mottled stone: two scales of noise
         g = 1 + 0.25 * _noise(rng, size, 30) + 0.10 * _noise(rng, size, 2)
-        mix = np.zeros((size, size), np.float32)
     elif kind == "speckle":  # chips of another color in a fine-grained matrix
         g = 1 + 0.08 * _noise(rng, size, 1.5)
         mix = (_noise(rng, size, 3) > 1.3).astype(np.float32)
@@ -389,7 +378,6 @@ def held_out_texture(name: str) -> np.ndarray:
     else:  # "weave": a coarse over-under thread pattern
         p = int(rng.integers(40, 70))
         g = 1 + 0.3 * np.sign(np.sin(2 * np.pi * p * x)) * np.sin(2 * np.pi * p * y) + 0.06 * _noise(rng, size, 1)
-        mix = np.zeros((size, size), np.float32)
     rgb = g[..., None] * base * (1 - mix[..., None]) + mix[..., None] * hue * 0.7
     return np.ascontiguousarray(np.clip(rgb, 0, 1).astype(np.float32))
 
@@ -409,15 +397,14 @@ def load_texture(name: str) -> np.ndarray:
         from skimage import data as skdata
 
         img = np.asarray(getattr(skdata, name)())
-        if img.ndim == 2:
-            tint = np.asarray(_TINTS.get(name, (0.9, 0.9, 0.9)), dtype=np.float32)
-            img = (img[..., None].astype(np.float32) / 255.0) ** 2.2 * tint
-            return np.ascontiguousarray(img.astype(np.float32))
-        return np.ascontiguousarray((img[..., :3].astype(np.float32) / 255.0) ** 2.2)
-    p = Path(name)
-    if p.is_file():
-        return np.ascontiguousarray((io.read_image(p).astype(np.float32) / 255.0) ** 2.2)
-    raise ValueError(f"unknown texture {name!r}: not a built-in ({texture_names()}) nor an image file")
+    elif Path(name).is_file():
+        img = io.read_image(name)  # RGB (H, W, 3)
+    else:
+        raise ValueError(f"unknown texture {name!r}: not a built-in ({texture_names()}) nor an image file")
+    if img.ndim == 2:  # a grey photo, tinted
+        tint = np.asarray(_TINTS.get(name, (0.9, 0.9, 0.9)), dtype=np.float32)
+        return (img[..., None].astype(np.float32) / 255.0) ** 2.2 * tint
+    return np.ascontiguousarray((img[..., :3].astype(np.float32) / 255.0) ** 2.2)
 
 
 _IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")

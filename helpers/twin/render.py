@@ -3,8 +3,7 @@
 Rendering is ray casting with embree (:class:`helpers.core.raycast.RayCaster`; trimesh's numpy caster is the
 fallback): one cast for the primary rays, one towards the light for shadows. The table and the board are
 intersected analytically, and the board's texture is box-filtered over each pixel's footprint so the corner
-detector sees an antialiased pattern. Each pixel's ray goes through the undistorted direction of that pixel
-(:func:`.camera.pixel_directions`), so the images carry the lens distortion of the camera's ``dist``. Shading:
+detector sees an antialiased pattern. The rays are the lens's (:func:`.camera.pixel_directions`). Shading:
 ambient plus one directional light with Blinn-Phong highlights and cast shadows; then the lens's blur, an
 optional motion blur and signal-dependent sensor noise drawn from the seed and the frame id.
 """
@@ -101,8 +100,6 @@ class _Part:
     """A rigid geometry of the frame: its caster (in its own frame), its pose, its marker-frame bounding box,
     and per-triangle normals (own frame) and albedo."""
 
-    __slots__ = ("caster", "T", "lo", "hi", "normals", "albedo")
-
     def __init__(self, caster, T, tris, normals, albedo):
         self.caster, self.T, self.normals, self.albedo = caster, T, normals, albedo
         v = tris.reshape(-1, 3)
@@ -141,8 +138,6 @@ class _Casters:
         prim = np.full(n, -1, dtype=np.int32)
         for k, p in enumerate(self.parts):
             sub = np.arange(n) if T_cam_marker is None else _box_pixels(p.lo, p.hi, T_cam_marker, camera)
-            if len(sub) == 0:
-                continue
             ol, dl = p.local_rays(o, dirs[sub])
             tk, _, pk = p.caster.cast(ol, dl)
             better = tk < t[sub]
@@ -162,8 +157,7 @@ class _Casters:
             else:
                 cand = np.flatnonzero(_ray_box(origins, light_dir, p.lo, p.hi))
             cand = cand[~out[cand]]
-            if len(cand):
-                out[cand] = p.occluded(origins[cand], dirs[cand])
+            out[cand] = p.occluded(origins[cand], dirs[cand])
         return out
 
 
@@ -185,11 +179,10 @@ def _ray_box(origins, direction, lo, hi) -> np.ndarray:
 
 
 def _shadow_rect(lo, hi, light_dir) -> tuple[float, float, float, float]:
-    """(x0, x1, y0, y1) on the table (z = 0) holding every point the box [lo, hi] can shadow."""
+    """(x0, x1, y0, y1) on the table (z = 0) holding every point the box [lo, hi] can shadow: its corners and
+    their shadows (the light is above the table: :func:`.scene.make_scene` keeps its elevation >= 25 deg)."""
     c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    s = c[:, 2] / light_dir[2] if abs(light_dir[2]) > 1e-9 else np.zeros(8)
-    q = c - np.maximum(s, 0)[:, None] * light_dir[None]
-    q = np.concatenate([q, c])
+    q = np.concatenate([c - np.maximum(c[:, 2] / light_dir[2], 0)[:, None] * light_dir, c])
     return q[:, 0].min(), q[:, 0].max(), q[:, 1].min(), q[:, 1].max()
 
 
@@ -224,7 +217,7 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
 
     # geometry: the object and each stray, each with a caster built with the scene (strays move: rays are
     # brought into their frames instead of rebuilding)
-    parts = [_Part(s.caster, stray_pose(s, t_video), s.tris, s.normals, s._albedo_faces) for s in sc.strays]
+    parts = [_Part(s.caster, stray_pose(s, t_video), s.tris, s.normals, s.albedo) for s in sc.strays]
     if sc._obj_caster is not None:
         parts.insert(0, _Part(sc._obj_caster, None, sc._obj_tris, sc._obj_normals, sc.obj.albedo))
     casters = _Casters(parts)
@@ -269,9 +262,8 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
         sub = _box_pixels(np.array([rx0, ry0, -1e-4]), np.array([rx1, ry1, 1e-4]), T_cam_marker, cam)
         xs, ys = X[sub], Y[sub]
         sub = sub[(xs >= rx0) & (xs <= rx1) & (ys >= ry0) & (ys <= ry1) & table_px[sub] & lit[sub]]
-        if len(sub):
-            P = np.stack([X[sub], Y[sub], np.full(len(sub), -2e-5, np.float32)], 1).astype(np.float64)
-            lit[sub] = ~p.occluded(P, np.broadcast_to(light_dir, (len(sub), 3)))
+        P = np.stack([X[sub], Y[sub], np.full(len(sub), -2e-5, np.float32)], 1).astype(np.float64)
+        lit[sub] = ~p.occluded(P, np.broadcast_to(light_dir, (len(sub), 3)))
     tick("table shadows")
     ndl_tab = np.float32(max(-light_dir[2], 0.0))
     rad = alb * np.take(np.stack([amb, amb + ndl_tab * light_col]), lit.view(np.uint8), axis=0)
@@ -279,32 +271,30 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
 
     # the object and the strays
     mi = np.flatnonzero(use_mesh)
-    if len(mi):
-        nm = np.empty((len(mi), 3))
-        albm = np.empty((len(mi), 3), dtype=np.float32)
-        pm, qm = part[mi], prim[mi]
-        for kk, p in enumerate(casters.parts):
-            sk = pm == kk
-            nk = p.normals[qm[sk]]
-            nm[sk] = nk if p.T is None else nk @ p.T[:3, :3].T
-            albm[sk] = p.albedo[qm[sk]]
-        dm = d[mi]
-        flip = np.einsum("ij,ij->i", nm, dm) > 0
-        nm[flip] *= -1
-        ndl = nm @ light_dir
-        litm = ndl > 0
-        li = np.flatnonzero(litm)
-        if len(li):
-            P = o + t_hit[mi[li]].astype(np.float64)[:, None] * dm[li] + 5e-5 * nm[li]
-            litm[li] = ~casters.occluded(P, np.broadcast_to(light_dir, (len(li), 3)), light_dir)
-        diff = np.where(litm, ndl, 0.0).astype(np.float32)
-        h = light_dir - dm
-        h /= np.linalg.norm(h, axis=1, keepdims=True)
-        c = np.clip(np.einsum("ij,ij->i", nm, h), 0, 1).astype(np.float32)
-        for _ in range(5):  # Blinn-Phong exponent 32 by squaring
-            c *= c
-        spec = c * np.float32(0.25) * litm
-        rad[mi] = albm * (amb + diff[:, None] * light_col) + spec[:, None] * light_col
+    nm = np.empty((len(mi), 3))
+    albm = np.empty((len(mi), 3), dtype=np.float32)
+    pm, qm = part[mi], prim[mi]
+    for kk, p in enumerate(casters.parts):
+        sk = pm == kk
+        nk = p.normals[qm[sk]]
+        nm[sk] = nk if p.T is None else nk @ p.T[:3, :3].T
+        albm[sk] = p.albedo[qm[sk]]
+    dm = d[mi]
+    flip = np.einsum("ij,ij->i", nm, dm) > 0
+    nm[flip] *= -1
+    ndl = nm @ light_dir
+    litm = ndl > 0
+    li = np.flatnonzero(litm)
+    P = o + t_hit[mi[li]].astype(np.float64)[:, None] * dm[li] + 5e-5 * nm[li]
+    litm[li] = ~casters.occluded(P, np.broadcast_to(light_dir, (len(li), 3)), light_dir)
+    diff = np.where(litm, ndl, 0.0).astype(np.float32)
+    h = light_dir - dm
+    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    c = np.clip(np.einsum("ij,ij->i", nm, h), 0, 1).astype(np.float32)
+    for _ in range(5):  # Blinn-Phong exponent 32 by squaring
+        c *= c
+    spec = c * np.float32(0.25) * litm
+    rad[mi] = albm * (amb + diff[:, None] * light_col) + spec[:, None] * light_col
     tick("objects (shading, shadows)")
 
     # what the rays miss: the surroundings, a photo wrapped around the scene
@@ -324,7 +314,6 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
         img = cv2.GaussianBlur(img, (0, 0), sc.setting.optics_blur, borderType=cv2.BORDER_REFLECT)
     if sc.setting.motion_blur > 0:
         img = _motion_blur(sc, img, int(fid))
-    rgb = img
     if sc.setting.noise > 0:
         # signal-dependent Gaussian noise: sigma^2 = noise^2 (1.5 + 0.02 level) DN^2 (read + shot noise)
         lut = float(sc.setting.noise) * np.sqrt(1.5 + 0.02 * np.arange(256, dtype=np.float64))  # sigma per level
@@ -332,21 +321,18 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
         np.multiply(sigma, _noise(sc, fid), out=sigma)
         np.add(sigma, img, out=sigma)
         np.clip(sigma, 0, 255, out=sigma)
-        rgb = (sigma + np.float32(0.5)).astype(np.uint8)
+        img = (sigma + np.float32(0.5)).astype(np.uint8)
     tick("gamma, blur, noise")
 
     depth = np.where(hit, t_hit * d_cam[:, 2], np.float32(0)).astype(np.float32).reshape(H, W)
     mask_visib = (use_mesh & (part == 0) & (sc._obj_caster is not None)).reshape(H, W)  # part 0: the object
     mask = mask_visib.copy()
-    if sc._obj_caster is not None and len(casters.parts) > 1:
-        # pixels where a stray hides the object: cast against the object alone
+    if sc._obj_caster is not None:  # pixels where a stray hides the object: cast against the object alone
         occl = np.flatnonzero(use_mesh & (part >= 1))
-        if len(occl):
-            t_o, _, _ = sc._obj_caster.cast(o, d[occl])
-            mask.reshape(-1)[occl[np.isfinite(t_o)]] = True
+        mask.reshape(-1)[occl[np.isfinite(sc._obj_caster.first_hit(o, d[occl]))]] = True
     T_cam_obj = None if sc.T_marker_obj is None else T_cam_marker @ sc.T_marker_obj
     tick("depth, masks")
-    return Frame(rgb=rgb, depth=depth, mask=mask, mask_visib=mask_visib, T_cam_marker=T_cam_marker,
+    return Frame(rgb=img, depth=depth, mask=mask, mask_visib=mask_visib, T_cam_marker=T_cam_marker,
                  T_cam_obj=T_cam_obj, info={"casters": casters})
 
 
@@ -380,8 +366,7 @@ def _board_sheet(sc: TwinScene, X, Y, table_px, alb, T_cam_marker) -> None:
     pix = _box_pixels(np.array([x0, y0, -1e-4]), np.array([x1, y1, 1e-4]), T_cam_marker, cam, pad=3)
     if len(pix) == 0:
         return
-    r0, r1 = pix[0] // W, pix[-1] // W
-    c0, c1 = pix[0] % W, pix[-1] % W
+    (r0, c0), (r1, c1) = divmod(pix[0], W), divmod(pix[-1], W)
     gx = X.reshape(H, W)[r0 : r1 + 1, c0 : c1 + 1]
     gy = Y.reshape(H, W)[r0 : r1 + 1, c0 : c1 + 1]
     tp = table_px.reshape(H, W)[r0 : r1 + 1, c0 : c1 + 1]
@@ -393,8 +378,6 @@ def _board_sheet(sc: TwinScene, X, Y, table_px, alb, T_cam_marker) -> None:
     ur, uc = np.nonzero(uni)
     alb[(ur + r0) * W + (uc + c0)] = refl[ur, uc][:, None]
     er, ec = np.nonzero(band & tp)
-    if len(er) == 0:
-        return
     h, w = gx.shape
     # footprint axes from the neighbours' plane hits (central differences, one-sided at the border)
     cl, cr = np.maximum(ec - 1, 0), np.minimum(ec + 1, w - 1)
@@ -413,8 +396,6 @@ def _board_sheet(sc: TwinScene, X, Y, table_px, alb, T_cam_marker) -> None:
     s_ = np.flatnonzero(same & oc[:, 0])
     alb[fi[s_]] = rc[s_, :1]
     e = np.flatnonzero(~same)
-    if len(e) == 0:
-        return
     offs = ((np.arange(_EDGE_SUB) + 0.5) / _EDGE_SUB - 0.5).astype(np.float32)
     ou, ov = (a.ravel()[None] for a in np.meshgrid(offs, offs))
     xs = xc[e, None] + ou * xu[e, None] + ov * xv[e, None]
@@ -440,8 +421,6 @@ def _motion_blur(sc: TwinScene, img: np.ndarray, fid: int) -> np.ndarray:
     d = pixel_directions(cam)[[int(v * cam.height) * cam.width + int(u * cam.width) for u, v in grid]]
     dm = d.astype(np.float64) @ T_mc[:3, :3].T
     ok = dm[:, 2] > 1e-3
-    if not ok.any():
-        return img
     P = T_mc[:3, 3] + (-T_mc[2, 3] / dm[ok, 2])[:, None] * dm[ok]
     uv0, ok0 = lens_projection(transform_points(camera_pose(sc, t - e / 2), P), cam)
     uv1, ok1 = lens_projection(transform_points(camera_pose(sc, t + e / 2), P), cam)

@@ -5,9 +5,8 @@ Three training videos (``train_*``: labels, composites, networks), two tuning vi
 every tuned setting are chosen on them) and five held-out test videos (``test_*``: one per capture setting, seeds
 and textures (:data:`.objects.HELD_OUT_TEXTURES`) used for nothing else; only reported on).
 
-Quick mode renders every k-th frame of the same videos (frame ids kept, pixels identical). A manifest written
-last (``.complete``) records what was rendered, so a folder is re-rendered only when the plan, the renderer's
-version or the object model changed; a video whose entry is unchanged is kept as it is.
+Quick mode renders every k-th frame of the same videos (frame ids kept, pixels identical). A manifest
+(``.complete``) records what was rendered, so only what changed is rendered again (:func:`render_samples`).
 """
 
 from __future__ import annotations
@@ -31,8 +30,7 @@ __all__ = ["RENDER_VERSION", "SAMPLE_SCENES", "CALIBRATION_SEED", "sample_plan",
 #: Bump when the renderer's output changes, so `make samples` re-renders.
 RENDER_VERSION = 9
 
-#: scene -> (setting, seed); the full videos have 300 (train), 100 (val) or 40 (test) frames, quick mode renders
-#: every k-th. The test videos' seeds and textures (settings ``test_*``) are used nowhere else.
+#: scene -> (setting, seed); the full videos have 300 (train), 100 (val) or 40 (test) frames.
 SAMPLE_SCENES = {
     "train_a": ("flat", 101),
     "train_b": ("standing", 102),
@@ -49,9 +47,7 @@ CALIBRATION_SEED = 7
 
 
 def sample_plan(quick: bool | None = None) -> dict:
-    """What ``make samples`` renders: per scene its setting, seed, full length and the frame ids rendered.
-
-    Quick mode renders every k-th frame of the same videos (ids kept, pixels identical)."""
+    """What ``make samples`` renders: per scene its setting, seed, full length and the frame ids rendered."""
     quick = config.QUICK if quick is None else bool(quick)
     n_cal = 15
     length = {"train": (300, 18 if quick else 1), "val": (100, 8 if quick else 1), "test": (40, 10 if quick else 1)}
@@ -147,9 +143,9 @@ def render_samples(out=None, quick: bool | None = None, force: bool = False, pro
     return out
 
 
-def ensure_samples(quick: bool | None = None) -> Path:
+def ensure_samples() -> Path:
     """The sample data folder for the mode, rendered first when missing or out of date (for notebooks)."""
-    return render_samples(quick=quick, progress=False)
+    return render_samples(progress=False)
 
 
 def main_samples(argv: list[str] | None = None) -> int:

@@ -21,24 +21,15 @@ from ..core.geometry import R_z, make_T, transform_points
 from ..core.raycast import RayCaster
 from .objects import TwinObject, background_files, default_object, load_object, load_texture, write_model_files
 
-__all__ = ["positive_int", "IMAGE_SIZE", "DEFAULT_CAMERA", "DEFAULT_MARKER", "Light", "Setting", "SETTINGS",
+__all__ = ["positive_int", "DEFAULT_CAMERA", "DEFAULT_MARKER", "Light", "Setting", "SETTINGS",
            "TEST_TEXTURES", "Stray", "TwinScene", "object_pose", "stray_pose", "make_scene", "committed_object",
            "load_twin_scene", "scene_geometry", "ensure_models"]
 
-IMAGE_SIZE = (640, 480)
-
-
-def _read_only(a) -> np.ndarray:
-    a = np.array(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a
-
-
 #: The twin's camera: K (3, 3) px, OpenCV's (k1, k2, p1, p2, k3), 640 x 480 px (arrays read-only: it is shared).
-DEFAULT_CAMERA = Camera(
-    K=_read_only([[600.0, 0.0, 322.4], [0.0, 600.0, 238.7], [0.0, 0.0, 1.0]]),
-    dist=_read_only([-0.14, 0.06, 0.0006, -0.0004, 0.0]), width=IMAGE_SIZE[0], height=IMAGE_SIZE[1],
-)
+DEFAULT_CAMERA = Camera(K=np.array([[600.0, 0.0, 322.4], [0.0, 600.0, 238.7], [0.0, 0.0, 1.0]]),
+                        dist=np.array([-0.14, 0.06, 0.0006, -0.0004, 0.0]), width=640, height=480)
+DEFAULT_CAMERA.K.setflags(write=False)
+DEFAULT_CAMERA.dist.setflags(write=False)
 DEFAULT_MARKER = io.Marker(inner_corners=(9, 6), square=0.025)
 
 
@@ -140,14 +131,13 @@ class Stray:
 
     tris: np.ndarray  # (T, 3, 3) in its own frame (bottom at z = 0, up is -z), metres
     normals: np.ndarray  # (T, 3)
-    albedo: np.ndarray  # (3,)
+    albedo: np.ndarray  # (T, 3) float32, one color for every face
     centre: np.ndarray  # (2,) xy, marker frame
     amplitude: np.ndarray  # (2,) metres
     phase: np.ndarray  # (2,)
     yaw0: float
     spin: float
     caster: RayCaster  # of ``tris``, in the stray's own frame
-    _albedo_faces: np.ndarray  # (T, 3) float32
 
 
 @dataclass
@@ -184,8 +174,8 @@ class TwinScene:
         return -s - m, cols * s + m, -s - m, rows * s + m
 
 
-def object_pose(obj: TwinObject, pose: str, yaw_deg: float, marker: io.Marker, gap: float = 0.05) -> np.ndarray:
-    """T_marker_obj: the object resting on the table beside the board (on its -y side), ``gap`` metres away.
+def object_pose(obj: TwinObject, pose: str, yaw_deg: float, marker: io.Marker) -> np.ndarray:
+    """T_marker_obj: the object resting on the table beside the board (on its -y side), 5 cm from the sheet.
 
     ``pose`` "flat" lays the body axis (object z) horizontal along the board's x with the switch up,
     "standing" sets it vertical on its rear end (bit up), "side" lays it horizontal turned a quarter turn about
@@ -206,7 +196,7 @@ def object_pose(obj: TwinObject, pose: str, yaw_deg: float, marker: io.Marker, g
     cols, rows = marker.inner_corners
     s = marker.square
     paper_y0 = -2 * s  # the sheet's -y edge (one square of white margin)
-    t = [(cols - 1) * s / 2 - (lo[0] + hi[0]) / 2, paper_y0 - gap - hi[1], -hi[2]]  # rests on z = 0 (down is +z)
+    t = [(cols - 1) * s / 2 - (lo[0] + hi[0]) / 2, paper_y0 - 0.05 - hi[1], -hi[2]]  # rests on z = 0 (down is +z)
     return make_T(R, np.array(t))
 
 
@@ -241,10 +231,10 @@ def _make_strays(rng: np.random.Generator, n: int, keep_out: list, target: np.nd
                 break
         else:
             continue
-        tris, albedo = m.triangles.copy(), rgb.astype(np.float32)
+        tris, albedo = m.triangles.copy(), np.tile(rgb.astype(np.float32), (len(m.faces), 1))
         out.append(Stray(tris=tris, normals=m.face_normals.copy(), albedo=albedo, centre=c, amplitude=amp,
                          phase=rng.uniform(0, 2 * np.pi, 2), yaw0=rng.uniform(0, 2 * np.pi), spin=rng.uniform(-3, 3),
-                         caster=RayCaster([tris]), _albedo_faces=np.tile(albedo, (len(tris), 1)).astype(np.float32)))
+                         caster=RayCaster([tris])))
     return out
 
 
@@ -254,14 +244,8 @@ def stray_pose(s: Stray, t: float) -> np.ndarray:
     return make_T(R_z(s.yaw0 + s.spin * t), [xy[0], xy[1], 0.0])
 
 
-def make_scene(
-    setting: str | Setting = "flat",
-    seed: int = 0,
-    n_frames: int = 100,
-    obj: TwinObject | None = None,
-    backgrounds=None,
-    with_object: bool = True,
-) -> TwinScene:
+def make_scene(setting: str | Setting = "flat", seed: int = 0, n_frames: int = 100, obj: TwinObject | None = None,
+               backgrounds=None, with_object: bool = True) -> TwinScene:
     """Build a scene: the board, the object at its setting's pose, strays, textures and light.
 
     ``setting`` is a name of :data:`SETTINGS` or a Setting; ``seed`` seeds everything random in the video (strays,
@@ -286,10 +270,7 @@ def make_scene(
     light = replace(L, azimuth_deg=L.azimuth_deg + rng.uniform(-15, 15),
                     elevation_deg=float(np.clip(L.elevation_deg + rng.uniform(-6, 6), 25, 85)),
                     intensity=L.intensity * rng.uniform(0.92, 1.08))
-    if not with_object:
-        obj = None
-    elif obj is None:
-        obj = committed_object()
+    obj = (obj or committed_object()) if with_object else None
     T_marker_obj = None if obj is None else object_pose(obj, setting.pose, setting.yaw_deg, DEFAULT_MARKER)
     sc = TwinScene(
         setting=setting, seed=int(seed), n_frames=int(n_frames), camera=DEFAULT_CAMERA, marker=DEFAULT_MARKER, obj=obj,

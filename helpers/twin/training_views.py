@@ -30,10 +30,8 @@ def has_colors(obj: TwinObject) -> bool:
 
 
 def random_setting(rng: np.random.Generator, name: str) -> Setting:
-    """One capture setting drawn at random (pose, yaw, light, orbit, strays, built-in table and surroundings).
-
-    The held-out test textures are never drawn.
-    """
+    """One capture setting drawn at random (pose, yaw, light, orbit, strays, built-in table and surroundings,
+    never the held-out test textures)."""
     pose = _POSES[int(rng.integers(len(_POSES)))]
     textures = [t for t in texture_names() if t not in HELD_OUT_TEXTURES]
     table, surround = rng.choice(textures, size=2, replace=False)
