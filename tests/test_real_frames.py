@@ -81,14 +81,14 @@ def test_random_settings_never_use_the_test_videos_textures(seed):
     assert s.orbit_radius[0] < s.orbit_radius[1] and s.orbit_elevation_deg[1] <= 85.0
 
 
-def test_renders_of_a_mesh_without_colours_are_grey_and_say_so(tmp_path, capsys):
-    box = trimesh.creation.box(extents=(120.0, 60.0, 40.0))  # mm, no colours
+def test_renders_of_a_mesh_without_colors_are_grey_and_say_so(tmp_path, capsys):
+    box = trimesh.creation.box(extents=(120.0, 60.0, 40.0))  # mm, no colors
     box.export(tmp_path / "obj_000005.ply")
     obj = twin.load_object(tmp_path / "obj_000005.ply")
     assert obj.obj_id == 5 and not twin.has_colors(obj)
     np.testing.assert_allclose(obj.albedo, 0.45)
     scenes = twin.render_training_views(tmp_path / "renders", obj, n_videos=2, n_frames=2, seed=3)
-    assert "has no vertex colours; it is rendered in flat grey" in capsys.readouterr().out
+    assert "has no vertex colors; it is rendered in flat grey" in capsys.readouterr().out
     items = read_labelled_frames(scenes, obj_id=5)
     assert len(items) >= 3 and all(it.keypoints.shape == (twin.N_KEYPOINTS, 3) for it in items)
     # the labels are those of the rendered object: its id, its keypoints inside its box
@@ -101,14 +101,14 @@ def test_renders_of_a_mesh_without_colours_are_grey_and_say_so(tmp_path, capsys)
         twin.render_training_views(tmp_path / "renders", obj, n_videos=1, n_frames=2, seed=3)
 
 
-def test_renders_of_lmo_driller_carry_its_id_colours_and_keypoints(tmp_path, capsys):
+def test_renders_of_lmo_driller_carry_its_id_colors_and_keypoints(tmp_path, capsys):
     _needs_lmo()
     obj = twin.load_object(LMO / "models" / "obj_000008.ply", LMO / "keypoints_lmo.json")
     kp = io.read_keypoints(LMO / "keypoints_lmo.json", obj_id=8)
     assert obj.obj_id == 8 and twin.has_colors(obj)
     np.testing.assert_allclose(obj.keypoints, kp.points)
     scenes = twin.render_training_views(tmp_path, obj, n_videos=1, n_frames=3, seed=0)
-    assert "no vertex colours" not in capsys.readouterr().out
+    assert "no vertex colors" not in capsys.readouterr().out
     gt = io.read_scene_gt(scenes[0] / "scene_gt.json")
     assert {inst.obj_id for rows in gt.values() for inst in rows} == {8}
     assert len(read_labelled_frames(scenes, obj_id=8)) == 3

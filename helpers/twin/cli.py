@@ -65,7 +65,7 @@ def main_renders(argv: list[str] | None = None) -> int:
     """``python -m helpers renders --mesh PLY --out DIR [--videos 8 --frames 40 --keypoints KP --obj-id N]``."""
     from .training_views import render_training_views
 
-    ap = argparse.ArgumentParser(prog="python -m helpers renders", description="render a mesh (mm, vertex colours) "
+    ap = argparse.ArgumentParser(prog="python -m helpers renders", description="render a mesh (mm, vertex colors) "
                                  "in randomly drawn settings: labelled training videos (BOP scene folders)")
     ap.add_argument("--mesh", required=True, help="the object's PLY/OBJ mesh, mm")
     ap.add_argument("--keypoints", default=None, help="its keypoints file (default: farthest-point sampled)")

@@ -1,11 +1,11 @@
 """Renders as a training source: the user's own mesh, seen in poses and light the capture videos never showed.
 
 Beyond the paper (which trains on real frames and cut-and-paste composites): the scanned model of the object
-(a BOP PLY with vertex colours, as LM-O's are) is rendered by the twin in short videos whose setting is drawn at
+(a BOP PLY with vertex colors, as LM-O's are) is rendered by the twin in short videos whose setting is drawn at
 random: resting pose (flat, on its side, standing), turn about the vertical, light direction, strength and
-colour, camera distance and height, table and surroundings (built-in photos and textures, or a folder of
+color, camera distance and height, table and surroundings (built-in photos and textures, or a folder of
 photos), and 3-6 moving distractors that occlude it. Every frame comes with exact labels (keypoints, boxes,
-masks), so the renders are read like any labelled scene folder. A mesh without colours is rendered in flat grey.
+masks), so the renders are read like any labelled scene folder. A mesh without colors is rendered in flat grey.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ _POSES = ("flat", "side", "standing")
 
 
 def has_colors(obj: TwinObject) -> bool:
-    """Whether the object's mesh carries vertex, face or texture colours (else the twin renders it grey)."""
+    """Whether the object's mesh carries vertex, face or texture colors (else the twin renders it grey)."""
     return getattr(obj.mesh.visual, "kind", None) in ("vertex", "face", "texture")
 
 
@@ -59,8 +59,8 @@ def render_training_views(out, obj: TwinObject, n_videos: int = 6, n_frames: int
     positive_int(n_frames, "n_frames")
     out = Path(out)
     if not has_colors(obj):
-        print(f"renders: the mesh of object {obj.obj_id} has no vertex colours; it is rendered in flat grey "
-              "(composites and real frames still show its true colours)")
+        print(f"renders: the mesh of object {obj.obj_id} has no vertex colors; it is rendered in flat grey "
+              "(composites and real frames still show its true colors)")
     rng = np.random.default_rng(seed)
     scenes = []
     for i in range(int(n_videos)):
