@@ -77,3 +77,22 @@ def test_the_package_docstring_states_the_rule():
 
     doc = helpers.__doc__ or ""
     assert "core" in doc and "never another stage" in doc
+
+
+def _sizes_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_sizes", HELPERS.parent / "bench" / "sizes.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_paper_path_keeps_its_size():
+    # measured 4,345 lines (target 4,000, not met); the limit fails a regrowth of the paper's modules
+    sizes = _sizes_module()
+    path = sizes.paper_path()
+    assert all(p.exists() for p in path), [str(p) for p in path if not p.exists()]
+    assert {p.parent.name for p in path} == {"core", *sizes.PAPER_MODULES}
+    total = sum(sizes.lines(p) for p in path)
+    assert total <= 4400, f"the paper's path is {total} lines (bench/sizes.py); it was 4,345"
