@@ -29,7 +29,7 @@ import numpy as np
 from .core import config, geometry, io
 from .report import make_figures, target_table, write_report
 
-__all__ = ["StageInputError", "DemoConfig", "run_demo", "main"]
+__all__ = ["StageInputError", "DemoConfig", "prepare_out", "run_demo", "main"]
 
 OUT_MARKER = ".workbook_demo"
 
@@ -86,7 +86,7 @@ def _run_cli(step: str, args: list[str]) -> None:
         raise RuntimeError(f"stage '{step}' failed (exit {rc}): python -m helpers {step} {' '.join(args)}")
 
 
-def _prepare_out(out: Path) -> None:
+def prepare_out(out: Path) -> None:
     """``out`` must be empty, new, or a folder an earlier demo wrote (marked); user data is never touched."""
     out = Path(out)
     if out.exists() and any(out.iterdir()) and not (out / OUT_MARKER).is_file():
@@ -352,7 +352,7 @@ def run_demo(cfg: DemoConfig) -> dict:
     """Run every stage in order; a missing stage input stops the run with a StageInputError."""
     cfg = _defaults(cfg)
     out = Path(cfg.out)
-    _prepare_out(out)
+    prepare_out(out)
     if cfg.samples:
         from .twin import ensure_samples
 

@@ -77,7 +77,7 @@ def test_long_axis_turn_is_the_twist_about_the_axis():
 def test_demo_reruns_into_its_own_folder_but_never_into_user_data(quick_demo, tmp_path):
     out, _ = quick_demo
     assert (out / demo.OUT_MARKER).is_file()
-    demo._prepare_out(out)  # a folder the demo wrote may be reused
+    demo.prepare_out(out)  # a folder the demo wrote may be reused
     user = tmp_path / "mine"
     user.mkdir()
     (user / "notes.txt").write_text("keep me")
