@@ -154,7 +154,8 @@ def scene_image_size(scene, image_size=None) -> tuple[int, int]:
     raise ValueError(f"{scene.root}: no readable rgb/ image to take the image size from; pass image_size")
 
 
-def _as_clicks(clicks) -> io.Clicks:
+def as_clicks(clicks) -> io.Clicks:
+    """``io.Clicks`` from itself, a click file, or a dict frame id -> {keypoint index: (u, v) px}."""
     if isinstance(clicks, io.Clicks):
         return clicks
     if isinstance(clicks, (str, Path)):
@@ -178,7 +179,7 @@ def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: 
     """
     if not isinstance(scene, io.BopScene):
         scene = io.BopScene(scene)
-    clicks = _as_clicks(clicks)
+    clicks = as_clicks(clicks)
     size = scene_image_size(scene, image_size)
     P_model = np.asarray(keypoints.points, dtype=np.float64)
     T_horn, tri = fit_T_marker_obj(clicks, scene.cameras, P_model, sigma_px, size, min_angle_deg)

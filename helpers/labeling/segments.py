@@ -18,7 +18,7 @@ import numpy as np
 
 from ..core import io
 from .label_report import label_report
-from .labels import LabelSet, _as_clicks, label_scene, write_labels
+from .labels import LabelSet, as_clicks, label_scene, write_labels
 from .visibility import MeshCaster
 
 __all__ = ["SegmentedLabels", "parse_frame_range", "check_segments", "label_segments", "segments_report",
@@ -113,7 +113,7 @@ def label_segments(scene, clicks: Sequence, ranges: Sequence, keypoints: io.Keyp
     scene = scene if isinstance(scene, io.BopScene) else io.BopScene(scene)
     if names is None:
         names = [str(c) if isinstance(c, (str, Path)) else f"click file {i + 1}" for i, c in enumerate(clicks)]
-    clicks = [_as_clicks(c) for c in clicks]
+    clicks = [as_clicks(c) for c in clicks]
     ranges = [parse_frame_range(r) for r in ranges]
     check_segments(clicks, ranges, names)
     if mesh is not None and caster is None:

@@ -65,7 +65,7 @@ class DetectorConfig:
         return asdict(self)
 
 
-def _conv_bn(cin: int, cout: int, k: int, stride: int = 1, relu: bool = True) -> nn.Sequential:
+def conv_bn(cin: int, cout: int, k: int, stride: int = 1, relu: bool = True) -> nn.Sequential:
     """Conv k x k (same padding, no bias) + BatchNorm (+ ReLU): the block of both networks."""
     layers = [nn.Conv2d(cin, cout, k, stride, k // 2, bias=False), nn.BatchNorm2d(cout)]
     return nn.Sequential(*layers, *([nn.ReLU(inplace=True)] if relu else []))
@@ -84,19 +84,19 @@ class CenterNet(nn.Module):
         c, w = self.config, self.config.width
         self.register_buffer("mean", torch.tensor(RGB_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(RGB_STD).view(1, 3, 1, 1), persistent=False)
-        self.s2 = nn.Sequential(_conv_bn(3, w, 3, 2))  # 1/2
-        self.s4 = nn.Sequential(_conv_bn(w, 2 * w, 3, 2), _conv_bn(2 * w, 2 * w, 3))  # 1/4
-        self.s8 = nn.Sequential(_conv_bn(2 * w, 4 * w, 3, 2), _conv_bn(4 * w, 4 * w, 3))  # 1/8
-        self.s16 = nn.Sequential(_conv_bn(4 * w, 4 * w, 3, 2), _conv_bn(4 * w, 4 * w, 3),
-                                 _conv_bn(4 * w, 4 * w, 3))  # 1/16
+        self.s2 = nn.Sequential(conv_bn(3, w, 3, 2))  # 1/2
+        self.s4 = nn.Sequential(conv_bn(w, 2 * w, 3, 2), conv_bn(2 * w, 2 * w, 3))  # 1/4
+        self.s8 = nn.Sequential(conv_bn(2 * w, 4 * w, 3, 2), conv_bn(4 * w, 4 * w, 3))  # 1/8
+        self.s16 = nn.Sequential(conv_bn(4 * w, 4 * w, 3, 2), conv_bn(4 * w, 4 * w, 3),
+                                 conv_bn(4 * w, 4 * w, 3))  # 1/16
         self.lat8 = nn.Conv2d(4 * w, 4 * w, 1)
-        self.up8 = _conv_bn(4 * w, 2 * w, 3)
+        self.up8 = conv_bn(4 * w, 2 * w, 3)
         self.lat4 = nn.Conv2d(2 * w, 2 * w, 1)
-        self.up4 = _conv_bn(2 * w, 2 * w, 3)
+        self.up4 = conv_bn(2 * w, 2 * w, 3)
         if c.stride == 2:
             self.lat2 = nn.Conv2d(w, 2 * w, 1)
-            self.up2 = _conv_bn(2 * w, 2 * w, 3)
-        self.head = nn.Sequential(_conv_bn(2 * w, 2 * w, 3), nn.Conv2d(2 * w, 5, 1))
+            self.up2 = conv_bn(2 * w, 2 * w, 3)
+        self.head = nn.Sequential(conv_bn(2 * w, 2 * w, 3), nn.Conv2d(2 * w, 5, 1))
         nn.init.constant_(self.head[-1].bias, 0.0)
         with torch.no_grad():
             self.head[-1].bias[0] = -2.19  # prior 0.1 on the centre heatmap (focal-loss practice)

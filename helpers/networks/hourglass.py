@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .detector import RGB_MEAN, RGB_STD, _conv_bn  # both networks normalize their input the same way
+from .detector import RGB_MEAN, RGB_STD, conv_bn  # both networks normalize their input the same way
 from .subpixel import taylor_step
 
 __all__ = ["HourglassConfig", "Residual", "Hourglass", "StackedHourglass", "gaussian_heatmaps", "crop_to_heatmap",
@@ -69,8 +69,8 @@ class Residual(nn.Module):
     def __init__(self, cin: int, cout: int):
         super().__init__()
         mid = max(cout // 2, 1)
-        self.body = nn.Sequential(_conv_bn(cin, mid, 1), _conv_bn(mid, mid, 3), _conv_bn(mid, cout, 1, relu=False))
-        self.skip = nn.Identity() if cin == cout else _conv_bn(cin, cout, 1, relu=False)
+        self.body = nn.Sequential(conv_bn(cin, mid, 1), conv_bn(mid, mid, 3), conv_bn(mid, cout, 1, relu=False))
+        self.skip = nn.Identity() if cin == cout else conv_bn(cin, cout, 1, relu=False)
         self.relu = nn.ReLU(inplace=True)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -108,12 +108,12 @@ class StackedHourglass(nn.Module):
         self.register_buffer("std", torch.tensor(RGB_STD).view(1, 3, 1, 1), persistent=False)
         # stem: a 7x7/2 convolution, then a second /2 (max-pool) when the heatmaps are a quarter of the input
         # (pooling before the first residual keeps the full-resolution work to one convolution)
-        stem = [_conv_bn(3, f // 2, 7, stride=2 if c.stride >= 2 else 1)]
+        stem = [conv_bn(3, f // 2, 7, stride=2 if c.stride >= 2 else 1)]
         if c.stride == 4:
             stem.append(nn.MaxPool2d(2, 2))
         self.stem = nn.Sequential(*stem, Residual(f // 2, f), Residual(f, f))
         self.hgs = nn.ModuleList([Hourglass(c.depth, f) for _ in range(c.n_stacks)])
-        self.features = nn.ModuleList([nn.Sequential(Residual(f, f), _conv_bn(f, f, 1)) for _ in range(c.n_stacks)])
+        self.features = nn.ModuleList([nn.Sequential(Residual(f, f), conv_bn(f, f, 1)) for _ in range(c.n_stacks)])
         self.outs = nn.ModuleList([nn.Conv2d(f, c.n_keypoints, 1) for _ in range(c.n_stacks)])
         self.merge_features = nn.ModuleList([nn.Conv2d(f, f, 1) for _ in range(c.n_stacks - 1)])
         self.merge_preds = nn.ModuleList([nn.Conv2d(c.n_keypoints, f, 1) for _ in range(c.n_stacks - 1)])

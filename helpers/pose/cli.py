@@ -19,7 +19,7 @@ from ..core.config import DATA_SAMPLES
 from ..core.geometry import as_transform
 from . import metrics
 from .color_turn import ColoredSurface, colored_surface, refine_roll_color
-from .keypoint_pose import PoseResult, _as_model, _as_uv, _fail, pose_horn, pose_pnp
+from .keypoint_pose import PoseResult, as_keypoint_pixels, as_model_keypoints, failed_pose, pose_horn, pose_pnp
 from .refinement import depth_points_near, refine_icp, surface_points
 
 __all__ = ["estimate_pose", "estimate_scene", "keypoint_rows", "noisy_gt_keypoints", "write_bop_results", "main",
@@ -39,7 +39,7 @@ def estimate_pose(uv, K, model_kp, method: str = "pnp", depth=None, dist=None, c
         res = pose_pnp(uv, model_kp, K, dist, conf, seed=seed, **kwargs)
     elif method == "horn":
         if depth is None:
-            return _fail(len(_as_uv(uv)), "no depth image for Horn's method", "horn")
+            return failed_pose(len(as_keypoint_pixels(uv)), "no depth image for Horn's method", "horn")
         res = pose_horn(uv, depth, K, model_kp, dist, conf, reject=reject, seed=seed, **kwargs)
     else:
         raise ValueError(f"method must be 'pnp' or 'horn'; got {method!r}")
@@ -81,12 +81,12 @@ def estimate_scene(scene, keypoints: dict, model_kp, method: str = "pnp", icp: b
     """``estimate_pose`` on every frame of a ``helpers.core.io.BopScene`` (with ``color``, on each frame's image)
     from ``keypoints`` {frame id: rows} as ``keypoint_rows`` / ``noisy_gt_keypoints`` give. Returns {frame id:
     PoseResult} for every frame, failures included (a frame without keypoints fails with that reason)."""
-    model = _as_model(model_kp)
+    model = as_model_keypoints(model_kp)
     out = {}
     for fid in scene.frame_ids if frame_ids is None else frame_ids:
         rows = [r for r in keypoints.get(fid) or [] if int(r["obj_id"]) == obj_id]
         if not rows:
-            out[fid] = _fail(len(model), "no keypoints for this frame", method)
+            out[fid] = failed_pose(len(model), "no keypoints for this frame", method)
             continue
         kp, conf = np.asarray(rows[0]["keypoints"], dtype=np.float64), rows[0].get("confidence")
         conf = None if conf is None else np.asarray(conf, dtype=np.float64).reshape(-1)

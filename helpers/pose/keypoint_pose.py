@@ -64,11 +64,12 @@ class PoseResult:
         return int(np.count_nonzero(self.inliers))
 
 
-def _fail(n: int, reason: str, method: str, **info) -> PoseResult:
+def failed_pose(n: int, reason: str, method: str, **info) -> PoseResult:
+    """A PoseResult without a pose for ``n`` keypoints: ``ok`` False, no inliers, ``reason`` says why."""
     return PoseResult(None, np.zeros(n, dtype=bool), False, reason, method, dict(info))
 
 
-def _as_uv(uv) -> np.ndarray:
+def as_keypoint_pixels(uv) -> np.ndarray:
     """Pixels (N, 2) float64 that may hold NaN (missing keypoints); OpenCV's (N, 1, 2) is flattened."""
     a = np.asarray(uv, dtype=np.float64)
     if a.ndim == 3 and a.shape[1:] == (1, 2):
@@ -78,7 +79,8 @@ def _as_uv(uv) -> np.ndarray:
     return a[:, :2]
 
 
-def _as_model(model_kp) -> np.ndarray:
+def as_model_keypoints(model_kp) -> np.ndarray:
+    """Model keypoints (N, 3) float64, metres in the object frame, from an array or an ``io.Keypoints``."""
     a = np.asarray(getattr(model_kp, "points", model_kp), dtype=np.float64)
     if a.ndim != 2 or a.shape[1] != 3:
         raise ValueError(f"model_kp must have shape (N, 3) (metres, object frame); got {a.shape}")
@@ -116,17 +118,17 @@ def pose_pnp(uv, model_kp, K, dist=None, conf=None, method: str = "epnp", refine
     name = f"pnp-{method}"
     if method not in PNP_METHODS:
         raise ValueError(f"method must be one of {sorted(PNP_METHODS)}; got {method!r}")
-    K, dist, uv, model = as_camera_matrix(K), as_dist(dist), _as_uv(uv), _as_model(model_kp)
+    K, dist, uv, model = as_camera_matrix(K), as_dist(dist), as_keypoint_pixels(uv), as_model_keypoints(model_kp)
     n = uv.shape[0]
     if model.shape[0] != n:
-        return _fail(n, f"mismatched model: {n} keypoints in the image but {model.shape[0]} on the model", name)
+        return failed_pose(n, f"mismatched model: {n} keypoints in the image but {model.shape[0]} on the model", name)
     idx = np.flatnonzero(_usable(uv, model, conf, min_conf))
     if idx.size < 4:
         why = "NaN keypoints" if np.any(~np.isfinite(uv)) else "low confidence"
-        return _fail(n, f"fewer than 4 usable keypoints ({idx.size}; {why})", name, n_usable=int(idx.size))
+        return failed_pose(n, f"fewer than 4 usable keypoints ({idx.size}; {why})", name, n_usable=int(idx.size))
     obj, img = np.ascontiguousarray(model[idx]), np.ascontiguousarray(uv[idx])
     if _degenerate(obj):
-        return _fail(n, "degenerate model keypoints: collinear", name, n_usable=int(idx.size))
+        return failed_pose(n, "degenerate model keypoints: collinear", name, n_usable=int(idx.size))
     dist_cv = np.zeros(5) if dist is None else dist
     cv2.setRNGSeed(int(seed))
     try:
@@ -134,21 +136,21 @@ def pose_pnp(uv, model_kp, K, dist=None, conf=None, method: str = "epnp", refine
                                                  reprojectionError=float(reprojection_error_px),
                                                  confidence=float(confidence), flags=PNP_METHODS[method])
     except cv2.error as e:
-        return _fail(n, f"solvePnPRansac failed: {str(e).strip().splitlines()[-1]}", name, n_usable=int(idx.size))
+        return failed_pose(n, f"solvePnPRansac failed: {str(e).strip().splitlines()[-1]}", name, n_usable=int(idx.size))
     if not ok or inl is None or len(inl) < 4:
-        return _fail(n, "RANSAC found no consensus of >= 4 keypoints", name, n_usable=int(idx.size))
+        return failed_pose(n, "RANSAC found no consensus of >= 4 keypoints", name, n_usable=int(idx.size))
     inl = np.asarray(inl).reshape(-1)
     if _degenerate(obj[inl]):
-        return _fail(n, "collinear inliers", name, n_usable=int(idx.size))
+        return failed_pose(n, "collinear inliers", name, n_usable=int(idx.size))
     if refine:
         rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], K, dist_cv, rvec, tvec)
     try:
         T = T_from_rvec_tvec(rvec.reshape(3), tvec.reshape(3))
     except ValueError as e:
-        return _fail(n, f"PnP returned an invalid pose: {e}", name)
+        return failed_pose(n, f"PnP returned an invalid pose: {e}", name)
     P = transform_points(T, obj[inl])
     if np.any(P[:, 2] <= 0):
-        return _fail(n, "PnP solution puts inlier keypoints behind the camera", name, n_usable=int(idx.size))
+        return failed_pose(n, "PnP solution puts inlier keypoints behind the camera", name, n_usable=int(idx.size))
     rms = float(np.sqrt(np.mean(np.sum((project_points(P, K, dist) - img[inl]) ** 2, axis=1))))
     inliers = np.zeros(n, dtype=bool)
     inliers[idx[inl]] = True
@@ -165,7 +167,7 @@ def backproject_keypoints(uv, depth_m, K, dist=None, return_slope: bool = False)
     0 or NaN = none. Returns points (N, 3) metres (NaN where invalid, never zero-filled), valid (N,) bool; with
     ``return_slope`` also the depth slope (N,) m/px, which turns a pixel error into depth.
     """
-    uv, K, dist = _as_uv(uv), as_camera_matrix(K), as_dist(dist)
+    uv, K, dist = as_keypoint_pixels(uv), as_camera_matrix(K), as_dist(dist)
     D = np.asarray(depth_m)
     if D.ndim != 2:
         raise ValueError(f"depth must be an (H, W) image in metres; got shape {D.shape}")
@@ -273,22 +275,22 @@ def pose_horn(uv, depth_m, K, model_kp, dist=None, conf=None, reject: str | None
     ``info["rms_m"]`` is the RMS 3D residual of the inliers.
     """
     name = "horn" + (f"+{reject}" if reject else "")
-    K, dist, uv, model = as_camera_matrix(K), as_dist(dist), _as_uv(uv), _as_model(model_kp)
+    K, dist, uv, model = as_camera_matrix(K), as_dist(dist), as_keypoint_pixels(uv), as_model_keypoints(model_kp)
     n = uv.shape[0]
     if model.shape[0] != n:
-        return _fail(n, f"mismatched model: {n} keypoints in the image but {model.shape[0]} on the model", name)
+        return failed_pose(n, f"mismatched model: {n} keypoints in the image but {model.shape[0]} on the model", name)
     if reject not in (None, "eigen", "sklearn"):
         raise ValueError(f"reject must be 'eigen', 'sklearn' or None; got {reject!r}")
     use = _usable(uv, model, conf, min_conf)
     n_use = int(use.sum())
     if n_use < 3:
-        return _fail(n, f"fewer than 3 usable keypoints ({n_use})", name, n_usable=n_use)
+        return failed_pose(n, f"fewer than 3 usable keypoints ({n_use})", name, n_usable=n_use)
     obs, valid, slope = backproject_keypoints(np.where(use[:, None], uv, np.nan), depth_m, K, dist, return_slope=True)
     counts = {"n_usable": n_use, "n_depth": int(valid.sum())}
     if not valid.any():
-        return _fail(n, "all depths invalid at the keypoints", name, **counts)
+        return failed_pose(n, "all depths invalid at the keypoints", name, **counts)
     if valid.sum() < 3:
-        return _fail(n, f"fewer than 3 keypoints with a valid depth ({int(valid.sum())})", name, **counts)
+        return failed_pose(n, f"fewer than 3 keypoints with a valid depth ({int(valid.sum())})", name, **counts)
     weight = np.ones(n) if conf is None else np.clip(np.nan_to_num(np.asarray(conf, float).reshape(-1)), 1e-6, None)
     # sideways z px / f, along the ray the depth slope of the surface (a grazing surface turns a pixel into cm)
     point_sigma = keypoint_noise_px * np.hypot(np.where(valid, obs[:, 2], 0.0) / K[0, 0], slope)
@@ -318,13 +320,13 @@ def pose_horn(uv, depth_m, K, model_kp, dist=None, conf=None, reject: str | None
                                       lambda k: spectral_inliers(obs, model, valid, sigma_m, point_sigma, start_rank=k),
                                       counts["n_depth"], model[use], uv[use], K, dist, verify_px)
             if T is not None and agree < VERIFY_MIN_FRACTION * n_use:
-                return _fail(n, f"pose disagrees with the 2D keypoints ({agree} of {n_use} within {verify_px} px)",
-                             name, **counts)
+                reason = f"pose disagrees with the 2D keypoints ({agree} of {n_use} within {verify_px} px)"
+                return failed_pose(n, reason, name, **counts)
             counts["n_agree_2d"] = agree
     if T is None:
-        return _fail(n, why, name, **{k: counts[k] for k in ("n_usable", "n_depth")})
+        return failed_pose(n, why, name, **{k: counts[k] for k in ("n_usable", "n_depth")})
     if T[2, 3] <= 0:
-        return _fail(n, "Horn solution puts the object behind the camera", name)
+        return failed_pose(n, "Horn solution puts the object behind the camera", name)
     T_r = None
     if refine and reject is not None and inl.sum() >= 3:
         # every usable keypoint's pixel, the inliers' depths (the others' depth is that of whatever hides them)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cli import estimate_pose
-from .keypoint_pose import _as_model, _as_uv
+from .keypoint_pose import as_keypoint_pixels, as_model_keypoints
 from .refinement import depth_points_near, refine_icp
 
 __all__ = ["perturb_keypoints", "add_occluder", "SOLVERS", "scene_frames", "controlled_trials"]
@@ -24,7 +24,7 @@ def perturb_keypoints(uv, rng: np.random.Generator, noise_px: float = 0.0, outli
     ``missing_fraction`` set to NaN (a keypoint the detector did not report). Returns (uv (N, 2), outlier mask,
     missing mask).
     """
-    uv = _as_uv(uv).copy()
+    uv = as_keypoint_pixels(uv).copy()
     n = uv.shape[0]
     uv += rng.normal(scale=noise_px, size=uv.shape) if noise_px > 0 else 0.0
     perm = rng.permutation(n)
@@ -49,7 +49,7 @@ def add_occluder(depth, uv, fraction: float, rng: np.random.Generator, gap_m: fl
     yields a wrong 3D keypoint even though the 2D keypoint is right. Returns (depth copy, occluded mask (N,)).
     """
     D = np.asarray(depth, dtype=np.float32).copy()
-    uv = _as_uv(uv)
+    uv = as_keypoint_pixels(uv)
     n = uv.shape[0]
     cand = np.flatnonzero(np.all(np.isfinite(uv), axis=1))
     k = int(round(fraction * n))
@@ -108,7 +108,7 @@ def controlled_trials(frames: list[dict], model_kp, rng: np.random.Generator, n_
     """
     names = list(solvers) + ([f"{name}+icp" for name in solvers] if icp else [])
     out: dict[str, list] = {name: [] for name in names + ["T_gt"]}
-    model = _as_model(model_kp)
+    model = as_model_keypoints(model_kp)
     for i in range(int(n_trials)):
         f = frames[i % len(frames)]
         H, W = f["depth"].shape
