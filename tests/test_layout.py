@@ -89,10 +89,10 @@ def _sizes_module():
 
 
 def test_the_paper_path_keeps_its_size():
-    # measured 4,348 lines (target 4,000, not met); the limit fails a regrowth of the paper's modules
+    # measured 4,349 lines (target 4,000, not met); the limit fails a regrowth of the paper's modules
     sizes = _sizes_module()
     path = sizes.paper_path()
     assert all(p.exists() for p in path), [str(p) for p in path if not p.exists()]
     assert {p.parent.name for p in path} == {"core", *sizes.PAPER_MODULES}
     total = sum(sizes.lines(p) for p in path)
-    assert total <= 4400, f"the paper's path is {total} lines (bench/sizes.py); it was 4,348"
+    assert total <= 4400, f"the paper's path is {total} lines (bench/sizes.py); it was 4,349"

@@ -10,6 +10,7 @@ Beyond the paper, each in its own module and marked where it enters: the pose re
 (``refine=True``, :mod:`.refinement`), each keypoint's visibility and the exact masks ``mask/``, ``mask_visib/``
 (:mod:`.visibility`), ``label_report.json`` (:mod:`.label_report`) and ``coco_keypoints.json`` (:mod:`.coco_export`).
 """
+
 from __future__ import annotations
 
 import warnings
