@@ -43,7 +43,7 @@ from .core import io
 from .core.config import DATA_SAMPLES, QUICK, RESULTS, SHARED_DATA
 
 __all__ = ["LMO", "OBJ_ID", "MARKER_OBJ_ID", "MIN_FRAMES", "MIXES", "SHIPPED", "SHIPPED_HELD_OUT",
-           "TRAIN_SETTINGS", "subset_scene",
+           "TRAIN_SETTINGS", "subset_scene", "surface_keypoint_scenes",
            "prepare", "train_mix", "evaluate", "format_scores", "main"]
 
 LMO = SHARED_DATA / "lmo_scene2_dev"
@@ -177,19 +177,45 @@ def prepare(out, data=LMO, obj_id: int = OBJ_ID, marker_obj_id: int = MARKER_OBJ
     return {"plan": plan, "scenes": scenes}
 
 
+def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = OBJ_ID, seed: int = 0,
+                            overwrite: bool = True) -> tuple[dict, Path]:
+    """The labelled scenes of :func:`prepare` relabelled with ``n`` surface keypoints of the mesh (farthest-point
+    samples, :func:`~helpers.twin.surface_keypoints`) instead of LM-O's semantic ones.
+
+    Writes ``out/keypoints_surface<n>.json`` (mm) and ``out/surface<n>/{train,tune,test,all}``; returns (the
+    scenes dict with those four replaced, the keypoints file). Composites and renders keep their own keypoints,
+    so only the ``real`` mix trains on these.
+    """
+    from . import twin
+
+    out = Path(out)
+    mesh = io.read_mesh(Path(data) / "models" / f"obj_{obj_id:06d}.ply")
+    points, _ = twin.surface_keypoints(mesh, n, seed=seed)
+    kp = io.Keypoints(points, [f"surface_{i}" for i in range(n)], obj_id)
+    kp_file = io.write_keypoints(out / f"keypoints_surface{n}.json", kp, overwrite=overwrite)
+    new = dict(scenes)
+    for role in ("train", "tune", "test", "all"):
+        new[role] = labeling.relabel_keypoints(scenes[role], out / f"surface{n}" / role, kp, mesh, overwrite=overwrite)
+    return new, kp_file
+
+
 def train_mix(scenes: dict, mix: str, out, obj_id: int = OBJ_ID, final: bool = False, quick: bool = QUICK,
-              overwrite: bool = False) -> Path:
+              overwrite: bool = False, keypoint_net: str = "hourglass", keypoints_file=None,
+              steps: int | None = None) -> Path:
     """Train detector + hourglass on the sources of ``MIXES[mix]``; returns the checkpoint folder ``out``.
 
     ``final``: train on every labelled arrangement (no tuning set; the last step's weights) instead of the
-    training arrangements (the checkpoint with the best tuning score).
+    training arrangements (the checkpoint with the best tuning score). ``keypoint_net``: "hourglass" (the
+    paper's) or "efficientnet" (ImageNet-pretrained, :mod:`helpers.networks.pretrained`); ``keypoints_file``:
+    the 3D keypoints the labels project, recorded in the checkpoint; ``steps``: instead of TRAIN_SETTINGS'.
     """
     from .networks.cli import main as train
 
     if mix not in MIXES:
         raise ValueError(f"unknown mix {mix!r}; choose one of {sorted(MIXES)}")
     sources = MIXES[mix]
-    argv = ["--kind", "both", "--train", str(scenes["all" if final else "train"]), "--obj-id", str(obj_id),
+    argv = ["--kind", "both", "--keypoint-net", keypoint_net, "--train", str(scenes["all" if final else "train"]),
+            "--obj-id", str(obj_id), *(["--keypoints", str(keypoints_file)] if keypoints_file else []),
             "--out", str(out), "--batch-size", str(TRAIN_SETTINGS["batch_size"]), "--jobs", "1" if quick else "2"]
     extra = ([scenes["composites"]] if "composites" in sources else []) + \
         (list(scenes["renders"]) if "renders" in sources else [])
@@ -198,7 +224,7 @@ def train_mix(scenes: dict, mix: str, out, obj_id: int = OBJ_ID, final: bool = F
         if REAL_SHARE.get(mix) is not None:
             n_other = sum(len(io.read_scene_kpts(Path(e) / "scene_kpts.json")) for e in extra)
             argv += ["--dr-fraction", str(1.0 - REAL_SHARE[mix]), "--n-total", str(2 * n_other)]
-    steps = TRAIN_SETTINGS["quick_steps"] if quick else TRAIN_SETTINGS["steps"]
+    steps = TRAIN_SETTINGS["quick_steps"] if quick else steps or TRAIN_SETTINGS["steps"]
     argv += ["--steps", str(steps), "--val-every", str(steps if final or quick else TRAIN_SETTINGS["val_every"])]
     if not final:
         argv += ["--val", str(scenes["tune"])]
@@ -212,14 +238,17 @@ def train_mix(scenes: dict, mix: str, out, obj_id: int = OBJ_ID, final: bool = F
     return Path(out)
 
 
-def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_visible: float = 0.5) -> dict:
+def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_visible: float = 0.5,
+             keypoints_file=None) -> dict:
     """Predict + PnP on ``scene`` (``python -m helpers estimate --checkpoint``), then score it.
 
     Returns ADD-0.1d over every frame of ``scene`` with ground truth (``add``, a frame without a pose counts as a
     miss) and, on frames where the object is at least ``min_visible`` visible: ``add_visible``, ``pck10``
     (keypoints within 10 px of the ground-truth projections, over self-visible keypoints), ``iou50`` (frames
     whose detected box overlaps the true box by IoU >= 0.5) and ``pck10_true_box`` (the hourglass cropping at the
-    true box: the keypoints alone), with the counts.
+    true box: the keypoints alone), ``median_px_all`` / ``pck10_all`` (every predicted keypoint, hidden ones
+    included, at the detector's box), with the counts. ``keypoints_file``: the 3D keypoints the network predicts
+    (default: those its checkpoint records, else LM-O's semantic ones).
     """
     from .networks.checkpoint import load_models
     from .networks.data import read_labelled_frames
@@ -229,9 +258,9 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     from .pose.metrics import model_points, read_bop_results, summarize
 
     data, out_csv = Path(data), Path(out_csv)
-    kp_path = data / "keypoints_lmo.json"
+    kp_path = keypoints_file or (None if pipeline.checkpoint_keypoints(checkpoint) else data / "keypoints_lmo.json")
     rc = pipeline.estimate([str(scene), "--checkpoint", str(checkpoint), "--method", "pnp", "--obj-id", str(obj_id),
-                            "--keypoints", str(kp_path), "--out", str(out_csv), "--overwrite"])
+                            *(["--keypoints", str(kp_path)] if kp_path else []), "--out", str(out_csv), "--overwrite"])
     if rc:
         raise RuntimeError(f"estimate failed on {scene} (exit code {rc})")
     preds = {f: r[0] for f, r in io.read_scene_kpts(pipeline.predictions_path(out_csv)).items() if r}
@@ -242,6 +271,8 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     half = {it.frame_id for it in items}
     scored = keypoint_errors(scene, {f: preds[f] for f in half}, obj_id=obj_id)  # self-visible keypoints, px
     errs, iou = scored["errors"], scored["iou"]
+    errs_all = np.concatenate([np.linalg.norm(np.asarray(preds[it.frame_id]["keypoints"])[:, :2] - it.keypoints[:, :2],
+                                              axis=1) for it in items])  # hidden keypoints included
     det, hg = load_models(checkpoint)
     errs_true_box = []  # the hourglass cropping at the true box: the keypoints alone
     for it in items:
@@ -258,6 +289,7 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     return {"n_frames": every["n_frames"], "add": every["add_rate"], "n_visible": visible["n_frames"],
             "add_visible": visible["add_rate"], "pck10": float(np.mean(errs <= 10.0)),
             "pck5": float(np.mean(errs <= 5.0)), "median_px": float(np.median(errs)), "n_keypoints": int(errs.size),
+            "median_px_all": float(np.median(errs_all)), "pck10_all": float(np.mean(errs_all <= 10.0)),
             "iou50": float(np.mean(iou >= 0.5)), "pck10_true_box": float(np.mean(errs_true_box <= 10.0)),
             "median_t_cm": 100 * every["median_t"], "median_r_deg": every["median_r"], "n_failed": every["n_failed"]}
 
@@ -278,7 +310,8 @@ def format_scores(scores: dict[str, dict]) -> str:
 
 def _ship(ckpt: Path, dst: Path) -> None:
     dst.mkdir(parents=True, exist_ok=True)
-    for name in ("detector.pt", "hourglass.pt", "detector_curves.csv", "hourglass_curves.csv"):
+    for name in ("detector.pt", "hourglass.pt", "efficientnet.pt", "detector_curves.csv", "hourglass_curves.csv",
+                 "efficientnet_curves.csv"):
         if (ckpt / name).is_file():
             shutil.copy2(ckpt / name, dst / name)
     print(f"shipped {ckpt} -> {dst}")
@@ -303,6 +336,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tune", type=int, default=2, help="index of the tuning arrangement (default 2)")
     ap.add_argument("--overwrite", action="store_true",
                     help="retrain networks already in --out/networks (default: score them as they are)")
+    ap.add_argument("--keypoint-net", choices=["hourglass", "efficientnet"], default="hourglass",
+                    help="the keypoint network: the paper's hourglass or ImageNet-pretrained EfficientNet-Lite0")
+    ap.add_argument("--surface-keypoints", type=int, metavar="N",
+                    help="train on N farthest-point surface keypoints of the mesh instead of LM-O's 11 semantic ones "
+                    "(the real mix only)")
     a = ap.parse_args(argv)
     mixes = [] if a.mixes == "none" else [m.strip() for m in a.mixes.split(",") if m.strip()]
     bad = [m for m in mixes if m not in MIXES]
@@ -328,15 +366,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"arrangement {row['frames'][0]}-{row['frames'][1]}: {row['n_labelled']} frames labelled from clicks "
               f"in {row['clicked_frames']}; label error median {row['median_px']} px, p95 {row['p95_px']} px")
     print(f"roles: train {plan['roles']['train']}, tune {plan['roles']['tune']}, test {plan['roles']['test']}")
+    kp_file = None
+    if a.surface_keypoints:
+        if any(m != "real" for m in mixes + ([a.final] if a.final not in (None, "best") else [])):
+            raise ValueError("--surface-keypoints relabels the real frames only: use --mixes real")
+        scenes, kp_file = surface_keypoint_scenes(a.out, scenes, a.surface_keypoints, a.data)
+    train_kw = {"keypoint_net": a.keypoint_net, "keypoints_file": kp_file}
     scores, tuning = {}, {}
     for mix in mixes:
         ckpt = a.out / "networks" / mix
-        if not a.overwrite and all((ckpt / f"{k}.pt").is_file() for k in ("detector", "hourglass")):
+        if not a.overwrite and all((ckpt / f"{k}.pt").is_file() for k in ("detector", a.keypoint_net)):
             print(f"{mix}: reusing the networks in {ckpt} (--overwrite retrains them)")
         else:
-            train_mix(scenes, mix, ckpt, overwrite=a.overwrite)
-        tuning[mix] = evaluate(ckpt, scenes["tune"], ckpt / "tune_pnp.csv", a.data)
-        scores[mix] = evaluate(ckpt, scenes["test"], ckpt / "test_pnp.csv", a.data)
+            train_mix(scenes, mix, ckpt, overwrite=a.overwrite, **train_kw)
+        tuning[mix] = evaluate(ckpt, scenes["tune"], ckpt / "tune_pnp.csv", a.data, keypoints_file=kp_file)
+        scores[mix] = evaluate(ckpt, scenes["test"], ckpt / "test_pnp.csv", a.data, keypoints_file=kp_file)
     if tuning:
         print("tuning arrangement (click labels; the mixes are compared here):\n" + format_scores(tuning))
     final = a.final
@@ -344,7 +388,8 @@ def main(argv: list[str] | None = None) -> int:
         final = max(tuning, key=lambda m: (tuning[m]["add"], tuning[m]["pck10"]))
         print(f"chosen on the tuning arrangement: {final}")
     if final:
-        ckpt = train_mix(scenes, final, a.out / "networks" / f"final_{final}", final=True, overwrite=a.overwrite)
+        ckpt = train_mix(scenes, final, a.out / "networks" / f"final_{final}", final=True, overwrite=a.overwrite,
+                         **train_kw)
         if a.ship:
             _ship(ckpt, SHIPPED)
             if final in mixes:

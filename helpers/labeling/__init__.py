@@ -29,6 +29,7 @@ from .ground_truth import (  # noqa: F401
     object_arrangements,
     scene_with_object_as_marker,
 )
+from .keypoint_sets import relabel_keypoints  # noqa: F401
 from .label_report import CONFIRM_PEAK_Z, CONFIRM_SHIFT_PX, appearance_scores, label_report  # noqa: F401
 from .labels import (  # noqa: F401
     LABEL_FILES,

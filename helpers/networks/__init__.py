@@ -4,10 +4,12 @@ The paper's path: ``detector`` and ``hourglass`` are the two networks, ``data`` 
 datasets, ``training`` the loop, ``checkpoint`` the weights files, ``predict`` the keypoints of a scene.
 
 Beyond the paper: ``augment`` (training-time augmentation), ``zoom`` (the detector's second pass), ``subpixel``
-(sub-pixel heatmap peaks), ``evaluation`` (validation scores and training curves, PCK and box IoU of predictions),
-``distributed`` (DDP under ``torchrun``), ``network_tools`` (Conv+BN folding, FLOPs, a layer table) and ``toy`` (a
-tiny labelled scene for tests). The command lines ``python -m helpers train`` and ``predict`` live in
-``helpers.networks.cli`` (not imported here, so ``python -m helpers.networks.cli`` runs cleanly).
+(sub-pixel heatmap peaks), ``pretrained`` (a keypoint network on ImageNet-pretrained EfficientNet-Lite0, kind
+"efficientnet"; its weights come from an optional wheel), ``evaluation`` (validation scores and training curves, PCK
+and box IoU of predictions), ``distributed`` (DDP under ``torchrun``), ``network_tools`` (Conv+BN folding, FLOPs, a
+layer table) and ``toy`` (a tiny labelled scene for tests). The command lines ``python -m helpers train`` and
+``predict`` live in ``helpers.networks.cli`` (not imported here, so ``python -m helpers.networks.cli`` runs
+cleanly).
 
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
@@ -15,10 +17,14 @@ Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can
 from .augment import CropAugment, color_jitter, visible_part, zoom_shift  # noqa: F401
 from .checkpoint import (  # noqa: F401
     CHECKPOINT_FORMAT,
+    KEYPOINT_KINDS,
     KINDS,
+    MODELS,
     build_model,
+    keypoint_network_file,
     load_checkpoint,
     load_models,
+    register_kind,
     save_checkpoint,
 )
 from .data import (  # noqa: F401
@@ -61,6 +67,13 @@ from .hourglass import (  # noqa: F401
 )
 from .network_tools import count_flops, fuse_conv_bn, layer_table  # noqa: F401
 from .predict import predict_frame, predict_scene, write_predictions  # noqa: F401
+from .pretrained import (  # noqa: F401
+    EfficientNetKeypointConfig,
+    EfficientNetKeypoints,
+    EfficientNetLite0,
+    imagenet_weights_path,
+    load_imagenet_weights,
+)
 from .subpixel import taylor_step  # noqa: F401
 from .toy import make_toy_scene  # noqa: F401
 from .training import TrainConfig, select_device, train_model  # noqa: F401

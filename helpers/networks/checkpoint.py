@@ -13,26 +13,41 @@ from ..core import io
 from .detector import CenterNet, DetectorConfig
 from .hourglass import HourglassConfig, StackedHourglass
 
-__all__ = ["CHECKPOINT_FORMAT", "KINDS", "build_model", "save_checkpoint", "load_checkpoint", "load_models"]
+__all__ = ["CHECKPOINT_FORMAT", "KINDS", "KEYPOINT_KINDS", "MODELS", "register_kind", "build_model", "save_checkpoint",
+           "load_checkpoint", "keypoint_network_file", "load_models"]
 
 CHECKPOINT_FORMAT = 1
+#: the networks a checkpoint may hold: kind -> (model class, config class). The paper's two; a module that adds
+#: a network beyond the paper adds its kind with ``register_kind``.
+MODELS: dict[str, tuple[type, type]] = {"detector": (CenterNet, DetectorConfig),
+                                        "hourglass": (StackedHourglass, HourglassConfig)}
+#: the paper's kinds, in training order
 KINDS = ("detector", "hourglass")
+#: the kinds that predict keypoint heatmaps (B, S, K, h, h) from a square crop; a folder holds one as <kind>.pt
+KEYPOINT_KINDS = ["hourglass"]
+
+
+def register_kind(kind: str, model_class: type, config_class: type, keypoints: bool = True) -> None:
+    """Make ``kind`` a network that checkpoints save and load (``keypoints``: it predicts keypoint heatmaps in the
+    hourglass's format, so training, prediction and ``load_models`` treat it as the keypoint network)."""
+    MODELS[kind] = (model_class, config_class)
+    if keypoints and kind not in KEYPOINT_KINDS:
+        KEYPOINT_KINDS.append(kind)
 
 
 def build_model(kind: str, config: dict) -> nn.Module:
-    """A fresh detector (:class:`CenterNet`) or hourglass (:class:`StackedHourglass`) from a config dict."""
-    if kind == "hourglass":
-        return StackedHourglass(HourglassConfig(**config))
-    if kind == "detector":
-        return CenterNet(DetectorConfig(**config))
-    raise ValueError(f"kind must be one of {KINDS}; got {kind!r}")
+    """A fresh network of ``kind`` (:class:`CenterNet`, :class:`StackedHourglass`, ...) from a config dict."""
+    if kind not in MODELS:
+        raise ValueError(f"kind must be one of {sorted(MODELS)}; got {kind!r}")
+    model_class, config_class = MODELS[kind]
+    return model_class(config_class(**config))
 
 
 def save_checkpoint(path, model: nn.Module, kind: str, meta: dict | None = None, overwrite: bool = False) -> Path:
     """Write ``{"format", "kind", "config", "state_dict", "meta"}`` (tensors and plain values) atomically."""
     model = getattr(model, "module", model)  # unwrap DDP
-    if kind not in KINDS:
-        raise ValueError(f"kind must be one of {KINDS}; got {kind!r}")
+    if kind not in MODELS:
+        raise ValueError(f"kind must be one of {sorted(MODELS)}; got {kind!r}")
     ckpt = {
         "format": CHECKPOINT_FORMAT,
         "kind": kind,
@@ -49,9 +64,9 @@ def save_checkpoint(path, model: nn.Module, kind: str, meta: dict | None = None,
 def load_checkpoint(path, kind: str | None = None, expect: dict | None = None, device=None):
     """(model in eval mode, meta dict) from a checkpoint file.
 
-    kind : "detector" / "hourglass", checked when given. expect : config values the caller needs (e.g.
-    {"n_keypoints": 20}); any difference, or weights that do not fit the stored config, is a ValueError naming
-    the file and the mismatch.
+    kind : "detector", "hourglass" (or another registered kind), checked when given. expect : config values the
+    caller needs (e.g. {"n_keypoints": 20}); any difference, or weights that do not fit the stored config, is a
+    ValueError naming the file and the mismatch.
     """
     path = Path(path)
     if not path.is_file():
@@ -88,12 +103,29 @@ def load_checkpoint(path, kind: str | None = None, expect: dict | None = None, d
     return model, dict(ckpt.get("meta", {}))
 
 
+def keypoint_network_file(checkpoint) -> Path:
+    """The keypoint network's file of a checkpoint folder (the one <kind>.pt of ``KEYPOINT_KINDS`` there, e.g.
+    hourglass.pt), or ``checkpoint`` itself when it is such a file. A folder with two is a ValueError naming them;
+    a folder with none gives its hourglass.pt, which the loader then reports missing."""
+    p = Path(checkpoint)
+    if p.is_file() and p.stem in KEYPOINT_KINDS:
+        return p
+    folder = p if p.is_dir() else p.parent
+    found = [folder / f"{k}.pt" for k in KEYPOINT_KINDS if (folder / f"{k}.pt").is_file()]
+    if len(found) > 1:
+        raise ValueError(f"{folder} holds {len(found)} keypoint networks ({', '.join(f.name for f in found)}); "
+                         "name the one to use")
+    return found[0] if found else folder / "hourglass.pt"
+
+
 def load_models(checkpoint, device=None) -> tuple[nn.Module, nn.Module]:
-    """(detector, hourglass) from a checkpoint folder (detector.pt, hourglass.pt) or one of those files."""
+    """(detector, keypoint network) from a checkpoint folder (detector.pt and one <kind>.pt of
+    ``KEYPOINT_KINDS``, e.g. hourglass.pt) or one of those files."""
     p = Path(checkpoint)
     if not p.exists():
         raise FileNotFoundError(f"checkpoint {p} does not exist")
     folder = p if p.is_dir() else p.parent
     det, _ = load_checkpoint(folder / "detector.pt", kind="detector", device=device)
-    hg, _ = load_checkpoint(folder / "hourglass.pt", kind="hourglass", device=device)
-    return det, hg
+    path = keypoint_network_file(p)
+    net, _ = load_checkpoint(path, kind=path.stem, device=device)
+    return det, net

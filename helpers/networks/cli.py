@@ -16,12 +16,12 @@ from pathlib import Path
 from ..core import io
 from ..core.config import GENERATED, QUICK
 from .augment import CropAugment
-from .checkpoint import load_checkpoint
+from .checkpoint import KEYPOINT_KINDS, MODELS, load_checkpoint
 from .data import DetectionDataset, KeypointDataset, mix_items, read_labelled_frames
 from .detector import DetectorConfig
 from .evaluation import write_curves
-from .hourglass import HourglassConfig
 from .predict import predict_scene, write_predictions
+from .pretrained import load_imagenet_weights
 from .training import TrainConfig, train_model
 
 __all__ = ["SAMPLE_PRESET", "preset_items", "train_networks", "main", "main_predict"]
@@ -60,14 +60,19 @@ def preset_items(real: list, dr: list, n_composites: int) -> list:
 def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=None, preset: dict | None = None,
                    overrides: dict | None = None, obj_id: int = 1, dr_fraction: float | None = None,
                    n_total: int | None = None, device=None, overwrite: bool = False, init=None,
-                   quick: bool = QUICK) -> dict:
-    """Train each network of ``kinds`` ("detector", "hourglass") on labelled scene folders (real frames,
-    composites, validation) into ``out`` (``<kind>.pt``, ``<kind>_curves.csv``); returns {kind: history rows}.
+                   quick: bool = QUICK, keypoints: io.Keypoints | None = None, model_config: dict | None = None,
+                   pretrained: bool = True) -> dict:
+    """Train each network of ``kinds`` ("detector", "hourglass", "efficientnet") on labelled scene folders (real
+    frames, composites, validation) into ``out`` (``<kind>.pt``, ``<kind>_curves.csv``); returns {kind: history}.
 
     ``preset``: per kind {"model": config values, "train": TrainConfig values, "n_composites", "continue": later
     phases}, e.g. :data:`SAMPLE_PRESET` (None: the defaults); ``overrides``: TrainConfig values that win over both;
     ``dr_fraction``, ``n_total``: the real:DR mix (``data.mix_items``; None: every frame of both); ``init``: a
     checkpoint folder or file to start from; ``quick``: a preset runs ``quick_steps`` steps and one phase.
+    ``keypoints``: the 3D keypoints (model frame) the labels project, recorded in the keypoint network's checkpoint
+    (``meta["keypoints_mm"]``, ``meta["obj_id"]``) so that pose estimation finds them; their count must be the
+    labels'. ``model_config``: keypoint-network config values (e.g. {"in_size": 192}); ``pretrained``: an
+    "efficientnet" starts from the ImageNet weights (:mod:`.pretrained`).
     """
     _refuse_to_replace(out, kinds, overwrite)
     preset, overrides = preset or {}, {k: v for k, v in (overrides or {}).items() if v is not None}
@@ -77,6 +82,13 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
     dr = read_labelled_frames(composite_scenes, n_keypoints=K, obj_id=obj_id) if composite_scenes else []
     items = mix_items(real, dr, dr_fraction, n_total, seed=seed)
     val = read_labelled_frames(val_scenes, n_keypoints=K, obj_id=obj_id) if val_scenes else None
+    meta = {"obj_id": int(obj_id)}
+    if keypoints is not None:
+        if len(keypoints.points) != K:
+            raise ValueError(f"the keypoints file has {len(keypoints.points)} keypoints but the labels of "
+                             f"{train_scenes[0]} have {K}")
+        meta["keypoints_mm"] = [[round(1000.0 * float(c), 4) for c in p] for p in keypoints.points]
+        meta["keypoint_names"] = [str(n) for n in keypoints.names]
     print(f"training on {len(items)} frames ({len(real)} real, {len(dr)} composites available), "
           f"validating on {len(val) if val else 0}")
     histories = {}
@@ -91,8 +103,9 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
             tc["steps"] = tc["val_every"] = preset.get("quick_steps", 6)
         tcfg = TrainConfig(**tc)
         mc = dict(p.get("model", {}), obj_id=obj_id)
-        if kind == "hourglass":
-            hc = HourglassConfig(n_keypoints=K, **mc)
+        if kind in KEYPOINT_KINDS:
+            extra = dict(model_config or {}, **({"pretrained": pretrained} if kind == "efficientnet" else {}))
+            hc = MODELS[kind][1](n_keypoints=K, **mc, **extra)
             tr = KeypointDataset(kind_items, hc, augment=True, seed=tcfg.seed, progress=True,
                                  geometry=CropAugment(**p.get("augment", {})))
             va = KeypointDataset(val, hc, augment=False, progress=True) if val else None
@@ -105,6 +118,10 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
             src = Path(init) / f"{kind}.pt" if Path(init).is_dir() else Path(init)
             model, _ = load_checkpoint(src, kind=kind, expect=tr.config.to_dict())
             print(f"{kind}: starting from the weights of {src}")
+        elif kind == "efficientnet" and pretrained:
+            model = MODELS[kind][0](tr.config)
+            load_imagenet_weights(model.backbone)
+            print(f"{kind}: the backbone starts from the ImageNet weights")
         # a preset's later phases restart the schedule from the previous phase's best weights (warm restarts)
         phases = [tcfg]
         if preset and "steps" not in overrides and not quick:
@@ -115,7 +132,8 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
                 model, _ = load_checkpoint(Path(out) / f"{kind}.pt", kind=kind)
             if model is not None:
                 model.train()
-            res = train_model(kind, tr, va, ph, out_dir=out, model=model, device=device, overwrite=overwrite or i > 0)
+            res = train_model(kind, tr, va, ph, out_dir=out, model=model, device=device, overwrite=overwrite or i > 0,
+                              meta=meta if kind in KEYPOINT_KINDS else {"obj_id": int(obj_id)})
             step0 = history[-1]["step"] if history else 0
             t0 = history[-1]["time_s"] if history else 0.0
             history += [dict(r, step=r["step"] + step0, time_s=round(r["time_s"] + t0, 2), phase=i + 1)
@@ -133,7 +151,15 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m helpers train``: train the detector and/or the hourglass on labelled scene folders."""
     ap = argparse.ArgumentParser(prog="python -m helpers train", description=main.__doc__)
     ap.add_argument("--preset", choices=["samples"], help="samples: the shipped models, on data_samples/generated")
-    ap.add_argument("--kind", choices=["detector", "hourglass", "both"], default="both")
+    ap.add_argument("--kind", choices=["detector", "hourglass", "efficientnet", "both"], default="both",
+                    help="both: the detector and the --keypoint-net")
+    ap.add_argument("--keypoint-net", choices=["hourglass", "efficientnet"], default="hourglass",
+                    help="the keypoint network of --kind both: the paper's 2-stack hourglass, or EfficientNet-Lite0 "
+                    "with a feature pyramid (helpers.networks.pretrained)")
+    ap.add_argument("--no-pretrained", action="store_true", help="efficientnet: start from random weights")
+    ap.add_argument("--in-size", type=int, help="the keypoint network's square crop side, px (default 128)")
+    ap.add_argument("--keypoints", type=Path, help="3D keypoints file (JSON or .pp, mm) that the labels project, "
+                    "recorded in the keypoint network's checkpoint for pose estimation")
     ap.add_argument("--train", nargs="+", type=Path, help="labelled scene folders (real frames)")
     ap.add_argument("--composites", nargs="+", type=Path, help="composite (domain-randomized) scene folders")
     ap.add_argument("--no-composites", action="store_true", help="--preset samples: train on real frames only")
@@ -153,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--overwrite", action="store_true", help="replace existing checkpoints in --out")
     argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(argv)
-    kinds = ["detector", "hourglass"] if args.kind == "both" else [args.kind]
+    kinds = ["detector", args.keypoint_net] if args.kind == "both" else [args.kind]
     _refuse_to_replace(args.out, kinds, args.overwrite)
     preset, train, val, comps = None, args.train, args.val or [], list(args.composites or [])
     if args.preset == "samples":
@@ -179,7 +205,10 @@ def main(argv: list[str] | None = None) -> int:
         return max(codes)
     train_networks(kinds, train, comps, val, args.out, preset, {k: getattr(args, k) for k in OVERRIDES},
                    obj_id=args.obj_id, dr_fraction=args.dr_fraction, n_total=args.n_total, device=args.device,
-                   overwrite=args.overwrite, init=args.init)
+                   overwrite=args.overwrite, init=args.init,
+                   keypoints=io.read_keypoints(args.keypoints, obj_id=args.obj_id) if args.keypoints else None,
+                   model_config={"in_size": args.in_size} if args.in_size else None,
+                   pretrained=not args.no_pretrained)
     return 0
 
 

@@ -83,7 +83,7 @@ def validate(kind: str, model: nn.Module, ds, device, max_items: int = 100, batc
         part = index[s:s + batch_size]
         batch = default_collate([ds[int(i)] for i in part])
         out = model(batch["image"].to(device))  # one pass for both the loss and the keypoints or boxes
-        if kind == "hourglass":
+        if kind != "detector":  # a keypoint network
             losses.append(float(heatmap_loss(out, batch["target"].to(device))) * len(batch["image"]))
             xyc = decode_heatmaps(out[:, -1], blur_sigma=1.0)
             for j in range(xyc.shape[0]):
@@ -99,7 +99,7 @@ def validate(kind: str, model: nn.Module, ds, device, max_items: int = 100, batc
     model.train()
     m = np.asarray(metrics, dtype=np.float64)
     res = {"val_loss": float(np.sum(losses) / len(index))}
-    if kind == "hourglass":
+    if kind != "detector":  # a keypoint network
         res.update(val_pck5=float(np.mean(m <= 5.0)) if m.size else 0.0,
                    val_err_px=float(np.median(m)) if m.size else 0.0)
     else:

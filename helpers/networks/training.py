@@ -19,7 +19,7 @@ from torch.utils.data import default_collate
 from tqdm.auto import tqdm
 
 from . import distributed
-from .checkpoint import KINDS, build_model, save_checkpoint
+from .checkpoint import KEYPOINT_KINDS, MODELS, build_model, save_checkpoint
 from .detector import detector_loss
 from .evaluation import validate, write_curves
 from .hourglass import heatmap_loss
@@ -60,7 +60,8 @@ def select_device(device=None) -> torch.device:
 
 
 def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = None, out_dir=None,
-                model: nn.Module | None = None, device=None, progress: bool = True, overwrite: bool = False) -> dict:
+                model: nn.Module | None = None, device=None, progress: bool = True, overwrite: bool = False,
+                meta: dict | None = None) -> dict:
     """Train the detector or the hourglass; returns {"model", "history" (list of dicts), "best", "checkpoint"}.
 
     Parameters
@@ -70,11 +71,12 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
         PCK@5px or by the IoU>=0.8 rate, then mean IoU) is saved as ``out_dir/<kind>.pt``.
     out_dir : where ``<kind>.pt`` and ``<kind>_curves.csv`` go (None: nothing written).
     model : start from these weights (default: a fresh model from the dataset's config).
+    meta : plain values stored in the checkpoint beside the scores (e.g. the 3D keypoints it predicts).
 
     Under ``torchrun`` (WORLD_SIZE > 1) every global batch of ``config.batch_size`` is split among the ranks.
     """
-    if kind not in KINDS:
-        raise ValueError(f"kind must be one of {KINDS}; got {kind!r}")
+    if kind not in MODELS:
+        raise ValueError(f"kind must be one of {sorted(MODELS)}; got {kind!r}")
     cfg = config or TrainConfig()
     rank, world, dev = distributed.setup(select_device(device))
     if dev.type == "cpu" and cfg.threads:
@@ -128,7 +130,7 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
         for g in opt.param_groups:
             g["lr"] = lr_at(step)
         out = net(batch["image"].to(dev))
-        if kind == "hourglass":
+        if kind in KEYPOINT_KINDS:
             loss = heatmap_loss(out, batch["target"].to(dev), fg_weight=cfg.fg_weight)
         else:
             loss = detector_loss(out, *(batch[k].to(dev) for k in ("heatmap", "size", "offset", "index", "valid")),
@@ -143,17 +145,20 @@ def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = N
             running = []
             if rank == 0 and val_ds is not None:
                 row.update(validate(kind, model, val_ds, dev, cfg.max_val))
-                key = (row["val_pck5"], -row["val_loss"]) if kind == "hourglass" else (row["val_iou80"], row["val_iou"])
+                keypoints = kind in KEYPOINT_KINDS
+                key = (row["val_pck5"], -row["val_loss"]) if keypoints else (row["val_iou80"], row["val_iou"])
                 if best_key is None or key > best_key:
                     best_key, best = key, dict(row)
                     if ckpt_path is not None:
-                        save_checkpoint(ckpt_path, model, kind, meta={"best": best, "train": vars(cfg)}, overwrite=True)
+                        save_checkpoint(ckpt_path, model, kind, meta={**(meta or {}), "best": best, "train": vars(cfg)},
+                                        overwrite=True)
             history.append(row)
             if rank == 0 and csv_path is not None:
                 write_curves(csv_path, history)
             bar.set_postfix({k: round(v, 4) for k, v in row.items() if k.startswith(("train_loss", "val_"))})
     distributed.finish(model, world)
     if rank == 0 and ckpt_path is not None and val_ds is None:
-        save_checkpoint(ckpt_path, model, kind, meta={"last": history[-1], "train": vars(cfg)}, overwrite=True)
+        save_checkpoint(ckpt_path, model, kind, meta={**(meta or {}), "last": history[-1], "train": vars(cfg)},
+                        overwrite=True)
     model.eval()
     return {"model": model, "history": history, "best": best, "checkpoint": ckpt_path}

@@ -1,0 +1,145 @@
+"""Real frames: which keypoint network and which keypoints, chosen on the tuning arrangement, reported on the test one.
+
+    python bench/keypoint_study.py train NAME --net efficientnet [--surface 32] [--steps 2000] [--no-pretrained]
+    python bench/keypoint_study.py noise [--surface 32]      # PnP from exact keypoints + noise, the test frames
+    python bench/keypoint_study.py table                     # every variant scored so far
+
+Works on the folder of ``python -m helpers real --mixes none`` (``--work``, default results/real_frames: labels
+from simulated clicks, roles of the arrangements). ``train`` trains one keypoint network on the real training
+frames (batch 16, the best checkpoint by PCK@5px on the tuning arrangement), beside the shipped held-out
+detector (``data_samples/checkpoints/lmo_obj8_heldout``, trained on the same frames), and scores it with
+``helpers.real_frames.evaluate`` (predict + PnP -> ADD-0.1d) on the tuning and the test arrangement; the
+figures go to ``<work>/study/NAME/scores.json``. Nothing is chosen on the test arrangement: ``table`` marks
+the best variant by its tuning scores. ``noise`` gives ADD-0.1d of PnP-RANSAC fed the exact keypoints plus
+Gaussian noise of 1-7 px: what precision a keypoint set needs. Not part of ``run_all.py``: a variant trains for
+about half an hour on one core. Skips with a message where the real frames are absent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from helpers import pipeline, real_frames
+from helpers.core import io
+from helpers.networks.cli import main as train
+
+WORK = Path("results/real_frames")
+NOISE_PX = (1.0, 2.0, 3.0, 5.0, 7.0)
+
+
+def scenes_of(work: Path, surface: int | None) -> tuple[dict, Path]:
+    scenes = {k: work / k for k in ("train", "tune", "test")}
+    scenes["all"] = work / "labels"
+    if not surface:
+        return scenes, real_frames.LMO / "keypoints_lmo.json"
+    kp_file = work / f"keypoints_surface{surface}.json"
+    if kp_file.is_file() and all((work / f"surface{surface}" / r / "scene_kpts.json").is_file() for r in scenes):
+        return {r: work / f"surface{surface}" / r for r in scenes}, kp_file
+    return real_frames.surface_keypoint_scenes(work, scenes, surface)
+
+
+def cmd_train(a) -> None:
+    scenes, kp_file = scenes_of(a.work, a.surface)
+    out = a.work / "study" / a.name
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(real_frames.SHIPPED_HELD_OUT / "detector.pt", out / "detector.pt")
+    argv = ["--kind", a.net, "--train", str(scenes["train"]), "--val", str(scenes["tune"]), "--obj-id",
+            str(real_frames.OBJ_ID), "--keypoints", str(kp_file), "--steps", str(a.steps), "--val-every", "250",
+            "--batch-size", "16", "--threads", "1", "--out", str(out), "--overwrite"]
+    argv += ["--no-pretrained"] if a.no_pretrained else []
+    argv += ["--in-size", str(a.in_size)] if a.in_size else []
+    t0 = time.perf_counter()
+    if a.steps:
+        train(argv)
+    wall = time.perf_counter() - t0
+    score(out, scenes, kp_file, {"net": a.net, "surface": a.surface, "steps": a.steps, "pretrained":
+                                 not a.no_pretrained, "in_size": a.in_size or 128, "train_s": round(wall)})
+
+
+def score(out: Path, scenes: dict, kp_file: Path, setting: dict) -> dict:
+    res = {"setting": setting}
+    for role in ("tune", "test"):
+        res[role] = real_frames.evaluate(out, scenes[role], out / f"{role}_pnp.csv", keypoints_file=kp_file)
+    io.write_json(out / "scores.json", res, overwrite=True)
+    print(json.dumps(res, indent=1))
+    return res
+
+
+def cmd_noise(a) -> None:
+    scenes, kp_file = scenes_of(a.work, a.surface)
+    from helpers.pose.metrics import evaluate_scene, model_points, read_bop_results, summarize
+
+    data = real_frames.LMO
+    pts = model_points(io.read_mesh(data / "models" / f"obj_{real_frames.OBJ_ID:06d}.ply"))
+    diameter = io.read_models_info(data / "models" / "models_info.json")[real_frames.OBJ_ID]["diameter"]
+    out, rows = a.work / "study" / f"noise_{a.surface or 'semantic'}", {}
+    for px in NOISE_PX:
+        rates = []
+        for seed in range(a.seeds):
+            csv = out / f"pnp_{px}px_seed{seed}.csv"
+            pipeline.estimate([str(scenes["test"]), "--gt-keypoints-noise", str(px), "--keypoints", str(kp_file),
+                               "--obj-id", str(real_frames.OBJ_ID), "--method", "pnp", "--seed", str(seed),
+                               "--out", str(csv), "--overwrite"])
+            s = summarize(evaluate_scene(read_bop_results(csv), io.BopScene(scenes["test"]), pts,
+                                         obj_id=real_frames.OBJ_ID), diameter)
+            rates.append(s["add_rate"])
+        rows[px] = float(np.mean(rates))
+    io.write_json(out / "add_by_noise.json", rows, overwrite=True)
+    print(f"keypoints {kp_file.name}: ADD-0.1d of PnP from exact keypoints + noise ({a.seeds} seeds): " +
+          ", ".join(f"{px:g} px {100 * r:.0f} %" for px, r in rows.items()))
+
+
+def cmd_table(a) -> None:
+    found = sorted((a.work / "study").glob("*/scores.json"))
+    if not found:
+        print(f"no scores under {a.work / 'study'}")
+        return
+    runs = {p.parent.name: json.loads(p.read_text()) for p in found}
+    best = max(runs, key=lambda n: (runs[n]["tune"]["add"], runs[n]["tune"]["pck10_all"]))
+    print("| variant | net | keypoints | steps | train s | tuning ADD / PCK@10 all / median all px | test ADD-0.1d | "
+          "test PCK@10px all | test median px all | test PCK@10 visible | test IoU>=0.5 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, r in runs.items():
+        s, t, u = r["setting"], r["test"], r["tune"]
+        kp = f"surface {s['surface']}" if s["surface"] else "semantic 11"
+        net = s["net"] + ("" if s["net"] == "hourglass" or s["pretrained"] else " (random init)")
+        tuning = f"{100 * u['add']:.1f} / {100 * u['pck10_all']:.1f} / {u['median_px_all']:.1f}"
+        print(f"| {name}{' (chosen)' if name == best else ''} | {net} | {kp} | {s['steps']} | {s['train_s']} | "
+              f"{tuning} | {100 * t['add']:.1f} | {100 * t['pck10_all']:.1f} | {t['median_px_all']:.1f} | "
+              f"{100 * t['pck10']:.1f} | {100 * t['iou50']:.1f} |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--work", type=Path, default=WORK)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    t = sub.add_parser("train")
+    t.add_argument("name")
+    t.add_argument("--net", choices=["hourglass", "efficientnet"], default="efficientnet")
+    t.add_argument("--surface", type=int, help="N surface keypoints (default: LM-O's 11 semantic ones)")
+    t.add_argument("--steps", type=int, default=2000, help="0: score the networks already in the folder")
+    t.add_argument("--no-pretrained", action="store_true")
+    t.add_argument("--in-size", type=int)
+    n = sub.add_parser("noise")
+    n.add_argument("--surface", type=int)
+    n.add_argument("--seeds", type=int, default=3)
+    sub.add_parser("table")
+    a = ap.parse_args(argv)
+    if not (real_frames.LMO / "scene_gt.json").is_file():
+        print(f"skipped: the real frames {real_frames.LMO} are absent")
+        return 0
+    if not (a.work / "plan.json").is_file():
+        raise FileNotFoundError(f"{a.work / 'plan.json'} does not exist: run python -m helpers real --out {a.work} "
+                                "--mixes none first")
+    {"train": cmd_train, "noise": cmd_noise, "table": cmd_table}[a.cmd](a)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
