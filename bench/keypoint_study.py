@@ -2,6 +2,7 @@
 
     python bench/keypoint_study.py train NAME --net efficientnet [--surface 32] [--steps 2000] [--no-pretrained]
     python bench/keypoint_study.py noise [--surface 32]      # PnP from exact keypoints + noise, the test frames
+    python bench/keypoint_study.py pnp NAME                  # PnP's confidence floor and RANSAC threshold
     python bench/keypoint_study.py table                     # every variant scored so far
 
 Works on the folder of ``python -m helpers real --mixes none`` (``--work``, default results/real_frames: labels
@@ -11,8 +12,11 @@ detector (``data_samples/checkpoints/lmo_obj8_heldout``, trained on the same fra
 ``helpers.real_frames.evaluate`` (predict + PnP -> ADD-0.1d) on the tuning and the test arrangement; the
 figures go to ``<work>/study/NAME/scores.json``. Nothing is chosen on the test arrangement: ``table`` marks
 the best variant by its tuning scores. ``noise`` gives ADD-0.1d of PnP-RANSAC fed the exact keypoints plus
-Gaussian noise of 1-7 px: what precision a keypoint set needs. Not part of ``run_all.py``: a variant trains for
-about half an hour on one core. Skips with a message where the real frames are absent.
+Gaussian noise of 1-7 px: what precision a keypoint set needs. ``pnp`` chooses PnP's ``--min-conf`` (keypoints
+the network is less sure of are left out) and ``--ransac-px`` for a trained variant on the tuning arrangement
+(ADD-0.1d, then the median error of the pose) and scores that choice on the test one. Not part of
+``run_all.py``: a variant trains for about half an hour on one core. Skips with a message where the real
+frames are absent.
 """
 
 from __future__ import annotations
@@ -95,6 +99,32 @@ def cmd_noise(a) -> None:
           ", ".join(f"{px:g} px {100 * r:.0f} %" for px, r in rows.items()))
 
 
+MIN_CONF = (0.0, 0.1, 0.2, 0.3, 0.5)
+RANSAC_PX = (4.0, 6.0, 8.0, 12.0)
+
+
+def cmd_pnp(a) -> None:
+    out = a.work / "study" / a.name
+    setting = json.loads((out / "scores.json").read_text())["setting"]
+    scenes, kp_file = scenes_of(a.work, setting["surface"])
+    tried = {}
+    for c in MIN_CONF:
+        for px in RANSAC_PX:
+            args = ("--min-conf", str(c), "--ransac-px", str(px))
+            s = real_frames.evaluate(out, scenes["tune"], out / "pnp_sweep.csv", keypoints_file=kp_file, pnp_args=args)
+            tried[(c, px)] = s
+            print(f"min-conf {c} ransac {px} px: tuning ADD-0.1d {100 * s['add']:.1f} %, "
+                  f"median t {s['median_t_cm']:.1f} cm")
+    c, px = max(tried, key=lambda k: (tried[k]["add"], -tried[k]["median_t_cm"], k == (0.0, 6.0)))
+    args = ("--min-conf", str(c), "--ransac-px", str(px))
+    test = real_frames.evaluate(out, scenes["test"], out / "test_pnp_chosen.csv", keypoints_file=kp_file, pnp_args=args)
+    res = {"chosen": {"min_conf": c, "ransac_px": px}, "tune": tried[(c, px)], "test": test,
+           "sweep": {f"{k[0]}_{k[1]}": v["add"] for k, v in tried.items()}}
+    io.write_json(out / "pnp_scores.json", res, overwrite=True)
+    print(f"chosen on tuning: --min-conf {c} --ransac-px {px}; test ADD-0.1d {100 * test['add']:.1f} % "
+          f"(default settings: {100 * json.loads((out / 'scores.json').read_text())['test']['add']:.1f} %)")
+
+
 def cmd_table(a) -> None:
     found = sorted((a.work / "study").glob("*/scores.json"))
     if not found:
@@ -129,6 +159,8 @@ def main(argv=None) -> int:
     n = sub.add_parser("noise")
     n.add_argument("--surface", type=int)
     n.add_argument("--seeds", type=int, default=3)
+    q = sub.add_parser("pnp")
+    q.add_argument("name")
     sub.add_parser("table")
     a = ap.parse_args(argv)
     if not (real_frames.LMO / "scene_gt.json").is_file():
@@ -137,7 +169,7 @@ def main(argv=None) -> int:
     if not (a.work / "plan.json").is_file():
         raise FileNotFoundError(f"{a.work / 'plan.json'} does not exist: run python -m helpers real --out {a.work} "
                                 "--mixes none first")
-    {"train": cmd_train, "noise": cmd_noise, "table": cmd_table}[a.cmd](a)
+    {"train": cmd_train, "noise": cmd_noise, "pnp": cmd_pnp, "table": cmd_table}[a.cmd](a)
     return 0
 
 

@@ -30,7 +30,6 @@ less data, for CI.
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 import time
@@ -76,8 +75,8 @@ def subset_scene(src: Path, dst: Path, keep) -> Path:
     dst.mkdir(parents=True)
     for name in ("scene_camera.json", "scene_gt.json", "scene_gt_info.json", "scene_kpts.json"):
         if (Path(src) / name).is_file():
-            rows = json.loads((Path(src) / name).read_text())
-            (dst / name).write_text(json.dumps({k: v for k, v in rows.items() if keep(int(k))}))
+            rows = io.read_json(Path(src) / name)
+            io.write_json(dst / name, {k: v for k, v in rows.items() if keep(int(k))}, indent=None)
     for sub in ("rgb", "depth", "mask", "mask_visib", "mask_hull"):  # links to the kept frames' files only
         folder = Path(src) / sub
         if folder.is_dir():
@@ -239,7 +238,7 @@ def train_mix(scenes: dict, mix: str, out, obj_id: int = OBJ_ID, final: bool = F
 
 
 def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_visible: float = 0.5,
-             keypoints_file=None) -> dict:
+             keypoints_file=None, pnp_args: tuple[str, ...] = ()) -> dict:
     """Predict + PnP on ``scene`` (``python -m helpers estimate --checkpoint``), then score it.
 
     Returns ADD-0.1d over every frame of ``scene`` with ground truth (``add``, a frame without a pose counts as a
@@ -248,7 +247,8 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     whose detected box overlaps the true box by IoU >= 0.5) and ``pck10_true_box`` (the hourglass cropping at the
     true box: the keypoints alone), ``median_px_all`` / ``pck10_all`` (every predicted keypoint, hidden ones
     included, at the detector's box), with the counts. ``keypoints_file``: the 3D keypoints the network predicts
-    (default: those its checkpoint records, else LM-O's semantic ones).
+    (default: those its checkpoint records, else LM-O's semantic ones); ``pnp_args``: more flags of
+    ``estimate`` (e.g. ``("--min-conf", "0.2", "--ransac-px", "8")``).
     """
     from .networks.checkpoint import load_models
     from .networks.data import read_labelled_frames
@@ -260,12 +260,13 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     data, out_csv = Path(data), Path(out_csv)
     kp_path = keypoints_file or (None if pipeline.checkpoint_keypoints(checkpoint) else data / "keypoints_lmo.json")
     rc = pipeline.estimate([str(scene), "--checkpoint", str(checkpoint), "--method", "pnp", "--obj-id", str(obj_id),
-                            *(["--keypoints", str(kp_path)] if kp_path else []), "--out", str(out_csv), "--overwrite"])
+                            *(["--keypoints", str(kp_path)] if kp_path else []), "--out", str(out_csv), "--overwrite",
+                            *pnp_args])
     if rc:
         raise RuntimeError(f"estimate failed on {scene} (exit code {rc})")
     preds = {f: r[0] for f, r in io.read_scene_kpts(pipeline.predictions_path(out_csv)).items() if r}
-    gt, info = (json.loads((data / name).read_text()) for name in ("scene_gt.json", "scene_gt_info.json"))
-    visib = {int(k): i["visib_fract"] for k, rows in gt.items() for g, i in zip(rows, info[k]) if g["obj_id"] == obj_id}
+    gt, info = io.read_scene_gt(data / "scene_gt.json"), io.read_scene_gt_info(data / "scene_gt_info.json")
+    visib = {f: i["visib_fract"] for f, rows in gt.items() for g, i in zip(rows, info[f]) if g.obj_id == obj_id}
     items = [it for it in read_labelled_frames([scene], obj_id=obj_id)
              if it.frame_id in preds and visib.get(it.frame_id, 0.0) >= min_visible]
     half = {it.frame_id for it in items}
