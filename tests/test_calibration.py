@@ -1,5 +1,5 @@
-"""Tests of helpers.calibration (board, intrinsics, board_orientation, charuco, coverage, cli): synthetic boards
-with a known answer, OpenCV's sample set, the twin."""
+"""Tests of helpers.calibration (board, intrinsics, board_orientation, charuco, calibration_options, coverage,
+checked_calibration, cli): synthetic boards with a known answer, OpenCV's sample set, the twin."""
 
 from __future__ import annotations
 
@@ -143,10 +143,28 @@ def test_fronto_parallel_corners_are_exact():
     T = make_T(np.eye(3), [-0.1, -0.06, 0.5])
     img = render_board_image(K_SYN, T, PATTERN, SQUARE, supersample=4)
     for method in ("sb", "classic"):
-        c, used = C.detect_chessboard(img, PATTERN, method=method, subpix_win=None if method == "sb" else 11)
+        win = None if method == "sb" else 11
+        c, used = C.detect_chessboard_checked(img, PATTERN, method=method, subpix_win=win)
         assert used == method
         np.testing.assert_allclose(c[0], [200.0, 168.0], atol=0.05)
         np.testing.assert_allclose(c, project(T, C.board_object_points(PATTERN, SQUARE)), atol=0.05)
+        # the paper's detection: the same corners, in the detector's own order (either end first)
+        raw, _ = C.detect_chessboard(img, PATTERN, method=method, subpix_win=win)
+        assert np.abs(raw - c).max() < 0.05 or np.abs(raw[::-1] - c).max() < 0.05
+
+
+def test_subpix_window_is_clamped_on_a_small_board():
+    # 0.5 m away a 5 mm square spans 6 px: an 11 px half-window would reach the neighbouring corners.
+    T = make_T(np.eye(3), [-0.02, -0.0125, 0.5])
+    img = render_board_image(K_SYN, T, PATTERN, 0.005, supersample=4, margin_squares=3.0)
+    raw, _ = C.find_chessboard(C.to_gray(img), PATTERN, "sb")
+    assert C.clamped_subpix_window(raw, PATTERN, 11) == 2  # 0.35 x 6 px, at least 2
+    assert C.clamped_subpix_window(raw, PATTERN, 1) == 2 and C.subpix_window(None, "classic") == 5
+    assert C.subpix_window(None, "sb") is None and C.subpix_window(11, "sb") == 11
+    clamped, _ = C.detect_chessboard_clamped(img, PATTERN, "sb")
+    fixed, _ = C.detect_chessboard(img, PATTERN, "sb")
+    np.testing.assert_allclose(clamped, C.refine_corners(C.to_gray(img), raw, 2))
+    np.testing.assert_allclose(fixed, C.refine_corners(C.to_gray(img), raw, 11))
 
 
 @pytest.mark.parametrize("roll_deg", [0, 90, 180, 270])
@@ -155,7 +173,7 @@ def test_detection_order_is_canonical_in_every_orientation(roll_deg):
     img = render_board_image(K_SYN, T, PATTERN, SQUARE, supersample=2)
     truth = project(T, C.board_object_points(PATTERN, SQUARE))
     for method in ("sb", "classic"):
-        c, _ = C.detect_chessboard(img, PATTERN, method=method)
+        c, _ = C.detect_chessboard_checked(img, PATTERN, method=method)
         assert c is not None, f"{method} missed the board at roll {roll_deg}"
         assert np.abs(c - truth).max() < 0.3, f"{method} order wrong at roll {roll_deg} deg"
         # The raw order may be either; the color test tells them apart.
@@ -166,7 +184,7 @@ def test_detection_order_is_canonical_in_every_orientation(roll_deg):
 def test_canonical_order_on_a_symmetric_board_is_undecided():
     T = make_T(np.eye(3), [-0.08, -0.05, 0.45])
     img = render_board_image(K_SYN, T, (7, 5), SQUARE, supersample=2)
-    c, _ = C.detect_chessboard(img, (7, 5), first_square=None)
+    c, _ = C.detect_chessboard(img, (7, 5))
     _, flipped, decided = C.canonical_corner_order(img, c, (7, 5))
     assert not decided and not flipped
     with pytest.raises(ValueError, match="first_square"):
@@ -198,9 +216,9 @@ def test_coverage_map_by_hand():
 
 
 def test_calibration_recovers_known_camera(synthetic_folder):
-    views, size = C.detect_views(synthetic_folder, PATTERN, SQUARE)
+    views, size = C.detect_views_checked(synthetic_folder, PATTERN, SQUARE)
     assert size == (640, 480) and all(v.status == "found" for v in views)
-    res = C.calibrate(views, size, flags=(), pattern=PATTERN, square=SQUARE)
+    res = C.calibrate_checked(views, size, flags=(), pattern=PATTERN, square=SQUARE)
     assert abs(res.K[0, 0] / 600.0 - 1) < 0.005 and abs(res.K[1, 1] / 600.0 - 1) < 0.005
     assert abs(res.K[0, 2] - 320) < 2 and abs(res.K[1, 2] - 240) < 2
     assert abs(res.dist[0] - DIST_SYN[0]) < 0.02
@@ -208,23 +226,32 @@ def test_calibration_recovers_known_camera(synthetic_folder):
     # The overall RMS is the per-view RMS pooled over all points (all views have 54 corners).
     assert res.rms == pytest.approx(np.sqrt(np.mean(res.per_view_rms**2)), rel=1e-3)
     assert "view" in res.table() and "000000.png" in res.table()
+    # The paper's path, detector order and a fixed window, lands on the same camera.
+    views, size = C.detect_views(synthetic_folder, PATTERN, SQUARE)
+    paper = C.calibrate(views, size, pattern=PATTERN, square=SQUARE)
+    assert all(v.status == "used" for v in paper.views) and paper.warnings == []
+    assert abs(paper.K[0, 0] / 600.0 - 1) < 0.005 and abs(paper.K[0, 2] - 320) < 2 and paper.rms < 0.3
 
 
 def test_outlier_view_is_rejected_with_reason(synthetic_views):
     images, _ = synthetic_views
     views = []
     for i, img in enumerate(images):
-        c, m = C.detect_chessboard(img, PATTERN)
+        c, m = C.detect_chessboard_checked(img, PATTERN)
         views.append(C.ViewDetection(f"v{i}.png", "found", "", c, C.board_object_points(PATTERN, SQUARE), None, m))
     rng = np.random.default_rng(3)
     views[2].corners = views[2].corners + rng.normal(0, 3.0, views[2].corners.shape)  # a bad detection
-    res = C.calibrate(views, (640, 480), flags=())
+    res = C.calibrate_checked(views, (640, 480), flags=())
     assert [v.status for v in res.views] == ["used", "used", "rejected", "used", "used", "used"]
     assert "outlier" in res.views[2].reason and "median" in res.views[2].reason
     assert res.views[2].rms > 2.0
     assert abs(res.K[0, 0] / 600.0 - 1) < 0.005
-    kept = C.calibrate(views, (640, 480), flags=(), reject_outliers=False)
+    kept = C.calibrate_checked(views, (640, 480), flags=(), reject_outliers=False)
     assert all(v.status == "used" for v in kept.views) and kept.rms > res.rms
+    paper = C.calibrate(views, (640, 480))  # the paper's calibration keeps every view
+    np.testing.assert_array_equal(paper.K, kept.K)
+    again = C.calibrate_checked(res.views, (640, 480), flags=0)  # a rejected view is reconsidered, and rejected again
+    assert [v.status for v in again.views] == [v.status for v in res.views]
     assert views[2].status == "found"  # the caller's list is not modified
 
 
@@ -273,16 +300,16 @@ def test_undistortion_straightens_the_board(synthetic_views):
     K_new, _ = cv2.getOptimalNewCameraMatrix(K_SYN, DIST_SYN, (640, 480), 0.0)
     und = cv2.undistort(images[0], K_SYN, DIST_SYN, None, K_new)
     assert und.shape == images[0].shape
-    c, _ = C.detect_chessboard(und, PATTERN)
+    c, _ = C.detect_chessboard_checked(und, PATTERN)
     ideal = project(poses[0], C.board_object_points(PATTERN, SQUARE), K_new, None)
     assert np.sqrt(np.mean(np.sum((c - ideal) ** 2, axis=1))) < 0.4
-    raw, _ = C.detect_chessboard(images[0], PATTERN)
+    raw, _ = C.detect_chessboard_checked(images[0], PATTERN)
     assert np.sqrt(np.mean(np.sum((raw - project(poses[0], C.board_object_points(PATTERN, SQUARE))) ** 2, 1))) > 2.0
 
 
 def test_save_and_load_round_trip(tmp_path, synthetic_folder):
-    views, size = C.detect_views(synthetic_folder, PATTERN, SQUARE)
-    res = C.calibrate(views, size, flags=("CALIB_FIX_ASPECT_RATIO",), pattern=PATTERN, square=SQUARE)
+    views, size = C.detect_views_checked(synthetic_folder, PATTERN, SQUARE)
+    res = C.calibrate_checked(views, size, flags=("CALIB_FIX_ASPECT_RATIO",), pattern=PATTERN, square=SQUARE)
     assert res.K[0, 0] == pytest.approx(res.K[1, 1])
     path = write_intrinsics(tmp_path / "intr.yml", res.to_intrinsics())
     intr = read_intrinsics(path)
@@ -388,31 +415,34 @@ def test_charuco_cli_and_old_opencv_message(tmp_path, monkeypatch, capsys):
 # --------------------------------------------------------------------------- OpenCV's sample set (real data)
 
 
-def _opencv_views(**kw):
+def _opencv_views(detect_views, **kw):
     if not (OPENCV / "images").is_dir():
         pytest.skip(f"OpenCV sample images {OPENCV / 'images'} absent")
-    return C.detect_views(OPENCV / "images", PATTERN, SQUARE, **kw)
+    return detect_views(OPENCV / "images", PATTERN, SQUARE, **kw)
 
 
 def test_opencv_reference_reproduced():
-    # OpenCV's sample settings: findChessboardCorners + cornerSubPix with a fixed 11 px half-window.
-    views, size = _opencv_views(method="classic", subpix_win=11, clamp_window=False)
+    # OpenCV's sample settings, the paper's functions: findChessboardCorners + cornerSubPix with a fixed 11 px
+    # half-window, one cv2.calibrateCamera from every view.
+    views, size = _opencv_views(C.detect_views, method="classic", subpix_win=11)
     assert len(views) == 13 and all(v.status == "found" for v in views)
-    res = C.calibrate(views, size, flags=("CALIB_FIX_ASPECT_RATIO",), reject_outliers=False)
+    res = C.calibrate(views, size, cv2.CALIB_FIX_ASPECT_RATIO)
     fx, fy, cx, cy = res.K[0, 0], res.K[1, 1], res.K[0, 2], res.K[1, 2]
     assert fx == pytest.approx(fy)
     assert abs(fx / REF_F - 1) < 0.005, fx
     assert abs(cx - REF_CX) < 2 and abs(cy - REF_CY) < 2, (cx, cy)
     assert abs(res.rms - REF_RMS) < 0.05, res.rms
     # OpenCV's own reference has left02 at 1.18 px, six times the median: the rejection rule flags it.
-    rej = C.calibrate(views, size, flags=("CALIB_FIX_ASPECT_RATIO",))
+    rej = C.calibrate_checked(views, size, flags=("CALIB_FIX_ASPECT_RATIO",))
     assert [v.name for v in rej.views if v.status == "rejected"] == ["left02.jpg"]
+    fixed, _ = _opencv_views(C.detect_views_checked, method="classic", subpix_win=11, clamp_window=False)
+    np.testing.assert_array_equal(C.calibrate_checked(fixed, size, flags=("CALIB_FIX_ASPECT_RATIO",)).K, rej.K)
 
 
 def test_opencv_default_pipeline():
     # SB detector and a window that stays clear of the neighbouring corners: left02 is no longer an outlier.
-    views, size = _opencv_views()
-    res = C.calibrate(views, size, flags=("CALIB_FIX_ASPECT_RATIO",))
+    views, size = _opencv_views(C.detect_views_checked)
+    res = C.calibrate_checked(views, size, flags=("CALIB_FIX_ASPECT_RATIO",))
     assert all(v.status == "used" for v in res.views)
     assert res.per_view_rms.max() < 0.5 and res.rms < REF_RMS
     assert abs(res.K[0, 0] / REF_F - 1) < 0.01
@@ -427,9 +457,9 @@ def test_twin_calibration_within_half_a_percent():
         pytest.skip(f"twin samples {GENERATED} absent (run `python -m helpers samples`)")
     gt: Camera = read_intrinsics(GENERATED / "calibration" / "intrinsics_gt.yml")
     m = read_marker(GENERATED / "calibration" / "marker.json")
-    views, size = C.detect_views(GENERATED / "calibration", m.inner_corners, m.square)
+    views, size = C.detect_views_checked(GENERATED / "calibration", m.inner_corners, m.square)
     assert size == (gt.width, gt.height)
-    res = C.calibrate(views, size, flags=())
+    res = C.calibrate_checked(views, size, flags=())
     for i, j in ((0, 0), (1, 1)):
         assert abs(res.K[i, j] / gt.K[i, j] - 1) < 0.005, (res.K, gt.K)
     for i in (0, 1):

@@ -1,5 +1,5 @@
-"""Tests of helpers.calibration.markers and .board_orientation: T_cam_marker per frame, statuses, the 180-degree
-flip, scene files, the targets."""
+"""Tests of helpers.calibration.markers, .checked_markers and .board_orientation: T_cam_marker per frame,
+statuses, the 180-degree flip, scene files, the targets."""
 
 from __future__ import annotations
 
@@ -88,26 +88,38 @@ def test_board_pose_exact_on_perfect_projections():
 def test_frame_pose_in_every_roll_and_flip_guard():
     # Whatever order a detector returns, the pose must be the true one (the color test undoes reversals).
     truth = orbit_poses(1)[0]
+    F = C.flip_transform((9, 6), 0.025)
     flipped_seen = False
     for roll in (0.0, 90.0, 180.0, 270.0):
         T = make_T(R_z(np.radians(roll)), [0, 0, 0]) @ truth
         img = render_board_image(K, T, (9, 6), 0.025, dist=DIST, supersample=2)
         for method in ("sb", "classic"):
-            p = C.estimate_frame_pose(img, MARKER, K, DIST, method=method)
+            p = C.estimate_frame_pose_checked(img, MARKER, K, DIST, method=method)
             assert p.status == "found" and p.orientation == "color", (roll, method, p.reason)
             dt, dr = errors(p.T_cam_marker, T)
             assert dt < 1e-3 and dr < 0.1, (roll, method, dt, dr)
             flipped_seen |= p.flipped
+            # The paper's pose keeps the detector's order: the true pose, or the true one turned by 180 degrees.
+            q = C.estimate_frame_pose(img, MARKER, K, DIST, method=method)
+            assert q.status == "found" and q.orientation == "as detected" and not q.flipped
+            want = T @ F if p.flipped else T
+            assert errors(q.T_cam_marker, want)[1] < 0.1, (roll, method)
     assert flipped_seen, "no detector returned a reversed order: the guard was not exercised"
 
 
 def test_rejected_frames_have_reasons():
     blank = np.full((480, 640), 128, np.uint8)
-    p = C.estimate_frame_pose(blank, MARKER, K, DIST, frame_id=7)
-    assert (p.frame_id, p.status, p.reason, p.T_cam_marker) == (7, "rejected", "board not detected", None)
+    for estimate in (C.estimate_frame_pose, C.estimate_frame_pose_checked):
+        p = estimate(blank, MARKER, K, DIST, frame_id=7)
+        assert (p.frame_id, p.status, p.reason, p.T_cam_marker) == (7, "rejected", "board not detected", None)
+    with pytest.raises(ValueError, match="marker type must be 'checkerboard' or 'charuco'"):
+        C.estimate_frame_pose_checked(blank, Marker((9, 6), 0.025, "dots"), K, DIST)
+    with pytest.raises(ValueError, match="reads a checkerboard"):
+        C.estimate_frame_pose(blank, Marker((6, 4), 0.03, "charuco", {"marker_mm": 22.0}), K, DIST)
     img = render_board_image(K, orbit_poses(1)[0], dist=DIST, supersample=2)
     wrong = np.array([0.8, 0.0, 0.0, 0.0, 0.0])  # a badly wrong lens model: large residuals
-    p = C.estimate_frame_pose(img, MARKER, K, wrong, max_rms_px=0.5)
+    assert C.estimate_frame_pose(img, MARKER, K, wrong).status == "found"  # the paper's pose has no RMS limit
+    p = C.estimate_frame_pose_checked(img, MARKER, K, wrong, max_rms_px=0.5)
     assert p.status == "rejected" and "reprojection RMS" in p.reason and p.T_cam_marker is None
     assert p.to_json()["reprojection_rms_px"] > 0.5
 
@@ -135,7 +147,7 @@ def test_symmetric_board_video_follows_its_first_frame():
     poses = orbit_poses(4, (7, 5), sweep_deg=60)
     frames = [(i * 3, render_board_image(K, T, (7, 5), 0.025, dist=DIST, supersample=2))
               for i, T in enumerate(poses)]
-    est = C.estimate_poses(frames, marker, K, DIST)
+    est = C.estimate_poses_checked(frames, marker, K, DIST)
     assert list(est) == [0, 3, 6, 9]  # ids kept, not assumed contiguous
     F = C.flip_transform((7, 5), 0.025)
     first = est[0].T_cam_marker
@@ -160,13 +172,14 @@ def test_charuco_frame_pose_and_partial_status():
     H = A @ K @ np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]]) @ S
     img = cv2.resize(cv2.warpPerspective(pic, H, (640 * ss, 480 * ss), borderValue=200), (640, 480),
                      interpolation=cv2.INTER_AREA)
-    p = C.estimate_frame_pose(img, marker, K, None)
+    p = C.estimate_frame_pose_checked(img, marker, K, None)
     assert p.status == "found" and p.orientation == "ids" and p.n_corners == 24
+    assert len(C.marker_object_points_checked(marker)) == 24
     dt, dr = errors(p.T_cam_marker, T)
     assert dt < 2e-3 and dr < 0.3
     half = img.copy()
     half[:, :300] = 200
-    q = C.estimate_frame_pose(half, marker, K, None)
+    q = C.estimate_frame_pose_checked(half, marker, K, None)
     assert q.status == "partial" and "of 24 corners" in q.reason
     assert errors(q.T_cam_marker, T)[0] < 3e-3
 
@@ -214,6 +227,11 @@ def test_cli_marker_poses(tiny_scene, tmp_path, capsys):
     with pytest.raises(FileExistsError, match="scene_camera.json exists.*--out"):
         main_marker_poses([str(scene), "--intrinsics", str(intr)])  # never silently replaces the source's poses
     assert main_marker_poses([str(scene), "--intrinsics", str(intr), "--out", str(out), "--overwrite"]) == 0
+    # The paper's writer: the poses as a BOP scene, without the marker-status report.
+    paper = C.write_marker_poses(tmp_path / "paper", C.estimate_scene_poses(scene, K, DIST), K, DIST, scene)
+    assert read_scene_camera(paper / "scene_camera.json")[10].T_cam_marker is None
+    assert not (paper / "marker_status.json").exists() and (paper / "marker.json").is_file()
+    assert C.scene_depth_scales(scene) == {0: 1.0, 5: 1.0, 10: 1.0, 15: 1.0} and C.scene_depth_scales(tmp_path) == {}
 
 
 def test_unreadable_frame_is_rejected_not_fatal(tiny_scene, tmp_path):
@@ -223,9 +241,12 @@ def test_unreadable_frame_is_rejected_not_fatal(tiny_scene, tmp_path):
     for fid in (0, 5):
         (broken / "rgb" / f"{fid:06d}.png").write_bytes((scene / "rgb" / f"{fid:06d}.png").read_bytes())
     (broken / "rgb" / "000005.png").write_bytes(b"garbage")
-    est = C.estimate_scene_poses(broken, K, DIST, MARKER)
-    assert est[0].status == "found"
-    assert est[5].status == "rejected" and est[5].reason == "image could not be read"
+    for estimate in (C.estimate_scene_poses, C.estimate_scene_poses_checked):
+        est = estimate(broken, K, DIST, MARKER)
+        assert est[0].status == "found"
+        assert est[5].status == "rejected" and est[5].reason == "image could not be read"
+    with pytest.raises(FileNotFoundError, match="marker.json does not exist; pass marker="):
+        C.estimate_scene_poses_checked(broken, K, DIST)
 
 
 def test_cli_bad_input(tmp_path, tiny_scene):
@@ -274,11 +295,11 @@ def test_opencv_reference_extrinsics():
     for k, name in enumerate(names):
         img = cv2.imread(str(OPENCV / "images" / name), cv2.IMREAD_GRAYSCALE)
         # OpenCV's sample detection (classic, 11 px cornerSubPix window) gave the reference
-        c, _ = C.detect_chessboard(img, (9, 6), "classic", 11, clamp_window=False)
+        c, _ = C.detect_chessboard(img, (9, 6), "classic", 11)  # the paper's detection
         T, _ = C.board_pose(c, P, K_ref, d_ref)
         dt, dr = errors(T, T_from_rvec_tvec(ext[k, :3], ext[k, 3:]))
         assert dt < 1e-3 and np.radians(dr) < 2e-3, (name, dt, dr)
-        p = C.estimate_frame_pose(img, MARKER, K_ref, d_ref)  # default detector: same frame, same order
+        p = C.estimate_frame_pose_checked(img, MARKER, K_ref, d_ref)  # default detector: same frame, same order
         assert p.status == "found" and errors(p.T_cam_marker, T)[0] < 2e-3
 
 
@@ -299,7 +320,7 @@ def test_twin_marker_poses_against_ground_truth():
         if name not in scenes:
             pytest.fail(f"scene {name} missing from {GENERATED}")
         gt = read_scene_camera(scenes[name] / "scene_camera.json")
-        est = C.estimate_scene_poses(scenes[name], intr.K, intr.dist)
+        est = C.estimate_scene_poses_checked(scenes[name], intr.K, intr.dist)
         e = C.pose_errors(est, gt)
         assert len(e["frame_ids"]) >= 0.8 * len(gt), f"{name}: poses in only {len(e['frame_ids'])} frames"
         assert np.median(e["t_err_m"]) < 1e-3 and np.median(e["r_err_deg"]) < 0.1, name
@@ -312,10 +333,11 @@ def test_twin_marker_poses_with_calibrated_intrinsics():
     # Both modes render the same 15 calibration views: with 10, fx is known only to ~0.1 % (about 1.5 mm).
     _twin_scenes()
     m = read_marker(GENERATED / "calibration" / "marker.json")
-    views, size = C.detect_views(GENERATED / "calibration", m.inner_corners, m.square)
-    res = C.calibrate(views, size, flags=())
+    views, size = C.detect_views_checked(GENERATED / "calibration", m.inner_corners, m.square)
+    res = C.calibrate_checked(views, size, flags=())
     scene = GENERATED / "train_a"
-    e = C.pose_errors(C.estimate_scene_poses(scene, res.K, res.dist), read_scene_camera(scene / "scene_camera.json"))
+    est = C.estimate_scene_poses_checked(scene, res.K, res.dist)
+    e = C.pose_errors(est, read_scene_camera(scene / "scene_camera.json"))
     assert np.median(e["t_err_m"]) < 1e-3 and np.median(e["r_err_deg"]) < 0.1
     assert e["r_err_deg"].max() < 1.0
 

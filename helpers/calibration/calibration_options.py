@@ -1,12 +1,12 @@
 """Beyond the paper, which calibrates with OpenCV's defaults from every view: the calibration's options.
 
-- ``cv2.calibrateCamera``'s flags by name (``python -m helpers calibrate --fix-aspect ...``) and the fewest views
-  each choice needs;
+- ``cv2.calibrateCamera``'s flags by name (``python -m helpers calibrate --fix-aspect ...``);
 - a ``cv2.cornerSubPix`` window kept clear of the neighbouring corners (OpenCV's sample uses a fixed 11 px
   half-window, which on a small or distant board pulls a corner towards the next ones: one view of OpenCV's own
-  reference calibration sits at six times the median error, notebook 01);
-- outlier views dropped: one bad detection pulls the whole calibration, so :func:`helpers.calibration.calibrate`
-  (``reject_outliers=True``) calls :func:`reject_outlier_view` after each ``cv2.calibrateCamera``.
+  reference calibration sits at six times the median error, notebook 01): :func:`detect_chessboard_clamped`;
+- outlier views dropped: one bad detection pulls the whole calibration, so
+  :func:`helpers.calibration.calibrate_checked` (``reject_outliers=True``) calls :func:`reject_outlier_view` after
+  each ``cv2.calibrateCamera``.
 """
 
 from __future__ import annotations
@@ -16,9 +16,10 @@ import math
 import cv2
 import numpy as np
 
-from .board import parse_pattern
+from .board import parse_pattern, to_gray
+from .intrinsics import find_chessboard, refine_corners, subpix_window
 
-__all__ = ["CALIB_FLAG_NAMES", "calib_flags", "min_views_for", "clamped_subpix_window", "OUTLIER_FACTOR",
+__all__ = ["CALIB_FLAG_NAMES", "calib_flags", "clamped_subpix_window", "detect_chessboard_clamped", "OUTLIER_FACTOR",
            "OUTLIER_MIN_PX", "MAX_REJECTED_FRACTION", "reject_outlier_view"]
 
 #: The calibration flags accepted by name (cv2.calibrateCamera's ``flags``).
@@ -39,12 +40,6 @@ def calib_flags(names=()) -> int:
     return flags
 
 
-def min_views_for(flags: int = 0) -> int:
-    """Fewest views accepted with ``flags``: each view of a plane pins two constraints on the intrinsics
-    (Zhang), so 2 fix fx, fy, cx, cy; 3 keep one to spare, 5 for the 8-coefficient rational model."""
-    return 5 if flags & cv2.CALIB_RATIONAL_MODEL else 3
-
-
 def clamped_subpix_window(corners: np.ndarray, pattern, subpix_win: int) -> int:
     """The half-window (px) for ``cv2.cornerSubPix`` on ``corners`` (N, 2): ``subpix_win``, at most 0.35 x the
     smallest corner spacing (the window must not reach the neighbouring corners), at least 2."""
@@ -52,6 +47,20 @@ def clamped_subpix_window(corners: np.ndarray, pattern, subpix_win: int) -> int:
     c = corners.reshape(rows, cols, 2)
     d = min(np.linalg.norm(np.diff(c, axis=1), axis=2).min(), np.linalg.norm(np.diff(c, axis=0), axis=2).min())
     return int(max(2, min(subpix_win, math.floor(0.35 * d))))
+
+
+def detect_chessboard_clamped(image, pattern=(9, 6), method: str = "auto", subpix_win: int | None = 11):
+    """:func:`helpers.calibration.detect_chessboard` with the cornerSubPix half-window shrunk to stay clear of the
+    neighbouring corners (:func:`clamped_subpix_window`); returns (corners (N, 2) float64 px or None, method used),
+    in the detector's order."""
+    g = to_gray(image)
+    corners, used = find_chessboard(g, pattern, method)
+    if corners is None:
+        return None, None
+    win = subpix_window(subpix_win, used)
+    if win is not None:
+        corners = refine_corners(g, corners, clamped_subpix_window(corners, pattern, win))
+    return corners, used
 
 
 def reject_outlier_view(views: list, active: list, min_views: int, n_found: int) -> bool:

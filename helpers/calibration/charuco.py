@@ -2,7 +2,7 @@
 
 Each corner comes with its id, so a partly hidden board still calibrates and gives a pose, and its orientation
 is never ambiguous. The marker frame is the checkerboard's: inner corner 0 at the origin. The calibration
-(``detect_views(charuco=...)``) and the marker poses (``marker.json`` of type "charuco") read them through
+(``detect_views_checked(charuco=...)``) and the marker poses (``marker.json`` of type "charuco") read them through
 :func:`charuco_view`.
 """
 
@@ -13,8 +13,8 @@ import numpy as np
 
 from .board import parse_pattern, to_gray
 
-__all__ = ["make_charuco_board", "charuco_board_from_marker", "charuco_object_points", "detect_charuco",
-           "charuco_view"]
+__all__ = ["make_charuco_board", "charuco_squares", "charuco_board_from_marker", "charuco_object_points",
+           "detect_charuco", "charuco_view"]
 
 
 def _require_charuco():
@@ -41,14 +41,20 @@ def make_charuco_board(squares=(5, 7), square: float = 0.04, marker: float = 0.0
     return aruco.CharucoBoard((sx, sy), float(square), float(marker), d)
 
 
-def charuco_board_from_marker(marker):
-    """The board a ChArUco ``marker.json`` describes (``io.Marker`` with extra "squares", "marker_mm",
-    "dictionary"; squares default to the inner corners + 1)."""
+def charuco_squares(marker) -> tuple[int, int]:
+    """(cols, rows) of squares of a ChArUco ``marker.json``: its extra "squares", else the inner corners + 1."""
     squares = marker.extra.get("squares", [marker.inner_corners[0] + 1, marker.inner_corners[1] + 1])
+    return int(squares[0]), int(squares[1])
+
+
+def charuco_board_from_marker(marker):
+    """The board a ChArUco ``marker.json`` describes (``io.Marker`` with extra "squares" (:func:`charuco_squares`),
+    "marker_mm", "dictionary")."""
+    squares = charuco_squares(marker)
     marker_mm = marker.extra.get("marker_mm")
     if marker_mm is None:
         raise ValueError("a ChArUco marker.json needs 'marker_mm' (the ArUco marker side)")
-    return make_charuco_board(tuple(squares), marker.square, float(marker_mm) / 1000.0,
+    return make_charuco_board(squares, marker.square, float(marker_mm) / 1000.0,
                               marker.extra.get("dictionary", "DICT_4X4_50"))
 
 

@@ -9,9 +9,10 @@ import cv2
 
 from ..core import io
 from .board import parse_pattern
-from .charuco import make_charuco_board
-from .intrinsics import calibrate, detect_views
-from .markers import estimate_scene_poses, scene_frames, write_marker_poses
+from .charuco import charuco_squares, make_charuco_board
+from .checked_calibration import calibrate_checked, detect_views_checked
+from .checked_markers import estimate_scene_poses_checked, write_marker_poses_checked
+from .markers import scene_depth_scales, scene_frames
 
 __all__ = ["main_calibrate", "main_marker_poses"]
 
@@ -44,7 +45,7 @@ def main_calibrate(argv: list[str] | None = None) -> int:
         m = io.read_marker(mpath)
         if m.type == "charuco":
             charuco_spec = True
-            sq = m.extra.get("squares", [m.inner_corners[0] + 1, m.inner_corners[1] + 1])
+            sq = charuco_squares(m)
             pattern = pattern or f"{sq[0]}x{sq[1]}"
             marker_mm = marker_mm or m.extra.get("marker_mm")
             dictionary = m.extra.get("dictionary", dictionary)
@@ -64,10 +65,10 @@ def main_calibrate(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     if out.exists() and not a.overwrite:
         raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
-    views, size = detect_views(images, pattern, square_mm / 1000.0, board, a.detector, a.subpix_win,
-                               clamp_window=not a.no_clamp, progress=True)
-    res = calibrate(views, size, names, reject_outliers=not a.no_reject,
-                    pattern=None if board is not None else pattern, square=square_mm / 1000.0)
+    views, size = detect_views_checked(images, pattern, square_mm / 1000.0, board, a.detector, a.subpix_win,
+                                       clamp_window=not a.no_clamp, progress=True)
+    res = calibrate_checked(views, size, names, reject_outliers=not a.no_reject,
+                            pattern=None if board is not None else pattern, square=square_mm / 1000.0)
     K = res.K
     print(f"RMS reprojection error: {res.rms:.4f} px over {len(res.used)} views")
     print(f"K: fx={K[0, 0]:.3f} fy={K[1, 1]:.3f} cx={K[0, 2]:.3f} cy={K[1, 2]:.3f}")
@@ -113,11 +114,9 @@ def main_marker_poses(argv: list[str] | None = None) -> int:
     if img0 is not None and (img0.shape[1], img0.shape[0]) != (intr.width, intr.height):
         raise ValueError(f"{frames[0][1]} is {img0.shape[1]}x{img0.shape[0]} but {a.intrinsics} was calibrated "
                          f"at {intr.width}x{intr.height}")
-    scales = {}
-    if (scene / "scene_camera.json").is_file():
-        scales = {fid: c.depth_scale for fid, c in io.read_scene_camera(scene / "scene_camera.json").items()}
-    poses = estimate_scene_poses(scene, intr.K, intr.dist, marker, a.max_rms, progress=False)
-    write_marker_poses(out, poses, intr.K, intr.dist, scene, marker, overwrite=a.overwrite, depth_scales=scales)
+    poses = estimate_scene_poses_checked(scene, intr.K, intr.dist, marker, a.max_rms, progress=False)
+    write_marker_poses_checked(out, poses, intr.K, intr.dist, scene, marker, overwrite=a.overwrite,
+                               depth_scales=scene_depth_scales(scene))
     st = io.read_json(out / "marker_status.json")["summary"]
     med = st["median_rms_px"]
     print(f"{st['frames']} frames: {st['found']} found, {st['partial']} partial, {st['rejected']} rejected; "

@@ -3,9 +3,9 @@
 Detect the board's inner corners in every image (``cv2.findChessboardCornersSB``, ``cv2.findChessboardCorners``
 as a fallback, refined by ``cv2.cornerSubPix``), pair them with the board's object points and solve
 ``cv2.calibrateCamera`` for ``K`` (3, 3) px and the distortion coefficients; a status for every image and the RMS
-reprojection error of every view. Beyond the paper, in their own modules: the canonical corner order
-(:mod:`.board_orientation`), ChArUco boards (:mod:`.charuco`), flags by name, the cornerSubPix window and outlier
-views (:mod:`.calibration_options`), coverage warnings (:mod:`.coverage`).
+reprojection error of every view. The corners stay in the detector's order. What the pipeline adds (ChArUco
+boards, the canonical corner order, a cornerSubPix window clear of the neighbouring corners, flags by name,
+outlier views, coverage warnings) is in :mod:`.checked_calibration` and the modules it names.
 """
 
 from __future__ import annotations
@@ -20,51 +20,68 @@ from tqdm.auto import tqdm
 from ..core.camera import Camera
 from ..core.geometry import as_camera_matrix, as_dist
 from .board import IMAGE_SUFFIXES, board_object_points, parse_pattern, to_gray
-from .board_orientation import canonical_corner_order
-from .calibration_options import calib_flags, clamped_subpix_window, min_views_for, reject_outlier_view
-from .charuco import charuco_view
-from .coverage import calibration_warnings
 
-__all__ = ["ViewDetection", "CalibrationResult", "detect_chessboard", "list_images", "detect_views",
-           "reprojection_errors", "view_rms", "calibrate_views", "calibrate"]
+__all__ = ["ViewDetection", "CalibrationResult", "find_chessboard", "subpix_window", "refine_corners",
+           "detect_chessboard", "list_images", "read_view_images", "require_board_found", "detect_views",
+           "reprojection_errors", "view_rms", "min_views_for", "calibrate_views", "calibrate"]
 
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+#: cornerSubPix half-window (px) for the classic detector's corners when none is given: they are pixel-level.
+CLASSIC_SUBPIX_WIN = 5
 
 
 # --------------------------------------------------------------------------- corners
 
 
-def detect_chessboard(image, pattern=(9, 6), method: str = "auto", subpix_win: int | None = 11,
-                      first_square: str | None = "black", clamp_window: bool = True):
-    """Find a checkerboard's inner corners; returns (corners (N, 2) float64 or None, method used).
+def find_chessboard(gray, pattern=(9, 6), method: str = "auto"):
+    """A checkerboard's inner corners as OpenCV's detector returns them, in its order, from a gray (H, W) uint8
+    image (:func:`to_gray`); returns (corners (N, 2) float64 px or None, method used).
 
     ``method``: "sb" (cv2.findChessboardCornersSB), "classic" (cv2.findChessboardCorners) or "auto" (SB, then
-    classic). cv2.cornerSubPix refines them in a half-window of ``subpix_win`` px (OpenCV's sample: 11), shrunk on
-    small boards to stay clear of the neighbouring corners unless ``clamp_window`` is False (None: SB corners
-    unrefined). With ``first_square``, the corners come in the canonical order (``canonical_corner_order``).
+    classic).
     """
     cols, rows = parse_pattern(pattern)
     if method not in ("auto", "sb", "classic"):
         raise ValueError(f"method must be 'auto', 'sb' or 'classic'; got {method!r}")
-    g = to_gray(image)
     detectors = {"sb": (cv2.findChessboardCornersSB,
                         cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY),
                  "classic": (cv2.findChessboardCorners, cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)}
     for used in ("sb", "classic") if method == "auto" else (method,):
         find, flags = detectors[used]
-        ok, c = find(g, (cols, rows), flags=flags)
+        ok, c = find(gray, (cols, rows), flags=flags)
         if ok and c is not None:
-            break
-    else:
+            return c.reshape(-1, 2).astype(np.float64), used
+    return None, None
+
+
+def subpix_window(subpix_win: int | None, used: str) -> int | None:
+    """The cornerSubPix half-window (px) for corners found by ``used`` ("sb" or "classic"): ``subpix_win``; with
+    None, SB corners stay unrefined (None) and classic ones get CLASSIC_SUBPIX_WIN."""
+    if subpix_win is not None:
+        return int(subpix_win)
+    return CLASSIC_SUBPIX_WIN if used == "classic" else None
+
+
+def refine_corners(gray, corners, half_window: int) -> np.ndarray:
+    """``cv2.cornerSubPix`` on ``corners`` (N, 2) px in a (2 * half_window + 1) px square window; (N, 2) float64."""
+    w = int(half_window)
+    c32 = np.asarray(corners, dtype=np.float32).reshape(-1, 1, 2)
+    return cv2.cornerSubPix(gray, c32, (w, w), (-1, -1), _SUBPIX_CRITERIA).reshape(-1, 2).astype(np.float64)
+
+
+def detect_chessboard(image, pattern=(9, 6), method: str = "auto", subpix_win: int | None = 11):
+    """Find a checkerboard's inner corners and refine them; returns (corners (N, 2) float64 px or None, method used).
+
+    :func:`find_chessboard`, then cv2.cornerSubPix in a half-window of ``subpix_win`` px (OpenCV's sample: 11;
+    None: :func:`subpix_window`). The corners keep the detector's order.
+    """
+    g = to_gray(image)
+    corners, used = find_chessboard(g, pattern, method)
+    if corners is None:
         return None, None
-    corners = c.reshape(-1, 2).astype(np.float64)
-    win = subpix_win if subpix_win is not None else (5 if used == "classic" else None)
+    win = subpix_window(subpix_win, used)
     if win is not None:
-        w = clamped_subpix_window(corners, pattern, int(win)) if clamp_window else int(win)  # beyond the paper
-        c32 = corners.astype(np.float32).reshape(-1, 1, 2)
-        corners = cv2.cornerSubPix(g, c32, (w, w), (-1, -1), _SUBPIX_CRITERIA).reshape(-1, 2).astype(np.float64)
-    if first_square is not None:
-        corners, _, _ = canonical_corner_order(g, corners, pattern, first_square)  # beyond the paper
+        corners = refine_corners(g, corners, win)
     return corners, used
 
 
@@ -102,47 +119,58 @@ def list_images(images) -> list[Path]:
     return paths
 
 
-def detect_views(images, pattern=(9, 6), square: float = 0.025, charuco=None, method: str = "auto",
-                 subpix_win: int | None = 11, first_square: str = "black", clamp_window: bool = True,
-                 progress: bool = False):
-    """Detect the board in every image of a folder or list of paths; returns (views, image_size (w, h)).
-
-    The first readable image fixes the size; an unreadable file or one of another size gets a status instead of
-    stopping the run. ``charuco``: a cv2.aruco.CharucoBoard (``pattern``/``square`` ignored). Raises ValueError
-    when no image can be read or the board is found in none.
-    """
-    paths = list_images(images)
-    if charuco is None:
-        obj = board_object_points(pattern, square)
-        cols, rows = parse_pattern(pattern)
-    views, size = [], None
+def read_view_images(paths, progress: bool = False):
+    """Read each calibration image as gray; yields (path, image (H, W) uint8, None), or (path, None, view) with
+    the ViewDetection of a file that cannot be used: "unreadable", or "wrong_size" (the first readable image
+    fixes the size), with the reason."""
+    size = None
     for p in tqdm(paths, desc="board detection", disable=not progress):
         img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) if p.is_file() else None
         if img is None:
-            views.append(ViewDetection(p.name, "unreadable", f"{p} could not be read as an image"))
+            yield p, None, ViewDetection(p.name, "unreadable", f"{p} could not be read as an image")
             continue
         h, w = img.shape[:2]
         if size is None:
             size = (w, h)
         elif (w, h) != size:
-            views.append(ViewDetection(p.name, "wrong_size", f"{p} is {w}x{h}; the first image is {size[0]}x{size[1]}"))
+            why = f"{p} is {w}x{h}; the first image is {size[0]}x{size[1]}"
+            yield p, None, ViewDetection(p.name, "wrong_size", why)
             continue
-        if charuco is not None:  # beyond the paper: a ChArUco board (charuco)
-            c, P, ids = charuco_view(img, charuco)
-            used, what = "charuco", "ChArUco corners (>= 6)"
-        else:
-            c, used = detect_chessboard(img, pattern, method, subpix_win, first_square, clamp_window)
-            P, ids, what = obj.copy(), None, f"{cols}x{rows} checkerboard"
-        if c is None:
-            views.append(ViewDetection(p.name, "no_board", f"no {what} found in {p}"))
-            continue
-        views.append(ViewDetection(p.name, "found", "", c, P, ids, used))
+        yield p, img, None
+
+
+def require_board_found(views, size, paths, what: str) -> None:
+    """ValueError when none of ``paths`` could be read (``size`` None) or the board (``what``, e.g. "9x6
+    checkerboard (inner corners)") was found in none of them."""
     if size is None:
         raise ValueError(f"none of the {len(paths)} image files could be read (first: {paths[0]})")
     if not any(v.status == "found" for v in views):
-        what = "ChArUco board" if charuco is not None else f"{cols}x{rows} checkerboard (inner corners)"
         raise ValueError(f"the {what} was found in none of the {len(paths)} images (e.g. {paths[0]}); "
                          f"check the pattern size: it counts inner corners, not squares")
+
+
+def detect_views(images, pattern=(9, 6), square: float = 0.025, method: str = "auto", subpix_win: int | None = 11,
+                 progress: bool = False):
+    """Detect the checkerboard in every image of a folder or list of paths; returns (views, image_size (w, h)).
+
+    An unreadable file or one of another size gets a status instead of stopping the run
+    (:func:`read_view_images`). Raises ValueError when no image can be read or the board is found in none.
+    """
+    paths = list_images(images)
+    obj = board_object_points(pattern, square)
+    cols, rows = parse_pattern(pattern)
+    views, size = [], None
+    for p, img, skipped in read_view_images(paths, progress):
+        if img is None:
+            views.append(skipped)
+            continue
+        size = size or (img.shape[1], img.shape[0])
+        c, used = detect_chessboard(img, pattern, method, subpix_win)
+        if c is None:
+            views.append(ViewDetection(p.name, "no_board", f"no {cols}x{rows} checkerboard found in {p}"))
+        else:
+            views.append(ViewDetection(p.name, "found", "", c, obj.copy(), None, used))
+    require_board_found(views, size, paths, f"{cols}x{rows} checkerboard (inner corners)")
     return views, size
 
 
@@ -163,6 +191,12 @@ def view_rms(errors) -> float:
     if e.size == 0:
         raise ValueError("view_rms needs at least one error")
     return float(np.sqrt(np.mean(e**2)))
+
+
+def min_views_for(flags: int = 0) -> int:
+    """Fewest views accepted with ``flags``: each view of a plane pins two constraints on the intrinsics
+    (Zhang), so 2 fix fx, fy, cx, cy; 3 keep one to spare, 5 for the 8-coefficient rational model."""
+    return 5 if flags & cv2.CALIB_RATIONAL_MODEL else 3
 
 
 def calibrate_views(object_points, image_points, image_size, flags: int = 0):
@@ -244,16 +278,12 @@ class CalibrationResult:
                       rms=self.rms, extra=extra)
 
 
-def calibrate(views, image_size, flags=(), reject_outliers: bool = True, pattern=None,
-              square=None) -> CalibrationResult:
-    """Calibrate from detected views (status "found", or "used"/"rejected" of an earlier calibration, which
-    are reconsidered); ``flags``: names (:func:`calib_flags`) or an int.
-
-    ``reject_outliers`` (beyond the paper, :mod:`.calibration_options`): drop the worst view while it is an outlier and
-    recalibrate; each dropped view keeps its RMS and the reason.
+def calibrate(views, image_size, flags: int = 0, pattern=None, square=None) -> CalibrationResult:
+    """``cv2.calibrateCamera`` once, from every view with a board: status "found" (or "used"/"rejected" of an
+    earlier calibration, which are reconsidered); ``flags`` an int of cv2.CALIB_* flags. The views come back
+    "used", each with its RMS px; the caller's list is not modified.
     """
-    flags = calib_flags(flags) if not isinstance(flags, (int, np.integer)) else int(flags)
-    views = [ViewDetection(**vars(v)) for v in views]  # never mutate the caller's list
+    views = [ViewDetection(**vars(v)) for v in views]
     active = [v for v in views if v.status in ("found", "used", "rejected") and v.corners is not None]
     for v in active:
         v.status, v.reason, v.rms = "found", "", None
@@ -261,14 +291,9 @@ def calibrate(views, image_size, flags=(), reject_outliers: bool = True, pattern
     if len(active) < need:
         raise ValueError(f"the board was found in {len(active)} of {len(views)} images; calibration with these "
                          f"flags needs at least {need} views ({', '.join(v.name for v in views[:5])}...)")
-    n_found = len(active)
-    while True:
-        res = calibrate_views([v.object_points for v in active], [v.corners for v in active], image_size, flags)
-        for v, e in zip(active, res["per_view_rms"], strict=True):
-            v.rms, v.status = float(e), "used"
-        if not (reject_outliers and reject_outlier_view(views, active, need, n_found)):
-            break
+    res = calibrate_views([v.object_points for v in active], [v.corners for v in active], image_size, flags)
+    for v, e in zip(active, res["per_view_rms"], strict=True):
+        v.rms, v.status = float(e), "used"
     return CalibrationResult(K=res["K"], dist=res["dist"], rms=res["rms"], image_size=tuple(int(x) for x in image_size),
                              views=views, rvecs=res["rvecs"], tvecs=res["tvecs"], flags=flags,
-                             pattern=None if pattern is None else parse_pattern(pattern), square=square,
-                             warnings=calibration_warnings([v.corners for v in active], image_size))
+                             pattern=None if pattern is None else parse_pattern(pattern), square=square)

@@ -1,13 +1,11 @@
 """Every frame's camera pose ``T_cam_marker`` from the checkerboard in view: stage 2 of the pipeline.
 
 The paper "deduce[s] the camera poses by placing a checkerboard marker anywhere in the scene" (Section III-C).
-Per frame: detect the board, solve the planar PnP problem (``cv2.SOLVEPNP_IPPE``, then ``cv2.solvePnPRefineLM``),
-measure the reprojection error and give the frame a status: ``found`` (whole board, RMS within ``max_rms_px``,
-orientation confirmed by the board's colors), ``partial`` (part of a ChArUco board, or an orientation only the
-neighbouring frames settled) or ``rejected`` (no pose, with the reason). Beyond the paper, in their own modules:
-the 180-degree flip of a checkerboard's corner order (:mod:`.board_orientation`), ChArUco boards
-(:mod:`.charuco`), the statuses and their report (:mod:`.marker_status`), the poses against ground truth
-(:mod:`.pose_accuracy`).
+Per frame: detect the board, solve the planar PnP problem (``cv2.SOLVEPNP_IPPE``, then ``cv2.solvePnPRefineLM``)
+on its corners in the detector's order and measure the reprojection error; a frame without a usable board is
+"rejected", with the reason. What the pipeline adds (ChArUco boards, the 180-degree flip of a checkerboard's
+corner order, the statuses "partial" and "rejected" above an RMS, the ``marker_status.json`` report) is in
+:mod:`.checked_markers` and the modules it names; :mod:`.pose_accuracy` scores poses against ground truth.
 """
 
 from __future__ import annotations
@@ -24,20 +22,19 @@ from ..core import io
 from ..core.camera import Camera
 from ..core.geometry import T_from_rvec_tvec, as_camera_matrix, as_dist
 from .board import IMAGE_SUFFIXES, board_object_points
-from .board_orientation import orient_corners, resolve_orientations
-from .charuco import charuco_board_from_marker, charuco_object_points, charuco_view
 from .intrinsics import detect_chessboard, reprojection_errors, view_rms
-from .marker_status import STATUSES, grade_pose, marker_status
 
-__all__ = ["STATUSES", "MarkerPose", "marker_object_points", "board_pose", "estimate_frame_pose", "estimate_poses",
-           "scene_frames", "estimate_scene_poses", "write_marker_poses"]
+__all__ = ["MarkerPose", "marker_object_points", "board_pose", "estimate_frame_pose", "estimate_poses",
+           "scene_frames", "scene_marker", "scene_images", "scene_depth_scales", "estimate_scene_poses",
+           "write_marker_poses"]
 
 
 @dataclass
 class MarkerPose:
-    """One frame's marker pose and its status: ``T_cam_marker`` (4, 4) metres or None, ``rms_px`` of the
-    board's corners, ``n_corners`` of ``n_board``, ``corners`` (N, 2) px in marker-frame order, ``flipped`` (the
-    detector's order turned by 180 degrees), ``orientation`` ("color", "ids", "neighbours", "as detected")."""
+    """One frame's marker pose and its status ("found", "partial", "rejected"): ``T_cam_marker`` (4, 4) metres or
+    None, ``rms_px`` of the board's corners, ``n_corners`` of ``n_board``, ``corners`` (N, 2) px in marker-frame
+    order, ``flipped`` (the detector's order turned by 180 degrees), ``orientation`` ("as detected", "color",
+    "ids", "neighbours")."""
 
     frame_id: int
     status: str
@@ -65,9 +62,10 @@ class MarkerPose:
 
 
 def marker_object_points(marker: io.Marker) -> np.ndarray:
-    """All inner corners of the marker's board in the marker frame, (N, 3) metres, in id / detection order."""
-    if marker.type == "charuco":
-        return charuco_object_points(charuco_board_from_marker(marker))
+    """All inner corners of the marker's checkerboard in the marker frame, (N, 3) metres, in detection order."""
+    if marker.type != "checkerboard":
+        raise ValueError(f"marker_object_points reads a checkerboard; got marker type {marker.type!r} "
+                         f"(a ChArUco board: charuco_object_points(charuco_board_from_marker(marker)))")
     return board_object_points(marker.inner_corners, marker.square)
 
 
@@ -96,52 +94,36 @@ def board_pose(image_points, object_points, K, dist=None) -> tuple[np.ndarray, f
     return T_from_rvec_tvec(rvec.reshape(3), tvec.reshape(3)), view_rms(err)
 
 
-def estimate_frame_pose(image, marker: io.Marker, K, dist=None, frame_id: int = 0, max_rms_px: float = 2.0,
-                        min_corners: int = 6, method: str = "auto") -> MarkerPose:
-    """Detect the board in one image and estimate ``T_cam_marker``; returns a MarkerPose with a status.
-
-    A checkerboard's corner order is checked against the square colors (``marker.extra["first_square"]``,
-    default "black", :func:`orient_corners`); where they cannot decide, :func:`resolve_orientations` settles it
-    from the neighbours.
-    """
-    n_board = len(marker_object_points(marker))
-    if marker.type == "charuco":  # beyond the paper: a ChArUco board (charuco)
-        c, P, ids = charuco_view(image, charuco_board_from_marker(marker))
-    elif marker.type == "checkerboard":
-        c, _ = detect_chessboard(image, marker.inner_corners, method, first_square=None)
-        P, ids = board_object_points(marker.inner_corners, marker.square), None
-    else:
-        raise ValueError(f"marker type must be 'checkerboard' or 'charuco'; got {marker.type!r}")
+def estimate_frame_pose(image, marker: io.Marker, K, dist=None, frame_id: int = 0,
+                        method: str = "auto") -> MarkerPose:
+    """Detect the checkerboard in one image (:func:`detect_chessboard`) and estimate ``T_cam_marker`` from its
+    corners in the detector's order (:func:`board_pose`); a MarkerPose "found", or "rejected" with the reason."""
+    P = marker_object_points(marker)
+    c, _ = detect_chessboard(image, marker.inner_corners, method)
     if c is None:
-        return MarkerPose(frame_id, "rejected", "board not detected", n_board=n_board)
-    if len(c) < min_corners:
-        return MarkerPose(frame_id, "rejected", f"only {len(c)} corners (< {min_corners})", n_corners=len(c),
-                          n_board=n_board)
-    c, flipped, orientation = orient_corners(image, c, marker, ids)  # beyond the paper: the 180-degree flip
+        return MarkerPose(frame_id, "rejected", "board not detected", n_board=len(P))
     try:
         T, rms = board_pose(c, P, K, dist)
     except (ValueError, cv2.error) as e:
-        return MarkerPose(frame_id, "rejected", f"PnP failed: {e}", n_corners=len(c), n_board=n_board, corners=c)
-    mp = MarkerPose(frame_id, "found", "", T, rms, len(c), n_board, c, P, flipped, orientation)
-    return grade_pose(mp, max_rms_px)  # beyond the paper: "rejected" above max_rms_px, "partial" for part of a board
+        return MarkerPose(frame_id, "rejected", f"PnP failed: {e}", n_corners=len(c), n_board=len(P), corners=c)
+    return MarkerPose(frame_id, "found", "", T, rms, len(c), len(P), c, P, False, "as detected")
 
 
 # --------------------------------------------------------------------------- a video
 
 
-def estimate_poses(frames, marker: io.Marker, K, dist=None, max_rms_px: float = 2.0, method: str = "auto",
+def estimate_poses(frames, marker: io.Marker, K, dist=None, method: str = "auto",
                    progress: bool = False) -> dict[int, MarkerPose]:
     """Marker poses for ``frames``, (frame_id, image) in capture order (None: an unreadable file, rejected);
-    frame id -> MarkerPose."""
-    poses = []
+    frame id -> MarkerPose (:func:`estimate_frame_pose`)."""
+    poses = {}
     for fid, img in tqdm(frames, desc="marker poses", disable=not progress):
         if img is None:  # an unreadable file costs its frame, not the video
-            poses.append(MarkerPose(int(fid), "rejected", "image could not be read",
-                                    n_board=len(marker_object_points(marker))))
-            continue
-        poses.append(estimate_frame_pose(img, marker, K, dist, int(fid), max_rms_px, method=method))
-    resolve_orientations(poses, marker)
-    return {p.frame_id: p for p in poses}
+            poses[int(fid)] = MarkerPose(int(fid), "rejected", "image could not be read",
+                                         n_board=len(marker_object_points(marker)))
+        else:
+            poses[int(fid)] = estimate_frame_pose(img, marker, K, dist, int(fid), method)
+    return poses
 
 
 def scene_frames(scene) -> list[tuple[int, Path]]:
@@ -165,31 +147,46 @@ def scene_frames(scene) -> list[tuple[int, Path]]:
     return [(i, files[i]) for i in ids]
 
 
-def estimate_scene_poses(scene, K, dist=None, marker: io.Marker | None = None, max_rms_px: float = 2.0,
-                         method: str = "auto", progress: bool = False) -> dict[int, MarkerPose]:
+def scene_marker(scene) -> io.Marker:
+    """The marker of a scene folder, its marker.json; FileNotFoundError without one."""
+    mp = Path(scene) / "marker.json"
+    if not mp.is_file():
+        raise FileNotFoundError(f"{mp} does not exist; pass marker= (pattern and square size)")
+    return io.read_marker(mp)
+
+
+def scene_images(scene):
+    """A scene's frames in capture order (:func:`scene_frames`), read as gray: yields (frame id, (H, W) uint8 image,
+    or None for a file that cannot be read)."""
+    for fid, path in scene_frames(scene):
+        yield fid, cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+
+
+def scene_depth_scales(scene) -> dict[int, float]:
+    """Frame id -> depth_scale of a scene's scene_camera.json ({} without one), to keep in the poses written."""
+    path = Path(scene) / "scene_camera.json"
+    return {fid: c.depth_scale for fid, c in io.read_scene_camera(path).items()} if path.is_file() else {}
+
+
+def estimate_scene_poses(scene, K, dist=None, marker: io.Marker | None = None, method: str = "auto",
+                         progress: bool = False) -> dict[int, MarkerPose]:
     """Marker poses for every frame of a scene folder (rgb/; marker.json unless ``marker`` is given)."""
-    scene = Path(scene)
-    if marker is None:
-        mp = scene / "marker.json"
-        if not mp.is_file():
-            raise FileNotFoundError(f"{mp} does not exist; pass marker= (pattern and square size)")
-        marker = io.read_marker(mp)
-    frames = ((fid, cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)) for fid, path in scene_frames(scene))
-    return estimate_poses(frames, marker, K, dist, max_rms_px, method, progress)
+    marker = scene_marker(scene) if marker is None else marker
+    return estimate_poses(scene_images(scene), marker, K, dist, method, progress)
 
 
 def write_marker_poses(out_dir, poses: dict[int, MarkerPose], K, dist, scene=None, marker: io.Marker | None = None,
                        overwrite: bool = False, depth_scales: dict[int, float] | None = None) -> Path:
     """Write ``out_dir/scene_camera.json`` (every frame: cam_K / cam_dist, T_cam_marker where it has a pose,
-    its "marker_status") and ``out_dir/marker_status.json``; returns out_dir. With ``scene`` (the source folder,
-    not ``out_dir``) its marker.json is copied and rgb/ depth/ symlinked (``io.link_scene_images``)."""
+    its "marker_status"); returns out_dir. With ``scene`` (the source folder, not ``out_dir``) its marker.json is
+    copied and rgb/ depth/ symlinked (``io.link_scene_images``); ``marker`` is written where out_dir has no
+    marker.json yet."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     K, d, scales = as_camera_matrix(K), as_dist(dist), depth_scales or {}
     cams = {fid: Camera(K=K, depth_scale=float(scales.get(fid, 1.0)), dist=d, extra={"marker_status": p.status},
                         T_cam_marker=p.T_cam_marker if p.has_pose else None) for fid, p in sorted(poses.items())}
     io.write_scene_camera(out / "scene_camera.json", cams, overwrite=overwrite)
-    io.write_json(out / "marker_status.json", marker_status(poses), overwrite=overwrite)  # beyond the paper: a report
     if scene is not None and Path(scene).resolve() != out.resolve():
         src_marker = Path(scene) / "marker.json"
         if src_marker.is_file():
