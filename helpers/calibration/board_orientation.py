@@ -64,9 +64,10 @@ def canonical_corner_order(image, corners, pattern, first_square: str = "black",
 
 
 def orient_corners(image, corners, marker, ids=None):
-    """A frame's corners (N, 2) in the canonical order: (corners, flipped, orientation) for ``estimate_frame_pose``;
-    ``orientation`` is "ids" (a ChArUco board, ``ids`` given: never ambiguous), "color" (the squares' colors settled
-    it, ``marker.extra["first_square"]``, default "black") or "as detected" (left to :func:`resolve_orientations`).
+    """A frame's corners (N, 2) in the canonical order: (corners, flipped, orientation) for
+    ``estimate_frame_pose_checked``; ``orientation`` is "ids" (a ChArUco board, ``ids`` given: never ambiguous),
+    "color" (the squares' colors settled it, ``marker.extra["first_square"]``, default "black") or "as detected"
+    (left to :func:`resolve_orientations`).
     """
     if ids is not None:
         return corners, False, "ids"

@@ -19,8 +19,9 @@ import numpy as np
 from .board import parse_pattern, to_gray
 from .intrinsics import find_chessboard, refine_corners, subpix_window
 
-__all__ = ["CALIB_FLAG_NAMES", "calib_flags", "clamped_subpix_window", "detect_chessboard_clamped", "OUTLIER_FACTOR",
-           "OUTLIER_MIN_PX", "MAX_REJECTED_FRACTION", "reject_outlier_view"]
+__all__ = ["CALIB_FLAG_NAMES", "calib_flags", "SUBPIX_SPACING_FRACTION", "MIN_SUBPIX_WIN", "clamped_subpix_window",
+           "detect_chessboard_clamped", "OUTLIER_FACTOR", "OUTLIER_MIN_PX", "MAX_REJECTED_FRACTION",
+           "reject_outlier_view"]
 
 #: The calibration flags accepted by name (cv2.calibrateCamera's ``flags``).
 CALIB_FLAG_NAMES = ("CALIB_FIX_ASPECT_RATIO", "CALIB_ZERO_TANGENT_DIST", "CALIB_RATIONAL_MODEL",
@@ -28,6 +29,9 @@ CALIB_FLAG_NAMES = ("CALIB_FIX_ASPECT_RATIO", "CALIB_ZERO_TANGENT_DIST", "CALIB_
 #: A view is an outlier above OUTLIER_FACTOR x the median view RMS and OUTLIER_MIN_PX; at most
 #: MAX_REJECTED_FRACTION of the views are dropped.
 OUTLIER_FACTOR, OUTLIER_MIN_PX, MAX_REJECTED_FRACTION = 3.0, 0.5, 0.3
+#: The clamped cornerSubPix half-window: at most SUBPIX_SPACING_FRACTION x the corner spacing, at least
+#: MIN_SUBPIX_WIN px.
+SUBPIX_SPACING_FRACTION, MIN_SUBPIX_WIN = 0.35, 2
 
 
 def calib_flags(names=()) -> int:
@@ -41,12 +45,13 @@ def calib_flags(names=()) -> int:
 
 
 def clamped_subpix_window(corners: np.ndarray, pattern, subpix_win: int) -> int:
-    """The half-window (px) for ``cv2.cornerSubPix`` on ``corners`` (N, 2): ``subpix_win``, at most 0.35 x the
-    smallest corner spacing (the window must not reach the neighbouring corners), at least 2."""
+    """The half-window (px) for ``cv2.cornerSubPix`` on ``corners`` (N, 2): ``subpix_win``, at most
+    SUBPIX_SPACING_FRACTION x the smallest corner spacing (the window must not reach the neighbouring corners), at
+    least MIN_SUBPIX_WIN."""
     cols, rows = parse_pattern(pattern)
     c = corners.reshape(rows, cols, 2)
     d = min(np.linalg.norm(np.diff(c, axis=1), axis=2).min(), np.linalg.norm(np.diff(c, axis=0), axis=2).min())
-    return int(max(2, min(subpix_win, math.floor(0.35 * d))))
+    return int(max(MIN_SUBPIX_WIN, min(subpix_win, math.floor(SUBPIX_SPACING_FRACTION * d))))
 
 
 def detect_chessboard_clamped(image, pattern=(9, 6), method: str = "auto", subpix_win: int | None = 11):

@@ -1,14 +1,17 @@
 """Corner coverage of a calibration: are the image borders, where lens distortion is strongest, measured?
 
 Where no view put a corner, the distortion polynomial is extrapolated, not fitted. Beyond the paper:
-:func:`helpers.calibration.calibrate` warns (:func:`calibration_warnings`) of too few views or a bare border.
+:func:`helpers.calibration.calibrate_checked` warns (:func:`calibration_warnings`) of too few views or a bare border.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["coverage_map", "coverage_report", "calibration_warnings"]
+__all__ = ["MIN_GOOD_VIEWS", "MIN_BORDER_FRACTION", "coverage_map", "coverage_report", "calibration_warnings"]
+
+#: A calibration warns below MIN_GOOD_VIEWS views, or with corners in under MIN_BORDER_FRACTION of the border cells.
+MIN_GOOD_VIEWS, MIN_BORDER_FRACTION = 10, 0.5
 
 
 def coverage_map(corner_sets, image_size, cells=(8, 6)) -> np.ndarray:
@@ -34,13 +37,13 @@ def coverage_report(counts) -> dict:
 
 
 def calibration_warnings(corner_sets, image_size) -> list[str]:
-    """Warnings on the views a calibration used (list of (N_i, 2) px): fewer than 10, or corners in fewer than half
-    of the image's border cells."""
+    """Warnings on the views a calibration used (list of (N_i, 2) px): fewer than MIN_GOOD_VIEWS, or corners in
+    under MIN_BORDER_FRACTION of the image's border cells."""
     warnings = []
-    if len(corner_sets) < 10:
+    if len(corner_sets) < MIN_GOOD_VIEWS:
         warnings.append(f"only {len(corner_sets)} views; 10-20 well spread views give a steadier calibration")
     cov = coverage_report(coverage_map(corner_sets, image_size))
-    if cov["border_fraction"] < 0.5:
+    if cov["border_fraction"] < MIN_BORDER_FRACTION:
         warnings.append(f"corners cover only {100 * cov['border_fraction']:.0f} % of the image border cells: "
                         f"distortion near the edges is extrapolated")
     return warnings

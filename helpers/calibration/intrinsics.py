@@ -21,9 +21,9 @@ from ..core.camera import Camera
 from ..core.geometry import as_camera_matrix, as_dist
 from .board import IMAGE_SUFFIXES, board_object_points, parse_pattern, to_gray
 
-__all__ = ["ViewDetection", "CalibrationResult", "find_chessboard", "subpix_window", "refine_corners",
-           "detect_chessboard", "list_images", "read_view_images", "require_board_found", "detect_views",
-           "reprojection_errors", "view_rms", "min_views_for", "calibrate_views", "calibrate"]
+__all__ = ["ViewDetection", "CalibrationResult", "CLASSIC_SUBPIX_WIN", "find_chessboard", "subpix_window",
+           "refine_corners", "detect_chessboard", "list_images", "read_view_images", "require_board_found",
+           "detect_views", "reprojection_errors", "view_rms", "min_views_for", "calibrate_views", "calibrate"]
 
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 #: cornerSubPix half-window (px) for the classic detector's corners when none is given: they are pixel-level.
@@ -228,7 +228,8 @@ def calibrate_views(object_points, image_points, image_size, flags: int = 0):
 @dataclass
 class CalibrationResult:
     """A calibration and its report: ``K`` (3, 3) px, ``dist``, ``rms`` px over the used views, ``image_size``
-    (w, h), ``views`` (every image's ViewDetection), ``rvecs``/``tvecs`` (V, 3) of the used views, ``warnings``."""
+    (w, h), ``views`` (every image's ViewDetection), ``rvecs``/``tvecs`` (V, 3) of the used views, ``warnings``
+    (:func:`helpers.calibration.calibrate_checked`'s)."""
 
     K: np.ndarray
     dist: np.ndarray
