@@ -51,6 +51,23 @@ def test_writes_refuse_to_overwrite(tmp_path):
     assert not list(tmp_path.glob(".*tmp"))  # no temporary files left behind
 
 
+def test_atomic_text_stream_appears_whole_or_not_at_all(tmp_path):
+    p = tmp_path / "big.json"
+    with io.atomic_text_stream(p) as f:
+        f.write("{")
+        assert not p.exists()  # nothing at the path until the block ends
+        f.write("}\n")
+    assert p.read_text() == "{}\n"
+    with pytest.raises(FileExistsError, match="overwrite=True"):
+        with io.atomic_text_stream(p):
+            pass
+    with pytest.raises(RuntimeError, match="half-way"):
+        with io.atomic_text_stream(p, overwrite=True) as f:
+            f.write("[")
+            raise RuntimeError("an error half-way")
+    assert p.read_text() == "{}\n" and not list(tmp_path.glob(".*tmp"))
+
+
 def test_scene_gt_and_info_round_trip(tmp_path):
     gt = {5: [io.GTInstance(1, _T(3)), io.GTInstance(2, _T(4))]}
     io.write_scene_gt(tmp_path / "gt.json", gt)

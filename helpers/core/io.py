@@ -8,8 +8,10 @@ contiguous). Writes are atomic and refuse to replace an existing file unless ``o
 
 from __future__ import annotations
 
+import os
 import warnings
 import xml.etree.ElementTree as ET
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,7 +32,8 @@ __all__ = ["Camera", "GTInstance", "Keypoints", "Clicks", "Marker", "BopScene", 
            "write_scene_gt", "read_scene_gt_info", "write_scene_gt_info", "read_scene_kpts", "write_scene_kpts",
            "read_keypoints", "write_keypoints", "read_pp", "write_pp", "read_clicks", "write_clicks", "read_intrinsics",
            "write_intrinsics", "read_marker", "write_marker", "read_models_info", "read_mesh", "read_image",
-           "write_image", "read_depth", "write_depth", "link_scene_images"]
+           "write_image", "read_depth", "write_depth", "link_scene_images",
+           "atomic_text_stream"]
 
 
 def _bop_pose(d: dict, r_key: str, t_key: str, path: Path, where: str, fixed: list) -> np.ndarray:
@@ -537,3 +540,21 @@ def link_scene_images(src, dst) -> list[Path]:
             link.symlink_to(target.resolve(), target_is_directory=True)
             made.append(link)
     return made
+
+
+@contextmanager
+def atomic_text_stream(path, overwrite: bool = False):
+    """``with atomic_text_stream(path) as f:`` a text file written piece by piece (memory flat in its size) to a hidden
+    temporary file beside ``path``, renamed onto ``path`` when the block ends; an error deletes it instead, leaving
+    ``path`` as it was. Refuses an existing ``path`` unless ``overwrite``."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            yield f
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
