@@ -3,7 +3,7 @@
     python bench/composite.py [--n 1000] [--repeats 3]
 
 Measures, at 256x256 and at 640x480:
-  * fast: ``Compositor`` (object region only, uint8, OpenCV) with backgrounds already in its pool;
+  * fast: ``EffectsCompositor`` (object region only, uint8, OpenCV) with backgrounds already in its pool;
   * naive: the same draws done the obvious way (warp to the full frame, float32 blend and jitter, NumPy noise);
   * stream: fast, with backgrounds decoded from scikit-image's photos on the fly (one new photo every 4 images);
   * write: ``write_composite_scene`` to a temporary folder (PNG encoding included);
@@ -61,7 +61,7 @@ def load_cutouts():
     return synthetic_cutouts(), "synthetic object"
 
 
-def naive_composite(comp: C.Compositor, i: int) -> np.ndarray:
+def naive_composite(comp: C.EffectsCompositor, i: int) -> np.ndarray:
     """The same random draws as ``comp(i)``, done naively: full-frame warps and float32 arithmetic."""
     cfg = comp.config
     W, H = cfg.size
@@ -120,8 +120,8 @@ def traced_write(cutouts, size, n: int) -> tuple[float, float]:
     try:
         gc.collect()
         tracemalloc.start()
-        comp = C.Compositor(cutouts, C.BackgroundPool(C.skimage_backgrounds(size, seed=0)), C.DRConfig(size=size),
-                            seed=0)
+        comp = C.EffectsCompositor(cutouts, C.BackgroundPool(C.skimage_backgrounds(size, seed=0)),
+                                   C.EffectsConfig(size=size), seed=0)
         C.write_composite_scene(os.path.join(out, "dr"), comp, n)
         del comp
         gc.collect()
@@ -144,17 +144,18 @@ def main(argv=None) -> int:
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     print(f"{'size':>9} {'fast':>11} {'naive':>11} {'ratio':>6} {'stream':>11} {'write':>9}")
     for size, n in (((256, 256), a.n), ((640, 480), max(50, a.n // 3))):
-        cfg = C.DRConfig(size=size)
-        fast = rate(C.Compositor(cutouts, pool_of(size), cfg, seed=1), n, a.repeats)
-        naive = rate(lambda i, c=C.Compositor(cutouts, pool_of(size), cfg, seed=1): naive_composite(c, i),
+        cfg = C.EffectsConfig(size=size)
+        fast = rate(C.EffectsCompositor(cutouts, pool_of(size), cfg, seed=1), n, a.repeats)
+        naive = rate(lambda i, c=C.EffectsCompositor(cutouts, pool_of(size), cfg, seed=1): naive_composite(c, i),
                      max(20, n // 4), a.repeats)
-        stream_comp = C.Compositor(cutouts, C.BackgroundPool(C.skimage_backgrounds(size, seed=2)), cfg, seed=1)
+        stream_comp = C.EffectsCompositor(cutouts, C.BackgroundPool(C.skimage_backgrounds(size, seed=2)), cfg, seed=1)
         stream = rate(stream_comp, n, 1)
         tmp = tempfile.mkdtemp(prefix="bench_composite_")
         try:
             nw = max(20, n // 10)
             c0, t0 = time.process_time(), time.perf_counter()
-            C.write_composite_scene(os.path.join(tmp, "dr"), C.Compositor(cutouts, pool_of(size), cfg, seed=1), nw)
+            comp = C.EffectsCompositor(cutouts, pool_of(size), cfg, seed=1)
+            C.write_composite_scene(os.path.join(tmp, "dr"), comp, nw)
             write = (nw / (time.process_time() - c0), nw / (time.perf_counter() - t0))
         finally:
             shutil.rmtree(tmp)
@@ -162,7 +163,7 @@ def main(argv=None) -> int:
         print(f"{size[0]:>4}x{size[1]:<4} {f2(*fast)} {f2(*naive)} {fast[0] / naive[0]:5.1f}x {f2(*stream)} "
               f"{f2(*write)}")
     # label exactness: each composite's keypoints against where cv2.warpAffine moves a spot drawn at the source
-    comp = C.Compositor(cutouts, pool_of((640, 480)), C.DRConfig(size=(640, 480)), seed=3)
+    comp = C.EffectsCompositor(cutouts, pool_of((640, 480)), C.EffectsConfig(size=(640, 480)), seed=3)
     errs = []
     for i in range(50):
         c = comp(i)

@@ -1,5 +1,5 @@
 """Tests of helpers.compositing: exact labels (dots under the keypoints), tight boxes, determinism, flat memory,
-backgrounds, the CLI, and bad input."""
+backgrounds, the scene writer, the CLI, and bad input."""
 
 import json
 import shutil
@@ -105,10 +105,9 @@ def flat_background(color=(30, 30, 30), size=(256, 256)):
 
 
 def plain_config(**kw):
-    """No color change, occluder, blur or noise: only geometry, so dot colors stay known."""
+    """The paper's randomization without color change: only geometry, so dot colors stay known."""
     none = C.ColorJitter(0.0, (1, 1), (1, 1), (1, 1))
-    base = dict(size=(256, 256), size_range=(0.5, 0.9), obj_jitter=none, bg_jitter=none, p_occluder=0.0,
-                p_edge_blend=0.0, p_blur=0.0, p_noise=0.0)
+    base = dict(size=(256, 256), size_range=(0.5, 0.9), obj_jitter=none, bg_jitter=none)
     base.update(kw)
     return C.DRConfig(**base)
 
@@ -217,6 +216,15 @@ def test_keypoints_land_on_their_dots(cutouts, flip):
     assert errs.max() < 0.5, f"max keypoint-to-dot error {errs.max():.3f} px"
 
 
+def test_the_papers_paste_is_hard_and_hides_nothing(cutouts):
+    """The paper's compositor changes no pixel outside the pasted mask and leaves every pasted pixel visible."""
+    comp = C.Compositor(cutouts, flat_background(), plain_config(), seed=1)
+    for i in range(6):
+        c = comp(i)
+        assert (c.rgb[~c.mask] == 30).all()
+        assert np.array_equal(c.mask, c.mask_visib) and c.mask.any()
+
+
 def test_cv_warp_and_keypoints_share_the_matrix(cutouts):
     """The affine in the record maps source-frame pixels: warping the whole source frame puts dots there too."""
     comp = C.Compositor(cutouts, flat_background(), plain_config(), seed=2)
@@ -229,8 +237,8 @@ def test_cv_warp_and_keypoints_share_the_matrix(cutouts):
 
 
 def test_boxes_masks_and_visibility_agree(tmp_path, cutouts):
-    cfg = C.DRConfig(size=(200, 160), p_occluder=1.0, max_occluders=2, min_visible=0.3)
-    comp = C.Compositor(cutouts, C.procedural_backgrounds((200, 160), seed=1), cfg, seed=4)
+    cfg = C.EffectsConfig(size=(200, 160), p_occluder=1.0, max_occluders=2, min_visible=0.3)
+    comp = C.EffectsCompositor(cutouts, C.procedural_backgrounds((200, 160), seed=1), cfg, seed=4)
     stats = C.write_composite_scene(tmp_path / "dr", comp, 16)
     assert stats["composites"] == 16
     sc = io.BopScene(tmp_path / "dr")
@@ -268,8 +276,8 @@ def test_boxes_masks_and_visibility_agree(tmp_path, cutouts):
 
 def test_deterministic_for_a_seed_and_independent_of_n(tmp_path, cutouts):
     def run(seed, n):
-        comp = C.Compositor(cutouts, C.procedural_backgrounds((128, 96), seed=seed), C.DRConfig(size=(128, 96)),
-                            seed=seed)
+        comp = C.EffectsCompositor(cutouts, C.procedural_backgrounds((128, 96), seed=seed),
+                                   C.EffectsConfig(size=(128, 96)), seed=seed)
         return [comp(i) for i in range(n)]
 
     a, b, d = run(3, 6), run(3, 9), run(4, 6)
@@ -283,7 +291,7 @@ def test_memory_flat_in_n(tmp_path, cutouts):
     def traced(n):
         out = tmp_path / f"m{n}"
         # a fixed background, so the figures measure the writer (labels, images) and not which photo was largest
-        comp = C.Compositor(cutouts, flat_background(size=(64, 64)), C.DRConfig(size=(64, 64)), seed=0)
+        comp = C.EffectsCompositor(cutouts, flat_background(size=(64, 64)), C.EffectsConfig(size=(64, 64)), seed=0)
         tracemalloc.start()
         C.write_composite_scene(out, comp, n)
         cur, peak = tracemalloc.get_traced_memory()
@@ -302,7 +310,7 @@ def test_memory_flat_in_n(tmp_path, cutouts):
 
 
 def test_cutouts_hull_sources_and_crop(tmp_path, scene):
-    co = C.load_cutout(scene, 2)
+    co = C.load_silhouette_cutout(scene, 2)
     assert co.source["hull_from"] == "mask" and co.alpha.dtype == np.uint8
     sc = io.BopScene(scene)
     full = sc.mask(2)
@@ -310,12 +318,17 @@ def test_cutouts_hull_sources_and_crop(tmp_path, scene):
     h, w = co.alpha.shape
     assert np.array_equal(co.rgb, sc.rgb(2)[y0:y0 + h, x0:x0 + w])
     assert np.array_equal(co.alpha > 0, C.silhouette_hull(full)[y0:y0 + h, x0:x0 + w])
-    ex = C.load_cutout(scene, 2, mask="visib")
+    ex = C.load_silhouette_cutout(scene, 2, mask="visib")
     assert np.array_equal(ex.alpha > 0, full[y0:y0 + h, x0:x0 + w])
     hs = make_dotted_scene(tmp_path / "h", n=1, hull_files=True)
-    assert C.load_cutout(hs, 0).source["hull_from"] == "mask_hull"
+    paper, full = C.load_cutout(hs, 0), C.load_silhouette_cutout(hs, 0)
+    assert paper.source["hull_from"] == full.source["hull_from"] == "mask_hull"
+    assert np.array_equal(paper.alpha, full.alpha) and np.array_equal(paper.rgb, full.rgb)
+    assert paper.visib is None and full.visib is not None  # the paper's cut reads no silhouette
+    with pytest.raises(FileNotFoundError, match="no mask_hull"):  # the paper's hull needs mask_hull/ or vertices
+        C.load_cutout(scene, 2)
     with pytest.raises(ValueError, match="'hull' or 'visib'"):
-        C.load_cutout(scene, 2, mask="box")
+        C.load_silhouette_cutout(scene, 2, mask="box")
 
 
 def test_cutout_from_projected_vertices(tmp_path):
@@ -340,9 +353,9 @@ def test_empty_and_missing_masks_are_counted_or_raise(tmp_path):
     (root / "mask" / "000004_000000.png").unlink()
     (root / "mask_visib" / "000004_000000.png").unlink()
     with pytest.raises(ValueError, match="frame 2 has an empty"):
-        C.load_cutout(root, 2)
+        C.load_silhouette_cutout(root, 2)
     with pytest.raises(FileNotFoundError, match="frame 4"):
-        C.load_cutout(root, 4)
+        C.load_silhouette_cutout(root, 4)
     st = Counter()
     cos = C.cutouts_from_scenes([root], stats=st)
     assert len(cos) == 2 and st["empty_mask"] == 1 and st["missing_mask"] == 1
@@ -404,10 +417,16 @@ def test_config_and_compositor_bad_input(cutouts):
         C.Compositor(cutouts, flat_background(), C.DRConfig(flip_perm=(0, 1)))
     with pytest.raises(ValueError, match="empty"):
         C.Compositor([], flat_background())
-    comp = C.Compositor(cutouts, flat_background(), plain_config())
+    with pytest.raises(ValueError, match="EffectsConfig"):
+        C.EffectsCompositor(cutouts, flat_background(), C.DRConfig())
+    comp = C.EffectsCompositor(cutouts, flat_background(), C.EffectsConfig(size=(256, 256)))
     comp(3)
     with pytest.raises(ValueError, match="in order"):
         comp(1)
+    one = C.Compositor(cutouts, [("one", np.zeros((300, 300, 3), np.uint8))], plain_config())
+    one(0)
+    with pytest.raises(ValueError, match="stream ended"):
+        one(1)
 
 
 def test_skimage_and_procedural_backgrounds():
@@ -435,6 +454,24 @@ def test_existing_output_is_not_overwritten(tmp_path, cutouts):
     C.write_composite_scene(out, comp(), 3, overwrite=True)
     assert io.BopScene(out).frame_ids == [0, 1, 2]
     assert not list(out.glob(".*.tmp"))
+
+
+def test_a_cutout_without_camera_matrix_is_refused_before_writing(tmp_path, cutouts):
+    out = tmp_path / "k"
+
+    def comp(cos):
+        return C.Compositor(cos, flat_background(size=(64, 64)), plain_config(size=(64, 64)))
+
+    C.write_composite_scene(out, comp(cutouts), 2)
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    no_k = [cutouts[0], C.CutOut(**{**vars(cutouts[1]), "K": None})]
+    with pytest.raises(ValueError, match=r"cut-out 1 \(.*frame.*\) has no camera matrix K"):
+        C.write_composite_scene(out, comp(no_k), 3, overwrite=True)
+    after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before  # the scene already there is untouched
+    with pytest.raises(ValueError, match="no camera matrix"):
+        C.write_composite_scene(tmp_path / "fresh", comp(no_k), 1)
+    assert not (tmp_path / "fresh").exists()
 
 
 # --------------------------------------------------------------------------- CLI
@@ -468,8 +505,8 @@ def test_twin_scene_composites(tmp_path):
     assert len(cos) >= 4 and all(c.source["hull_from"] in ("mask_hull", "mask") for c in cos)
     hull_cost = [C.hull_background_fraction(c.alpha, c.visib) for c in cos]
     assert all(0 <= f < 0.9 for f in hull_cost)
-    C.write_composite_scene(tmp_path / "tw", C.Compositor(cos, C.skimage_backgrounds((320, 240)),
-                                                          C.DRConfig(size=(320, 240))), 6)
+    C.write_composite_scene(tmp_path / "tw", C.EffectsCompositor(cos, C.skimage_backgrounds((320, 240)),
+                                                                 C.EffectsConfig(size=(320, 240))), 6)
     sc = io.BopScene(tmp_path / "tw")
     for fid in sc.frame_ids:
         kp = sc.kpts[fid][0]["keypoints"]

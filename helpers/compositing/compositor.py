@@ -4,7 +4,7 @@ intensities", with the labels carried along exactly.
 One 2x3 similarity (:func:`paste_affine`) drives both ``cv2.warpAffine`` and :func:`transform_keypoints`, pixel
 centres at integers in both. A pasted pixel is one where the warped alpha is at least 50 %, in image and mask
 alike; boxes are ``[x, y, w, h]`` over a mask's pixels. Integer draws are ``int(rng.uniform(0, n))``, one double
-each like every real draw, so a seed gives the composites the shipped networks saw.
+each like every real draw, so a seed gives the composites the shipped networks saw (with :mod:`.effects`).
 """
 
 from __future__ import annotations
@@ -18,9 +18,7 @@ import cv2
 import numpy as np
 
 from ..core.masks import mask_bbox
-from .background_sources import BackgroundPool
 from .cutouts import CutOut
-from .effects import draw_occluders, feathered_paste, noise_tile, sensor_effects
 
 __all__ = ["paste_affine", "transform_keypoints", "ColorJitter", "color_matrix", "apply_color", "DRConfig",
            "Composite", "Compositor"]
@@ -104,13 +102,13 @@ def apply_color(img: np.ndarray, M) -> np.ndarray:
 
 @dataclass(frozen=True)
 class DRConfig:
-    """Parameters of the randomization (sizes in px; probabilities in [0, 1]).
+    """Parameters of the paper's randomization (sizes in px; probabilities in [0, 1]).
 
     ``size`` (W, H) of the output. ``scale_mode`` "canvas": the object's longer side becomes ``size_range``
     times the canvas's shorter side; "source": scaled by ``scale_range``. A cut-out whose rotated box would not
     fit the canvas is scaled down to fit. At most ``max_outside`` of the rotated box may leave the canvas.
     ``flip_perm``: keypoint permutation of a mirror image; no flips without it (a mirrored object is not the
-    object unless its keypoints map onto each other). Occluders and effects: :mod:`.effects`.
+    object unless its keypoints map onto each other). ``obj_jitter`` / ``bg_jitter``: the color intensities.
     """
 
     size: tuple[int, int] = (640, 480)
@@ -124,17 +122,6 @@ class DRConfig:
     obj_jitter: ColorJitter = ColorJitter()
     bg_jitter: ColorJitter = ColorJitter(hue_deg=40.0, saturation=(0.4, 1.5), brightness=(0.5, 1.4),
                                          contrast=(0.5, 1.4))
-    p_occluder: float = 0.4
-    max_occluders: int = 2
-    occluder_size: tuple[float, float] = (0.15, 0.4)
-    p_occluder_cutout: float = 0.5
-    min_visible: float = 0.4
-    p_edge_blend: float = 0.5
-    edge_sigma: tuple[float, float] = (0.5, 1.5)
-    p_blur: float = 0.3
-    blur_sigma: tuple[float, float] = (0.5, 1.5)
-    p_noise: float = 0.5
-    noise_sigma: tuple[float, float] = (2.0, 8.0)
 
     def __post_init__(self):
         if len(self.size) != 2 or min(int(s) for s in self.size) < 16:
@@ -152,7 +139,7 @@ class DRConfig:
 @dataclass
 class Composite:
     """One composite image with exact labels: ``rgb`` (H, W, 3) uint8; ``keypoints`` (K, 3) u, v, visible in
-    composite pixels; ``mask`` / ``mask_visib`` (H, W) bool the pasted object before and after occluders;
+    composite pixels; ``mask`` / ``mask_visib`` (H, W) bool the pasted object and the part of it left visible;
     ``affine`` (2, 3) source-frame pixels -> composite pixels; ``bbox_obj`` the box of the whole transformed
     object (it may reach past the border); ``record`` the drawn parameters (JSON-able).
     """
@@ -179,9 +166,10 @@ class Composite:
 
 
 class Compositor:
-    """Composites ``comp(i)`` for i = 0, 1, 2, ... (in order): composite ``i`` draws from
-    ``np.random.default_rng([seed, i])``. ``backgrounds`` is a BackgroundPool or a stream of (name, image);
-    ``stats`` counts adjusted draws (``scale_clamped``, ``empty_paste_redrawn``).
+    """The paper's composites ``comp(i)`` for i = 0, 1, 2, ... (in order): composite ``i`` draws from
+    ``np.random.default_rng([seed, i])`` and is pasted on the next image of ``backgrounds``, a stream of (name,
+    RGB uint8 image covering ``config.size``) such as :func:`.backgrounds.folder_backgrounds`. ``stats`` counts
+    adjusted draws (``scale_clamped``, ``empty_paste_redrawn``).
     """
 
     def __init__(self, cutouts: Sequence[CutOut], backgrounds, config: DRConfig = DRConfig(), seed: int = 0,
@@ -189,7 +177,7 @@ class Compositor:
         if not cutouts:
             raise ValueError("cutouts is empty: nothing to paste")
         self.cutouts = list(cutouts)
-        self.pool = backgrounds if isinstance(backgrounds, BackgroundPool) else BackgroundPool(backgrounds)
+        self.backgrounds = iter(backgrounds)
         self.config = config
         self.seed = int(seed)
         self.stats = Counter() if stats is None else stats
@@ -197,7 +185,6 @@ class Compositor:
             perm, nk = np.asarray(config.flip_perm, dtype=int), {len(c.keypoints) for c in self.cutouts}
             if nk != {len(perm)} or sorted(perm.tolist()) != list(range(len(perm))):
                 raise ValueError(f"flip_perm must be a permutation of the {sorted(nk)} keypoints; got {perm.tolist()}")
-        self.noise = noise_tile(self.seed, config.size)
         # RGBA copies: one warp moves color and alpha together
         self._rgba = [np.ascontiguousarray(np.dstack([c.rgb, c.alpha])) for c in self.cutouts]
 
@@ -255,49 +242,52 @@ class Compositor:
         rgb = cv2.cvtColor(wa, cv2.COLOR_RGBA2RGB)  # (cv2.transform of 4 channels is several times slower)
         return (x0, y0, x1, y1), (rgb if M is None else apply_color(rgb, M)), m
 
-    def __call__(self, i: int) -> Composite:
-        """Composite ``i``: background, paste, occluders, effects and labels."""
-        cfg = self.config
-        W, H = (int(s) for s in cfg.size)
-        rng = np.random.default_rng([self.seed, int(i)])
-        # background: a random crop of a pooled photo, color-jittered, flipped at random
-        bg_name, bg = self.pool.draw(int(i), rng)
+    def background(self, name: str, bg: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+        """The canvas (H, W, 3) uint8 cut from background ``bg`` (at least ``config.size``): a random crop,
+        color-jittered, flipped left-right at random; and its record."""
+        W, H = (int(s) for s in self.config.size)
         oy, ox = int(rng.uniform(0, bg.shape[0] - H + 1)), int(rng.uniform(0, bg.shape[1] - W + 1))
-        bg_jitter = cfg.bg_jitter.sample(rng)
+        bg_jitter = self.config.bg_jitter.sample(rng)
         canvas = apply_color(bg[oy:oy + H, ox:ox + W], color_matrix(**bg_jitter))
-        bg_flip = bool(rng.random() < 0.5)
-        if bg_flip:
+        flip = bool(rng.random() < 0.5)
+        if flip:
             canvas = cv2.flip(canvas, 1)
-        # the object: a random cut-out, color-jittered, pasted by a random similarity
-        k = int(rng.uniform(0, len(self.cutouts)))
-        co = self.cutouts[k]
-        edge = rng.random() < cfg.p_edge_blend
-        obj_jitter = cfg.obj_jitter.sample(rng)
-        for _ in range(8):  # a paste that leaves no pixel (a sliver of a cut-out) is drawn again, never labelled
+        return canvas, {"background": name, "background_crop": [ox, oy], "background_flip": flip,
+                        "bg_jitter": bg_jitter}
+
+    def draw_paste(self, k: int, rng: np.random.Generator, M, pad: int = 0):
+        """A random paste of cut-out ``k`` (:meth:`draw_affine`) warped with color matrix ``M`` (:meth:`warp`,
+        ``pad`` px around its region), drawn again while it leaves no pixel on the canvas (a sliver of a cut-out
+        is never labelled). Returns (A, record, roi (x0, y0, x1, y1), rgb (h, w, 3) uint8, mask (h, w) uint8 0/255).
+        """
+        for _ in range(8):
             A, rec = self.draw_affine(k, rng)
-            got = self.warp(k, A, 4 if edge else 0, color_matrix(**obj_jitter))
+            got = self.warp(k, A, pad, M)
             if got is not None and cv2.countNonZero(got[2]) > 0:
-                break
+                return (A, rec, *got)
             self.stats["empty_paste_redrawn"] += 1
-        else:
-            raise ValueError(f"cut-out {k} ({co.source}) leaves no pixel on a {W}x{H} canvas in 8 draws")
-        roi, rgb, m = got
+        W, H = (int(s) for s in self.config.size)
+        raise ValueError(f"cut-out {k} ({self.cutouts[k].source}) leaves no pixel on a {W}x{H} canvas in 8 draws")
+
+    def labelled(self, i: int, canvas: np.ndarray, k: int, A: np.ndarray, rec: dict, roi, m: np.ndarray,
+                 seen: np.ndarray | None = None) -> Composite:
+        """Composite ``i``: ``canvas`` (H, W, 3) uint8 with cut-out ``k`` pasted by ``A`` (crop pixels -> canvas)
+        in ``roi`` = (x0, y0, x1, y1) through ``m`` (y1-y0, x1-x0) uint8 0/255, and its labels. ``seen`` (same
+        shape) bool: the pasted pixels left visible (default: all of them). ``rec`` gets the paste's labels."""
+        co = self.cutouts[k]
         x0, y0, x1, y1 = roi
-        edge_sigma = rng.uniform(*cfg.edge_sigma) if edge else 0.0
-        feathered_paste(canvas[y0:y1, x0:x1], rgb, m, edge_sigma)  # sigma 0: the paper's hard paste
-        occ, occ_rec = draw_occluders(self, canvas, roi, m, k, rec["scale"], rng)
-        canvas, blur_sigma, noise_sigma = sensor_effects(canvas, cfg, self.noise, rng)  # they move no label
-        # labels: the paste's affine from source-frame pixels (crop pixels = frame pixels - origin)
+        seen = m > 0 if seen is None else seen
+        # the paste's affine from source-frame pixels (crop pixels = frame pixels - origin)
         A_frame = A.copy()
         A_frame[:, 2] -= A[:, :2] @ co.origin
         kp = transform_keypoints(co.keypoints, A_frame)
         if rec["flip"]:
-            kp = kp[np.asarray(cfg.flip_perm, dtype=int)]
-        # visible: visible at the source, on a pasted pixel (the ROI lies inside the canvas), under no occluder
+            kp = kp[np.asarray(self.config.flip_perm, dtype=int)]
+        # visible: visible at the source and on a seen pasted pixel (the ROI lies inside the canvas)
         ui, vi = np.round(kp[:, 0]).astype(np.int64), np.round(kp[:, 1]).astype(np.int64)
         in_roi = (ui >= x0) & (ui < x1) & (vi >= y0) & (vi < y1)
         shown = np.zeros(len(kp), bool)
-        shown[in_roi] = (m > occ)[vi[in_roi] - y0, ui[in_roi] - x0]
+        shown[in_roi] = seen[vi[in_roi] - y0, ui[in_roi] - x0]
         kp[:, 2] = ((kp[:, 2] > 0) & shown).astype(np.float64)
         # bbox_obj: the whole transformed object (it may reach past the border), and at least the pasted mask
         bx, by, bw, bh = mask_bbox(m)
@@ -306,12 +296,26 @@ class Compositor:
             q = transform_keypoints(co.outline, A_frame)
             lo = np.minimum(lo, np.round(q.min(axis=0)).astype(int))
             hi = np.maximum(hi, np.round(q.max(axis=0)).astype(int))
-        rec.update({"index": int(i), "source": dict(co.source), "cutout": k, "affine": A_frame.tolist(),
-                    "background": bg_name, "background_crop": [ox, oy], "background_flip": bg_flip,
-                    "bg_jitter": bg_jitter, "obj_jitter": obj_jitter, "edge_blend_sigma": edge_sigma,
-                    "occluders": occ_rec, "blur_sigma": blur_sigma, "noise_sigma": noise_sigma})
+        rec.update({"index": int(i), "source": dict(co.source), "cutout": k, "affine": A_frame.tolist()})
+        H, W = canvas.shape[:2]
         full, visib = np.zeros((H, W), bool), np.zeros((H, W), bool)
-        full[y0:y1, x0:x1], visib[y0:y1, x0:x1] = m > 0, m > occ
+        full[y0:y1, x0:x1], visib[y0:y1, x0:x1] = m > 0, seen
         bbox_obj = [int(lo[0]), int(lo[1]), int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)]
         return Composite(rgb=canvas, keypoints=kp, obj_id=co.obj_id, mask=full, mask_visib=visib, affine=A_frame,
                          bbox_obj=bbox_obj, record=rec)
+
+    def __call__(self, i: int) -> Composite:
+        """Composite ``i``: a background, the cut-out pasted hard (color-jittered, by a random similarity), labels."""
+        rng = np.random.default_rng([self.seed, int(i)])
+        got = next(self.backgrounds, None)
+        if got is None:
+            raise ValueError("the background stream ended: give an endless one (the sources here cycle)")
+        canvas, bg_rec = self.background(*got, rng)
+        k = int(rng.uniform(0, len(self.cutouts)))
+        obj_jitter = self.config.obj_jitter.sample(rng)
+        A, rec, roi, rgb, m = self.draw_paste(k, rng, color_matrix(**obj_jitter))
+        x0, y0, x1, y1 = roi
+        cv2.copyTo(rgb, m, canvas[y0:y1, x0:x1])
+        c = self.labelled(i, canvas, k, A, rec, roi, m)
+        c.record.update({**bg_rec, "obj_jitter": obj_jitter})
+        return c

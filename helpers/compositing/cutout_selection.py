@@ -9,14 +9,16 @@ import numpy as np
 
 from ..core import io
 from ..core.masks import mask_bbox
-from .cutouts import CutOut, load_cutout
+from .cutouts import CutOut
+from .silhouettes import load_silhouette_cutout
 
 __all__ = ["cutouts_from_scenes"]
 
 
 def cutouts_from_scenes(scenes, mask: str = "hull", max_cutouts: int | None = 400, vertices=None,
                         stats: Counter | None = None) -> list[CutOut]:
-    """Cut-outs from every labelled frame of ``scenes`` (paths or BopScene), evenly thinned to ``max_cutouts``.
+    """Cut-outs (:func:`.silhouettes.load_silhouette_cutout`, ``mask`` "hull" or "visib", ``vertices`` (V, 3) m)
+    from every labelled frame of ``scenes`` (paths or BopScene), evenly thinned to ``max_cutouts``.
 
     Skipped and counted in ``stats``: frames without labels (``no_labels``), with a missing, empty or small
     (under 64 px) mask (``missing_mask``, ``empty_mask``, ``small_mask``), and cut-outs touching the frame's
@@ -39,7 +41,7 @@ def cutouts_from_scenes(scenes, mask: str = "hull", max_cutouts: int | None = 40
             stats["no_labels"] += 1
             continue
         try:
-            co = load_cutout(sc, fid, mask=mask, vertices=vertices)
+            co = load_silhouette_cutout(sc, fid, mask=mask, vertices=vertices)
         except FileNotFoundError:
             stats["missing_mask"] += 1
             continue

@@ -1,9 +1,6 @@
-"""The object cut out of a labelled frame (Section III-C) inside the paper's convex-hull mask.
-
-The paper crops "the image inside a convex hull of the projected model vertices". The labelling stage writes that
-hull as ``mask_hull/``; where it is absent, the hull comes from the model vertices projected with the frame's pose
-label, or from the silhouette masks (:mod:`.silhouettes`). Cut-outs of whole scenes: :mod:`.cutout_selection`.
-"""
+"""The object cut out of a labelled frame (Section III-C) inside the paper's convex-hull mask: the paper crops "the
+image inside a convex hull of the projected model vertices". The labelling stage writes that hull as ``mask_hull/``;
+where it is absent, :func:`load_cutout` projects the model vertices with the frame's pose label."""
 
 from __future__ import annotations
 
@@ -16,9 +13,8 @@ import numpy as np
 from ..core import io
 from ..core.geometry import project_points, transform_points
 from ..core.masks import hull_mask, mask_bbox
-from .silhouettes import silhouette_region
 
-__all__ = ["CutOut", "load_cutout"]
+__all__ = ["CutOut", "load_cutout", "labelled_frame", "hull_region", "cut_out", "read_mask"]
 
 # margin (px) of a crop around its mask's box, so bilinear warps sample real pixels at the rim
 _PAD = 2
@@ -31,7 +27,8 @@ class CutOut:
     ``rgb`` (h, w, 3) uint8 the frame inside the padded box of the mask; ``alpha`` (h, w) uint8 0/255 the pasted
     region (the paper's hull, or the exact visible silhouette); ``visib`` (h, w) bool the exact visible silhouette
     where known; ``keypoints`` (K, 3) u, v, visible in *source frame* pixels; ``outline`` (M, 2) the convex hull
-    of the full object in source frame pixels (for ``bbox_obj``); ``origin`` (2,) the crop's top-left pixel.
+    of the full object in source frame pixels (for ``bbox_obj``); ``origin`` (2,) the crop's top-left pixel;
+    ``K`` (3, 3) the source frame's camera matrix.
     """
 
     rgb: np.ndarray
@@ -56,43 +53,48 @@ class CutOut:
         return float(max(mask_bbox(self.alpha)[2:]))
 
 
-def _read_mask(path: Path) -> np.ndarray | None:
+def read_mask(path: Path) -> np.ndarray | None:
+    """A mask file as (H, W) bool (grey > 127), or None when the file is absent."""
     return io.read_image(path, color=False) > 127 if path.is_file() else None
 
 
-def load_cutout(scene, fid: int, mask: str = "hull", inst: int = 0, vertices=None) -> CutOut:
-    """Cut the object (instance ``inst``) out of frame ``fid`` of a labelled scene (a BopScene or its path).
-
-    ``mask`` "hull" (the paper): from ``mask_hull/`` if present, else the hull of ``vertices`` (V, 3) m projected
-    with scene_gt.json, else (:mod:`.silhouettes`) the hull of ``mask/`` or of ``mask_visib/``; "visib": the
-    exact ``mask_visib/``. Raises FileNotFoundError when the needed masks are absent and ValueError when the mask
-    is empty or the frame has no keypoint labels.
-    """
+def labelled_frame(scene, fid: int, inst: int = 0) -> io.BopScene:
+    """The scene (a BopScene or its path) of frame ``fid``; ValueError unless it has labels for instance ``inst``."""
     if not isinstance(scene, io.BopScene):
         scene = io.BopScene(scene)
-    fid = int(fid)
-    if mask not in ("hull", "visib"):
-        raise ValueError(f"mask must be 'hull' or 'visib'; got {mask!r}")
     if scene.kpts is None:
         raise ValueError(f"{scene.root} is not a labelled scene: scene_kpts.json is absent")
     if fid not in scene.kpts or len(scene.kpts[fid]) <= inst:
         raise ValueError(f"{scene.root}: frame {fid} has no keypoint labels for instance {inst}")
-    kp_row = scene.kpts[fid][inst]
-    name = f"{fid:06d}_{inst:06d}.png"
-    full, visib = (_read_mask(scene.root / sub / name) for sub in ("mask", "mask_visib"))
-    hull_file = _read_mask(scene.root / "mask_hull" / name) if mask == "hull" else None
-    rgb = scene.rgb(fid)
+    return scene
+
+
+def hull_region(scene: io.BopScene, fid: int, inst: int, vertices, size) -> tuple[np.ndarray | None, str]:
+    """The paper's hull (H, W) bool of instance ``inst`` in frame ``fid``, images of ``size`` = (W, H), and where
+    it came from: ``mask_hull/`` ("mask_hull", written by the labelling stage), else the hull of the model
+    ``vertices`` (V, 3) m projected with the frame's pose in ``scene_gt.json`` ("vertices"); (None, "") when
+    neither is at hand."""
+    hull = read_mask(scene.root / "mask_hull" / f"{fid:06d}_{inst:06d}.png")
+    if hull is not None:
+        return hull, "mask_hull"
+    if vertices is None or scene.gt is None or len(scene.gt.get(fid, ())) <= inst:
+        return None, ""
+    cam = scene.cameras[fid]
+    P = transform_points(scene.gt[fid][inst].T_cam_obj, np.asarray(vertices, dtype=np.float64))
+    P = P[P[:, 2] > 1e-6]  # vertices behind the camera project nowhere
+    uv = project_points(P, cam.K, cam.dist) if len(P) else np.zeros((0, 2))
+    return hull_mask(uv, size), "vertices"
+
+
+def cut_out(scene: io.BopScene, fid: int, inst: int, rgb: np.ndarray, alpha: np.ndarray, hull_from: str,
+            mask: str = "hull", full=None, visib=None) -> CutOut:
+    """Crop frame ``fid`` (its image ``rgb`` (H, W, 3) uint8) to the box, padded by 2 px, of ``alpha`` (H, W) bool,
+    the region to paste (ValueError if empty or not the image's size), with its labels and camera matrix.
+
+    ``hull_from`` and ``mask`` (kept in ``source``) name where ``alpha`` came from. The outline is the convex hull
+    of the silhouette ``full`` (H, W) bool where given, else of ``visib`` (H, W) bool (kept cropped), else of ``alpha``.
+    """
     H, W = rgb.shape[:2]
-    if hull_file is not None:  # written by the labelling stage
-        alpha, hull_from = hull_file, "mask_hull"
-    elif mask == "hull" and vertices is not None and scene.gt is not None and len(scene.gt.get(fid, ())) > inst:
-        cam = scene.cameras[fid]
-        P = transform_points(scene.gt[fid][inst].T_cam_obj, np.asarray(vertices, dtype=np.float64))
-        P = P[P[:, 2] > 1e-6]  # vertices behind the camera project nowhere
-        uv = project_points(P, cam.K, cam.dist) if len(P) else np.zeros((0, 2))
-        alpha, hull_from = hull_mask(uv, (W, H)), "vertices"
-    else:
-        alpha, hull_from = silhouette_region(scene.root, fid, name, mask, full, visib)
     if not alpha.any():
         raise ValueError(f"{scene.root}: frame {fid} has an empty {hull_from} mask")
     if alpha.shape != (H, W):
@@ -102,6 +104,7 @@ def load_cutout(scene, fid: int, mask: str = "hull", inst: int = 0, vertices=Non
     crop = (slice(y0, min(H, y + h + _PAD)), slice(x0, min(W, x + w + _PAD)))
     pts = cv2.findNonZero(next(m for m in (full, visib, alpha) if m is not None).astype(np.uint8))
     outline = np.zeros((0, 2)) if pts is None else cv2.convexHull(pts).reshape(-1, 2).astype(np.float64)
+    kp_row = scene.kpts[fid][inst]
     return CutOut(
         rgb=np.ascontiguousarray(rgb[crop]),
         alpha=np.ascontiguousarray(alpha[crop]).astype(np.uint8) * 255,
@@ -114,3 +117,18 @@ def load_cutout(scene, fid: int, mask: str = "hull", inst: int = 0, vertices=Non
         source={"scene": str(scene.root), "frame": fid, "inst": int(inst), "mask": mask, "hull_from": hull_from,
                 "frame_size": [int(W), int(H)]},
     )
+
+
+def load_cutout(scene, fid: int, inst: int = 0, vertices=None) -> CutOut:
+    """Cut the object (instance ``inst``) out of frame ``fid`` of a labelled scene (a BopScene or its path) along
+    the paper's hull (:func:`hull_region`). Raises ValueError when the frame has no keypoint labels or the hull is
+    empty, and FileNotFoundError when there is neither ``mask_hull/`` nor ``vertices`` (V, 3) m with a pose.
+    """
+    fid = int(fid)
+    scene = labelled_frame(scene, fid, inst)
+    rgb = scene.rgb(fid)
+    alpha, hull_from = hull_region(scene, fid, inst, vertices, rgb.shape[1::-1])
+    if alpha is None:
+        raise FileNotFoundError(f"{scene.root}: frame {fid} has no mask_hull/ {fid:06d}_{inst:06d}.png, and no "
+                                "model vertices with a scene_gt.json pose to project")
+    return cut_out(scene, fid, inst, rgb, alpha, hull_from)

@@ -1,5 +1,7 @@
 """What a composite gets beyond the paper's hard paste: occluders (random polygons or other cut-outs, so the network
-also learns objects seen in part), a feathered object edge, blur and sensor noise.
+also learns objects seen in part), a feathered object edge, blur and sensor noise; and :class:`EffectsCompositor`,
+the paper's compositor with them and with a :class:`.background_sources.BackgroundPool` (the composites the
+command line writes and the shipped networks saw).
 
 Only the occluders move a label, ``mask_visib`` and the keypoints' visibility (one that would hide too much of the
 object is not drawn); the keypoints, boxes and full masks of a composite are those of the hard paste.
@@ -8,11 +10,42 @@ object is not drawn); the keypoints, boxes and full masks of a composite are tho
 from __future__ import annotations
 
 import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-__all__ = ["draw_occluders", "feathered_paste", "blur", "noise_tile", "add_noise", "sensor_effects"]
+from .background_sources import BackgroundPool
+from .compositor import Composite, Compositor, DRConfig, color_matrix
+from .cutouts import CutOut
+
+__all__ = ["EffectsConfig", "EffectsCompositor", "draw_occluders", "feathered_paste", "blur", "noise_tile",
+           "add_noise", "sensor_effects"]
+
+
+@dataclass(frozen=True)
+class EffectsConfig(DRConfig):
+    """The paper's :class:`.compositor.DRConfig` plus the effects (sizes in px; probabilities in [0, 1]).
+
+    Occluders: how often (``p_occluder``), how many (1 to ``max_occluders``), their size as a fraction of the
+    object's (``occluder_size``), how often one is another cut-out (``p_occluder_cutout``) and the fraction of the
+    object that must stay visible (``min_visible``). A feathered edge (``p_edge_blend``, Gaussian ``edge_sigma``),
+    blur (``p_blur``, ``blur_sigma``) and sensor noise (``p_noise``, ``noise_sigma`` grey levels).
+    """
+
+    p_occluder: float = 0.4
+    max_occluders: int = 2
+    occluder_size: tuple[float, float] = (0.15, 0.4)
+    p_occluder_cutout: float = 0.5
+    min_visible: float = 0.4
+    p_edge_blend: float = 0.5
+    edge_sigma: tuple[float, float] = (0.5, 1.5)
+    p_blur: float = 0.3
+    blur_sigma: tuple[float, float] = (0.5, 1.5)
+    p_noise: float = 0.5
+    noise_sigma: tuple[float, float] = (2.0, 8.0)
 
 
 def draw_occluders(comp, canvas: np.ndarray, roi, mask: np.ndarray, k: int, scale: float,
@@ -20,7 +53,7 @@ def draw_occluders(comp, canvas: np.ndarray, roi, mask: np.ndarray, k: int, scal
     """Draw occluders on ``canvas`` (H, W, 3) uint8 over cut-out ``k`` of the Compositor ``comp``, pasted at
     ``scale`` in ``roi`` = (x0, y0, x1, y1) with ``mask`` (y1-y0, x1-x0) uint8 0/255.
 
-    ``comp.config`` (DRConfig) gives how many (``p_occluder``, ``max_occluders``), their size as a fraction of the
+    ``comp.config`` (EffectsConfig) gives how many (``p_occluder``, ``max_occluders``), their size as a fraction of the
     object's (``occluder_size``), how often one is another cut-out (``p_occluder_cutout``) and the fraction of the
     object that must stay visible (``min_visible``). Each is centred on a pixel of the object. Returns the
     occluded part of the ROI (uint8 0/255) and a record per occluder drawn.
@@ -131,3 +164,39 @@ def sensor_effects(img: np.ndarray, cfg, tile: np.ndarray, rng: np.random.Genera
         ny, nx = int(rng.uniform(0, NOISE_MARGIN + 1)), int(rng.uniform(0, NOISE_MARGIN + 1))
         img = add_noise(img, tile, noise_sigma, (nx, ny))
     return img, blur_sigma, noise_sigma
+
+
+class EffectsCompositor(Compositor):
+    """The paper's :class:`.compositor.Compositor` with the effects of an :class:`EffectsConfig`: composite ``i``
+    draws its background from a :class:`.background_sources.BackgroundPool` (``backgrounds`` is one, or a stream it
+    is made from), so it depends on ``seed`` and ``i`` only, whatever N; then a feathered or hard paste, occluders,
+    blur and noise. ``stats`` as the paper's.
+    """
+
+    def __init__(self, cutouts: Sequence[CutOut], backgrounds, config: EffectsConfig = EffectsConfig(),
+                 seed: int = 0, stats: Counter | None = None):
+        if not isinstance(config, EffectsConfig):
+            raise ValueError(f"config must be an EffectsConfig (the effects' parameters); got {type(config).__name__}")
+        pool = backgrounds if isinstance(backgrounds, BackgroundPool) else None
+        super().__init__(cutouts, backgrounds if pool is None else pool.stream, config, seed, stats)
+        self.pool = BackgroundPool(self.backgrounds) if pool is None else pool
+        self.noise = noise_tile(self.seed, config.size)
+
+    def __call__(self, i: int) -> Composite:
+        """Composite ``i``: background, paste, occluders, effects and labels."""
+        cfg = self.config
+        rng = np.random.default_rng([self.seed, int(i)])
+        canvas, bg_rec = self.background(*self.pool.draw(int(i), rng), rng)
+        k = int(rng.uniform(0, len(self.cutouts)))
+        edge = rng.random() < cfg.p_edge_blend
+        obj_jitter = cfg.obj_jitter.sample(rng)
+        A, rec, roi, rgb, m = self.draw_paste(k, rng, color_matrix(**obj_jitter), pad=4 if edge else 0)
+        x0, y0, x1, y1 = roi
+        edge_sigma = rng.uniform(*cfg.edge_sigma) if edge else 0.0
+        feathered_paste(canvas[y0:y1, x0:x1], rgb, m, edge_sigma)  # sigma 0: the paper's hard paste
+        occ, occ_rec = draw_occluders(self, canvas, roi, m, k, rec["scale"], rng)
+        canvas, blur_sigma, noise_sigma = sensor_effects(canvas, cfg, self.noise, rng)  # they move no label
+        c = self.labelled(i, canvas, k, A, rec, roi, m, seen=m > occ)
+        c.record.update({**bg_rec, "obj_jitter": obj_jitter, "edge_blend_sigma": edge_sigma, "occluders": occ_rec,
+                         "blur_sigma": blur_sigma, "noise_sigma": noise_sigma})
+        return c
