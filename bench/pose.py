@@ -3,10 +3,11 @@
 Run: ``python bench/pose.py [--frames 20] [--repeat 20] [--outliers 0.2] [--noise 1.0]``.
 Uses the twin validation frames (data_samples/generated/<mode>/val_bg1) when rendered, with their exact keypoint
 labels plus noise and outliers; otherwise synthetic ray-cast frames of a tool-sized box. Prints, per solver, the
-median over frames of the best of ``--repeat`` runs, the figure against the target (``pose_horn`` with spectral
-rejection <= 5 ms per frame, plain numpy), its ratio to EPnP-RANSAC measured in the same run, and the costs of
-ICP and of the color turn (``pose.refine_roll_color``) on their own lines (neither is part of the target).
-Reading the depth PNG is not timed.
+median over frames of the best of ``--repeat`` runs, the figure against the target (``pose_horn_checked``, what
+the pipeline runs, with spectral rejection <= 5 ms per frame, plain numpy), its ratio to EPnP-RANSAC measured in
+the same run, and the costs of ICP and of the color turn (``pose.refine_roll_color``) on their own lines (neither
+is part of the target). The rows named "horn" run ``pose_horn_checked``; "paper's pose_horn" runs the paper's
+method alone (pixel depth, one rejection, Horn). Reading the depth PNG is not timed.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from helpers.core import geometry as g
 from helpers.core import io
 from helpers.core.config import DATA_SAMPLES, GENERATED
 
-#: The target for pose_horn with spectral rejection, ms per frame of 20 keypoints.
+#: The target for pose_horn_checked with spectral rejection, ms per frame of 20 keypoints.
 TARGET_MS = 5.0
 K_SYN = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 
@@ -94,11 +95,16 @@ def main() -> None:
     solvers = {
         "pnp (EPnP RANSAC + LM)": lambda f: pose.pose_pnp(f[0], kp, f[2], f[3]),
         "pnp (SQPnP RANSAC + LM)": lambda f: pose.pose_pnp(f[0], kp, f[2], f[3], method="sqpnp"),
-        "horn + eigenvector rejection": lambda f: pose.pose_horn(f[0], f[1], f[2], kp, f[3]),
-        "horn + sklearn SpectralClustering": lambda f: pose.pose_horn(f[0], f[1], f[2], kp, f[3], reject="sklearn"),
-        "horn without rejection": lambda f: pose.pose_horn(f[0], f[1], f[2], kp, f[3], reject=None),
-        "horn + eigen, closed form (no refine)": lambda f: pose.pose_horn(f[0], f[1], f[2], kp, f[3], refine=False),
-        "back-projection only (Eq. 1-2)": lambda f: pose.backproject_keypoints(f[0], f[1], f[2], f[3]),
+        "horn + eigenvector rejection": lambda f: pose.pose_horn_checked(f[0], f[1], f[2], kp, f[3]),
+        "horn + sklearn SpectralClustering": lambda f: pose.pose_horn_checked(f[0], f[1], f[2], kp, f[3],
+                                                                              reject="sklearn"),
+        "horn without rejection": lambda f: pose.pose_horn_checked(f[0], f[1], f[2], kp, f[3], reject=None),
+        "horn + eigen, closed form (no refine)": lambda f: pose.pose_horn_checked(f[0], f[1], f[2], kp, f[3],
+                                                                                  refine=False),
+        "paper's pose_horn (pixel depth, eigen)": lambda f: pose.pose_horn(f[0], f[1], f[2], kp, f[3]),
+        "back-projection only (Eq. 1-2)": lambda f: pose.lift_keypoints(f[0], pose.keypoint_depths(f[0], f[1])[0],
+                                                                        f[2], f[3]),
+        "paper's back-projection (pixel depth)": lambda f: pose.backproject_keypoints(f[0], f[1], f[2], f[3]),
     }
     ms = {}
     for name, fn in solvers.items():
@@ -113,7 +119,7 @@ def main() -> None:
           f"{ms['horn + eigenvector rejection']:.3f} ms)")
     icp_ms = []
     for f in frames:
-        res = pose.pose_horn(f[0], f[1], f[2], kp, f[3])
+        res = pose.pose_horn_checked(f[0], f[1], f[2], kp, f[3])
         if not res.ok:
             continue
         t0 = time.perf_counter()
@@ -128,7 +134,7 @@ def main() -> None:
         return
     col_ms = []
     for f in frames:
-        res = pose.pose_horn(f[0], f[1], f[2], kp, f[3])
+        res = pose.pose_horn_checked(f[0], f[1], f[2], kp, f[3])
         if res.ok:
             col_ms.append(1000 * timed(lambda f=f, T=res.T_cam_obj: pose.refine_roll_color(T, color, f[4], f[2], f[1],
                                                                                             f[3]), 3))

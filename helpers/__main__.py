@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "train": ("helpers.networks.cli", "main", "train the detector and the hourglass keypoint network"),
     "predict": ("helpers.networks.cli", "main_predict", "run the trained networks on a scene"),
     "estimate": ("helpers.pipeline", "estimate", "poses from predicted keypoints (PnP / Horn) -> BOP19 CSV"),
-    "evaluate": ("helpers.pose.cli", "main_evaluate", "score a BOP19 results CSV against a scene's ground truth"),
+    "evaluate": ("helpers.pipeline", "evaluate", "score a BOP19 results CSV against a scene's ground truth"),
     "renders": ("helpers.twin.cli", "main_renders", "render a mesh in random settings: training views with labels"),
     "real": ("helpers.real_frames", "main", "the whole pipeline on real LM-O frames, scored on a held-out arrangement"),
     "demo": ("helpers.demo", "main", "the whole pipeline on data_samples/ (or your data), with a report"),

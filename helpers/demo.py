@@ -296,10 +296,10 @@ def _evaluate_videos(cfg: DemoConfig, out: Path, videos: list[Path], paper_names
     with ``paper_names``), the shipped networks' PCK@5px per video (and pooled, ``"all"``), and per row the largest
     turn about the long axis (deg), the frames turned more than 20 deg and the frames with a pose."""
     from .networks.evaluation import evaluate_scene as keypoint_errors
-    from .pose import metrics
+    from .pose import add_scores, metrics
 
-    points = metrics.model_points(io.read_mesh(cfg.mesh))
-    diameter, axis = metrics.model_diameter(points), long_axis(points)
+    points = add_scores.model_points(io.read_mesh(cfg.mesh))
+    diameter, axis = add_scores.model_diameter(points), long_axis(points)
     summaries, turns, pck, errs = {}, {}, {}, []
     for val in videos:
         scene = io.BopScene(val)
@@ -313,14 +313,14 @@ def _evaluate_videos(cfg: DemoConfig, out: Path, videos: list[Path], paper_names
             rows = metrics.read_bop_results(_require("evaluate", out / f"estimates_{video}_{method}.csv",
                                                      "python -m helpers estimate"))
             name = next((k for k in ("BG1", "BG2") if paper_names and k.lower() in video.lower()), video) + f" {label}"
-            summaries[name] = metrics.summarize(metrics.evaluate_scene(rows, scene, points), diameter)
-            # as metrics.evaluate_scene: per image the first of its best-scored rows (written last, so it stays)
+            summaries[name] = add_scores.summarize_scores(add_scores.scene_scores(rows, scene, points), diameter)
+            # as metrics.scored_frames: per image the first of its best-scored rows (written last, so it stays)
             best = {r["im_id"]: r["T_cam_obj"] for r in sorted(rows, key=lambda r: -r["score"])[::-1]}
             a = np.array([long_axis_turn_deg(scene.gt[f][0].T_cam_obj[:3, :3], T[:3, :3], axis)
                           for f, T in best.items() if scene.gt.get(f)])
             turns[name] = {"max_deg": float(a.max(initial=0)), "n_over_20": int((a > 20).sum()), "n_frames": len(a)}
     pck["all"] = float(np.mean(np.concatenate(errs) <= 5.0)) if errs else float("nan")
-    return {"summaries": summaries, "tables": metrics.format_tables(summaries), "pck5": pck, "long_axis": turns}
+    return {"summaries": summaries, "tables": add_scores.score_tables(summaries), "pck5": pck, "long_axis": turns}
 
 
 def stage_evaluate(cfg: DemoConfig, out: Path) -> dict:

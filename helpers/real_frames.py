@@ -225,8 +225,8 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     from .networks.data import read_labelled_frames
     from .networks.evaluation import evaluate_scene as keypoint_errors
     from .networks.predict import predict_frame
-    from .pose.metrics import evaluate_scene as evaluate_poses
-    from .pose.metrics import model_points, read_bop_results, summarize
+    from .pose.add_scores import model_points, scene_scores, summarize_scores
+    from .pose.metrics import read_bop_results
 
     data, out_csv = Path(data), Path(out_csv)
     kp_path = data / "keypoints_lmo.json"
@@ -253,8 +253,8 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     pts = model_points(io.read_mesh(data / "models" / f"obj_{obj_id:06d}.ply"))
     diameter = io.read_models_info(data / "models" / "models_info.json")[obj_id]["diameter"]
     rows = read_bop_results(out_csv)
-    every = summarize(evaluate_poses(rows, bop, pts, obj_id=obj_id), diameter)
-    visible = summarize(evaluate_poses(rows, bop, pts, obj_id=obj_id, frame_ids=sorted(half)), diameter)
+    every = summarize_scores(scene_scores(rows, bop, pts, obj_id=obj_id), diameter)
+    visible = summarize_scores(scene_scores(rows, bop, pts, obj_id=obj_id, frame_ids=sorted(half)), diameter)
     return {"n_frames": every["n_frames"], "add": every["add_rate"], "n_visible": visible["n_frames"],
             "add_visible": visible["add_rate"], "pck10": float(np.mean(errs <= 10.0)),
             "pck5": float(np.mean(errs <= 5.0)), "median_px": float(np.median(errs)), "n_keypoints": int(errs.size),

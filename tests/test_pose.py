@@ -1,4 +1,5 @@
-"""Tests for helpers.pose: PnP-RANSAC, back-projection (Eq. 1-2), spectral outlier rejection, Horn, ICP, CLI.
+"""Tests for helpers.pose: PnP-RANSAC, back-projection (Eq. 1-2), spectral outlier rejection, Horn (the paper's
+``pose_horn`` alone, and ``pose_horn_checked``, what the pipeline runs), ICP, CLI.
 
 Synthetic problems are numpy/trimesh-generated with known poses: a tool-sized box (29 x 11 x 7 cm) with 20
 keypoints on its faces (away from the edges, like the twin's keypoints), seen from 0.5-0.8 m, its depth image
@@ -168,23 +169,36 @@ def test_backproject_marks_invalid_depth_not_zero():
     assert np.isnan(pts[:4]).all() and np.isfinite(pts[4]).all()
 
 
-def test_backproject_window_is_robust_to_a_few_missing_pixels():
+def test_pixel_depths_read_the_nearest_pixel():
+    # the paper's T_z: the depth image at the keypoint's pixel, nothing interpolated
+    vv, uu = np.mgrid[0:480, 0:640]
+    depth = (0.5 + 0.002 * (uu - 300)).astype(np.float64)
+    depth[10, 10] = 0.0
+    z = pose.pixel_depths([[300.4, 200.0], [300.6, 200.0], [10.2, 9.8], [-0.6, 5.0], [np.nan, 1.0]], depth)
+    assert z[0] == depth[200, 300] and z[1] == depth[200, 301]
+    assert np.isnan(z[2:]).all()  # no depth there, off the image, missing
+    with pytest.raises(ValueError, match=r"\(H, W\) image"):
+        pose.pixel_depths([[1.0, 1.0]], np.zeros((4, 4, 3)))
+
+
+def test_keypoint_depths_window_is_robust_to_a_few_missing_pixels():
     depth = np.full((480, 640), 0.8, dtype=np.float32)
     depth[200, 200] = 0.0  # the keypoint's own pixel has no depth
     depth[201, 199] = 0.0
-    pts, valid = pose.backproject_keypoints([[200.0, 200.0]], depth, K)
-    assert valid[0] and pts[0, 2] == pytest.approx(0.8)
+    z, _ = pose.keypoint_depths(np.array([[200.0, 200.0]]), depth)
+    assert z[0] == pytest.approx(0.8)
+    assert np.isnan(pose.pixel_depths([[200.0, 200.0]], depth)[0])  # the paper's read finds none
 
 
-def test_backproject_plane_fit_is_subpixel_on_a_slanted_surface():
+def test_keypoint_depths_plane_fit_is_subpixel_on_a_slanted_surface():
     # z = 0.5 + 0.002 * u (a plane slanted along u); the keypoint sits between pixel centres.
     vv, uu = np.mgrid[0:480, 0:640]
     depth = (0.5 + 0.002 * (uu - 300)).astype(np.float64)
     uv = np.array([[300.4, 200.0]])
-    pts_plane, _ = pose.backproject_keypoints(uv, depth, K)
+    z, slope = pose.keypoint_depths(uv, depth)
     z_true = 0.5 + 0.002 * 0.4
-    assert abs(pts_plane[0, 2] - z_true) < 1e-6
-    assert abs(depth[200, 300] - z_true) > 5e-4  # the nearest pixel's depth is off by the slope
+    assert abs(z[0] - z_true) < 1e-6 and slope[0] == pytest.approx(0.002)
+    assert abs(pose.pixel_depths(uv, depth)[0] - z_true) > 5e-4  # the nearest pixel's depth is off by the slope
 
 
 def test_backproject_with_distortion_undistorts_the_pixel(problems):
@@ -198,7 +212,7 @@ def test_backproject_with_distortion_undistorts_the_pixel(problems):
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), holes=st.floats(0.0, 0.6), edge=st.booleans())
-def test_backproject_plane_depth_matches_least_squares(seed, holes, edge):
+def test_keypoint_depths_plane_matches_least_squares(seed, holes, edge):
     # one 5 x 5 window with missing pixels and a depth edge: the plane's depth and slope against np.linalg.lstsq
     rng = np.random.default_rng(seed)
     dv, du = (a.reshape(-1) for a in np.mgrid[-2:3, -2:3])
@@ -209,7 +223,8 @@ def test_backproject_plane_depth_matches_least_squares(seed, holes, edge):
     good = rng.random(du.size) >= holes
     depth = np.where(good, patch, 0.0).reshape(5, 5)
     frac = rng.uniform(-0.5, 0.5, 2)
-    pts, valid, slope = pose.backproject_keypoints([2.0 + frac], depth, K, return_slope=True)
+    z, slope = pose.keypoint_depths(np.array([2.0 + frac]), depth)
+    pts, valid = pose.lift_keypoints([2.0 + frac], z, K)
     if good.mean() < 0.3:  # too few depths in the window: invalid, never zero-filled
         assert not valid[0] and np.isnan(pts[0]).all()
         return
@@ -224,14 +239,13 @@ def test_backproject_plane_depth_matches_least_squares(seed, holes, edge):
         assert pts[0, 2] == pytest.approx(z_med, abs=1e-12) and slope[0] == 0.0
 
 
-def test_backproject_window_at_the_image_border_counts_only_pixels_inside():
+def test_keypoint_depths_window_at_the_image_border_counts_only_pixels_inside():
     depth = np.full((480, 640), 0.8)
     depth[:, :2] = 3.0  # a far wall at the left edge, inside the window of a keypoint at u = 0
-    pts, valid = pose.backproject_keypoints([[0.2, 100.0], [639.4, 479.4], [640.6, 100.0], [1e30, 5.0]],
-                                            depth, K)
-    assert valid.tolist() == [True, True, False, False]
-    assert pts[0, 2] == pytest.approx(3.0)  # 10 of the 15 pixels inside are the wall's (clipped ones ignored)
-    assert pts[1, 2] == pytest.approx(0.8)
+    z, _ = pose.keypoint_depths(np.array([[0.2, 100.0], [639.4, 479.4], [640.6, 100.0], [1e30, 5.0]]), depth)
+    assert np.isfinite(z).tolist() == [True, True, False, False]
+    assert z[0] == pytest.approx(3.0)  # 10 of the 15 pixels inside are the wall's (clipped ones ignored)
+    assert z[1] == pytest.approx(0.8)
 
 
 # --------------------------------------------------------------------------- spectral rejection
@@ -269,6 +283,70 @@ def test_spectral_inliers_bad_method():
         pose.spectral_inliers(np.zeros((3, 3)), np.zeros((3, 3)), method="kmeans")
 
 
+def test_restarted_sets_start_with_the_papers_pass():
+    rng = np.random.default_rng(2)
+    model = rng.uniform(-0.1, 0.1, (10, 3))
+    obs = g.transform_points(g.make_T(g.R_from_rpy(0.3, -0.5, 1.0), [0.05, 0.0, 0.7]), model)
+    obs[[1, 6]] += 0.04
+    valid, sigma = np.ones(10, bool), np.full(10, 0.001)
+    sets = pose.restarted_sets(obs, model, valid, 0.005, sigma, 3)
+    assert len(sets) == 4 and np.array_equal(sets[0], pose.spectral_inliers(obs, model, valid, 0.005, sigma))
+    # a pass started from a wrong point keeps that point and drops the rigid set it disagrees with
+    start = int(pose.eigen_order(pose.consistency_affinity(obs, model, 0.005, sigma))[0])
+    assert all(s[start] for s in sets)
+
+
+# --------------------------------------------------------------------------- the paper's pose_horn alone
+
+
+def pixel_centred_problem(n=12, seed=0):
+    """Model keypoints (n, 3), T_cam_obj, their pixels (n, 2) at pixel centres and a depth image that holds
+    each keypoint's exact depth at its pixel: Eq. 1-2 recover the camera-frame keypoints exactly."""
+    rng = np.random.default_rng(seed)
+    uv = np.c_[rng.integers(40, 600, n), rng.integers(40, 440, n)].astype(float)
+    z = rng.uniform(0.5, 0.8, n)
+    T = g.make_T(g.R_from_rpy(*rng.uniform(-np.pi, np.pi, 3)), [0.02, -0.01, 0.65])
+    model = g.transform_points(g.invert_T(T), g.backproject(uv, z, K))
+    depth = np.full((480, 640), 1.5)
+    depth[uv[:, 1].astype(int), uv[:, 0].astype(int)] = z
+    return model, T, uv, depth
+
+
+def test_paper_pose_horn_exact_keypoints_and_depth_give_the_true_pose():
+    model, T, uv, depth = pixel_centred_problem()
+    for reject in ("eigen", "sklearn", None):
+        res = pose.pose_horn(uv, depth, K, model, reject=reject)
+        assert res.ok and res.method == "horn" + (f"+{reject}" if reject else "")
+        # two clusters are asked of SpectralClustering, so it keeps the larger part of an all-inlier set
+        assert res.inliers.all() or reject == "sklearn"
+        t_err, r_err = errs(res, T)
+        assert t_err < 1e-9 and r_err < 1e-6 and res.info["rms_m"] < 1e-9
+
+
+def test_paper_pose_horn_rejects_a_wrong_depth():
+    model, T, uv, depth = pixel_centred_problem(seed=1)
+    u, v = uv[4].astype(int)
+    depth[v, u] -= 0.05  # something 5 cm in front of keypoint 4
+    res = pose.pose_horn(uv, depth, K, model)
+    assert res.ok and res.inliers.tolist() == [i != 4 for i in range(12)]
+    assert errs(res, T)[0] < 1e-9
+    assert errs(pose.pose_horn(uv, depth, K, model, reject=None), T)[0] > 1e-3  # kept, the point bends the fit
+    # Horn weighted by the confidences: a near-zero weight on the wrong point leaves the fit all but exact
+    conf = np.where(np.arange(12) == 4, 0.0, 1.0)
+    assert errs(pose.pose_horn(uv, depth, K, model, conf=conf, reject=None), T)[0] < 1e-6
+
+
+def test_paper_pose_horn_on_the_box_rejects_outliers(problems):
+    # the paper's method alone (pixel depth, one rejection, Horn): hidden keypoints and wrong ones rejected
+    rng = np.random.default_rng(3)
+    e, e_none = [], []
+    for _, kp, T, D in problems:
+        uv, _, _ = pose.perturb_keypoints(uv_of(kp, T), rng, 1.0, 0.3)
+        e.append(errs(pose.pose_horn(uv, D, K, kp), T)[0])
+        e_none.append(errs(pose.pose_horn(uv, D, K, kp, reject=None), T)[0])
+    assert np.median(e) < 0.005 and np.median(e) < 0.25 * np.median(e_none), (np.median(e), np.median(e_none))
+
+
 # --------------------------------------------------------------------------- the issue's targets
 
 
@@ -279,7 +357,7 @@ def test_target_gt_keypoints_1px_both_methods_under_5mm_and_1deg(problems):
     for _, kp, T, D in problems:
         uv = uv_of(kp, T) + rng.normal(scale=1.0, size=(20, 2))
         e["pnp"].append(errs(pose.pose_pnp(uv, kp, K), T))
-        e["horn"].append(errs(pose.pose_horn(uv, D, K, kp), T))
+        e["horn"].append(errs(pose.pose_horn_checked(uv, D, K, kp), T))
     for name, v in e.items():
         med_t, med_r = np.median(np.array(v), axis=0)
         assert med_t < 0.005, f"{name}: median translation error {med_t * 1000:.2f} mm"
@@ -292,8 +370,8 @@ def test_spectral_rejection_beats_horn_without_rejection_under_outliers(problems
         with_rej, without = [], []
         for _, kp, T, D in problems:
             uv, _, _ = pose.perturb_keypoints(uv_of(kp, T), rng, 1.0, frac)
-            with_rej.append(errs(pose.pose_horn(uv, D, K, kp, reject="eigen"), T))
-            without.append(errs(pose.pose_horn(uv, D, K, kp, reject=None), T))
+            with_rej.append(errs(pose.pose_horn_checked(uv, D, K, kp, reject="eigen"), T))
+            without.append(errs(pose.pose_horn_checked(uv, D, K, kp, reject=None), T))
         w, wo = np.median(np.array(with_rej), axis=0), np.median(np.array(without), axis=0)
         assert w[0] < 0.01 and w[0] < 0.25 * wo[0], f"{frac:.0%} outliers: {w[0]:.4f} m vs {wo[0]:.4f} m"
         assert w[1] < 0.25 * wo[1], f"{frac:.0%} outliers: {w[1]:.2f} deg vs {wo[1]:.2f} deg"
@@ -304,7 +382,7 @@ def test_sklearn_spectral_clustering_also_rejects(problems):
     t = []
     for _, kp, T, D in problems[:8]:
         uv, _, _ = pose.perturb_keypoints(uv_of(kp, T), rng, 1.0, 0.3)
-        t.append(errs(pose.pose_horn(uv, D, K, kp, reject="sklearn"), T)[0])
+        t.append(errs(pose.pose_horn_checked(uv, D, K, kp, reject="sklearn"), T)[0])
     assert np.median(t) < 0.01
 
 
@@ -315,8 +393,8 @@ def test_occluder_in_front_breaks_horn_without_rejection_only(problems):
         uv = uv_of(kp, T) + rng.normal(scale=0.5, size=(20, 2))
         D_occ, occ = pose.add_occluder(D, uv, 0.3, rng)
         assert occ.sum() == 6 and (D_occ <= D + 1e-6).all()
-        e_rej.append(errs(pose.pose_horn(uv, D_occ, K, kp), T)[0])
-        e_none.append(errs(pose.pose_horn(uv, D_occ, K, kp, reject=None), T)[0])
+        e_rej.append(errs(pose.pose_horn_checked(uv, D_occ, K, kp), T)[0])
+        e_none.append(errs(pose.pose_horn_checked(uv, D_occ, K, kp, reject=None), T)[0])
         e_pnp.append(errs(pose.pose_pnp(uv, kp, K), T)[0])
     assert np.median(e_rej) < 0.01 < np.median(e_none)
     assert np.median(e_pnp) < 0.005  # PnP never looks at the depth
@@ -332,13 +410,16 @@ def test_bad_inputs_give_failed_results_with_reasons(problems):
     few[3:] = np.nan
     r = pose.pose_pnp(few, kp, K)
     assert not r.ok and r.T_cam_obj is None and "fewer than 4" in r.reason and not r.inliers.any()
-    r = pose.pose_horn(np.where(np.arange(20)[:, None] < 2, uv, np.nan), D, K, kp)
-    assert not r.ok and "fewer than 3" in r.reason
-    r = pose.pose_horn(uv, np.zeros_like(D), K, kp)
-    assert not r.ok and "all depths invalid" in r.reason
+    for horn_solver in (pose.pose_horn, pose.pose_horn_checked):
+        r = horn_solver(np.where(np.arange(20)[:, None] < 2, uv, np.nan), D, K, kp)
+        assert not r.ok and "fewer than 3" in r.reason
+        r = horn_solver(uv, np.zeros_like(D), K, kp)
+        assert not r.ok and "all depths invalid" in r.reason
+        r = horn_solver(uv, D, K, kp[:10])
+        assert not r.ok and "mismatched model" in r.reason
+        with pytest.raises(ValueError, match="reject must be"):
+            horn_solver(uv, D, K, kp, reject="ransac")
     r = pose.pose_pnp(uv[:15], kp, K)
-    assert not r.ok and "mismatched model" in r.reason
-    r = pose.pose_horn(uv, D, K, kp[:10])
     assert not r.ok and "mismatched model" in r.reason
     r = pose.pose_pnp(np.full((20, 2), np.nan), kp, K)
     assert not r.ok and "NaN" in r.reason
@@ -352,9 +433,10 @@ def test_collinear_inliers_fail_cleanly():
     T = g.make_T(g.R_from_rpy(0.2, 0.1, 0.3), [0, 0, 0.6])
     uv = uv_of(kp, T)
     D = np.full((480, 640), 0.6, dtype=np.float32)
-    r1, r2 = pose.pose_pnp(uv, kp, K), pose.pose_horn(uv, D, K, kp)
+    r1, r2, r3 = pose.pose_pnp(uv, kp, K), pose.pose_horn(uv, D, K, kp), pose.pose_horn_checked(uv, D, K, kp)
     assert not r1.ok and "collinear" in r1.reason
     assert not r2.ok and "collinear" in r2.reason
+    assert not r3.ok and "collinear" in r3.reason
 
 
 def test_video_loop_never_raises_on_garbage():
@@ -411,8 +493,8 @@ def test_real_lmo_depth_horn_with_rejection_beats_without():
         T = next(x.T_cam_obj for x in scene.gt[3] if x.obj_id == oid)
         uv = g.project_points(g.transform_points(T, kp), cam.K)
         assert errs(pose.pose_pnp(uv, kp, cam.K), T)[0] < 1e-5
-        t_rej.append(errs(pose.pose_horn(uv, D, cam.K, kp), T)[0])
-        t_none.append(errs(pose.pose_horn(uv, D, cam.K, kp, reject=None), T)[0])
+        t_rej.append(errs(pose.pose_horn_checked(uv, D, cam.K, kp), T)[0])
+        t_none.append(errs(pose.pose_horn_checked(uv, D, cam.K, kp, reject=None), T)[0])
     # The published poses are themselves off by a few mm, so the bar is 1 cm.
     assert np.median(t_rej) < 0.01 and np.median(t_rej) < np.median(t_none)
 
@@ -490,12 +572,13 @@ def test_cli_on_data_samples_val_bg1(tmp_path):
     if not (GENERATED / ".complete").is_file() or not kp.is_file():
         pytest.skip(f"rendered samples {GENERATED / '.complete'} or {kp} absent (make samples)")
     out = tmp_path / "bg1.csv"
-    assert pose.main([str(scene_dir), "--gt-keypoints-noise", "1", "--method", "both", "--out", str(out)]) == 0
+    # the workbook's command line (python -m helpers estimate): --keypoints defaults to the samples' model
+    from helpers import pipeline
+
+    assert pipeline.estimate([str(scene_dir), "--gt-keypoints-noise", "1", "--method", "both", "--out", str(out)]) == 0
     for m in ("pnp", "horn"):
         rows = metrics.read_bop_results(tmp_path / f"bg1_{m}.csv")
-        scene = io.BopScene(scene_dir)
-        pts = metrics.model_points(io.read_mesh(kp.parent / "obj_000001.ply"))
-        s = metrics.summarize(metrics.evaluate_scene(rows, scene, pts), metrics.model_diameter(pts))
+        s = metrics.summarize(metrics.evaluate_scene(rows, io.BopScene(scene_dir)))
         assert s["n_failed"] <= 0.1 * s["n_frames"] and s["median_t"] < 0.01, (m, s)
 
 
@@ -504,15 +587,15 @@ def test_twin_gt_keypoints_1px_both_methods_under_5mm_and_1deg(tmp_path):
     kp = GENERATED.parent.parent / "models" / "obj_000001_keypoints.json"
     if not (GENERATED / ".complete").is_file() or not kp.is_file():
         pytest.skip(f"rendered samples {GENERATED / '.complete'} or {kp} absent (make samples)")
-    pts = metrics.model_points(io.read_mesh(kp.parent / "obj_000001.ply"))
     for name in ("val_bg1", "val_bg2"):
         out = tmp_path / f"{name}.csv"
-        args = [str(GENERATED / name), "--gt-keypoints-noise", "1", "--method", "both", "--out", str(out)]
+        args = [str(GENERATED / name), "--gt-keypoints-noise", "1", "--keypoints", str(kp), "--method", "both",
+                "--out", str(out)]
         assert pose.main(args) == 0
         scene = io.BopScene(GENERATED / name)
         for m in ("pnp", "horn"):
             rows = metrics.read_bop_results(tmp_path / f"{name}_{m}.csv")
-            s = metrics.summarize(metrics.evaluate_scene(rows, scene, pts), metrics.model_diameter(pts))
+            s = metrics.summarize(metrics.evaluate_scene(rows, scene))
             print(f"{name} {m}: median {s['median_t'] * 1000:.2f} mm, {s['median_r']:.2f} deg")
             assert s["n_failed"] == 0 and s["median_t"] < 0.005 and s["median_r"] < 1.0, (name, m, s)
 
@@ -582,6 +665,23 @@ def test_cli_horn_without_depth_folder_is_a_clear_error(tmp_path, problems):
     assert not (tmp_path / "h.csv").exists()
 
 
+def test_cli_model_files_are_required_without_a_models_folder(tmp_path, problems, capsys):
+    # the stage knows no workbook paths: the caller's models folder (python -m helpers passes the samples') or flags
+    root = tmp_path / "scene"
+    _write_scene(root, problems, n=2)
+    base = [str(root), "--gt-keypoints-noise", "1", "--out", str(tmp_path / "r.csv")]
+    with pytest.raises(SystemExit):
+        pose.main(base)
+    assert "--keypoints is required" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        pose.main([*base, "--keypoints", str(root / "kp.json"), "--icp"])
+    assert "--mesh is required" in capsys.readouterr().err
+    models = tmp_path / "models"
+    models.mkdir()
+    (models / "obj_000001_keypoints.json").write_bytes((root / "kp.json").read_bytes())
+    assert pose.main(base, models=models) == 0 and (tmp_path / "r.csv").is_file()
+
+
 def test_cli_has_no_checkpoint_option(tmp_path, problems):
     # the pose stage reads keypoint files; running the networks is the networks stage's (python -m helpers predict)
     with pytest.raises(SystemExit):
@@ -595,11 +695,11 @@ def test_horn_reports_failure_rather_than_a_pose_that_contradicts_the_image(prob
     reasons = []
     for _, kp, T, _ in problems[:8]:
         wall = np.full((480, 640), T[2, 3] - 0.15, dtype=np.float32)
-        res = pose.pose_horn(uv_of(kp, T), wall, K, kp)
+        res = pose.pose_horn_checked(uv_of(kp, T), wall, K, kp)
         reasons.append(res.reason)
         assert res.ok == (res.reason == "")
     assert sum("disagrees with the 2D keypoints" in r for r in reasons) >= 5, reasons
-    res = pose.pose_horn(uv_of(kp, T), wall, K, kp, verify_px=None)
+    res = pose.pose_horn_checked(uv_of(kp, T), wall, K, kp, verify_px=None)
     assert res.ok  # without the check the wrong pose would have been returned
 
 
@@ -746,7 +846,6 @@ def test_color_refinement_on_the_twin_lowers_the_yaw_error(tmp_path):
     if not (GENERATED / ".complete").is_file() or not (ck / "hourglass.pt").is_file():
         pytest.skip(f"rendered samples {GENERATED / '.complete'} or shipped checkpoints {ck} absent")
     pipeline = pytest.importorskip("helpers.pipeline")
-    pts = metrics.model_points(io.read_mesh(kp.parent / "obj_000001.ply"))
     for name in ("val_bg1", "val_bg2"):
         yaw = {}
         for extra in ([], ["--color"]):
@@ -754,12 +853,12 @@ def test_color_refinement_on_the_twin_lowers_the_yaw_error(tmp_path):
             # the networks' predictions, then the pose stage: the command line's glue (python -m helpers estimate)
             assert pipeline.estimate([str(GENERATED / name), "--checkpoint", str(ck), "--method", "horn", "--icp",
                                       *extra, "--out", str(out)]) == 0
-            errors = metrics.evaluate_scene(metrics.read_bop_results(out), io.BopScene(GENERATED / name), pts)
+            errors = metrics.evaluate_scene(metrics.read_bop_results(out), io.BopScene(GENERATED / name))
             yaw[bool(extra)] = np.mean([abs(e.yaw) for e in errors])
         print(f"{name}: mean |yaw| {yaw[False]:.2f} -> {yaw[True]:.2f} deg with the color turn")
         assert yaw[True] < yaw[False], yaw
     bad = tmp_path / "grey.ply"
     trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(bad)
     with pytest.raises(ValueError, match="grey.ply: the mesh has no"):
-        pose.main([str(GENERATED / "val_bg1"), "--gt-keypoints-noise", "1", "--color", "--mesh", str(bad),
-                   "--out", str(tmp_path / "x.csv")])
+        pose.main([str(GENERATED / "val_bg1"), "--gt-keypoints-noise", "1", "--keypoints", str(kp), "--color",
+                   "--mesh", str(bad), "--out", str(tmp_path / "x.csv")])

@@ -1,11 +1,13 @@
 """The object pose from 2D keypoints (paper Section III-E): PnP-RANSAC (``pose_pnp``: EPnP in
-``cv2.solvePnPRansac``, then LM), or ``pose_horn``: keypoints lifted to 3D from the depth image (Eq. 1-2,
+``cv2.solvePnPRansac``, then LM), or ``pose_horn``: keypoints lifted to 3D with the depth at their pixels (Eq. 1-2,
 ``backproject_keypoints``), those that break the rigid-body distances rejected (``consistency_affinity``,
-``spectral_inliers``) and Horn's closed form (``helpers.core.procrustes.horn``) on the rest. What ``pose_horn``
-adds beyond the paper lives in ``horn_checks`` (retries, refit, 2D check) and ``refinement``.
+``spectral_inliers``) and Horn's closed form (``helpers.core.procrustes.horn``) on the rest.
+
+This module is the paper's method alone. What the pipeline runs adds a sub-pixel depth read, retries, a refit, a
+2D check and an RGB-D refinement: ``horn_checks.pose_horn_checked``, built from the pieces here.
 
 No solver raises on bad data: a ``PoseResult`` with ``ok`` False says why; only programming errors raise
-``ValueError``. ``cli.estimate_pose`` runs either on one frame, then ICP and the color turn.
+``ValueError``.
 """
 
 from __future__ import annotations
@@ -26,11 +28,11 @@ from ..core.geometry import (
     undistort_pixels,
 )
 from ..core.procrustes import horn
-from .horn_checks import VERIFY_MIN_FRACTION, consistent_set, refit_inliers, verify_2d
-from .refinement import keypoint_depths, refine_horn_rgbd
 
-__all__ = ["PoseResult", "PNP_METHODS", "DEGENERATE_RATIO", "pose_pnp", "backproject_keypoints",
-           "consistency_affinity", "spectral_inliers", "pose_horn"]
+__all__ = ["PoseResult", "PNP_METHODS", "DEGENERATE_RATIO", "GATE_SIGMAS", "AGREE_FRACTION", "failed_pose",
+           "as_keypoint_pixels", "as_model_keypoints", "usable_keypoints", "collinear", "pose_pnp", "nearest_pixels",
+           "pixel_depths", "lift_keypoints", "backproject_keypoints", "consistency_affinity", "eigen_order",
+           "greedy_inliers", "spectral_inliers", "fit_horn", "pose_horn"]
 
 #: PnP solvers by name; OpenCV's flags, never their numbers.
 PNP_METHODS: dict[str, int] = {"epnp": cv2.SOLVEPNP_EPNP, "sqpnp": cv2.SOLVEPNP_SQPNP, "ippe": cv2.SOLVEPNP_IPPE,
@@ -39,8 +41,8 @@ PNP_METHODS: dict[str, int] = {"epnp": cv2.SOLVEPNP_EPNP, "sqpnp": cv2.SOLVEPNP_
 #: Smallest ratio of the second to the first singular value of centred points before they count as collinear
 #: (a rotation about that line would be undetermined).
 DEGENERATE_RATIO = 1e-3
-#: spectral_inliers: a pair agrees when |d_obs - d_model| is within GATE_SIGMAS of its sigma; a point is kept when
-#: it agrees with AGREE_FRACTION of the points kept before it.
+#: The greedy pass of the rejection: a pair agrees when |d_obs - d_model| is within GATE_SIGMAS of its sigma; a
+#: point is kept when it agrees with AGREE_FRACTION of the points kept before it.
 GATE_SIGMAS, AGREE_FRACTION = 2.0, 0.8
 
 
@@ -87,7 +89,9 @@ def as_model_keypoints(model_kp) -> np.ndarray:
     return a
 
 
-def _usable(uv: np.ndarray, model: np.ndarray, conf, min_conf: float) -> np.ndarray:
+def usable_keypoints(uv: np.ndarray, model: np.ndarray, conf, min_conf: float) -> np.ndarray:
+    """The keypoints (N,) bool a solver may use: finite pixel ``uv`` (N, 2) and model point (N, 3), and with
+    ``conf`` (N,) a confidence of at least ``min_conf``."""
     ok = np.isfinite(uv).all(axis=1) & np.isfinite(model).all(axis=1)
     if conf is not None:
         c = np.asarray(conf, dtype=np.float64).reshape(-1)
@@ -97,7 +101,7 @@ def _usable(uv: np.ndarray, model: np.ndarray, conf, min_conf: float) -> np.ndar
     return ok
 
 
-def _degenerate(P: np.ndarray) -> bool:
+def collinear(P: np.ndarray) -> bool:
     """True when points (M, 3) are (nearly) collinear or coincident."""
     if P.shape[0] < 3:
         return True
@@ -122,12 +126,12 @@ def pose_pnp(uv, model_kp, K, dist=None, conf=None, method: str = "epnp", refine
     n = uv.shape[0]
     if model.shape[0] != n:
         return failed_pose(n, f"mismatched model: {n} keypoints in the image but {model.shape[0]} on the model", name)
-    idx = np.flatnonzero(_usable(uv, model, conf, min_conf))
+    idx = np.flatnonzero(usable_keypoints(uv, model, conf, min_conf))
     if idx.size < 4:
         why = "NaN keypoints" if np.any(~np.isfinite(uv)) else "low confidence"
         return failed_pose(n, f"fewer than 4 usable keypoints ({idx.size}; {why})", name, n_usable=int(idx.size))
     obj, img = np.ascontiguousarray(model[idx]), np.ascontiguousarray(uv[idx])
-    if _degenerate(obj):
+    if collinear(obj):
         return failed_pose(n, "degenerate model keypoints: collinear", name, n_usable=int(idx.size))
     dist_cv = np.zeros(5) if dist is None else dist
     cv2.setRNGSeed(int(seed))
@@ -140,7 +144,7 @@ def pose_pnp(uv, model_kp, K, dist=None, conf=None, method: str = "epnp", refine
     if not ok or inl is None or len(inl) < 4:
         return failed_pose(n, "RANSAC found no consensus of >= 4 keypoints", name, n_usable=int(idx.size))
     inl = np.asarray(inl).reshape(-1)
-    if _degenerate(obj[inl]):
+    if collinear(obj[inl]):
         return failed_pose(n, "collinear inliers", name, n_usable=int(idx.size))
     if refine:
         rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], K, dist_cv, rvec, tvec)
@@ -158,29 +162,62 @@ def pose_pnp(uv, model_kp, K, dist=None, conf=None, method: str = "epnp", refine
     return PoseResult(T, inliers, True, "", name, info)
 
 
-def backproject_keypoints(uv, depth_m, K, dist=None, return_slope: bool = False):
-    """3D keypoints in the camera frame from pixels and a depth image (Eq. 1-2).
+def nearest_pixels(uv, shape):
+    """The nearest pixel centre of each keypoint ``uv`` (N, 2) px (NaN = missing) in an image of ``shape`` (H, W):
+    row (N,) and column (N,) int64, and inside (N,) bool, False off the image and for a missing keypoint."""
+    uv = np.asarray(uv, dtype=np.float64)
+    H, W = shape[:2]
+    finite = np.isfinite(uv).all(axis=1)
+    # clipped first, so a huge coordinate cannot overflow the integer conversion
+    col = np.rint(np.clip(np.where(finite, uv[:, 0], -1.0), -1.0, W)).astype(np.int64)
+    row = np.rint(np.clip(np.where(finite, uv[:, 1], -1.0), -1.0, H)).astype(np.int64)
+    return row, col, finite & (col >= 0) & (col < W) & (row >= 0) & (row < H)
 
-    The depth at each keypoint comes from its pixel window (``refinement.keypoint_depths``: a plane fitted
-    through the window, sub-pixel); then ``X = Z (u - cx) / fx``, ``Y = Z (v - cy) / fy`` (``geometry.backproject``)
-    on the undistorted pixel. uv : (N, 2) px (NaN = missing); depth_m : (H, W) metres registered to the image,
-    0 or NaN = none. Returns points (N, 3) metres (NaN where invalid, never zero-filled), valid (N,) bool; with
-    ``return_slope`` also the depth slope (N,) m/px, which turns a pixel error into depth.
-    """
-    uv, K, dist = as_keypoint_pixels(uv), as_camera_matrix(K), as_dist(dist)
+
+def pixel_depths(uv, depth_m) -> np.ndarray:
+    """The keypoints' depth ``T_z`` of Eq. 1-2: the depth image ``depth_m`` (H, W) metres, registered to the image,
+    at each keypoint's nearest pixel (where its ray meets the point cloud). uv : (N, 2) px (NaN = missing). Returns
+    (N,) metres; NaN off the image, for a missing keypoint and where the image has no depth (0 or NaN)."""
+    uv = as_keypoint_pixels(uv)
     D = np.asarray(depth_m)
     if D.ndim != 2:
         raise ValueError(f"depth must be an (H, W) image in metres; got shape {D.shape}")
-    z, slope = keypoint_depths(uv, D)
-    n = uv.shape[0]
-    valid = np.isfinite(z) & (z > 0)
-    pts = np.full((n, 3), np.nan)
+    row, col, inside = nearest_pixels(uv, D.shape)
+    z = np.full(uv.shape[0], np.nan)
+    z[inside] = D[row[inside], col[inside]]
+    z[~(z > 0)] = np.nan
+    return z
+
+
+def lift_keypoints(uv, z_m, K, dist=None):
+    """Eq. 1-2: the 3D keypoints in the camera frame from pixels ``uv`` (N, 2) px (NaN = missing) and their depths
+    ``z_m`` (N,) metres along the optical axis (NaN or 0 = none).
+
+    ``X = Z (u - cx) / fx``, ``Y = Z (v - cy) / fy`` (``geometry.backproject``) on the undistorted pixel. Returns
+    points (N, 3) metres (NaN where invalid, never zero-filled) and valid (N,) bool.
+    """
+    uv, K, dist = as_keypoint_pixels(uv), as_camera_matrix(K), as_dist(dist)
+    z = np.asarray(z_m, dtype=np.float64).reshape(-1)
+    if z.shape[0] != uv.shape[0]:
+        raise ValueError(f"z must have one depth per keypoint ({uv.shape[0]}); got {z.shape[0]}")
+    valid = np.isfinite(uv).all(axis=1) & np.isfinite(z) & (z > 0)
+    pts = np.full((uv.shape[0], 3), np.nan)
     if valid.any():
         pix = uv[valid]
         if dist is not None:  # where an ideal camera would see the ray through the distorted pixel
             pix = project_points(np.column_stack([undistort_pixels(pix, K, dist), np.ones(len(pix))]), K)
         pts[valid] = backproject(pix, z[valid], K)
-    return (pts, valid, slope) if return_slope else (pts, valid)
+    return pts, valid
+
+
+def backproject_keypoints(uv, depth_m, K, dist=None):
+    """3D keypoints in the camera frame from pixels and a depth image (Eq. 1-2): ``lift_keypoints`` with the depth
+    at each keypoint's pixel (``pixel_depths``).
+
+    uv : (N, 2) px (NaN = missing); depth_m : (H, W) metres registered to the image, 0 or NaN = none. Returns
+    points (N, 3) metres (NaN where invalid, never zero-filled) and valid (N,) bool.
+    """
+    return lift_keypoints(uv, pixel_depths(uv, depth_m), K, dist)
 
 
 def _pairwise(P: np.ndarray) -> np.ndarray:
@@ -209,16 +246,32 @@ def consistency_affinity(obs, model, sigma_m: float = 0.01, point_sigma_m=None) 
     return A
 
 
+def eigen_order(A) -> np.ndarray:
+    """The points (M,) by decreasing magnitude of their entry in the principal eigenvector of the affinity ``A``
+    (M, M) (Leordeanu & Hebert 2005: its large entries mark the dominant consistent set)."""
+    return np.argsort(-np.abs(np.linalg.eigh(A)[1][:, -1]), kind="stable")
+
+
+def greedy_inliers(A, order) -> list[int]:
+    """The greedy pass of ``spectral_inliers``: the points of the affinity ``A`` (M, M) walked in ``order`` (M,),
+    each kept when its distances to AGREE_FRACTION of those kept before it match the model's within GATE_SIGMAS
+    sigma. Returns the kept indices, in the order kept."""
+    agrees = A > np.exp(-(GATE_SIGMAS**2))  # |d_obs - d_model| < GATE_SIGMAS sigma_ij
+    kept: list[int] = []
+    for i in order:
+        if not kept or agrees[i, kept].sum() >= AGREE_FRACTION * len(kept):
+            kept.append(int(i))
+    return kept
+
+
 def spectral_inliers(obs, model, valid=None, sigma_m: float = 0.005, point_sigma_m=None, method: str = "eigen",
-                     seed: int = 0, start_rank: int = 0) -> np.ndarray:
+                     seed: int = 0) -> np.ndarray:
     """Inlier mask (N,) of 3D keypoint matches that agree with one rigid motion.
 
-    The affinity of ``consistency_affinity`` is ordered by its principal eigenvector (``method="eigen"``, Leordeanu
-    & Hebert 2005: its large entries mark the dominant consistent set), or split by scikit-learn's
-    ``SpectralClustering`` into two groups, keeping the one of larger total affinity (``"sklearn"``). A greedy pass
-    walks the points in that order (``start_rank`` k > 0: from the eigenvector's k-th point on, for
-    ``horn_checks.verify_2d``) and keeps a point whose distances to AGREE_FRACTION of those kept match the model's
-    within GATE_SIGMAS sigma. obs, model : (N, 3), NaN where unknown; valid : (N,) bool or None.
+    The affinity of ``consistency_affinity`` is ordered by its principal eigenvector (``method="eigen"``,
+    ``eigen_order``), or split by scikit-learn's ``SpectralClustering`` into two groups, keeping the one of larger
+    total affinity (``"sklearn"``); ``greedy_inliers`` then walks the points in that order. obs, model : (N, 3),
+    NaN where unknown; valid : (N,) bool or None; sigma_m, point_sigma_m (N,) : as ``consistency_affinity``.
     """
     P, Q = np.asarray(obs, dtype=np.float64), np.asarray(model, dtype=np.float64)
     if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
@@ -235,8 +288,9 @@ def spectral_inliers(obs, model, valid=None, sigma_m: float = 0.005, point_sigma
         return mask
     ps = None if point_sigma_m is None else np.asarray(point_sigma_m, dtype=np.float64).reshape(-1)[idx]
     A = consistency_affinity(P[idx], Q[idx], sigma_m, ps)
-    order = np.argsort(-np.abs(np.linalg.eigh(A)[1][:, -1]), kind="stable")
-    if method == "sklearn":
+    if method == "eigen":
+        order = eigen_order(A)
+    else:
         from sklearn.cluster import SpectralClustering
 
         with warnings.catch_warnings():
@@ -245,34 +299,35 @@ def spectral_inliers(obs, model, valid=None, sigma_m: float = 0.005, point_sigma
                                         assign_labels="discretize").fit_predict(A + np.eye(len(A)) + 1e-6)
         members = np.flatnonzero(labels == np.argmax([A[np.ix_(labels == c, labels == c)].sum() for c in (0, 1)]))
         order = members[np.argsort(-A[np.ix_(members, members)].sum(axis=1), kind="stable")]
-    elif start_rank:
-        order = np.r_[order[start_rank], np.delete(order, start_rank)]
-    agrees = A > np.exp(-(GATE_SIGMAS**2))  # |d_obs - d_model| < GATE_SIGMAS sigma_ij
-    kept: list[int] = []
-    for i in order:
-        if not kept or agrees[i, kept].sum() >= AGREE_FRACTION * len(kept):
-            kept.append(int(i))
-    mask[idx[kept]] = True
+    mask[idx[greedy_inliers(A, order)]] = True
     return mask
 
 
-def pose_horn(uv, depth_m, K, model_kp, dist=None, conf=None, reject: str | None = "eigen", sigma_m: float = 0.005,
-              keypoint_noise_px: float = 1.0, depth_noise_m: float = 0.001, verify_px: float | None = 10.0,
-              refine: bool = True, min_conf: float = 0.0, seed: int = 0) -> PoseResult:
-    """The pose by back-projection, outlier rejection and Horn's method (the paper's "Orthogonal Procrustes
-    analysis based on 3D keypoints"): ``backproject_keypoints`` lifts the usable keypoints to 3D (Eq. 1-2),
-    ``spectral_inliers`` keeps the rigidly consistent ones (``reject`` "eigen" or "sklearn"; None: all with a
-    depth) and ``horn`` fits the model keypoints to them, weighted by ``conf``.
+def fit_horn(model_pts, obs, weight=None):
+    """Horn's closed form (``procrustes.horn``): T_cam_obj (4, 4) that moves the model points (M, 3) onto the
+    observed ones (M, 3), metres, weighted by ``weight`` (M,) or alike. Returns (T_cam_obj, "") or (None, reason)
+    for fewer than 3 points or collinear ones (the rotation about their line is undetermined)."""
+    if len(model_pts) < 3:
+        return None, f"fewer than 3 inliers ({len(model_pts)})"
+    if collinear(model_pts) or collinear(obs):
+        return None, "collinear inliers"
+    try:
+        return horn(model_pts, obs, weight), ""
+    except ValueError:  # procrustes.horn's own collinearity check
+        return None, "collinear inliers"
 
-    Beyond the paper, with ``reject``: a pixel error of ``keypoint_noise_px`` moves a lifted point by
-    ``keypoint_noise_px * hypot(z / fx, depth slope per px)``, its own sigma, which widens its affinity scale and
-    lowers its Horn weight to ``1 / (depth_noise_m^2 + sigma^2)``; ``horn_checks`` retries the rejection at wider
-    scales, refits, and with ``verify_px`` checks the pose against the 2D keypoints; with ``refine``,
-    ``refinement.refine_horn_rgbd`` fits every usable pixel and the inliers' depths.
+
+def pose_horn(uv, depth_m, K, model_kp, dist=None, conf=None, reject: str | None = "eigen", sigma_m: float = 0.005,
+              min_conf: float = 0.0, seed: int = 0) -> PoseResult:
+    """The pose by back-projection, outlier rejection and Horn's method (the paper's "Orthogonal Procrustes
+    analysis based on 3D keypoints"): ``backproject_keypoints`` lifts the usable keypoints to 3D with the depth at
+    their pixels (Eq. 1-2), ``spectral_inliers`` keeps the rigidly consistent ones at the scale ``sigma_m`` metres
+    (``reject`` "eigen" or "sklearn"; None: all with a depth) and ``horn`` fits the model keypoints to them,
+    weighted by ``conf``.
 
     uv : (N, 2) px (NaN = missing); depth_m : (H, W) metres registered to the image (0 = none); model_kp (N, 3) m;
     conf : (N,) or None (below ``min_conf`` unused); seed : for ``reject="sklearn"``. Returns a PoseResult;
-    ``info["rms_m"]`` is the RMS 3D residual of the inliers.
+    ``info["rms_m"]`` is the RMS 3D residual of the inliers. (The pipeline runs ``horn_checks.pose_horn_checked``.)
     """
     name = "horn" + (f"+{reject}" if reject else "")
     K, dist, uv, model = as_camera_matrix(K), as_dist(dist), as_keypoint_pixels(uv), as_model_keypoints(model_kp)
@@ -281,58 +336,22 @@ def pose_horn(uv, depth_m, K, model_kp, dist=None, conf=None, reject: str | None
         return failed_pose(n, f"mismatched model: {n} keypoints in the image but {model.shape[0]} on the model", name)
     if reject not in (None, "eigen", "sklearn"):
         raise ValueError(f"reject must be 'eigen', 'sklearn' or None; got {reject!r}")
-    use = _usable(uv, model, conf, min_conf)
+    use = usable_keypoints(uv, model, conf, min_conf)
     n_use = int(use.sum())
     if n_use < 3:
         return failed_pose(n, f"fewer than 3 usable keypoints ({n_use})", name, n_usable=n_use)
-    obs, valid, slope = backproject_keypoints(np.where(use[:, None], uv, np.nan), depth_m, K, dist, return_slope=True)
+    obs, valid = backproject_keypoints(np.where(use[:, None], uv, np.nan), depth_m, K, dist)
     counts = {"n_usable": n_use, "n_depth": int(valid.sum())}
     if not valid.any():
         return failed_pose(n, "all depths invalid at the keypoints", name, **counts)
     if valid.sum() < 3:
         return failed_pose(n, f"fewer than 3 keypoints with a valid depth ({int(valid.sum())})", name, **counts)
+    inl = valid if reject is None else spectral_inliers(obs, model, valid, sigma_m, method=reject, seed=seed)
     weight = np.ones(n) if conf is None else np.clip(np.nan_to_num(np.asarray(conf, float).reshape(-1)), 1e-6, None)
-    # sideways z px / f, along the ray the depth slope of the surface (a grazing surface turns a pixel into cm)
-    point_sigma = keypoint_noise_px * np.hypot(np.where(valid, obs[:, 2], 0.0) / K[0, 0], slope)
-
-    def fit(mask, check_obs=True):  # a refit's points lie within mm of a rigid fit: no need to check them
-        if mask.sum() < 3:
-            return None, f"fewer than 3 inliers ({int(mask.sum())})"
-        if _degenerate(model[mask]) or (check_obs and _degenerate(obs[mask])):
-            return None, "collinear inliers"
-        try:
-            return horn(model[mask], obs[mask], weight[mask]), ""
-        except ValueError:  # procrustes.horn's own collinearity check
-            return None, "collinear inliers"
-
-    if reject is None:
-        T, why = fit(valid)
-        inl = valid
-    else:
-        weight = weight / (depth_noise_m**2 + point_sigma**2)
-        inl = consistent_set(lambda w: spectral_inliers(obs, model, valid, w * sigma_m, w * point_sigma, reject, seed),
-                             counts["n_depth"])
-        T, why = fit(inl)
-        first = (T, inl)
-        T, inl = refit_inliers(T, inl, lambda m: fit(m, check_obs=False)[0], model, obs, valid, point_sigma)
-        if verify_px is not None:
-            T, inl, agree = verify_2d(T, inl, first, lambda m: fit(m)[0],
-                                      lambda k: spectral_inliers(obs, model, valid, sigma_m, point_sigma, start_rank=k),
-                                      counts["n_depth"], model[use], uv[use], K, dist, verify_px)
-            if T is not None and agree < VERIFY_MIN_FRACTION * n_use:
-                reason = f"pose disagrees with the 2D keypoints ({agree} of {n_use} within {verify_px} px)"
-                return failed_pose(n, reason, name, **counts)
-            counts["n_agree_2d"] = agree
+    T, why = fit_horn(model[inl], obs[inl], weight[inl])
     if T is None:
-        return failed_pose(n, why, name, **{k: counts[k] for k in ("n_usable", "n_depth")})
+        return failed_pose(n, why, name, **counts)
     if T[2, 3] <= 0:
         return failed_pose(n, "Horn solution puts the object behind the camera", name)
-    T_r = None
-    if refine and reject is not None and inl.sum() >= 3:
-        # every usable keypoint's pixel, the inliers' depths (the others' depth is that of whatever hides them)
-        T_r = refine_horn_rgbd(T, model[use], uv[use], K, dist, np.where(inl[use], obs[use, 2], np.nan),
-                               np.hypot(depth_noise_m, keypoint_noise_px * slope[use]), keypoint_noise_px)
-        T = T if T_r is None else T_r
     rms = float(np.sqrt(np.mean(np.sum((transform_points(T, model[inl]) - obs[inl]) ** 2, axis=1))))
-    return PoseResult(T, inl.copy(), True, "", name, {"rms_m": rms, **counts, "n_inliers": int(inl.sum()),
-                                                      "refined": T_r is not None})
+    return PoseResult(T, inl.copy(), True, "", name, {"rms_m": rms, **counts, "n_inliers": int(inl.sum())})

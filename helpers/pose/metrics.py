@@ -1,10 +1,9 @@
 """Pose errors and the paper's tables (Section IV, Tables I and II).
 
-Per pose: translation error (m), geodesic rotation error (deg), the signed roll/pitch/yaw of ``R_gt.T @ R_est``
-(GUIDE: ``R = Rz(yaw) Ry(pitch) Rx(roll)``, deg), and (beyond the paper, ``add_scores``) ADD, ADD-S, the 2D
-projection error and 5 cm / 5 deg. Per validation set (``summarize``): Table I (mean position and signed RPY
-error), Table II (peak errors), medians and pass rates; frames without a pose count as failures in every rate.
-``python -m helpers evaluate`` is ``cli.main_evaluate``.
+Per pose: translation error (m), geodesic rotation error (deg) and the signed roll/pitch/yaw of ``R_gt.T @ R_est``
+(GUIDE: ``R = Rz(yaw) Ry(pitch) Rx(roll)``, deg). Per validation set (``summarize``): Table I (mean position and
+signed RPY error), Table II (peak errors) and medians; frames without a pose count as failures. The scores beyond
+the paper (ADD, ADD-S, the 2D error, 5 cm / 5 deg) are ``add_scores``, built on these.
 """
 
 from __future__ import annotations
@@ -13,15 +12,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.distance import pdist
 
-from ..core import io
-from ..core.geometry import as_points, as_transform, rotation_error_deg, rpy_from_R
-from .add_scores import add_error, adds_error, pass_rates, projection_error, rates_table
+from ..core.files import MM_PER_M
+from ..core.geometry import as_transform, rotation_error_deg, rpy_from_R
 
-__all__ = ["PAPER_TABLE_I", "PAPER_TABLE_II", "translation_error", "rotation_error", "rpy_error", "model_points",
-           "model_diameter", "PoseErrors", "pose_errors", "read_bop_results", "evaluate_scene", "summarize",
-           "format_tables"]
+__all__ = ["PAPER_TABLE_I", "PAPER_TABLE_II", "translation_error", "rotation_error", "rpy_error", "PoseErrors",
+           "pose_errors", "read_bop_results", "scored_frames", "evaluate_scene", "summarize", "format_tables"]
 
 #: The paper's Table I (average errors): position (m) and roll, pitch, yaw (deg), per validation set.
 PAPER_TABLE_I = {"BG1": (0.03, (-2.275, -3.266, 0.944)), "BG2": (0.027, (-3.357, 9.561, 1.53))}
@@ -46,23 +42,10 @@ def rpy_error(T_est, T_gt) -> np.ndarray:
     return np.degrees(rpy_from_R(u @ vt))
 
 
-def model_points(mesh, max_points: int = 3000, seed: int = 0) -> np.ndarray:
-    """Model points for ADD (metres, (M, 3)): the mesh vertices, a reproducible subset if there are more."""
-    V = np.asarray(mesh.vertices, dtype=np.float64)
-    if V.shape[0] > max_points:
-        V = V[np.random.default_rng(seed).choice(V.shape[0], max_points, replace=False)]
-    return V
-
-
-def model_diameter(points) -> float:
-    """Largest distance between two points (M, 3) (m)."""
-    P = as_points(points, "points")
-    return float(pdist(P).max()) if P.shape[0] > 1 else 0.0
-
-
 @dataclass
 class PoseErrors:
-    """All errors of one estimate (m, deg, px), or a failure: ``ok`` False, NaN errors, ``reason`` set."""
+    """The paper's errors of one estimate: ``t_err`` (m), ``r_err`` (geodesic, deg), ``roll``, ``pitch``, ``yaw``
+    (signed, deg); or a failure: ``ok`` False, NaN errors, ``reason`` set."""
 
     im_id: int
     ok: bool
@@ -71,19 +54,16 @@ class PoseErrors:
     roll: float = float("nan")
     pitch: float = float("nan")
     yaw: float = float("nan")
-    add: float = float("nan")
-    adds: float = float("nan")
-    proj: float = float("nan")
     reason: str = ""
 
 
-def pose_errors(T_est, T_gt, points, K, dist=None, im_id: int = -1) -> PoseErrors:
-    """Every error of one estimate against its ground truth (``T_est`` None gives a failure record)."""
+def pose_errors(T_est, T_gt, im_id: int = -1) -> PoseErrors:
+    """The errors of one estimate ``T_est`` (4, 4) against its ground truth ``T_gt`` (``T_est`` None gives a
+    failure record)."""
     if T_est is None:
         return PoseErrors(im_id, False, reason="no pose")
     return PoseErrors(im_id, True, translation_error(T_est, T_gt), rotation_error(T_est, T_gt),
-                      *map(float, rpy_error(T_est, T_gt)), add_error(T_est, T_gt, points),
-                      adds_error(T_est, T_gt, points), projection_error(T_est, T_gt, points, K, dist))
+                      *map(float, rpy_error(T_est, T_gt)))
 
 
 def read_bop_results(path) -> list[dict]:
@@ -101,7 +81,7 @@ def read_bop_results(path) -> list[dict]:
             raise ValueError(f"{path} line {i}: expected 7 comma-separated fields; got {len(parts)}")
         try:
             R = np.array(parts[4].split(), dtype=np.float64).reshape(3, 3)
-            t = np.array(parts[5].split(), dtype=np.float64).reshape(3) / io.MM_PER_M
+            t = np.array(parts[5].split(), dtype=np.float64).reshape(3) / MM_PER_M
         except ValueError:
             raise ValueError(f"{path} line {i}: R must hold 9 numbers and t 3 (mm)") from None
         u, _, vt = np.linalg.svd(R)
@@ -112,9 +92,10 @@ def read_bop_results(path) -> list[dict]:
     return rows
 
 
-def evaluate_scene(estimates, scene, points, obj_id: int = 1, frame_ids=None) -> list[PoseErrors]:
-    """Errors for every ground-truth frame of ``scene`` (an ``io.BopScene``); ``estimates``: {im_id: T_cam_obj
-    or None} or rows of ``read_bop_results`` (the best score per image wins). No estimate: a "no pose" failure."""
+def scored_frames(estimates, scene, obj_id: int = 1, frame_ids=None) -> list[tuple]:
+    """The frames of ``scene`` (an ``io.BopScene``) with a ground truth of ``obj_id``: (frame id, T_est (4, 4) or
+    None, T_gt (4, 4), its ``io.Camera``) each. ``estimates``: {im_id: T_cam_obj or None} or rows of
+    ``read_bop_results`` (the best score per image wins). No estimate: T_est None."""
     if scene.gt is None:
         raise FileNotFoundError(f"{scene.root / 'scene_gt.json'} does not exist: no ground truth to score against")
     est = dict(estimates) if isinstance(estimates, dict) else {}
@@ -125,23 +106,27 @@ def evaluate_scene(estimates, scene, points, obj_id: int = 1, frame_ids=None) ->
     out = []
     for fid in fids:
         gts = [g for g in scene.gt.get(fid, []) if g.obj_id == obj_id]
-        if not gts:
-            continue
-        cam = scene.cameras[fid]
-        out.append(pose_errors(est.get(fid), gts[0].T_cam_obj, points, cam.K, cam.dist, im_id=fid))
+        if gts:
+            out.append((fid, est.get(fid), gts[0].T_cam_obj, scene.cameras[fid]))
     return out
 
 
-def summarize(errors: list[PoseErrors], diameter: float) -> dict:
+def evaluate_scene(estimates, scene, obj_id: int = 1, frame_ids=None) -> list[PoseErrors]:
+    """``pose_errors`` of every frame of ``scored_frames`` (same arguments); no estimate: a "no pose" failure."""
+    return [pose_errors(T_est, T_gt, im_id=fid) for fid, T_est, T_gt, _ in scored_frames(estimates, scene, obj_id,
+                                                                                             frame_ids)]
+
+
+def summarize(errors: list[PoseErrors]) -> dict:
     """Table I/II figures of ``PoseErrors``: n_frames, n_failed, mean_t / peak_t / median_t (m), mean_rpy (signed),
-    mean_abs_rpy, peak_rpy (max |error|), median_r / mean_r (geodesic, deg), and ``add_scores.pass_rates``."""
+    mean_abs_rpy, peak_rpy (max |error|), median_r / mean_r (geodesic, deg); NaN where no frame has a pose."""
     n = len(errors)
     ok = [e for e in errors if e.ok]
-    s = {"n_frames": n, "n_failed": n - len(ok), "diameter": float(diameter)}
+    s = {"n_frames": n, "n_failed": n - len(ok)}
     if not ok:
         nan, nan3 = float("nan"), [float("nan")] * 3
         return {**s, "mean_t": nan, "peak_t": nan, "median_t": nan, "mean_rpy": nan3, "mean_abs_rpy": nan3,
-                "peak_rpy": nan3, "median_r": nan, "mean_r": nan, **pass_rates(ok, n, diameter)}
+                "peak_rpy": nan3, "median_r": nan, "mean_r": nan}
     t = np.array([e.t_err for e in ok])
     rpy = np.array([[e.roll, e.pitch, e.yaw] for e in ok])
     r = np.array([e.r_err for e in ok])
@@ -149,14 +134,13 @@ def summarize(errors: list[PoseErrors], diameter: float) -> dict:
         mean_t=float(t.mean()), peak_t=float(t.max()), median_t=float(np.median(t)),
         mean_rpy=rpy.mean(axis=0).tolist(), mean_abs_rpy=np.abs(rpy).mean(axis=0).tolist(),
         peak_rpy=np.abs(rpy).max(axis=0).tolist(), median_r=float(np.median(r)), mean_r=float(r.mean()),
-        **pass_rates(ok, n, diameter),
     )
     return s
 
 
 def format_tables(summaries: dict[str, dict]) -> str:
-    """The paper's Tables I and II for each named summary (e.g. {"BG1 horn": ..., "BG2 horn": ...}), with the
-    paper's own row below each one whose name contains BG1 or BG2, then ``add_scores.rates_table``."""
+    """The paper's Tables I and II for each named ``summarize`` summary (e.g. {"BG1 horn": ..., "BG2 horn": ...}),
+    with the paper's own row below each one whose name contains BG1 or BG2."""
     def rpy(v):
         return ", ".join(f"{x:7.3f}" for x in v)
 
@@ -174,5 +158,4 @@ def format_tables(summaries: dict[str, dict]) -> str:
             k = next((k for k in paper if k.lower() in name.lower()), None)  # the paper's row for BG1 / BG2
             if k:
                 lines.append(f"  {'  paper ' + k:<30} {paper[k][0]:10.4f}     {rpy(paper[k][1])}")
-    lines += rates_table(summaries)
     return "\n".join(lines)

@@ -2,7 +2,8 @@
 
 * ``keypoint_depths``: a keypoint's depth from a plane through its pixel window (sub-pixel, robust to holes).
 * ``refine_rgbd``: Gauss-Newton on every keypoint's pixel and depth, each weighed by its own noise;
-  ``refine_horn_rgbd`` is what ``pose_horn`` runs after Horn's closed form, as PnP's LM step refines EPnP.
+  ``refine_horn_rgbd`` is what ``horn_checks.pose_horn_checked`` runs after Horn's closed form, as PnP's LM step
+  refines EPnP.
 * ICP (the paper mentions it for PnP failures): ``surface_points`` samples the model, ``depth_points_near`` crops
   the depth image around the estimate, ``refine_icp`` aligns them with ``trimesh.registration.icp``.
 """
@@ -24,6 +25,7 @@ from ..core.geometry import (
     transform_points,
     undistort_pixels,
 )
+from .keypoint_pose import nearest_pixels
 
 __all__ = ["keypoint_depths", "refine_rgbd", "refine_horn_rgbd", "IcpResult", "surface_points", "depth_points_near",
            "refine_icp"]
@@ -47,13 +49,12 @@ def keypoint_depths(uv, depth_m):
     """
     uv = np.asarray(uv, dtype=np.float64)
     D = np.asarray(depth_m)
+    if D.ndim != 2:
+        raise ValueError(f"depth must be an (H, W) image in metres; got shape {D.shape}")
     n, (H, W) = uv.shape[0], D.shape
     z, slope = np.full(n, np.nan), np.zeros(n)
-    finite = np.isfinite(uv).all(axis=1)
-    # the nearest pixel centre (clipped first, so a huge coordinate cannot overflow the integer conversion)
-    col = np.rint(np.clip(np.where(finite, uv[:, 0], -1.0), -1.0, W)).astype(np.int64)
-    row = np.rint(np.clip(np.where(finite, uv[:, 1], -1.0), -1.0, H)).astype(np.int64)
-    idx = np.flatnonzero(finite & (col >= 0) & (col < W) & (row >= 0) & (row < H))
+    row, col, inside = nearest_pixels(uv, D.shape)
+    idx = np.flatnonzero(inside)
     dv, du = (a.reshape(-1) for a in np.mgrid[-WINDOW_PX:WINDOW_PX + 1, -WINDOW_PX:WINDOW_PX + 1])
     rr, cc = row[idx, None] + dv, col[idx, None] + du  # (M, P) window pixels, row by row
     on = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)  # pixels off the image count as invalid

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cli import estimate_pose
+from .estimate import estimate_pose
 from .keypoint_pose import as_keypoint_pixels, as_model_keypoints
 from .refinement import depth_points_near, refine_icp
 
@@ -119,7 +119,7 @@ def controlled_trials(frames: list[dict], model_kp, rng: np.random.Generator, n_
         out["T_gt"].append(f["T_gt"])
         for name in solvers:
             method, reject = SOLVERS[name]
-            res = estimate_pose(uv, f["K"], model, method, depth, f["dist"], reject=reject, seed=i)
+            res = estimate_pose(uv, f["K"], model, method=method, depth=depth, dist=f["dist"], reject=reject, seed=i)
             out[name].append(res.T_cam_obj)
             if icp and res.ok:
                 near = depth_points_near(depth, f["K"], res.T_cam_obj, model_points, f["dist"])
