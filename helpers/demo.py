@@ -275,13 +275,6 @@ def stage_estimate(cfg: DemoConfig, out: Path, videos: list[Path] | None = None)
     return summary
 
 
-def long_axis(points) -> np.ndarray:
-    """The model's long axis (3,), unit, object frame: the principal axis of the points (M, 3) with the largest
-    spread (the tool's body axis), the turn about which keypoints and depth pin least."""
-    P = np.asarray(points, dtype=np.float64)
-    return np.linalg.eigh(np.cov((P - P.mean(0)).T))[1][:, -1]
-
-
 def long_axis_turn_deg(R_gt, R_est, axis) -> float:
     """|turn| (deg) about ``axis`` (3,) of the error rotation ``R_gt.T @ R_est`` (3, 3): the twist of its
     swing-twist decomposition, ``2 atan2(q_xyz . axis, q_w)`` of its quaternion, in [0, 180]."""
@@ -294,9 +287,11 @@ def long_axis_turn_deg(R_gt, R_est, axis) -> float:
 def _evaluate_videos(cfg: DemoConfig, out: Path, videos: list[Path], paper_names: bool = False) -> dict:
     """Tables I/II of every estimate file of ``videos`` (rows "<video> <method>"; BG1 / BG2 for a video so named,
     with ``paper_names``), the shipped networks' PCK@5px per video (and pooled, ``"all"``), and per row the largest
-    turn about the long axis (deg), the frames turned more than 20 deg and the frames with a pose."""
+    turn about the long axis (``pose.long_axis``, deg), the frames turned more than 20 deg and the frames with a
+    pose."""
     from .networks.evaluation import evaluate_scene as keypoint_errors
     from .pose import add_scores, metrics
+    from .pose.color_turn import long_axis
 
     points = add_scores.model_points(io.read_mesh(cfg.mesh))
     diameter, axis = add_scores.model_diameter(points), long_axis(points)

@@ -66,11 +66,11 @@ def test_long_axis_turn_is_the_twist_about_the_axis():
     assert demo.long_axis_turn_deg(R_gt, R_gt @ swing @ twist, axis) == pytest.approx(25.0)
     flip = Rotation.from_rotvec(np.radians(170) * -axis).as_matrix()
     assert demo.long_axis_turn_deg(R_gt, R_gt @ flip, axis) == pytest.approx(170.0)
-    # the tool's long axis is its body axis, object z
+    # the tool's long axis (the one the demo measures the turn about) is its body axis, object z
     from helpers.core import config
-    from helpers.pose import add_scores
+    from helpers.pose import add_scores, long_axis
 
-    a = demo.long_axis(add_scores.model_points(io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")))
+    a = long_axis(add_scores.model_points(io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")))
     assert abs(a[2]) > 0.99
 
 

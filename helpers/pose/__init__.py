@@ -41,6 +41,7 @@ from .color_turn import (  # noqa: F401
     axis_turns,
     color_scores,
     colored_surface,
+    long_axis,
     refine_roll_color,
     roll_angles_deg,
     roll_prior,

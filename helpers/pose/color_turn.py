@@ -14,9 +14,9 @@ import numpy as np
 
 from ..core.geometry import as_camera_matrix, as_dist, as_transform, project_points, transform_points
 
-__all__ = ["ColoredSurface", "colored_surface", "ColorResult", "ROLL_SPAN_DEG", "ROLL_STEP_DEG", "ROLL_PRIOR_DEG",
-           "ROLL_PRIOR_WEIGHT", "COLOR_DEPTH_TOL_M", "COLOR_MIN_POINTS", "roll_angles_deg", "roll_prior",
-           "axis_turns", "color_scores", "refine_roll_color"]
+__all__ = ["long_axis", "ColoredSurface", "colored_surface", "ColorResult", "ROLL_SPAN_DEG", "ROLL_STEP_DEG",
+           "ROLL_PRIOR_DEG", "ROLL_PRIOR_WEIGHT", "COLOR_DEPTH_TOL_M", "COLOR_MIN_POINTS", "roll_angles_deg",
+           "roll_prior", "axis_turns", "color_scores", "refine_roll_color"]
 
 #: Candidate turns: every ROLL_STEP_DEG within +-ROLL_SPAN_DEG of the input pose.
 ROLL_SPAN_DEG, ROLL_STEP_DEG = 45.0, 1.5
@@ -27,13 +27,20 @@ ROLL_PRIOR_DEG, ROLL_PRIOR_WEIGHT = 10.0, 0.02
 COLOR_DEPTH_TOL_M, COLOR_MIN_POINTS = 0.008, 50
 
 
+def long_axis(points) -> np.ndarray:
+    """The long axis (3,), unit, of points (M, 3) in the object frame: their principal axis of largest spread (a
+    tool's body axis), the turn about which keypoints and depth pin least."""
+    P = np.asarray(points, dtype=np.float64)
+    return np.linalg.svd(P - P.mean(axis=0), full_matrices=False)[2][0]
+
+
 @dataclass
 class ColoredSurface:
     """Points spread over a colored mesh, for :func:`refine_roll_color`.
 
     ``points`` (N, 3) metres and ``normals`` (N, 3) unit, object frame; ``colors`` (N, 3) RGB 0-255;
-    ``centroid`` (3,); ``axis`` (3,) unit: the longest principal axis, the turn that depth and keypoints leave
-    least determined on an elongated, roughly round object.
+    ``centroid`` (3,); ``axis`` (3,) unit: ``long_axis``, the turn that depth and keypoints leave least
+    determined on an elongated, roughly round object.
     """
 
     points: np.ndarray
@@ -64,9 +71,8 @@ def colored_surface(mesh, n: int = 3000, seed: int = 0) -> ColoredSurface:
     if np.ptp(colors, axis=0).max() < 1.0:
         raise ValueError("the mesh has one color only: the color refinement has nothing to align")
     pts = np.asarray(pts, dtype=np.float64)
-    centroid = pts.mean(axis=0)
-    _, _, vt = np.linalg.svd(pts - centroid, full_matrices=False)
-    return ColoredSurface(pts, np.asarray(mesh.face_normals, dtype=np.float64)[face], colors, centroid, vt[0])
+    normals = np.asarray(mesh.face_normals, dtype=np.float64)[face]
+    return ColoredSurface(pts, normals, colors, pts.mean(axis=0), long_axis(pts))
 
 
 @dataclass
