@@ -77,7 +77,8 @@ def score(out: Path, scenes: dict, kp_file: Path, setting: dict) -> dict:
 
 def cmd_noise(a) -> None:
     scenes, kp_file = scenes_of(a.work, a.surface)
-    from helpers.pose.metrics import evaluate_scene, model_points, read_bop_results, summarize
+    from helpers.pose.add_scores import model_points, scene_scores, summarize_scores
+    from helpers.pose.metrics import read_bop_results
 
     data = real_frames.LMO
     pts = model_points(io.read_mesh(data / "models" / f"obj_{real_frames.OBJ_ID:06d}.ply"))
@@ -90,8 +91,8 @@ def cmd_noise(a) -> None:
             pipeline.estimate([str(scenes["test"]), "--gt-keypoints-noise", str(px), "--keypoints", str(kp_file),
                                "--obj-id", str(real_frames.OBJ_ID), "--method", "pnp", "--seed", str(seed),
                                "--out", str(csv), "--overwrite"])
-            s = summarize(evaluate_scene(read_bop_results(csv), io.BopScene(scenes["test"]), pts,
-                                         obj_id=real_frames.OBJ_ID), diameter)
+            s = summarize_scores(scene_scores(read_bop_results(csv), io.BopScene(scenes["test"]), pts,
+                                              obj_id=real_frames.OBJ_ID), diameter)
             rates.append(s["add_rate"])
         rows[px] = float(np.mean(rates))
     io.write_json(out / "add_by_noise.json", rows, overwrite=True)

@@ -14,13 +14,13 @@ from helpers.core.config import DATA_SAMPLES, GENERATED
 from helpers.networks import pretrained
 from helpers.networks.checkpoint import keypoint_network_file, load_checkpoint, load_models
 from helpers.networks.cli import main as train
+from helpers.networks.predict import predict_frame
 from helpers.networks.pretrained import (
     EfficientNetKeypointConfig,
     EfficientNetKeypoints,
     EfficientNetLite0,
     load_imagenet_weights,
 )
-from helpers.networks.predict import predict_frame
 from helpers.networks.toy import make_toy_scene
 
 WHEEL = importlib.util.find_spec(pretrained.IMAGENET_MODULE) is not None
