@@ -33,10 +33,10 @@ from helpers.networks.detector import (
 from helpers.networks.hourglass import (
     HourglassConfig,
     StackedHourglass,
-    decode_heatmaps,
     heatmap_to_crop,
 )
 from helpers.networks.network_tools import count_flops, fuse_conv_bn
+from helpers.networks.subpixel import decode_heatmaps_subpixel
 from helpers.networks.zoom import window_input, zoom_window
 
 
@@ -76,7 +76,7 @@ def main() -> None:
             t.append(time.perf_counter())
             box = decode_detection(out, dc, scale)[0]["bbox"]
             t.append(time.perf_counter())
-            if dc.zoom > 0:  # the second pass over the window around the first box (helpers.networks.detector.detect)
+            if dc.zoom > 0:  # the second pass over the window around the first box (networks.zoom.detect_zoomed)
                 win = zoom_window(box, dc, dc.zoom, (W, H))
                 small2, scale2 = window_input(img, win, dc)
                 b2 = decode_detection(det(image_to_tensor(small2)[None]), dc, scale2)[0]["bbox"]
@@ -87,7 +87,7 @@ def main() -> None:
             t.append(time.perf_counter())
             hm = hg(xc)[0, -1]
             t.append(time.perf_counter())
-            xyc = decode_heatmaps(hm, blur_sigma=1.0)
+            xyc = decode_heatmaps_subpixel(hm, blur_sigma=1.0)
             crop_to_frame(heatmap_to_crop(xyc[:, :2], hc.stride), A)
             t.append(time.perf_counter())
             if i >= 5:  # warm-up frames excluded

@@ -31,11 +31,13 @@ import torch
 from helpers import labeling
 from helpers.core import io
 from helpers.core.config import SHARED_DATA
+from helpers.networks.augment import AugmentedKeypointDataset
 from helpers.networks.cli import SAMPLE_PRESET
-from helpers.networks.data import KeypointDataset, read_labelled_frames
+from helpers.networks.data import read_labelled_frames
 from helpers.networks.detector import crop_image, crop_to_frame, image_to_tensor, square_crop
-from helpers.networks.hourglass import HourglassConfig, decode_heatmaps, heatmap_to_crop
+from helpers.networks.hourglass import HourglassConfig, heatmap_to_crop
 from helpers.networks.network_tools import fuse_conv_bn
+from helpers.networks.subpixel import decode_heatmaps_subpixel
 from helpers.networks.training import TrainConfig, train_model
 from helpers.real_frames import subset_scene
 
@@ -76,7 +78,7 @@ def score(hg, scene: Path, visib: dict) -> str:
         A = square_crop(it.bbox, hc.in_size, hc.margin)
         with torch.no_grad():
             hms = hg(image_to_tensor(crop_image(io.read_image(it.rgb_path), A, hc.in_size))[None])[0]
-        xyc = decode_heatmaps(hms[-1], blur_sigma=1.0)
+        xyc = decode_heatmaps_subpixel(hms[-1], blur_sigma=1.0)
         uv = crop_to_frame(heatmap_to_crop(xyc[:, :2], hc.stride), A)
         v = it.keypoints[:, 2] > 0
         e = list(np.linalg.norm(uv[v] - it.keypoints[v, :2], axis=1))
@@ -109,11 +111,11 @@ def main() -> None:
     dr = read_labelled_frames([comp], obj_id=OBJ)
     p = SAMPLE_PRESET["hourglass"]
     hc = HourglassConfig(n_keypoints=real[0].keypoints.shape[0], obj_id=OBJ)
-    ds = KeypointDataset(real + dr, hc, augment=True, seed=0)
+    ds = AugmentedKeypointDataset(real + dr, hc, seed=0)
     print(f"training on {len(real)} labelled frames + {len(dr)} composites, {args.steps} steps")
     t0 = time.perf_counter()
-    res = train_model("hourglass", ds, None, TrainConfig(**dict(p["train"], steps=args.steps, val_every=10**9)),
-                        out_dir=args.out / "checkpoint", overwrite=True, progress=False)
+    res = train_model("hourglass", ds, TrainConfig(**dict(p["train"], steps=args.steps, val_every=10**9)),
+                      out_dir=args.out / "checkpoint", overwrite=True, progress=False)
     print(f"trained in {time.perf_counter() - t0:.0f} s")
     hg = fuse_conv_bn(res["model"].eval())
     info = json.loads((LMO / "scene_gt_info.json").read_text())

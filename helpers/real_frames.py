@@ -253,7 +253,7 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     from .networks.checkpoint import load_models
     from .networks.data import read_labelled_frames
     from .networks.evaluation import evaluate_scene as keypoint_errors
-    from .networks.predict import predict_frame
+    from .networks.inference import predict_frame_refined
     from .pose.metrics import evaluate_scene as evaluate_poses
     from .pose.metrics import model_points, read_bop_results, summarize
 
@@ -277,7 +277,7 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     errs_true_box = []  # the hourglass cropping at the true box: the keypoints alone
     for it in items:
         v = it.keypoints[:, 2] > 0
-        uv = predict_frame(io.read_image(it.rgb_path), det, hg, bbox=it.bbox)["keypoints"][:, :2]
+        uv = predict_frame_refined(io.read_image(it.rgb_path), det, hg, bbox=it.bbox)["keypoints"][:, :2]
         errs_true_box.append(np.linalg.norm(uv[v] - it.keypoints[v, :2], axis=1))
     errs_true_box = np.concatenate(errs_true_box)
     bop = io.BopScene(scene)

@@ -165,13 +165,16 @@ class _ThresholdDetector(torch.nn.Module):
 
 def test_detect_second_pass_refines_in_the_window():
     from helpers.networks.detector import detect
+    from helpers.networks.zoom import detect_zoomed
 
     frame = np.zeros((480, 640, 3), np.uint8)
     frame[203:299, 211:362] = 255  # box (211, 203, 151, 96): not a multiple of the 4x downscale
-    one = detect(frame, _ThresholdDetector(DetectorConfig(in_w=160, in_h=120, zoom=0.0)))
+    one = detect_zoomed(frame, _ThresholdDetector(DetectorConfig(in_w=160, in_h=120, zoom=0.0)))
     net = _ThresholdDetector(DetectorConfig(in_w=160, in_h=120, zoom=1.5))
-    two = detect(frame, net)
-    assert len(net.calls) == 2 and one["bbox"] == one["first"]
+    paper = detect(frame, net)  # the paper's one pass, whatever the config's zoom
+    assert len(net.calls) == 1 and paper == {"bbox": one["bbox"], "score": one["score"]}
+    two = detect_zoomed(frame, net)
+    assert len(net.calls) == 3 and one["bbox"] == one["first"] and two["first"] == paper["bbox"]
     truth = [211, 203, 151, 96]
     assert box_iou(two["bbox"], truth) > box_iou(one["bbox"], truth) - 1e-9
     assert np.allclose(two["bbox"], truth, atol=1.0)

@@ -1,4 +1,5 @@
-"""Tests of helpers.hourglass: network shapes, Gaussian targets, sub-pixel decoding, loss, BN folding, FLOPs."""
+"""Tests of helpers.hourglass: network shapes, Gaussian targets, integer and sub-pixel decoding, loss, BN folding,
+FLOPs."""
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from helpers.networks.hourglass import (
     heatmap_to_crop,
 )
 from helpers.networks.network_tools import count_flops, fuse_conv_bn
+from helpers.networks.subpixel import decode_heatmaps_subpixel
 
 
 @pytest.mark.parametrize("stride,n_stacks,depth", [(4, 2, 3), (2, 1, 2), (4, 3, 1)])
@@ -68,28 +70,33 @@ def test_gaussian_heatmaps_values():
 @given(st.floats(2.0, 29.0), st.floats(2.0, 29.0), st.floats(0.8, 3.0))
 def test_decode_is_subpixel_exact_on_gaussians(x, y, sigma):
     hm = gaussian_heatmaps([[x, y]], [1], 32, sigma)
-    got = decode_heatmaps(hm)[0]
+    got = decode_heatmaps_subpixel(hm)[0]
     assert abs(got[0] - x) < 1e-3 and abs(got[1] - y) < 1e-3
     assert got[2] == pytest.approx(hm.max())
-    coarse = decode_heatmaps(hm, refine=False)[0]
+    coarse = decode_heatmaps(hm)[0]  # the paper's integer peak
     assert coarse[0] == round(coarse[0]) and abs(coarse[0] - x) <= 0.5 + 1e-9
+    assert coarse[2] == got[2]
 
 
 def test_decode_batches_and_borders():
     rng = np.random.default_rng(0)
     xy = rng.uniform(3, 28, (2, 5, 2))
     hm = np.stack([gaussian_heatmaps(p, np.ones(5), 32, 1.5) for p in xy])
-    out = decode_heatmaps(torch.from_numpy(hm))
+    out = decode_heatmaps_subpixel(torch.from_numpy(hm))
     assert out.shape == (2, 5, 3)
     assert np.abs(out[..., :2] - xy).max() < 1e-3
+    coarse = decode_heatmaps(torch.from_numpy(hm))  # the paper's integer peaks, the same confidences
+    assert coarse.shape == (2, 5, 3) and (coarse[..., :2] == np.round(coarse[..., :2])).all()
+    assert np.abs(coarse[..., :2] - xy).max() <= 0.5 + 1e-9 and np.array_equal(coarse[..., 2], out[..., 2])
     # blur keeps a Gaussian peak where it is (a symmetric smoothing), to ~0.01 px
-    assert np.abs(decode_heatmaps(hm, blur_sigma=1.0)[..., :2] - xy).max() < 0.02
+    assert np.abs(decode_heatmaps_subpixel(hm, blur_sigma=1.0)[..., :2] - xy).max() < 0.02
     edge = gaussian_heatmaps([[0.0, 10.0]], [1], 16, 1.0)
-    assert np.allclose(decode_heatmaps(edge)[0, :2], [0.0, 10.0])  # at the border: the argmax is kept
+    assert np.allclose(decode_heatmaps_subpixel(edge)[0, :2], [0.0, 10.0])  # at the border: the argmax is kept
     noisy = hm + rng.normal(0, 0.01, hm.shape)
-    assert np.abs(decode_heatmaps(noisy, blur_sigma=1.0)[..., :2] - xy).max() < 0.25
-    with pytest.raises(ValueError, match="heatmaps must be"):
-        decode_heatmaps(np.zeros((4, 4)))
+    assert np.abs(decode_heatmaps_subpixel(noisy, blur_sigma=1.0)[..., :2] - xy).max() < 0.25
+    for decode in (decode_heatmaps, decode_heatmaps_subpixel):
+        with pytest.raises(ValueError, match="heatmaps must be"):
+            decode(np.zeros((4, 4)))
 
 
 def test_heatmap_loss_supervises_every_stack():

@@ -14,13 +14,13 @@ from helpers.core.config import DATA_SAMPLES, GENERATED
 from helpers.networks import pretrained
 from helpers.networks.checkpoint import keypoint_network_file, load_checkpoint, load_models
 from helpers.networks.cli import main as train
+from helpers.networks.inference import predict_frame_refined
 from helpers.networks.pretrained import (
     EfficientNetKeypointConfig,
     EfficientNetKeypoints,
     EfficientNetLite0,
     load_imagenet_weights,
 )
-from helpers.networks.predict import predict_frame
 from helpers.networks.toy import make_toy_scene
 
 WHEEL = importlib.util.find_spec(pretrained.IMAGENET_MODULE) is not None
@@ -97,7 +97,7 @@ def test_a_checkpoint_records_the_keypoints_it_predicts(trained):
     np.testing.assert_allclose(np.asarray(meta["keypoints_mm"]) / 1000.0, trained["kp"].points, atol=1e-7)
     det, kp_net = load_models(trained["out"])
     img = io.read_image(sorted((trained["scene"] / "rgb").iterdir())[0])
-    pred = predict_frame(img, det, kp_net)
+    pred = predict_frame_refined(img, det, kp_net)
     assert pred["keypoints"].shape == (20, 3) and np.isfinite(pred["keypoints"]).all()
 
 

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from helpers.core import io
-from helpers.networks.augment import CropAugment
+from helpers.networks.augment import AugmentedDetectionDataset, AugmentedKeypointDataset, CropAugment
 from helpers.networks.checkpoint import load_checkpoint, save_checkpoint
 from helpers.networks.cli import main, main_predict, preset_items, train_networks
 from helpers.networks.data import (
@@ -22,10 +22,13 @@ from helpers.networks.data import (
 )
 from helpers.networks.detector import DetectorConfig, crop_image, crop_to_frame, decode_detection
 from helpers.networks.evaluation import evaluate_scene, pck, read_curves
-from helpers.networks.hourglass import HourglassConfig, StackedHourglass, decode_heatmaps, heatmap_to_crop
+from helpers.networks.hourglass import HourglassConfig, StackedHourglass, heatmap_to_crop
+from helpers.networks.inference import predict_scene_refined
 from helpers.networks.predict import predict_scene
+from helpers.networks.subpixel import decode_heatmaps_subpixel
 from helpers.networks.toy import make_toy_scene
 from helpers.networks.training import TrainConfig, train_model
+from helpers.networks.validated_training import train_model_validated
 
 HC = dict(n_keypoints=20, features=16, depth=2, in_size=64, stride=4, sigma=1.0)
 DC = dict(width=8, in_w=80, in_h=64)
@@ -85,12 +88,13 @@ def test_preset_items_keep_every_real_frame_and_the_first_composites():
 def test_keypoint_targets_land_on_the_labels(scenes, augment):
     """Crop affine -> heatmap target -> decode -> back to the frame gives the labels (the coordinate chain)."""
     cfg = HourglassConfig(**dict(HC, sigma=1.5))
-    ds = KeypointDataset(read_labelled_frames([scenes[0]]), cfg, augment=augment, seed=4)
+    items = read_labelled_frames([scenes[0]])
+    ds = AugmentedKeypointDataset(items, cfg, seed=4) if augment else KeypointDataset(items, cfg)
     for i in range(3):
         s = ds[i]
         assert s["image"].shape == (3, 64, 64) and s["target"].shape == (20, 16, 16)
         assert 0.0 <= float(s["image"].min()) and float(s["image"].max()) <= 1.0
-        xyc = decode_heatmaps(s["target"])
+        xyc = decode_heatmaps_subpixel(s["target"])
         uv = crop_to_frame(heatmap_to_crop(xyc[:, :2], cfg.stride), s["A"].numpy())
         kp = s["keypoints"].numpy()
         # keypoints whose peak lies inside the map, away from its border (where decoding keeps the argmax)
@@ -105,11 +109,11 @@ def test_augmented_crops_keep_image_and_labels_together(scenes, geometry):
     affine (the cached region's warp composes with it exactly)."""
     cfg = HourglassConfig(**dict(HC, sigma=1.5))
     items = read_labelled_frames([scenes[0]])
-    ds = KeypointDataset(items, cfg, augment=True, seed=9, geometry=geometry)
+    ds = AugmentedKeypointDataset(items, cfg, seed=9, geometry=geometry)
     for i in range(6):
         s = ds[i]
         A = s["A"].numpy()
-        xyc = decode_heatmaps(s["target"])
+        xyc = decode_heatmaps_subpixel(s["target"])
         uv = crop_to_frame(heatmap_to_crop(xyc[:, :2], cfg.stride), A)
         ok = (xyc[:, 2] > 0.8) & (xyc[:, :2] >= 1).all(1) & (xyc[:, :2] <= 14).all(1)
         assert ok.sum() >= 5 and np.abs(uv[ok] - s["keypoints"].numpy()[ok, :2]).max() < 0.02
@@ -130,12 +134,12 @@ def test_hidden_keypoints_targets(tmp_path, scenes):
     items[0].keypoints = items[0].keypoints.copy()
     items[0].keypoints[0, 2] = 0  # a self-occluded keypoint
     cfg = HourglassConfig(**HC)
-    assert float(KeypointDataset(items, cfg, augment=False)[0]["target"][0].max()) > 0.5
+    assert float(KeypointDataset(items, cfg)[0]["target"][0].max()) > 0.5
 
 
 def test_detection_targets_decode_to_the_box(scenes):
     cfg = DetectorConfig(**DC)
-    ds = DetectionDataset(read_labelled_frames([scenes[0]]), cfg, augment=False)
+    ds = DetectionDataset(read_labelled_frames([scenes[0]]), cfg)
     s = ds[0]
     out = torch.full((1, 5, cfg.out_h, cfg.out_w), -20.0)
     ix, iy = s["index"].tolist()
@@ -145,7 +149,7 @@ def test_detection_targets_decode_to_the_box(scenes):
     out[0, 3:5, iy, ix] = torch.log(off / (1 - off))
     det = decode_detection(out, cfg, tuple(s["scale"].tolist()))[0]
     assert np.allclose(det["bbox"], s["bbox"].numpy(), atol=1e-3)
-    aug = DetectionDataset(read_labelled_frames([scenes[0]]), cfg, augment=True, seed=0)
+    aug = AugmentedDetectionDataset(read_labelled_frames([scenes[0]]), cfg, seed=0)
     assert aug[0]["image"].shape == (3, 64, 80)
     assert torch.equal(aug[0]["image"], aug[0]["image"])  # seeded: the same sample twice
 
@@ -154,11 +158,11 @@ def test_detection_targets_decode_to_the_box(scenes):
 def test_short_training_lowers_the_loss(scenes, tmp_path, kind):
     items = read_labelled_frames([scenes[0]])
     if kind == "hourglass":
-        ds = KeypointDataset(items, HourglassConfig(**HC), augment=False)
+        ds = KeypointDataset(items, HourglassConfig(**HC))
     else:
-        ds = DetectionDataset(items, DetectorConfig(**DC), augment=False)
+        ds = DetectionDataset(items, DetectorConfig(**DC))
     cfg = TrainConfig(steps=30, batch_size=5, lr=3e-3, val_every=5, threads=1)
-    res = train_model(kind, ds, ds, cfg, out_dir=tmp_path, progress=False)
+    res = train_model_validated(kind, ds, ds, cfg, out_dir=tmp_path, progress=False)
     h = res["history"]
     assert h[-1]["train_loss"] < 0.6 * h[0]["train_loss"]
     assert h[-1]["val_loss"] < h[0]["val_loss"]
@@ -166,13 +170,15 @@ def test_short_training_lowers_the_loss(scenes, tmp_path, kind):
     rows = read_curves(tmp_path / f"{kind}_curves.csv")
     assert [r["step"] for r in rows] == [5, 10, 15, 20, 25, 30]
     with pytest.raises(FileExistsError, match="overwrite"):
-        train_model(kind, ds, ds, TrainConfig(steps=1, batch_size=2), out_dir=tmp_path, progress=False)
+        train_model_validated(kind, ds, ds, TrainConfig(steps=1, batch_size=2), out_dir=tmp_path, progress=False)
+    with pytest.raises(FileExistsError, match="overwrite"):
+        train_model(kind, ds, TrainConfig(steps=1, batch_size=2), out_dir=tmp_path, progress=False)
 
 
 def test_training_runs_channels_last_and_saves_the_usual_layout(scenes, tmp_path):
     items = read_labelled_frames([scenes[0]])
-    ds = KeypointDataset(items, HourglassConfig(**HC), augment=False)
-    res = train_model("hourglass", ds, None, TrainConfig(steps=2, batch_size=2, threads=1), out_dir=tmp_path,
+    ds = KeypointDataset(items, HourglassConfig(**HC))
+    res = train_model("hourglass", ds, TrainConfig(steps=2, batch_size=2, threads=1), out_dir=tmp_path,
                       progress=False)
     # trained channels-last (the default), stored contiguous, and the loaded model computes the same
     convs = [w for w in res["model"].parameters() if w.dim() == 4 and w.shape[-1] > 1]
@@ -182,6 +188,21 @@ def test_training_runs_channels_last_and_saves_the_usual_layout(scenes, tmp_path
     model, _ = load_checkpoint(tmp_path / "hourglass.pt", kind="hourglass")
     x = torch.rand(2, 3, 64, 64)
     assert torch.allclose(model(x), res["model"].eval()(x), atol=1e-5)
+
+
+def test_the_paper_loop_trains_as_the_validated_loop_without_validation(scenes, tmp_path):
+    """The same seed, schedule and batches: the paper's fixed-steps loop and the command line's loop without a
+    validation set end with the same weights and history, and save the last weights alike."""
+    ds = AugmentedKeypointDataset(read_labelled_frames([scenes[0]]), HourglassConfig(**HC), seed=0)
+    cfg = TrainConfig(steps=3, batch_size=4, val_every=2, threads=1)
+    a = train_model("hourglass", ds, cfg, out_dir=tmp_path / "a", progress=False)
+    b = train_model_validated("hourglass", ds, None, cfg, out_dir=tmp_path / "b", progress=False)
+    wa, wb = a["model"].state_dict(), b["model"].state_dict()
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    drop_time = [{k: v for k, v in r.items() if k != "time_s"} for r in a["history"]]
+    assert drop_time == [{k: v for k, v in r.items() if k != "time_s"} for r in b["history"]]
+    assert [r["step"] for r in a["history"]] == [2, 3]
+    assert load_checkpoint(a["checkpoint"])[1]["last"]["step"] == 3
 
 
 def test_two_jobs_train_both_networks_in_two_processes(scenes, tmp_path, capsys):
@@ -229,14 +250,14 @@ def _ddp_rank(rank, world, port, dataset_factory, config, out):
     """One process of a two-process DDP run on the CPU, as ``torchrun`` would start it (gloo)."""
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
                       LOCAL_RANK=str(rank))
-    model = train_model("hourglass", dataset_factory(), config=config, progress=False)["model"]
+    model = train_model_validated("hourglass", dataset_factory(), config=config, progress=False)["model"]
     torch.save(model.state_dict(), out.format(rank=rank))
 
 
 def test_ddp_two_cpu_processes_end_identical(scenes, tmp_path):
     items = read_labelled_frames([scenes[0]])
     tiny = HourglassConfig(n_keypoints=20, features=8, depth=1, in_size=32, stride=4, sigma=1.0)
-    factory = functools.partial(KeypointDataset, items, tiny, True, 0)
+    factory = functools.partial(AugmentedKeypointDataset, items, tiny, 0)
     cfg = TrainConfig(steps=3, batch_size=4, val_every=100, threads=1)
     torch.multiprocessing.start_processes(_ddp_rank, args=(2, 29611, factory, cfg, str(tmp_path / "rank{rank}.pt")),
                                           nprocs=2, join=True, start_method="spawn")
@@ -255,10 +276,13 @@ def test_cli_train_predict_evaluate(scenes, tmp_path, capsys):
                "--batch-size", "4", "--val-every", "2", "--threads", "1"])
     assert rc == 0 and {"detector.pt", "hourglass.pt", "detector_curves.csv", "hourglass_curves.csv"} <= {
         p.name for p in out.iterdir()}
-    preds = predict_scene(scenes[1], out)
+    preds = predict_scene_refined(scenes[1], out)
     assert sorted(preds) == [0, 1, 2, 3]
     p0 = preds[0]
     assert p0["keypoints"].shape == (20, 3) and len(p0["bbox"]) == 4 and 0 <= p0["score"] <= 1
+    paper = predict_scene(scenes[1], out)  # one detector pass, integer peaks, the same output layout
+    assert sorted(paper) == sorted(preds) and paper[0].keys() == p0.keys()
+    assert paper[0]["keypoints"].shape == (20, 3) and np.isfinite(paper[0]["keypoints"]).all()
     ev = evaluate_scene(scenes[1], preds)
     assert ev["iou"].shape == (4,) and 0 <= ev["pck5"] <= 1
     assert main_predict([str(scenes[1]), "--checkpoint", str(out / "hourglass.pt"), "--out", str(tmp_path)]) == 0
@@ -311,9 +335,9 @@ def test_default_training_lifts_the_heatmaps_at_the_keypoints_above_the_backgrou
     labelled keypoints (mean value where the target is > 0.8, minus the mean |value| where it is < 0.01; measured
     0.39 / 0.35 with seeds 0 / 1). Without the foreground weight (fg_weight 0) the maps stay background (0.09 /
     0.07), the collapse this test guards against."""
-    ds = KeypointDataset(_quick_sample_frames(), HourglassConfig(), augment=False)
+    ds = KeypointDataset(_quick_sample_frames(), HourglassConfig())
     cfg = TrainConfig(steps=40, batch_size=4, threads=1, fg_weight=fg_weight)
-    model = train_model("hourglass", ds, None, cfg, progress=False)["model"]
+    model = train_model("hourglass", ds, cfg, progress=False)["model"]
     contrast = []
     with torch.no_grad():
         for i in range(len(ds)):
@@ -331,7 +355,7 @@ def _shipped_results():
         pytest.skip(f"rendered samples {GENERATED / '.complete'} or shipped checkpoints in {ck} absent")
     out = {}
     for name in ("val_bg1", "val_bg2"):
-        pred = predict_scene(GENERATED / name, ck)
+        pred = predict_scene_refined(GENERATED / name, ck)
         out[name] = evaluate_scene(GENERATED / name, pred)
         r = out[name]
         print(f"{name}: PCK@5px {r['pck5']:.1%} of {len(r['errors'])} keypoints, IoU >= 0.8 on {r['iou80']:.0%} of "

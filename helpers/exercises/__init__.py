@@ -15,7 +15,8 @@ from .. import calibration
 from ..compositing import paste_affine, transform_keypoints
 from ..core import geometry, procrustes
 from ..labeling import ground_truth, triangulation
-from ..networks.hourglass import decode_heatmaps, gaussian_heatmaps
+from ..networks.hourglass import gaussian_heatmaps
+from ..networks.subpixel import decode_heatmaps_subpixel
 from ..pose import keypoint_pose
 
 __all__ = ["run_check", "check_compose_transforms", "check_project_points", "check_board_object_points",
@@ -180,7 +181,8 @@ def check_subpixel_peak(fn) -> bool:
     for _ in range(4):
         xy, sigma = rng.uniform(3, 28, 2), rng.uniform(1.0, 2.5)
         cases.append((gaussian_heatmaps([xy], [1], 32, sigma)[0],))
-    return run_check("subpixel_peak", fn, lambda h: decode_heatmaps(h[None])[0, :2], cases, atol=0.05)
+    return run_check("subpixel_peak", fn, lambda h: decode_heatmaps_subpixel(h[None])[0, :2], cases,
+                     atol=0.05)
 
 
 # --------------------------------------------------------------------------- notebook 06: pose from keypoints

@@ -1,20 +1,34 @@
 """Stage 5 (paper Section III-D): the object detector and the stacked-hourglass keypoint network.
 
-The paper's path: ``detector`` and ``hourglass`` are the two networks, ``data`` the labelled frames and training
-datasets, ``training`` the loop, ``checkpoint`` the weights files, ``predict`` the keypoints of a scene.
+The paper's path: ``detector`` and ``hourglass`` are the two networks (one detector pass, the heatmaps' integer
+peaks), ``data`` the labelled frames and training datasets, ``training`` the loop (fixed steps, the last weights),
+``checkpoint`` the weights files, ``predict`` the keypoints of a scene. They import only ``helpers.core`` and each
+other.
 
-Beyond the paper: ``augment`` (training-time augmentation), ``zoom`` (the detector's second pass), ``subpixel``
-(sub-pixel heatmap peaks), ``pretrained`` (a keypoint network on ImageNet-pretrained EfficientNet-Lite0, kind
-"efficientnet"; its weights come from an optional wheel), ``evaluation`` (validation scores and training curves, PCK
-and box IoU of predictions), ``distributed`` (DDP under ``torchrun``), ``network_tools`` (Conv+BN folding, FLOPs, a
-layer table) and ``toy`` (a tiny labelled scene for tests). The command lines ``python -m helpers train`` and
-``predict`` live in ``helpers.networks.cli`` (not imported here, so ``python -m helpers.networks.cli`` runs
-cleanly).
+Beyond the paper, each importing the paper's modules: ``augment`` (the augmented training datasets:
+``AugmentedKeypointDataset``, ``AugmentedDetectionDataset``), ``zoom`` (the detector's second pass,
+``detect_zoomed``), ``subpixel`` (sub-pixel heatmap peaks, ``decode_heatmaps_subpixel``), ``inference`` (the
+prediction the pipeline runs: second pass, sub-pixel peaks, Conv+BN folded; ``predict_frame_refined``,
+``predict_scene_refined``), ``validated_training`` (the loop the command line runs: validation that keeps the best
+weights, curves, DDP; ``train_model_validated``), ``pretrained`` (a keypoint network on ImageNet-pretrained
+EfficientNet-Lite0, kind "efficientnet"; its weights come from an optional wheel), ``evaluation`` (validation scores
+and training curves, PCK and box IoU of predictions), ``distributed`` (DDP under ``torchrun``), ``network_tools``
+(Conv+BN folding, FLOPs, a layer table) and ``toy`` (a tiny labelled scene for tests). The command lines
+``python -m helpers train`` and ``predict`` live in ``helpers.networks.cli`` (not imported here, so
+``python -m helpers.networks.cli`` runs cleanly).
 
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
 
-from .augment import CropAugment, color_jitter, visible_part, zoom_shift  # noqa: F401
+from .augment import (  # noqa: F401
+    COLOR_STREAM,
+    AugmentedDetectionDataset,
+    AugmentedKeypointDataset,
+    CropAugment,
+    color_jitter,
+    sample_rng,
+    zoom_shift,
+)
 from .checkpoint import (  # noqa: F401
     CHECKPOINT_FORMAT,
     KEYPOINT_KINDS,
@@ -51,6 +65,7 @@ from .detector import (  # noqa: F401
     detector_targets,
     frame_to_crop,
     image_to_tensor,
+    run_detector,
     square_crop,
 )
 from .evaluation import box_iou, evaluate_scene, pck, plot_curves, read_curves, validate, write_curves  # noqa: F401
@@ -62,11 +77,20 @@ from .hourglass import (  # noqa: F401
     crop_to_heatmap,
     decode_heatmaps,
     gaussian_heatmaps,
+    heatmap_array,
     heatmap_loss,
     heatmap_to_crop,
 )
+from .inference import PEAK_BLUR_SIGMA, predict_frame_refined, predict_scene_refined  # noqa: F401
 from .network_tools import count_flops, fuse_conv_bn, layer_table  # noqa: F401
-from .predict import predict_frame, predict_scene, write_predictions  # noqa: F401
+from .predict import (  # noqa: F401
+    frame_keypoints,
+    frame_prediction,
+    keypoint_crop,
+    predict_frame,
+    predict_scene,
+    write_predictions,
+)
 from .pretrained import (  # noqa: F401
     EfficientNetKeypointConfig,
     EfficientNetKeypoints,
@@ -74,7 +98,26 @@ from .pretrained import (  # noqa: F401
     imagenet_weights_path,
     load_imagenet_weights,
 )
-from .subpixel import taylor_step  # noqa: F401
+from .subpixel import decode_heatmaps_subpixel, taylor_step  # noqa: F401
 from .toy import make_toy_scene  # noqa: F401
-from .training import TrainConfig, select_device, train_model  # noqa: F401
-from .zoom import window_input, zoom_window, zoomed_sample  # noqa: F401
+from .training import (  # noqa: F401
+    Batches,
+    TrainConfig,
+    history_row,
+    learning_rate,
+    loss_of,
+    make_room,
+    prepare_model,
+    select_device,
+    train_model,
+    train_step,
+)
+from .validated_training import train_model_validated  # noqa: F401
+from .zoom import (  # noqa: F401
+    SECOND_PASS_MIN_SCORE,
+    detect_zoomed,
+    visible_part,
+    window_input,
+    zoom_window,
+    zoomed_sample,
+)

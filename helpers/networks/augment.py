@@ -1,19 +1,36 @@
 """Training-time augmentation, beyond the paper (which trains on the frames and composites as they are): color
-jitter, random geometry of the hourglass's crops (:class:`CropAugment`) and a zoom and shift of the detector's
-input (:func:`zoom_shift`). The draws come from the dataset's generator, seeded by (seed, epoch, index)."""
+jitter, random geometry of the hourglass's crops (:class:`CropAugment`), a zoom and shift of the detector's input
+(:func:`zoom_shift`) and second-pass windows (:func:`~helpers.networks.zoom.zoomed_sample`).
+
+:class:`AugmentedKeypointDataset` and :class:`AugmentedDetectionDataset` are the datasets of :mod:`.data` with
+these draws, the ones the training command line trains on. The draws come from generators seeded by (seed, epoch,
+index) (:func:`sample_rng`), so a seed gives the same samples in any order and on any number of processes.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
-if TYPE_CHECKING:
-    from .detector import DetectorConfig
+from .data import DetectionDataset, KeypointDataset
+from .detector import DetectorConfig, square_crop
+from .hourglass import HourglassConfig
+from .zoom import visible_part, zoomed_sample
 
-__all__ = ["color_jitter", "CropAugment", "zoom_shift", "visible_part"]
+__all__ = ["color_jitter", "CropAugment", "zoom_shift", "sample_rng", "AugmentedKeypointDataset",
+           "AugmentedDetectionDataset"]
+
+#: an item's color jitter draws from the generator of index ``index + COLOR_STREAM``, its geometry from the one of
+#: ``index``: the product of two primes (about 8e9) is far beyond any dataset's size, so no item's color stream is
+#: another item's geometry stream
+COLOR_STREAM = 7919 * 1000003
+
+
+def sample_rng(seed: int, epoch: int, index: int) -> np.random.Generator:
+    """The generator of one sample's random draws: seeded by (seed, epoch, index)."""
+    return np.random.default_rng([int(seed), int(epoch), int(index)])
 
 
 def color_jitter(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -52,13 +69,6 @@ class CropAugment:
                 "shift": tuple(rng.uniform(-self.shift, self.shift, 2))}
 
 
-def visible_part(box, config: DetectorConfig) -> np.ndarray:
-    """The part (x, y, w, h) of an input-pixel box inside the detector's input, as a detector would see it."""
-    x1, y1 = np.clip(box[0], 0, config.in_w), np.clip(box[1], 0, config.in_h)
-    x2, y2 = np.clip(box[0] + box[2], 0, config.in_w), np.clip(box[1] + box[3], 0, config.in_h)
-    return np.array([x1, y1, x2 - x1, y2 - y1])
-
-
 def zoom_shift(small: np.ndarray, box, config: DetectorConfig, rng: np.random.Generator):
     """The detector's input (in_h, in_w, 3) zoomed x0.8-1.25 about its centre and shifted by up to 15 % of its
     size (reflected at the edges); returns it and the visible part of the box (x, y, w, h, input px) moved along."""
@@ -72,3 +82,49 @@ def zoom_shift(small: np.ndarray, box, config: DetectorConfig, rng: np.random.Ge
     x0, y0 = s * (box[0] - cx) + cx + tx, s * (box[1] - cy) + cy + ty
     # a box pushed off the edge shrinks as a detector would see it
     return small, visible_part([x0, y0, s * box[2], s * box[3]], c)
+
+
+class AugmentedKeypointDataset(KeypointDataset):
+    """:class:`~helpers.networks.data.KeypointDataset` with each crop zoomed, shifted and rotated as ``geometry``
+    (a :class:`CropAugment`) says, and color-jittered, which also trains the network for a detector's imprecise
+    boxes. Each epoch (``set_epoch``) draws anew from ``seed``."""
+
+    def __init__(self, items, config: HourglassConfig, seed: int = 0, progress: bool = False,
+                 geometry: CropAugment | None = None):
+        self.seed = int(seed)
+        self.geometry = geometry or CropAugment()
+        super().__init__(items, config, progress)
+
+    def __getitem__(self, index: int) -> dict:
+        c = self.config
+        jitter = self.geometry.draw(sample_rng(self.seed, self.epoch, index))
+        A = square_crop(self.items[index].bbox, c.in_size, c.margin, **jitter)  # frame -> crop
+        img = color_jitter(self.crop(index, A), sample_rng(self.seed, self.epoch, index + COLOR_STREAM))
+        return self.sample(index, img, A)
+
+
+class AugmentedDetectionDataset(DetectionDataset):
+    """:class:`~helpers.networks.data.DetectionDataset` with, on 60 % of the samples, a zoom x0.8-1.25 about the
+    centre and a shift of up to 15 % of the frame (:func:`zoom_shift`), and color jitter on all. With
+    ``config.zoom`` > 0, ``ZOOM_FRACTION`` of the samples are second-pass windows instead
+    (:func:`~helpers.networks.zoom.zoomed_sample`). Each epoch (``set_epoch``) draws anew from ``seed``."""
+
+    #: with ``config.zoom`` > 0, the fraction of training samples that are second-pass windows
+    ZOOM_FRACTION = 0.5
+    #: the fraction of the other samples that are zoomed and shifted
+    ZOOM_SHIFT_FRACTION = 0.6
+
+    def __init__(self, items, config: DetectorConfig, seed: int = 0, progress: bool = False):
+        self.seed = int(seed)
+        super().__init__(items, config, progress)
+
+    def __getitem__(self, index: int) -> dict:
+        c = self.config
+        small, box = self.input_and_box(index)
+        rng = sample_rng(self.seed, self.epoch, index)
+        if c.zoom > 0 and rng.random() < self.ZOOM_FRACTION:
+            small, box = zoomed_sample(self.frame(index), self.items[index].bbox, c, rng)
+        elif rng.random() < self.ZOOM_SHIFT_FRACTION:
+            small, box = zoom_shift(small, box, c, rng)
+        small = color_jitter(small, sample_rng(self.seed, self.epoch, index + COLOR_STREAM))
+        return self.sample(index, small, box)

@@ -1,7 +1,9 @@
-"""``python -m helpers train`` (``main``): the detector and the hourglass trained on labelled scene folders, with
-the configs' defaults (any object) or ``--preset samples`` (:data:`SAMPLE_PRESET`: the shipped checkpoints' data
-and step counts); ``--jobs 2`` trains both at once in two processes of a fixed thread count, which uses a 2-core
-CPU better than one process of two threads. ``python -m helpers predict`` (``main_predict``): run them on a scene.
+"""``python -m helpers train`` (``main``): the detector and the hourglass trained on labelled scene folders (on
+augmented samples, :mod:`.augment`, validated as they train, :mod:`.validated_training`), with the configs'
+defaults (any object) or ``--preset samples`` (:data:`SAMPLE_PRESET`: the shipped checkpoints' data and step
+counts); ``--jobs 2`` trains both at once in two processes of a fixed thread count, which uses a 2-core
+CPU better than one process of two threads. ``python -m helpers predict`` (``main_predict``): run them on a scene
+(the refined prediction, :mod:`.inference`).
 """
 
 from __future__ import annotations
@@ -15,14 +17,16 @@ from pathlib import Path
 
 from ..core import io
 from ..core.config import GENERATED, QUICK
-from .augment import CropAugment
+from .augment import AugmentedDetectionDataset, AugmentedKeypointDataset, CropAugment
 from .checkpoint import KEYPOINT_KINDS, MODELS, load_checkpoint
 from .data import DetectionDataset, KeypointDataset, mix_items, read_labelled_frames
 from .detector import DetectorConfig
 from .evaluation import write_curves
-from .predict import predict_scene, write_predictions
+from .inference import predict_scene_refined
+from .predict import write_predictions
 from .pretrained import load_imagenet_weights
-from .training import TrainConfig, train_model
+from .training import TrainConfig
+from .validated_training import train_model_validated
 
 __all__ = ["SAMPLE_PRESET", "preset_items", "train_networks", "main", "main_predict"]
 
@@ -106,13 +110,13 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
         if kind in KEYPOINT_KINDS:
             extra = dict(model_config or {}, **({"pretrained": pretrained} if kind == "efficientnet" else {}))
             hc = MODELS[kind][1](n_keypoints=K, **mc, **extra)
-            tr = KeypointDataset(kind_items, hc, augment=True, seed=tcfg.seed, progress=True,
-                                 geometry=CropAugment(**p.get("augment", {})))
-            va = KeypointDataset(val, hc, augment=False, progress=True) if val else None
+            tr = AugmentedKeypointDataset(kind_items, hc, seed=tcfg.seed, progress=True,
+                                          geometry=CropAugment(**p.get("augment", {})))
+            va = KeypointDataset(val, hc, progress=True) if val else None
         else:
             dc = DetectorConfig(**mc)
-            tr = DetectionDataset(kind_items, dc, augment=True, seed=tcfg.seed, progress=True)
-            va = DetectionDataset(val, dc, augment=False, progress=True) if val else None
+            tr = AugmentedDetectionDataset(kind_items, dc, seed=tcfg.seed, progress=True)
+            va = DetectionDataset(val, dc, progress=True) if val else None
         model = None
         if init is not None:
             src = Path(init) / f"{kind}.pt" if Path(init).is_dir() else Path(init)
@@ -132,8 +136,9 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
                 model, _ = load_checkpoint(Path(out) / f"{kind}.pt", kind=kind)
             if model is not None:
                 model.train()
-            res = train_model(kind, tr, va, ph, out_dir=out, model=model, device=device, overwrite=overwrite or i > 0,
-                              meta=meta if kind in KEYPOINT_KINDS else {"obj_id": int(obj_id)})
+            res = train_model_validated(kind, tr, va, ph, out_dir=out, model=model, device=device,
+                                        overwrite=overwrite or i > 0,
+                                        meta=meta if kind in KEYPOINT_KINDS else {"obj_id": int(obj_id)})
             step0 = history[-1]["step"] if history else 0
             t0 = history[-1]["time_s"] if history else 0.0
             history += [dict(r, step=r["step"] + step0, time_s=round(r["time_s"] + t0, 2), phase=i + 1)
@@ -226,7 +231,7 @@ def main_predict(argv: list[str] | None = None) -> int:
     out = args.out if args.out.suffix == ".json" else args.out / "scene_kpts.json"
     if out.exists() and not args.overwrite:
         raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
-    preds = predict_scene(args.scene, args.checkpoint, device=args.device, progress=True)
+    preds = predict_scene_refined(args.scene, args.checkpoint, device=args.device, progress=True)
     write_predictions(out, preds, args.min_confidence, overwrite=args.overwrite)
     print(f"wrote {out} ({len(preds)} frames)")
     return 0

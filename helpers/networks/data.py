@@ -1,10 +1,10 @@
 """Labelled frames and the two training datasets: square crops with Gaussian targets (hourglass) and downscaled
-frames with centre targets (detector).
+frames with centre targets (detector), each frame as it is labelled.
 
 Data: BOP-like scene folders with ``rgb/``, ``scene_kpts.json`` (keypoints u, v, visible) and
 ``scene_gt_info.json`` (``bbox_visib``), the labelled videos and the composites alike, mixed in any proportion
 (:func:`mix_items`, the paper's real:DR experiment, Section IV). Frames are read once and cached at the resolution
-training needs; augmentation (:mod:`.augment`) draws from a generator seeded by (seed, epoch, index).
+training needs. The augmented datasets that the training command line uses are subclasses (:mod:`.augment`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ import torch
 from tqdm.auto import tqdm
 
 from ..core import io
-from .augment import CropAugment, color_jitter, zoom_shift
 from .detector import (
     DetectorConfig,
     crop_image,
@@ -29,7 +28,6 @@ from .detector import (
     square_crop,
 )
 from .hourglass import HourglassConfig, crop_to_heatmap, gaussian_heatmaps
-from .zoom import zoomed_sample
 
 __all__ = ["LabelledFrame", "read_labelled_frames", "rgb_path", "scene_frame_ids", "mix_items", "KeypointDataset",
            "DetectionDataset"]
@@ -140,12 +138,10 @@ def mix_items(real: list, dr: list, dr_fraction: float | None = None, n_total: i
 
 
 class _CachedDataset(torch.utils.data.Dataset):
-    def __init__(self, items, augment: bool, seed: int, progress: bool, desc: str):
+    def __init__(self, items, progress: bool, desc: str):
         if len(items) == 0:
             raise ValueError("the dataset is empty (no labelled frames)")
         self.items = list(items)
-        self.augment = augment
-        self.seed = int(seed)
         self.epoch = 0
         self._cache: dict = {}
         # a frame repeated by the mix is read and cached once
@@ -157,32 +153,28 @@ class _CachedDataset(torch.utils.data.Dataset):
             self._cache[k] = self._prepare(self.items[i])
 
     def set_epoch(self, epoch: int) -> None:
+        """The pass over the data the training loop is in (an augmented dataset draws anew each epoch)."""
         self.epoch = int(epoch)
 
     def __len__(self) -> int:
         return len(self.items)
-
-    def _rng(self, index: int) -> np.random.Generator:
-        return np.random.default_rng([self.seed, self.epoch, int(index)])
 
 
 class KeypointDataset(_CachedDataset):
     """Square crops around each labelled box, with Gaussian target heatmaps, for the hourglass.
 
     ``__getitem__`` returns {"image": (3, S, S) float in [0, 1], "target": (K, h, h), "A": (2, 3) frame->crop
-    affine, "keypoints": (K, 3) frame labels}. With ``augment`` the crop is zoomed, shifted and rotated as
-    ``geometry`` (a :class:`CropAugment`) says, and color-jittered, which also trains the network for a
-    detector's imprecise boxes.
+    affine, "keypoints": (K, 3) frame labels}: the crop of :func:`~helpers.networks.detector.square_crop` at the
+    labelled box.
     """
 
-    CACHE_FACTOR = 2.6  # cached region side / longer box side: room for zoom-out, shift and rotation
+    #: cached region side / longer box side: room for the augmented crops' zoom-out, shift and rotation
+    CACHE_FACTOR = 2.6
 
-    def __init__(self, items, config: HourglassConfig, augment: bool = True, seed: int = 0, progress: bool = False,
-                 geometry: CropAugment | None = None):
+    def __init__(self, items, config: HourglassConfig, progress: bool = False):
         self.config = config
-        self.geometry = geometry or CropAugment()
         self.cache_px = int(round(config.in_size * self.CACHE_FACTOR / config.margin / 16) * 16)
-        super().__init__(items, augment, seed, progress, "caching keypoint crops")
+        super().__init__(items, progress, "caching keypoint crops")
         for it in self.items:
             if it.keypoints.shape[0] != config.n_keypoints:
                 raise ValueError(f"{it.scene / 'scene_kpts.json'}: frame {it.frame_id} has {it.keypoints.shape[0]} "
@@ -192,17 +184,17 @@ class KeypointDataset(_CachedDataset):
         A = square_crop(it.bbox, self.cache_px, margin=self.CACHE_FACTOR)
         return crop_image(io.read_image(it.rgb_path), A, self.cache_px), A
 
-    def __getitem__(self, index: int) -> dict:
-        c = self.config
-        it = self.items[index]
+    def crop(self, index: int, A: np.ndarray) -> np.ndarray:
+        """The crop (S, S, 3) uint8 of item ``index`` by the frame->crop affine ``A`` (2, 3), from its cached region."""
         cached, A_cache = self._cache[self._keys[index]]
-        jitter = self.geometry.draw(self._rng(index)) if self.augment else {}
-        A = square_crop(it.bbox, c.in_size, c.margin, **jitter)  # frame -> crop
         # crop = A o A_cache^-1 applied to the cached region
         M = np.vstack([A, [0, 0, 1]]) @ np.linalg.inv(np.vstack([A_cache, [0, 0, 1]]))
-        img = crop_image(cached, M[:2], c.in_size)
-        if self.augment:
-            img = color_jitter(img, self._rng(index + 7919 * 1000003))
+        return crop_image(cached, M[:2], self.config.in_size)
+
+    def sample(self, index: int, img: np.ndarray, A: np.ndarray) -> dict:
+        """The training sample of item ``index`` (see the class) from its crop ``img`` by the affine ``A``."""
+        c = self.config
+        it = self.items[index]
         uv = frame_to_crop(it.keypoints[:, :2], A)
         # hidden (self-occluded) keypoints inside the crop get a target too, as labelled joints do in human-pose
         # training; what PCK scores is the visible ones
@@ -211,27 +203,27 @@ class KeypointDataset(_CachedDataset):
         return {"image": image_to_tensor(img), "target": torch.from_numpy(target), "A": torch.from_numpy(A),
                 "keypoints": torch.from_numpy(it.keypoints)}
 
+    def __getitem__(self, index: int) -> dict:
+        c = self.config
+        A = square_crop(self.items[index].bbox, c.in_size, c.margin)  # frame -> crop
+        return self.sample(index, self.crop(index, A), A)
+
 
 class DetectionDataset(_CachedDataset):
     """Downscaled full frames with CenterNet targets for the detector.
 
     ``__getitem__`` returns {"image": (3, in_h, in_w), "heatmap", "size", "offset", "index", "valid",
-    "bbox": (4,) frame box, "scale": (2,) sx, sy}. With ``augment``: on 60 % of the samples a zoom x0.8-1.25
-    about the centre and a shift of up to 15 % of the frame, and color jitter on all. With ``config.zoom`` > 0,
-    half of the training samples are second-pass windows instead (:func:`~helpers.networks.zoom.zoomed_sample`).
+    "bbox": (4,) frame box, "scale": (2,) sx, sy}: the whole frame resized to the detector's input.
     """
 
-    def __init__(self, items, config: DetectorConfig, augment: bool = True, seed: int = 0, progress: bool = False):
+    def __init__(self, items, config: DetectorConfig, progress: bool = False):
         self.config = config
-        super().__init__(items, augment, seed, progress, "caching detector frames")
-
-    #: with ``config.zoom`` > 0, the fraction of training samples that are second-pass windows
-    ZOOM_FRACTION = 0.5
+        super().__init__(items, progress, "caching detector frames")
 
     def _prepare(self, it: LabelledFrame):
         img = io.read_image(it.rgb_path)
         small, scale = detector_input(img, self.config)
-        # the second pass needs the full frame (kept only then: ~1 MB a frame)
+        # a detector's second pass (config.zoom > 0) needs the full frame (kept only then: ~1 MB a frame)
         return small, scale, (img if self.config.zoom > 0 else None)
 
     def frame(self, index: int) -> np.ndarray:
@@ -239,24 +231,24 @@ class DetectionDataset(_CachedDataset):
         full = self._cache[self._keys[index]][2]
         return full if full is not None else io.read_image(self.items[index].rgb_path)
 
-    def __getitem__(self, index: int) -> dict:
-        c = self.config
-        it = self.items[index]
+    def input_and_box(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """The cached detector input (in_h, in_w, 3) uint8 of item ``index`` and its box (x, y, w, h) in input px."""
         small, (sx, sy), _ = self._cache[self._keys[index]]
-        x, y, w, h = it.bbox
-        box = np.array([x * sx, y * sy, w * sx, h * sy])  # frame -> detector-input px (pixel edges scale)
-        if self.augment:
-            rng = self._rng(index)
-            if c.zoom > 0 and rng.random() < self.ZOOM_FRACTION:
-                small, box = zoomed_sample(self.frame(index), it.bbox, c, rng)
-            elif rng.random() < 0.6:
-                small, box = zoom_shift(small, box, c, rng)
-            small = color_jitter(small, self._rng(index + 7919 * 1000003))
-        t = detector_targets(box, c)
+        x, y, w, h = self.items[index].bbox
+        return small, np.array([x * sx, y * sy, w * sx, h * sy])  # frame -> detector-input px (pixel edges scale)
+
+    def sample(self, index: int, small: np.ndarray, box) -> dict:
+        """The training sample of item ``index`` (see the class) from a detector input ``small`` (in_h, in_w, 3)
+        showing the box ``box`` (x, y, w, h, input px)."""
+        t = detector_targets(box, self.config)
         if box[2] < 1 or box[3] < 1:
             t["valid"] = False
             t["heatmap"][:] = 0
+        sx, sy = self._cache[self._keys[index]][1]
         targets = {k: torch.from_numpy(t[k]) for k in ("heatmap", "size", "offset", "index")}
         return {"image": image_to_tensor(small), **targets, "valid": torch.tensor(t["valid"]),
-                "bbox": torch.from_numpy(np.asarray(it.bbox, dtype=np.float64)),
+                "bbox": torch.from_numpy(np.asarray(self.items[index].bbox, dtype=np.float64)),
                 "scale": torch.tensor([sx, sy], dtype=torch.float64)}
+
+    def __getitem__(self, index: int) -> dict:
+        return self.sample(index, *self.input_and_box(index))

@@ -17,11 +17,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .zoom import window_input, zoom_window
-
 __all__ = ["DetectorConfig", "CenterNet", "box_center_side", "square_crop", "crop_image", "crop_to_frame",
-           "frame_to_crop", "detector_input", "image_to_tensor", "detect", "detector_targets", "detector_loss",
-           "decode_detection"]
+           "frame_to_crop", "detector_input", "image_to_tensor", "run_detector", "detect", "detector_targets",
+           "detector_loss", "decode_detection"]
 
 RGB_MEAN = (0.485, 0.456, 0.406)
 RGB_STD = (0.229, 0.224, 0.225)
@@ -32,7 +30,8 @@ class DetectorConfig:
     """Plain settings of a :class:`CenterNet`; stored in checkpoints as a dict.
 
     in_w, in_h: the input size the frame is resized to (px). stride: input px per output cell. width: channels of
-    the first layer. zoom: 0 = one pass over the whole frame; >= 1 = a second pass (:mod:`.zoom`).
+    the first layer. zoom: 0 = one pass over the whole frame; >= 1 = a second pass over the window ``zoom`` x the
+    first box (beyond the paper, :func:`~helpers.networks.zoom.detect_zoomed`).
     """
 
     in_w: int = 160
@@ -175,26 +174,18 @@ def detector_input(img: np.ndarray, config: DetectorConfig) -> tuple[np.ndarray,
 
 
 @torch.no_grad()
-def detect(img: np.ndarray, detector: nn.Module, device=None) -> dict:
-    """The detection in a frame (H, W, 3) uint8: {"bbox": [x, y, w, h] frame px, "score", "first": pass-1 box}.
-
-    With ``config.zoom`` > 0 a second pass over the window ``zoom`` x the first box (:mod:`.zoom`) gives the box
-    when its score is at least half the first's.
-    """
-    c = detector.config
+def run_detector(small: np.ndarray, scale, detector: nn.Module, device=None) -> dict:
+    """The detection in a detector input (in_h, in_w, 3) uint8: {"bbox": [x, y, w, h] px of the image it was made
+    from, "score"}; ``scale`` = (sx, sy) input px per image px."""
     dev = next(detector.parameters()).device if device is None else torch.device(device)
-    small, scale = detector_input(img, c)
-    det = decode_detection(detector(image_to_tensor(small)[None].to(dev)), c, scale)[0]
-    det["first"] = list(det["bbox"])
-    if c.zoom > 0 and min(det["bbox"][2:]) > 0:
-        win = zoom_window(det["bbox"], c, c.zoom, (img.shape[1], img.shape[0]))
-        small2, scale2 = window_input(img, win, c)
-        d2 = decode_detection(detector(image_to_tensor(small2)[None].to(dev)), c, scale2)[0]
-        if d2["score"] >= 0.5 * det["score"] and min(d2["bbox"][2:]) > 0:
-            b = d2["bbox"]
-            det["bbox"] = [b[0] + win[0], b[1] + win[1], b[2], b[3]]
-            det["score"] = d2["score"]
-    return det
+    return decode_detection(detector(image_to_tensor(small)[None].to(dev)), detector.config, scale)[0]
+
+
+def detect(img: np.ndarray, detector: nn.Module, device=None) -> dict:
+    """The detection in a frame (H, W, 3) uint8, one pass over the whole frame: {"bbox": [x, y, w, h] frame px,
+    "score"}."""
+    small, scale = detector_input(img, detector.config)
+    return run_detector(small, scale, detector, device)
 
 
 def detector_targets(bbox_in, config: DetectorConfig) -> dict[str, np.ndarray]:

@@ -1,7 +1,8 @@
 """Training on several processes under ``torchrun`` (DistributedDataParallel), beyond the paper's one-device
-training. With ``WORLD_SIZE`` > 1 in the environment, :func:`~helpers.networks.training.train_model` sets up the
-process group here (gloo on CPUs, nccl on GPUs), wraps the model, gives each rank a slice of every global batch
-and lets rank 0 validate, log and save."""
+training. With ``WORLD_SIZE`` > 1 in the environment,
+:func:`~helpers.networks.validated_training.train_model_validated` sets up the process group here (gloo on CPUs,
+nccl on GPUs), wraps the model, gives each rank a slice of every global batch and lets rank 0 validate, log and
+save."""
 
 from __future__ import annotations
 

@@ -16,8 +16,10 @@ from torch.utils.data import default_collate
 
 from ..core import io
 from .data import read_labelled_frames
-from .detector import crop_to_frame, detect, detector_loss
-from .hourglass import decode_heatmaps, heatmap_loss, heatmap_to_crop
+from .detector import crop_to_frame, detector_loss
+from .hourglass import heatmap_loss, heatmap_to_crop
+from .subpixel import decode_heatmaps_subpixel
+from .zoom import detect_zoomed
 
 __all__ = ["box_iou", "pck", "evaluate_scene", "validate", "write_curves", "read_curves", "plot_curves"]
 
@@ -41,7 +43,8 @@ def pck(errors, thresholds) -> np.ndarray:
 
 
 def evaluate_scene(scene_dir, predictions: dict, obj_id: int = 1) -> dict:
-    """Compare predictions (from :func:`~helpers.networks.predict.predict_scene`) with the scene's labels.
+    """Compare predictions (from :func:`~helpers.networks.inference.predict_scene_refined` or
+    :func:`~helpers.networks.predict.predict_scene`) with the scene's labels.
 
     Returns {"errors": (M,) px of visible keypoints, "iou": (F,) per frame vs bbox_visib, "frame_ids": (F,),
     "pck5": fraction of errors <= 5 px, "iou80": fraction of frames with IoU >= 0.8, "per_frame_err": (F,)
@@ -69,8 +72,8 @@ def evaluate_scene(scene_dir, predictions: dict, obj_id: int = 1) -> dict:
 @torch.no_grad()
 def validate(kind: str, model: nn.Module, ds, device, max_items: int = 100, batch_size: int = 32) -> dict:
     """Scores of ``model`` on a dataset: {"val_loss", "val_pck5", "val_err_px"} for the hourglass (keypoints
-    decoded on the true boxes), {"val_loss", "val_iou", "val_iou80"} for the detector (boxes found as
-    :func:`~helpers.networks.detector.detect` finds them, both passes).
+    decoded to sub-pixel on the true boxes), {"val_loss", "val_iou", "val_iou80"} for the detector (boxes found as
+    :func:`~helpers.networks.zoom.detect_zoomed` finds them, both passes).
 
     On ``max_items`` items evenly spread over a larger dataset. The loss is unweighted: heatmap loss with
     fg_weight 0, detector loss with size_weight 1. The model is left in training mode.
@@ -85,7 +88,7 @@ def validate(kind: str, model: nn.Module, ds, device, max_items: int = 100, batc
         out = model(batch["image"].to(device))  # one pass for both the loss and the keypoints or boxes
         if kind != "detector":  # a keypoint network
             losses.append(float(heatmap_loss(out, batch["target"].to(device))) * len(batch["image"]))
-            xyc = decode_heatmaps(out[:, -1], blur_sigma=1.0)
+            xyc = decode_heatmaps_subpixel(out[:, -1], blur_sigma=1.0)
             for j in range(xyc.shape[0]):
                 uv = crop_to_frame(heatmap_to_crop(xyc[j, :, :2], ds.config.stride), batch["A"][j].numpy())
                 kp = batch["keypoints"][j].numpy()
@@ -95,7 +98,7 @@ def validate(kind: str, model: nn.Module, ds, device, max_items: int = 100, batc
         loss = detector_loss(out, *(batch[k].to(device) for k in ("heatmap", "size", "offset", "index", "valid")))
         losses.append(float(loss) * len(batch["image"]))
         for j, i in enumerate(part):
-            metrics.append(box_iou(detect(ds.frame(int(i)), model, device)["bbox"], batch["bbox"][j].numpy()))
+            metrics.append(box_iou(detect_zoomed(ds.frame(int(i)), model, device)["bbox"], batch["bbox"][j].numpy()))
     model.train()
     m = np.asarray(metrics, dtype=np.float64)
     res = {"val_loss": float(np.sum(losses) / len(index))}

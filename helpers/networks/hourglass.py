@@ -3,7 +3,8 @@
 The network follows Newell et al. (2016) as in princeton-vl/pytorch_stacked_hourglass: bottleneck residual
 blocks, a recursive ``Hourglass(depth, features)`` that pools down ``depth`` times and comes back up with skip
 connections, and ``n_stacks`` hourglasses in a row, each one predicting one heatmap per keypoint (intermediate
-supervision) and feeding it back into the next stack. The keypoint is the peak, its height the confidence.
+supervision) and feeding it back into the next stack. The keypoint is the peak (integer heatmap px), its height the
+confidence.
 
 Coordinates: pixel centres are integers (OpenCV's convention). Heatmap pixel ``j`` of stride ``s`` covers crop
 pixels ``[s*j - 0.5, s*(j+1) - 0.5]``: crop coordinate ``c`` is heatmap coordinate ``(c + 0.5) / s - 0.5``.
@@ -18,10 +19,9 @@ import torch
 from torch import nn
 
 from .detector import RGB_MEAN, RGB_STD, conv_bn  # both networks normalize their input the same way
-from .subpixel import taylor_step
 
 __all__ = ["HourglassConfig", "Residual", "Hourglass", "StackedHourglass", "gaussian_heatmaps", "crop_to_heatmap",
-           "heatmap_to_crop", "decode_heatmaps", "heatmap_loss"]
+           "heatmap_to_crop", "heatmap_array", "decode_heatmaps", "heatmap_loss"]
 
 
 @dataclass
@@ -162,26 +162,25 @@ def gaussian_heatmaps(xy, visible, size: int, sigma: float) -> np.ndarray:
     return hm.astype(np.float32)
 
 
-def decode_heatmaps(heatmaps, refine: bool = True, blur_sigma: float = 0.0) -> np.ndarray:
-    """Keypoints (..., K, 3) from heatmaps (..., K, H, W) (array or tensor): x, y in heatmap px and the confidence.
-
-    The integer argmax, then (``refine``) the sub-pixel step of :func:`~helpers.networks.subpixel.taylor_step`
-    (after smoothing by ``blur_sigma`` heatmap px), except at the border; the confidence is the map's maximum.
-    """
+def heatmap_array(heatmaps) -> np.ndarray:
+    """Heatmaps (..., K, H, W), an array or a tensor, as a float64 array."""
     if isinstance(heatmaps, torch.Tensor):
         heatmaps = heatmaps.detach().float().cpu().numpy()
-    hm = np.asarray(heatmaps, dtype=np.float64)
+    return np.asarray(heatmaps, dtype=np.float64)
+
+
+def decode_heatmaps(heatmaps) -> np.ndarray:
+    """Keypoints (..., K, 3) from heatmaps (..., K, H, W) (array or tensor): x, y in heatmap px and the confidence.
+
+    x, y are the integer argmax of each map and the confidence its maximum.
+    """
+    hm = heatmap_array(heatmaps)
     if hm.ndim < 3:
         raise ValueError(f"heatmaps must be (..., K, H, W); got shape {hm.shape}")
     lead, (H, W) = hm.shape[:-2], hm.shape[-2:]
-    flat = hm.reshape(-1, H, W)
-    idx = flat.reshape(len(flat), -1).argmax(1)
-    y, x = np.divmod(idx, W)
-    out = np.stack([x, y, flat.reshape(len(flat), -1).max(1)], -1).astype(np.float64)
-    i = np.nonzero((x >= 1) & (x <= W - 2) & (y >= 1) & (y <= H - 2))[0]
-    if refine and i.size:
-        out[i, :2] += taylor_step(flat[i], x[i], y[i], blur_sigma)
-    return out.reshape(*lead, 3)
+    flat = hm.reshape(-1, H * W)
+    y, x = np.divmod(flat.argmax(1), W)
+    return np.stack([x, y, flat.max(1)], -1).astype(np.float64).reshape(*lead, 3)
 
 
 def heatmap_loss(pred: torch.Tensor, target: torch.Tensor, fg_weight: float = 0.0) -> torch.Tensor:

@@ -1,12 +1,33 @@
 """Sub-pixel keypoints, beyond the paper's integer heatmap peak: a second-order Taylor step on the log-heatmap at
-the argmax (Zhang et al., "DARK", 2020), exact for a Gaussian peak (``decode_heatmaps(refine=True)``)."""
+the argmax (Zhang et al., "DARK", 2020), exact for a Gaussian peak. :func:`decode_heatmaps_subpixel` is the
+decoder the pipeline runs (:mod:`.inference`); :func:`~helpers.networks.hourglass.decode_heatmaps` is the paper's."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
 
-__all__ = ["taylor_step"]
+from .hourglass import decode_heatmaps, heatmap_array
+
+__all__ = ["decode_heatmaps_subpixel", "taylor_step"]
+
+
+def decode_heatmaps_subpixel(heatmaps, blur_sigma: float = 0.0) -> np.ndarray:
+    """Keypoints (..., K, 3) from heatmaps (..., K, H, W) (array or tensor): x, y in heatmap px and the confidence.
+
+    The paper's integer argmax (:func:`~helpers.networks.hourglass.decode_heatmaps`), then the sub-pixel step of
+    :func:`taylor_step` (after smoothing by ``blur_sigma`` heatmap px), except at the border; the confidence is the
+    map's maximum.
+    """
+    hm = heatmap_array(heatmaps)
+    out = decode_heatmaps(hm)
+    H, W = hm.shape[-2:]
+    flat, peaks = hm.reshape(-1, H, W), out.reshape(-1, 3)
+    x, y = peaks[:, 0].astype(np.int64), peaks[:, 1].astype(np.int64)
+    i = np.nonzero((x >= 1) & (x <= W - 2) & (y >= 1) & (y <= H - 2))[0]
+    if i.size:
+        peaks[i, :2] += taylor_step(flat[i], x[i], y[i], blur_sigma)
+    return peaks.reshape(out.shape)
 
 
 def taylor_step(maps: np.ndarray, x: np.ndarray, y: np.ndarray, blur_sigma: float = 0.0) -> np.ndarray:

@@ -1,8 +1,7 @@
-"""The training loop of the detector and the hourglass (Section III-D).
-
-:func:`train_model` is one loop: AdamW with a short warm-up and a cosine decay, a validation every ``val_every``
-steps (:func:`~helpers.networks.evaluation.validate`), the curves written to CSV and the best checkpoint kept.
-Under ``torchrun`` it runs on several processes (:mod:`.distributed`).
+"""The training loop of the detector and the hourglass (Section III-D): :func:`train_model`, a fixed number of
+steps (:func:`train_step`, on the loss :func:`loss_of`) of AdamW with a warm-up and a cosine decay
+(:func:`learning_rate`) on random batches (:class:`Batches`), the last weights kept. The command line's loop, which
+validates and keeps the best weights, is :func:`~helpers.networks.validated_training.train_model_validated`.
 """
 
 from __future__ import annotations
@@ -18,13 +17,12 @@ from torch import nn
 from torch.utils.data import default_collate
 from tqdm.auto import tqdm
 
-from . import distributed
 from .checkpoint import KEYPOINT_KINDS, MODELS, build_model, save_checkpoint
 from .detector import detector_loss
-from .evaluation import validate, write_curves
 from .hourglass import heatmap_loss
 
-__all__ = ["TrainConfig", "select_device", "train_model"]
+__all__ = ["TrainConfig", "select_device", "learning_rate", "Batches", "loss_of", "train_step", "prepare_model",
+           "make_room", "history_row", "train_model"]
 
 
 @dataclass
@@ -32,10 +30,10 @@ class TrainConfig:
     """Plain training settings, defaults that train both networks for any object.
 
     steps: optimizer updates. batch_size: global batch. lr: peak learning rate (AdamW, cosine decay after
-    ``warmup`` steps). val_every: validate every that many steps, on at most ``max_val`` items. threads: torch's
-    CPU threads. fg_weight (hourglass): extra weight of the heatmap loss on the target's foreground
-    (:func:`~helpers.networks.hourglass.heatmap_loss`). size_weight (detector): weight of the box-size term.
-    channels_last: NHWC memory layout (the same maths, about 10 % faster on a CPU).
+    ``warmup`` steps). val_every: a history row (and, when validating, a validation on at most ``max_val`` items)
+    every that many steps. threads: torch's CPU threads. fg_weight (hourglass): extra weight of the heatmap loss on
+    the target's foreground (:func:`~helpers.networks.hourglass.heatmap_loss`). size_weight (detector): weight of
+    the box-size term. channels_last: NHWC memory layout (the same maths, about 10 % faster on a CPU).
     """
 
     steps: int = 2000
@@ -59,106 +57,122 @@ def select_device(device=None) -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
-def train_model(kind: str, train_ds, val_ds=None, config: TrainConfig | None = None, out_dir=None,
-                model: nn.Module | None = None, device=None, progress: bool = True, overwrite: bool = False,
-                meta: dict | None = None) -> dict:
-    """Train the detector or the hourglass; returns {"model", "history" (list of dicts), "best", "checkpoint"}.
+def learning_rate(step: int, config: TrainConfig) -> float:
+    """The learning rate of ``step`` (0-based): a linear warm-up over ``warmup`` steps (at most a tenth of the run),
+    then a cosine decay from ``lr`` to 2 % of it at the last step."""
+    warmup = min(config.warmup, max(config.steps // 10, 1))
+    if step < warmup:
+        return config.lr * (step + 1) / warmup
+    t = (step - warmup) / max(config.steps - warmup, 1)
+    return config.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(t, 1.0))))
 
-    Parameters
-    ----------
-    kind : "detector" (train_ds a DetectionDataset) or "hourglass" (a KeypointDataset).
-    val_ds : validated every ``config.val_every`` steps and at the end (rank 0); the best checkpoint (by
-        PCK@5px or by the IoU>=0.8 rate, then mean IoU) is saved as ``out_dir/<kind>.pt``.
-    out_dir : where ``<kind>.pt`` and ``<kind>_curves.csv`` go (None: nothing written).
-    model : start from these weights (default: a fresh model from the dataset's config).
-    meta : plain values stored in the checkpoint beside the scores (e.g. the 3D keypoints it predicts).
 
-    Under ``torchrun`` (WORLD_SIZE > 1) every global batch of ``config.batch_size`` is split among the ranks.
+class Batches:
+    """The global batches of a run: the items in a random order from ``seed``, a new order (and ``set_epoch``) each
+    time the data runs out."""
+
+    def __init__(self, dataset, batch_size: int, seed: int):
+        self.dataset, self.batch_size = dataset, int(batch_size)
+        self.rng = np.random.default_rng(seed)
+        self.order, self.pos, self.epoch = self.rng.permutation(len(dataset)), 0, 0
+        dataset.set_epoch(self.epoch)
+
+    def next_indices(self) -> list[int]:
+        """The item indices of the next global batch (``batch_size`` of them)."""
+        n, idx = len(self.dataset), []
+        while len(idx) < self.batch_size:
+            if self.pos >= n:
+                self.epoch += 1
+                self.dataset.set_epoch(self.epoch)
+                self.order, self.pos = self.rng.permutation(n), 0
+            take = min(self.batch_size - len(idx), n - self.pos)
+            idx += list(self.order[self.pos:self.pos + take])
+            self.pos += take
+        return idx
+
+    def collate(self, indices) -> dict:
+        """The samples of ``indices`` stacked into one batch of tensors."""
+        return default_collate([self.dataset[int(i)] for i in indices])
+
+
+def loss_of(kind: str, out: torch.Tensor, batch: dict, config: TrainConfig, device) -> torch.Tensor:
+    """The training loss of a network's output ``out`` on ``batch``: the heatmap loss of a keypoint network, the
+    CenterNet loss of the detector (weighted as ``config`` says)."""
+    if kind in KEYPOINT_KINDS:
+        return heatmap_loss(out, batch["target"].to(device), fg_weight=config.fg_weight)
+    return detector_loss(out, *(batch[k].to(device) for k in ("heatmap", "size", "offset", "index", "valid")),
+                         size_weight=config.size_weight)
+
+
+def train_step(kind: str, net: nn.Module, optimizer: torch.optim.Optimizer, batch: dict, lr: float,
+               config: TrainConfig, device) -> float:
+    """One optimisation step of ``net`` on ``batch`` at learning rate ``lr``; returns the loss."""
+    for g in optimizer.param_groups:
+        g["lr"] = lr
+    loss = loss_of(kind, net(batch["image"].to(device)), batch, config, device)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return float(loss.detach())
+
+
+def prepare_model(kind: str, train_ds, config: TrainConfig, device: torch.device,
+                  model: nn.Module | None = None) -> nn.Module:
+    """The network to train on ``device`` in training mode: ``model``, or a fresh one of ``kind`` from the
+    dataset's config (its initial weights drawn from ``config.seed``); channels-last when ``config`` says."""
+    if device.type == "cpu" and config.threads:
+        torch.set_num_threads(int(config.threads))
+    torch.manual_seed(config.seed)
+    if model is None:
+        model = build_model(kind, train_ds.config.to_dict())
+    model.to(device).train()
+    if config.channels_last:
+        model.to(memory_format=torch.channels_last)
+    return model
+
+
+def make_room(path: Path | None, overwrite: bool) -> None:
+    """Make the folder of a checkpoint ``path`` (None: nothing); FileExistsError if it exists, unless ``overwrite``."""
+    if path is None:
+        return
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists; pass overwrite=True (--overwrite) to replace it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+
+def history_row(step: int, epoch: int, config: TrainConfig, losses: list[float], t0: float) -> dict:
+    """The row after ``step`` (0-based): {"step", "epoch", "lr", "train_loss" (mean of ``losses``), "time_s"}."""
+    return {"step": step + 1, "epoch": epoch, "lr": learning_rate(step, config), "train_loss": float(np.mean(losses)),
+            "time_s": round(time.perf_counter() - t0, 2)}
+
+
+def train_model(kind: str, train_ds, config: TrainConfig | None = None, out_dir=None, model: nn.Module | None = None,
+                device=None, progress: bool = True, overwrite: bool = False, meta: dict | None = None) -> dict:
+    """Train the ``kind`` "detector" (``train_ds`` a DetectionDataset) or "hourglass" (a KeypointDataset) for
+    ``config.steps`` steps, from ``model``'s weights (default: fresh); returns {"model" (eval mode), "history" (a row
+    every ``config.val_every`` steps and at the end), "checkpoint"}. The last weights go to ``out_dir/<kind>.pt``
+    (None: nothing written) with ``meta`` (plain values, e.g. the 3D keypoints it predicts) and the last row.
     """
     if kind not in MODELS:
         raise ValueError(f"kind must be one of {sorted(MODELS)}; got {kind!r}")
     cfg = config or TrainConfig()
-    rank, world, dev = distributed.setup(select_device(device))
-    if dev.type == "cpu" and cfg.threads:
-        torch.set_num_threads(int(cfg.threads))
-    torch.manual_seed(cfg.seed)
-    if model is None:
-        model = build_model(kind, train_ds.config.to_dict())
-    model.to(dev).train()
-    if cfg.channels_last:
-        model.to(memory_format=torch.channels_last)
-    net = distributed.wrap(model, world, dev)
-    out_dir = Path(out_dir) if out_dir is not None else None
-    ckpt_path = out_dir / f"{kind}.pt" if out_dir else None
-    csv_path = out_dir / f"{kind}_curves.csv" if out_dir else None
-    if ckpt_path is not None and rank == 0:
-        if ckpt_path.exists() and not overwrite:
-            raise FileExistsError(f"{ckpt_path} exists; pass overwrite=True (--overwrite) to replace it")
-        out_dir.mkdir(parents=True, exist_ok=True)
+    dev = select_device(device)
+    ckpt_path = Path(out_dir) / f"{kind}.pt" if out_dir is not None else None
+    make_room(ckpt_path, overwrite)
+    model = prepare_model(kind, train_ds, cfg, dev, model)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-
-    warmup = min(cfg.warmup, max(cfg.steps // 10, 1))
-
-    def lr_at(step):
-        if step < warmup:
-            return cfg.lr * (step + 1) / warmup
-        t = (step - warmup) / max(cfg.steps - warmup, 1)
-        return cfg.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(t, 1.0))))
-
-    if cfg.batch_size % world:
-        raise ValueError(f"batch_size {cfg.batch_size} must be divisible by the {world} processes")
-    local_bs = cfg.batch_size // world
-    n = len(train_ds)
-    order_rng = np.random.default_rng(cfg.seed)
-    order, pos, epoch = order_rng.permutation(n), 0, 0
-    train_ds.set_epoch(epoch)
-    history, best, best_key = [], None, None
-    running, t0 = [], time.perf_counter()
-    bar = tqdm(range(cfg.steps), desc=f"train {kind}", disable=not progress or rank != 0, leave=False)
+    batches = Batches(train_ds, cfg.batch_size, cfg.seed)
+    history, losses, t0 = [], [], time.perf_counter()
+    bar = tqdm(range(cfg.steps), desc=f"train {kind}", disable=not progress, leave=False)
     for step in bar:
-        # every rank draws the same global batch and takes its slice, so no sampler state is needed
-        idx = []
-        while len(idx) < cfg.batch_size:
-            if pos >= n:
-                epoch += 1
-                train_ds.set_epoch(epoch)
-                order, pos = order_rng.permutation(n), 0
-            take = min(cfg.batch_size - len(idx), n - pos)
-            idx += list(order[pos:pos + take])
-            pos += take
-        batch = default_collate([train_ds[int(i)] for i in idx[rank * local_bs:(rank + 1) * local_bs]])
-        for g in opt.param_groups:
-            g["lr"] = lr_at(step)
-        out = net(batch["image"].to(dev))
-        if kind in KEYPOINT_KINDS:
-            loss = heatmap_loss(out, batch["target"].to(dev), fg_weight=cfg.fg_weight)
-        else:
-            loss = detector_loss(out, *(batch[k].to(dev) for k in ("heatmap", "size", "offset", "index", "valid")),
-                                 size_weight=cfg.size_weight)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        running.append(float(loss.detach()))
+        batch = batches.collate(batches.next_indices())
+        losses.append(train_step(kind, model, opt, batch, learning_rate(step, cfg), cfg, dev))
         if (step + 1) % cfg.val_every == 0 or step == cfg.steps - 1:
-            row = {"step": step + 1, "epoch": epoch, "lr": lr_at(step), "train_loss": float(np.mean(running)),
-                   "time_s": round(time.perf_counter() - t0, 2)}
-            running = []
-            if rank == 0 and val_ds is not None:
-                row.update(validate(kind, model, val_ds, dev, cfg.max_val))
-                keypoints = kind in KEYPOINT_KINDS
-                key = (row["val_pck5"], -row["val_loss"]) if keypoints else (row["val_iou80"], row["val_iou"])
-                if best_key is None or key > best_key:
-                    best_key, best = key, dict(row)
-                    if ckpt_path is not None:
-                        save_checkpoint(ckpt_path, model, kind, meta={**(meta or {}), "best": best, "train": vars(cfg)},
-                                        overwrite=True)
-            history.append(row)
-            if rank == 0 and csv_path is not None:
-                write_curves(csv_path, history)
-            bar.set_postfix({k: round(v, 4) for k, v in row.items() if k.startswith(("train_loss", "val_"))})
-    distributed.finish(model, world)
-    if rank == 0 and ckpt_path is not None and val_ds is None:
+            history.append(history_row(step, batches.epoch, cfg, losses, t0))
+            losses = []
+            bar.set_postfix(train_loss=round(history[-1]["train_loss"], 4))
+    if ckpt_path is not None:
         save_checkpoint(ckpt_path, model, kind, meta={**(meta or {}), "last": history[-1], "train": vars(cfg)},
                         overwrite=True)
     model.eval()
-    return {"model": model, "history": history, "best": best, "checkpoint": ckpt_path}
+    return {"model": model, "history": history, "checkpoint": ckpt_path}

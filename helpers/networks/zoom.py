@@ -1,20 +1,41 @@
 """The detector's second pass, beyond the paper's one-shot YOLO: the frame window ``zoom`` x the first box, resized
-to the detector's input, shows the object at a few times the resolution (``DetectorConfig.zoom`` > 0, used by
-:func:`~helpers.networks.detector.detect`); :func:`zoomed_sample` makes the training inputs that teach it."""
+to the detector's input, shows the object at a few times the resolution (``DetectorConfig.zoom`` > 0).
+:func:`detect_zoomed` is the detection the pipeline runs (the paper's :func:`~helpers.networks.detector.detect`,
+then the second pass); :func:`zoomed_sample` makes the training inputs that teach it."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import cv2
 import numpy as np
+from torch import nn
 
-from .augment import visible_part
+from .detector import DetectorConfig, detect, run_detector
 
-if TYPE_CHECKING:
-    from .detector import DetectorConfig
+__all__ = ["detect_zoomed", "zoom_window", "window_input", "zoomed_sample", "visible_part"]
 
-__all__ = ["zoom_window", "window_input", "zoomed_sample"]
+#: the second pass's box replaces the first when its score is at least this fraction of the first's
+SECOND_PASS_MIN_SCORE = 0.5
+
+
+def detect_zoomed(img: np.ndarray, detector: nn.Module, device=None) -> dict:
+    """The detection in a frame (H, W, 3) uint8: {"bbox": [x, y, w, h] frame px, "score", "first": pass-1 box}.
+
+    The paper's one pass over the whole frame (:func:`~helpers.networks.detector.detect`); with ``config.zoom``
+    > 0, a second pass over the window ``zoom`` x the first box gives the box when its score is at least half the
+    first's.
+    """
+    c = detector.config
+    det = detect(img, detector, device)
+    det["first"] = list(det["bbox"])
+    if c.zoom > 0 and min(det["bbox"][2:]) > 0:
+        win = zoom_window(det["bbox"], c, c.zoom, (img.shape[1], img.shape[0]))
+        small2, scale2 = window_input(img, win, c)
+        d2 = run_detector(small2, scale2, detector, device)
+        if d2["score"] >= SECOND_PASS_MIN_SCORE * det["score"] and min(d2["bbox"][2:]) > 0:
+            b = d2["bbox"]
+            det["bbox"] = [b[0] + win[0], b[1] + win[1], b[2], b[3]]
+            det["score"] = d2["score"]
+    return det
 
 
 def zoom_window(bbox, config: DetectorConfig, zoom: float, frame_size: tuple[int, int] | None = None,
@@ -46,6 +67,13 @@ def window_input(img: np.ndarray, window, config: DetectorConfig) -> tuple[np.nd
         patch[v0 - y0:v1 - y0, u0 - x0:u1 - x0] = img[v0:v1, u0:u1]
     small = cv2.resize(patch, (config.in_w, config.in_h), interpolation=cv2.INTER_AREA)
     return small, (config.in_w / w, config.in_h / h)
+
+
+def visible_part(box, config: DetectorConfig) -> np.ndarray:
+    """The part (x, y, w, h) of an input-pixel box inside the detector's input, as a detector would see it."""
+    x1, y1 = np.clip(box[0], 0, config.in_w), np.clip(box[1], 0, config.in_h)
+    x2, y2 = np.clip(box[0] + box[2], 0, config.in_w), np.clip(box[1] + box[3], 0, config.in_h)
+    return np.array([x1, y1, x2 - x1, y2 - y1])
 
 
 def zoomed_sample(full: np.ndarray, bbox, config: DetectorConfig, rng: np.random.Generator):
