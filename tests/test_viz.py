@@ -137,7 +137,7 @@ def test_canvas_to_image_half_pixel_and_margins():
 
 def test_click_tool_click_skip_undo_save(tmp_path):
     out = tmp_path / "clicks.json"
-    tool = viz.click_tool(_session(), _image, out, names=["tip", "b", "c", "d", "e", "end"])
+    tool = viz.ClickTool(_session(), _image, out, names=["tip", "b", "c", "d", "e", "end"])
     # every image pixel spans at least one screen pixel
     assert np.ptp(viz.image_to_canvas(tool.ax, [[0, 0], [1, 0]])[:, 0]) >= 1.0
     assert "frame 3: click keypoint 0 (tip)" in tool.ax.get_title()
@@ -164,7 +164,7 @@ def test_click_tool_click_skip_undo_save(tmp_path):
 
 
 def test_click_tool_ignores_clicks_when_done(tmp_path):
-    tool = viz.click_tool(_session(), _image, tmp_path / "c.json")
+    tool = viz.ClickTool(_session(), _image, tmp_path / "c.json")
     for _ in range(6):
         tool.on_click(_Event(tool, (5, 5), button=3))
     assert tool.session.done and "press 's' to save" in tool.ax.get_title()

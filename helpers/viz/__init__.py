@@ -1,7 +1,7 @@
 """Figures and 3D scenes for the notebooks: ``figures`` (matplotlib overlays, the pose outlines, meshcat scenes) and
 ``clicks`` (the click tool). Not a pipeline stage: it may import any stage."""
 
-from .clicks import ClickTool, canvas_to_image, click_tool, image_to_canvas  # noqa: F401
+from .clicks import ClickTool, canvas_to_image, image_to_canvas  # noqa: F401
 from .figures import (  # noqa: F401
     add_frustum,
     add_mesh,

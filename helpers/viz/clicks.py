@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["canvas_to_image", "image_to_canvas", "ClickTool", "click_tool"]
+__all__ = ["canvas_to_image", "image_to_canvas", "ClickTool"]
 
 
 def _image_transform(ax):
@@ -61,7 +61,8 @@ class ClickTool:
     Every refusal (a click outside the image, nothing to save, an existing file) is said in the figure's title.
 
     ``images`` maps a frame id to its RGB image (H, W, 3); ``names`` are the keypoint names by index. The image is
-    shown at ``scale`` screen pixels per image pixel (>= 1, so every pixel can be hit with a mouse).
+    shown at ``scale`` screen pixels per image pixel (>= 1, so every pixel can be hit with a mouse). In JupyterLab
+    run ``%matplotlib widget`` first.
     """
 
     def __init__(self, session, images: Callable[[int], np.ndarray], out_path, names: Sequence[str] | None = None,
@@ -158,6 +159,3 @@ class ClickTool:
         self.message = f"saved {self.session.to_clicks().n_clicks()} clicks to {self.saved}"
         return self.saved
 
-
-#: open the click tool on a session; in JupyterLab run ``%matplotlib widget`` first
-click_tool = ClickTool
