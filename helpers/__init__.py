@@ -4,7 +4,8 @@
 every stage shares. Each stage folder (``calibration``, ``labeling``, ``compositing``, ``networks``, ``pose``)
 and the synthetic ``twin`` imports ``core`` and its own folder, never another stage, so ``core/`` plus one
 stage folder can be copied into a lab project. ``viz``, ``exercises``, ``demo`` and the command line
-(``python -m helpers``) orchestrate the stages; stages hand data to each other through files on disk.
+(``python -m helpers``) orchestrate the stages; stages hand data to each other through files on disk. The
+workbook's own data stays out of the stages: ``sample_clicks`` remakes the committed sample click files.
 """
 
 __version__ = "0.1.0"

@@ -392,7 +392,7 @@ def _twin(name="train_a"):
 def _twin_labels(name):
     scene = _twin(name)
     clicks_path = config.DATA_SAMPLES / "clicks" / f"{name}.json"
-    assert clicks_path.is_file(), f"{clicks_path} is missing (see labeling.write_sample_clicks)"
+    assert clicks_path.is_file(), f"{clicks_path} is missing (see helpers.sample_clicks.write_sample_clicks)"
     clicks = io.read_clicks(clicks_path)
     assert len(clicks.frames) == 5 and all(len(v) == 6 for v in clicks.frames.values())
     assert set(clicks.frames) <= set(scene.frame_ids), "click frames must exist in the quick render too"
@@ -401,7 +401,7 @@ def _twin_labels(name):
     renderer = io.read_json(TWIN_COMPLETE).get("renderer")
     assert meta["made_from"]["renderer"] == renderer, (
         f"{clicks_path} was simulated from renderer {meta['made_from']['renderer']}, the samples are now renderer "
-        f"{renderer}: re-run helpers.labeling.make_sample_click_files() in quick mode")
+        f"{renderer}: re-run helpers.sample_clicks.make_sample_click_files() in quick mode")
     kp = io.read_keypoints(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json")
     mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
     labels = L.label_scene(scene, clicks, kp, mesh)

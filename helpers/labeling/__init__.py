@@ -12,14 +12,7 @@ clicks), :mod:`.click_planning` (which frames to click, the click tool's state, 
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
 
-from .click_planning import (  # noqa: F401
-    SAMPLE_CLICK_SCENES,
-    ClickSession,
-    choose_click_frames,
-    make_sample_click_files,
-    simulate_clicks,
-    write_sample_clicks,
-)
+from .click_planning import ClickSession, choose_click_frames, simulate_clicks  # noqa: F401
 from .coco_export import coco_keypoints, write_coco_keypoints  # noqa: F401
 from .ground_truth import (  # noqa: F401
     arrangement_starts,

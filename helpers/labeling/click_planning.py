@@ -3,8 +3,7 @@
 The paper chooses the annotated frames by hand ("viewpoints distinct but at least 6 common keypoints visible
 in all frames", Section IV-A). :func:`choose_click_frames` makes that choice by the label error it predicts;
 :class:`ClickSession` is the notebook's click tool (which frame and keypoint come next, the clicks so far, undo,
-save); :func:`simulate_clicks` clicks like a careful annotator from a scene's ground truth (how the committed
-``data_samples/clicks/*.json`` were made, :func:`make_sample_click_files`).
+save); :func:`simulate_clicks` clicks like a careful annotator from a scene's ground truth.
 """
 
 from __future__ import annotations
@@ -16,15 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import config, io
+from ..core import io
 from ..core.geometry import invert_T, project_points, transform_points
 from .ground_truth import ground_truth_pose
 from .labels import scene_image_size
 from .uncertainty import pixel_sigma, pose_jacobians
 from .visibility import MeshCaster, keypoint_visibility
 
-__all__ = ["SAMPLE_CLICK_SCENES", "simulate_clicks", "choose_click_frames", "write_sample_clicks",
-           "make_sample_click_files", "ClickSession"]
+__all__ = ["simulate_clicks", "choose_click_frames", "ClickSession"]
 
 
 def simulate_clicks(scene, keypoints: io.Keypoints, frames: Sequence[int], kp_indices: Sequence[int],
@@ -187,46 +185,6 @@ def choose_click_frames(scene, keypoints: io.Keypoints, mesh=None, n_frames: int
         raise ValueError(f"no {n_frames} of the {len(cand)} candidate frames share {n_keypoints} visible keypoints; "
                          "ask for fewer frames or keypoints")
     return sorted(cand[i] for i in pick[0]), sorted(pick[1])
-
-
-def write_sample_clicks(scene, keypoints: io.Keypoints, mesh, out, n_frames: int = 5, n_keypoints: int = 6,
-                        noise_px: float = 2.0, seed: int = 0, overwrite: bool = False) -> Path:
-    """Write a simulated click file for a sample video (how data_samples/clicks/*.json were made): the frames and
-    keypoints of :func:`choose_click_frames` over ``scene`` (use the quick render: its frame ids exist in the full
-    render too), the clicks of :func:`simulate_clicks` (``noise_px``, ``seed``), and a ``note`` saying so.
-    """
-    scene = scene if isinstance(scene, io.BopScene) else io.BopScene(scene)
-    frames, ks = choose_click_frames(scene, keypoints, mesh, n_frames=n_frames, n_keypoints=n_keypoints)
-    clicks = simulate_clicks(scene, keypoints, frames, ks, noise_px=noise_px, seed=seed)
-    manifest = scene.root.parent / ".complete"
-    renderer = io.read_json(manifest).get("renderer") if manifest.is_file() else None
-    data = {
-        "note": (f"simulated clicks, not a human's: ground-truth projection of keypoints {ks} in frames {frames} of "
-                 f"the rendered twin scene '{scene.root.name}' plus {noise_px:g} px Gaussian noise (seed {seed}); made "
-                 "by helpers.labeling.write_sample_clicks"),
-        "made_from": {"scene": scene.root.name, "renderer": renderer, "noise_px": noise_px, "seed": seed},
-        "obj_id": int(clicks.obj_id),
-        "frames": {str(f): {str(k): [round(float(x), 3) for x in uv] for k, uv in kps.items()}
-                   for f, kps in clicks.frames.items()},
-    }
-    return io.write_json(out, data, overwrite=overwrite)
-
-
-SAMPLE_CLICK_SCENES = ("train_a", "train_b", "train_c")
-
-
-def make_sample_click_files(generated=None, out=None, overwrite: bool = True) -> list[Path]:
-    """(Re)make data_samples/clicks/<scene>.json for the sample training videos (seeds 0, 1, 2).
-
-    Run it on the quick render (``WORKBOOK_QUICK=1``): its frame ids exist in the full render too. The files
-    record the renderer version they were made from; re-run this after the samples' renderer changes.
-    """
-    generated = Path(generated) if generated is not None else config.GENERATED
-    out = Path(out) if out is not None else config.DATA_SAMPLES / "clicks"
-    kp = io.read_keypoints(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json")
-    mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
-    return [write_sample_clicks(generated / name, kp, mesh, out / f"{name}.json", seed=i, overwrite=overwrite)
-            for i, name in enumerate(SAMPLE_CLICK_SCENES)]
 
 
 class ClickSession:
