@@ -208,12 +208,12 @@ def stage_label(cfg: DemoConfig, out: Path) -> dict:
 
 def _label_errors(video: Path, labels: Path) -> dict:
     """Label error against the twin's exact labels: px over every frame and keypoint, and T_marker_obj."""
-    gt_k = io.read_scene_kpts(video / "scene_kpts.json")
-    est_k = io.read_scene_kpts(labels / "scene_kpts.json")
-    errs = [np.linalg.norm(rows[0]["keypoints"][:, :2] - gt_k[fid][0]["keypoints"][:, :2], axis=1)
-            for fid, rows in est_k.items() if fid in gt_k]
-    e = np.concatenate(errs) if errs else np.zeros(0)
-    row = {"frames": len(errs), "median_px": _pct(e, 50), "p95_px": _pct(e, 95), "max_px": float(e.max(initial=0))}
+    from .labeling import label_errors
+
+    err = label_errors(labels, video)
+    e = err["px"].ravel()
+    row = {"frames": len(err["frame_ids"]), "median_px": _pct(e, 50), "p95_px": _pct(e, 95),
+           "max_px": float(e.max(initial=0))}
     twin_gt = video / "twin_gt.json"
     if twin_gt.is_file():
         T_true = np.asarray(json.loads(twin_gt.read_text())["T_marker_obj"], dtype=float)

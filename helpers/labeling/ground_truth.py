@@ -64,24 +64,54 @@ def scene_with_object_as_marker(src, marker_obj_id: int, out, keep_obj_ids: Sequ
     return io.BopScene(out)
 
 
-def label_errors(labels: LabelSet, truth_scene, obj_id: int | None = None) -> dict:
-    """Labels against ground truth (``truth_scene``: the true ``T_cam_obj`` with the labels' cameras) over the
-    labelled frames that have it: ``{"frame_ids" (F,), "px" (F, N) keypoint errors, "t_mm" (F,), "rot_deg" (F,)}``.
+def _written_labels(folder) -> tuple[int, list[int], list[np.ndarray], list[np.ndarray]]:
+    """(obj_id, frame ids, keypoints (N, 2) px, T_cam_obj (4, 4)) per frame of a folder of labels (its
+    scene_kpts.json and scene_gt.json, as the label step writes them)."""
+    folder = Path(folder)
+    kpts, gt = io.read_scene_kpts(folder / "scene_kpts.json"), io.read_scene_gt(folder / "scene_gt.json")
+    fids = [f for f in kpts if kpts[f] and gt.get(f)]
+    if not fids:
+        raise ValueError(f"{folder}: no labelled frame in scene_kpts.json and scene_gt.json")
+    obj_id = int(kpts[fids[0]][0]["obj_id"])
+    return (obj_id, fids, [kpts[f][0]["keypoints"][:, :2] for f in fids], [gt[f][0].T_cam_obj for f in fids])
+
+
+def label_errors(labels, truth_scene, obj_id: int | None = None) -> dict:
+    """Labels against ground truth over the labelled frames that have it: ``{"frame_ids" (F,), "px" (F, N)
+    keypoint errors, "t_mm" (F,), "rot_deg" (F,)}``.
+
+    ``labels``: a LabelSet, or a folder of labels (a BOP scene the label step wrote). ``truth_scene``: the true
+    ``T_cam_obj`` with the labels' cameras. The true keypoints are the model keypoints of a LabelSet projected
+    with the true pose; a folder holds no model, so its keypoints are compared with the truth's keypoint labels
+    (its scene_kpts.json, e.g. a rendered twin's), in the frames that have both.
     """
     truth_scene = truth_scene if isinstance(truth_scene, io.BopScene) else io.BopScene(truth_scene)
-    obj_id = labels.obj_id if obj_id is None else int(obj_id)
+    if isinstance(labels, LabelSet):
+        own_id, frame_ids, keypoints, T_cam_obj = labels.obj_id, labels.frame_ids, labels.keypoints, labels.T_cam_obj
+    else:
+        own_id, frame_ids, keypoints, T_cam_obj = _written_labels(labels)
+        if truth_scene.kpts is None:
+            raise ValueError(f"{truth_scene.root} has no scene_kpts.json to compare the labels in {labels} with")
+    obj_id = own_id if obj_id is None else int(obj_id)
     fids, px, t_mm, rot = [], [], [], []
-    for i, fid in enumerate(labels.frame_ids):
+    for i, fid in enumerate(frame_ids):
         T = ground_truth_pose(truth_scene, int(fid), obj_id)
         if T is None:
             continue
-        cam = truth_scene.cameras[int(fid)]
-        uv = project_points(transform_points(T, labels.model_keypoints), cam.K, cam.dist)
+        if isinstance(labels, LabelSet):
+            cam = truth_scene.cameras[int(fid)]
+            uv = project_points(transform_points(T, labels.model_keypoints), cam.K, cam.dist)
+        else:
+            rows = [r for r in truth_scene.kpts.get(int(fid), []) if r["obj_id"] == obj_id]
+            if not rows:
+                continue
+            uv = rows[0]["keypoints"][:, :2]
         fids.append(int(fid))
-        px.append(np.linalg.norm(labels.keypoints[i] - uv, axis=1))
-        t_mm.append(1000 * np.linalg.norm(labels.T_cam_obj[i, :3, 3] - T[:3, 3]))
-        rot.append(rotation_error_deg(T[:3, :3], labels.T_cam_obj[i, :3, :3]))
-    return {"frame_ids": np.array(fids, dtype=int), "px": np.array(px).reshape(len(fids), -1),
+        px.append(np.linalg.norm(keypoints[i] - uv, axis=1))
+        t_mm.append(1000 * np.linalg.norm(T_cam_obj[i][:3, 3] - T[:3, 3]))
+        rot.append(rotation_error_deg(T[:3, :3], T_cam_obj[i][:3, :3]))
+    n_kp = len(keypoints[0]) if len(keypoints) else 0
+    return {"frame_ids": np.array(fids, dtype=int), "px": np.array(px).reshape(len(fids), n_kp),
             "t_mm": np.array(t_mm), "rot_deg": np.array(rot)}
 
 
