@@ -8,7 +8,7 @@ Measures frames per second for
     vertices (the obvious way);
   * + self-occlusion: the above plus one ray per keypoint cast against the mesh (embree) (target >= 20);
   * + masks: the above plus the exact silhouette (ray casting in the object's box) and the convex-hull mask
-    of every frame (what ``write_labels`` renders; PNG encoding not included).
+    of every frame (what ``write_labels_full`` renders; PNG encoding not included).
 The scene is the real LM-O video (obj 10 labelled with obj 6 as the marker) when ../shared/data holds it,
 else the rendered twin's train_a, else a synthetic orbit; its camera poses are tiled to ``--frames``.
 """

@@ -4,7 +4,7 @@
 
 The workbook's own pipeline on ``../shared/data/lmo_scene2_dev`` (obj 10; obj 6 stands in for the marker, as in
 notebook 03): 5 frames x 6 keypoints of simulated clicks (2 px noise) among the frames <= ``--split`` ->
-``labeling.label_scene`` -> labels of every frame (frames the report flags are dropped) -> 300 composites on the
+``labeling.label_scene_full`` -> labels of every frame (frames the report flags are dropped) -> 300 composites on the
 scikit-image photos -> the shipped hourglass configuration trained from scratch for ``--steps`` steps on the
 frames <= ``--split`` and the composites. It is then scored, on crops around the ground-truth boxes, against
 LM-O's own ground-truth keypoints (the model keypoints projected with LM-O's poses) on
@@ -50,16 +50,16 @@ def make_labels(out: Path, split: int) -> dict:
     cands = [f for f in scene.frame_ids if 3 <= f <= split]
     frames, ks = labeling.choose_click_frames(scene, kp, mesh, candidates=cands)
     clicks = labeling.simulate_clicks(scene, kp, frames, ks, noise_px=2.0, seed=0)
-    lab = labeling.label_scene(scene, clicks, kp, mesh)
+    lab = labeling.label_scene_full(scene, clicks, kp, mesh)
     rep = labeling.label_report(lab, scene, mesh, marker_sigma_deg=0.0, marker_sigma_mm=0.0, n_mc=10)
-    labeling.write_labels(lab, scene, out / "labels", mesh, report=rep, overwrite=True, drop_flagged=True)
+    labeling.write_labels_full(lab, scene, out / "labels", mesh, report=rep, overwrite=True, drop_flagged=True)
     err = labeling.label_errors(lab, scene)
     sel = err["frame_ids"] <= MOVED_AFTER
     print(f"clicks in frames {frames}, keypoints {ks}; label error against LM-O's poses (frames <= {MOVED_AFTER}): "
           f"median {np.median(err['px'][sel]):.2f} px, p95 {np.percentile(err['px'][sel], 95):.2f} px")
     # the reference: LM-O's own poses, written as labels of every frame that has one
     gt = labeling.ground_truth_labels(lab, scene, mesh)
-    labeling.write_labels(gt, scene, out / "gt", mesh, overwrite=True)
+    labeling.write_labels_full(gt, scene, out / "gt", mesh, overwrite=True)
     sets = {"train": subset_scene(out / "labels", out / "train", lambda f: f <= split),
             "test_in": subset_scene(out / "gt", out / "test_in", lambda f: split < f <= MOVED_AFTER),
             "test_moved": subset_scene(out / "gt", out / "test_moved", lambda f: f > MOVED_AFTER)}

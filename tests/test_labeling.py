@@ -147,7 +147,7 @@ def test_rendered_silhouette_matches_the_convex_hull_of_a_box():
 def test_synthetic_labels_are_accurate(synth):
     scene, mesh, kp, clicks = synth
     assert len(clicks.frames) == 5 and all(len(v) == 6 for v in clicks.frames.values())
-    labels = L.label_scene(scene, clicks, kp, mesh, sigma_px=1.0)
+    labels = L.label_scene_full(scene, clicks, kp, mesh, sigma_px=1.0)
     err = L.label_errors(labels, scene)
     assert np.median(err["px"]) < 1.0 and np.percentile(err["px"], 95) < 2.0
     dT = g.invert_T(T_MARKER_OBJ) @ labels.T_marker_obj
@@ -161,13 +161,13 @@ def test_synthetic_labels_are_accurate(synth):
     assert labels.visible.shape == labels.keypoints.shape[:2] and 0.2 < labels.visible.mean() < 1.0
     # Noise-free clicks give the exact pose.
     exact = L.simulate_clicks(scene, kp, list(clicks.frames), list(next(iter(clicks.frames.values()))), 0.0)
-    T0 = L.label_scene(scene, exact, kp, mesh).T_marker_obj
+    T0 = L.label_scene_full(scene, exact, kp, mesh).T_marker_obj
     np.testing.assert_allclose(T0, T_MARKER_OBJ, atol=1e-7)
 
 
 def test_report_uncertainty_next_frame_and_loo(synth):
     scene, mesh, kp, clicks = synth
-    labels = L.label_scene(scene, clicks, kp, mesh, sigma_px=1.0)
+    labels = L.label_scene_full(scene, clicks, kp, mesh, sigma_px=1.0)
     rep = L.label_report(labels, scene, mesh, sigma_px=1.0, marker_sigma_deg=0.0, marker_sigma_mm=0.0, n_mc=40)
     json.dumps(rep)  # serialisable as it stands
     assert rep["horn"]["consistent"] and not rep["flagged"]["object_moved"]
@@ -188,17 +188,17 @@ def test_report_uncertainty_next_frame_and_loo(synth):
     more = io.Clicks(clicks.obj_id, dict(clicks.frames))
     extra = L.simulate_clicks(scene, kp, [nxt["frame"]], sorted(idx), 1.0, seed=9)
     more.frames[nxt["frame"]] = extra.frames[nxt["frame"]]
-    lab2 = L.label_scene(scene, more, kp, mesh, sigma_px=1.0)
+    lab2 = L.label_scene_full(scene, more, kp, mesh, sigma_px=1.0)
     mc2 = L.monte_carlo_uncertainty(lab2, scene.cameras, 1.0, 0.0, 0.0, n_samples=40)
     assert np.mean(mc2["sigma_px"]) < np.mean(mc)
 
 
 def test_write_labels_bop_layout_and_overwrite(synth, tmp_path):
     scene, mesh, kp, clicks = synth
-    labels = L.label_scene(scene, clicks, kp, mesh, sigma_px=1.0)
+    labels = L.label_scene_full(scene, clicks, kp, mesh, sigma_px=1.0)
     rep = L.label_report(labels, scene, mesh, n_mc=10, check_appearance=False)
     out = tmp_path / "labels"
-    L.write_labels(labels, scene, out, mesh, report=rep, names=kp.names)
+    L.write_labels_full(labels, scene, out, mesh, report=rep, names=kp.names)
     s = io.BopScene(out)
     assert s.frame_ids == labels.frame_ids.tolist() and (out / "rgb").is_symlink()
     f0 = s.frame_ids[0]
@@ -215,8 +215,49 @@ def test_write_labels_bop_layout_and_overwrite(synth, tmp_path):
     ys, xs = np.nonzero(full)
     assert abs(xs.min() - x) <= 1.5 and abs(xs.max() - (x + w)) <= 1.5 and abs(ys.max() - (y + h)) <= 1.5
     with pytest.raises(FileExistsError, match="labels exist"):
-        L.write_labels(labels, scene, out, mesh, report=rep)
-    L.write_labels(labels, scene, out, mesh, report=rep, overwrite=True)
+        L.write_labels_full(labels, scene, out, mesh, report=rep)
+    L.write_labels_full(labels, scene, out, mesh, report=rep, overwrite=True)
+
+
+def test_the_paper_labels_are_the_label_step_without_its_extras(synth, tmp_path):
+    scene, mesh, kp, clicks = synth
+    paper = L.label_scene(scene, clicks, kp, mesh)
+    full = L.label_scene_full(scene, clicks, kp, L.MeshCaster(mesh), refine=False, occlusion=False)
+    for name in ("T_marker_obj", "frame_ids", "T_cam_obj", "keypoints", "visible", "bbox_obj"):
+        np.testing.assert_array_equal(getattr(paper, name), getattr(full, name), err_msg=name)
+    assert paper.triangulation is None and not paper.refined
+    L.write_labels(paper, scene, tmp_path / "paper", mesh)
+    L.write_labels_full(full, scene, tmp_path / "full", mesh)
+    for name in L.SCENE_FILES[:2] + L.SCENE_FILES[3:]:  # the cameras, poses and keypoints
+        assert (tmp_path / "paper" / name).read_text() == (tmp_path / "full" / name).read_text(), name
+    f0 = int(paper.frame_ids[0])
+    hull = [io.read_image(tmp_path / d / "mask_hull" / f"{f0:06d}_000000.png", color=False) for d in ("paper", "full")]
+    np.testing.assert_array_equal(hull[0], hull[1])
+    assert not (tmp_path / "paper" / "mask").exists() and not (tmp_path / "paper" / "label_report.json").exists()
+    info = io.BopScene(tmp_path / "paper").gt_info[f0][0]
+    assert info["bbox_hull"] == io.BopScene(tmp_path / "full").gt_info[f0][0]["bbox_hull"]
+    with pytest.raises(FileExistsError, match="labels exist"):
+        L.write_labels(paper, scene, tmp_path / "paper", mesh)
+
+
+def test_label_errors_of_a_labels_folder_against_keypoint_labels(synth, tmp_path):
+    scene, mesh, kp, clicks = synth
+    labels = L.label_scene_full(scene, clicks, kp, mesh)
+    L.write_labels_full(labels, scene, tmp_path / "labels")
+    truth, _ = make_scene(tmp_path / "truth", with_rgb=False)
+    with pytest.raises(ValueError, match="has no scene_kpts.json to compare the labels"):
+        L.label_errors(tmp_path / "labels", truth)
+    kpts = {}
+    for f in truth.frame_ids:
+        cam = truth.cameras[f]
+        uv = g.project_points(g.transform_points(truth.gt[f][0].T_cam_obj, kp.points), cam.K, cam.dist)
+        kpts[f] = [{"obj_id": 3, "keypoints": np.c_[uv, np.ones(len(uv))]}]
+    io.write_scene_kpts(tmp_path / "truth" / "scene_kpts.json", kpts)
+    from_folder = L.label_errors(tmp_path / "labels", tmp_path / "truth")
+    from_labels = L.label_errors(labels, truth)
+    np.testing.assert_array_equal(from_folder["frame_ids"], from_labels["frame_ids"])
+    for key in ("px", "t_mm", "rot_deg"):
+        np.testing.assert_allclose(from_folder[key], from_labels[key], atol=1e-6)
 
 
 def test_coco_export_evaluates_with_pycocotools(synth, tmp_path):
@@ -224,7 +265,7 @@ def test_coco_export_evaluates_with_pycocotools(synth, tmp_path):
     from pycocotools.cocoeval import COCOeval
 
     scene, mesh, kp, clicks = synth
-    labels = L.label_scene(scene, clicks, kp, mesh)
+    labels = L.label_scene_full(scene, clicks, kp, mesh)
     coco = L.coco_keypoints(labels, kp.names)
     path = tmp_path / "coco.json"
     path.write_text(json.dumps(coco))
@@ -255,7 +296,7 @@ def test_moved_object_is_flagged(tmp_path):
     kp = box_keypoints()
     frames, ks = L.choose_click_frames(scene, kp, mesh, candidates=[0, 6, 12, 18, 24, 30], n_frames=5, n_keypoints=6)
     clicks = L.simulate_clicks(scene, kp, frames, ks, 1.0, seed=0)
-    labels = L.label_scene(scene, clicks, kp, mesh, sigma_px=1.0)
+    labels = L.label_scene_full(scene, clicks, kp, mesh, sigma_px=1.0)
     rep = L.label_report(labels, scene, mesh, sigma_px=1.0, n_mc=10)
     err = L.label_errors(labels, scene)
     truly_moved = err["frame_ids"][np.median(err["px"], axis=1) > 5]
@@ -277,29 +318,29 @@ def test_bad_input_names_the_frame_or_keypoint(synth, tmp_path):
         return c
 
     with pytest.raises(ValueError, match="clicks on frame 1000, which is not in the scene"):
-        L.label_scene(scene, edited(lambda fr: fr.__setitem__(1000, {0: np.array([10.0, 10.0])})), kp, mesh)
+        L.label_scene_full(scene, edited(lambda fr: fr.__setitem__(1000, {0: np.array([10.0, 10.0])})), kp, mesh)
     with pytest.raises(ValueError, match=rf"frame {f0}: keypoint index 99 is outside the model's 12 keypoints"):
-        L.label_scene(scene, edited(lambda fr: fr[f0].__setitem__(99, np.array([10.0, 10.0]))), kp, mesh)
+        L.label_scene_full(scene, edited(lambda fr: fr[f0].__setitem__(99, np.array([10.0, 10.0]))), kp, mesh)
     with pytest.raises(ValueError, match=rf"frame {f1} keypoint \d+: click .* outside the 320x240 image"):
-        L.label_scene(scene, edited(lambda fr: fr[f1].__setitem__(next(iter(fr[f1])), np.array([400.0, 5.0]))), kp)
+        L.label_scene_full(scene, edited(lambda fr: fr[f1].__setitem__(next(iter(fr[f1])), np.array([400.0, 5.0]))), kp)
     two = io.Clicks(3, {f: dict(list(v.items())[:2]) for f, v in clicks.frames.items()})
     with pytest.raises(ValueError, match=r"only 2 keypoints could be triangulated .* at least 3 non-collinear"):
-        L.label_scene(scene, two, kp, mesh)
+        L.label_scene_full(scene, two, kp, mesh)
     # Collinear keypoints: 0, 1 and a point on the segment between them.
     kp_line = io.Keypoints(np.vstack([kp.points, (kp.points[0] + kp.points[1]) / 2]), kp.names + ["mid"], 3)
     line = L.simulate_clicks(scene, kp_line, sorted(clicks.frames), [0, 1, 12], 0.0)
     with pytest.raises(ValueError, match="collinear"):
-        L.label_scene(scene, line, kp_line, mesh)
+        L.label_scene_full(scene, line, kp_line, mesh)
     # A keypoint seen once is reported, not used.
     one = edited(lambda fr: fr[f0].__setitem__(11, np.array([100.0, 100.0])))
-    labels = L.label_scene(scene, one, kp, mesh)
+    labels = L.label_scene_full(scene, one, kp, mesh)
     assert 11 in labels.triangulation.skipped and "only 1 frame" in labels.triangulation.skipped[11]
     # A frame without a pose.
     root = tmp_path / "nopose"
     s2, _ = make_scene(root, n=16, with_rgb=False, no_pose=(f0,))
     with pytest.raises(ValueError, match=rf"clicks on frame {f0}, which has no camera pose"):
-        L.label_scene(s2, clicks, kp, mesh, image_size=SIZE)
-    lab2 = L.label_scene(s2, edited(lambda fr: fr.pop(f0)), kp, mesh, image_size=SIZE)
+        L.label_scene_full(s2, clicks, kp, mesh, image_size=SIZE)
+    lab2 = L.label_scene_full(s2, edited(lambda fr: fr.pop(f0)), kp, mesh, image_size=SIZE)
     assert lab2.no_pose == [f0] and f0 not in lab2.frame_ids
 
 
@@ -343,7 +384,7 @@ def lmo(tmp_path_factory):
 def test_lmo_label_accuracy_target(lmo, seed):
     scene, kp, mesh, frames, ks, _ = lmo
     clicks = L.simulate_clicks(scene, kp, frames, ks, noise_px=2.0, seed=seed)
-    labels = L.label_scene(scene, clicks, kp, mesh)
+    labels = L.label_scene_full(scene, clicks, kp, mesh)
     err = L.label_errors(labels, scene)
     sel = (err["frame_ids"] >= 3) & (err["frame_ids"] <= 387)
     e = err["px"][sel]
@@ -354,7 +395,7 @@ def test_lmo_label_accuracy_target(lmo, seed):
 def test_lmo_report_flags_the_rearrangement(lmo):
     scene, kp, mesh, frames, ks, root = lmo
     clicks = L.simulate_clicks(scene, kp, frames, ks, noise_px=2.0, seed=0)
-    labels = L.label_scene(scene, clicks, kp, mesh)
+    labels = L.label_scene_full(scene, clicks, kp, mesh)
     rep = L.label_report(labels, scene, mesh, marker_sigma_deg=0.0, marker_sigma_mm=0.0, n_mc=10)
     # Ground truth of the object relative to the "marker": where the labels are really wrong.
     err = L.label_errors(labels, scene)
@@ -404,7 +445,7 @@ def _twin_labels(name):
         f"{renderer}: re-run helpers.sample_clicks.make_sample_click_files() in quick mode")
     kp = io.read_keypoints(config.DATA_SAMPLES / "models" / "obj_000001_keypoints.json")
     mesh = io.read_mesh(config.DATA_SAMPLES / "models" / "obj_000001.ply")
-    labels = L.label_scene(scene, clicks, kp, mesh)
+    labels = L.label_scene_full(scene, clicks, kp, mesh)
     err = L.label_errors(labels, scene)
     T_true = np.asarray(io.read_json(scene.root / "twin_gt.json")["T_marker_obj"], dtype=float)
     dT = g.invert_T(T_true) @ labels.T_marker_obj
@@ -545,7 +586,7 @@ def test_segments_label_each_capture_from_its_own_clicks(moved, tmp_path):
     for part in seg.parts:  # each capture's labels are as good as a one-capture video's
         err = L.label_errors(part, scene)
         assert np.median(err["px"]) < 1.0 and np.percentile(err["px"], 95) < 2.0
-    one = L.label_scene(scene, clicks[0], kp, mesh, sigma_px=1.0)  # one T_marker_obj for the whole video
+    one = L.label_scene_full(scene, clicks[0], kp, mesh, sigma_px=1.0)  # one T_marker_obj for the whole video
     assert np.median(L.label_errors(one, scene)["px"][11:]) > 10
     rep = L.segments_report(seg, scene, mesh, sigma_px=1.0, n_mc=10)
     assert [s["frame_range"] for s in rep["segments"]] == [[0, 31], [32, 45]]
@@ -564,7 +605,7 @@ def test_segments_label_each_capture_from_its_own_clicks(moved, tmp_path):
 def test_one_segment_over_the_whole_video_is_label_scene(synth):
     scene, mesh, kp, clicks = synth
     seg = L.label_segments(scene, [clicks], ["0-45"], kp, mesh)
-    one = L.label_scene(scene, clicks, kp, mesh)
+    one = L.label_scene_full(scene, clicks, kp, mesh)
     np.testing.assert_array_equal(seg.parts[0].keypoints, one.keypoints)
     np.testing.assert_array_equal(seg.parts[0].T_marker_obj, one.T_marker_obj)
     first = min(clicks.frames)  # the frames before the first clicked one in no segment: not labelled
@@ -657,13 +698,13 @@ def test_twin_two_segments_with_the_same_clicks_give_the_same_labels(tmp_path):
     two = _doubled_with_a_move(scene, tmp_path / "twice", T_move)
     shifted = io.Clicks(clicks.obj_id, {f + 1000: kps for f, kps in clicks.frames.items()})
     seg = L.label_segments(two, [clicks, shifted], ["0-999", "1000-1999"], kp, mesh)
-    one = L.label_scene(scene, clicks, kp, mesh)
+    one = L.label_scene_full(scene, clicks, kp, mesh)
     for part in seg.parts:
         np.testing.assert_allclose(part.keypoints, one.keypoints, atol=1e-6)
         np.testing.assert_allclose(part.T_cam_obj, one.T_cam_obj, atol=1e-7)  # cameras re-written in mm
         np.testing.assert_array_equal(part.visible, one.visible)
     np.testing.assert_allclose(seg.parts[1].T_marker_obj, T_move @ one.T_marker_obj, atol=1e-7)
-    whole = L.label_scene(two, clicks, kp, mesh)  # one segment: the moved copy's labels are wrong
+    whole = L.label_scene_full(two, clicks, kp, mesh)  # one segment: the moved copy's labels are wrong
     assert np.median(L.label_errors(whole, two)["px"][len(scene.frame_ids):]) > 20
 
 
@@ -678,7 +719,7 @@ def test_lmo_segments_one_per_arrangement(lmo):
         frames, ks = L.choose_click_frames(scene, kp, mesh, n_frames=n_frames, n_keypoints=n_kp, candidates=cand)
         clicks.append(L.simulate_clicks(scene, kp, frames, ks, noise_px=2.0, seed=0))
     seg = L.label_segments(scene, clicks, ranges, kp, mesh)
-    one = L.label_errors(L.label_scene(scene, clicks[0], kp, mesh), scene)
+    one = L.label_errors(L.label_scene_full(scene, clicks[0], kp, mesh), scene)
     for r, part in zip(ranges, seg.parts):
         err = L.label_errors(part, scene)
         e, sel = err["px"], (one["frame_ids"] >= r[0]) & (one["frame_ids"] <= r[1])

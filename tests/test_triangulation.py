@@ -1,4 +1,4 @@
-"""Tests of helpers.triangulation: Eq. 3 by hand, against OpenCV's DLT, its covariance, and bad input."""
+"""Tests of the triangulation: Eq. 3 by hand, against OpenCV's DLT, its covariance, and bad input."""
 
 import cv2
 import numpy as np
@@ -7,10 +7,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from helpers.core import geometry as g
-from helpers.labeling.triangulation import (
+from helpers.labeling.triangulation import triangulate_clicks, triangulate_rays
+from helpers.labeling.triangulation_quality import (
     ray_angles_deg,
-    triangulate_clicks,
-    triangulate_rays,
+    triangulate_clicks_checked,
+    triangulate_rays_checked,
     triangulation_covariance,
 )
 
@@ -70,18 +71,18 @@ def test_exact_rays_recover_the_point(seed, n):
 def test_near_parallel_rays_raise_naming_the_angle():
     o = [[0, 0, 0], [0.001, 0, 0]]
     with pytest.raises(ValueError, match=r"near-\)parallel: the widest angle between any two rays is 0\.000"):
-        triangulate_rays(o, [[0, 0, 1], [0, 0, 1]])
+        triangulate_rays_checked(o, [[0, 0, 1], [0, 0, 1]])
     with pytest.raises(ValueError, match=r"widest angle .* 0\.5.* < min_angle_deg = 2"):
-        triangulate_rays(o, [[0, 0, 1], [np.sin(np.radians(0.5)), 0, np.cos(np.radians(0.5))]])
+        triangulate_rays_checked(o, [[0, 0, 1], [np.sin(np.radians(0.5)), 0, np.cos(np.radians(0.5))]])
     # The same pair passes when the caller accepts a smaller angle.
-    triangulate_rays(o, [[0, 0, 1], [np.sin(np.radians(0.5)), 0, np.cos(np.radians(0.5))]], min_angle_deg=0.1)
+    triangulate_rays_checked(o, [[0, 0, 1], [np.sin(np.radians(0.5)), 0, np.cos(np.radians(0.5))]], min_angle_deg=0.1)
 
 
 def test_bad_ray_input():
     with pytest.raises(ValueError, match="at least 2 rays"):
-        triangulate_rays([[0, 0, 0]], [[0, 0, 1]])
+        triangulate_rays_checked([[0, 0, 0]], [[0, 0, 1]])
     with pytest.raises(ValueError, match="same shape"):
-        triangulate_rays([[0, 0, 0], [1, 0, 0]], [[0, 0, 1]])
+        triangulate_rays_checked([[0, 0, 0], [1, 0, 0]], [[0, 0, 1]])
     with pytest.raises(ValueError, match="non-zero"):
         ray_angles_deg([[0, 0, 0], [0, 0, 1]])
 
@@ -156,14 +157,17 @@ def test_triangulate_clicks_with_distortion_recovers_points():
     Ts = ring_cameras(5)
     X = np.random.default_rng(1).uniform(-0.2, 0.2, (6, 3))  # wide: far from the image centre
     frames, T_by = _clicks(Ts, X, DIST)
-    tri = triangulate_clicks(frames, T_by, K, DIST, image_size=(640, 480))
+    tri = triangulate_clicks_checked(frames, T_by, K, DIST, image_size=(640, 480))
     idx, Q, C = tri.stacked()
     np.testing.assert_array_equal(idx, np.arange(6))
     np.testing.assert_allclose(Q, X, atol=1e-7)
     assert all(tri.points[k].reprojection_px.max() < 1e-4 for k in idx)
     assert C.shape == (6, 3, 3) and np.all(np.linalg.eigvalsh(C) > 0)
+    # The paper's triangulation gives the same points, without the checks and the covariances.
+    paper = triangulate_clicks(frames, T_by, K, DIST)
+    assert sorted(paper) == idx.tolist() and all(np.array_equal(paper[k], Q[j]) for j, k in enumerate(idx))
     # Ignoring the distortion gives a clearly worse answer: the clicks are on distorted images.
-    _, Q_nodist, _ = triangulate_clicks(frames, T_by, K, None).stacked()
+    _, Q_nodist, _ = triangulate_clicks_checked(frames, T_by, K, None).stacked()
     assert np.abs(Q_nodist - X).max() > 5e-4
 
 
@@ -172,18 +176,19 @@ def test_triangulate_clicks_bad_input():
     X = np.zeros((3, 3)) + [[0, 0, 0], [0.05, 0, 0], [0, 0.05, 0]]
     frames, T_by = _clicks(Ts, X)
     with pytest.raises(ValueError, match="frame 20, which has no camera pose"):
-        triangulate_clicks(frames, {**T_by, 20: None}, K)
+        triangulate_clicks_checked(frames, {**T_by, 20: None}, K)
     with pytest.raises(ValueError, match="frame 10 keypoint 1: click .* outside the 640x480 image"):
         bad = {f: dict(kps) for f, kps in frames.items()}
         bad[10][1] = np.array([700.0, 10.0])
-        triangulate_clicks(bad, T_by, K, image_size=(640, 480))
+        triangulate_clicks_checked(bad, T_by, K, image_size=(640, 480))
     one_view = {f: dict(kps) for f, kps in frames.items()}
     one_view[0][7] = np.array([300.0, 200.0])
     with pytest.raises(ValueError, match=r"keypoint 7 is clicked in only 1 frame \(0\)"):
-        triangulate_clicks(one_view, T_by, K)
-    tri = triangulate_clicks(one_view, T_by, K, strict=False)
+        triangulate_clicks_checked(one_view, T_by, K)
+    tri = triangulate_clicks_checked(one_view, T_by, K, strict=False)
     assert 7 in tri.skipped and sorted(tri.points) == [0, 1, 2]
+    assert sorted(triangulate_clicks(one_view, T_by, K)) == [0, 1, 2]  # the paper's: a keypoint seen once is left out
     with pytest.raises(ValueError, match="no frames"):
-        triangulate_clicks({}, T_by, K)
+        triangulate_clicks_checked({}, T_by, K)
     with pytest.raises(ValueError, match="frame 0 has clicks but no camera matrix"):
-        triangulate_clicks(frames, T_by, {10: K, 20: K})
+        triangulate_clicks_checked(frames, T_by, {10: K, 20: K})

@@ -6,10 +6,10 @@ import argparse
 from pathlib import Path
 
 from ..core import io
+from .full_labels import LABEL_FILES, label_scene_full, write_labels_full
 from .label_report import label_report
-from .labels import LABEL_FILES, label_scene, write_labels
 from .segments import label_segments, parse_frame_range, segments_report, write_segment_labels
-from .visibility import MeshCaster
+from .visibility import as_caster
 
 __all__ = ["main"]
 
@@ -63,21 +63,21 @@ def main(argv: list[str] | None = None) -> int:
     existing = [n for n in LABEL_FILES if (out / n).exists()]
     if existing and not a.overwrite:
         raise FileExistsError(f"{out} already holds labels ({', '.join(existing)}); pass --overwrite to replace them")
-    caster = MeshCaster(mesh) if mesh is not None else None
-    label_kw = dict(sigma_px=a.sigma_px, occlusion=not a.no_occlusion, caster=caster)
+    caster = as_caster(mesh)  # one for labelling and writing
+    label_kw = dict(sigma_px=a.sigma_px, occlusion=not a.no_occlusion)
     report_kw = dict(sigma_px=a.sigma_px, marker_sigma_deg=a.marker_sigma_deg, marker_sigma_mm=a.marker_sigma_mm,
                      n_mc=a.mc_samples, seed=a.seed, check_appearance=not a.no_appearance)
-    write_kw = dict(names=kp.names, overwrite=a.overwrite, caster=caster, drop_flagged=a.drop_flagged)
+    write_kw = dict(names=kp.names, overwrite=a.overwrite, drop_flagged=a.drop_flagged)
     if ranges is None:
-        labels = label_scene(scene, clicks, kp, mesh, **label_kw)
+        labels = label_scene_full(scene, clicks, kp, caster, **label_kw)
         report = label_report(labels, scene, mesh, **report_kw)
-        write_labels(labels, scene, out, mesh, report=report, **write_kw)
+        write_labels_full(labels, scene, out, caster, report=report, **write_kw)
         print(f"labelled {len(labels.frame_ids)} frames of {scene.root} -> {out}")
         _print_report(labels, report)
         return 0
-    seg = label_segments(scene, clicks_all, ranges, kp, mesh, names=[str(c) for c in a.clicks], **label_kw)
+    seg = label_segments(scene, clicks_all, ranges, kp, caster, names=[str(c) for c in a.clicks], **label_kw)
     report = segments_report(seg, scene, mesh, **report_kw)
-    write_segment_labels(seg, scene, out, mesh, report=report, **write_kw)
+    write_segment_labels(seg, scene, out, caster, report=report, **write_kw)
     print(f"labelled {len(seg.frame_ids)} frames of {scene.root} in {len(ranges)} segments -> {out}")
     for (first, last), part, rep, path in zip(ranges, seg.parts, report["segments"], a.clicks):
         print(f"  segment {first}-{last} ({path}): {len(part.frame_ids)} frames")

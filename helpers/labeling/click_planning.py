@@ -142,8 +142,8 @@ def choose_click_frames(scene, keypoints: io.Keypoints, mesh=None, n_frames: int
 
     With at most ``max_combos`` frame combinations, every combination (and every keypoint subset of up to 30)
     is scored by the label error it predicts — the first-order pixel error of all model keypoints over the
-    candidate frames for the refined pose of :func:`label_scene` fitted to ``sigma_px``-noisy clicks
-    (ground-truth poses) — and the best is kept: widely spread views and keypoints that pin the rotation. With
+    candidate frames for the refined pose of :func:`.full_labels.label_scene_full` fitted to ``sigma_px``-noisy
+    clicks (ground-truth poses) — and the best is kept: widely spread views and keypoints that pin the rotation. With
     more, a greedy farthest-point choice of viewing directions is improved by single-frame swaps. Chosen
     keypoints are visible in every chosen frame (in the image, not self-occluded, not occluded per
     scene_kpts.json where it exists); frames with ``visib_fract`` < ``min_visib_fract`` are not candidates.

@@ -4,15 +4,12 @@ tools that read COCO (pycocotools' keypoint evaluation, most keypoint trainers).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..core import io
 from ..core.masks import bbox_xywh
-
-if TYPE_CHECKING:  # labels.write_labels imports this module
-    from .labels import LabelSet
+from .labels import LabelSet
 
 __all__ = ["coco_keypoints", "write_coco_keypoints"]
 

@@ -17,9 +17,9 @@ import numpy as np
 
 from ..core import io
 from ..core.geometry import project_points, transform_points
-from .labels import LabelSet, fit_T_marker_obj
+from .labels import LabelSet
 from .refinement import refine_T_marker_obj
-from .triangulation import MIN_RAY_ANGLE_DEG
+from .triangulation_quality import MIN_RAY_ANGLE_DEG, fit_T_marker_obj_checked
 from .uncertainty import (
     linear_pose_covariance,
     ml_pose_covariance,
@@ -194,7 +194,7 @@ def _leave_one_out(labels: LabelSet, cameras, sigma_px: float, min_angle_deg: fl
     for f in frames:
         rest = {g: kps for g, kps in frames.items() if g != f}
         try:
-            T, tri = fit_T_marker_obj(rest, cameras, labels.model_keypoints, sigma_px, None, min_angle_deg)
+            T, tri = fit_T_marker_obj_checked(rest, cameras, labels.model_keypoints, sigma_px, None, min_angle_deg)
             if labels.refined:
                 T = refine_T_marker_obj(T, rest, cameras, labels.model_keypoints)
         except ValueError as e:

@@ -1,14 +1,14 @@
 """Few clicks -> ``T_marker_obj`` -> labels for every frame of a video (the paper's Section III-C, Fig. 4).
 
 1. keypoints clicked in a few frames are triangulated in the marker frame (Eq. 3, :mod:`.triangulation`);
-2. Horn's method fits the model keypoints to them: ``T_marker_obj`` (:func:`helpers.core.procrustes.horn`);
+2. Horn's method fits the model keypoints to them: ``T_marker_obj`` (:func:`fit_T_marker_obj`);
 3. every frame with a camera pose gets ``T_cam_obj = T_cam_marker @ T_marker_obj``, all 2D keypoints, the box
    of the projected model vertices (:func:`propagate`, :func:`bbox_batch`) and the convex hull of the
    projected vertices as mask (``mask_hull/``), written as a BOP scene by :func:`write_labels`.
 
-Beyond the paper, each in its own module and marked where it enters: the pose refined on the clicks
-(``refine=True``, :mod:`.refinement`), each keypoint's visibility and the exact masks ``mask/``, ``mask_visib/``
-(:mod:`.visibility`), ``label_report.json`` (:mod:`.label_report`) and ``coco_keypoints.json`` (:mod:`.coco_export`).
+:func:`label_scene` and :func:`write_labels` are the paper's method alone. The label step as the pipeline runs
+it (:mod:`.full_labels`) adds the extras of this folder: checked clicks, the pose refined on them, each keypoint's
+visibility, the exact masks, the label report and COCO keypoints.
 """
 
 from __future__ import annotations
@@ -25,48 +25,31 @@ from ..core import io
 from ..core.geometry import project_points, stack_dists, transform_points
 from ..core.masks import bbox_xywh, hull_mask, mask_bbox
 from ..core.procrustes import horn
-from .coco_export import write_coco_keypoints
-from .refinement import refine_T_marker_obj
-from .triangulation import MIN_RAY_ANGLE_DEG, ClickTriangulation, triangulate_clicks
-from .triangulation_quality import check_clicked_keypoints
-from .visibility import MeshCaster, exact_masks, keypoint_visibility
+from .triangulation import triangulate_clicks
 
-__all__ = ["LABEL_FILES", "LabelSet", "stack_dists", "propagate", "bbox_batch", "fit_T_marker_obj", "scene_image_size",
-           "label_scene", "write_labels"]
+__all__ = ["SCENE_FILES", "LabelSet", "stack_dists", "propagate", "bbox_batch", "fit_T_marker_obj", "in_image",
+           "hull_vertices", "hull_mask_in_frame", "scene_image_size", "as_clicks", "label_frames", "label_scene",
+           "refuse_existing_labels", "keypoint_box_info", "write_mask", "write_label_files", "write_labels"]
 
-#: Files the label step writes (refused without overwrite when any exists).
-LABEL_FILES = ("scene_camera.json", "scene_gt.json", "scene_gt_info.json", "scene_kpts.json", "label_report.json",
-               "coco_keypoints.json")
+#: The BOP files of a scene of labels.
+SCENE_FILES = ("scene_camera.json", "scene_gt.json", "scene_gt_info.json", "scene_kpts.json")
 
 
 # --------------------------------------------------------------------------- clicks -> T_marker_obj
 
 
-def fit_T_marker_obj(clicks, cameras: Mapping[int, io.Camera], model_keypoints, sigma_px: float = 2.0,
-                     image_size: tuple[int, int] | None = None, min_angle_deg: float = MIN_RAY_ANGLE_DEG):
-    """Triangulate the clicks and fit the model keypoints (N, 3) m to them with Horn's method.
+def fit_T_marker_obj(clicks, cameras: Mapping[int, io.Camera], model_keypoints):
+    """Triangulate the clicks (Eq. 3) and fit the model keypoints (N, 3) m to them with Horn's method.
 
-    ``clicks``: ``io.Clicks`` or frame id -> {keypoint index: (u, v)}; ``cameras``: frame id -> Camera.
-    Returns ``T_marker_obj`` (4, 4) and the ClickTriangulation (keypoints with < 2 views or parallel rays in
-    ``skipped``). Raises ValueError naming the frame / keypoint for clicks on frames without a pose, keypoint
-    indices outside the model, clicks outside the image, or fewer than 3 (or collinear) triangulated keypoints.
+    ``clicks``: ``io.Clicks`` or frame id -> {keypoint index: (u, v)}; ``cameras``: frame id -> Camera, with a
+    pose in every clicked frame; at least 3 non-collinear keypoints clicked in 2 frames or more.
+    Returns ``T_marker_obj`` (4, 4) and the triangulated keypoints: index -> (3,) m in the marker frame.
     """
-    frames = clicks.frames if hasattr(clicks, "frames") else clicks
+    points = triangulate_clicks(clicks, {f: c.T_cam_marker for f, c in cameras.items()},
+                                {f: c.K for f, c in cameras.items()}, {f: c.dist for f, c in cameras.items()})
+    idx = sorted(points)
     P_model = np.asarray(model_keypoints, dtype=np.float64)
-    check_clicked_keypoints(frames, cameras, P_model.shape[0])  # beyond the paper: frames and keypoints exist
-    T_by, Ks = {f: c.T_cam_marker for f, c in cameras.items()}, {f: c.K for f, c in cameras.items()}
-    tri = triangulate_clicks(frames, T_by, Ks, {f: c.dist for f, c in cameras.items()}, sigma_px=sigma_px,
-                             min_angle_deg=min_angle_deg, image_size=image_size, strict=False)
-    idx, Q, _ = tri.stacked()
-    if idx.size < 3:
-        why = "; ".join(tri.skipped.values()) or "too few keypoints clicked"
-        raise ValueError(f"only {idx.size} keypoints could be triangulated ({idx.tolist()}); Horn's method needs "
-                         f"at least 3 non-collinear ones. {why}")
-    try:
-        T = horn(P_model[idx], Q)
-    except ValueError as e:
-        raise ValueError(f"triangulated keypoints {idx.tolist()}: {e}") from None
-    return T, tri
+    return horn(P_model[idx], np.stack([points[k] for k in idx])), points
 
 
 # --------------------------------------------------------------------------- projection, batched over frames
@@ -99,6 +82,25 @@ def bbox_batch(T_cam_obj: np.ndarray, vertices: np.ndarray, K, dist=None) -> np.
     return out
 
 
+def in_image(uv: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """(...) bool: the pixels ``uv`` (..., 2) are finite and inside the (width, height) image (edges at -0.5)."""
+    w, h = image_size
+    u, v = uv[..., 0], uv[..., 1]
+    return np.isfinite(u) & (u >= -0.5) & (u <= w - 0.5) & (v >= -0.5) & (v <= h - 0.5)
+
+
+def hull_vertices(mesh) -> np.ndarray:
+    """(M, 3) m the vertices of the mesh's convex hull: they give the box and the hull mask of every frame."""
+    return np.asarray(mesh.convex_hull.vertices, dtype=np.float64)
+
+
+def hull_mask_in_frame(T_cam_obj, hull, K, dist, image_size: tuple[int, int]):
+    """The paper's mask in one frame: (``uv`` (M, 2) px of the projected ``hull`` vertices (M, 3), NaN behind the
+    camera, and their convex hull (H, W) bool)."""
+    uv = project_points(transform_points(T_cam_obj, hull), K, dist, behind="nan")
+    return uv, hull_mask(uv, image_size)
+
+
 # --------------------------------------------------------------------------- the label set
 
 
@@ -108,8 +110,9 @@ class LabelSet:
 
     ``frame_ids`` (F,), ``T_cam_obj`` (F, 4, 4), ``keypoints`` (F, N, 2) px, ``visible`` (F, N) bool,
     ``bbox_obj`` (F, 4) x, y, w, h of the projected model vertices (unclipped, BOP), ``T_marker_obj`` (4, 4),
-    ``triangulation``, ``no_pose`` (frames of the scene without a camera pose, not labelled),
-    ``T_marker_obj_horn`` (Horn's fit; equals ``T_marker_obj`` unless ``refined``).
+    ``no_pose`` (frames of the scene without a camera pose, not labelled), ``T_marker_obj_horn`` (Horn's fit;
+    equals ``T_marker_obj`` unless ``refined``). From the full label step (:mod:`.full_labels`):
+    ``triangulation`` (a ClickTriangulation, :mod:`.triangulation_quality`), ``report`` (the label report).
     """
 
     obj_id: int
@@ -121,10 +124,10 @@ class LabelSet:
     visible: np.ndarray
     bbox_obj: np.ndarray
     image_size: tuple[int, int]
-    triangulation: ClickTriangulation
     clicks: io.Clicks
     model_keypoints: np.ndarray
     no_pose: list[int] = field(default_factory=list)
+    triangulation: object = None
     report: dict = field(default_factory=dict)
     T_marker_obj_horn: np.ndarray | None = None
     refined: bool = False
@@ -165,27 +168,13 @@ def as_clicks(clicks) -> io.Clicks:
                                        for f, kps in dict(clicks).items()})
 
 
-def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: float = 2.0,
-                occlusion: bool = True, image_size: tuple[int, int] | None = None,
-                min_angle_deg: float = MIN_RAY_ANGLE_DEG, caster: MeshCaster | None = None,
-                refine: bool = True, frames: Sequence[int] | None = None) -> LabelSet:
-    """Labels (a LabelSet) for every frame of ``scene`` (a ``io.BopScene`` or its folder) from a few clicks.
-
-    The scene's scene_camera.json carries ``T_cam_marker``; ``clicks`` is ``io.Clicks``, a click-file path or
-    frame id -> {keypoint index: (u, v)}; ``mesh`` (metres, or None) gives the box (projected vertices) and
-    self-occlusion, else the box is that of the keypoints. ``sigma_px``: the assumed click noise for the
-    covariances; ``occlusion``: test self-occlusion (mesh) and scene occlusion (depth, where present);
-    ``refine``: after Horn (the paper) refine the pose on the clicks, False gives the paper's method alone;
-    ``frames``: label only these frame ids (one segment of a video, :mod:`.segments`), default every frame.
-    """
-    if not isinstance(scene, io.BopScene):
-        scene = io.BopScene(scene)
-    clicks = as_clicks(clicks)
+def label_frames(scene: io.BopScene, T_marker_obj, clicks: io.Clicks, keypoints: io.Keypoints, hull=None,
+                 image_size: tuple[int, int] | None = None, frames: Sequence[int] | None = None) -> LabelSet:
+    """The labels that ``T_marker_obj`` (4, 4) gives every frame of ``scene`` with a camera pose (or of those
+    among ``frames``): keypoints, visible where they project into the image, and the box of the projected
+    ``hull`` vertices (M, 3) m (:func:`hull_vertices`; None: of the keypoints). ``clicks`` are kept with them."""
     size = scene_image_size(scene, image_size)
     P_model = np.asarray(keypoints.points, dtype=np.float64)
-    T_horn, tri = fit_T_marker_obj(clicks, scene.cameras, P_model, sigma_px, size, min_angle_deg)
-    # Beyond the paper: refine Horn's pose on the clicks (refinement).
-    T_marker_obj = refine_T_marker_obj(T_horn, clicks, scene.cameras, P_model) if refine else T_horn
     todo = scene.frame_ids if frames is None else [f for f in scene.frame_ids if f in {int(g) for g in frames}]
     fids = np.array([f for f in todo if scene.cameras[f].T_cam_marker is not None], dtype=int)
     no_pose = [int(f) for f in todo if scene.cameras[f].T_cam_marker is None]
@@ -197,83 +186,94 @@ def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None, *, sigma_px: 
     Ks = np.stack([scene.cameras[f].K for f in fids])
     D = stack_dists([scene.cameras[f].dist for f in fids])
     uv, _, T_co = propagate(T_marker_obj, T_cm, P_model, Ks, D)
-    if mesh is not None and caster is None:
-        caster = MeshCaster(mesh)
-    bbox = bbox_batch(T_co, caster.hull_vertices if caster is not None else P_model, Ks, D)
-    depths = None
-    if occlusion:
-        depths = {i: scene.depth(int(f)) for i, f in enumerate(fids) if scene.has_depth(int(f))}
-    vis = keypoint_visibility(caster if occlusion else None, T_co, P_model, uv, size, depths)
+    bbox = bbox_batch(T_co, hull if hull is not None else P_model, Ks, D)
     return LabelSet(obj_id=int(keypoints.obj_id), T_marker_obj=T_marker_obj, frame_ids=fids, T_cam_marker=T_cm,
-                    T_cam_obj=T_co, keypoints=uv, visible=vis, bbox_obj=bbox, image_size=size, triangulation=tri,
-                    clicks=clicks, model_keypoints=P_model, no_pose=no_pose, T_marker_obj_horn=T_horn,
-                    refined=bool(refine))
+                    T_cam_obj=T_co, keypoints=uv, visible=in_image(uv, size), bbox_obj=bbox, image_size=size,
+                    clicks=clicks, model_keypoints=P_model, no_pose=no_pose, T_marker_obj_horn=T_marker_obj)
+
+
+def label_scene(scene, clicks, keypoints: io.Keypoints, mesh=None,
+                image_size: tuple[int, int] | None = None) -> LabelSet:
+    """The paper's labels (a LabelSet) for every frame of ``scene`` (a ``io.BopScene`` or its folder) with a pose.
+
+    The scene's scene_camera.json carries ``T_cam_marker``; ``clicks`` is ``io.Clicks``, a click-file path or
+    frame id -> {keypoint index: (u, v)}; ``keypoints`` the model's; ``mesh`` (metres, or None) gives the box
+    (projected hull vertices), else the box is that of the keypoints.
+    """
+    scene = scene if isinstance(scene, io.BopScene) else io.BopScene(scene)
+    clicks = as_clicks(clicks)
+    T_marker_obj, _ = fit_T_marker_obj(clicks, scene.cameras, keypoints.points)
+    hull = hull_vertices(mesh) if mesh is not None else None
+    return label_frames(scene, T_marker_obj, clicks, keypoints, hull, image_size)
 
 
 # --------------------------------------------------------------------------- writing
 
 
-def write_labels(labels: LabelSet, scene, out, mesh=None, *, report: dict | None = None, names=None,
-                 overwrite: bool = False, caster: MeshCaster | None = None,
-                 drop_flagged: bool = False) -> Path:
-    """Write the labels as a complete BOP scene under ``out``: ``scene_camera.json`` (the camera poses used),
-    ``scene_gt.json``, ``scene_gt_info.json``, ``scene_kpts.json``, ``mask_hull/`` (the paper's mask), ``mask/`` and
-    ``mask_visib/``, ``label_report.json``, ``coco_keypoints.json``, and ``rgb/`` ``depth/`` linked to the source.
-
-    Every frame with a camera pose is written; each scene_gt_info.json row carries ``label_flags`` (the
-    report's flags for that frame, e.g. ``object_moved``) so a trainer can drop doubtful frames, or pass
-    ``drop_flagged=True`` to leave flagged frames out here. Existing label files are refused (FileExistsError
-    naming them) unless ``overwrite``. Without a mesh no masks are written and scene_gt_info's boxes are those
-    of the projected keypoints.
-    """
-    if not isinstance(scene, io.BopScene):
-        scene = io.BopScene(scene)
-    out = Path(out)
-    existing = [str(out / n) for n in LABEL_FILES if (out / n).exists()]
-    existing += [str(out / d) for d in ("mask", "mask_visib", "mask_hull")
-                 if (out / d).is_dir() and any((out / d).iterdir())]
+def refuse_existing_labels(out: Path, files: Sequence[str], folders: Sequence[str], overwrite: bool) -> None:
+    """FileExistsError naming them where any of ``files`` or a non-empty one of ``folders`` is in ``out``, unless
+    ``overwrite``."""
+    existing = [str(out / n) for n in files if (out / n).exists()]
+    existing += [str(out / d) for d in folders if (out / d).is_dir() and any((out / d).iterdir())]
     if existing and not overwrite:
         raise FileExistsError(f"labels exist: {', '.join(existing)}; pass overwrite=True (--overwrite) to replace them")
-    if mesh is not None and caster is None:
-        caster = MeshCaster(mesh)
-    size = labels.image_size
-    cams, gt, info, kpts = {}, {}, {}, {}
-    areas = np.zeros(len(labels.frame_ids))
-    rep = report if report is not None else labels.report
-    frame_flags = {int(k): v.get("flags", []) for k, v in rep.get("frames", {}).items()}
-    keep = np.array([not (drop_flagged and frame_flags.get(int(f))) for f in labels.frame_ids], dtype=bool)
+
+
+def keypoint_box_info(labels: LabelSet, i: int) -> dict:
+    """scene_gt_info.json's ``bbox_visib`` and ``visib_fract`` of frame index ``i`` from its visible keypoints."""
+    vis = labels.visible[i]
+    return {"bbox_visib": bbox_xywh(labels.keypoints[i][vis], labels.image_size), "visib_fract": float(vis.mean())}
+
+
+def write_mask(out: Path, folder: str, fid: int, mask: np.ndarray, overwrite: bool = False) -> Path:
+    """Write ``mask`` (H, W) bool as ``out/folder/<fid>_000000.png`` (BOP: the scene's first instance)."""
+    return io.write_image(out / folder / f"{fid:06d}_000000.png", mask.astype(np.uint8) * 255, overwrite=overwrite)
+
+
+def write_label_files(labels: LabelSet, scene: io.BopScene, out: Path, info: Mapping[int, list[dict]],
+                      overwrite: bool = False) -> None:
+    """Write the frames of ``info`` (frame id -> [its scene_gt_info.json row]) as a BOP scene: :data:`SCENE_FILES`
+    (the camera poses used, the object's pose, ``info``, the keypoints with their visibility) and ``rgb/``
+    ``depth/`` linked to the source."""
+    cams, gt, kpts = {}, {}, {}
     for i, f in enumerate(labels.frame_ids):
         f = int(f)
-        if not keep[i]:
+        if f not in info:
             continue
         cam = scene.cameras[f]
         cams[f] = io.Camera(K=cam.K, depth_scale=cam.depth_scale, T_cam_marker=labels.T_cam_marker[i],
-                                 dist=cam.dist, extra=dict(cam.extra))
+                            dist=cam.dist, extra=dict(cam.extra))
         gt[f] = [io.GTInstance(labels.obj_id, labels.T_cam_obj[i])]
         kp = np.concatenate([labels.keypoints[i], labels.visible[i][:, None].astype(float)], axis=1)
         kpts[f] = [{"obj_id": labels.obj_id, "keypoints": np.nan_to_num(kp, nan=-1.0)}]
-        row = {"bbox_obj": [float(v) for v in labels.bbox_obj[i]], "label_flags": list(frame_flags.get(f, []))}
-        if caster is not None:
-            uv_hull = project_points(transform_points(labels.T_cam_obj[i], caster.hull_vertices), cam.K, cam.dist,
-                                     behind="nan")
-            hull = hull_mask(uv_hull, size)  # the paper's mask
-            # Beyond the paper: the exact silhouette and its visible part (visibility).
-            full, visib, exact = exact_masks(caster, labels.T_cam_obj[i], cam.K, cam.dist, size, uv_hull,
-                                             scene.depth(f) if scene.has_depth(f) else None)
-            for sub, m in (("mask", full), ("mask_visib", visib), ("mask_hull", hull)):
-                io.write_image(out / sub / f"{f:06d}_000000.png", m.astype(np.uint8) * 255, overwrite=overwrite)
-            row.update(exact)
-            row["bbox_hull"] = mask_bbox(hull)
-            areas[i] = exact["px_count_visib"]
-        else:
-            row.update({"bbox_visib": bbox_xywh(labels.keypoints[i][labels.visible[i]], size),
-                        "visib_fract": float(labels.visible[i].mean())})
-        info[f] = [row]
     io.write_scene_camera(out / "scene_camera.json", cams, overwrite=overwrite)
     io.write_scene_gt(out / "scene_gt.json", gt, overwrite=overwrite)
     io.write_scene_gt_info(out / "scene_gt_info.json", info, overwrite=overwrite)
     io.write_scene_kpts(out / "scene_kpts.json", kpts, overwrite=overwrite)
-    write_coco_keypoints(out / "coco_keypoints.json", labels, names, areas, keep, overwrite)  # beyond the paper
-    io.write_json(out / "label_report.json", rep, overwrite=overwrite)
     io.link_scene_images(scene.root, out)
+
+
+def write_labels(labels: LabelSet, scene, out, mesh=None, *, overwrite: bool = False) -> Path:
+    """Write the paper's labels as a BOP scene under ``out``: :data:`SCENE_FILES` and, with a mesh, ``mask_hull/``
+    (the convex hull of the projected vertices), and ``rgb/`` ``depth/`` linked to the source.
+
+    scene_gt_info.json rows: ``bbox_obj``, ``bbox_visib`` and ``visib_fract`` of the keypoints in the image and,
+    with a mesh, ``bbox_hull`` (the hull mask's box). Existing label files are refused (FileExistsError naming
+    them) unless ``overwrite``.
+    """
+    scene = scene if isinstance(scene, io.BopScene) else io.BopScene(scene)
+    out = Path(out)
+    refuse_existing_labels(out, SCENE_FILES, ("mask_hull",), overwrite)
+    hull = hull_vertices(mesh) if mesh is not None else None
+    info = {}
+    for i, f in enumerate(labels.frame_ids):
+        f = int(f)
+        row = {"bbox_obj": [float(v) for v in labels.bbox_obj[i]], **keypoint_box_info(labels, i)}
+        if hull is not None:
+            cam = scene.cameras[f]
+            _, m = hull_mask_in_frame(labels.T_cam_obj[i], hull, cam.K, cam.dist, labels.image_size)
+            write_mask(out, "mask_hull", f, m, overwrite)
+            row["bbox_hull"] = mask_bbox(m)
+        info[f] = [row]
+    write_label_files(labels, scene, out, info, overwrite)
     return out

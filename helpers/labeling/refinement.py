@@ -1,5 +1,6 @@
 """Beyond the paper: Horn's ``T_marker_obj`` refined on the clicks' reprojection error (maximum likelihood), as
-``label_scene(refine=True)`` (the default) does after the paper's triangulate-then-Horn; the notebook compares both.
+``label_scene_full(refine=True)`` (the default) does after the paper's triangulate-then-Horn; the notebook compares
+both.
 """
 
 from __future__ import annotations

@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from ..core import io
+from .full_labels import label_scene_full, write_labels_full
 from .label_report import label_report
-from .labels import LabelSet, as_clicks, label_scene, write_labels
-from .visibility import MeshCaster
+from .labels import LabelSet, as_clicks
+from .visibility import as_caster
 
 __all__ = ["SegmentedLabels", "parse_frame_range", "check_segments", "label_segments", "segments_report",
            "write_segment_labels"]
@@ -101,14 +102,13 @@ class SegmentedLabels:
 
 
 def label_segments(scene, clicks: Sequence, ranges: Sequence, keypoints: io.Keypoints, mesh=None, *,
-                   names: Sequence[str] | None = None, caster: MeshCaster | None = None,
-                   **label_kw) -> SegmentedLabels:
+                   names: Sequence[str] | None = None, **label_kw) -> SegmentedLabels:
     """Label a video in segments: segment i is fitted from ``clicks[i]`` alone and labels only ``ranges[i]``.
 
     ``scene`` a BopScene or folder; ``clicks`` one io.Clicks (or click-file path, or frame -> keypoint -> uv)
-    per segment; ``ranges`` one ``"first-last"`` or (first, last) frame-id range each, both included; other
-    keyword arguments as :func:`~.labels.label_scene`. Every input is checked (:func:`check_segments`) before
-    anything is fitted.
+    per segment; ``ranges`` one ``"first-last"`` or (first, last) frame-id range each, both included; ``mesh``
+    and other keyword arguments as :func:`~.full_labels.label_scene_full`. Every input is checked
+    (:func:`check_segments`) before anything is fitted.
     """
     scene = scene if isinstance(scene, io.BopScene) else io.BopScene(scene)
     if names is None:
@@ -116,12 +116,11 @@ def label_segments(scene, clicks: Sequence, ranges: Sequence, keypoints: io.Keyp
     clicks = [as_clicks(c) for c in clicks]
     ranges = [parse_frame_range(r) for r in ranges]
     check_segments(clicks, ranges, names)
-    if mesh is not None and caster is None:
-        caster = MeshCaster(mesh)
+    caster = as_caster(mesh)  # one for every segment
     parts = []
     for c, (a, b) in zip(clicks, ranges):
         frames = [f for f in scene.frame_ids if a <= f <= b]
-        parts.append(label_scene(scene, c, keypoints, mesh, caster=caster, frames=frames, **label_kw))
+        parts.append(label_scene_full(scene, c, keypoints, caster, frames=frames, **label_kw))
     outside = [int(f) for f in scene.frame_ids if not any(a <= f <= b for a, b in ranges)]
     return SegmentedLabels(ranges=ranges, parts=parts, outside=outside)
 
@@ -141,7 +140,7 @@ def segments_report(segmented: SegmentedLabels, scene, mesh=None, **report_kw) -
 
 def write_segment_labels(segmented: SegmentedLabels, scene, out, mesh=None, *, report: dict | None = None,
                          **write_kw) -> Path:
-    """Write the segments as ONE BOP scene under ``out`` (:func:`~.labels.write_labels`, keyword arguments
+    """Write the segments as ONE BOP scene under ``out`` (:func:`~.full_labels.write_labels_full`, keyword arguments
     passed on): every labelled frame with its own segment's pose, and ``report`` (:func:`segments_report`) as
     label_report.json. What is written is one LabelSet in frame order whose ``T_marker_obj`` is NaN (each segment
     has its own); every per-frame array (``T_cam_obj``, keypoints, ...) is exact."""
@@ -157,4 +156,4 @@ def write_segment_labels(segmented: SegmentedLabels, scene, out, mesh=None, *, r
                       visible=cat("visible"), bbox_obj=cat("bbox_obj"), image_size=parts[0].image_size,
                       triangulation=parts[0].triangulation, clicks=clicks,
                       model_keypoints=parts[0].model_keypoints, no_pose=sorted(f for p in parts for f in p.no_pose))
-    return write_labels(merged, scene, out, mesh, report=report, **write_kw)
+    return write_labels_full(merged, scene, out, mesh, report=report, **write_kw)

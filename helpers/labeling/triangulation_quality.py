@@ -2,19 +2,25 @@
 
 Before: bad clicks refused, so a bad click file fails naming the frame and the keypoint instead of giving a wrong
 pose (:func:`check_click`, :func:`check_clicked_keypoints`), and ill-conditioned rays (:func:`check_rays`). After:
-the point's first-order covariance from the click noise (:func:`triangulation_covariance`).
+the point's first-order covariance from the click noise (:func:`triangulation_covariance`) and each click's
+residual. :func:`triangulate_clicks_checked` and :func:`fit_T_marker_obj_checked` are the paper's triangulation
+and Horn fit with both, as the label step runs them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.geometry import as_points
+from ..core.geometry import as_points, project_points, transform_points
+from ..core.procrustes import horn
+from .triangulation import click_rays, frame_camera, triangulate_rays
 
 __all__ = ["MIN_RAY_ANGLE_DEG", "check_click", "check_clicked_keypoints", "ray_angles_deg", "check_rays",
-           "triangulation_covariance"]
+           "triangulation_covariance", "triangulate_rays_checked", "TriangulatedKeypoint", "ClickTriangulation",
+           "triangulate_clicks_checked", "fit_T_marker_obj_checked"]
 
 #: Default conditioning limit: rays whose widest pairwise angle is below this are "near-parallel".
 MIN_RAY_ANGLE_DEG = 2.0
@@ -93,3 +99,117 @@ def triangulation_covariance(origins, directions, point, sigma_px: float, focal_
     P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
     A_inv = np.linalg.inv(P.sum(axis=0))
     return A_inv @ np.einsum("n,nij->ij", sigma_m**2, P) @ A_inv
+
+
+def triangulate_rays_checked(origins, directions, min_angle_deg: float = MIN_RAY_ANGLE_DEG):
+    """:func:`.triangulation.triangulate_rays` (Eq. 3) of rays that pass :func:`check_rays`: ValueError for fewer
+    than 2 rays, mismatched shapes, or a widest angle between any two rays below ``min_angle_deg``."""
+    check_rays(origins, directions, min_angle_deg)
+    return triangulate_rays(origins, directions)
+
+
+@dataclass
+class TriangulatedKeypoint:
+    """One keypoint triangulated from clicks.
+
+    ``point`` (3,) and ``covariance`` (3, 3) in the marker frame (m, m^2); ``frames`` the clicked frame ids,
+    ``ray_distances`` (n,) m and ``reprojection_px`` (n,) the residual of each click against ``point``.
+    """
+
+    index: int
+    point: np.ndarray
+    covariance: np.ndarray
+    frames: list[int]
+    ray_distances: np.ndarray
+    reprojection_px: np.ndarray
+    widest_angle_deg: float
+
+
+@dataclass
+class ClickTriangulation:
+    """``points``: keypoint index -> TriangulatedKeypoint; ``skipped``: keypoint index -> why it was not."""
+
+    points: dict[int, TriangulatedKeypoint] = field(default_factory=dict)
+    skipped: dict[int, str] = field(default_factory=dict)
+
+    def indices(self) -> np.ndarray:
+        return np.array(sorted(self.points), dtype=int)
+
+    def stacked(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(indices (M,), points (M, 3), covariances (M, 3, 3)) in index order."""
+        idx = self.indices()
+        if idx.size == 0:
+            return idx, np.zeros((0, 3)), np.zeros((0, 3, 3))
+        return idx, np.stack([self.points[i].point for i in idx]), np.stack([self.points[i].covariance for i in idx])
+
+
+def triangulate_clicks_checked(clicks, T_cam_marker_by_frame: Mapping, K, dist=None, sigma_px: float = 2.0,
+                               min_angle_deg: float = MIN_RAY_ANGLE_DEG, image_size: tuple[int, int] | None = None,
+                               strict: bool = True) -> ClickTriangulation:
+    """The paper's :func:`.triangulation.triangulate_clicks` with checks and quality (a :class:`ClickTriangulation`).
+
+    Arguments as there (:func:`.triangulation.click_rays`); ``sigma_px`` the click noise for the covariance;
+    ``image_size`` (width, height): clicks outside raise. ``strict``: raise on a keypoint with fewer than 2
+    views or near-parallel rays, else record it in ``skipped``.
+    """
+    frames = clicks.frames if hasattr(clicks, "frames") else clicks
+    if not isinstance(frames, Mapping) or not frames:
+        raise ValueError("clicks hold no frames")
+    checked = {int(fid): {int(k): check_click(uv, int(fid), k, image_size) for k, uv in sorted(kps.items())}
+               for fid, kps in sorted(frames.items())}
+    rays_by_kp = click_rays(checked, T_cam_marker_by_frame, K, dist)
+    cams = {f: frame_camera(T_cam_marker_by_frame, K, dist, f) for f in checked}
+    out = ClickTriangulation()
+    for k, rays in sorted(rays_by_kp.items()):
+        fids = [fid for fid, _, _ in rays]
+        if len(rays) < 2:
+            msg = f"keypoint {k} is clicked in only {len(rays)} frame ({fids[0]}); it needs at least 2 views"
+            if strict:
+                raise ValueError(msg)
+            out.skipped[k] = msg
+            continue
+        O = np.stack([o for _, o, _ in rays])
+        D = np.stack([d for _, _, d in rays])
+        try:
+            Q, dists = triangulate_rays_checked(O, D, min_angle_deg=min_angle_deg)
+        except ValueError as e:
+            if strict:
+                raise ValueError(f"keypoint {k} (frames {fids}): {e}") from None
+            out.skipped[k] = f"keypoint {k} (frames {fids}): {e}"
+            continue
+        views = [(checked[f][k], *cams[f]) for f in fids]  # (click, T_cam_marker, K, dist) of each view
+        focal = np.mean([0.5 * (Kf[0, 0] + Kf[1, 1]) for _, _, Kf, _ in views])
+        cov = triangulation_covariance(O, D, Q, sigma_px=sigma_px, focal_px=focal)
+        reproj = np.array([np.linalg.norm(project_points(transform_points(T, Q), Kf, df)[0] - uv)
+                           for uv, T, Kf, df in views])
+        out.points[k] = TriangulatedKeypoint(index=k, point=Q, covariance=cov, frames=fids, ray_distances=dists,
+                                             reprojection_px=reproj, widest_angle_deg=float(ray_angles_deg(D).max()))
+    return out
+
+
+def fit_T_marker_obj_checked(clicks, cameras: Mapping, model_keypoints, sigma_px: float = 2.0,
+                             image_size: tuple[int, int] | None = None, min_angle_deg: float = MIN_RAY_ANGLE_DEG):
+    """The paper's :func:`.labels.fit_T_marker_obj` (Eq. 3, then Horn) on checked clicks.
+
+    ``clicks``: ``io.Clicks`` or frame id -> {keypoint index: (u, v)}; ``cameras``: frame id -> io.Camera;
+    ``model_keypoints`` (N, 3) m. Returns ``T_marker_obj`` (4, 4) and the ClickTriangulation (keypoints with < 2
+    views or parallel rays in ``skipped``). Raises ValueError naming the frame / keypoint for clicks on frames
+    without a pose, keypoint indices outside the model, clicks outside the image, or fewer than 3 (or collinear)
+    triangulated keypoints.
+    """
+    frames = clicks.frames if hasattr(clicks, "frames") else clicks
+    P_model = np.asarray(model_keypoints, dtype=np.float64)
+    check_clicked_keypoints(frames, cameras, P_model.shape[0])
+    T_by, Ks = {f: c.T_cam_marker for f, c in cameras.items()}, {f: c.K for f, c in cameras.items()}
+    tri = triangulate_clicks_checked(frames, T_by, Ks, {f: c.dist for f, c in cameras.items()}, sigma_px=sigma_px,
+                                     min_angle_deg=min_angle_deg, image_size=image_size, strict=False)
+    idx, Q, _ = tri.stacked()
+    if idx.size < 3:
+        why = "; ".join(tri.skipped.values()) or "too few keypoints clicked"
+        raise ValueError(f"only {idx.size} keypoints could be triangulated ({idx.tolist()}); Horn's method needs "
+                         f"at least 3 non-collinear ones. {why}")
+    try:
+        T = horn(P_model[idx], Q)
+    except ValueError as e:
+        raise ValueError(f"triangulated keypoints {idx.tolist()}: {e}") from None
+    return T, tri

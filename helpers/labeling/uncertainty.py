@@ -11,9 +11,9 @@ import numpy as np
 
 from ..core import io
 from ..core.geometry import R_from_rvec, invert_T, rotation_error_deg, stack_dists
-from .labels import LabelSet, fit_T_marker_obj, propagate
+from .labels import LabelSet, propagate
 from .refinement import refine_T_marker_obj
-from .triangulation import MIN_RAY_ANGLE_DEG
+from .triangulation_quality import MIN_RAY_ANGLE_DEG, fit_T_marker_obj_checked
 
 __all__ = ["monte_carlo_uncertainty", "linear_pose_covariance", "pose_jacobians", "pixel_sigma", "pixel_sigma_linear",
            "ml_pose_covariance", "next_frame_to_annotate"]
@@ -60,7 +60,7 @@ def monte_carlo_uncertainty(labels: LabelSet, cameras: Mapping[int, io.Camera], 
                   for f, kps in labels.clicks.frames.items()}
         cams_s = {f: io.Camera(K=cameras[f].K, T_cam_marker=T_cm[pos[f]], dist=cameras[f].dist) for f in frames}
         try:
-            T, _ = fit_T_marker_obj(frames, cams_s, labels.model_keypoints, sigma_px, None, min_angle_deg)
+            T, _ = fit_T_marker_obj_checked(frames, cams_s, labels.model_keypoints, sigma_px, None, min_angle_deg)
         except ValueError:  # too few keypoints triangulated in this draw
             continue
         if labels.refined:

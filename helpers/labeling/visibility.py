@@ -14,9 +14,10 @@ import numpy as np
 from ..core.geometry import as_camera_matrix, pixel_rays, project_points, transform_points
 from ..core.masks import mask_bbox
 from ..core.raycast import RayCaster
+from .labels import hull_vertices, in_image
 
-__all__ = ["SELF_OCCLUSION_EPS", "FACING_MIN", "DEPTH_TOL", "MeshCaster", "keypoint_visibility", "render_object",
-           "exact_masks"]
+__all__ = ["SELF_OCCLUSION_EPS", "FACING_MIN", "DEPTH_TOL", "MeshCaster", "as_caster", "keypoint_visibility",
+           "render_object", "exact_masks"]
 
 #: A keypoint is self-occluded when the mesh is hit more than this (m) before it along the camera ray.
 SELF_OCCLUSION_EPS = 0.003
@@ -38,7 +39,7 @@ class MeshCaster(RayCaster):
             raise ValueError(f"mesh must be a trimesh.Trimesh; got {type(mesh).__name__}")
         super().__init__(mesh)
         self.mesh = mesh
-        self.hull_vertices = np.asarray(mesh.convex_hull.vertices, dtype=np.float64)
+        self.hull_vertices = hull_vertices(mesh)
         self._normals: dict = {}
 
     def surface_normals(self, points: np.ndarray) -> np.ndarray:
@@ -74,6 +75,14 @@ class MeshCaster(RayCaster):
         return out
 
 
+def as_caster(mesh) -> MeshCaster | None:
+    """The model as a MeshCaster: ``mesh`` itself when it is one, one built from a trimesh.Trimesh (metres), or None
+    for None (no mesh)."""
+    if mesh is None or isinstance(mesh, MeshCaster):
+        return mesh
+    return MeshCaster(mesh)
+
+
 def keypoint_visibility(caster: MeshCaster | None, T_cam_obj: np.ndarray, points_obj, uv: np.ndarray,
                         image_size: tuple[int, int], depths: Mapping[int, np.ndarray] | None = None,
                         eps: float = SELF_OCCLUSION_EPS, depth_tol: float = DEPTH_TOL,
@@ -91,9 +100,8 @@ def keypoint_visibility(caster: MeshCaster | None, T_cam_obj: np.ndarray, points
     F = T.shape[0]
     Pm = np.asarray(points_obj, dtype=np.float64)
     N = Pm.shape[0]
-    w, h = image_size
     u, v = uv[..., 0], uv[..., 1]
-    vis = np.isfinite(u) & (u >= -0.5) & (u <= w - 0.5) & (v >= -0.5) & (v <= h - 0.5)
+    vis = in_image(uv, image_size)
     if caster is not None and F:
         # Camera centre in the object frame: -R^T t.
         R = T[:, :3, :3]
