@@ -22,6 +22,7 @@ frames are absent.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import shutil
 import time
@@ -59,10 +60,14 @@ def cmd_train(a) -> None:
     argv += ["--no-pretrained"] if a.no_pretrained else []
     argv += ["--in-size", str(a.in_size)] if a.in_size else []
     t0 = time.perf_counter()
-    if a.steps:
+    steps = a.steps
+    if steps:
         train(argv)
     wall = time.perf_counter() - t0
-    score(out, scenes, kp_file, {"net": a.net, "surface": a.surface, "steps": a.steps, "pretrained":
+    if not steps and (out / f"{a.net}_curves.csv").is_file():  # networks trained before: their curves say how long
+        last = list(csv.DictReader((out / f"{a.net}_curves.csv").open()))[-1]
+        steps, wall = int(last["step"]), float(last["time_s"])
+    score(out, scenes, kp_file, {"net": a.net, "surface": a.surface, "steps": steps, "pretrained":
                                  not a.no_pretrained, "in_size": a.in_size or 128, "train_s": round(wall)})
 
 
@@ -154,7 +159,7 @@ def main(argv=None) -> int:
     t.add_argument("name")
     t.add_argument("--net", choices=["hourglass", "efficientnet"], default="efficientnet")
     t.add_argument("--surface", type=int, help="N surface keypoints (default: LM-O's 11 semantic ones)")
-    t.add_argument("--steps", type=int, default=2000, help="0: score the networks already in the folder")
+    t.add_argument("--steps", type=int, default=1000, help="0: score the networks already in the folder")
     t.add_argument("--no-pretrained", action="store_true")
     t.add_argument("--in-size", type=int)
     n = sub.add_parser("noise")
