@@ -110,3 +110,43 @@ def test_the_paper_path_keeps_its_size():
     sizes = _sizes_module()
     total = sum(sizes.lines(p) for p in sizes.paper_path())
     assert total <= 4500, f"the paper's path is {total} lines (bench/sizes.py)"
+
+
+def test_core_and_pose_copied_into_a_lab_package_give_the_paper_s_pose(tmp_path):
+    # the paper's pose (keypoint_pose + metrics and what they import) in <= 1,500 lines, no argparse, no workbook
+    # path; run in a fresh interpreter that finds only the copy
+    import shutil
+    import subprocess
+    import sys
+
+    sizes = _sizes_module()
+    files, todo = set(), [HELPERS / "pose" / "keypoint_pose.py", HELPERS / "pose" / "metrics.py"]
+    while todo:
+        p = todo.pop()
+        if p not in files:
+            files.add(p)
+            todo += [q for q in sizes.helpers_imports(p) if q.name != "__init__.py"]
+    text = "".join(p.read_text() for p in files)
+    assert sum(sizes.lines(p) for p in files) <= 1500, sorted(str(p.relative_to(HELPERS)) for p in files)
+    assert "argparse" not in text and "DATA_SAMPLES" not in text and "data_samples" not in text
+    lab = tmp_path / "mylab"
+    for folder in ("core", "pose"):
+        shutil.copytree(HELPERS / folder, lab / folder, ignore=shutil.ignore_patterns("__pycache__"))
+    (lab / "__init__.py").write_text("")
+    probe = (
+        "import sys, numpy as np\n"
+        "from mylab.pose.keypoint_pose import pose_horn\n"
+        "K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])\n"
+        "kp = np.random.default_rng(0).uniform(-0.05, 0.05, (12, 3))\n"
+        "P = kp + [0.0, 0.0, 0.6]\n"
+        "uv = P[:, :2] / P[:, 2:] * 500.0 + [320, 240]\n"
+        "D = np.zeros((480, 640))\n"
+        "D[np.round(uv[:, 1]).astype(int), np.round(uv[:, 0]).astype(int)] = P[:, 2]\n"
+        "uv = np.round(uv)\n"
+        "res = pose_horn(uv, D, K, kp)\n"
+        "print(res.ok, 'torch' in sys.modules, 'helpers' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True, text=True,
+                         env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(tmp_path)})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "False", "False"], out.stdout
