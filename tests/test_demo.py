@@ -29,9 +29,17 @@ def test_demo_runs_every_stage_and_writes_the_report(quick_demo):
             rows = io.read_json(out / "demo_summary.json")["estimate"]
             assert f"{video}/{method}" in rows
             assert (out / f"estimates_{video}_{method}.csv").is_file()
-    # the tables are the evaluation of what the estimate stage wrote: every row has a figure, failures counted
-    for name, s in results["evaluate"]["summaries"].items():
-        assert s["n_frames"] > 0 and s["n_failed"] <= s["n_frames"], name
+    # the shipped networks on the quick tuning frames (13 per video), measured: Horn's rows ADD-0.1d 100 % with no
+    # frame failed, HORN+ICP+COL within 1.7 / 0.7 mm on average; PCK@5px 74.7 / 81.3 %. PnP's rows vary with
+    # OpenCV's threads (31 / 23 % here) and are not held to a figure.
+    summaries = results["evaluate"]["summaries"]
+    for bg in ("BG1", "BG2"):
+        for method in ("HORN", "HORN+ICP", "HORN+ICP+COL"):
+            s = summaries[f"{bg} {method}"]
+            assert s["n_frames"] == 13 and s["n_failed"] == 0 and s["add_rate"] == 1.0, (bg, method, s["add_rate"])
+        assert summaries[f"{bg} HORN+ICP+COL"]["mean_t"] < 0.003, bg
+        assert summaries[f"{bg} PNP"]["n_frames"] == 13
+    assert results["evaluate"]["pck5"]["val_bg1"] >= 0.72 and results["evaluate"]["pck5"]["val_bg2"] >= 0.78
 
 
 def test_demo_reports_tuning_and_held_out_test_videos(quick_demo):
@@ -44,10 +52,11 @@ def test_demo_reports_tuning_and_held_out_test_videos(quick_demo):
         assert all(0.0 <= v <= 1.0 for v in res["pck5"].values())
         for row, turn in res["long_axis"].items():
             assert 0.0 <= turn["max_deg"] <= 180.0 and turn["n_frames"] > 0, row
+    assert test["pck5"]["all"] >= 0.66  # measured 68.8 % pooled on the quick test frames (tuning 78.1 %)
     for video in demo.TEST_VIDEOS:
-        for label in demo.ESTIMATES.values():
-            s = test["summaries"][f"{video} {label}"]
-            assert s["n_frames"] > 0 and s["n_failed"] <= s["n_frames"], video
+        assert all(test["summaries"][f"{video} {label}"]["n_frames"] > 0 for label in demo.ESTIMATES.values())
+        best = test["summaries"][f"{video} HORN+ICP+COL"]  # measured: 100 % within 0.4-1.6 mm on each video
+        assert best["n_failed"] == 0 and best["add_rate"] == 1.0 and best["mean_t"] < 0.003, video
         assert (out / f"estimates_{video}_color_horn.csv").is_file()
         assert f"| {video} | " in report  # its row in the targets table, with figures
     assert "PNP max turn" in report and "HORN+ICP+COL" in test["tables"]
