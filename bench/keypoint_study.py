@@ -39,13 +39,12 @@ NOISE_PX = (1.0, 2.0, 3.0, 5.0, 7.0)
 
 
 def scenes_of(work: Path, surface: int | None) -> tuple[dict, Path]:
-    scenes = {k: work / k for k in ("train", "tune", "test")}
-    scenes["all"] = work / "labels"
+    scenes = real_frames.prepared_scenes(work)
     if not surface:
         return scenes, real_frames.LMO / "keypoints_lmo.json"
-    kp_file = work / f"keypoints_surface{surface}.json"
-    if kp_file.is_file() and all((work / f"surface{surface}" / r / "scene_kpts.json").is_file() for r in scenes):
-        return {r: work / f"surface{surface}" / r for r in scenes}, kp_file
+    kp_file, roles = work / f"keypoints_surface{surface}.json", ("train", "tune", "test", "all")
+    if kp_file.is_file() and all((work / f"surface{surface}" / r / "scene_kpts.json").is_file() for r in roles):
+        return {**scenes, **{r: work / f"surface{surface}" / r for r in roles}}, kp_file
     return real_frames.surface_keypoint_scenes(work, scenes, surface)
 
 

@@ -82,7 +82,8 @@ def estimate(argv: list[str] | None = None) -> int:
     # checked before anything is written: a disagreeing keypoints file stops here
     model_kp = checkpoint_keypoints(known.checkpoint, known.keypoints, known.obj_id)
     overwrite = ["--overwrite"] if known.overwrite else []
-    obj = ["--obj-id", str(known.obj_id if known.obj_id is not None else model_kp.obj_id)] if model_kp else []
+    obj_id = known.obj_id if known.obj_id is not None else model_kp.obj_id if model_kp else None
+    obj = ["--obj-id", str(obj_id)] if obj_id is not None else []
     if known.keypoints is not None:
         kp_args = ["--keypoints", str(known.keypoints)]
     elif model_kp is not None:
@@ -90,7 +91,7 @@ def estimate(argv: list[str] | None = None) -> int:
         io.write_keypoints(kp_file, model_kp, overwrite=known.overwrite)
         kp_args = ["--keypoints", str(kp_file)]
     else:  # an older checkpoint: the pose stage's default keypoints file
-        kp_args, obj = [], (["--obj-id", str(known.obj_id)] if known.obj_id is not None else [])
+        kp_args = []
     keypoints = predictions_path(known.out)
     rc = main_predict([str(known.scene), "--checkpoint", str(known.checkpoint), "--out", str(keypoints), *overwrite])
     if rc:

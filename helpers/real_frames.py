@@ -42,7 +42,7 @@ from .core import io
 from .core.config import DATA_SAMPLES, QUICK, RESULTS, SHARED_DATA
 
 __all__ = ["LMO", "OBJ_ID", "MARKER_OBJ_ID", "MIN_FRAMES", "MIXES", "SHIPPED", "SHIPPED_HELD_OUT",
-           "TRAIN_SETTINGS", "subset_scene", "surface_keypoint_scenes",
+           "TRAIN_SETTINGS", "subset_scene", "prepared_scenes", "surface_keypoint_scenes",
            "prepare", "train_mix", "evaluate", "format_scores", "main"]
 
 LMO = SHARED_DATA / "lmo_scene2_dev"
@@ -174,6 +174,16 @@ def prepare(out, data=LMO, obj_id: int = OBJ_ID, marker_obj_id: int = MARKER_OBJ
             "sizes": sizes}
     io.write_json(out / "plan.json", plan, overwrite=True)
     return {"plan": plan, "scenes": scenes}
+
+
+def prepared_scenes(out) -> dict:
+    """The scene folders :func:`prepare` wrote under ``out``: {"train", "tune", "test", "composites", "all" (every
+    labelled arrangement): folder, "renders": [folders]}."""
+    out = Path(out)
+    scenes = {k: out / k for k in ("train", "tune", "test", "composites")}
+    scenes["all"] = out / "labels"
+    scenes["renders"] = sorted(p for p in (out / "renders").glob("render_*") if p.is_dir())
+    return scenes
 
 
 def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = OBJ_ID, seed: int = 0,
@@ -357,9 +367,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     if a.skip_prepare:
         plan = io.read_json(a.out / "plan.json")
-        scenes = {k: a.out / k for k in ("train", "tune", "test", "composites")}
-        scenes["all"] = a.out / "labels"
-        scenes["renders"] = sorted(p for p in (a.out / "renders").glob("render_*") if p.is_dir())
+        scenes = prepared_scenes(a.out)
     else:
         prep = prepare(a.out, a.data, tune=a.tune)
         plan, scenes = prep["plan"], prep["scenes"]

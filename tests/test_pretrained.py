@@ -30,17 +30,12 @@ needs_wheel = pytest.mark.skipif(not WHEEL, reason=f"the optional wheel {pretrai
 @needs_wheel
 def test_the_imagenet_weights_load_every_key_and_classify_photos():
     skimage_data = pytest.importorskip("skimage.data")
-    import cv2
-
     net = load_imagenet_weights(EfficientNetLite0()).eval()
     state = torch.load(pretrained.imagenet_weights_path(), map_location="cpu", weights_only=True)
     assert set(state) == set(net.state_dict())  # strict: every key of the file is a parameter here, and back
     # ImageNet classes: 281-285 the domestic cats, 967 espresso
     for name, classes in (("chelsea", range(281, 286)), ("coffee", (967,))):
-        img = cv2.resize(getattr(skimage_data, name)(), (224, 224)).astype(np.float32) / 255.0
-        x = torch.from_numpy((img - pretrained.LITE_MEAN) / pretrained.LITE_STD).permute(2, 0, 1)[None]
-        with torch.no_grad():
-            top = int(net(x).argmax())
+        top, _ = pretrained.imagenet_class(net, getattr(skimage_data, name)())
         assert top in classes, (name, top)
 
 

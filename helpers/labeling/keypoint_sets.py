@@ -15,6 +15,7 @@ import numpy as np
 
 from ..core import io
 from ..core.geometry import project_points, transform_points
+from .labels import scene_image_size
 from .visibility import MeshCaster, keypoint_visibility
 
 __all__ = ["relabel_keypoints"]
@@ -38,16 +39,15 @@ def relabel_keypoints(src, dst, keypoints: io.Keypoints, mesh, overwrite: bool =
     if scene.gt is None:
         raise ValueError(f"{src} has no scene_gt.json: the frames' poses are needed to project keypoints")
     points = np.asarray(keypoints.points, dtype=np.float64)
-    caster = MeshCaster(mesh)
+    caster, size = MeshCaster(mesh), scene_image_size(scene)
     rows = {}
     for fid in scene.frame_ids:
         poses = [g.T_cam_obj for g in scene.gt.get(fid, []) if g.obj_id == keypoints.obj_id]
         if not poses:
             continue
         cam = scene.cameras[fid]
-        h, w = io.read_image(scene.rgb_path(fid)).shape[:2]
         uv = project_points(transform_points(poses[0], points), cam.K, cam.dist, behind="nan")
-        vis = keypoint_visibility(caster, poses[0][None], points, uv[None], (w, h))[0]
+        vis = keypoint_visibility(caster, poses[0][None], points, uv[None], size)[0]
         rows[fid] = [{"obj_id": int(keypoints.obj_id), "keypoints": np.c_[uv, vis.astype(float)]}]
     if not rows:
         raise ValueError(f"{src}/scene_gt.json has no pose of obj_id {keypoints.obj_id}")

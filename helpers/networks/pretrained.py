@@ -22,14 +22,17 @@ import importlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import cv2
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from .checkpoint import register_kind
+from .detector import conv_bn
 
 __all__ = ["LITE0_STAGES", "IMAGENET_WHEEL", "EfficientNetLite0", "EfficientNetKeypointConfig",
-           "EfficientNetKeypoints", "imagenet_weights_path", "load_imagenet_weights"]
+           "EfficientNetKeypoints", "imagenet_class", "imagenet_weights_path", "load_imagenet_weights"]
 
 #: per stage: expansion ratio, kernel, stride of its first block, output channels, blocks (Lite0: width and
 #: depth multipliers 1.0)
@@ -96,6 +99,15 @@ class EfficientNetLite0(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = F.relu6(self._bn1(self._conv_head(self.features(x)[32])))
         return self._fc(torch.flatten(F.adaptive_avg_pool2d(x, 1), 1))
+
+
+@torch.no_grad()
+def imagenet_class(backbone: EfficientNetLite0, image) -> tuple[int, float]:
+    """The ImageNet class (0-999) and its probability for an RGB image (H, W, 3) uint8, resized to 224 x 224 and
+    normalised as EfficientNet-Lite's inputs are: what the backbone knows before any training of ours."""
+    x = cv2.resize(image, (224, 224)).astype(np.float32) / 255.0
+    p = backbone(torch.from_numpy((x - LITE_MEAN) / LITE_STD).permute(2, 0, 1)[None]).softmax(1)[0]
+    return int(p.argmax()), float(p.max())
 
 
 def imagenet_weights_path() -> Path:
@@ -176,7 +188,7 @@ class EfficientNetKeypoints(nn.Module):
         self.register_buffer("std", torch.full((1, 3, 1, 1), LITE_STD), persistent=False)
         self.backbone = EfficientNetLite0()
         self.lateral = nn.ModuleDict({str(s): nn.Conv2d(c, h, 1) for s, c in ((4, 24), (8, 40), (16, 112), (32, 320))})
-        self.smooth = nn.Sequential(nn.Conv2d(h, h, 3, 1, 1, bias=False), nn.BatchNorm2d(h), nn.ReLU(inplace=True))
+        self.smooth = conv_bn(h, h, 3)
         self.out = nn.Conv2d(h, self.config.n_keypoints, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
