@@ -3,6 +3,7 @@
     python bench/keypoint_study.py train NAME --net efficientnet [--surface 32] [--steps 2000] [--no-pretrained]
     python bench/keypoint_study.py noise [--surface 32]      # PnP from exact keypoints + noise, the test frames
     python bench/keypoint_study.py pnp NAME                  # PnP's confidence floor and RANSAC threshold
+    python bench/keypoint_study.py detector NAME --net efficientnet_detector [--composites] [--steps 1000]
     python bench/keypoint_study.py table                     # every variant scored so far
 
 Works on the folder of ``python -m helpers real --mixes none`` (``--work``, default results/real_frames: labels
@@ -14,7 +15,10 @@ figures go to ``<work>/study/NAME/scores.json``. Nothing is chosen on the test a
 the best variant by its tuning scores. ``noise`` gives ADD-0.1d of PnP-RANSAC fed the exact keypoints plus
 Gaussian noise of 1-7 px: what precision a keypoint set needs. ``pnp`` chooses PnP's ``--min-conf`` (keypoints
 the network is less sure of are left out) and ``--ransac-px`` for a trained variant on the tuning arrangement
-(ADD-0.1d, then the median error of the pose) and scores that choice on the test one. Not part of
+(ADD-0.1d, then the median error of the pose) and scores that choice on the test one. ``detector`` trains one
+detector (the paper's CenterNet, or CenterNet's head on ImageNet-pretrained EfficientNet-Lite0; real frames, or
+half real and half composites) and scores it beside the keypoint network of a variant (``--keypoints-from``,
+default eff32). Not part of
 ``run_all.py``: a variant trains for about half an hour on one core. Skips with a message where the real
 frames are absent.
 """
@@ -68,6 +72,34 @@ def cmd_train(a) -> None:
         steps, wall = int(last["step"]), float(last["time_s"])
     score(out, scenes, kp_file, {"net": a.net, "surface": a.surface, "steps": steps, "pretrained":
                                  not a.no_pretrained, "in_size": a.in_size or 128, "train_s": round(wall)})
+
+
+def cmd_detector(a) -> None:
+    """Train a detector on the real training frames (or half composites), score it beside a keypoint variant."""
+    kp_variant = a.work / "study" / a.keypoints_from
+    kp_setting = json.loads((kp_variant / "scores.json").read_text())["setting"]
+    scenes, kp_file = scenes_of(a.work, kp_setting["surface"])
+    out = a.work / "study" / a.name
+    out.mkdir(parents=True, exist_ok=True)
+    kp_net = f"{kp_setting['net']}.pt"
+    shutil.copy2(kp_variant / kp_net, out / kp_net)
+    argv = ["--kind", a.net, "--train", str(scenes["train"]), "--val", str(scenes["tune"]), "--obj-id",
+            str(real_frames.OBJ_ID), "--steps", str(a.steps), "--val-every", "250", "--batch-size", "16",
+            "--threads", "1", "--out", str(out), "--overwrite"]
+    if a.composites:  # half of the training set from the real frames, as the real-frame mixes draw it
+        n = len(io.read_scene_kpts(scenes["composites"] / "scene_kpts.json"))
+        argv += ["--composites", str(scenes["composites"]), "--dr-fraction", "0.5", "--n-total", str(2 * n)]
+    argv += ["--no-pretrained"] if a.no_pretrained else []
+    t0 = time.perf_counter()
+    if a.steps:
+        train(argv)
+    wall = time.perf_counter() - t0
+    steps = a.steps
+    if not steps:
+        last = list(csv.DictReader((out / f"{a.net}_curves.csv").open()))[-1]
+        steps, wall = int(last["step"]), float(last["time_s"])
+    score(out, scenes, kp_file, {**kp_setting, "detector": a.net, "detector_steps": steps, "detector_train_s":
+                                 round(wall), "detector_composites": a.composites, "keypoints_from": a.keypoints_from})
 
 
 def score(out: Path, scenes: dict, kp_file: Path, setting: dict) -> dict:
@@ -136,11 +168,13 @@ def cmd_table(a) -> None:
         print(f"no scores under {a.work / 'study'}")
         return
     runs = {p.parent.name: json.loads(p.read_text()) for p in found}
-    best = max(runs, key=lambda n: (runs[n]["tune"]["add"], runs[n]["tune"]["pck10_all"]))
+    kp_runs = {n: r for n, r in runs.items() if "detector" not in r["setting"]}
+    det_runs = {n: r for n, r in runs.items() if "detector" in r["setting"]}
+    best = max(kp_runs, key=lambda n: (runs[n]["tune"]["add"], runs[n]["tune"]["pck10_all"]))
     print("| variant | net | keypoints | steps | train s | tuning ADD / PCK@10 all / median all px | test ADD-0.1d | "
           "test PCK@10px all | test median px all | test PCK@10 visible | test IoU>=0.5 |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for name, r in runs.items():
+    for name, r in kp_runs.items():
         s, t, u = r["setting"], r["test"], r["tune"]
         kp = f"surface {s['surface']}" if s["surface"] else "semantic 11"
         net = s["net"] + ("" if s["net"] == "hourglass" or s["pretrained"] else " (random init)")
@@ -148,6 +182,21 @@ def cmd_table(a) -> None:
         print(f"| {name}{' (chosen)' if name == best else ''} | {net} | {kp} | {s['steps']} | {s['train_s']} | "
               f"{tuning} | {100 * t['add']:.1f} | {100 * t['pck10_all']:.1f} | {t['median_px_all']:.1f} | "
               f"{100 * t['pck10']:.1f} | {100 * t['iou50']:.1f} |")
+    if not det_runs:
+        return
+    # detectors: chosen by the tuning arrangement's IoU >= 0.5 rate, then ADD-0.1d, then PCK@10px
+    best = max(det_runs, key=lambda n: (runs[n]["tune"]["iou50"], runs[n]["tune"]["add"], runs[n]["tune"]["pck10_all"]))
+    print("\n| detector variant | detector | data | steps | train s | keypoints of | "
+          "tuning IoU>=0.5 / ADD / PCK@10 all | "
+          "test IoU>=0.5 | test ADD-0.1d | test PCK@10px all | test median px all |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, r in det_runs.items():
+        s, t, u = r["setting"], r["test"], r["tune"]
+        data = "real + composites, half real" if s["detector_composites"] else "real"
+        tuning = f"{100 * u['iou50']:.1f} / {100 * u['add']:.1f} / {100 * u['pck10_all']:.1f}"
+        print(f"| {name}{' (chosen)' if name == best else ''} | {s['detector']} | {data} | {s['detector_steps']} | "
+              f"{s['detector_train_s']} | {s['keypoints_from']} | {tuning} | {100 * t['iou50']:.1f} | "
+              f"{100 * t['add']:.1f} | {100 * t['pck10_all']:.1f} | {t['median_px_all']:.1f} |")
 
 
 def main(argv=None) -> int:
@@ -166,6 +215,13 @@ def main(argv=None) -> int:
     n.add_argument("--seeds", type=int, default=3)
     q = sub.add_parser("pnp")
     q.add_argument("name")
+    d = sub.add_parser("detector")
+    d.add_argument("name")
+    d.add_argument("--net", choices=["detector", "efficientnet_detector"], default="efficientnet_detector")
+    d.add_argument("--composites", action="store_true", help="half of the training set from the composites")
+    d.add_argument("--steps", type=int, default=1000, help="0: score the detector already in the folder")
+    d.add_argument("--no-pretrained", action="store_true")
+    d.add_argument("--keypoints-from", default="eff32", help="the variant whose keypoint network goes beside it")
     sub.add_parser("table")
     a = ap.parse_args(argv)
     if not (real_frames.LMO / "scene_gt.json").is_file():
@@ -174,7 +230,7 @@ def main(argv=None) -> int:
     if not (a.work / "plan.json").is_file():
         raise FileNotFoundError(f"{a.work / 'plan.json'} does not exist: run python -m helpers real --out {a.work} "
                                 "--mixes none first")
-    {"train": cmd_train, "noise": cmd_noise, "pnp": cmd_pnp, "table": cmd_table}[a.cmd](a)
+    {"train": cmd_train, "noise": cmd_noise, "pnp": cmd_pnp, "detector": cmd_detector, "table": cmd_table}[a.cmd](a)
     return 0
 
 

@@ -210,20 +210,22 @@ def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = O
 
 def train_mix(scenes: dict, mix: str, out, obj_id: int = OBJ_ID, final: bool = False, quick: bool = QUICK,
               overwrite: bool = False, keypoint_net: str = "hourglass", keypoints_file=None,
-              steps: int | None = None) -> Path:
+              steps: int | None = None, detector_net: str = "detector") -> Path:
     """Train detector + hourglass on the sources of ``MIXES[mix]``; returns the checkpoint folder ``out``.
 
     ``final``: train on every labelled arrangement (no tuning set; the last step's weights) instead of the
     training arrangements (the checkpoint with the best tuning score). ``keypoint_net``: "hourglass" (the
-    paper's) or "efficientnet" (ImageNet-pretrained, :mod:`helpers.networks.pretrained`); ``keypoints_file``:
-    the 3D keypoints the labels project, recorded in the checkpoint; ``steps``: instead of TRAIN_SETTINGS'.
+    paper's) or "efficientnet" (ImageNet-pretrained, :mod:`helpers.networks.pretrained`); ``detector_net``:
+    "detector" (the paper's) or "efficientnet_detector" (ImageNet-pretrained); ``keypoints_file``: the 3D keypoints
+    the labels project, recorded in the checkpoint; ``steps``: instead of TRAIN_SETTINGS'.
     """
     from .networks.cli import main as train
 
     if mix not in MIXES:
         raise ValueError(f"unknown mix {mix!r}; choose one of {sorted(MIXES)}")
     sources = MIXES[mix]
-    argv = ["--kind", "both", "--keypoint-net", keypoint_net, "--train", str(scenes["all" if final else "train"]),
+    argv = ["--kind", "both", "--detector-net", detector_net, "--keypoint-net", keypoint_net,
+            "--train", str(scenes["all" if final else "train"]),
             "--obj-id", str(obj_id), *(["--keypoints", str(keypoints_file)] if keypoints_file else []),
             "--out", str(out), "--batch-size", str(TRAIN_SETTINGS["batch_size"]), "--jobs", "1" if quick else "2"]
     extra = ([scenes["composites"]] if "composites" in sources else []) + \
@@ -321,8 +323,11 @@ def format_scores(scores: dict[str, dict]) -> str:
 
 def _ship(ckpt: Path, dst: Path) -> None:
     dst.mkdir(parents=True, exist_ok=True)
-    for name in ("detector.pt", "hourglass.pt", "efficientnet.pt", "detector_curves.csv", "hourglass_curves.csv",
-                 "efficientnet_curves.csv"):
+    kinds = ("detector", "efficientnet_detector", "hourglass", "efficientnet")
+    for old in (dst / f"{k}{ext}" for k in kinds for ext in (".pt", "_curves.csv")):
+        if old.is_file() and not (ckpt / old.name).is_file():  # a network of another kind is replaced, not kept
+            old.unlink()
+    for name in (f"{k}{ext}" for k in kinds for ext in (".pt", "_curves.csv")):
         if (ckpt / name).is_file():
             shutil.copy2(ckpt / name, dst / name)
     print(f"shipped {ckpt} -> {dst}")
@@ -349,6 +354,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="retrain networks already in --out/networks (default: score them as they are)")
     ap.add_argument("--keypoint-net", choices=["hourglass", "efficientnet"], default="hourglass",
                     help="the keypoint network: the paper's hourglass or ImageNet-pretrained EfficientNet-Lite0")
+    ap.add_argument("--detector-net", choices=["detector", "efficientnet_detector"], default="detector",
+                    help="the detector: the paper's small CenterNet or CenterNet's head on ImageNet-pretrained "
+                    "EfficientNet-Lite0")
+    ap.add_argument("--steps", type=int, help=f"training steps of each network (default {TRAIN_SETTINGS['steps']})")
     ap.add_argument("--surface-keypoints", type=int, metavar="N",
                     help="train on N farthest-point surface keypoints of the mesh instead of LM-O's 11 semantic ones "
                     "(the real mix only)")
@@ -380,11 +389,12 @@ def main(argv: list[str] | None = None) -> int:
         if any(m != "real" for m in mixes + ([a.final] if a.final not in (None, "best") else [])):
             raise ValueError("--surface-keypoints relabels the real frames only: use --mixes real")
         scenes, kp_file = surface_keypoint_scenes(a.out, scenes, a.surface_keypoints, a.data)
-    train_kw = {"keypoint_net": a.keypoint_net, "keypoints_file": kp_file}
+    train_kw = {"keypoint_net": a.keypoint_net, "keypoints_file": kp_file, "detector_net": a.detector_net,
+                "steps": a.steps}
     scores, tuning = {}, {}
     for mix in mixes:
         ckpt = a.out / "networks" / mix
-        if not a.overwrite and all((ckpt / f"{k}.pt").is_file() for k in ("detector", a.keypoint_net)):
+        if not a.overwrite and all((ckpt / f"{k}.pt").is_file() for k in (a.detector_net, a.keypoint_net)):
             print(f"{mix}: reusing the networks in {ckpt} (--overwrite retrains them)")
         else:
             train_mix(scenes, mix, ckpt, overwrite=a.overwrite, **train_kw)

@@ -1,5 +1,6 @@
 """Tests of the networks beyond the paper's hourglass: EfficientNet-Lite0 with its ImageNet weights (checked by
-classifying scikit-image's photos), the keypoint network on it, checkpoints that record their 3D keypoints and
+classifying scikit-image's photos), the keypoint network and the detector on it, checkpoints that record their 3D
+keypoints and
 ``estimate --checkpoint`` refusing a keypoints file that disagrees, and the labels of another keypoint set."""
 
 import importlib
@@ -12,10 +13,13 @@ from helpers import pipeline
 from helpers.core import io
 from helpers.core.config import DATA_SAMPLES, GENERATED
 from helpers.networks import pretrained
-from helpers.networks.checkpoint import keypoint_network_file, load_checkpoint, load_models
+from helpers.networks.checkpoint import detector_network_file, keypoint_network_file, load_checkpoint, load_models
 from helpers.networks.cli import main as train
+from helpers.networks.detector import decode_detection
 from helpers.networks.inference import predict_frame_refined
 from helpers.networks.pretrained import (
+    EfficientNetCenterNet,
+    EfficientNetDetectorConfig,
     EfficientNetKeypointConfig,
     EfficientNetKeypoints,
     EfficientNetLite0,
@@ -69,9 +73,30 @@ def test_bad_configs_are_refused_naming_the_value(bad, message):
         EfficientNetKeypointConfig(**bad)
 
 
+def test_the_detector_gives_centernet_shaped_outputs():
+    det = EfficientNetCenterNet(in_w=160, in_h=128).eval()
+    with torch.no_grad():
+        out = det(torch.rand(2, 3, 128, 160))
+    assert out.shape == (2, 5, 32, 40)
+    boxes = decode_detection(out, det.config, scale=(0.25, 128 / 480))  # decoded as the paper's CenterNet's
+    assert len(boxes) == 2 and all(0.0 < b["score"] < 1.0 and min(b["bbox"][2:]) > 0 for b in boxes)
+    with pytest.raises(ValueError, match=r"input must be \(B, 3, 128, 160\); got \(1, 3, 120, 160\)"):
+        det(torch.rand(1, 3, 120, 160))
+
+
+@pytest.mark.parametrize("bad, message", [({"in_h": 120}, r"in_h must be a multiple of 32; got 120"),
+                                          ({"in_w": 100}, r"in_w must be a multiple of 8, >= 32; got 100"),
+                                          ({"stride": 2}, r"stride must be 4.*got 2"),
+                                          ({"head": 0}, r"head must be >= 1; got 0")])
+def test_bad_detector_configs_are_refused_naming_the_value(bad, message):
+    with pytest.raises(ValueError, match=message):
+        EfficientNetDetectorConfig(**bad)
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    """An efficientnet + detector trained a few steps on a toy scene, with the toy's 3D keypoints recorded."""
+    """An efficientnet + efficientnet_detector trained a few steps on a toy scene, with the toy's 3D keypoints
+    recorded."""
     root = tmp_path_factory.mktemp("pretrained")
     scene = make_toy_scene(root / "toy", 6, seed=3)
     kp = io.Keypoints(np.random.default_rng(0).uniform(-0.05, 0.05, (20, 3)), [f"k{i}" for i in range(20)], 1)
@@ -79,7 +104,7 @@ def trained(tmp_path_factory):
     out = root / "net"
     args = ["--train", str(scene), "--keypoints", str(kp_file), "--steps", "2", "--val-every", "2", "--batch-size",
             "2", "--threads", "1", "--out", str(out)]
-    assert train(["--kind", "both", "--keypoint-net", "efficientnet", *args,
+    assert train(["--kind", "both", "--detector-net", "efficientnet_detector", "--keypoint-net", "efficientnet", *args,
                   *([] if WHEEL else ["--no-pretrained"])]) == 0
     return {"scene": scene, "kp": kp, "kp_file": kp_file, "out": out, "root": root}
 
@@ -90,10 +115,13 @@ def test_a_checkpoint_records_the_keypoints_it_predicts(trained):
     net, meta = load_checkpoint(path, kind="efficientnet")
     assert meta["obj_id"] == 1 and net.config.pretrained is WHEEL
     np.testing.assert_allclose(np.asarray(meta["keypoints_mm"]) / 1000.0, trained["kp"].points, atol=1e-7)
+    assert detector_network_file(trained["out"]).name == "efficientnet_detector.pt"
     det, kp_net = load_models(trained["out"])
+    assert isinstance(det, EfficientNetCenterNet) and det.config.pretrained is WHEEL
     img = io.read_image(sorted((trained["scene"] / "rgb").iterdir())[0])
-    pred = predict_frame_refined(img, det, kp_net)
+    pred = predict_frame_refined(img, det, kp_net)  # the paper's pass and the zoomed second pass
     assert pred["keypoints"].shape == (20, 3) and np.isfinite(pred["keypoints"]).all()
+    assert min(pred["bbox"][2:]) > 0
 
 
 def test_estimate_uses_the_checkpoint_s_keypoints(trained):
@@ -120,13 +148,20 @@ def test_estimate_refuses_keypoints_that_disagree_with_the_checkpoint(trained):
 def test_two_keypoint_networks_in_one_folder_are_refused(trained, tmp_path):
     import shutil
 
-    for name in ("detector.pt", "efficientnet.pt"):
+    for name in ("efficientnet_detector.pt", "efficientnet.pt"):
         shutil.copy2(trained["out"] / name, tmp_path / name)
     shutil.copy2(trained["out"] / "efficientnet.pt", tmp_path / "hourglass.pt")
     with pytest.raises(ValueError, match=r"holds 2 keypoint networks \(hourglass.pt, efficientnet.pt\)"):
         load_models(tmp_path)
     det, net = load_models(tmp_path / "efficientnet.pt")  # naming the file chooses
     assert isinstance(net, EfficientNetKeypoints)
+    (tmp_path / "hourglass.pt").unlink()
+    shutil.copy2(trained["out"] / "efficientnet_detector.pt", tmp_path / "detector.pt")
+    with pytest.raises(ValueError, match=r"holds 2 detectors \(detector.pt, efficientnet_detector.pt\)"):
+        load_models(tmp_path)
+    with pytest.raises(ValueError, match=r"detector.pt holds a checkpoint of kind 'efficientnet_detector'; "
+                                         r"expected kind 'detector'"):
+        load_models(tmp_path / "detector.pt")  # the file's name says its kind
 
 
 def test_relabelled_keypoints_match_the_scene_s_own_labels(tmp_path):

@@ -226,7 +226,7 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
     assert raw["config"]["features"] == 16
     with pytest.raises(ValueError, match=r"hourglass.pt: checkpoint has n_keypoints=20, expected n_keypoints=8"):
         load_checkpoint(p, expect={"n_keypoints": 8})
-    with pytest.raises(ValueError, match="holds a hourglass checkpoint; expected a detector"):
+    with pytest.raises(ValueError, match="holds a checkpoint of kind 'hourglass'; expected kind 'detector'"):
         load_checkpoint(p, kind="detector")
     raw["config"]["features"] = 32  # another configuration than the weights
     torch.save(raw, tmp_path / "bad.pt")

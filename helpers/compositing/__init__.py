@@ -10,9 +10,12 @@ Beyond the paper, each importing the paper's modules: ``silhouettes`` (cut-outs 
 visible one or a silhouette's hull: ``load_silhouette_cutout``), ``cutout_selection`` (the frames of whole scenes,
 thinned, unusable ones skipped), ``background_sources`` (scikit-image photos, procedural textures, a source picked
 by name, a pool of a few decoded backgrounds reused), ``effects`` (occluders, feathered edges, blur, noise, and
-``EffectsCompositor``, the compositor with them and the pool), ``label_checks``, and ``scene_writer`` (the
+``EffectsCompositor``, the compositor with them and the pool), ``lookalikes`` (unlabelled pieces of the object's
+own pixels on the backgrounds, so a detector learns its shape, not its colours: ``LookalikeCompositor``),
+``label_checks``, and ``scene_writer`` (the
 BOP-like scene of composites, labels streamed). ``cli`` is ``python -m helpers composite``: it runs
-``cutouts_from_scenes``, ``EffectsCompositor`` and ``write_composite_scene``. Imports ``helpers.core`` and this
+``cutouts_from_scenes``, ``EffectsCompositor`` (``LookalikeCompositor`` with ``--lookalikes``) and
+``write_composite_scene``. Imports ``helpers.core`` and this
 folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
 
@@ -49,5 +52,6 @@ from .effects import (  # noqa: F401
     sensor_effects,
 )
 from .label_checks import affine_label_error, hull_background_fraction  # noqa: F401
+from .lookalikes import LookalikeCompositor, LookalikeConfig, draw_lookalikes, jigsaw, palette_patch  # noqa: F401
 from .scene_writer import write_composite_scene  # noqa: F401
 from .silhouettes import load_silhouette_cutout, silhouette_hull, silhouette_region  # noqa: F401

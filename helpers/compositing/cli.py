@@ -13,6 +13,7 @@ from ..core import io
 from .background_sources import background_source
 from .cutout_selection import cutouts_from_scenes
 from .effects import EffectsCompositor, EffectsConfig
+from .lookalikes import LookalikeCompositor, LookalikeConfig
 from .scene_writer import write_composite_scene
 
 __all__ = ["main"]
@@ -38,6 +39,9 @@ def main(argv: list[str] | None = None) -> int:
                    "(needs scene_gt.json) instead of the hull of mask/")
     p.add_argument("--max-cutouts", type=int, default=400)
     p.add_argument("--no-occluders", action="store_true")
+    p.add_argument("--lookalikes", action="store_true",
+                   help="also draw unlabelled pieces of the object's own pixels on the backgrounds (shuffled tiles, "
+                   "stretched patches), so a detector must learn its shape, not its colours")
     p.add_argument("--overwrite", action="store_true")
     a = p.parse_args(argv)
     if a.n < 1:
@@ -46,8 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     vertices = None if a.mesh is None else np.asarray(io.read_mesh(a.mesh).vertices)
     cutouts = cutouts_from_scenes(a.scenes, mask=a.mask, max_cutouts=a.max_cutouts, vertices=vertices, stats=stats)
     size = tuple(int(x) for x in (a.size or cutouts[0].source["frame_size"]))
-    cfg = EffectsConfig(size=size, p_occluder=0.0 if a.no_occluders else EffectsConfig.p_occluder)
-    comp = EffectsCompositor(cutouts, background_source(a.backgrounds, size, seed=a.seed, stats=stats), cfg, a.seed,
+    config, compositor = (LookalikeConfig, LookalikeCompositor) if a.lookalikes else (EffectsConfig, EffectsCompositor)
+    cfg = config(size=size, p_occluder=0.0 if a.no_occluders else EffectsConfig.p_occluder)
+    comp = compositor(cutouts, background_source(a.backgrounds, size, seed=a.seed, stats=stats), cfg, a.seed,
                              stats)
     write_composite_scene(a.out, comp, a.n, overwrite=a.overwrite)
     print(f"wrote {a.n} composites ({size[0]}x{size[1]}) from {len(cutouts)} cut-outs to {a.out}")

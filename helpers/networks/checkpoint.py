@@ -13,8 +13,8 @@ from ..core import io
 from .detector import CenterNet, DetectorConfig
 from .hourglass import HourglassConfig, StackedHourglass
 
-__all__ = ["CHECKPOINT_FORMAT", "KINDS", "KEYPOINT_KINDS", "MODELS", "register_kind", "build_model", "save_checkpoint",
-           "load_checkpoint", "keypoint_network_file", "load_models"]
+__all__ = ["CHECKPOINT_FORMAT", "KINDS", "KEYPOINT_KINDS", "DETECTOR_KINDS", "MODELS", "register_kind", "build_model",
+           "save_checkpoint", "load_checkpoint", "keypoint_network_file", "detector_network_file", "load_models"]
 
 CHECKPOINT_FORMAT = 1
 #: the networks a checkpoint may hold: kind -> (model class, config class). The paper's two; a module that adds
@@ -25,14 +25,19 @@ MODELS: dict[str, tuple[type, type]] = {"detector": (CenterNet, DetectorConfig),
 KINDS = ("detector", "hourglass")
 #: the kinds that predict keypoint heatmaps (B, S, K, h, h) from a square crop; a folder holds one as <kind>.pt
 KEYPOINT_KINDS = ["hourglass"]
+#: the kinds that detect the object in a whole frame as :class:`CenterNet` does (its config and output); a folder
+#: holds one as <kind>.pt
+DETECTOR_KINDS = ["detector"]
 
 
 def register_kind(kind: str, model_class: type, config_class: type, keypoints: bool = True) -> None:
-    """Make ``kind`` a network that checkpoints save and load (``keypoints``: it predicts keypoint heatmaps in the
-    hourglass's format, so training, prediction and ``load_models`` treat it as the keypoint network)."""
+    """Make ``kind`` a network that checkpoints save and load. ``keypoints`` True: it predicts keypoint heatmaps in
+    the hourglass's format; False: it is a detector in :class:`CenterNet`'s format. Training, prediction and
+    ``load_models`` then treat it as that network."""
     MODELS[kind] = (model_class, config_class)
-    if keypoints and kind not in KEYPOINT_KINDS:
-        KEYPOINT_KINDS.append(kind)
+    kinds = KEYPOINT_KINDS if keypoints else DETECTOR_KINDS
+    if kind not in kinds:
+        kinds.append(kind)
 
 
 def build_model(kind: str, config: dict) -> nn.Module:
@@ -80,7 +85,7 @@ def load_checkpoint(path, kind: str | None = None, expect: dict | None = None, d
     if ckpt.get("format", 0) != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: checkpoint format {ckpt.get('format')} (this code reads {CHECKPOINT_FORMAT})")
     if kind is not None and ckpt["kind"] != kind:
-        raise ValueError(f"{path} holds a {ckpt['kind']} checkpoint; expected a {kind}")
+        raise ValueError(f"{path} holds a checkpoint of kind {ckpt['kind']!r}; expected kind {kind!r}")
     config, weights = ckpt["config"], ckpt["state_dict"]
     for k, v in (expect or {}).items():
         if config.get(k) != v:
@@ -103,29 +108,42 @@ def load_checkpoint(path, kind: str | None = None, expect: dict | None = None, d
     return model, dict(ckpt.get("meta", {}))
 
 
+def _network_file(checkpoint, kinds: list[str], default: str, what: str) -> Path:
+    """The one <kind>.pt of ``kinds`` in a checkpoint folder, or ``checkpoint`` itself when it is such a file."""
+    p = Path(checkpoint)
+    if p.is_file() and p.stem in kinds:
+        return p
+    folder = p if p.is_dir() else p.parent
+    found = [folder / f"{k}.pt" for k in kinds if (folder / f"{k}.pt").is_file()]
+    if len(found) > 1:
+        raise ValueError(f"{folder} holds {len(found)} {what} ({', '.join(f.name for f in found)}); "
+                         "name the one to use")
+    return found[0] if found else folder / f"{default}.pt"
+
+
 def keypoint_network_file(checkpoint) -> Path:
     """The keypoint network's file of a checkpoint folder (the one <kind>.pt of ``KEYPOINT_KINDS`` there, e.g.
     hourglass.pt), or ``checkpoint`` itself when it is such a file. A folder with two is a ValueError naming them;
     a folder with none gives its hourglass.pt, which the loader then reports missing."""
-    p = Path(checkpoint)
-    if p.is_file() and p.stem in KEYPOINT_KINDS:
-        return p
-    folder = p if p.is_dir() else p.parent
-    found = [folder / f"{k}.pt" for k in KEYPOINT_KINDS if (folder / f"{k}.pt").is_file()]
-    if len(found) > 1:
-        raise ValueError(f"{folder} holds {len(found)} keypoint networks ({', '.join(f.name for f in found)}); "
-                         "name the one to use")
-    return found[0] if found else folder / "hourglass.pt"
+    return _network_file(checkpoint, KEYPOINT_KINDS, "hourglass", "keypoint networks")
+
+
+def detector_network_file(checkpoint) -> Path:
+    """The detector's file of a checkpoint folder (the one <kind>.pt of ``DETECTOR_KINDS`` there, e.g.
+    detector.pt), or ``checkpoint`` itself when it is such a file; as :func:`keypoint_network_file`."""
+    return _network_file(checkpoint, DETECTOR_KINDS, "detector", "detectors")
 
 
 def load_models(checkpoint, device=None) -> tuple[nn.Module, nn.Module]:
-    """(detector, keypoint network) from a checkpoint folder (detector.pt and one <kind>.pt of
-    ``KEYPOINT_KINDS``, e.g. hourglass.pt) or one of those files."""
+    """(detector, keypoint network) from a checkpoint folder (one <kind>.pt of ``DETECTOR_KINDS``, e.g.
+    detector.pt, and one of ``KEYPOINT_KINDS``, e.g. hourglass.pt) or one of those files (naming a file chooses
+    it; the other network is the folder's)."""
     p = Path(checkpoint)
     if not p.exists():
         raise FileNotFoundError(f"checkpoint {p} does not exist")
     folder = p if p.is_dir() else p.parent
-    det, _ = load_checkpoint(folder / "detector.pt", kind="detector", device=device)
-    path = keypoint_network_file(p)
+    det_path = p if p.is_file() and p.stem in DETECTOR_KINDS else detector_network_file(folder)
+    det, _ = load_checkpoint(det_path, kind=det_path.stem, device=device)
+    path = keypoint_network_file(p if p.is_file() and p.stem in KEYPOINT_KINDS else folder)
     net, _ = load_checkpoint(path, kind=path.stem, device=device)
     return det, net

@@ -20,7 +20,6 @@ from ..core.config import GENERATED, QUICK
 from .augment import AugmentedDetectionDataset, AugmentedKeypointDataset, CropAugment
 from .checkpoint import KEYPOINT_KINDS, MODELS, load_checkpoint
 from .data import DetectionDataset, KeypointDataset, mix_items, read_labelled_frames
-from .detector import DetectorConfig
 from .evaluation import write_curves
 from .inference import predict_scene_refined
 from .predict import write_predictions
@@ -66,8 +65,9 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
                    n_total: int | None = None, device=None, overwrite: bool = False, init=None,
                    quick: bool = QUICK, keypoints: io.Keypoints | None = None, model_config: dict | None = None,
                    pretrained: bool = True) -> dict:
-    """Train each network of ``kinds`` ("detector", "hourglass", "efficientnet") on labelled scene folders (real
-    frames, composites, validation) into ``out`` (``<kind>.pt``, ``<kind>_curves.csv``); returns {kind: history}.
+    """Train each network of ``kinds`` ("detector", "hourglass", "efficientnet", "efficientnet_detector") on
+    labelled scene folders (real frames, composites, validation) into ``out`` (``<kind>.pt``,
+    ``<kind>_curves.csv``); returns {kind: history}.
 
     ``preset``: per kind {"model": config values, "train": TrainConfig values, "n_composites", "continue": later
     phases}, e.g. :data:`SAMPLE_PRESET` (None: the defaults); ``overrides``: TrainConfig values that win over both;
@@ -76,7 +76,7 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
     ``keypoints``: the 3D keypoints (model frame) the labels project, recorded in the keypoint network's checkpoint
     (``meta["keypoints_mm"]``, ``meta["obj_id"]``) so that pose estimation finds them; their count must be the
     labels'. ``model_config``: keypoint-network config values (e.g. {"in_size": 192}); ``pretrained``: an
-    "efficientnet" starts from the ImageNet weights (:mod:`.pretrained`).
+    "efficientnet" or "efficientnet_detector" starts from the ImageNet weights (:mod:`.pretrained`).
     """
     _refuse_to_replace(out, kinds, overwrite)
     preset, overrides = preset or {}, {k: v for k, v in (overrides or {}).items() if v is not None}
@@ -114,7 +114,7 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
                                           geometry=CropAugment(**p.get("augment", {})))
             va = KeypointDataset(val, hc, progress=True) if val else None
         else:
-            dc = DetectorConfig(**mc)
+            dc = MODELS[kind][1](**mc, **({"pretrained": pretrained} if kind == "efficientnet_detector" else {}))
             tr = AugmentedDetectionDataset(kind_items, dc, seed=tcfg.seed, progress=True)
             va = DetectionDataset(val, dc, progress=True) if val else None
         model = None
@@ -122,7 +122,7 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
             src = Path(init) / f"{kind}.pt" if Path(init).is_dir() else Path(init)
             model, _ = load_checkpoint(src, kind=kind, expect=tr.config.to_dict())
             print(f"{kind}: starting from the weights of {src}")
-        elif kind == "efficientnet" and pretrained:
+        elif kind in ("efficientnet", "efficientnet_detector") and pretrained:
             model = MODELS[kind][0](tr.config)
             load_imagenet_weights(model.backbone)
             print(f"{kind}: the backbone starts from the ImageNet weights")
@@ -156,12 +156,16 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m helpers train``: train the detector and/or the hourglass on labelled scene folders."""
     ap = argparse.ArgumentParser(prog="python -m helpers train", description=main.__doc__)
     ap.add_argument("--preset", choices=["samples"], help="samples: the shipped models, on data_samples/generated")
-    ap.add_argument("--kind", choices=["detector", "hourglass", "efficientnet", "both"], default="both",
-                    help="both: the detector and the --keypoint-net")
+    ap.add_argument("--kind", choices=["detector", "efficientnet_detector", "hourglass", "efficientnet", "both"],
+                    default="both", help="both: the --detector-net and the --keypoint-net")
+    ap.add_argument("--detector-net", choices=["detector", "efficientnet_detector"], default="detector",
+                    help="the detector of --kind both: the paper's small CenterNet trained from scratch, or "
+                    "CenterNet's head on EfficientNet-Lite0 with a feature pyramid (helpers.networks.pretrained)")
     ap.add_argument("--keypoint-net", choices=["hourglass", "efficientnet"], default="hourglass",
                     help="the keypoint network of --kind both: the paper's 2-stack hourglass, or EfficientNet-Lite0 "
                     "with a feature pyramid (helpers.networks.pretrained)")
-    ap.add_argument("--no-pretrained", action="store_true", help="efficientnet: start from random weights")
+    ap.add_argument("--no-pretrained", action="store_true", help="efficientnet, efficientnet_detector: start from "
+                    "random weights")
     ap.add_argument("--in-size", type=int, help="the keypoint network's square crop side, px (default 128)")
     ap.add_argument("--keypoints", type=Path, help="3D keypoints file (JSON or .pp, mm) that the labels project, "
                     "recorded in the keypoint network's checkpoint for pose estimation")
@@ -184,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--overwrite", action="store_true", help="replace existing checkpoints in --out")
     argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(argv)
-    kinds = ["detector", args.keypoint_net] if args.kind == "both" else [args.kind]
+    kinds = [args.detector_net, args.keypoint_net] if args.kind == "both" else [args.kind]
     _refuse_to_replace(args.out, kinds, args.overwrite)
     preset, train, val, comps = None, args.train, args.val or [], list(args.composites or [])
     if args.preset == "samples":

@@ -15,6 +15,7 @@ from torch import nn
 from torch.utils.data import default_collate
 
 from ..core import io
+from .checkpoint import KEYPOINT_KINDS
 from .data import read_labelled_frames
 from .detector import crop_to_frame, detector_loss
 from .hourglass import heatmap_loss, heatmap_to_crop
@@ -86,7 +87,7 @@ def validate(kind: str, model: nn.Module, ds, device, max_items: int = 100, batc
         part = index[s:s + batch_size]
         batch = default_collate([ds[int(i)] for i in part])
         out = model(batch["image"].to(device))  # one pass for both the loss and the keypoints or boxes
-        if kind != "detector":  # a keypoint network
+        if kind in KEYPOINT_KINDS:  # a keypoint network
             losses.append(float(heatmap_loss(out, batch["target"].to(device))) * len(batch["image"]))
             xyc = decode_heatmaps_subpixel(out[:, -1], blur_sigma=1.0)
             for j in range(xyc.shape[0]):
@@ -102,7 +103,7 @@ def validate(kind: str, model: nn.Module, ds, device, max_items: int = 100, batc
     model.train()
     m = np.asarray(metrics, dtype=np.float64)
     res = {"val_loss": float(np.sum(losses) / len(index))}
-    if kind != "detector":  # a keypoint network
+    if kind in KEYPOINT_KINDS:  # a keypoint network
         res.update(val_pck5=float(np.mean(m <= 5.0)) if m.size else 0.0,
                    val_err_px=float(np.median(m)) if m.size else 0.0)
     else:
