@@ -87,8 +87,9 @@ def cmd_detector(a) -> None:
             str(real_frames.OBJ_ID), "--steps", str(a.steps), "--val-every", "250", "--batch-size", "16",
             "--threads", "1", "--out", str(out), "--overwrite"]
     if a.composites:  # half of the training set from the real frames, as the real-frame mixes draw it
-        n = len(io.read_scene_kpts(scenes["composites"] / "scene_kpts.json"))
-        argv += ["--composites", str(scenes["composites"]), "--dr-fraction", "0.5", "--n-total", str(2 * n)]
+        comps = scenes["composites"] if a.composites == "composites" else a.work / a.composites
+        n = len(io.read_scene_kpts(comps / "scene_kpts.json"))
+        argv += ["--composites", str(comps), "--dr-fraction", "0.5", "--n-total", str(2 * n)]
     argv += ["--no-pretrained"] if a.no_pretrained else []
     t0 = time.perf_counter()
     if a.steps:
@@ -192,7 +193,7 @@ def cmd_table(a) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, r in det_runs.items():
         s, t, u = r["setting"], r["test"], r["tune"]
-        data = "real + composites, half real" if s["detector_composites"] else "real"
+        data = f"real + {s['detector_composites']}, half real" if s["detector_composites"] else "real"
         tuning = f"{100 * u['iou50']:.1f} / {100 * u['add']:.1f} / {100 * u['pck10_all']:.1f}"
         print(f"| {name}{' (chosen)' if name == best else ''} | {s['detector']} | {data} | {s['detector_steps']} | "
               f"{s['detector_train_s']} | {s['keypoints_from']} | {tuning} | {100 * t['iou50']:.1f} | "
@@ -218,7 +219,9 @@ def main(argv=None) -> int:
     d = sub.add_parser("detector")
     d.add_argument("name")
     d.add_argument("--net", choices=["detector", "efficientnet_detector"], default="efficientnet_detector")
-    d.add_argument("--composites", action="store_true", help="half of the training set from the composites")
+    d.add_argument("--composites", nargs="?", const="composites", help="half of the training set from composites: "
+                   "those of the real-frames command, or this folder of --work (e.g. composites_lookalike, made by "
+                   "python -m helpers composite ... --lookalikes)")
     d.add_argument("--steps", type=int, default=1000, help="0: score the detector already in the folder")
     d.add_argument("--no-pretrained", action="store_true")
     d.add_argument("--keypoints-from", default="eff32", help="the variant whose keypoint network goes beside it")

@@ -14,6 +14,7 @@ import trimesh
 from helpers import twin
 from helpers.core import config, io
 from helpers.core.geometry import R_z, T_from_rvec_tvec, invert_T, make_T, rotation_error_deg, transform_points
+from helpers.twin.objects import texture_names
 
 SUBPIX = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
 
@@ -345,6 +346,34 @@ def test_test_videos_are_held_out():
         assert np.abs(refs @ unit(tex.mean(-1))).max() < 0.5, name
     with pytest.raises(ValueError, match="unknown held-out texture"):
         twin.held_out_texture("coffee")
+
+
+def test_the_lookalike_setting_dresses_the_table_in_the_object_s_palette():
+    obj = twin.committed_object()
+    palette = twin.object_palette(obj)
+    assert palette.shape == (3, 3)
+    # the tool's yellow and its dark grey (linear RGB) are among them
+    assert any(c[0] > 0.5 and c[2] < 0.2 for c in palette) and any(c.max() < 0.2 for c in palette)
+    st = twin.SETTINGS["test_lookalike"]
+    assert {st.table, st.surround} == set(twin.LOOKALIKE_TEXTURES)
+    assert set(twin.LOOKALIKE_TEXTURES).isdisjoint(texture_names())  # never a training texture
+    assert replace(st, name="flat", table="wood", surround="coffee") == twin.SETTINGS["flat"]
+    for name in twin.LOOKALIKE_TEXTURES:
+        tex = twin.scene_texture(name, obj)
+        assert tex.shape == (512, 512, 3) and tex.dtype == np.float32
+        # every texel is a palette colour, shaded by noise of 6 % (std)
+        dist = np.linalg.norm(tex[:, :, None] - palette[None, None], axis=-1)
+        nearest = dist.argmin(-1)
+        relative = dist.min(-1) / np.linalg.norm(palette, axis=1)[nearest]
+        assert np.quantile(relative, 0.99) < 0.2, name
+        shares = np.bincount(nearest.ravel(), minlength=3) / nearest.size
+        assert shares.min() > 0.05, (name, shares)  # all its colours show
+        np.testing.assert_array_equal(tex, twin.lookalike_texture(name, palette))  # the same on every run
+    with pytest.raises(ValueError, match="unknown look-alike texture 'coffee'"):
+        twin.lookalike_texture("coffee", palette)
+    sc = twin.make_scene("test_lookalike", seed=1, n_frames=2)
+    frame = twin.render_frame(sc, twin.camera_trajectory(sc, [0])[0], 0)
+    assert frame.rgb.shape == (480, 640, 3)
 
 
 def test_orbit_keeps_board_and_object_in_view():

@@ -16,6 +16,7 @@ from .capture import board_visible, frame_labels, render_calibration, render_sce
 from .cli import main, main_renders  # noqa: F401
 from .objects import (  # noqa: F401
     HELD_OUT_TEXTURES,
+    LOOKALIKE_TEXTURES,
     N_KEYPOINTS,
     TwinObject,
     default_object,
@@ -23,8 +24,10 @@ from .objects import (  # noqa: F401
     held_out_texture,
     load_object,
     load_texture,
+    lookalike_texture,
     make_tool_mesh,
     obj_id_from_name,
+    object_palette,
     surface_keypoints,
     write_model_files,
 )
@@ -48,6 +51,7 @@ from .scene import (  # noqa: F401
     load_twin_scene,
     make_scene,
     scene_geometry,
+    scene_texture,
     stray_pose,
 )
 from .training_views import has_colors, random_setting, render_training_views  # noqa: F401

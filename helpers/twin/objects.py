@@ -27,7 +27,8 @@ from ..core.raycast import RayCaster
 
 __all__ = ["TwinObject", "make_tool_mesh", "face_albedo", "surface_keypoints", "models_info_entry", "load_object",
            "default_object", "write_model_files", "N_KEYPOINTS", "obj_id_from_name", "load_texture",
-           "texture_names", "background_files", "sample_texture", "HELD_OUT_TEXTURES", "held_out_texture"]
+           "texture_names", "background_files", "sample_texture", "HELD_OUT_TEXTURES", "held_out_texture",
+           "LOOKALIKE_TEXTURES", "object_palette", "lookalike_texture"]
 
 N_KEYPOINTS = 20
 
@@ -380,6 +381,50 @@ def held_out_texture(name: str) -> np.ndarray:
         g = 1 + 0.3 * np.sign(np.sin(2 * np.pi * p * x)) * np.sin(2 * np.pi * p * y) + 0.06 * _noise(rng, size, 1)
     rgb = g[..., None] * base * (1 - mix[..., None]) + mix[..., None] * hue * 0.7
     return np.ascontiguousarray(np.clip(rgb, 0, 1).astype(np.float32))
+
+
+#: Look-alike textures: patterns in the object's own palette (:func:`object_palette`), for a test setting whose
+#: table and surroundings share the object's colours, on which a detector that learnt colours fires. Used for
+#: nothing else: never a training texture (not in :func:`texture_names`).
+LOOKALIKE_TEXTURES = ("lookalike_stripes", "lookalike_cells")
+
+
+def object_palette(obj: TwinObject, n: int = 3) -> np.ndarray:
+    """The object's ``n`` main colours (n, 3), linear RGB in [0, 1], the largest share of its surface first: k-means
+    (scikit-learn) of the faces' albedo weighted by their areas."""
+    from sklearn.cluster import KMeans
+
+    area = np.asarray(obj.mesh.area_faces, dtype=np.float64)
+    n = min(int(n), len(np.unique(obj.albedo, axis=0)))
+    km = KMeans(n, n_init=4, random_state=0).fit(obj.albedo.astype(np.float64), sample_weight=area)
+    share = np.bincount(km.labels_, weights=area, minlength=n)
+    return np.clip(km.cluster_centers_[np.argsort(-share)], 0, 1).astype(np.float32)
+
+
+def lookalike_texture(name: str, palette: np.ndarray, size: int = 512) -> np.ndarray:
+    """A look-alike texture (:data:`LOOKALIKE_TEXTURES`) in ``palette`` (n, 3) linear RGB: linear RGB float32 (size,
+    size, 3) in [0, 1], the same for a name and palette on every run. "lookalike_stripes": diagonal bands of the
+    palette's colours, as hazard tape; "lookalike_cells": irregular patches, each one of its colours."""
+    if name not in LOOKALIKE_TEXTURES:
+        raise ValueError(f"unknown look-alike texture {name!r}; known: {list(LOOKALIKE_TEXTURES)}")
+    palette = np.asarray(palette, np.float32).reshape(-1, 3)
+    rng = np.random.default_rng([sum(map(ord, name)), 0x1A1C])
+    y, x = np.mgrid[0:size, 0:size].astype(np.float32) / size
+    if name == "lookalike_stripes":  # bands of random widths across the diagonal, the colours in turn
+        widths = rng.uniform(0.03, 0.09, 64)
+        edges = np.cumsum(widths)
+        band = np.searchsorted(edges, ((x + y) / 2 * 4) % edges[-1])
+        colour = band % len(palette)
+    else:  # cells: the nearest of jittered seeds (as the held-out "cells"), each a colour of the palette
+        n = int(rng.integers(6, 10))
+        small = rng.integers(0, len(palette), (n, n))
+        colour = cv2.resize(small.astype(np.float32), (size, size), interpolation=cv2.INTER_NEAREST)
+        warp = (8 * _noise(rng, size, 12)).astype(np.float32)
+        gx, gy = np.meshgrid(np.arange(size, dtype=np.float32), np.arange(size, dtype=np.float32))
+        colour = cv2.remap(colour, gx + warp, gy + warp.T, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REFLECT)
+        colour = colour.astype(int)
+    shade = 1 + 0.06 * _noise(rng, size, 2)
+    return np.ascontiguousarray(np.clip(palette[colour] * shade[..., None], 0, 1).astype(np.float32))
 
 
 @lru_cache(maxsize=32)

@@ -19,11 +19,21 @@ from ..core import config, io
 from ..core.camera import Camera
 from ..core.geometry import R_z, make_T, transform_points
 from ..core.raycast import RayCaster
-from .objects import TwinObject, background_files, default_object, load_object, load_texture, write_model_files
+from .objects import (
+    LOOKALIKE_TEXTURES,
+    TwinObject,
+    background_files,
+    default_object,
+    load_object,
+    load_texture,
+    lookalike_texture,
+    object_palette,
+    write_model_files,
+)
 
 __all__ = ["positive_int", "DEFAULT_CAMERA", "DEFAULT_MARKER", "Light", "Setting", "SETTINGS",
-           "TEST_TEXTURES", "Stray", "TwinScene", "object_pose", "stray_pose", "make_scene", "committed_object",
-           "load_twin_scene", "scene_geometry", "ensure_models"]
+           "TEST_TEXTURES", "scene_texture", "Stray", "TwinScene", "object_pose", "stray_pose", "make_scene",
+           "committed_object", "load_twin_scene", "scene_geometry", "ensure_models"]
 
 #: The twin's camera: K (3, 3) px, OpenCV's (k1, k2, p1, p2, k3), 640 x 480 px (arrays read-only: it is shared).
 DEFAULT_CAMERA = Camera(K=np.array([[600.0, 0.0, 322.4], [0.0, 600.0, 238.7], [0.0, 0.0, 1.0]]),
@@ -109,6 +119,10 @@ TEST_TEXTURES = {
 }
 SETTINGS.update({f"test_{base}": replace(SETTINGS[base], name=f"test_{base}", table=table, surround=surround)
                  for base, (table, surround) in TEST_TEXTURES.items()})
+#: A held-out look-alike setting: the flat capture on a table and surroundings in the object's own colours
+#: (:data:`.objects.LOOKALIKE_TEXTURES`), where a detector that learnt the object's palette, not its shape, fails.
+SETTINGS["test_lookalike"] = replace(SETTINGS["flat"], name="test_lookalike", table="lookalike_stripes",
+                                     surround="lookalike_cells")
 
 
 def positive_int(value, name: str) -> int:
@@ -274,8 +288,8 @@ def make_scene(setting: str | Setting = "flat", seed: int = 0, n_frames: int = 1
     T_marker_obj = None if obj is None else object_pose(obj, setting.pose, setting.yaw_deg, DEFAULT_MARKER)
     sc = TwinScene(
         setting=setting, seed=int(seed), n_frames=int(n_frames), camera=DEFAULT_CAMERA, marker=DEFAULT_MARKER, obj=obj,
-        T_marker_obj=T_marker_obj, table_texture=load_texture(table_name),
-        surround_texture=load_texture(surround_name), light=light, strays=[], target=np.zeros(3),
+        T_marker_obj=T_marker_obj, table_texture=scene_texture(table_name, obj),
+        surround_texture=scene_texture(surround_name, obj), light=light, strays=[], target=np.zeros(3),
     )
     tt = np.round(np.clip(sc.table_texture, 0, 1) ** (1 / 2.2) * 255).astype(np.uint8)  # sRGB 8 bit: fast lookups
     top = np.concatenate([tt, tt[:, ::-1]], 1)
@@ -298,6 +312,14 @@ def make_scene(setting: str | Setting = "flat", seed: int = 0, n_frames: int = 1
     sc.target = centre
     sc.strays = _make_strays(rng, setting.n_strays, keep_out, centre)
     return sc
+
+
+def scene_texture(name: str, obj: TwinObject | None) -> np.ndarray:
+    """A setting's texture: a look-alike one (:data:`.objects.LOOKALIKE_TEXTURES`) in the palette of ``obj`` (the
+    committed tool when None), else :func:`.objects.load_texture`'s."""
+    if name in LOOKALIKE_TEXTURES:
+        return lookalike_texture(name, object_palette(obj or committed_object()))
+    return load_texture(name)
 
 
 @lru_cache(maxsize=1)

@@ -1,0 +1,162 @@
+"""The twin's networks on videos nobody trained or tuned on: held-out photos, and a look-alike setting.
+
+    python bench/twin_generalisation.py [--checkpoints data_samples/checkpoints] [--frames 20] [--out DIR]
+
+Renders 22 videos of the committed tool (``--frames`` each, with depth): each capture setting (flat, side,
+standing, bg1, bg2) x 4 seeds on photos that no training or tuning data shows (the table and the surroundings
+drawn from photos that scikit-learn, Matplotlib and scikit-image ship and the workbook uses nowhere else:
+:data:`PHOTOS`), and two videos of ``test_lookalike``, whose table and surroundings are patterns in the tool's own
+colours (:data:`helpers.twin.LOOKALIKE_TEXTURES`). The networks of ``--checkpoints`` predict every frame; PnP
+and Horn + ICP + the colour turn estimate the poses (``python -m helpers estimate``). Per video and pooled:
+
+* detector: the fraction of frames with IoU >= 0.5 against the visible box;
+* keypoints: PCK@5px over the labelled visible keypoints;
+* ADD-0.1d of PnP (RGB only) and of HORN+ICP+COL;
+* the largest turn about the tool's long axis (deg) and the frames turned more than 20 deg.
+
+Writes ``<out>/twin_generalisation.json`` and a markdown table. Nothing is chosen here: these videos only report.
+Not part of ``run_all.py`` (about 10 minutes on 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from helpers import pipeline
+from helpers.core import io
+from helpers.core.config import DATA_SAMPLES, RESULTS
+from helpers.demo import long_axis_turn_deg
+from helpers.networks.cli import main_predict
+from helpers.networks.evaluation import evaluate_scene
+from helpers.pose import add_scores, metrics
+from helpers.pose.color_turn import long_axis
+from helpers.twin.cli import main as render
+
+SETTINGS = ("flat", "side", "standing", "bg1", "bg2")
+SEEDS = (9301, 9302, 9303, 9304)
+LOOKALIKE_SEEDS = (9401, 9402)
+MODELS = DATA_SAMPLES / "models"
+
+
+def photo_files() -> list[Path]:
+    """Photos that installed packages ship and that no training, tuning or sample video uses."""
+    import matplotlib
+    import skimage.data
+    import sklearn
+
+    found = [Path(sklearn.__file__).parent / "datasets" / "images" / n for n in ("china.jpg", "flower.jpg")]
+    found += [Path(matplotlib.__file__).parent / "mpl-data" / "sample_data" / "grace_hopper.jpg"]
+    found += [Path(skimage.data.__file__).parent / n for n in ("motorcycle_left.png", "color.png")]
+    return [p for p in found if p.is_file()]
+
+
+PHOTOS = "sklearn china, flower; matplotlib grace_hopper; skimage motorcycle_left, color"
+
+
+def videos() -> list[tuple[str, str, int, bool]]:
+    """(name, setting, seed, on the held-out photos) of every video."""
+    rows = [(f"photos_{s}_{seed}", s, seed, True) for s in SETTINGS for seed in SEEDS]
+    return rows + [(f"lookalike_{seed}", "test_lookalike", seed, False) for seed in LOOKALIKE_SEEDS]
+
+
+def score_video(scene: Path, work: Path, checkpoints: Path, points: np.ndarray, diameter: float,
+                axis: np.ndarray) -> dict:
+    pred = work / "keypoints.json"
+    main_predict([str(scene), "--checkpoint", str(checkpoints), "--out", str(pred), "--overwrite"])
+    kp = {f: rows[0] for f, rows in io.read_scene_kpts(pred).items()}
+    kp_eval = evaluate_scene(scene, kp)
+    row = {"iou50": float(np.mean(kp_eval["iou"] >= 0.5)), "pck5": float(np.mean(kp_eval["errors"] <= 5.0)),
+           "n_keypoints": int(kp_eval["errors"].size), "n_frames": int(len(kp_eval["iou"]))}
+    common = [str(scene), "--keypoints-from", str(pred), "--keypoints", str(MODELS / "obj_000001_keypoints.json"),
+              "--mesh", str(MODELS / "obj_000001.ply"), "--overwrite"]
+    pipeline.estimate([*common, "--method", "pnp", "--out", str(work / "pnp.csv")])
+    pipeline.estimate([*common, "--method", "horn", "--icp", "--color", "--out", str(work / "horn_icp_color.csv")])
+    bop = io.BopScene(scene)
+    for name in ("pnp", "horn_icp_color"):
+        rows = metrics.read_bop_results(work / f"{name}.csv")
+        row[f"add_{name}"] = add_scores.summarize_scores(add_scores.scene_scores(rows, bop, points), diameter)["add_rate"]
+        best = {r["im_id"]: r["T_cam_obj"] for r in sorted(rows, key=lambda r: -r["score"])[::-1]}
+        turns = np.array([long_axis_turn_deg(bop.gt[f][0].T_cam_obj[:3, :3], T[:3, :3], axis)
+                          for f, T in best.items() if bop.gt.get(f)])
+        row[f"max_turn_{name}"] = float(turns.max(initial=0))
+        row[f"over20_{name}"] = int((turns > 20).sum())
+    return row
+
+
+def table(results: dict) -> str:
+    lines = ["| video | setting | IoU >= 0.5 | PCK@5px | PnP ADD-0.1d | HORN+ICP+COL ADD-0.1d | max long-axis turn (deg) |",
+             "|---|---|---|---|---|---|---|"]
+    for name, r in results["videos"].items():
+        lines.append(f"| {name} | {r['setting']} | {100 * r['iou50']:.0f} % | {100 * r['pck5']:.0f} % | "
+                     f"{100 * r['add_pnp']:.0f} % | {100 * r['add_horn_icp_color']:.0f} % | "
+                     f"{r['max_turn_horn_icp_color']:.1f} |")
+    p = results["pooled"]
+    lines.append(f"| **pooled** ({p['n_videos']} videos) | | {100 * p['iou50']:.1f} % | {100 * p['pck5']:.1f} % | "
+                 f"{100 * p['add_pnp']:.1f} % | {100 * p['add_horn_icp_color']:.1f} % | "
+                 f"{p['max_turn_horn_icp_color']:.1f} |")
+    lines.append(f"\nVideos with HORN+ICP+COL ADD-0.1d >= 98 %: {p['n_horn_98']} of {p['n_videos']}; with IoU >= 0.5 on "
+                 f">= 95 % of frames: {p['n_iou_95']} of {p['n_videos']}.")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--checkpoints", type=Path, default=DATA_SAMPLES / "checkpoints")
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--out", type=Path, default=RESULTS / "twin_generalisation")
+    ap.add_argument("--only", help="comma-separated video names (default: all)")
+    a = ap.parse_args(argv)
+    photos = photo_files()
+    if len(photos) < 2:
+        raise FileNotFoundError(f"fewer than 2 held-out photos found among the packages' ({PHOTOS})")
+    folder = a.out / "photos"
+    folder.mkdir(parents=True, exist_ok=True)
+    for p in photos:
+        shutil.copy2(p, folder / p.name)
+    points = add_scores.model_points(io.read_mesh(MODELS / "obj_000001.ply"))
+    diameter, axis = add_scores.model_diameter(points), long_axis(points)
+    results = {"checkpoints": str(a.checkpoints), "frames": a.frames, "photos": [p.name for p in photos], "videos": {}}
+    only = set(a.only.split(",")) if a.only else None
+    t0 = time.perf_counter()
+    for name, setting, seed, on_photos in videos():
+        if only and name not in only:
+            continue
+        scene, work = a.out / "videos" / name, a.out / "scores" / name
+        work.mkdir(parents=True, exist_ok=True)
+        if not (scene / "scene_gt.json").is_file():
+            render(["--out", str(scene), "--frames", str(a.frames), "--seed", str(seed), "--setting", setting,
+                    *(["--backgrounds", str(folder)] if on_photos else []), "--overwrite"])
+        row = {"setting": setting, "seed": seed, "photos": on_photos,
+               **score_video(scene, work, a.checkpoints, points, diameter, axis)}
+        results["videos"][name] = row
+        print(f"{name}: IoU>=0.5 {100 * row['iou50']:.0f} %, PCK@5 {100 * row['pck5']:.0f} %, PnP ADD "
+              f"{100 * row['add_pnp']:.0f} %, HORN+ICP+COL ADD {100 * row['add_horn_icp_color']:.0f} % "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    rows = list(results["videos"].values())
+    n_kp = np.array([r["n_keypoints"] for r in rows])
+    n_fr = np.array([r["n_frames"] for r in rows])
+    results["pooled"] = {
+        "n_videos": len(rows),
+        "iou50": float(np.average([r["iou50"] for r in rows], weights=n_fr)),
+        "pck5": float(np.average([r["pck5"] for r in rows], weights=n_kp)),
+        "add_pnp": float(np.average([r["add_pnp"] for r in rows], weights=n_fr)),
+        "add_horn_icp_color": float(np.average([r["add_horn_icp_color"] for r in rows], weights=n_fr)),
+        "max_turn_horn_icp_color": max(r["max_turn_horn_icp_color"] for r in rows),
+        "n_horn_98": sum(r["add_horn_icp_color"] >= 0.98 for r in rows),
+        "n_iou_95": sum(r["iou50"] >= 0.95 for r in rows),
+    }
+    io.write_json(a.out / "twin_generalisation.json", results, overwrite=True)
+    text = table(results)
+    (a.out / "twin_generalisation.md").write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
