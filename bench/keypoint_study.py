@@ -83,7 +83,8 @@ def cmd_detector(a) -> None:
     out.mkdir(parents=True, exist_ok=True)
     kp_net = f"{kp_setting['net']}.pt"
     shutil.copy2(kp_variant / kp_net, out / kp_net)
-    argv = ["--kind", a.net, "--train", str(scenes["train"]), "--val", str(scenes["tune"]), "--obj-id",
+    own = real_frames.prepared_scenes(a.work)  # the click labels: a detector needs their boxes, not keypoints
+    argv = ["--kind", a.net, "--train", str(own["train"]), "--val", str(own["tune"]), "--obj-id",
             str(real_frames.OBJ_ID), "--steps", str(a.steps), "--val-every", "250", "--batch-size", "16",
             "--threads", "1", "--out", str(out), "--overwrite"]
     if a.composites:  # half of the training set from the real frames, as the real-frame mixes draw it

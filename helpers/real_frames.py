@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -208,41 +209,62 @@ def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = O
     return new, kp_file
 
 
+def _source_args(scenes: dict, mix: str) -> list[str]:
+    """The training CLI's ``--composites`` (and the real share) of the other sources of ``MIXES[mix]``."""
+    sources = MIXES[mix]
+    extra = ([scenes["composites"]] if "composites" in sources else []) + \
+        (list(scenes["renders"]) if "renders" in sources else [])
+    if not extra:
+        return []
+    argv = ["--composites", *map(str, extra)]
+    if REAL_SHARE.get(mix) is not None:
+        n_other = sum(len(io.read_scene_kpts(Path(e) / "scene_kpts.json")) for e in extra)
+        argv += ["--dr-fraction", str(1.0 - REAL_SHARE[mix]), "--n-total", str(2 * n_other)]
+    return argv
+
+
 def train_mix(scenes: dict, mix: str, out, obj_id: int = OBJ_ID, final: bool = False, quick: bool = QUICK,
               overwrite: bool = False, keypoint_net: str = "hourglass", keypoints_file=None,
-              steps: int | None = None, detector_net: str = "detector") -> Path:
+              steps: int | None = None, detector_net: str = "detector", detector_mix: str | None = None,
+              detector_scenes: dict | None = None) -> Path:
     """Train detector + hourglass on the sources of ``MIXES[mix]``; returns the checkpoint folder ``out``.
 
     ``final``: train on every labelled arrangement (no tuning set; the last step's weights) instead of the
     training arrangements (the checkpoint with the best tuning score). ``keypoint_net``: "hourglass" (the
     paper's) or "efficientnet" (ImageNet-pretrained, :mod:`helpers.networks.pretrained`); ``detector_net``:
-    "detector" (the paper's) or "efficientnet_detector" (ImageNet-pretrained); ``keypoints_file``: the 3D keypoints
-    the labels project, recorded in the checkpoint; ``steps``: instead of TRAIN_SETTINGS'.
+    "detector" (the paper's) or "efficientnet_detector" (ImageNet-pretrained); ``detector_mix``: the detector's
+    own mix (default ``mix``), trained on ``detector_scenes`` (default ``scenes``: e.g. the click labels while the
+    keypoint network learns other keypoints); ``keypoints_file``: the 3D keypoints the labels project, recorded in
+    the checkpoint; ``steps``: instead of TRAIN_SETTINGS'.
     """
     from .networks.cli import main as train
 
-    if mix not in MIXES:
-        raise ValueError(f"unknown mix {mix!r}; choose one of {sorted(MIXES)}")
-    sources = MIXES[mix]
-    argv = ["--kind", "both", "--detector-net", detector_net, "--keypoint-net", keypoint_net,
-            "--train", str(scenes["all" if final else "train"]),
-            "--obj-id", str(obj_id), *(["--keypoints", str(keypoints_file)] if keypoints_file else []),
-            "--out", str(out), "--batch-size", str(TRAIN_SETTINGS["batch_size"]), "--jobs", "1" if quick else "2"]
-    extra = ([scenes["composites"]] if "composites" in sources else []) + \
-        (list(scenes["renders"]) if "renders" in sources else [])
-    if extra:
-        argv += ["--composites", *map(str, extra)]
-        if REAL_SHARE.get(mix) is not None:
-            n_other = sum(len(io.read_scene_kpts(Path(e) / "scene_kpts.json")) for e in extra)
-            argv += ["--dr-fraction", str(1.0 - REAL_SHARE[mix]), "--n-total", str(2 * n_other)]
+    for m in (mix, detector_mix):
+        if m is not None and m not in MIXES:
+            raise ValueError(f"unknown mix {m!r}; choose one of {sorted(MIXES)}")
     steps = TRAIN_SETTINGS["quick_steps"] if quick else steps or TRAIN_SETTINGS["steps"]
-    argv += ["--steps", str(steps), "--val-every", str(steps if final or quick else TRAIN_SETTINGS["val_every"])]
-    if not final:
-        argv += ["--val", str(scenes["tune"])]
-    if overwrite:
-        argv.append("--overwrite")
+
+    def argv_for(kind: str, sc: dict, m: str) -> list[str]:
+        argv = ["--kind", kind, "--detector-net", detector_net, "--keypoint-net", keypoint_net,
+                "--train", str(sc["all" if final else "train"]), "--obj-id", str(obj_id),
+                *(["--keypoints", str(keypoints_file)] if keypoints_file and kind != detector_net else []),
+                "--out", str(out), "--batch-size", str(TRAIN_SETTINGS["batch_size"]), *_source_args(sc, m),
+                "--steps", str(steps), "--val-every", str(steps if final or quick else TRAIN_SETTINGS["val_every"])]
+        argv += [] if final else ["--val", str(sc["tune"])]
+        return argv + (["--overwrite"] if overwrite else [])
+
     t0 = time.perf_counter()
-    rc = train(argv)
+    if detector_mix in (None, mix) and detector_scenes is None:
+        rc = train([*argv_for("both", scenes, mix), "--jobs", "1" if quick else "2"])
+    else:  # each network on its own sources: two trainings, at once unless quick
+        jobs = [argv_for(detector_net, detector_scenes or scenes, detector_mix or mix),
+                argv_for(keypoint_net, scenes, mix)]
+        if quick:
+            rc = max(train(j) for j in jobs)
+        else:
+            procs = [subprocess.Popen([sys.executable, "-m", "helpers.networks.cli", *j, "--threads", "1"])
+                     for j in jobs]
+            rc = max(p.wait() for p in procs)
     if rc:
         raise RuntimeError(f"training the {mix} mix failed (exit code {rc})")
     print(f"{mix}: trained in {time.perf_counter() - t0:.0f} s -> {out}")
@@ -357,6 +379,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--detector-net", choices=["detector", "efficientnet_detector"], default="detector",
                     help="the detector: the paper's small CenterNet or CenterNet's head on ImageNet-pretrained "
                     "EfficientNet-Lite0")
+    ap.add_argument("--detector-mix", choices=sorted(MIXES),
+                    help="the detector's own training mix (default: each mix of --mixes / --final, as the keypoints')")
     ap.add_argument("--steps", type=int, help=f"training steps of each network (default {TRAIN_SETTINGS['steps']})")
     ap.add_argument("--surface-keypoints", type=int, metavar="N",
                     help="train on N farthest-point surface keypoints of the mesh instead of LM-O's 11 semantic ones "
@@ -384,13 +408,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"arrangement {row['frames'][0]}-{row['frames'][1]}: {row['n_labelled']} frames labelled from clicks "
               f"in {row['clicked_frames']}; label error median {row['median_px']} px, p95 {row['p95_px']} px")
     print(f"roles: train {plan['roles']['train']}, tune {plan['roles']['tune']}, test {plan['roles']['test']}")
-    kp_file = None
+    kp_file, own_scenes = None, None
     if a.surface_keypoints:
         if any(m != "real" for m in mixes + ([a.final] if a.final not in (None, "best") else [])):
             raise ValueError("--surface-keypoints relabels the real frames only: use --mixes real")
+        own_scenes = scenes  # the click labels: the detector learns their boxes, from any mix
         scenes, kp_file = surface_keypoint_scenes(a.out, scenes, a.surface_keypoints, a.data)
     train_kw = {"keypoint_net": a.keypoint_net, "keypoints_file": kp_file, "detector_net": a.detector_net,
-                "steps": a.steps}
+                "steps": a.steps, "detector_mix": a.detector_mix,
+                "detector_scenes": own_scenes if a.detector_mix else None}
     scores, tuning = {}, {}
     for mix in mixes:
         ckpt = a.out / "networks" / mix
