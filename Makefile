@@ -56,11 +56,13 @@ checkpoints: $(STAMP)
 	$(BIN)/python -m helpers samples
 	$(BIN)/python -m helpers train --preset samples --out data_samples/checkpoints --overwrite
 
-# The real-frames study and the shipped LM-O networks (needs ../shared/data/lmo_scene2_dev; about 80 min on 2 cores):
-# three training mixes scored on a held-out arrangement, the held-out networks of the chosen mix, then that mix
-# trained on every arrangement.
+# The shipped LM-O networks (needs ../shared/data/lmo_scene2_dev; about 35 min on 2 cores): the recipe chosen on the
+# tuning arrangement (docs/results.md) trained on the training arrangements (lmo_obj8_heldout, scored on the
+# held-out one), then on every arrangement (lmo_obj8). `python -m helpers real` alone runs the study of mixes.
 real-checkpoints: $(STAMP)
-	$(BIN)/python -m helpers real --out results/real_frames --final best --ship --overwrite
+	$(BIN)/python -m helpers real --out results/real_frames --mixes real --final real --ship --overwrite \
+		--detector-net efficientnet_detector --detector-mix composites --keypoint-net efficientnet \
+		--surface-keypoints 32 --steps 1000
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py

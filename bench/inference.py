@@ -1,8 +1,10 @@
 """Inference speed of detector + hourglass on one CPU: ms per stage, frames/s, FLOPs against the CPU's peak.
 
 Run: ``python bench/inference.py [--checkpoint data_samples/checkpoints] [--threads 2] [--frames 100]``.
-Uses the shipped checkpoints when present (otherwise untrained networks of the shipped configuration: the
-speed is the same) and twin validation frames when rendered (otherwise a random 640 x 480 frame).
+Any checkpoint folder's pair (e.g. ``data_samples/checkpoints/lmo_obj8_heldout``: the pretrained
+EfficientNet-Lite0 detector and keypoint network). Uses the shipped checkpoints when present (otherwise
+untrained networks of the shipped configuration: the speed is the same) and twin validation frames when rendered
+(otherwise a random 640 x 480 frame).
 
 Peak: this machine's 2 AMD EPYC (Zen 1) cores at 2.0 GHz, each 2 x 128-bit FMA pipes = 16 FP32 FLOP/cycle,
 i.e. 2 x 2.0e9 x 16 = 64 GFLOP/s. Pass --peak-gflops for another CPU.
@@ -19,7 +21,7 @@ import torch
 
 from helpers.core import io
 from helpers.core.config import DATA_SAMPLES, GENERATED
-from helpers.networks.checkpoint import load_models
+from helpers.networks.checkpoint import detector_network_file, keypoint_network_file, load_models
 from helpers.networks.detector import (
     CenterNet,
     DetectorConfig,
@@ -48,7 +50,7 @@ def main() -> None:
     ap.add_argument("--peak-gflops", type=float, default=64.0)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
-    if (a.checkpoint / "detector.pt").is_file() and (a.checkpoint / "hourglass.pt").is_file():
+    if detector_network_file(a.checkpoint).is_file() and keypoint_network_file(a.checkpoint).is_file():
         det, hg = load_models(a.checkpoint)
         source = str(a.checkpoint)
     else:

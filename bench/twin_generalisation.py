@@ -21,7 +21,6 @@ Not part of ``run_all.py`` (about 10 minutes on 2 cores).
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import time
 from pathlib import Path
@@ -80,7 +79,8 @@ def score_video(scene: Path, work: Path, checkpoints: Path, points: np.ndarray, 
     bop = io.BopScene(scene)
     for name in ("pnp", "horn_icp_color"):
         rows = metrics.read_bop_results(work / f"{name}.csv")
-        row[f"add_{name}"] = add_scores.summarize_scores(add_scores.scene_scores(rows, bop, points), diameter)["add_rate"]
+        summary = add_scores.summarize_scores(add_scores.scene_scores(rows, bop, points), diameter)
+        row[f"add_{name}"] = summary["add_rate"]
         best = {r["im_id"]: r["T_cam_obj"] for r in sorted(rows, key=lambda r: -r["score"])[::-1]}
         turns = np.array([long_axis_turn_deg(bop.gt[f][0].T_cam_obj[:3, :3], T[:3, :3], axis)
                           for f, T in best.items() if bop.gt.get(f)])
@@ -90,7 +90,8 @@ def score_video(scene: Path, work: Path, checkpoints: Path, points: np.ndarray, 
 
 
 def table(results: dict) -> str:
-    lines = ["| video | setting | IoU >= 0.5 | PCK@5px | PnP ADD-0.1d | HORN+ICP+COL ADD-0.1d | max long-axis turn (deg) |",
+    lines = ["| video | setting | IoU >= 0.5 | PCK@5px | PnP ADD-0.1d | HORN+ICP+COL ADD-0.1d | "
+             "max long-axis turn (deg) |",
              "|---|---|---|---|---|---|---|"]
     for name, r in results["videos"].items():
         lines.append(f"| {name} | {r['setting']} | {100 * r['iou50']:.0f} % | {100 * r['pck5']:.0f} % | "
@@ -100,8 +101,8 @@ def table(results: dict) -> str:
     lines.append(f"| **pooled** ({p['n_videos']} videos) | | {100 * p['iou50']:.1f} % | {100 * p['pck5']:.1f} % | "
                  f"{100 * p['add_pnp']:.1f} % | {100 * p['add_horn_icp_color']:.1f} % | "
                  f"{p['max_turn_horn_icp_color']:.1f} |")
-    lines.append(f"\nVideos with HORN+ICP+COL ADD-0.1d >= 98 %: {p['n_horn_98']} of {p['n_videos']}; with IoU >= 0.5 on "
-                 f">= 95 % of frames: {p['n_iou_95']} of {p['n_videos']}.")
+    lines.append(f"\nVideos with HORN+ICP+COL ADD-0.1d >= 98 %: {p['n_horn_98']} of {p['n_videos']}; with IoU >= 0.5 "
+                 f"on >= 95 % of frames: {p['n_iou_95']} of {p['n_videos']}.")
     return "\n".join(lines)
 
 

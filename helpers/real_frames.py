@@ -14,8 +14,10 @@ arrangement is one capture of the paper, labelled from its own clicks.
    rest are training frames.
 3. **Training sources.** The training frames, cut-and-paste composites of them on photos, and renders of the
    scanned mesh (:func:`~helpers.twin.render_training_views`). ``--mixes`` trains one detector + hourglass per
-   mix of sources (``real``, ``composites`` = real + composites, ``renders`` = real + composites + renders; half
-   of each training set from the real frames, or, with ``_all``, every frame of each source as it comes).
+   mix of sources (``real``, ``composites`` = real + composites, ``renders`` = real + composites + renders,
+   ``lookalikes`` = real + composites with look-alikes of the object's pixels under it; half of each training set
+   from the real frames, or, with ``_all``, every frame of each source as it comes). ``--detector-mix`` gives the
+   detector a mix of its own (e.g. composites beside keypoints learnt from the real frames alone).
 4. **Scoring.** Each mix's networks run on the test frames (``python -m helpers estimate --checkpoint ...
    --method pnp``: LM-O's dev frames have no depth) -> BOP19 CSV -> ADD-0.1d against LM-O's poses, beside
    PCK@10px and the detector's IoU on frames where the object is at least half visible.
@@ -54,9 +56,10 @@ MIN_FRAMES = 5
 #: frames are then a few % of the data); the others draw half of the training set from the real frames
 #: (``--dr-fraction 0.5``, each real frame repeated with fresh augmentation).
 MIXES = {"real": ("real",), "composites": ("real", "composites"), "renders": ("real", "composites", "renders"),
-         "composites_all": ("real", "composites"), "renders_all": ("real", "composites", "renders")}
+         "composites_all": ("real", "composites"), "renders_all": ("real", "composites", "renders"),
+         "lookalikes": ("real", "lookalikes")}
 #: the share of the training set drawn from the real frames in a mix of several sources (None: as they come)
-REAL_SHARE = {"composites": 0.5, "renders": 0.5}
+REAL_SHARE = {"composites": 0.5, "renders": 0.5, "lookalikes": 0.5}
 #: the shipped networks trained on every arrangement of the dev frames
 SHIPPED = DATA_SAMPLES / "checkpoints" / "lmo_obj8"
 #: the same mix trained on the training arrangements only: the networks scored on the test arrangement
@@ -165,6 +168,11 @@ def prepare(out, data=LMO, obj_id: int = OBJ_ID, marker_obj_id: int = MARKER_OBJ
     composite([str(scenes["train"]), "--backgrounds", "skimage", "--n", str(sizes["composites"]), "--seed",
                str(seed), "--out", str(out / "composites"), "--mesh", str(mesh_path), "--overwrite"])
     scenes["composites"] = out / "composites"
+    # the same composites with look-alikes (pieces of the object's pixels) under the object
+    composite([str(scenes["train"]), "--backgrounds", "skimage", "--n", str(sizes["composites"]), "--seed",
+               str(seed), "--out", str(out / "composites_lookalike"), "--mesh", str(mesh_path), "--lookalikes",
+               "--overwrite"])
+    scenes["lookalikes"] = out / "composites_lookalike"
     obj = twin.load_object(mesh_path, data / "keypoints_lmo.json", obj_id=obj_id)
     scenes["renders"] = twin.render_training_views(out / "renders", obj, sizes["render_videos"],
                                                    sizes["render_frames"], seed=seed, overwrite=True)
@@ -178,10 +186,11 @@ def prepare(out, data=LMO, obj_id: int = OBJ_ID, marker_obj_id: int = MARKER_OBJ
 
 
 def prepared_scenes(out) -> dict:
-    """The scene folders :func:`prepare` wrote under ``out``: {"train", "tune", "test", "composites", "all" (every
-    labelled arrangement): folder, "renders": [folders]}."""
+    """The scene folders :func:`prepare` wrote under ``out``: {"train", "tune", "test", "composites", "lookalikes"
+    (composites with look-alikes), "all" (every labelled arrangement): folder, "renders": [folders]}."""
     out = Path(out)
     scenes = {k: out / k for k in ("train", "tune", "test", "composites")}
+    scenes["lookalikes"] = out / "composites_lookalike"
     scenes["all"] = out / "labels"
     scenes["renders"] = sorted(p for p in (out / "renders").glob("render_*") if p.is_dir())
     return scenes
@@ -213,6 +222,7 @@ def _source_args(scenes: dict, mix: str) -> list[str]:
     """The training CLI's ``--composites`` (and the real share) of the other sources of ``MIXES[mix]``."""
     sources = MIXES[mix]
     extra = ([scenes["composites"]] if "composites" in sources else []) + \
+        ([scenes["lookalikes"]] if "lookalikes" in sources else []) + \
         (list(scenes["renders"]) if "renders" in sources else [])
     if not extra:
         return []
@@ -282,7 +292,9 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     true box: the keypoints alone), ``median_px_all`` / ``pck10_all`` (every predicted keypoint, hidden ones
     included, at the detector's box), with the counts. ``keypoints_file``: the 3D keypoints the network predicts
     (default: those its checkpoint records, else LM-O's semantic ones); ``pnp_args``: more flags of
-    ``estimate`` (e.g. ``("--min-conf", "0.2", "--ransac-px", "8")``).
+    ``estimate`` (e.g. ``("--min-conf", "0.2", "--ransac-px", "8")``). A checkpoint that predicts other keypoints
+    than the scene's labels (e.g. surface keypoints) is scored against the scene relabelled with its own, from each
+    frame's pose (:func:`~helpers.labeling.relabel_keypoints`, beside ``out_csv``).
     """
     from .networks.checkpoint import load_models
     from .networks.data import read_labelled_frames
@@ -292,6 +304,12 @@ def evaluate(checkpoint, scene, out_csv, data=LMO, obj_id: int = OBJ_ID, min_vis
     from .pose.metrics import read_bop_results
 
     data, out_csv = Path(data), Path(out_csv)
+    own = pipeline.checkpoint_keypoints(checkpoint, keypoints_file)
+    labels = next(iter(io.read_scene_kpts(Path(scene) / "scene_kpts.json").values()))[0]["keypoints"]
+    if own is not None and len(own.points) != len(labels):
+        mesh = io.read_mesh(data / "models" / f"obj_{obj_id:06d}.ply")
+        scene = labeling.relabel_keypoints(scene, out_csv.parent / f"{Path(scene).name}_{len(own.points)}_keypoints",
+                                           own, mesh, overwrite=True)
     kp_path = keypoints_file or (None if pipeline.checkpoint_keypoints(checkpoint) else data / "keypoints_lmo.json")
     rc = pipeline.estimate([str(scene), "--checkpoint", str(checkpoint), "--method", "pnp", "--obj-id", str(obj_id),
                             *(["--keypoints", str(kp_path)] if kp_path else []), "--out", str(out_csv), "--overwrite",

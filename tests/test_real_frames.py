@@ -141,7 +141,9 @@ def test_real_walkthrough_runs_and_the_shipped_held_out_networks_keep_their_floo
     scores; the networks shipped in lmo_obj8_heldout (trained on the training arrangements only) scored on the
     test arrangement, which neither training nor tuning saw."""
     _needs_lmo()
-    if not (HELD_OUT_NETWORKS / "hourglass.pt").is_file():
+    from helpers.networks.checkpoint import keypoint_network_file
+
+    if not keypoint_network_file(HELD_OUT_NETWORKS).is_file():
         pytest.skip(f"shipped networks {HELD_OUT_NETWORKS} absent")
     assert real_frames.main(["--out", str(tmp_path), "--mixes", "renders", "--score", str(HELD_OUT_NETWORKS)]) == 0
     scores = json.loads((tmp_path / "scores_renders_1_scored.json").read_text())
@@ -159,10 +161,11 @@ def test_real_walkthrough_runs_and_the_shipped_held_out_networks_keep_their_floo
     assert shipped["iou50"] >= FLOOR["iou50"]
 
 
-#: the shipped held-out networks' figures on the test arrangement (measured ADD-0.1d 4/16 frames, PCK@10px 34/70
-#: keypoints, IoU >= 0.5 9/16 frames; docs/results.md), one frame or three keypoints lower for PnP-RANSAC's and the
-#: CPU's run-to-run differences; a regression below them fails
-FLOOR = {"add": 3 / 16, "pck10": 31 / 70, "iou50": 8 / 16}
+#: the shipped held-out networks' figures on the test arrangement (the pretrained detector and EfficientNet-Lite0 on
+#: 32 surface keypoints; measured ADD-0.1d 8/16 frames, PCK@10px 111/194 visible keypoints, IoU >= 0.5 14/16 frames;
+#: docs/results.md), one frame or three keypoints lower for PnP-RANSAC's and the CPU's run-to-run differences; a
+#: regression below them fails
+FLOOR = {"add": 7 / 16, "pck10": 108 / 194, "iou50": 13 / 16}
 
 
 def test_arrangement_starts_by_hand():
@@ -208,3 +211,31 @@ def test_real_final_best_trains_the_mix_chosen_on_the_tuning_arrangement(tmp_pat
     assert f"chosen on the tuning arrangement: {best}" in out
     assert all((tmp_path / "networks" / f"final_{best}" / f"{k}.pt").is_file() for k in ("detector", "hourglass"))
     assert sorted(p.stat().st_mtime for p in real_frames.SHIPPED.glob("*.pt")) == shipped
+
+
+def test_each_network_trains_on_its_own_mix(tmp_path, capsys):
+    """Quick mode: the pretrained detector on the click labels' boxes of the real frames and the composites (half
+    each), beside EfficientNet-Lite0 on 12 surface keypoints of the real frames only; the checkpoints record it."""
+    import importlib
+
+    from helpers.networks import pretrained
+    from helpers.networks.checkpoint import load_checkpoint
+
+    _needs_lmo()
+    if importlib.util.find_spec(pretrained.IMAGENET_MODULE) is None:
+        pytest.skip(f"the optional wheel {pretrained.IMAGENET_WHEEL} is not installed")
+    with pytest.raises(ValueError, match="--surface-keypoints relabels the real frames only: use --mixes real"):
+        real_frames.main(["--out", str(tmp_path), "--mixes", "composites", "--surface-keypoints", "12"])
+    assert real_frames.main(["--out", str(tmp_path), "--mixes", "real", "--detector-net", "efficientnet_detector",
+                             "--keypoint-net", "efficientnet", "--surface-keypoints", "12",
+                             "--detector-mix", "composites"]) == 0
+    out = capsys.readouterr().out
+    n_real = len(read_labelled_frames([tmp_path / "train"], obj_id=real_frames.OBJ_ID))
+    n_comp = real_frames.QUICK_SIZES["composites"]
+    assert f"training on {2 * n_comp} frames ({n_real} real, {n_comp} composites available)" in out  # the detector
+    assert f"training on {n_real} frames ({n_real} real, 0 composites available)" in out  # the keypoint network
+    ck = tmp_path / "networks" / "real"
+    det, _ = load_checkpoint(ck / "efficientnet_detector.pt", kind="efficientnet_detector")
+    net, meta = load_checkpoint(ck / "efficientnet.pt", kind="efficientnet")
+    assert det.config.obj_id == real_frames.OBJ_ID and net.config.n_keypoints == 12 and len(meta["keypoints_mm"]) == 12
+    assert not (ck / "detector.pt").exists() and not (ck / "hourglass.pt").exists()

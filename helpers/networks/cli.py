@@ -226,7 +226,9 @@ def main_predict(argv: list[str] | None = None) -> int:
     as a predictions file (scene_kpts.json format with confidences)."""
     ap = argparse.ArgumentParser(prog="python -m helpers predict", description=main_predict.__doc__)
     ap.add_argument("scene", type=Path, help="scene folder with rgb/")
-    ap.add_argument("--checkpoint", type=Path, required=True, help="folder with detector.pt and hourglass.pt")
+    ap.add_argument("--checkpoint", type=Path, required=True,
+                    help="folder with a detector and a keypoint network (detector.pt and hourglass.pt, or their "
+                    "pretrained kinds)")
     ap.add_argument("--out", type=Path, required=True, help="output .json file, or a folder for scene_kpts.json")
     ap.add_argument("--min-confidence", type=float, default=0.3)
     ap.add_argument("--device")

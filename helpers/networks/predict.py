@@ -75,7 +75,8 @@ def predict_scene(scene_dir, checkpoint_dir_or_file, device=None, frame_ids=None
     """Run detector + hourglass (:func:`predict_frame`) on every frame of a scene folder (its rgb/ images).
 
     Returns {frame_id: {"bbox": [x, y, w, h], "score": float, "keypoints": (K, 3) u, v, confidence, "obj_id"}}.
-    ``checkpoint_dir_or_file``: a folder with detector.pt and hourglass.pt, or one of those files.
+    ``checkpoint_dir_or_file``: a folder with a detector and a keypoint network (e.g. detector.pt and
+    hourglass.pt), or one of those files.
     """
     scene = Path(scene_dir)
     ids = scene_frame_ids(scene) if frame_ids is None else [int(f) for f in frame_ids]
