@@ -62,6 +62,9 @@ def cmd_train(a) -> None:
             "--batch-size", "16", "--threads", "1", "--out", str(out), "--overwrite"]
     argv += ["--no-pretrained"] if a.no_pretrained else []
     argv += ["--in-size", str(a.in_size)] if a.in_size else []
+    if a.composites:  # half of the training set from composites of the same keypoints (python -m helpers composite)
+        n = len(io.read_scene_kpts(a.work / a.composites / "scene_kpts.json"))
+        argv += ["--composites", str(a.work / a.composites), "--dr-fraction", "0.5", "--n-total", str(2 * n)]
     t0 = time.perf_counter()
     steps = a.steps
     if steps:
@@ -71,7 +74,8 @@ def cmd_train(a) -> None:
         last = list(csv.DictReader((out / f"{a.net}_curves.csv").open()))[-1]
         steps, wall = int(last["step"]), float(last["time_s"])
     score(out, scenes, kp_file, {"net": a.net, "surface": a.surface, "steps": steps, "pretrained":
-                                 not a.no_pretrained, "in_size": a.in_size or 128, "train_s": round(wall)})
+                                 not a.no_pretrained, "in_size": a.in_size or 128, "train_s": round(wall),
+                                 "composites": a.composites})
 
 
 def cmd_detector(a) -> None:
@@ -180,6 +184,7 @@ def cmd_table(a) -> None:
         s, t, u = r["setting"], r["test"], r["tune"]
         kp = f"surface {s['surface']}" if s["surface"] else "semantic 11"
         net = s["net"] + ("" if s["net"] == "hourglass" or s["pretrained"] else " (random init)")
+        net += f" + {s['composites']}" if s.get("composites") else ""
         tuning = f"{100 * u['add']:.1f} / {100 * u['pck10_all']:.1f} / {u['median_px_all']:.1f}"
         print(f"| {name}{' (chosen)' if name == best else ''} | {net} | {kp} | {s['steps']} | {s['train_s']} | "
               f"{tuning} | {100 * t['add']:.1f} | {100 * t['pck10_all']:.1f} | {t['median_px_all']:.1f} | "
@@ -212,6 +217,8 @@ def main(argv=None) -> int:
     t.add_argument("--steps", type=int, default=1000, help="0: score the networks already in the folder")
     t.add_argument("--no-pretrained", action="store_true")
     t.add_argument("--in-size", type=int)
+    t.add_argument("--composites", help="a folder of --work with composites of the same keypoints (e.g. "
+                   "composites_surface32): half of the training set")
     n = sub.add_parser("noise")
     n.add_argument("--surface", type=int)
     n.add_argument("--seeds", type=int, default=3)
