@@ -8,9 +8,10 @@
 
 Works on the folder of ``python -m helpers real --mixes none`` (``--work``, default results/real_frames: labels
 from simulated clicks, roles of the arrangements). ``train`` trains one keypoint network on the real training
-frames (batch 16, the best checkpoint by PCK@5px on the tuning arrangement), beside the shipped held-out
-detector (``data_samples/checkpoints/lmo_obj8_heldout``, trained on the same frames), and scores it with
-``helpers.real_frames.evaluate`` (predict + PnP -> ADD-0.1d) on the tuning and the test arrangement; the
+frames (batch 16, the best checkpoint by PCK@5px on the tuning arrangement), beside a detector variant's
+(``--detector-from``, default det_shipped: the paper's CenterNet that ``lmo_obj8_heldout`` shipped before,
+trained on the same frames; ``detector det_shipped --net detector --steps 3000`` trains one as it was), and
+scores it with ``helpers.real_frames.evaluate`` (predict + PnP -> ADD-0.1d) on the tuning and the test arrangement; the
 figures go to ``<work>/study/NAME/scores.json``. Nothing is chosen on the test arrangement: ``table`` marks
 the best variant by its tuning scores. ``noise`` gives ADD-0.1d of PnP-RANSAC fed the exact keypoints plus
 Gaussian noise of 1-7 px: what precision a keypoint set needs. ``pnp`` chooses PnP's ``--min-conf`` (keypoints
@@ -36,6 +37,7 @@ import numpy as np
 
 from helpers import pipeline, real_frames
 from helpers.core import io
+from helpers.networks.checkpoint import detector_network_file
 from helpers.networks.cli import main as train
 
 WORK = Path("results/real_frames")
@@ -56,7 +58,10 @@ def cmd_train(a) -> None:
     scenes, kp_file = scenes_of(a.work, a.surface)
     out = a.work / "study" / a.name
     out.mkdir(parents=True, exist_ok=True)
-    shutil.copy2(real_frames.SHIPPED_HELD_OUT / "detector.pt", out / "detector.pt")
+    # the detector beside it: a detector variant's (default det_shipped, the paper's CenterNet that
+    # lmo_obj8_heldout shipped before, so that every keypoint variant is scored beside the same boxes)
+    det = detector_network_file(a.work / "study" / a.detector_from)
+    shutil.copy2(det, out / det.name)
     argv = ["--kind", a.net, "--train", str(scenes["train"]), "--val", str(scenes["tune"]), "--obj-id",
             str(real_frames.OBJ_ID), "--keypoints", str(kp_file), "--steps", str(a.steps), "--val-every", "250",
             "--batch-size", "16", "--threads", "1", "--out", str(out), "--overwrite"]
@@ -217,6 +222,7 @@ def main(argv=None) -> int:
     t.add_argument("--steps", type=int, default=1000, help="0: score the networks already in the folder")
     t.add_argument("--no-pretrained", action="store_true")
     t.add_argument("--in-size", type=int)
+    t.add_argument("--detector-from", default="det_shipped", help="the detector variant to score beside")
     t.add_argument("--composites", help="a folder of --work with composites of the same keypoints (e.g. "
                    "composites_surface32): half of the training set")
     n = sub.add_parser("noise")
