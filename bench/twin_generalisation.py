@@ -14,6 +14,9 @@ and Horn + ICP + the colour turn estimate the poses (``python -m helpers estimat
 * ADD-0.1d of PnP (RGB only) and of HORN+ICP+COL;
 * the largest turn about the tool's long axis (deg) and the frames turned more than 20 deg.
 
+Beside them, the tuning videos of the samples (``val_bg1``, ``val_bg2``: what a choice between networks is made
+on): the detector's IoU >= 0.8 and >= 0.5 rates and PCK@5px.
+
 Writes ``<out>/twin_generalisation.json`` and a markdown table. Nothing is chosen here: these videos only report.
 Not part of ``run_all.py`` (about 10 minutes on 2 cores).
 """
@@ -29,10 +32,11 @@ import numpy as np
 
 from helpers import pipeline
 from helpers.core import io
-from helpers.core.config import DATA_SAMPLES, RESULTS
+from helpers.core.config import DATA_SAMPLES, GENERATED, RESULTS
 from helpers.demo import long_axis_turn_deg
 from helpers.networks.cli import main_predict
 from helpers.networks.evaluation import evaluate_scene
+from helpers.networks.inference import predict_scene_refined
 from helpers.pose import add_scores, metrics
 from helpers.pose.color_turn import long_axis
 from helpers.twin.cli import main as render
@@ -101,6 +105,9 @@ def table(results: dict) -> str:
     lines.append(f"| **pooled** ({p['n_videos']} videos) | | {100 * p['iou50']:.1f} % | {100 * p['pck5']:.1f} % | "
                  f"{100 * p['add_pnp']:.1f} % | {100 * p['add_horn_icp_color']:.1f} % | "
                  f"{p['max_turn_horn_icp_color']:.1f} |")
+    for name, r in results.get("tuning", {}).items():
+        lines.append(f"\nTuning {name} ({GENERATED.name} samples): IoU >= 0.8 on {100 * r['iou80']:.0f} % of frames, "
+                     f">= 0.5 on {100 * r['iou50']:.0f} %, PCK@5px {100 * r['pck5']:.1f} %.")
     lines.append(f"\nVideos with HORN+ICP+COL ADD-0.1d >= 98 %: {p['n_horn_98']} of {p['n_videos']}; with IoU >= 0.5 "
                  f"on >= 95 % of frames: {p['n_iou_95']} of {p['n_videos']}.")
     return "\n".join(lines)
@@ -124,6 +131,13 @@ def main(argv=None) -> int:
     diameter, axis = add_scores.model_diameter(points), long_axis(points)
     results = {"checkpoints": str(a.checkpoints), "frames": a.frames, "photos": [p.name for p in photos], "videos": {}}
     only = set(a.only.split(",")) if a.only else None
+    results["tuning"] = {}
+    for name in ("val_bg1", "val_bg2"):
+        if (GENERATED / name / "scene_kpts.json").is_file() and not only:
+            r = evaluate_scene(GENERATED / name, predict_scene_refined(GENERATED / name, a.checkpoints))
+            results["tuning"][name] = {"iou80": r["iou80"], "iou50": float(np.mean(r["iou"] >= 0.5)),
+                                       "pck5": r["pck5"]}
+            print(f"tuning {name}: IoU>=0.8 {100 * r['iou80']:.0f} %, PCK@5 {100 * r['pck5']:.1f} %", flush=True)
     t0 = time.perf_counter()
     for name, setting, seed, on_photos in videos():
         if only and name not in only:

@@ -197,13 +197,14 @@ def prepared_scenes(out) -> dict:
 
 
 def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = OBJ_ID, seed: int = 0,
-                            overwrite: bool = True) -> tuple[dict, Path]:
+                            overwrite: bool = True, quick: bool = QUICK) -> tuple[dict, Path]:
     """The labelled scenes of :func:`prepare` relabelled with ``n`` surface keypoints of the mesh (farthest-point
     samples, :func:`~helpers.twin.surface_keypoints`) instead of LM-O's semantic ones.
 
-    Writes ``out/keypoints_surface<n>.json`` (mm) and ``out/surface<n>/{train,tune,test,all}``; returns (the
-    scenes dict with those four replaced, the keypoints file). Composites and renders keep their own keypoints,
-    so only the ``real`` mix trains on these.
+    Writes ``out/keypoints_surface<n>.json`` (mm), ``out/surface<n>/{train,tune,test,all}`` and composites of the
+    relabelled training frames, ``out/surface<n>/composites`` (as :func:`prepare` makes them); returns (the scenes
+    dict with those five replaced, the keypoints file). Renders and look-alike composites keep their own
+    keypoints, so only the ``real`` and ``composites`` mixes train on these.
     """
     from . import twin
 
@@ -215,6 +216,14 @@ def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = O
     new = dict(scenes)
     for role in ("train", "tune", "test", "all"):
         new[role] = labeling.relabel_keypoints(scenes[role], out / f"surface{n}" / role, kp, mesh, overwrite=overwrite)
+    comps = out / f"surface{n}" / "composites"
+    if overwrite or not (comps / "scene_kpts.json").is_file():
+        from .compositing.cli import main as composite
+
+        size = (QUICK_SIZES if quick else DATA_SIZES)["composites"]
+        composite([str(new["train"]), "--backgrounds", "skimage", "--n", str(size), "--seed", str(seed), "--out",
+                   str(comps), "--mesh", str(Path(data) / "models" / f"obj_{obj_id:06d}.ply"), "--overwrite"])
+    new["composites"] = comps
     return new, kp_file
 
 
@@ -428,8 +437,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"roles: train {plan['roles']['train']}, tune {plan['roles']['tune']}, test {plan['roles']['test']}")
     kp_file, own_scenes = None, None
     if a.surface_keypoints:
-        if any(m != "real" for m in mixes + ([a.final] if a.final not in (None, "best") else [])):
-            raise ValueError("--surface-keypoints relabels the real frames only: use --mixes real")
+        if any(m not in ("real", "composites") for m in mixes + ([a.final] if a.final not in (None, "best") else [])):
+            raise ValueError("--surface-keypoints relabels the real frames and their composites only: use --mixes "
+                             "real or composites")
         own_scenes = scenes  # the click labels: the detector learns their boxes, from any mix
         scenes, kp_file = surface_keypoint_scenes(a.out, scenes, a.surface_keypoints, a.data)
     train_kw = {"keypoint_net": a.keypoint_net, "keypoints_file": kp_file, "detector_net": a.detector_net,

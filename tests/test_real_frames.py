@@ -224,8 +224,8 @@ def test_each_network_trains_on_its_own_mix(tmp_path, capsys):
     _needs_lmo()
     if importlib.util.find_spec(pretrained.IMAGENET_MODULE) is None:
         pytest.skip(f"the optional wheel {pretrained.IMAGENET_WHEEL} is not installed")
-    with pytest.raises(ValueError, match="--surface-keypoints relabels the real frames only: use --mixes real"):
-        real_frames.main(["--out", str(tmp_path), "--mixes", "composites", "--surface-keypoints", "12"])
+    with pytest.raises(ValueError, match="--surface-keypoints relabels the real frames and their composites only"):
+        real_frames.main(["--out", str(tmp_path), "--mixes", "renders", "--surface-keypoints", "12"])
     assert real_frames.main(["--out", str(tmp_path), "--mixes", "real", "--detector-net", "efficientnet_detector",
                              "--keypoint-net", "efficientnet", "--surface-keypoints", "12",
                              "--detector-mix", "composites"]) == 0
