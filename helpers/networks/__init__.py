@@ -10,12 +10,12 @@ Beyond the paper, each importing the paper's modules: ``augment`` (the augmented
 ``detect_zoomed``), ``subpixel`` (sub-pixel heatmap peaks, ``decode_heatmaps_subpixel``), ``inference`` (the
 prediction the pipeline runs: second pass, sub-pixel peaks, Conv+BN folded; ``predict_frame_refined``,
 ``predict_scene_refined``), ``validated_training`` (the loop the command line runs: validation that keeps the best
-weights, curves, DDP; ``train_model_validated``), ``pretrained`` (a keypoint network on ImageNet-pretrained
-EfficientNet-Lite0, kind "efficientnet"; its weights come from an optional wheel), ``evaluation`` (validation scores
-and training curves, PCK and box IoU of predictions), ``distributed`` (DDP under ``torchrun``), ``network_tools``
-(Conv+BN folding, FLOPs, a layer table) and ``toy`` (a tiny labelled scene for tests). The command lines
-``python -m helpers train`` and ``predict`` live in ``helpers.networks.cli`` (not imported here, so
-``python -m helpers.networks.cli`` runs cleanly).
+weights, curves, DDP; ``train_model_validated``), ``pretrained`` (a keypoint network and a detector on
+ImageNet-pretrained EfficientNet-Lite0, kinds "efficientnet" and "efficientnet_detector"; its weights come from an
+optional wheel), ``evaluation`` (validation scores and training curves, PCK and box IoU of predictions),
+``distributed`` (DDP under ``torchrun``), ``network_tools`` (Conv+BN folding, FLOPs, a layer table) and ``toy`` (a
+tiny labelled scene for tests). The command lines ``python -m helpers train`` and ``predict`` live in
+``helpers.networks.cli`` (not imported here, so ``python -m helpers.networks.cli`` runs cleanly).
 
 Imports ``helpers.core`` and this folder only, so ``core/`` plus this folder can be copied into a lab project.
 """
@@ -31,10 +31,12 @@ from .augment import (  # noqa: F401
 )
 from .checkpoint import (  # noqa: F401
     CHECKPOINT_FORMAT,
+    DETECTOR_KINDS,
     KEYPOINT_KINDS,
     KINDS,
     MODELS,
     build_model,
+    detector_network_file,
     keypoint_network_file,
     load_checkpoint,
     load_models,
@@ -92,6 +94,8 @@ from .predict import (  # noqa: F401
     write_predictions,
 )
 from .pretrained import (  # noqa: F401
+    EfficientNetCenterNet,
+    EfficientNetDetectorConfig,
     EfficientNetKeypointConfig,
     EfficientNetKeypoints,
     EfficientNetLite0,
