@@ -60,7 +60,7 @@ checkpoints: $(STAMP)
 # tuning arrangement (docs/results.md) trained on the training arrangements (lmo_obj8_heldout, scored on the
 # held-out one), then on every arrangement (lmo_obj8). `python -m helpers real` alone runs the study of mixes.
 real-checkpoints: $(STAMP)
-	$(BIN)/python -m helpers real --out results/real_frames --mixes real --final real --ship --overwrite \
+	$(BIN)/python -m helpers real --out results/real_frames --mixes composites --final composites --ship --overwrite \
 		--detector-net efficientnet_detector --detector-mix composites --keypoint-net efficientnet \
 		--surface-keypoints 32 --steps 1000
 
