@@ -1,6 +1,7 @@
 """The twin's networks on videos nobody trained or tuned on: held-out photos, and a look-alike setting.
 
     python bench/twin_generalisation.py [--checkpoints data_samples/checkpoints] [--frames 20] [--out DIR]
+    python bench/twin_generalisation.py --set tuning ...     # the videos that choices are made on
 
 Renders 22 videos of the committed tool (``--frames`` each, with depth): each capture setting (flat, side,
 standing, bg1, bg2) x 4 seeds on photos that no training or tuning data shows (the table and the surroundings
@@ -13,6 +14,10 @@ and Horn + ICP + the colour turn estimate the poses (``python -m helpers estimat
 * keypoints: PCK@5px over the labelled visible keypoints;
 * ADD-0.1d of PnP (RGB only) and of HORN+ICP+COL;
 * the largest turn about the tool's long axis (deg) and the frames turned more than 20 deg.
+
+``--set tuning``: 8 other videos for choosing between networks, on photos and look-alike textures that neither
+training nor the test videos use (:data:`TUNING_PHOTOS`; ``tune_lookalike``: checks and rings in the tool's
+palette): flat, side and standing x 2 seeds, and 2 videos of ``tune_lookalike``.
 
 Beside them, the tuning videos of the samples (``val_bg1``, ``val_bg2``: what a choice between networks is made
 on): the detector's IoU >= 0.8 and >= 0.5 rates and PCK@5px.
@@ -44,26 +49,36 @@ from helpers.twin.cli import main as render
 SETTINGS = ("flat", "side", "standing", "bg1", "bg2")
 SEEDS = (9301, 9302, 9303, 9304)
 LOOKALIKE_SEEDS = (9401, 9402)
+TUNING_SETTINGS, TUNING_SEEDS, TUNING_LOOKALIKE_SEEDS = ("flat", "side", "standing"), (9501, 9502), (9511, 9512)
 MODELS = DATA_SAMPLES / "models"
 
 
-def photo_files() -> list[Path]:
-    """Photos that installed packages ship and that no training, tuning or sample video uses."""
+def photo_files(tuning: bool = False) -> list[Path]:
+    """Photos that installed packages ship and that no training or sample video uses: the test videos' or, with
+    ``tuning``, the tuning videos' (the two sets share none)."""
     import matplotlib
     import skimage.data
     import sklearn
 
-    found = [Path(sklearn.__file__).parent / "datasets" / "images" / n for n in ("china.jpg", "flower.jpg")]
-    found += [Path(matplotlib.__file__).parent / "mpl-data" / "sample_data" / "grace_hopper.jpg"]
-    found += [Path(skimage.data.__file__).parent / n for n in ("motorcycle_left.png", "color.png")]
+    mpl, ski = Path(matplotlib.__file__).parent / "mpl-data" / "sample_data", Path(skimage.data.__file__).parent
+    if tuning:
+        found = [mpl / "Minduka_Present_Blue_Pack.png"] + [ski / n for n in ("cell.png", "microaneurysms.png",
+                                                                             "page.png")]
+    else:
+        found = [Path(sklearn.__file__).parent / "datasets" / "images" / n for n in ("china.jpg", "flower.jpg")]
+        found += [mpl / "grace_hopper.jpg"] + [ski / n for n in ("motorcycle_left.png", "color.png")]
     return [p for p in found if p.is_file()]
 
 
 PHOTOS = "sklearn china, flower; matplotlib grace_hopper; skimage motorcycle_left, color"
+TUNING_PHOTOS = "matplotlib Minduka_Present_Blue_Pack; skimage cell, microaneurysms, page"
 
 
-def videos() -> list[tuple[str, str, int, bool]]:
-    """(name, setting, seed, on the held-out photos) of every video."""
+def videos(tuning: bool = False) -> list[tuple[str, str, int, bool]]:
+    """(name, setting, seed, on the photos) of every test video or, with ``tuning``, every tuning video."""
+    if tuning:
+        rows = [(f"tune_photos_{s}_{seed}", s, seed, True) for s in TUNING_SETTINGS for seed in TUNING_SEEDS]
+        return rows + [(f"tune_lookalike_{seed}", "tune_lookalike", seed, False) for seed in TUNING_LOOKALIKE_SEEDS]
     rows = [(f"photos_{s}_{seed}", s, seed, True) for s in SETTINGS for seed in SEEDS]
     return rows + [(f"lookalike_{seed}", "test_lookalike", seed, False) for seed in LOOKALIKE_SEEDS]
 
@@ -119,11 +134,14 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--out", type=Path, default=RESULTS / "twin_generalisation")
     ap.add_argument("--only", help="comma-separated video names (default: all)")
+    ap.add_argument("--set", choices=["test", "tuning"], default="test", help="the videos: reported, or chosen on")
     a = ap.parse_args(argv)
-    photos = photo_files()
+    tuning = a.set == "tuning"
+    photos = photo_files(tuning)
     if len(photos) < 2:
-        raise FileNotFoundError(f"fewer than 2 held-out photos found among the packages' ({PHOTOS})")
-    folder = a.out / "photos"
+        raise FileNotFoundError(f"fewer than 2 held-out photos found among the packages' "
+                                f"({TUNING_PHOTOS if tuning else PHOTOS})")
+    folder = a.out / ("tuning_photos" if tuning else "photos")
     folder.mkdir(parents=True, exist_ok=True)
     for p in photos:
         shutil.copy2(p, folder / p.name)
@@ -139,7 +157,7 @@ def main(argv=None) -> int:
                                        "pck5": r["pck5"]}
             print(f"tuning {name}: IoU>=0.8 {100 * r['iou80']:.0f} %, PCK@5 {100 * r['pck5']:.1f} %", flush=True)
     t0 = time.perf_counter()
-    for name, setting, seed, on_photos in videos():
+    for name, setting, seed, on_photos in videos(tuning):
         if only and name not in only:
             continue
         scene, work = a.out / "videos" / name, a.out / "scores" / name
@@ -166,9 +184,10 @@ def main(argv=None) -> int:
         "n_horn_98": sum(r["add_horn_icp_color"] >= 0.98 for r in rows),
         "n_iou_95": sum(r["iou50"] >= 0.95 for r in rows),
     }
-    io.write_json(a.out / "twin_generalisation.json", results, overwrite=True)
+    stem = "twin_generalisation_tuning" if tuning else "twin_generalisation"
+    io.write_json(a.out / f"{stem}.json", results, overwrite=True)
     text = table(results)
-    (a.out / "twin_generalisation.md").write_text(text + "\n")
+    (a.out / f"{stem}.md").write_text(text + "\n")
     print(text)
     return 0
 

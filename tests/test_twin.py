@@ -354,8 +354,9 @@ def test_the_lookalike_setting_dresses_the_table_in_the_object_s_palette():
     assert palette.shape == (3, 3)
     # the tool's yellow and its dark grey (linear RGB) are among them
     assert any(c[0] > 0.5 and c[2] < 0.2 for c in palette) and any(c.max() < 0.2 for c in palette)
-    st = twin.SETTINGS["test_lookalike"]
-    assert {st.table, st.surround} == set(twin.LOOKALIKE_TEXTURES)
+    st, tune = twin.SETTINGS["test_lookalike"], twin.SETTINGS["tune_lookalike"]
+    assert {st.table, st.surround} | {tune.table, tune.surround} == set(twin.LOOKALIKE_TEXTURES)
+    assert {st.table, st.surround}.isdisjoint({tune.table, tune.surround})  # tuning and test share no texture
     assert set(twin.LOOKALIKE_TEXTURES).isdisjoint(texture_names())  # never a training texture
     assert replace(st, name="flat", table="wood", surround="coffee") == twin.SETTINGS["flat"]
     for name in twin.LOOKALIKE_TEXTURES:

@@ -383,10 +383,10 @@ def held_out_texture(name: str) -> np.ndarray:
     return np.ascontiguousarray(np.clip(rgb, 0, 1).astype(np.float32))
 
 
-#: Look-alike textures: patterns in the object's own palette (:func:`object_palette`), for a test setting whose
-#: table and surroundings share the object's colours, on which a detector that learnt colours fires. Used for
-#: nothing else: never a training texture (not in :func:`texture_names`).
-LOOKALIKE_TEXTURES = ("lookalike_stripes", "lookalike_cells")
+#: Look-alike textures: patterns in the object's own palette (:func:`object_palette`), for settings whose table and
+#: surroundings share the object's colours, on which a detector that learnt colours fires. Never a training texture
+#: (not in :func:`texture_names`); stripes and cells dress the test setting, checks and rings the tuning one.
+LOOKALIKE_TEXTURES = ("lookalike_stripes", "lookalike_cells", "lookalike_checks", "lookalike_rings")
 
 
 def object_palette(obj: TwinObject, n: int = 3) -> np.ndarray:
@@ -404,7 +404,8 @@ def object_palette(obj: TwinObject, n: int = 3) -> np.ndarray:
 def lookalike_texture(name: str, palette: np.ndarray, size: int = 512) -> np.ndarray:
     """A look-alike texture (:data:`LOOKALIKE_TEXTURES`) in ``palette`` (n, 3) linear RGB: linear RGB float32 (size,
     size, 3) in [0, 1], the same for a name and palette on every run. "lookalike_stripes": diagonal bands of the
-    palette's colours, as hazard tape; "lookalike_cells": irregular patches, each one of its colours."""
+    palette's colours, as hazard tape; "lookalike_cells": irregular patches, each one of its colours;
+    "lookalike_checks": a turned checkerboard of random cell sizes; "lookalike_rings": concentric bands."""
     if name not in LOOKALIKE_TEXTURES:
         raise ValueError(f"unknown look-alike texture {name!r}; known: {list(LOOKALIKE_TEXTURES)}")
     palette = np.asarray(palette, np.float32).reshape(-1, 3)
@@ -415,6 +416,14 @@ def lookalike_texture(name: str, palette: np.ndarray, size: int = 512) -> np.nda
         edges = np.cumsum(widths)
         band = np.searchsorted(edges, ((x + y) / 2 * 4) % edges[-1])
         colour = band % len(palette)
+    elif name == "lookalike_checks":  # a checkerboard turned by a random angle, its squares in turn
+        a, n = rng.uniform(0, np.pi / 2), int(rng.integers(5, 12))
+        u, v = np.cos(a) * x + np.sin(a) * y, -np.sin(a) * x + np.cos(a) * y
+        colour = (np.floor(u * n).astype(int) + 2 * np.floor(v * n).astype(int)) % len(palette)
+    elif name == "lookalike_rings":  # rings of random widths about a point off the centre
+        widths = rng.uniform(0.02, 0.07, 64)
+        r = np.hypot(x - rng.uniform(0.2, 0.8), y - rng.uniform(0.2, 0.8))
+        colour = np.searchsorted(np.cumsum(widths), r) % len(palette)
     else:  # cells: the nearest of jittered seeds (as the held-out "cells"), each a colour of the palette
         n = int(rng.integers(6, 10))
         small = rng.integers(0, len(palette), (n, n))

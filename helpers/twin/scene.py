@@ -123,6 +123,9 @@ SETTINGS.update({f"test_{base}": replace(SETTINGS[base], name=f"test_{base}", ta
 #: (:data:`.objects.LOOKALIKE_TEXTURES`), where a detector that learnt the object's palette, not its shape, fails.
 SETTINGS["test_lookalike"] = replace(SETTINGS["flat"], name="test_lookalike", table="lookalike_stripes",
                                      surround="lookalike_cells")
+#: ... and its tuning twin: the side capture in other look-alike patterns, for choices between networks
+SETTINGS["tune_lookalike"] = replace(SETTINGS["side"], name="tune_lookalike", table="lookalike_checks",
+                                     surround="lookalike_rings")
 
 
 def positive_int(value, name: str) -> int:
