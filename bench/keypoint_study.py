@@ -61,6 +61,10 @@ def cmd_train(a) -> None:
     # the detector beside it: a detector variant's (default det_shipped, the paper's CenterNet that
     # lmo_obj8_heldout shipped before, so that every keypoint variant is scored beside the same boxes)
     det = detector_network_file(a.work / "study" / a.detector_from)
+    if not det.is_file():
+        raise FileNotFoundError(f"{det} does not exist: train that detector variant first (python "
+                                f"bench/keypoint_study.py detector {a.detector_from} --net detector --steps 3000) or "
+                                "name another with --detector-from")
     shutil.copy2(det, out / det.name)
     argv = ["--kind", a.net, "--train", str(scenes["train"]), "--val", str(scenes["tune"]), "--obj-id",
             str(real_frames.OBJ_ID), "--keypoints", str(kp_file), "--steps", str(a.steps), "--val-every", "250",
