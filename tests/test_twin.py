@@ -331,7 +331,7 @@ def test_test_videos_are_held_out():
 
     folder = Path(skimage.data.__file__).parent
     photos = [cv2.imread(str(folder / n), cv2.IMREAD_GRAYSCALE) for n in SKIMAGE_PHOTOS if (folder / n).is_file()]
-    photos += [twin.load_texture(t).mean(-1) for t in used_elsewhere]
+    photos += [twin.scene_texture(t, None).mean(-1) for t in used_elsewhere]
 
     def unit(img):
         g = cv2.resize(np.asarray(img, np.float32), (128, 128), interpolation=cv2.INTER_AREA).ravel()
