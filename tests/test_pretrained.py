@@ -61,6 +61,10 @@ def test_the_keypoint_network_gives_hourglass_shaped_heatmaps():
     with torch.no_grad():
         out = net(torch.rand(2, 3, 96, 96))
     assert out.shape == (2, 1, 7, 24, 24)
+    # the backbone reads features only: no classifier head to carry in a checkpoint
+    assert not any(k.startswith(("backbone._conv_head.", "backbone._fc.")) for k in net.state_dict())
+    with pytest.raises(ValueError, match="no classifier head"):
+        net.backbone(torch.rand(1, 3, 64, 64))
     with pytest.raises(ValueError, match=r"input must be \(B, 3, 96, 96\); got \(1, 3, 64, 64\)"):
         net(torch.rand(1, 3, 64, 64))
 
