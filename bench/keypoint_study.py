@@ -71,9 +71,8 @@ def cmd_train(a) -> None:
             "--batch-size", "16", "--threads", "1", "--out", str(out), "--overwrite"]
     argv += ["--no-pretrained"] if a.no_pretrained else []
     argv += ["--in-size", str(a.in_size)] if a.in_size else []
-    if a.composites:  # half of the training set from composites of the same keypoints (python -m helpers composite)
-        n = len(io.read_scene_kpts(a.work / a.composites / "scene_kpts.json"))
-        argv += ["--composites", str(a.work / a.composites), "--dr-fraction", "0.5", "--n-total", str(2 * n)]
+    if a.composites:  # half of the training set from composites (python -m helpers composite) or renders of them
+        argv += other_sources(a.work, a.composites)
     t0 = time.perf_counter()
     steps = a.steps
     if steps:
@@ -101,9 +100,8 @@ def cmd_detector(a) -> None:
             str(real_frames.OBJ_ID), "--steps", str(a.steps), "--val-every", "250", "--batch-size", "16",
             "--threads", "1", "--out", str(out), "--overwrite"]
     if a.composites:  # half of the training set from the real frames, as the real-frame mixes draw it
-        comps = scenes["composites"] if a.composites == "composites" else a.work / a.composites
-        n = len(io.read_scene_kpts(comps / "scene_kpts.json"))
-        argv += ["--composites", str(comps), "--dr-fraction", "0.5", "--n-total", str(2 * n)]
+        argv += other_sources(a.work, [Path(scenes["composites"]).relative_to(a.work) if c == "composites"
+                                       else c for c in a.composites])
     argv += ["--no-pretrained"] if a.no_pretrained else []
     t0 = time.perf_counter()
     if a.steps:
@@ -115,6 +113,23 @@ def cmd_detector(a) -> None:
         steps, wall = int(last["step"]), float(last["time_s"])
     score(out, scenes, kp_file, {**kp_setting, "detector": a.net, "detector_steps": steps, "detector_train_s":
                                  round(wall), "detector_composites": a.composites, "keypoints_from": a.keypoints_from})
+
+
+def other_sources(work: Path, names) -> list[str]:
+    """The training CLI's arguments for half of the training set from the scene folders ``names`` (of ``work``;
+    a folder of ``python -m helpers renders`` stands for its render_NN videos), the other half real frames."""
+    folders = []
+    for name in names:
+        f = work / name
+        if not (f / "scene_kpts.json").is_file():
+            videos = sorted(v for v in f.glob("render_*") if (v / "scene_kpts.json").is_file())
+            if not videos:
+                raise FileNotFoundError(f"{f} holds no labelled scene (scene_kpts.json) and no render_NN videos")
+            folders += videos
+        else:
+            folders.append(f)
+    n = sum(len(io.read_scene_kpts(f / "scene_kpts.json")) for f in folders)
+    return ["--composites", *map(str, folders), "--dr-fraction", "0.5", "--n-total", str(2 * n)]
 
 
 def score(out: Path, scenes: dict, kp_file: Path, setting: dict) -> dict:
@@ -177,6 +192,11 @@ def cmd_pnp(a) -> None:
           f"(default settings: {100 * json.loads((out / 'scores.json').read_text())['test']['add']:.1f} %)")
 
 
+def named(sources) -> str:
+    """A variant's other training sources as the table names them (one folder, or a list of them)."""
+    return sources if isinstance(sources, str) else " + ".join(map(str, sources))
+
+
 def cmd_table(a) -> None:
     found = sorted((a.work / "study").glob("*/scores.json"))
     if not found:
@@ -193,7 +213,7 @@ def cmd_table(a) -> None:
         s, t, u = r["setting"], r["test"], r["tune"]
         kp = f"surface {s['surface']}" if s["surface"] else "semantic 11"
         net = s["net"] + ("" if s["net"] == "hourglass" or s["pretrained"] else " (random init)")
-        net += f" + {s['composites']}" if s.get("composites") else ""
+        net += f" + {named(s['composites'])}" if s.get("composites") else ""
         tuning = f"{100 * u['add']:.1f} / {100 * u['pck10_all']:.1f} / {u['median_px_all']:.1f}"
         print(f"| {name}{' (chosen)' if name == best else ''} | {net} | {kp} | {s['steps']} | {s['train_s']} | "
               f"{tuning} | {100 * t['add']:.1f} | {100 * t['pck10_all']:.1f} | {t['median_px_all']:.1f} | "
@@ -208,7 +228,7 @@ def cmd_table(a) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, r in det_runs.items():
         s, t, u = r["setting"], r["test"], r["tune"]
-        data = f"real + {s['detector_composites']}, half real" if s["detector_composites"] else "real"
+        data = f"real + {named(s['detector_composites'])}, half real" if s["detector_composites"] else "real"
         tuning = f"{100 * u['iou50']:.1f} / {100 * u['add']:.1f} / {100 * u['pck10_all']:.1f}"
         print(f"| {name}{' (chosen)' if name == best else ''} | {s['detector']} | {data} | {s['detector_steps']} | "
               f"{s['detector_train_s']} | {s['keypoints_from']} | {tuning} | {100 * t['iou50']:.1f} | "
@@ -227,8 +247,9 @@ def main(argv=None) -> int:
     t.add_argument("--no-pretrained", action="store_true")
     t.add_argument("--in-size", type=int)
     t.add_argument("--detector-from", default="det_shipped", help="the detector variant to score beside")
-    t.add_argument("--composites", help="a folder of --work with composites of the same keypoints (e.g. "
-                   "composites_surface32): half of the training set")
+    t.add_argument("--composites", nargs="+", help="folders of --work with composites of the same keypoints "
+                   "(e.g. composites_surface32) or renders of them (python -m helpers renders --out): half of the "
+                   "training set")
     n = sub.add_parser("noise")
     n.add_argument("--surface", type=int)
     n.add_argument("--seeds", type=int, default=3)
@@ -237,14 +258,16 @@ def main(argv=None) -> int:
     d = sub.add_parser("detector")
     d.add_argument("name")
     d.add_argument("--net", choices=["detector", "efficientnet_detector"], default="efficientnet_detector")
-    d.add_argument("--composites", nargs="?", const="composites", help="half of the training set from composites: "
-                   "those of the real-frames command, or this folder of --work (e.g. composites_lookalike, made by "
-                   "python -m helpers composite ... --lookalikes)")
+    d.add_argument("--composites", nargs="*", help="half of the training set from composites: those of the "
+                   "real-frames command (no value), or these folders of --work (e.g. composites_lookalike, made by "
+                   "python -m helpers composite ... --lookalikes, or renders)")
     d.add_argument("--steps", type=int, default=1000, help="0: score the detector already in the folder")
     d.add_argument("--no-pretrained", action="store_true")
     d.add_argument("--keypoints-from", default="eff32", help="the variant whose keypoint network goes beside it")
     sub.add_parser("table")
     a = ap.parse_args(argv)
+    if a.cmd == "detector" and a.composites == []:
+        a.composites = ["composites"]
     if not (real_frames.LMO / "scene_gt.json").is_file():
         print(f"skipped: the real frames {real_frames.LMO} are absent")
         return 0

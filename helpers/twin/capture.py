@@ -148,6 +148,10 @@ def render_scene(out, setting: str | Setting = "flat", seed: int = 0, n_frames: 
                   "color": list(sc.light.color), "ambient": sc.light.ambient},
         "keypoint_names": list(sc.obj.names), "frames": flags,
     }
+    if sc.setting.distractors:  # clutter and camera gains beyond the built-in settings
+        twin_gt["distractors"] = [Path(f).name for f in sc.setting.distractors]
+    if sc.setting.exposure != 1.0 or tuple(sc.setting.white_balance) != (1.0, 1.0, 1.0):
+        twin_gt["camera_gains"] = {"exposure": sc.setting.exposure, "white_balance": list(sc.setting.white_balance)}
     io.write_json(out / "twin_gt.json", twin_gt, overwrite=overwrite)
     return out
 

@@ -62,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def main_renders(argv: list[str] | None = None) -> int:
-    """``python -m helpers renders --mesh PLY --out DIR [--videos 8 --frames 40 --keypoints KP --obj-id N]``."""
+    """``python -m helpers renders --mesh PLY --out DIR [--videos 8 --frames 40 --keypoints KP --obj-id N]
+    [--distractors DIR_OR_PLY ...] [--camera-effects]``."""
     from .training_views import render_training_views
 
     ap = argparse.ArgumentParser(prog="python -m helpers renders", description="render a mesh (mm, vertex colors) "
@@ -75,6 +76,10 @@ def main_renders(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=40, help="frames per video (default 40)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--backgrounds", default=None, help="folder of photos for tables and surroundings")
+    ap.add_argument("--distractors", nargs="+", default=None, help="other meshes (mm; files or folders, e.g. a BOP "
+                    "models folder; the object's own obj_id is left out): 2-5 stand around the object in each video")
+    ap.add_argument("--camera-effects", action="store_true", help="draw each video's exposure, white balance, "
+                    "noise, lens and motion blur as a consumer RGB-D camera's vary")
     ap.add_argument("--overwrite", action="store_true", help="replace existing videos")
     a = ap.parse_args(argv)
     positive_int(a.videos, "--videos")
@@ -82,7 +87,8 @@ def main_renders(argv: list[str] | None = None) -> int:
     obj = load_object(a.mesh, a.keypoints, obj_id=a.obj_id)
     t0 = time.perf_counter()
     scenes = render_training_views(a.out, obj, a.videos, a.frames, seed=a.seed, backgrounds=a.backgrounds,
-                                   overwrite=a.overwrite, progress=True)
+                                   overwrite=a.overwrite, progress=True, distractors=a.distractors,
+                                   camera_effects=a.camera_effects)
     print(f"wrote {len(scenes)} videos x {a.frames} frames of obj_id {obj.obj_id} to {a.out} "
           f"({time.perf_counter() - t0:.1f} s)")
     return 0

@@ -308,6 +308,9 @@ def render_frame(sc: TwinScene, T_cam_marker, fid: int = 0, timings: dict | None
         rad[ms] = 0.8 * sample_texture(stex, (az / np.pi + 1) * tw, (0.5 - el / np.pi) * 2 * th)
 
     tick("surroundings")
+    gains = sc.setting.exposure * np.asarray(sc.setting.white_balance, dtype=np.float32)
+    if np.any(gains != 1):  # the camera's exposure and white balance act on linear radiance
+        rad *= gains.astype(np.float32)
     idx = (np.clip(rad, 0, 1) * np.float32(4096)).astype(np.int32)
     img = np.take(_GAMMA_LUT, idx).reshape(H, W, 3)  # sRGB uint8
     if sc.setting.optics_blur > 0:

@@ -69,7 +69,10 @@ class Setting:
     ``orbit_*`` give the camera's radius (m), elevation above the table (deg), azimuth sweep (deg) and how
     many times the elevation swings between its limits over the video.
     ``noise`` scales the sensor noise, ``optics_blur`` is the lens's blur (Gaussian sigma, px) and
-    ``motion_blur`` the exposure as a fraction of a frame (0: none).
+    ``motion_blur`` the exposure as a fraction of a frame (0: none). ``exposure`` and ``white_balance`` (r, g, b)
+    scale the linear radiance before the sensor's gamma, as a camera's auto exposure and white balance do.
+    ``distractors``: mesh files (mm) that stand on the table as clutter around the object (:mod:`.clutter`),
+    each recoloured with probability ``recolour``.
     """
 
     name: str
@@ -86,6 +89,10 @@ class Setting:
     motion_blur: float = 0.0
     noise: float = 1.0
     optics_blur: float = 0.7  # Gaussian sigma of the lens's point spread, pixels (0: none)
+    exposure: float = 1.0
+    white_balance: tuple = (1.0, 1.0, 1.0)
+    distractors: tuple = ()
+    recolour: float = 0.0
 
 
 SETTINGS: dict[str, Setting] = {
@@ -314,6 +321,14 @@ def make_scene(setting: str | Setting = "flat", seed: int = 0, n_frames: int = 1
         centre[2] = 0.5 * lo[2]
     sc.target = centre
     sc.strays = _make_strays(rng, setting.n_strays, keep_out, centre)
+    if setting.distractors:  # their own random stream: a scene without them is the same as before they existed
+        from .clutter import place_distractors
+
+        keep_out += [(c[0] - r, c[0] + r, c[1] - r, c[1] + r) for c, r in
+                     ((s.centre, float(np.abs(s.tris[..., :2]).max()) + float(np.linalg.norm(s.amplitude)))
+                      for s in sc.strays)]
+        sc.strays += place_distractors(np.random.default_rng([int(seed), 0xC1077]), setting.distractors,
+                                       setting.recolour, keep_out, centre)
     return sc
 
 

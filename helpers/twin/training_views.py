@@ -6,6 +6,10 @@ random: resting pose (flat, on its side, standing), turn about the vertical, lig
 color, camera distance and height, table and surroundings (built-in photos and textures, or a folder of
 photos), and 3-6 moving distractors that occlude it. Every frame comes with exact labels (keypoints, boxes,
 masks), so the renders are read like any labelled scene folder. A mesh without colors is rendered in flat grey.
+
+``distractors`` (other scanned meshes, e.g. LM-O's models folder) put 2-5 of them on the table as clutter around
+the object (:mod:`.clutter`), half of them recoloured; ``camera_effects`` draws each video's exposure, white
+balance, sensor noise, lens blur and motion blur as a consumer RGB-D camera's (a Kinect's) vary.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .capture import render_scene
+from .clutter import distractor_files
 from .objects import HELD_OUT_TEXTURES, TwinObject, texture_names, write_model_files
 from .scene import SETTINGS, Light, Setting, positive_int
 
@@ -29,9 +34,14 @@ def has_colors(obj: TwinObject) -> bool:
     return getattr(obj.mesh.visual, "kind", None) in ("vertex", "face", "texture")
 
 
-def random_setting(rng: np.random.Generator, name: str) -> Setting:
+def random_setting(rng: np.random.Generator, name: str, distractors=(), camera_effects: bool = False) -> Setting:
     """One capture setting drawn at random (pose, yaw, light, orbit, strays, built-in table and surroundings,
-    never the held-out test textures)."""
+    never the held-out test textures).
+
+    ``distractors``: mesh files of which 2-5 (as many as there are, at most) stand around the object, each
+    recoloured with probability 0.5. ``camera_effects``: exposure x0.7-1.4, white balance gains 0.85-1.15 on red and
+    blue, sensor noise x0.8-2.5, lens blur 0.4-1.4 px and, in a third of the videos, motion blur of 0.1-0.4 frames. Without either,
+    the draws (and the renders) are those of a plain setting."""
     pose = _POSES[int(rng.integers(len(_POSES)))]
     textures = [t for t in texture_names() if t not in HELD_OUT_TEXTURES]
     table, surround = rng.choice(textures, size=2, replace=False)
@@ -41,19 +51,33 @@ def random_setting(rng: np.random.Generator, name: str) -> Setting:
                   ambient=float(rng.uniform(0.18, 0.45)))
     r0 = float(rng.uniform(0.45, 0.8))
     e0 = float(rng.uniform(20, 50))
-    return replace(SETTINGS[pose], name=name, yaw_deg=float(rng.uniform(-180, 180)), table=str(table),
-                   surround=str(surround), light=light, orbit_radius=(r0, r0 + float(rng.uniform(0.1, 0.35))),
-                   orbit_elevation_deg=(e0, min(e0 + float(rng.uniform(15, 40)), 85.0)), orbit_sweep_deg=360.0,
-                   orbit_elevation_cycles=float(rng.uniform(1.0, 3.0)), n_strays=int(rng.integers(3, 7)))
+    setting = replace(SETTINGS[pose], name=name, yaw_deg=float(rng.uniform(-180, 180)), table=str(table),
+                      surround=str(surround), light=light, orbit_radius=(r0, r0 + float(rng.uniform(0.1, 0.35))),
+                      orbit_elevation_deg=(e0, min(e0 + float(rng.uniform(15, 40)), 85.0)), orbit_sweep_deg=360.0,
+                      orbit_elevation_cycles=float(rng.uniform(1.0, 3.0)), n_strays=int(rng.integers(3, 7)))
+    extra = {}
+    if len(distractors):
+        n = min(len(distractors), int(rng.integers(2, 6)))
+        extra["distractors"] = tuple(str(distractors[i]) for i in sorted(rng.choice(len(distractors), n, replace=False)))
+        extra["recolour"] = 0.5
+    if camera_effects:
+        extra.update(exposure=float(rng.uniform(0.7, 1.4)),
+                     white_balance=(float(rng.uniform(0.85, 1.15)), 1.0, float(rng.uniform(0.85, 1.15))),
+                     noise=float(rng.uniform(0.8, 2.5)), optics_blur=float(rng.uniform(0.4, 1.4)),
+                     motion_blur=float(rng.uniform(0.1, 0.4)) if rng.random() < 1 / 3 else 0.0)
+    return replace(setting, **extra) if extra else setting
 
 
 def render_training_views(out, obj: TwinObject, n_videos: int = 6, n_frames: int = 50, seed: int = 0,
-                          backgrounds=None, overwrite: bool = False, progress: bool = False) -> list[Path]:
+                          backgrounds=None, overwrite: bool = False, progress: bool = False, distractors=None,
+                          camera_effects: bool = False) -> list[Path]:
     """Render ``n_videos`` videos of ``n_frames`` frames of ``obj``, each in a :func:`random_setting`.
 
     Writes ``out/render_NN`` BOP scene folders (rgb, depth, masks, scene_gt, scene_gt_info, scene_kpts with
     the object's ``obj_id``) and ``out/models``. ``backgrounds``: a folder of photos for tables and
-    surroundings (default: the built-in textures). Returns the scene folders.
+    surroundings (default: the built-in textures). ``distractors``: mesh files or folders of them
+    (:func:`.clutter.distractor_files`; a file of the object's own obj_id is left out) and ``camera_effects``:
+    see :func:`random_setting`. Returns the scene folders.
     """
     positive_int(n_videos, "n_videos")
     positive_int(n_frames, "n_frames")
@@ -61,11 +85,12 @@ def render_training_views(out, obj: TwinObject, n_videos: int = 6, n_frames: int
     if not has_colors(obj):
         print(f"renders: the mesh of object {obj.obj_id} has no vertex colors; it is rendered in flat grey "
               "(composites and real frames still show its true colors)")
+    pool = [] if distractors is None else distractor_files(distractors, exclude=obj.obj_id)
     rng = np.random.default_rng(seed)
     scenes = []
     for i in range(int(n_videos)):
         name = f"render_{i:02d}"
-        setting = random_setting(rng, name)
+        setting = random_setting(rng, name, pool, camera_effects)
         video_seed = int(rng.integers(1, 2**31 - 1))
         scenes.append(render_scene(out / name, setting, video_seed, int(n_frames), obj=obj, backgrounds=backgrounds,
                                    overwrite=overwrite, progress=progress))
