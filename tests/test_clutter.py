@@ -69,15 +69,20 @@ def test_distractors_stand_on_the_table_clear_of_the_object_and_board(models):
     np.testing.assert_array_equal(plain.T_marker_obj, sc.T_marker_obj)
     x0, x1, y0, y1 = sc.paper_rect()
     obj = transform_points(sc.T_marker_obj, sc.obj.mesh.vertices)
+    olo, ohi = obj[:, :2].min(0), obj[:, :2].max(0)
+    beside = 0
     for s in sc.strays[len(plain.strays):]:
         assert abs(s.tris[..., 2].max()) < 1e-9 and s.tris[..., 2].min() < -0.03  # on the table, rising up (-z)
-        foot = s.tris[..., :2].reshape(-1, 2) + s.centre  # footprint at t = 0 (the loop's phase aside: < 1 cm)
-        lo, hi = foot.min(0) - 0.011, foot.max(0) + 0.011
-        assert hi[0] < x0 or lo[0] > x1 or hi[1] < y0 or lo[1] > y1, "a distractor stands on the board"
-        olo, ohi = obj[:, :2].min(0), obj[:, :2].max(0)
-        assert hi[0] < olo[0] or lo[0] > ohi[0] or hi[1] < olo[1] or lo[1] > ohi[1], "a distractor is in the object"
+        for t in np.linspace(0, 1, 7):  # the footprint wherever the slow loop and turn take it
+            foot = transform_points(twin.stray_pose(s, t), s.tris.reshape(-1, 3))[:, :2]
+            lo, hi = foot.min(0), foot.max(0)
+            assert hi[0] < x0 or lo[0] > x1 or hi[1] < y0 or lo[1] > y1, "a distractor stands on the board"
+            assert hi[0] < olo[0] or lo[0] > ohi[0] or hi[1] < olo[1] or lo[1] > ohi[1], "a distractor is in the object"
+        gap = np.maximum(np.maximum(olo - hi, lo - ohi), 0).max()  # from the object's rectangle, m
+        beside += gap < 0.06
         d = np.linalg.norm(s.centre - sc.target[:2])
-        assert clutter.RING_M[0] <= d <= clutter.RING_M[1]
+        assert gap < 0.06 or clutter.RING_M[0] <= d <= clutter.RING_M[1]
+    assert beside >= 1
 
 
 def test_recolouring_turns_hue_or_lays_a_texture(models):
@@ -126,9 +131,9 @@ def test_random_setting_draws_clutter_and_camera_only_when_asked(models):
     # the draws of a plain setting come first and are kept
     assert replace(rich, distractors=(), recolour=0.0, exposure=1.0, white_balance=(1.0, 1.0, 1.0),
                    noise=plain.noise, optics_blur=plain.optics_blur, motion_blur=plain.motion_blur) == plain
-    assert 2 <= len(rich.distractors) <= 3 and set(rich.distractors) <= set(files) and rich.recolour == 0.5
+    assert len(rich.distractors) == 3 and set(rich.distractors) <= set(files) and rich.recolour == 0.5
     assert 0.7 <= rich.exposure <= 1.4 and all(0.85 <= g <= 1.15 for g in rich.white_balance)
-    assert 0.8 <= rich.noise <= 2.5 and 0.4 <= rich.optics_blur <= 1.4 and 0 <= rich.motion_blur <= 0.4
+    assert 0.8 <= rich.noise <= 2.5 and 0.4 <= rich.optics_blur <= 1.4 and 0 <= rich.motion_blur <= 0.8 / (360 / 50)
 
 
 def test_clutter_renders_label_only_what_shows_the_object(tmp_path, models):

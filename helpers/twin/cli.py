@@ -77,7 +77,7 @@ def main_renders(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--backgrounds", default=None, help="folder of photos for tables and surroundings")
     ap.add_argument("--distractors", nargs="+", default=None, help="other meshes (mm; files or folders, e.g. a BOP "
-                    "models folder; the object's own obj_id is left out): 2-5 stand around the object in each video")
+                    "models folder; the object's own obj_id is left out): 3-7 stand around the object in each video")
     ap.add_argument("--camera-effects", action="store_true", help="draw each video's exposure, white balance, "
                     "noise, lens and motion blur as a consumer RGB-D camera's vary")
     ap.add_argument("--overwrite", action="store_true", help="replace existing videos")

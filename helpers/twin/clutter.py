@@ -24,8 +24,10 @@ from .objects import HELD_OUT_TEXTURES, face_albedo, load_texture, obj_id_from_n
 __all__ = ["distractor_files", "load_distractor", "recoloured_albedo", "place_distractors", "MESH_SUFFIXES"]
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb")
-#: the distractors stand on a ring around the orbit's centre, this far from it (m): near enough to hide part of
-#: the object from some views, never inside the object's or the board's keep-out rectangle
+#: the share of distractors that stand right beside the object, this far from its rectangle (m)
+P_BESIDE = 0.6
+GAP_M = (0.0, 0.04)
+#: the others stand on a ring around the orbit's centre, this far from it (m)
 RING_M = (0.12, 0.34)
 
 
@@ -97,15 +99,23 @@ def _rest_rotation(rng: np.random.Generator) -> np.ndarray:
     return R_z(rng.uniform(0, 2 * np.pi)) @ R
 
 
-def place_distractors(rng: np.random.Generator, files, recolour: float, keep_out: list,
-                      target: np.ndarray) -> list:
-    """One :class:`~.scene.Stray` per mesh file of ``files``, standing on the table (z = 0) on a ring of
-    :data:`RING_M` around ``target`` (3,) m, outside every ``keep_out`` rectangle (x0, x1, y0, y1) m and apart
-    from each other; each recoloured with probability ``recolour`` (:func:`recoloured_albedo`). A mesh without
-    colours is grey, and said. A mesh that finds no free place in 200 tries is left out."""
+def place_distractors(rng: np.random.Generator, files, recolour: float, keep_out: list, target: np.ndarray,
+                      object_rect=None) -> list:
+    """One :class:`~.scene.Stray` per mesh file of ``files``, standing on the table (z = 0), each recoloured with
+    probability ``recolour`` (:func:`recoloured_albedo`). A mesh without colours is grey, and said.
+
+    As on a cluttered table, :data:`P_BESIDE` of them stand right beside the object, ``object_rect`` (x0, x1, y0,
+    y1) m, with a gap of :data:`GAP_M` (so they hide part of it from some views); the others on a ring of
+    :data:`RING_M` around ``target`` (3,) m. None enters a ``keep_out`` rectangle (x0, x1, y0, y1) m, the object's
+    rectangle grown by 5 mm, or another distractor's place. A mesh that finds no free place in 200 tries is left
+    out."""
     from .scene import Stray
 
     out, taken = [], []
+    rects = list(keep_out)
+    if object_rect is not None:
+        ox0, ox1, oy0, oy1 = object_rect
+        rects.append((ox0 - 0.005, ox1 + 0.005, oy0 - 0.005, oy1 + 0.005))
     for f in files:
         tris, albedo, has_colors = load_distractor(str(f))
         if not has_colors:
@@ -113,14 +123,21 @@ def place_distractors(rng: np.random.Generator, files, recolour: float, keep_out
         R = _rest_rotation(rng)
         t = (tris.reshape(-1, 3) @ R.T).reshape(tris.shape)
         t[..., 2] -= t[..., 2].max()  # the lowest point (largest z, z is down) on the table
-        r = 0.5 * float(np.hypot(np.ptp(t[..., 0]), np.ptp(t[..., 1])))  # its footprint's half diagonal
+        r = float(np.linalg.norm(t[..., :2].reshape(-1, 2), axis=1).max())  # its footprint's radius, any turn
         colours = recoloured_albedo(albedo, t, rng) if rng.random() < recolour else albedo
-        amp = rng.uniform(0.0, 0.01, 2)  # clutter barely moves: a nudge between frames at most
+        amp = rng.uniform(0.0, 0.005, 2)  # clutter barely moves: a nudge between frames at most
+        rr = r + float(np.linalg.norm(amp))
+        beside = object_rect is not None and rng.random() < P_BESIDE
         for _try in range(200):
             ang = rng.uniform(0, 2 * np.pi)
-            c = target[:2] + rng.uniform(*RING_M) * np.array([np.cos(ang), np.sin(ang)])
-            rr = r + float(np.linalg.norm(amp))
-            free = all(not (x0 - rr < c[0] < x1 + rr and y0 - rr < c[1] < y1 + rr) for x0, x1, y0, y1 in keep_out)
+            if beside:  # a point just outside the object's rectangle, in a random direction from its middle
+                oc = np.array([(ox0 + ox1) / 2, (oy0 + oy1) / 2])
+                half = np.array([(ox1 - ox0) / 2, (oy1 - oy0) / 2]) + 0.005 + rr + rng.uniform(*GAP_M)
+                u = np.array([np.cos(ang), np.sin(ang)])
+                c = oc + u * float(np.min(half / np.maximum(np.abs(u), 1e-9)))
+            else:
+                c = target[:2] + rng.uniform(*RING_M) * np.array([np.cos(ang), np.sin(ang)])
+            free = all(not (x0 - rr < c[0] < x1 + rr and y0 - rr < c[1] < y1 + rr) for x0, x1, y0, y1 in rects)
             if free and all(np.linalg.norm(c - c2) > rr + r2 for c2, r2 in taken):
                 break
         else:
@@ -129,6 +146,6 @@ def place_distractors(rng: np.random.Generator, files, recolour: float, keep_out
         n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-15)
         out.append(Stray(tris=t, normals=n, albedo=colours, centre=c, amplitude=amp,
-                         phase=rng.uniform(0, 2 * np.pi, 2), yaw0=0.0, spin=rng.uniform(-0.2, 0.2),
+                         phase=rng.uniform(0, 2 * np.pi, 2), yaw0=0.0, spin=rng.uniform(-0.1, 0.1),
                          caster=RayCaster([t])))
     return out

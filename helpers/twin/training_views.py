@@ -7,7 +7,7 @@ color, camera distance and height, table and surroundings (built-in photos and t
 photos), and 3-6 moving distractors that occlude it. Every frame comes with exact labels (keypoints, boxes,
 masks), so the renders are read like any labelled scene folder. A mesh without colors is rendered in flat grey.
 
-``distractors`` (other scanned meshes, e.g. LM-O's models folder) put 2-5 of them on the table as clutter around
+``distractors`` (other scanned meshes, e.g. LM-O's models folder) put 3-7 of them on the table as clutter around
 the object (:mod:`.clutter`), half of them recoloured; ``camera_effects`` draws each video's exposure, white
 balance, sensor noise, lens blur and motion blur as a consumer RGB-D camera's (a Kinect's) vary.
 """
@@ -34,14 +34,16 @@ def has_colors(obj: TwinObject) -> bool:
     return getattr(obj.mesh.visual, "kind", None) in ("vertex", "face", "texture")
 
 
-def random_setting(rng: np.random.Generator, name: str, distractors=(), camera_effects: bool = False) -> Setting:
+def random_setting(rng: np.random.Generator, name: str, distractors=(), camera_effects: bool = False,
+                   n_frames: int = 50) -> Setting:
     """One capture setting drawn at random (pose, yaw, light, orbit, strays, built-in table and surroundings,
     never the held-out test textures).
 
-    ``distractors``: mesh files of which 2-5 (as many as there are, at most) stand around the object, each
+    ``distractors``: mesh files of which 3-7 (as many as there are, at most) stand around the object, each
     recoloured with probability 0.5. ``camera_effects``: exposure x0.7-1.4, white balance gains 0.85-1.15 on red and
-    blue, sensor noise x0.8-2.5, lens blur 0.4-1.4 px and, in a third of the videos, motion blur of 0.1-0.4 frames. Without either,
-    the draws (and the renders) are those of a plain setting."""
+    blue, sensor noise x0.8-2.5, lens blur 0.4-1.4 px and, in a third of the videos, motion blur while the camera
+    sweeps 0.2-0.8 deg of its orbit (``n_frames`` frames make the video). Without either, the draws (and the renders)
+    are those of a plain setting."""
     pose = _POSES[int(rng.integers(len(_POSES)))]
     textures = [t for t in texture_names() if t not in HELD_OUT_TEXTURES]
     table, surround = rng.choice(textures, size=2, replace=False)
@@ -57,14 +59,15 @@ def random_setting(rng: np.random.Generator, name: str, distractors=(), camera_e
                       orbit_elevation_cycles=float(rng.uniform(1.0, 3.0)), n_strays=int(rng.integers(3, 7)))
     extra = {}
     if len(distractors):
-        n = min(len(distractors), int(rng.integers(2, 6)))
+        n = min(len(distractors), int(rng.integers(3, 8)))
         extra["distractors"] = tuple(str(distractors[i]) for i in sorted(rng.choice(len(distractors), n, replace=False)))
         extra["recolour"] = 0.5
     if camera_effects:
         extra.update(exposure=float(rng.uniform(0.7, 1.4)),
                      white_balance=(float(rng.uniform(0.85, 1.15)), 1.0, float(rng.uniform(0.85, 1.15))),
                      noise=float(rng.uniform(0.8, 2.5)), optics_blur=float(rng.uniform(0.4, 1.4)),
-                     motion_blur=float(rng.uniform(0.1, 0.4)) if rng.random() < 1 / 3 else 0.0)
+                     motion_blur=float(rng.uniform(0.2, 0.8)) / (setting.orbit_sweep_deg / int(n_frames))
+                     if rng.random() < 1 / 3 else 0.0)
     return replace(setting, **extra) if extra else setting
 
 
@@ -90,7 +93,7 @@ def render_training_views(out, obj: TwinObject, n_videos: int = 6, n_frames: int
     scenes = []
     for i in range(int(n_videos)):
         name = f"render_{i:02d}"
-        setting = random_setting(rng, name, pool, camera_effects)
+        setting = random_setting(rng, name, pool, camera_effects, int(n_frames))
         video_seed = int(rng.integers(1, 2**31 - 1))
         scenes.append(render_scene(out / name, setting, video_seed, int(n_frames), obj=obj, backgrounds=backgrounds,
                                    overwrite=overwrite, progress=progress))
