@@ -4,6 +4,7 @@
     python bench/keypoint_study.py noise [--surface 32]      # PnP from exact keypoints + noise, the test frames
     python bench/keypoint_study.py pnp NAME                  # PnP's confidence floor and RANSAC threshold
     python bench/keypoint_study.py detector NAME --net efficientnet_detector [--composites] [--steps 1000]
+    python bench/keypoint_study.py folds NAME --surface 32 --composites [--renders DIR]   # leave one arrangement out
     python bench/keypoint_study.py table                     # every variant scored so far
 
 Works on the folder of ``python -m helpers real --mixes none`` (``--work``, default results/real_frames: labels
@@ -197,6 +198,88 @@ def named(sources) -> str:
     return sources if isinstance(sources, str) else " + ".join(map(str, sources))
 
 
+#: leave-one-arrangement-out folds: the labelled dev arrangements (never the test one) with at least this many
+#: labelled frames are held out in turn; the smaller ones always train
+FOLD_MIN_FRAMES = 9
+
+
+def fold_arrangements(work: Path) -> tuple[list[list[int]], list[list[int]]]:
+    """(the arrangements held out in turn, every labelled non-test arrangement) of ``work/plan.json``."""
+    plan = json.loads((work / "plan.json").read_text())
+    test = plan["roles"]["test"]
+    labelled = [r["frames"] for r in plan["labelled"] if r["frames"] != test]
+    return [r["frames"] for r in plan["labelled"] if r["frames"] != test and r["n_labelled"] >= FOLD_MIN_FRAMES], \
+        labelled
+
+
+def true_box_scores(checkpoint: Path, scene: Path, kp_file: Path) -> dict:
+    """The keypoint network alone on a held-out arrangement's click labels ``scene``: cropping at the labelled box,
+    the error of every keypoint (hidden ones included) and ADD-0.1d of PnP-RANSAC from them (default settings)."""
+    from helpers.networks.checkpoint import load_models
+    from helpers.networks.data import read_labelled_frames
+    from helpers.networks.inference import predict_frame_refined
+    from helpers.pose.add_scores import add_error, model_points
+    from helpers.pose.estimate import estimate_pose
+
+    data = real_frames.LMO
+    kp = io.read_keypoints(kp_file, obj_id=real_frames.OBJ_ID)
+    pts = model_points(io.read_mesh(data / "models" / f"obj_{real_frames.OBJ_ID:06d}.ply"))
+    diameter = io.read_models_info(data / "models" / "models_info.json")[real_frames.OBJ_ID]["diameter"] / 1000
+    det, net = load_models(checkpoint)
+    bop = io.BopScene(scene)
+    errs, ok = [], []
+    for it in read_labelled_frames([scene], obj_id=real_frames.OBJ_ID):
+        pred = predict_frame_refined(io.read_image(it.rgb_path), det, net, bbox=it.bbox)["keypoints"]
+        errs.append(np.linalg.norm(pred[:, :2] - it.keypoints[:, :2], axis=1))
+        cam = bop.cameras[it.frame_id]
+        res = estimate_pose(pred[:, :2], cam.K, kp.points, "pnp", dist=cam.dist, conf=pred[:, 2], seed=it.frame_id)
+        T_gt = next(g.T_cam_obj for g in bop.gt[it.frame_id] if g.obj_id == real_frames.OBJ_ID)
+        ok.append(res.ok and add_error(res.T_cam_obj, T_gt, pts) < 0.1 * diameter)
+    e = np.concatenate(errs)
+    return {"n_frames": len(ok), "add": float(np.mean(ok)), "pck10_all": float(np.mean(e <= 10)),
+            "median_px_all": float(np.median(e))}
+
+
+def cmd_folds(a) -> None:
+    """Leave one arrangement out: train the keypoint variant on every other labelled dev arrangement (plus half
+    composites of those frames, and any --renders), score it at the true box on the one left out."""
+    from helpers.compositing.cli import main as composite
+
+    scenes, kp_file = scenes_of(a.work, a.surface)
+    held, labelled = fold_arrangements(a.work)
+    det = detector_network_file(a.work / "study" / "det_eff_comp")  # unused at the true box; load_models wants one
+    mesh = real_frames.LMO / "models" / f"obj_{real_frames.OBJ_ID:06d}.ply"
+    results = {}
+    for r in held:
+        tag = f"{r[0]}-{r[1]}"
+        fold = a.work / "folds" / f"{a.surface or 'semantic'}_{tag}"
+        keep = [x for x in labelled if x != r]
+        train_scene = real_frames.subset_scene(scenes["all"], fold / "train", real_frames._in(keep))
+        held_scene = real_frames.subset_scene(scenes["all"], fold / "held", real_frames._in([r]))
+        comps = fold / "composites"
+        if a.composites and not (comps / "scene_kpts.json").is_file():  # composites of this fold's frames only
+            composite([str(train_scene), "--backgrounds", "skimage", "--n", "600", "--seed", "0", "--out", str(comps),
+                       "--mesh", str(mesh), "--overwrite"])
+        out = a.work / "study" / a.name / f"fold_{tag}"
+        out.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(det, out / det.name)
+        argv = ["--kind", a.net, "--train", str(train_scene), "--obj-id", str(real_frames.OBJ_ID), "--keypoints",
+                str(kp_file), "--steps", str(a.steps), "--batch-size", "16", "--threads", "1", "--out", str(out),
+                "--overwrite"]
+        sources = ([str(comps.relative_to(a.work))] if a.composites else []) + list(a.renders or [])
+        argv += other_sources(a.work, sources) if sources else []
+        if a.steps:
+            train(argv)
+        results[tag] = true_box_scores(out, held_scene, kp_file)
+        print(tag, results[tag])
+    pooled = {k: float(np.average([v[k] for v in results.values()], weights=[v["n_frames"] for v in results.values()]))
+              for k in ("add", "pck10_all", "median_px_all")}
+    res = {"setting": {"net": a.net, "surface": a.surface, "steps": a.steps, "composites": a.composites,
+                       "renders": a.renders}, "folds": results, "pooled": pooled}
+    io.write_json(a.work / "study" / a.name / "folds.json", res, overwrite=True)
+    print(json.dumps(res, indent=1))
+
+
 def cmd_table(a) -> None:
     found = sorted((a.work / "study").glob("*/scores.json"))
     if not found:
@@ -264,6 +347,15 @@ def main(argv=None) -> int:
     d.add_argument("--steps", type=int, default=1000, help="0: score the detector already in the folder")
     d.add_argument("--no-pretrained", action="store_true")
     d.add_argument("--keypoints-from", default="eff32", help="the variant whose keypoint network goes beside it")
+    f = sub.add_parser("folds")
+    f.add_argument("name")
+    f.add_argument("--net", choices=["hourglass", "efficientnet"], default="efficientnet")
+    f.add_argument("--surface", type=int)
+    f.add_argument("--steps", type=int, default=1000, help="0: score the networks already in the folders")
+    f.add_argument("--composites", action="store_true", help="half of the training set from 600 composites of the "
+                   "fold's training frames (with --renders)")
+    f.add_argument("--renders", nargs="+", help="folders of --work with renders of the same keypoints: half of the "
+                   "training set (with the composites)")
     sub.add_parser("table")
     a = ap.parse_args(argv)
     if a.cmd == "detector" and a.composites == []:
@@ -274,7 +366,8 @@ def main(argv=None) -> int:
     if not (a.work / "plan.json").is_file():
         raise FileNotFoundError(f"{a.work / 'plan.json'} does not exist: run python -m helpers real --out {a.work} "
                                 "--mixes none first")
-    {"train": cmd_train, "noise": cmd_noise, "pnp": cmd_pnp, "detector": cmd_detector, "table": cmd_table}[a.cmd](a)
+    {"train": cmd_train, "noise": cmd_noise, "pnp": cmd_pnp, "detector": cmd_detector, "folds": cmd_folds,
+     "table": cmd_table}[a.cmd](a)
     return 0
 
 

@@ -128,6 +128,25 @@ def test_a_checkpoint_records_the_keypoints_it_predicts(trained):
     assert min(pred["bbox"][2:]) > 0
 
 
+def test_a_checkpoint_with_the_unused_classifier_head_still_loads(trained, tmp_path):
+    """Checkpoints of earlier versions kept the backbone's ImageNet head (1280 channels + fc): it is left out, every
+    other weight loads as before, and a weight that is neither is still refused."""
+    path = detector_network_file(trained["out"])
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    head = EfficientNetLite0(classifier=True).state_dict()
+    old = dict(ckpt, state_dict={**ckpt["state_dict"], **{f"backbone.{k}": v for k, v in head.items()
+                                                             if k.startswith(pretrained.CLASSIFIER_KEYS)}})
+    torch.save(old, tmp_path / path.name)
+    det_old, _ = load_checkpoint(tmp_path / path.name)
+    det_new, _ = load_checkpoint(path)
+    for k, v in det_new.state_dict().items():
+        torch.testing.assert_close(det_old.state_dict()[k], v)
+    bad = dict(ckpt, state_dict={**ckpt["state_dict"], "backbone._blocks.99.weight": torch.zeros(1)})
+    torch.save(bad, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="unexpected .*_blocks.99"):
+        load_checkpoint(tmp_path / "bad.pt")
+
+
 def test_estimate_uses_the_checkpoint_s_keypoints(trained):
     kp = pipeline.checkpoint_keypoints(trained["out"])
     np.testing.assert_allclose(kp.points, trained["kp"].points, atol=1e-7)
