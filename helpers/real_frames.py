@@ -13,7 +13,8 @@ arrangement is one capture of the paper, labelled from its own clicks.
    more is the tuning set (checkpoints and the choice of training sources are made on its click labels), the
    rest are training frames.
 3. **Training sources.** The training frames, cut-and-paste composites of them on photos, and renders of the
-   scanned mesh (:func:`~helpers.twin.render_training_views`). ``--mixes`` trains one detector + hourglass per
+   scanned mesh among the scene's other meshes, with a consumer camera's effects
+   (:func:`~helpers.twin.render_training_views` with ``distractors`` and ``camera_effects``). ``--mixes`` trains one detector + hourglass per
    mix of sources (``real``, ``composites`` = real + composites, ``renders`` = real + composites + renders,
    ``lookalikes`` = real + composites with look-alikes of the object's pixels under it; half of each training set
    from the real frames, or, with ``_all``, every frame of each source as it comes). ``--detector-mix`` gives the
@@ -67,8 +68,9 @@ SHIPPED_HELD_OUT = DATA_SAMPLES / "checkpoints" / "lmo_obj8_heldout"
 #: per network: steps, batch and validation of `python -m helpers train` (defaults for everything else); the two
 #: networks train at once in two processes (--jobs 2), within 30 minutes on a 2-core CPU
 TRAIN_SETTINGS = {"steps": 3000, "batch_size": 16, "val_every": 250, "quick_steps": 4}
-#: what is made for training: composites, rendered videos x frames (quick mode: a few of each)
-DATA_SIZES = {"composites": 600, "render_videos": 8, "render_frames": 40}
+#: what is made for training: composites, rendered videos x frames (quick mode: a few of each); 2,000 renders
+#: take about 3.5 min on one core
+DATA_SIZES = {"composites": 600, "render_videos": 50, "render_frames": 40}
 QUICK_SIZES = {"composites": 12, "render_videos": 1, "render_frames": 4}
 
 
@@ -174,8 +176,7 @@ def prepare(out, data=LMO, obj_id: int = OBJ_ID, marker_obj_id: int = MARKER_OBJ
                "--overwrite"])
     scenes["lookalikes"] = out / "composites_lookalike"
     obj = twin.load_object(mesh_path, data / "keypoints_lmo.json", obj_id=obj_id)
-    scenes["renders"] = twin.render_training_views(out / "renders", obj, sizes["render_videos"],
-                                                   sizes["render_frames"], seed=seed, overwrite=True)
+    scenes["renders"] = _clutter_renders(out / "renders", obj, data, sizes, seed)
     plan = {"data": str(data), "obj_id": obj_id, "marker_obj_id": marker_obj_id, "noise_px": noise_px,
             "arrangements": [list(map(int, r)) for r in every], "labelled": errors,
             "roles": {"train": [list(map(int, r)) for r in train], "tune": list(map(int, tuning)),
@@ -183,6 +184,14 @@ def prepare(out, data=LMO, obj_id: int = OBJ_ID, marker_obj_id: int = MARKER_OBJ
             "sizes": sizes}
     io.write_json(out / "plan.json", plan, overwrite=True)
     return {"plan": plan, "scenes": scenes}
+
+
+def _clutter_renders(out: Path, obj, data: Path, sizes: dict, seed: int) -> list[Path]:
+    """Renders of ``obj`` among the scene's other meshes (``data/models``), with a consumer camera's effects."""
+    from . import twin
+
+    return twin.render_training_views(out, obj, sizes["render_videos"], sizes["render_frames"], seed=seed,
+                                      distractors=Path(data) / "models", camera_effects=True, overwrite=True)
 
 
 def prepared_scenes(out) -> dict:
@@ -201,10 +210,11 @@ def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = O
     """The labelled scenes of :func:`prepare` relabelled with ``n`` surface keypoints of the mesh (farthest-point
     samples, :func:`~helpers.twin.surface_keypoints`) instead of LM-O's semantic ones.
 
-    Writes ``out/keypoints_surface<n>.json`` (mm), ``out/surface<n>/{train,tune,test,all}`` and composites of the
-    relabelled training frames, ``out/surface<n>/composites`` (as :func:`prepare` makes them); returns (the scenes
-    dict with those five replaced, the keypoints file). Renders and look-alike composites keep their own
-    keypoints, so only the ``real`` and ``composites`` mixes train on these.
+    Writes ``out/keypoints_surface<n>.json`` (mm), ``out/surface<n>/{train,tune,test,all}``, composites of the
+    relabelled training frames, ``out/surface<n>/composites``, and the renders again with these keypoints,
+    ``out/surface<n>/renders`` (as :func:`prepare` makes them: the same views); returns (the scenes dict with
+    those six replaced, the keypoints file). Look-alike composites keep their own keypoints, so the ``real``,
+    ``composites`` and ``renders`` mixes train on these.
     """
     from . import twin
 
@@ -224,6 +234,11 @@ def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = O
         composite([str(new["train"]), "--backgrounds", "skimage", "--n", str(size), "--seed", str(seed), "--out",
                    str(comps), "--mesh", str(Path(data) / "models" / f"obj_{obj_id:06d}.ply"), "--overwrite"])
     new["composites"] = comps
+    renders = out / f"surface{n}" / "renders"
+    if overwrite or not (renders / "models").is_dir():
+        obj = twin.load_object(Path(data) / "models" / f"obj_{obj_id:06d}.ply", kp_file, obj_id=obj_id)
+        _clutter_renders(renders, obj, Path(data), QUICK_SIZES if quick else DATA_SIZES, seed)
+    new["renders"] = sorted(p for p in renders.glob("render_*") if p.is_dir())
     return new, kp_file
 
 
@@ -411,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, help=f"training steps of each network (default {TRAIN_SETTINGS['steps']})")
     ap.add_argument("--surface-keypoints", type=int, metavar="N",
                     help="train on N farthest-point surface keypoints of the mesh instead of LM-O's 11 semantic ones "
-                    "(the real mix only)")
+                    "(the real, composites and renders mixes)")
     a = ap.parse_args(argv)
     mixes = [] if a.mixes == "none" else [m.strip() for m in a.mixes.split(",") if m.strip()]
     bad = [m for m in mixes if m not in MIXES]
@@ -437,9 +452,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"roles: train {plan['roles']['train']}, tune {plan['roles']['tune']}, test {plan['roles']['test']}")
     kp_file, own_scenes = None, None
     if a.surface_keypoints:
-        if any(m not in ("real", "composites") for m in mixes + ([a.final] if a.final not in (None, "best") else [])):
-            raise ValueError("--surface-keypoints relabels the real frames and their composites only: use --mixes "
-                             "real or composites")
+        if any(m not in ("real", "composites", "renders") for m in
+               mixes + ([a.final] if a.final not in (None, "best") else [])):
+            raise ValueError("--surface-keypoints relabels the real frames, their composites and the renders only: "
+                             "use --mixes real, composites or renders")
         own_scenes = scenes  # the click labels: the detector learns their boxes, from any mix
         scenes, kp_file = surface_keypoint_scenes(a.out, scenes, a.surface_keypoints, a.data)
     train_kw = {"keypoint_net": a.keypoint_net, "keypoints_file": kp_file, "detector_net": a.detector_net,

@@ -224,8 +224,9 @@ def test_each_network_trains_on_its_own_mix(tmp_path, capsys):
     _needs_lmo()
     if importlib.util.find_spec(pretrained.IMAGENET_MODULE) is None:
         pytest.skip(f"the optional wheel {pretrained.IMAGENET_WHEEL} is not installed")
-    with pytest.raises(ValueError, match="--surface-keypoints relabels the real frames and their composites only"):
-        real_frames.main(["--out", str(tmp_path), "--mixes", "renders", "--surface-keypoints", "12"])
+    with pytest.raises(ValueError, match="--surface-keypoints relabels the real frames, their composites and the "
+                       "renders only"):
+        real_frames.main(["--out", str(tmp_path), "--mixes", "lookalikes", "--surface-keypoints", "12"])
     assert real_frames.main(["--out", str(tmp_path), "--mixes", "real", "--detector-net", "efficientnet_detector",
                              "--keypoint-net", "efficientnet", "--surface-keypoints", "12",
                              "--detector-mix", "composites"]) == 0
@@ -239,3 +240,13 @@ def test_each_network_trains_on_its_own_mix(tmp_path, capsys):
     net, meta = load_checkpoint(ck / "efficientnet.pt", kind="efficientnet")
     assert det.config.obj_id == real_frames.OBJ_ID and net.config.n_keypoints == 12 and len(meta["keypoints_mm"]) == 12
     assert not (ck / "detector.pt").exists() and not (ck / "hourglass.pt").exists()
+    # the renders again with the surface keypoints: the same views among LM-O's other meshes, 12 keypoints each
+    videos = sorted((tmp_path / "surface12" / "renders").glob("render_*"))
+    assert len(videos) == real_frames.QUICK_SIZES["render_videos"]
+    for video in videos:
+        kp = io.read_scene_kpts(video / "scene_kpts.json")
+        assert all(rows[0]["keypoints"].shape == (12, 3) for rows in kp.values())
+        same = tmp_path / "renders" / video.name
+        assert io.read_json(video / "twin_gt.json")["distractors"] == io.read_json(same / "twin_gt.json")["distractors"]
+        for f in (video / "rgb").iterdir():
+            np.testing.assert_array_equal(io.read_image(f), io.read_image(same / "rgb" / f.name))
