@@ -252,10 +252,17 @@ def cmd_folds(a) -> None:
     results = {}
     for r in held:
         tag = f"{r[0]}-{r[1]}"
+        scores_file = a.work / "study" / a.name / f"fold_{tag}" / "fold_scores.json"
+        if a.only and tag not in a.only:  # another process trains it: take its scores when they are there
+            if scores_file.is_file():
+                results[tag] = json.loads(scores_file.read_text())
+            continue
         fold = a.work / "folds" / f"{a.surface or 'semantic'}_{tag}"
         keep = [x for x in labelled if x != r]
-        train_scene = real_frames.subset_scene(scenes["all"], fold / "train", real_frames._in(keep))
-        held_scene = real_frames.subset_scene(scenes["all"], fold / "held", real_frames._in([r]))
+        train_scene, held_scene = fold / "train", fold / "held"
+        if not (held_scene / "scene_kpts.json").is_file():  # made once, shared by every variant's folds
+            real_frames.subset_scene(scenes["all"], train_scene, real_frames._in(keep))
+            real_frames.subset_scene(scenes["all"], held_scene, real_frames._in([r]))
         comps = fold / "composites"
         if a.composites and not (comps / "scene_kpts.json").is_file():  # composites of this fold's frames only
             composite([str(train_scene), "--backgrounds", "skimage", "--n", "600", "--seed", "0", "--out", str(comps),
@@ -271,7 +278,12 @@ def cmd_folds(a) -> None:
         if a.steps:
             train(argv)
         results[tag] = true_box_scores(out, held_scene, kp_file)
+        io.write_json(scores_file, results[tag], overwrite=True)
         print(tag, results[tag])
+    missing = [f"{r[0]}-{r[1]}" for r in held if f"{r[0]}-{r[1]}" not in results]
+    if missing:
+        print(f"folds {missing} have no scores yet: run them (--only) before pooling")
+        return
     pooled = {k: float(np.average([v[k] for v in results.values()], weights=[v["n_frames"] for v in results.values()]))
               for k in ("add", "pck10_all", "median_px_all")}
     res = {"setting": {"net": a.net, "surface": a.surface, "steps": a.steps, "composites": a.composites,
@@ -354,6 +366,8 @@ def main(argv=None) -> int:
     f.add_argument("--steps", type=int, default=1000, help="0: score the networks already in the folders")
     f.add_argument("--composites", action="store_true", help="half of the training set from 600 composites of the "
                    "fold's training frames (with --renders)")
+    f.add_argument("--only", nargs="+", help="train and score only these folds (e.g. 3-96), to run folds in "
+                   "parallel processes; the others' scores are pooled when present")
     f.add_argument("--renders", nargs="+", help="folders of --work with renders of the same keypoints: half of the "
                    "training set (with the composites)")
     sub.add_parser("table")
