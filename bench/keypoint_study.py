@@ -224,7 +224,7 @@ def true_box_scores(checkpoint: Path, scene: Path, kp_file: Path) -> dict:
     data = real_frames.LMO
     kp = io.read_keypoints(kp_file, obj_id=real_frames.OBJ_ID)
     pts = model_points(io.read_mesh(data / "models" / f"obj_{real_frames.OBJ_ID:06d}.ply"))
-    diameter = io.read_models_info(data / "models" / "models_info.json")[real_frames.OBJ_ID]["diameter"] / 1000
+    diameter = io.read_models_info(data / "models" / "models_info.json")[real_frames.OBJ_ID]["diameter"]  # m
     det, net = load_models(checkpoint)
     bop = io.BopScene(scene)
     errs, ok = [], []
