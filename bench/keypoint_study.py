@@ -237,7 +237,7 @@ def true_box_scores(checkpoint: Path, scene: Path, kp_file: Path) -> dict:
         ok.append(res.ok and add_error(res.T_cam_obj, T_gt, pts) < 0.1 * diameter)
     e = np.concatenate(errs)
     return {"n_frames": len(ok), "add": float(np.mean(ok)), "pck10_all": float(np.mean(e <= 10)),
-            "median_px_all": float(np.median(e))}
+            "median_px_all": float(np.median(e)), "errors_px": [round(float(x), 2) for x in e]}
 
 
 def cmd_folds(a) -> None:
@@ -284,8 +284,10 @@ def cmd_folds(a) -> None:
     if missing:
         print(f"folds {missing} have no scores yet: run them (--only) before pooling")
         return
-    pooled = {k: float(np.average([v[k] for v in results.values()], weights=[v["n_frames"] for v in results.values()]))
-              for k in ("add", "pck10_all", "median_px_all")}
+    errors = np.concatenate([v["errors_px"] for v in results.values()])  # every keypoint of every held-out frame
+    pooled = {"add": float(np.average([v["add"] for v in results.values()],
+                                      weights=[v["n_frames"] for v in results.values()])),
+              "pck10_all": float(np.mean(errors <= 10)), "median_px_all": float(np.median(errors))}
     res = {"setting": {"net": a.net, "surface": a.surface, "steps": a.steps, "composites": a.composites,
                        "renders": a.renders}, "folds": results, "pooled": pooled}
     io.write_json(a.work / "study" / a.name / "folds.json", res, overwrite=True)
@@ -313,6 +315,20 @@ def cmd_table(a) -> None:
         print(f"| {name}{' (chosen)' if name == best else ''} | {net} | {kp} | {s['steps']} | {s['train_s']} | "
               f"{tuning} | {100 * t['add']:.1f} | {100 * t['pck10_all']:.1f} | {t['median_px_all']:.1f} | "
               f"{100 * t['pck10']:.1f} | {100 * t['iou50']:.1f} |")
+    folds = {p.parent.name: json.loads(p.read_text()) for p in sorted((a.work / "study").glob("*/folds.json"))}
+    if folds:  # leave one arrangement out, at the labelled box: chosen by pooled PCK@10px, then ADD-0.1d
+        best = max(folds, key=lambda n: (folds[n]["pooled"]["pck10_all"], folds[n]["pooled"]["add"]))
+        tags = list(next(iter(folds.values()))["folds"])
+        print("\n| folds variant | other half | " + " | ".join(f"{t}: ADD / PCK@10 all / median px" for t in tags) +
+              " | pooled ADD / PCK@10 all / median px |")
+        print("|---|---|" + "---|" * (len(tags) + 1))
+        for name, r in folds.items():
+            cells = [f"{100 * f['add']:.1f} / {100 * f['pck10_all']:.1f} / {f['median_px_all']:.1f}"
+                     for f in (r["folds"][t] for t in tags)]
+            p = r["pooled"]
+            other = " + ".join((["composites"] if r["setting"]["composites"] else []) + (r["setting"]["renders"] or []))
+            print(f"| {name}{' (chosen)' if name == best else ''} | {other or 'none'} | " + " | ".join(cells) +
+                  f" | {100 * p['add']:.1f} / {100 * p['pck10_all']:.1f} / {p['median_px_all']:.1f} |")
     if not det_runs:
         return
     # detectors: chosen by the tuning arrangement's IoU >= 0.5 rate, then ADD-0.1d, then PCK@10px

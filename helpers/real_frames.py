@@ -214,7 +214,7 @@ def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = O
     relabelled training frames, ``out/surface<n>/composites``, and the renders again with these keypoints,
     ``out/surface<n>/renders`` (as :func:`prepare` makes them: the same views); returns (the scenes dict with
     those six replaced, the keypoints file). Look-alike composites keep their own keypoints, so the ``real``,
-    ``composites`` and ``renders`` mixes train on these.
+    ``composites`` and ``renders`` mixes train on these. ``overwrite=False`` reuses what is already there.
     """
     from . import twin
 
@@ -222,10 +222,14 @@ def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = O
     mesh = io.read_mesh(Path(data) / "models" / f"obj_{obj_id:06d}.ply")
     points, _ = twin.surface_keypoints(mesh, n, seed=seed)
     kp = io.Keypoints(points, [f"surface_{i}" for i in range(n)], obj_id)
-    kp_file = io.write_keypoints(out / f"keypoints_surface{n}.json", kp, overwrite=overwrite)
+    kp_file = out / f"keypoints_surface{n}.json"
+    if overwrite or not kp_file.is_file():
+        io.write_keypoints(kp_file, kp, overwrite=overwrite)
     new = dict(scenes)
     for role in ("train", "tune", "test", "all"):
-        new[role] = labeling.relabel_keypoints(scenes[role], out / f"surface{n}" / role, kp, mesh, overwrite=overwrite)
+        new[role] = out / f"surface{n}" / role
+        if overwrite or not (new[role] / "scene_kpts.json").is_file():
+            labeling.relabel_keypoints(scenes[role], new[role], kp, mesh, overwrite=overwrite)
     comps = out / f"surface{n}" / "composites"
     if overwrite or not (comps / "scene_kpts.json").is_file():
         from .compositing.cli import main as composite
@@ -457,7 +461,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError("--surface-keypoints relabels the real frames, their composites and the renders only: "
                              "use --mixes real, composites or renders")
         own_scenes = scenes  # the click labels: the detector learns their boxes, from any mix
-        scenes, kp_file = surface_keypoint_scenes(a.out, scenes, a.surface_keypoints, a.data)
+        scenes, kp_file = surface_keypoint_scenes(a.out, scenes, a.surface_keypoints, a.data,
+                                                  overwrite=not a.skip_prepare)
     train_kw = {"keypoint_net": a.keypoint_net, "keypoints_file": kp_file, "detector_net": a.detector_net,
                 "steps": a.steps, "detector_mix": a.detector_mix,
                 "detector_scenes": own_scenes if a.detector_mix else None}
