@@ -57,8 +57,9 @@ checkpoints: $(STAMP)
 	$(BIN)/python -m helpers train --preset samples --out data_samples/checkpoints --overwrite
 
 # The shipped LM-O networks (needs ../shared/data/lmo_scene2_dev; about 45 min on 2 cores): the recipe chosen on the
-# tuning arrangement and by leaving one arrangement out (docs/results.md) trained on the training arrangements (lmo_obj8_heldout, scored on the
-# held-out one), then on every arrangement (lmo_obj8). `python -m helpers real` alone runs the study of mixes.
+# tuning arrangement and by leaving one arrangement out (docs/results.md), trained on the training arrangements
+# (lmo_obj8_heldout, scored on the held-out one), then on every arrangement (lmo_obj8). `python -m helpers real`
+# alone runs the study of mixes.
 real-checkpoints: $(STAMP)
 	$(BIN)/python -m helpers real --out results/real_frames --mixes composites --final composites --ship --overwrite \
 		--detector-net efficientnet_detector --detector-mix renders --keypoint-net efficientnet \
