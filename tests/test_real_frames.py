@@ -161,11 +161,11 @@ def test_real_walkthrough_runs_and_the_shipped_held_out_networks_keep_their_floo
     assert shipped["iou50"] >= FLOOR["iou50"]
 
 
-#: the shipped held-out networks' figures on the test arrangement (the pretrained detector and EfficientNet-Lite0 on
-#: 32 surface keypoints; measured ADD-0.1d 5/16 frames, PCK@10px 123/194 visible keypoints, IoU >= 0.5 14/16 frames;
-#: docs/results.md), one frame or three keypoints lower for PnP-RANSAC's and the CPU's run-to-run differences; a
-#: regression below them fails
-FLOOR = {"add": 4 / 16, "pck10": 120 / 194, "iou50": 13 / 16}
+#: the shipped held-out networks' figures on the test arrangement (the pretrained detector trained with clutter
+#: renders and EfficientNet-Lite0 on 32 surface keypoints, chosen on the tuning arrangement; measured ADD-0.1d 3/16
+#: frames, PCK@10px 108/194 visible keypoints, IoU >= 0.5 12/16 frames; docs/results.md), one frame or three
+#: keypoints lower for PnP-RANSAC's and the CPU's run-to-run differences; a regression below them fails
+FLOOR = {"add": 2 / 16, "pck10": 105 / 194, "iou50": 11 / 16}
 
 
 def test_arrangement_starts_by_hand():
