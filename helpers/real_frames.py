@@ -14,11 +14,12 @@ arrangement is one capture of the paper, labelled from its own clicks.
    rest are training frames.
 3. **Training sources.** The training frames, cut-and-paste composites of them on photos, and renders of the
    scanned mesh among the scene's other meshes, with a consumer camera's effects
-   (:func:`~helpers.twin.render_training_views` with ``distractors`` and ``camera_effects``). ``--mixes`` trains one detector + hourglass per
-   mix of sources (``real``, ``composites`` = real + composites, ``renders`` = real + composites + renders,
-   ``lookalikes`` = real + composites with look-alikes of the object's pixels under it; half of each training set
-   from the real frames, or, with ``_all``, every frame of each source as it comes). ``--detector-mix`` gives the
-   detector a mix of its own (e.g. composites beside keypoints learnt from the real frames alone).
+   (:func:`~helpers.twin.render_training_views` with ``distractors`` and ``camera_effects``). ``--mixes``
+   trains one detector + hourglass per mix of sources (``real``, ``composites`` = real + composites,
+   ``renders`` = real + composites + renders, ``lookalikes`` = real + composites with look-alikes of the
+   object's pixels under it; half of each training set from the real frames, or, with ``_all``, every frame of
+   each source as it comes). ``--detector-mix`` gives the detector a mix of its own (e.g. composites and renders
+   beside keypoints learnt from the real frames and composites).
 4. **Scoring.** Each mix's networks run on the test frames (``python -m helpers estimate --checkpoint ...
    --method pnp``: LM-O's dev frames have no depth) -> BOP19 CSV -> ADD-0.1d against LM-O's poses, beside
    PCK@10px and the detector's IoU on frames where the object is at least half visible.

@@ -325,9 +325,8 @@ def make_scene(setting: str | Setting = "flat", seed: int = 0, n_frames: int = 1
         from .clutter import place_distractors
 
         # clutter may stand right beside the object (a 5 mm gap), never on the board or on a stray
-        keep_out = keep_out[:1] + [(c[0] - r, c[0] + r, c[1] - r, c[1] + r) for c, r in
-                                   ((s.centre, float(np.abs(s.tris[..., :2]).max()) + float(np.linalg.norm(s.amplitude)))
-                                    for s in sc.strays)]
+        reach = [(s.centre, float(np.abs(s.tris[..., :2]).max() + np.linalg.norm(s.amplitude))) for s in sc.strays]
+        keep_out = keep_out[:1] + [(c[0] - r, c[0] + r, c[1] - r, c[1] + r) for c, r in reach]
         obj_rect = None if obj is None else (lo[0], hi[0], lo[1], hi[1])
         sc.strays += place_distractors(np.random.default_rng([int(seed), 0xC1077]), setting.distractors,
                                        setting.recolour, keep_out, centre, obj_rect)

@@ -60,7 +60,8 @@ def random_setting(rng: np.random.Generator, name: str, distractors=(), camera_e
     extra = {}
     if len(distractors):
         n = min(len(distractors), int(rng.integers(3, 8)))
-        extra["distractors"] = tuple(str(distractors[i]) for i in sorted(rng.choice(len(distractors), n, replace=False)))
+        picked = sorted(rng.choice(len(distractors), n, replace=False))
+        extra["distractors"] = tuple(str(distractors[i]) for i in picked)
         extra["recolour"] = 0.5
     if camera_effects:
         extra.update(exposure=float(rng.uniform(0.7, 1.4)),
