@@ -48,14 +48,6 @@ def build_model(kind: str, config: dict) -> nn.Module:
     return model_class(config_class(**config))
 
 
-def _unused_classifier_key(key: str) -> bool:
-    """Whether a weight name is one of a pretrained backbone's classifier head (``backbone._fc.weight``, ...)."""
-    from .pretrained import CLASSIFIER_KEYS
-
-    prefix, _, rest = key.partition(".")
-    return prefix == "backbone" and rest.startswith(CLASSIFIER_KEYS)
-
-
 def save_checkpoint(path, model: nn.Module, kind: str, meta: dict | None = None, overwrite: bool = False) -> Path:
     """Write ``{"format", "kind", "config", "state_dict", "meta"}`` (tensors and plain values) atomically."""
     model = getattr(model, "module", model)  # unwrap DDP
@@ -103,8 +95,9 @@ def load_checkpoint(path, kind: str | None = None, expect: dict | None = None, d
     except TypeError as e:
         raise ValueError(f"{path}: checkpoint config {config} does not fit this code's {ckpt['kind']}: {e}") from e
     own = model.state_dict()
-    # checkpoints of earlier versions carry the backbone's ImageNet classifier head, which nothing runs: left out
-    weights = {k: v for k, v in weights.items() if k in own or not _unused_classifier_key(k)}
+    # weights a model declares unused (e.g. a pretrained backbone's classifier head in older checkpoints): left out
+    unused = tuple(getattr(model, "unused_weight_prefixes", ()))
+    weights = {k: v for k, v in weights.items() if k in own or not k.startswith(unused)}
     if set(own) != set(weights):
         raise ValueError(f"{path}: weights do not match the {ckpt['kind']} config {config}: missing "
                          f"{sorted(set(own) - set(weights))[:3]}, unexpected {sorted(set(weights) - set(own))[:3]}")

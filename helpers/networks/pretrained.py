@@ -194,6 +194,10 @@ class FeaturePyramid(nn.Module):
     starts random; :func:`load_imagenet_weights` (``.backbone``) gives it ImageNet's.
     """
 
+    #: weights that checkpoints of earlier versions carry and nothing runs (the backbone's classifier head): a
+    #: checkpoint loader leaves them out
+    unused_weight_prefixes = tuple(f"backbone.{k}" for k in CLASSIFIER_KEYS)
+
     def __init__(self, head: int):
         super().__init__()
         self.register_buffer("mean", torch.full((1, 3, 1, 1), LITE_MEAN), persistent=False)
