@@ -99,7 +99,7 @@ def cmd_detector(a) -> None:
     own = real_frames.prepared_scenes(a.work)  # the click labels: a detector needs their boxes, not keypoints
     argv = ["--kind", a.net, "--train", str(own["train"]), "--val", str(own["tune"]), "--obj-id",
             str(real_frames.OBJ_ID), "--steps", str(a.steps), "--val-every", "250", "--batch-size", "16",
-            "--threads", "1", "--out", str(out), "--overwrite"]
+            "--threads", "1", "--out", str(out), "--overwrite", "--seed", str(a.seed)]
     if a.composites:  # half of the training set from the real frames, as the real-frame mixes draw it
         argv += other_sources(a.work, [Path(scenes["composites"]).relative_to(a.work) if c == "composites"
                                        else c for c in a.composites])
@@ -112,8 +112,9 @@ def cmd_detector(a) -> None:
     if not steps:
         last = list(csv.DictReader((out / f"{a.net}_curves.csv").open()))[-1]
         steps, wall = int(last["step"]), float(last["time_s"])
-    score(out, scenes, kp_file, {**kp_setting, "detector": a.net, "detector_steps": steps, "detector_train_s":
-                                 round(wall), "detector_composites": a.composites, "keypoints_from": a.keypoints_from})
+    score(out, scenes, kp_file, {**kp_setting, "detector": a.net, "detector_seed": a.seed, "detector_steps": steps,
+                                 "detector_train_s": round(wall), "detector_composites": a.composites,
+                                 "keypoints_from": a.keypoints_from})
 
 
 def other_sources(work: Path, names) -> list[str]:
@@ -375,6 +376,7 @@ def main(argv=None) -> int:
     d.add_argument("--steps", type=int, default=1000, help="0: score the detector already in the folder")
     d.add_argument("--no-pretrained", action="store_true")
     d.add_argument("--keypoints-from", default="eff32", help="the variant whose keypoint network goes beside it")
+    d.add_argument("--seed", type=int, default=0, help="the training's seed (batches, augmentation, head init)")
     f = sub.add_parser("folds")
     f.add_argument("name")
     f.add_argument("--net", choices=["hourglass", "efficientnet"], default="efficientnet")
