@@ -19,7 +19,7 @@ import numpy as np
 from ..core import io
 from ..core.geometry import R_x, R_y, R_z
 from ..core.raycast import RayCaster
-from .objects import HELD_OUT_TEXTURES, face_albedo, load_texture, obj_id_from_name, texture_names
+from .objects import HELD_OUT_TEXTURES, face_albedo, load_texture, mesh_has_colors, obj_id_from_name, texture_names
 
 __all__ = ["distractor_files", "load_distractor", "recoloured_albedo", "place_distractors", "MESH_SUFFIXES"]
 
@@ -63,8 +63,7 @@ def load_distractor(path: str) -> tuple[np.ndarray, np.ndarray, bool]:
     (F, 3) float32 and whether the file has colours (grey otherwise). Cached: a video loads each file once."""
     mesh = io.read_mesh(path)
     tris = np.asarray(mesh.triangles, dtype=np.float64) - mesh.bounds.mean(axis=0)
-    has_colors = getattr(mesh.visual, "kind", None) in ("vertex", "face", "texture")
-    return tris, face_albedo(mesh), has_colors
+    return tris, face_albedo(mesh), mesh_has_colors(mesh)
 
 
 def recoloured_albedo(albedo: np.ndarray, tris: np.ndarray, rng: np.random.Generator) -> np.ndarray:

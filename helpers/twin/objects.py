@@ -25,8 +25,8 @@ import trimesh
 from ..core import io
 from ..core.raycast import RayCaster
 
-__all__ = ["TwinObject", "make_tool_mesh", "face_albedo", "surface_keypoints", "models_info_entry", "load_object",
-           "default_object", "write_model_files", "N_KEYPOINTS", "obj_id_from_name", "load_texture",
+__all__ = ["TwinObject", "make_tool_mesh", "mesh_has_colors", "face_albedo", "surface_keypoints", "models_info_entry",
+           "load_object", "default_object", "write_model_files", "N_KEYPOINTS", "obj_id_from_name", "load_texture",
            "texture_names", "background_files", "sample_texture", "HELD_OUT_TEXTURES", "held_out_texture",
            "LOOKALIKE_TEXTURES", "object_palette", "lookalike_texture"]
 
@@ -120,6 +120,11 @@ def make_tool_mesh() -> trimesh.Trimesh:
     mesh = trimesh.util.concatenate(parts)
     mesh.apply_translation(-mesh.bounds.mean(axis=0))
     return mesh
+
+
+def mesh_has_colors(mesh: trimesh.Trimesh) -> bool:
+    """Whether a mesh carries vertex, face or texture colors (else the twin renders it grey)."""
+    return getattr(mesh.visual, "kind", None) in ("vertex", "face", "texture")
 
 
 def face_albedo(mesh: trimesh.Trimesh) -> np.ndarray:

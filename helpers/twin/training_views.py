@@ -21,7 +21,7 @@ import numpy as np
 
 from .capture import render_scene
 from .clutter import distractor_files
-from .objects import HELD_OUT_TEXTURES, TwinObject, texture_names, write_model_files
+from .objects import HELD_OUT_TEXTURES, TwinObject, mesh_has_colors, texture_names, write_model_files
 from .scene import SETTINGS, Light, Setting, positive_int
 
 __all__ = ["random_setting", "render_training_views", "has_colors"]
@@ -31,7 +31,7 @@ _POSES = ("flat", "side", "standing")
 
 def has_colors(obj: TwinObject) -> bool:
     """Whether the object's mesh carries vertex, face or texture colors (else the twin renders it grey)."""
-    return getattr(obj.mesh.visual, "kind", None) in ("vertex", "face", "texture")
+    return mesh_has_colors(obj.mesh)
 
 
 def random_setting(rng: np.random.Generator, name: str, distractors=(), camera_effects: bool = False,
