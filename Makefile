@@ -52,9 +52,13 @@ lab: $(STAMP)
 	@echo "JupyterLab starts below: open the http://127.0.0.1:8888/lab?token=... URL it prints (Ctrl-C stops it)"
 	$(BIN)/jupyter lab notebooks --no-browser --ip=127.0.0.1 --port=8888 $(if $(filter 0,$(shell id -u)),--allow-root)
 
+# The paper's pair (CenterNet + 2-stack hourglass from scratch), then beyond the paper the pretrained pair
+# (EfficientNet-Lite0 from ImageNet, look-alike composites) chosen on held-out photos (docs/results.md): about 40 min.
 checkpoints: $(STAMP)
 	$(BIN)/python -m helpers samples
 	$(BIN)/python -m helpers train --preset samples --out data_samples/checkpoints --overwrite
+	$(BIN)/python -m helpers train --preset samples --detector-net efficientnet_detector --keypoint-net efficientnet \
+		--out data_samples/checkpoints/pretrained --overwrite
 
 # The shipped LM-O networks (needs ../shared/data/lmo_scene2_dev; about 45 min on 2 cores): the recipe chosen on the
 # tuning arrangement and by leaving one arrangement out (docs/results.md), trained on the training arrangements

@@ -243,9 +243,13 @@ def stage_networks(cfg: DemoConfig, out: Path) -> dict:
         _run_cli("train", ["--kind", "both", "--train", *labelled, "--composites", out / "composites",
                            "--val", *cfg.validation, "--out", dst])
         cfg.checkpoints = dst
-    ck = _require("networks", Path(cfg.checkpoints) / "hourglass.pt", "make checkpoints (or python -m helpers demo "
+    from .networks import detector_network_file, keypoint_network_file
+
+    # the folder's one keypoint network and one detector: the paper's (hourglass.pt, detector.pt) or their
+    # pretrained kinds (data_samples/checkpoints/pretrained)
+    ck = _require("networks", keypoint_network_file(cfg.checkpoints), "make checkpoints (or python -m helpers demo "
                   "--train)")
-    _require("networks", Path(cfg.checkpoints) / "detector.pt", "make checkpoints")
+    _require("networks", detector_network_file(cfg.checkpoints), "make checkpoints")
     return {"checkpoints": str(ck.parent)}
 
 
@@ -393,7 +397,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--validation", type=Path, nargs="+", default=[], help="tuning videos with depth")
     ap.add_argument("--test", type=Path, nargs="+", default=[], help="held-out test videos with depth (reported "
                     "apart; nothing is chosen on them)")
-    ap.add_argument("--checkpoints", type=Path, help="folder with detector.pt and hourglass.pt")
+    ap.add_argument("--checkpoints", type=Path, help="folder with a detector and a keypoint network: detector.pt "
+                    "and hourglass.pt (the paper's, default data_samples/checkpoints) or their pretrained kinds "
+                    "(data_samples/checkpoints/pretrained)")
     ap.add_argument("--pattern", default="9x6", help="checkerboard inner corners, COLSxROWS (default 9x6)")
     ap.add_argument("--square-mm", type=float, default=25.0, help="checkerboard square side in mm (default 25)")
     ap.add_argument("--n-composites", type=int, default=0, help="number of composites (default 60 quick / 600)")

@@ -207,3 +207,35 @@ def test_relabelled_keypoints_match_the_scene_s_own_labels(tmp_path):
         relabel_keypoints(scene, out, kp, mesh)
     with pytest.raises(ValueError, match="dst is the source"):
         relabel_keypoints(scene, scene, kp, mesh, overwrite=True)
+
+
+PRETRAINED = DATA_SAMPLES / "checkpoints" / "pretrained"
+#: the shipped pretrained pair (``make checkpoints``) on the samples' tuning videos, measured minus about 4 points
+#: of PCK@5px: quick samples IoU >= 0.8 on 12 / 13 and 13 / 13 frames, PCK@5px 61.5 / 89.6 %; full samples
+#: 97 / 100 % and 62.3 / 90.3 % (docs/results.md)
+PRETRAINED_FLOOR = {"val_bg1": {"iou80": 12 / 13, "pck5": 0.57}, "val_bg2": {"iou80": 1.0, "pck5": 0.85}}
+
+
+@pytest.mark.parametrize("video", sorted(PRETRAINED_FLOOR))
+def test_the_shipped_pretrained_pair_keeps_its_measured_floor(video):
+    from helpers.networks.evaluation import evaluate_scene
+    from helpers.networks.inference import predict_scene_refined
+
+    if not (GENERATED / ".complete").is_file() or not (PRETRAINED / "efficientnet.pt").is_file():
+        pytest.skip(f"rendered samples {GENERATED / '.complete'} or the pretrained pair in {PRETRAINED} absent")
+    r = evaluate_scene(GENERATED / video, predict_scene_refined(GENERATED / video, PRETRAINED))
+    floor = PRETRAINED_FLOOR[video]
+    assert r["iou80"] >= floor["iou80"] - 1e-9 and r["pck5"] >= floor["pck5"], (video, r["iou80"], r["pck5"])
+
+
+def test_the_preset_refuses_networks_of_two_families(monkeypatch, tmp_path):
+    """The paper's networks train on plain composites and the pretrained ones on look-alike composites: one
+    ``--preset samples`` command for both would give one of them the other's data."""
+    from helpers.networks import cli
+
+    monkeypatch.setattr(cli, "_sample_composites", lambda *a, **k: pytest.fail("composites made before the check"))
+    if not all((GENERATED / s).is_dir() for s in cli.SAMPLE_PRESET["train_scenes"] + cli.SAMPLE_PRESET["val_scenes"]):
+        pytest.skip(f"rendered samples in {GENERATED} absent")
+    with pytest.raises(ValueError, match=r"detector and efficientnet on different composites"):
+        train(["--preset", "samples", "--keypoint-net", "efficientnet", "--out", str(tmp_path)])
+    assert not list(tmp_path.iterdir())

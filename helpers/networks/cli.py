@@ -40,6 +40,12 @@ SAMPLE_PRESET = {
     # worse (IoU >= 0.8 on 91 % of frames instead of 99 %)
     "detector": {"n_composites": 600, "train": {"steps": 1200, "val_every": 200, "threads": 1},
                  "continue": [{"steps": 2000, "lr": 1.5e-3}, {"steps": 2200, "lr": 1e-3}]},
+    # beyond the paper (--detector-net efficientnet_detector --keypoint-net efficientnet, into checkpoints/pretrained):
+    # EfficientNet-Lite0 from ImageNet on look-alike composites (1-3 pieces of the object's own pixels beside it),
+    # chosen on held-out photos and look-alike textures (docs/results.md)
+    "efficientnet_detector": {"n_composites": 600, "lookalikes": True,
+                              "train": {"steps": 1500, "val_every": 250, "batch_size": 16, "threads": 1}},
+    "efficientnet": {"lookalikes": True, "train": {"steps": 2000, "val_every": 250, "batch_size": 16, "threads": 1}},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
     "val_scenes": ["val_bg1", "val_bg2"],
@@ -200,7 +206,11 @@ def main(argv: list[str] | None = None) -> int:
         train = train or [GENERATED / s for s in SAMPLE_PRESET["train_scenes"]]
         val = args.val or [GENERATED / s for s in SAMPLE_PRESET["val_scenes"]]
         if not comps and not args.no_composites:
-            comps = _sample_composites(train)
+            wants = {bool(SAMPLE_PRESET.get(k, {}).get("lookalikes")) for k in kinds}
+            if len(wants) > 1:
+                raise ValueError(f"--preset samples trains {' and '.join(kinds)} on different composites (plain, "
+                                 "look-alike): give --detector-net and --keypoint-net of the same family, or --kind")
+            comps = _sample_composites(train, lookalikes=wants.pop())
     if not train:
         raise ValueError("give --train SCENE [SCENE ...] (or --preset samples)")
     if len(kinds) > 1 and (args.jobs or (2 if preset else 1)) == 2:
@@ -250,24 +260,27 @@ def _refuse_to_replace(out, kinds, overwrite: bool) -> None:
             raise FileExistsError(f"{Path(out) / f'{kind}.pt'} exists; pass overwrite=True (--overwrite) to replace it")
 
 
-def _sample_composites(train_scenes) -> list[Path]:
-    """Composite scene for the preset: an existing ``GENERATED/composites`` or one made by the composite step.
+def _sample_composites(train_scenes, lookalikes: bool = False) -> list[Path]:
+    """Composite scene for the preset: an existing ``GENERATED/composites`` or one made by the composite step
+    (``lookalikes``: with pieces of the object's own pixels beside it, ``composite --lookalikes``).
 
     The composite step runs as its own command line (``python -m helpers composite``), so this module does not
     import it; when that step is not available the preset trains on the real frames alone and says so.
     """
     c = SAMPLE_PRESET["composites"]
     n = c["n_quick"] if QUICK else c["n"]
-    out = GENERATED.parent / f"composites_{GENERATED.name}"  # beside the rendered videos, also git-ignored
+    # beside the rendered videos, also git-ignored
+    out = GENERATED.parent / f"composites_{GENERATED.name}{'_lookalikes' if lookalikes else ''}"
     # made from these renders (their manifest), so re-rendered videos get new composites
     done = GENERATED / ".complete"
     made_from = {"n": n, "max_cutouts": c["max_cutouts"], "samples": io.read_json(done) if done.is_file() else None,
-                 "scenes": [Path(s).name for s in train_scenes]}
+                 "scenes": [Path(s).name for s in train_scenes], **({"lookalikes": True} if lookalikes else {})}
     stamp = out / ".made_from.json"
     if (out / "scene_kpts.json").is_file() and stamp.is_file() and io.read_json(stamp) == made_from:
         return [out]
     cmd = [sys.executable, "-m", "helpers", "composite", *map(str, train_scenes), "--backgrounds", c["backgrounds"],
-           "--n", str(n), "--max-cutouts", str(c["max_cutouts"]), "--seed", "0", "--out", str(out), "--overwrite"]
+           "--n", str(n), "--max-cutouts", str(c["max_cutouts"]), "--seed", "0", "--out", str(out), "--overwrite",
+           *(["--lookalikes"] if lookalikes else [])]
     print("making composites: " + " ".join(cmd[1:]))
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
