@@ -320,7 +320,9 @@ def test_paper_pose_horn_exact_keypoints_and_depth_give_the_true_pose():
         # two clusters are asked of SpectralClustering, so it keeps the larger part of an all-inlier set
         assert res.inliers.all() or reject == "sklearn"
         t_err, r_err = errs(res, T)
-        assert t_err < 1e-9 and r_err < 1e-6 and res.info["rms_m"] < 1e-9
+        # the angle comes from arccos((trace - 1) / 2): one rounding step of the trace below 3 already reads
+        # sqrt(2 * 2.2e-16) rad = 1.2e-6 deg, so 1e-5 deg is exact up to the measure's own resolution
+        assert t_err < 1e-9 and r_err < 1e-5 and res.info["rms_m"] < 1e-9
 
 
 def test_paper_pose_horn_rejects_a_wrong_depth():
