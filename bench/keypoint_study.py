@@ -4,7 +4,7 @@
     python bench/keypoint_study.py noise [--surface 32]      # PnP from exact keypoints + noise, the test frames
     python bench/keypoint_study.py pnp NAME                  # PnP's confidence floor and RANSAC threshold
     python bench/keypoint_study.py detector NAME --net efficientnet_detector [--composites] [--steps 1000]
-    python bench/keypoint_study.py folds NAME --surface 32 --composites [--renders DIR]   # leave one arrangement out
+    python bench/keypoint_study.py folds NAME --surface 32 --composites [--lookalikes] [--renders DIR]  # leave one out
     python bench/keypoint_study.py table                     # every variant scored so far
 
 Works on the folder of ``python -m helpers real --mixes none`` (``--work``, default results/real_frames: labels
@@ -248,7 +248,10 @@ def cmd_folds(a) -> None:
 
     scenes, kp_file = scenes_of(a.work, a.surface)
     held, labelled = fold_arrangements(a.work)
-    det = detector_network_file(a.work / "study" / "det_eff_comp")  # unused at the true box; load_models wants one
+    # unused at the true box, but load_models wants a detector beside the keypoint network: the study's, or the
+    # shipped held-out one
+    study_det = a.work / "study" / "det_eff_comp"
+    det = detector_network_file(study_det if study_det.is_dir() else real_frames.SHIPPED_HELD_OUT)
     mesh = real_frames.LMO / "models" / f"obj_{real_frames.OBJ_ID:06d}.ply"
     results = {}
     for r in held:
@@ -264,10 +267,10 @@ def cmd_folds(a) -> None:
         if not (held_scene / "scene_kpts.json").is_file():  # made once, shared by every variant's folds
             real_frames.subset_scene(scenes["all"], train_scene, real_frames._in(keep))
             real_frames.subset_scene(scenes["all"], held_scene, real_frames._in([r]))
-        comps = fold / "composites"
+        comps = fold / ("composites_lookalikes" if a.lookalikes else "composites")
         if a.composites and not (comps / "scene_kpts.json").is_file():  # composites of this fold's frames only
             composite([str(train_scene), "--backgrounds", "skimage", "--n", "600", "--seed", "0", "--out", str(comps),
-                       "--mesh", str(mesh), "--overwrite"])
+                       "--mesh", str(mesh), "--overwrite", *(["--lookalikes"] if a.lookalikes else [])])
         out = a.work / "study" / a.name / f"fold_{tag}"
         out.mkdir(parents=True, exist_ok=True)
         shutil.copy2(det, out / det.name)
@@ -290,7 +293,7 @@ def cmd_folds(a) -> None:
                                       weights=[v["n_frames"] for v in results.values()])),
               "pck10_all": float(np.mean(errors <= 10)), "median_px_all": float(np.median(errors))}
     res = {"setting": {"net": a.net, "surface": a.surface, "steps": a.steps, "composites": a.composites,
-                       "renders": a.renders}, "folds": results, "pooled": pooled}
+                       "lookalikes": a.lookalikes, "renders": a.renders}, "folds": results, "pooled": pooled}
     io.write_json(a.work / "study" / a.name / "folds.json", res, overwrite=True)
     print(json.dumps(res, indent=1))
 
@@ -327,7 +330,8 @@ def cmd_table(a) -> None:
             cells = [f"{100 * f['add']:.1f} / {100 * f['pck10_all']:.1f} / {f['median_px_all']:.1f}"
                      for f in (r["folds"][t] for t in tags)]
             p = r["pooled"]
-            other = " + ".join((["composites"] if r["setting"]["composites"] else []) + (r["setting"]["renders"] or []))
+            comp = "look-alike composites" if r["setting"].get("lookalikes") else "composites"
+            other = " + ".join(([comp] if r["setting"]["composites"] else []) + (r["setting"]["renders"] or []))
             print(f"| {name}{' (chosen)' if name == best else ''} | {other or 'none'} | " + " | ".join(cells) +
                   f" | {100 * p['add']:.1f} / {100 * p['pck10_all']:.1f} / {p['median_px_all']:.1f} |")
     if not det_runs:
@@ -384,6 +388,8 @@ def main(argv=None) -> int:
     f.add_argument("--steps", type=int, default=1000, help="0: score the networks already in the folders")
     f.add_argument("--composites", action="store_true", help="half of the training set from 600 composites of the "
                    "fold's training frames (with --renders)")
+    f.add_argument("--lookalikes", action="store_true", help="with --composites: look-alike composites (`composite "
+                   "--lookalikes`: pieces of the object's own pixels beside it)")
     f.add_argument("--only", nargs="+", help="train and score only these folds (e.g. 3-96), to run folds in "
                    "parallel processes; the others' scores are pooled when present")
     f.add_argument("--renders", nargs="+", help="folders of --work with renders of the same keypoints: half of the "
