@@ -239,3 +239,19 @@ def test_the_preset_refuses_networks_of_two_families(monkeypatch, tmp_path):
     with pytest.raises(ValueError, match=r"detector and efficientnet on different composites"):
         train(["--preset", "samples", "--keypoint-net", "efficientnet", "--out", str(tmp_path)])
     assert not list(tmp_path.iterdir())
+
+
+@needs_wheel
+def test_the_preset_trains_the_pretrained_pair_on_look_alike_composites(tmp_path):
+    """``make checkpoints``'s second command, in quick mode (6 steps each): both pretrained kinds, trained on
+    look-alike composites that the preset makes beside the samples (their stamp says so)."""
+    from helpers.networks.cli import SAMPLE_PRESET
+
+    if not all((GENERATED / s).is_dir() for s in SAMPLE_PRESET["train_scenes"] + SAMPLE_PRESET["val_scenes"]):
+        pytest.skip(f"rendered samples in {GENERATED} absent")
+    assert train(["--preset", "samples", "--detector-net", "efficientnet_detector", "--keypoint-net", "efficientnet",
+                  "--out", str(tmp_path)]) == 0
+    det, net = load_models(tmp_path)
+    assert isinstance(det, EfficientNetCenterNet) and isinstance(net, EfficientNetKeypoints)
+    stamp = io.read_json(GENERATED.parent / f"composites_{GENERATED.name}_lookalikes" / ".made_from.json")
+    assert stamp["lookalikes"] is True
