@@ -212,10 +212,10 @@ def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = O
     samples, :func:`~helpers.twin.surface_keypoints`) instead of LM-O's semantic ones.
 
     Writes ``out/keypoints_surface<n>.json`` (mm), ``out/surface<n>/{train,tune,test,all}``, composites of the
-    relabelled training frames, ``out/surface<n>/composites``, and the renders again with these keypoints,
-    ``out/surface<n>/renders`` (as :func:`prepare` makes them: the same views); returns (the scenes dict with
-    those six replaced, the keypoints file). Look-alike composites keep their own keypoints, so the ``real``,
-    ``composites`` and ``renders`` mixes train on these. ``overwrite=False`` reuses what is already there.
+    relabelled training frames without and with look-alikes, ``out/surface<n>/composites`` and
+    ``composites_lookalike`` (as :func:`prepare` makes them: the same seed), and the renders again with these
+    keypoints, ``out/surface<n>/renders`` (the same views); returns (the scenes dict with those seven replaced, the
+    keypoints file), so every mix trains on these keypoints. ``overwrite=False`` reuses what is already there.
     """
     from . import twin
 
@@ -231,14 +231,17 @@ def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = O
         new[role] = out / f"surface{n}" / role
         if overwrite or not (new[role] / "scene_kpts.json").is_file():
             labeling.relabel_keypoints(scenes[role], new[role], kp, mesh, overwrite=overwrite)
-    comps = out / f"surface{n}" / "composites"
-    if overwrite or not (comps / "scene_kpts.json").is_file():
-        from .compositing.cli import main as composite
+    from .compositing.cli import main as composite
 
-        size = (QUICK_SIZES if quick else DATA_SIZES)["composites"]
-        composite([str(new["train"]), "--backgrounds", "skimage", "--n", str(size), "--seed", str(seed), "--out",
-                   str(comps), "--mesh", str(Path(data) / "models" / f"obj_{obj_id:06d}.ply"), "--overwrite"])
-    new["composites"] = comps
+    size = (QUICK_SIZES if quick else DATA_SIZES)["composites"]
+    for role, folder, extra in (("composites", "composites", []), ("lookalikes", "composites_lookalike",
+                                                                   ["--lookalikes"])):
+        comps = out / f"surface{n}" / folder
+        if overwrite or not (comps / "scene_kpts.json").is_file():
+            composite([str(new["train"]), "--backgrounds", "skimage", "--n", str(size), "--seed", str(seed), "--out",
+                       str(comps), "--mesh", str(Path(data) / "models" / f"obj_{obj_id:06d}.ply"), *extra,
+                       "--overwrite"])
+        new[role] = comps
     renders = out / f"surface{n}" / "renders"
     if overwrite or not (renders / "models").is_dir():
         obj = twin.load_object(Path(data) / "models" / f"obj_{obj_id:06d}.ply", kp_file, obj_id=obj_id)
@@ -431,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, help=f"training steps of each network (default {TRAIN_SETTINGS['steps']})")
     ap.add_argument("--surface-keypoints", type=int, metavar="N",
                     help="train on N farthest-point surface keypoints of the mesh instead of LM-O's 11 semantic ones "
-                    "(the real, composites and renders mixes)")
+                    "(every source of every mix is relabelled)")
     a = ap.parse_args(argv)
     mixes = [] if a.mixes == "none" else [m.strip() for m in a.mixes.split(",") if m.strip()]
     bad = [m for m in mixes if m not in MIXES]
@@ -439,6 +442,8 @@ def main(argv: list[str] | None = None) -> int:
         raise ValueError(f"unknown mix {bad[0]!r}; choose from {', '.join(MIXES)}")
     if a.ship and not a.final:
         raise ValueError("--ship copies the --final networks: give --final MIX")
+    if a.surface_keypoints is not None and a.surface_keypoints < 4:
+        raise ValueError(f"--surface-keypoints must be at least 4 (PnP needs four); got {a.surface_keypoints}")
     if a.final == "best" and len(mixes) < 2:
         raise ValueError("--final best chooses among the --mixes trained in this run: give two or more")
     if not (Path(a.data) / "scene_gt.json").is_file():
@@ -457,10 +462,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"roles: train {plan['roles']['train']}, tune {plan['roles']['tune']}, test {plan['roles']['test']}")
     kp_file, own_scenes = None, None
     if a.surface_keypoints:
-        if any(m not in ("real", "composites", "renders") for m in
-               mixes + ([a.final] if a.final not in (None, "best") else [])):
-            raise ValueError("--surface-keypoints relabels the real frames, their composites and the renders only: "
-                             "use --mixes real, composites or renders")
         own_scenes = scenes  # the click labels: the detector learns their boxes, from any mix
         scenes, kp_file = surface_keypoint_scenes(a.out, scenes, a.surface_keypoints, a.data,
                                                   overwrite=not a.skip_prepare)

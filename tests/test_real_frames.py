@@ -224,9 +224,9 @@ def test_each_network_trains_on_its_own_mix(tmp_path, capsys):
     _needs_lmo()
     if importlib.util.find_spec(pretrained.IMAGENET_MODULE) is None:
         pytest.skip(f"the optional wheel {pretrained.IMAGENET_WHEEL} is not installed")
-    with pytest.raises(ValueError, match="--surface-keypoints relabels the real frames, their composites and the "
-                       "renders only"):
-        real_frames.main(["--out", str(tmp_path), "--mixes", "lookalikes", "--surface-keypoints", "12"])
+    with pytest.raises(ValueError, match="--surface-keypoints must be at least 4 .*; got 3"):
+        real_frames.main(["--out", str(tmp_path), "--mixes", "lookalikes", "--surface-keypoints", "3"])
+    assert not any(tmp_path.iterdir())
     assert real_frames.main(["--out", str(tmp_path), "--mixes", "real", "--detector-net", "efficientnet_detector",
                              "--keypoint-net", "efficientnet", "--surface-keypoints", "12",
                              "--detector-mix", "composites"]) == 0
@@ -240,6 +240,10 @@ def test_each_network_trains_on_its_own_mix(tmp_path, capsys):
     net, meta = load_checkpoint(ck / "efficientnet.pt", kind="efficientnet")
     assert det.config.obj_id == real_frames.OBJ_ID and net.config.n_keypoints == 12 and len(meta["keypoints_mm"]) == 12
     assert not (ck / "detector.pt").exists() and not (ck / "hourglass.pt").exists()
+    # both kinds of composites again with the surface keypoints (the lookalikes mix trains on these), 12 each
+    for folder in ("composites", "composites_lookalike"):
+        kp = io.read_scene_kpts(tmp_path / "surface12" / folder / "scene_kpts.json")
+        assert len(kp) == n_comp and all(rows[0]["keypoints"].shape == (12, 3) for rows in kp.values())
     # the renders again with the surface keypoints: the same views among LM-O's other meshes, 12 keypoints each
     videos = sorted((tmp_path / "surface12" / "renders").glob("render_*"))
     assert len(videos) == real_frames.QUICK_SIZES["render_videos"]
