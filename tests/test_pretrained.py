@@ -113,6 +113,20 @@ def trained(tmp_path_factory):
     return {"scene": scene, "kp": kp, "kp_file": kp_file, "out": out, "root": root}
 
 
+def test_the_same_seed_trains_the_same_pretrained_networks(trained, tmp_path):
+    """The new heads on the ImageNet backbone start from the training seed, so a command run again gives the same
+    weights (what ``make checkpoints`` reproduces)."""
+    args = ["--train", str(trained["scene"]), "--keypoints", str(trained["kp_file"]), "--steps", "2", "--val-every",
+            "2", "--batch-size", "2", "--threads", "1", "--out", str(tmp_path), "--kind", "both", "--detector-net",
+            "efficientnet_detector", "--keypoint-net", "efficientnet", *([] if WHEEL else ["--no-pretrained"])]
+    assert train(args) == 0
+    for kind in ("efficientnet", "efficientnet_detector"):
+        a, _ = load_checkpoint(trained["out"] / f"{kind}.pt", kind=kind)
+        b, _ = load_checkpoint(tmp_path / f"{kind}.pt", kind=kind)
+        wa, wb = a.state_dict(), b.state_dict()
+        assert all(torch.equal(wa[k], wb[k]) for k in wa), kind
+
+
 def test_a_checkpoint_records_the_keypoints_it_predicts(trained):
     path = keypoint_network_file(trained["out"])
     assert path.name == "efficientnet.pt"
@@ -228,23 +242,37 @@ def test_the_shipped_pretrained_pair_keeps_its_measured_floor(video):
     assert r["iou80"] >= floor["iou80"] - 1e-9 and r["pck5"] >= floor["pck5"], (video, r["iou80"], r["pck5"])
 
 
-def test_the_preset_refuses_networks_of_two_families(monkeypatch, tmp_path):
-    """The paper's networks train on plain composites and the pretrained ones on look-alike composites: one
-    ``--preset samples`` command for both would give one of them the other's data."""
+def test_the_preset_gives_each_network_its_own_composites(monkeypatch, tmp_path):
+    """``--preset samples`` trains the paper's networks on the plain composites and the pretrained ones on the
+    look-alike ones; one command may mix the families. A preset naming
+    composites that do not exist is refused, naming them, before any training."""
     from helpers.networks import cli
 
-    monkeypatch.setattr(cli, "_sample_composites", lambda *a, **k: pytest.fail("composites made before the check"))
     if not all((GENERATED / s).is_dir() for s in cli.SAMPLE_PRESET["train_scenes"] + cli.SAMPLE_PRESET["val_scenes"]):
         pytest.skip(f"rendered samples in {GENERATED} absent")
-    with pytest.raises(ValueError, match=r"detector and efficientnet on different composites"):
-        train(["--preset", "samples", "--keypoint-net", "efficientnet", "--out", str(tmp_path)])
-    assert not list(tmp_path.iterdir())
+    made, trained_on = [], {}
+    monkeypatch.setattr(cli, "_sample_composites",
+                        lambda scenes, lookalikes=False: made.append(lookalikes) or [tmp_path / f"look{lookalikes}"])
+    monkeypatch.setattr(cli, "train_networks",
+                        lambda kinds, train, comps, *a, **k: trained_on.update({kind: comps for kind in kinds}))
+    out = tmp_path / "out"
+    assert train(["--preset", "samples", "--keypoint-net", "efficientnet", "--jobs", "1", "--out", str(out)]) == 0
+    assert trained_on == {"detector": [tmp_path / "lookFalse"], "efficientnet": [tmp_path / "lookTrue"]}
+    trained_on.clear()
+    assert train(["--preset", "samples", "--detector-net", "efficientnet_detector", "--kind", "efficientnet_detector",
+                  "--out", str(out)]) == 0
+    assert trained_on == {"efficientnet_detector": [tmp_path / "lookTrue"]}
+    monkeypatch.setitem(cli.SAMPLE_PRESET, "hourglass", dict(cli.SAMPLE_PRESET["hourglass"], composites_from=("neon",)))
+    trained_on.clear()
+    with pytest.raises(ValueError, match=r"SAMPLE_PRESET\['hourglass'\] names composites 'neon'"):
+        train(["--preset", "samples", "--kind", "hourglass", "--out", str(out)])
+    assert not trained_on and not out.exists()
 
 
 @needs_wheel
-def test_the_preset_trains_the_pretrained_pair_on_look_alike_composites(tmp_path):
-    """``make checkpoints``'s second command, in quick mode (6 steps each): both pretrained kinds, trained on
-    look-alike composites that the preset makes beside the samples (their stamp says so)."""
+def test_the_preset_trains_the_pretrained_pair_on_its_composites(tmp_path):
+    """``make checkpoints``'s second command, in quick mode (6 steps each): both pretrained kinds, trained on the
+    composites that the preset makes beside the samples (their stamps say which)."""
     from helpers.networks.cli import SAMPLE_PRESET
 
     if not all((GENERATED / s).is_dir() for s in SAMPLE_PRESET["train_scenes"] + SAMPLE_PRESET["val_scenes"]):
@@ -253,5 +281,9 @@ def test_the_preset_trains_the_pretrained_pair_on_look_alike_composites(tmp_path
                   "--out", str(tmp_path)]) == 0
     det, net = load_models(tmp_path)
     assert isinstance(det, EfficientNetCenterNet) and isinstance(net, EfficientNetKeypoints)
-    stamp = io.read_json(GENERATED.parent / f"composites_{GENERATED.name}_lookalikes" / ".made_from.json")
-    assert stamp["lookalikes"] is True
+    used = {s for k in ("efficientnet_detector", "efficientnet") for s in SAMPLE_PRESET[k]["composites_from"]}
+    for source in used:  # each made from the samples' training videos, the look-alike ones with --lookalikes
+        suffix = "_lookalikes" if source == "lookalikes" else ""
+        stamp = io.read_json(GENERATED.parent / f"composites_{GENERATED.name}{suffix}" / ".made_from.json")
+        assert stamp.get("lookalikes", False) is (source == "lookalikes")
+        assert stamp["scenes"] == SAMPLE_PRESET["train_scenes"]

@@ -15,6 +15,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import torch
+
 from ..core import io
 from ..core.config import GENERATED, QUICK
 from .augment import AugmentedDetectionDataset, AugmentedKeypointDataset, CropAugment
@@ -43,9 +45,10 @@ SAMPLE_PRESET = {
     # beyond the paper (--detector-net efficientnet_detector --keypoint-net efficientnet, into checkpoints/pretrained):
     # EfficientNet-Lite0 from ImageNet on look-alike composites (1-3 pieces of the object's own pixels beside it),
     # chosen on held-out photos and look-alike textures (docs/results.md)
-    "efficientnet_detector": {"n_composites": 600, "lookalikes": True,
+    "efficientnet_detector": {"n_composites": 600, "composites_from": ("lookalikes",),
                               "train": {"steps": 1500, "val_every": 250, "batch_size": 16, "threads": 1}},
-    "efficientnet": {"lookalikes": True, "train": {"steps": 2000, "val_every": 250, "batch_size": 16, "threads": 1}},
+    "efficientnet": {"composites_from": ("lookalikes",),
+                     "train": {"steps": 2000, "val_every": 250, "batch_size": 16, "threads": 1}},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
     "val_scenes": ["val_bg1", "val_bg2"],
@@ -53,6 +56,9 @@ SAMPLE_PRESET = {
     # (every training frame of the full samples: each composite can show any of their views)
     "composites": {"n": 2000, "n_quick": 24, "backgrounds": "skimage", "max_cutouts": 900},
 }
+#: the composites a preset kind may learn from (its "composites_from"; default plain): ``python -m helpers
+#: composite`` without and with ``--lookalikes``
+COMPOSITE_SOURCES = ("plain", "lookalikes")
 
 #: TrainConfig fields the command line can set
 OVERRIDES = ("steps", "batch_size", "lr", "val_every", "seed", "threads")
@@ -75,8 +81,11 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
     labelled scene folders (real frames, composites, validation) into ``out`` (``<kind>.pt``,
     ``<kind>_curves.csv``); returns {kind: history}.
 
-    ``preset``: per kind {"model": config values, "train": TrainConfig values, "n_composites", "continue": later
-    phases}, e.g. :data:`SAMPLE_PRESET` (None: the defaults); ``overrides``: TrainConfig values that win over both;
+    ``preset``: per kind {"model": config values, "train": TrainConfig values, "n_composites" (the first n of the
+    composites), "draw_composites" (as many composites as the preset's composite count, drawn at random from those
+    given, every real frame kept), "continue": later phases}, e.g. :data:`SAMPLE_PRESET` (None: the defaults; its
+    "composites_from" tells ``main`` which composites to give each kind); ``overrides``: TrainConfig values that win
+    over both;
     ``dr_fraction``, ``n_total``: the real:DR mix (``data.mix_items``; None: every frame of both); ``init``: a
     checkpoint folder or file to start from; ``quick``: a preset runs ``quick_steps`` steps and one phase.
     ``keypoints``: the 3D keypoints (model frame) the labels project, recorded in the keypoint network's checkpoint
@@ -108,6 +117,10 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
         if "n_composites" in p and dr_fraction is None:
             kind_items = preset_items(real, dr, p["n_composites"])
             print(f"{kind}: {len(real)} real frames + {len(kind_items) - len(real)} of the composites")
+        elif p.get("draw_composites") and dr and dr_fraction is None:
+            n = min(len(dr), preset["composites"]["n_quick" if quick else "n"])
+            kind_items = mix_items(real, dr, n / (len(real) + n), len(real) + n, seed=seed)
+            print(f"{kind}: {len(real)} real frames + {n} composites drawn at random from {len(dr)}")
         tc = {**p.get("train", {}), **overrides}
         if quick and preset and "steps" not in overrides:
             tc["steps"] = tc["val_every"] = preset.get("quick_steps", 6)
@@ -129,6 +142,7 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
             model, _ = load_checkpoint(src, kind=kind, expect=tr.config.to_dict())
             print(f"{kind}: starting from the weights of {src}")
         elif kind in ("efficientnet", "efficientnet_detector") and pretrained:
+            torch.manual_seed(tcfg.seed)  # the new head's weights, as a fresh model's (training.prepare_model)
             model = MODELS[kind][0](tr.config)
             load_imagenet_weights(model.backbone)
             print(f"{kind}: the backbone starts from the ImageNet weights")
@@ -197,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     kinds = [args.detector_net, args.keypoint_net] if args.kind == "both" else [args.kind]
     _refuse_to_replace(args.out, kinds, args.overwrite)
     preset, train, val, comps = None, args.train, args.val or [], list(args.composites or [])
+    per_kind = {k: comps for k in kinds}  # each network's composites
     if args.preset == "samples":
         missing = [GENERATED / s for s in SAMPLE_PRESET["train_scenes"] + SAMPLE_PRESET["val_scenes"]
                    if not (GENERATED / s).is_dir()]
@@ -206,29 +221,44 @@ def main(argv: list[str] | None = None) -> int:
         train = train or [GENERATED / s for s in SAMPLE_PRESET["train_scenes"]]
         val = args.val or [GENERATED / s for s in SAMPLE_PRESET["val_scenes"]]
         if not comps and not args.no_composites:
-            wants = {bool(SAMPLE_PRESET.get(k, {}).get("lookalikes")) for k in kinds}
-            if len(wants) > 1:
-                raise ValueError(f"--preset samples trains {' and '.join(kinds)} on different composites (plain, "
-                                 "look-alike): give --detector-net and --keypoint-net of the same family, or --kind")
-            comps = _sample_composites(train, lookalikes=wants.pop())
+            per_kind = {k: _preset_composites(train, k) for k in kinds}
     if not train:
         raise ValueError("give --train SCENE [SCENE ...] (or --preset samples)")
     if len(kinds) > 1 and (args.jobs or (2 if preset else 1)) == 2:
         # argparse keeps the last value of a repeated option: the appended ones set each process's own
-        composites = ["--composites", *map(str, comps)] if comps else []
-        child = [*argv, "--threads", str(args.threads or 1), "--jobs", "1", *composites]
+        child = [*argv, "--threads", str(args.threads or 1), "--jobs", "1"]
         t0 = time.perf_counter()
-        procs = [subprocess.Popen([sys.executable, "-m", "helpers.networks.cli", *child, "--kind", k]) for k in kinds]
+        procs = [subprocess.Popen([sys.executable, "-m", "helpers.networks.cli", *child, *_composite_args(per_kind[k]),
+                                   "--kind", k]) for k in kinds]
         codes = [p.wait() for p in procs]
         print(f"trained {', '.join(kinds)} in two processes in {time.perf_counter() - t0:.0f} s; exit codes {codes}")
         return max(codes)
-    train_networks(kinds, train, comps, val, args.out, preset, {k: getattr(args, k) for k in OVERRIDES},
-                   obj_id=args.obj_id, dr_fraction=args.dr_fraction, n_total=args.n_total, device=args.device,
-                   overwrite=args.overwrite, init=args.init,
-                   keypoints=io.read_keypoints(args.keypoints, obj_id=args.obj_id) if args.keypoints else None,
-                   model_config={"in_size": args.in_size} if args.in_size else None,
-                   pretrained=not args.no_pretrained)
+    groups: dict[tuple, list[str]] = {}  # the networks that learn from the same composites train together
+    for k in kinds:
+        groups.setdefault(tuple(per_kind[k]), []).append(k)
+    for kind_comps, group in groups.items():
+        train_networks(group, train, list(kind_comps), val, args.out, preset, {k: getattr(args, k) for k in OVERRIDES},
+                       obj_id=args.obj_id, dr_fraction=args.dr_fraction, n_total=args.n_total, device=args.device,
+                       overwrite=args.overwrite, init=args.init,
+                       keypoints=io.read_keypoints(args.keypoints, obj_id=args.obj_id) if args.keypoints else None,
+                       model_config={"in_size": args.in_size} if args.in_size else None,
+                       pretrained=not args.no_pretrained)
     return 0
+
+
+def _composite_args(comps: list) -> list[str]:
+    """A child process's own composites: these, or none (its preset then makes none either)."""
+    return ["--composites", *map(str, comps)] if comps else ["--no-composites"]
+
+
+def _preset_composites(train_scenes, kind: str) -> list[Path]:
+    """The composite scenes ``--preset samples`` gives ``kind``: those its ``composites_from`` names (default
+    plain), made beside the samples on first use (:func:`_sample_composites`)."""
+    sources = SAMPLE_PRESET.get(kind, {}).get("composites_from", ("plain",))
+    bad = [s for s in sources if s not in COMPOSITE_SOURCES]
+    if bad:
+        raise ValueError(f"SAMPLE_PRESET[{kind!r}] names composites {bad[0]!r}; choose from {COMPOSITE_SOURCES}")
+    return [c for s in sources for c in _sample_composites(train_scenes, lookalikes=s == "lookalikes")]
 
 
 def main_predict(argv: list[str] | None = None) -> int:
