@@ -82,10 +82,8 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
     ``<kind>_curves.csv``); returns {kind: history}.
 
     ``preset``: per kind {"model": config values, "train": TrainConfig values, "n_composites" (the first n of the
-    composites), "draw_composites" (as many composites as the preset's composite count, drawn at random from those
-    given, every real frame kept), "continue": later phases}, e.g. :data:`SAMPLE_PRESET` (None: the defaults; its
-    "composites_from" tells ``main`` which composites to give each kind); ``overrides``: TrainConfig values that win
-    over both;
+    composites), "continue": later phases}, e.g. :data:`SAMPLE_PRESET` (None: the defaults; its "composites_from"
+    tells ``main`` which composites to give each kind); ``overrides``: TrainConfig values that win over both;
     ``dr_fraction``, ``n_total``: the real:DR mix (``data.mix_items``; None: every frame of both); ``init``: a
     checkpoint folder or file to start from; ``quick``: a preset runs ``quick_steps`` steps and one phase.
     ``keypoints``: the 3D keypoints (model frame) the labels project, recorded in the keypoint network's checkpoint
@@ -117,10 +115,6 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
         if "n_composites" in p and dr_fraction is None:
             kind_items = preset_items(real, dr, p["n_composites"])
             print(f"{kind}: {len(real)} real frames + {len(kind_items) - len(real)} of the composites")
-        elif p.get("draw_composites") and dr and dr_fraction is None:
-            n = min(len(dr), preset["composites"]["n_quick" if quick else "n"])
-            kind_items = mix_items(real, dr, n / (len(real) + n), len(real) + n, seed=seed)
-            print(f"{kind}: {len(real)} real frames + {n} composites drawn at random from {len(dr)}")
         tc = {**p.get("train", {}), **overrides}
         if quick and preset and "steps" not in overrides:
             tc["steps"] = tc["val_every"] = preset.get("quick_steps", 6)
