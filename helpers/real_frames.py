@@ -166,16 +166,7 @@ def prepare(out, data=LMO, obj_id: int = OBJ_ID, marker_obj_id: int = MARKER_OBJ
                        "clicked_frames": sorted(int(f) for f in part.clicks.frames),
                        "median_px": round(float(np.median(e)), 2), "p95_px": round(float(np.percentile(e, 95)), 2)})
     sizes = QUICK_SIZES if quick else DATA_SIZES
-    from .compositing.cli import main as composite
-
-    composite([str(scenes["train"]), "--backgrounds", "skimage", "--n", str(sizes["composites"]), "--seed",
-               str(seed), "--out", str(out / "composites"), "--mesh", str(mesh_path), "--overwrite"])
-    scenes["composites"] = out / "composites"
-    # the same composites with look-alikes (pieces of the object's pixels) under the object
-    composite([str(scenes["train"]), "--backgrounds", "skimage", "--n", str(sizes["composites"]), "--seed",
-               str(seed), "--out", str(out / "composites_lookalike"), "--mesh", str(mesh_path), "--lookalikes",
-               "--overwrite"])
-    scenes["lookalikes"] = out / "composites_lookalike"
+    scenes.update(_composites(scenes["train"], out, mesh_path, sizes["composites"], seed))
     obj = twin.load_object(mesh_path, data / "keypoints_lmo.json", obj_id=obj_id)
     scenes["renders"] = _clutter_renders(out / "renders", obj, data, sizes, seed)
     plan = {"data": str(data), "obj_id": obj_id, "marker_obj_id": marker_obj_id, "noise_px": noise_px,
@@ -185,6 +176,22 @@ def prepare(out, data=LMO, obj_id: int = OBJ_ID, marker_obj_id: int = MARKER_OBJ
             "sizes": sizes}
     io.write_json(out / "plan.json", plan, overwrite=True)
     return {"plan": plan, "scenes": scenes}
+
+
+def _composites(train: Path, out: Path, mesh_path: Path, n: int, seed: int, reuse: bool = False) -> dict:
+    """``n`` composites of the ``train`` frames on photos, without and with look-alikes (pieces of the object's
+    pixels under it): {"composites": out/composites, "lookalikes": out/composites_lookalike}. ``reuse``: keep
+    folders that are already complete."""
+    from .compositing.cli import main as composite
+
+    made = {}
+    for role, folder, extra in (("composites", "composites", []),
+                                ("lookalikes", "composites_lookalike", ["--lookalikes"])):
+        made[role] = Path(out) / folder
+        if not (reuse and (made[role] / "scene_kpts.json").is_file()):
+            composite([str(train), "--backgrounds", "skimage", "--n", str(n), "--seed", str(seed), "--out",
+                       str(made[role]), "--mesh", str(mesh_path), *extra, "--overwrite"])
+    return made
 
 
 def _clutter_renders(out: Path, obj, data: Path, sizes: dict, seed: int) -> list[Path]:
@@ -231,17 +238,8 @@ def surface_keypoint_scenes(out, scenes: dict, n: int, data=LMO, obj_id: int = O
         new[role] = out / f"surface{n}" / role
         if overwrite or not (new[role] / "scene_kpts.json").is_file():
             labeling.relabel_keypoints(scenes[role], new[role], kp, mesh, overwrite=overwrite)
-    from .compositing.cli import main as composite
-
-    size = (QUICK_SIZES if quick else DATA_SIZES)["composites"]
-    for role, folder, extra in (("composites", "composites", []), ("lookalikes", "composites_lookalike",
-                                                                   ["--lookalikes"])):
-        comps = out / f"surface{n}" / folder
-        if overwrite or not (comps / "scene_kpts.json").is_file():
-            composite([str(new["train"]), "--backgrounds", "skimage", "--n", str(size), "--seed", str(seed), "--out",
-                       str(comps), "--mesh", str(Path(data) / "models" / f"obj_{obj_id:06d}.ply"), *extra,
-                       "--overwrite"])
-        new[role] = comps
+    new.update(_composites(new["train"], out / f"surface{n}", Path(data) / "models" / f"obj_{obj_id:06d}.ply",
+                           (QUICK_SIZES if quick else DATA_SIZES)["composites"], seed, reuse=not overwrite))
     renders = out / f"surface{n}" / "renders"
     if overwrite or not (renders / "models").is_dir():
         obj = twin.load_object(Path(data) / "models" / f"obj_{obj_id:06d}.ply", kp_file, obj_id=obj_id)
