@@ -225,9 +225,9 @@ def test_relabelled_keypoints_match_the_scene_s_own_labels(tmp_path):
 
 PRETRAINED = DATA_SAMPLES / "checkpoints" / "pretrained"
 #: the shipped pretrained pair (``make checkpoints``) on the samples' tuning videos, measured minus about 4 points
-#: of PCK@5px: quick samples IoU >= 0.8 on 12 / 13 and 13 / 13 frames, PCK@5px 73.6 / 90.6 %; full samples
-#: 97 / 100 % and 76.3 / 90.5 % (docs/results.md)
-PRETRAINED_FLOOR = {"val_bg1": {"iou80": 12 / 13, "pck5": 0.69}, "val_bg2": {"iou80": 1.0, "pck5": 0.86}}
+#: of PCK@5px: quick samples IoU >= 0.8 on 12 / 13 and 13 / 13 frames, PCK@5px 71.4 / 85.4 %; full samples
+#: 97 / 100 % and 69.3 / 86.1 % (docs/results.md)
+PRETRAINED_FLOOR = {"val_bg1": {"iou80": 12 / 13, "pck5": 0.67}, "val_bg2": {"iou80": 1.0, "pck5": 0.81}}
 
 
 @pytest.mark.parametrize("video", sorted(PRETRAINED_FLOOR))

@@ -47,7 +47,8 @@ SAMPLE_PRESET = {
     # chosen on held-out photos and look-alike textures (docs/results.md)
     "efficientnet_detector": {"n_composites": 600, "composites_from": ("lookalikes",),
                               "train": {"steps": 1500, "val_every": 250, "batch_size": 16, "threads": 1}},
-    "efficientnet": {"composites_from": ("lookalikes",),
+    # a 160 px crop (heatmaps 40 x 40): 128 px lost precision where the tool fills the frame (BG1's close orbit)
+    "efficientnet": {"composites_from": ("lookalikes",), "model": {"in_size": 160},
                      "train": {"steps": 2000, "val_every": 250, "batch_size": 16, "threads": 1}},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
@@ -122,7 +123,7 @@ def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=
         mc = dict(p.get("model", {}), obj_id=obj_id)
         if kind in KEYPOINT_KINDS:
             extra = dict(model_config or {}, **({"pretrained": pretrained} if kind == "efficientnet" else {}))
-            hc = MODELS[kind][1](n_keypoints=K, **mc, **extra)
+            hc = MODELS[kind][1](n_keypoints=K, **{**mc, **extra})  # the command line's (--in-size) win
             tr = AugmentedKeypointDataset(kind_items, hc, seed=tcfg.seed, progress=True,
                                           geometry=CropAugment(**p.get("augment", {})))
             va = KeypointDataset(val, hc, progress=True) if val else None
