@@ -276,7 +276,7 @@ def cmd_folds(a) -> None:
         shutil.copy2(det, out / det.name)
         argv = ["--kind", a.net, "--train", str(train_scene), "--obj-id", str(real_frames.OBJ_ID), "--keypoints",
                 str(kp_file), "--steps", str(a.steps), "--batch-size", "16", "--threads", "1", "--seed", str(a.seed),
-                "--out", str(out), "--overwrite"]
+                "--out", str(out), "--overwrite", *(["--in-size", str(a.in_size)] if a.in_size else [])]
         sources = ([str(comps.relative_to(a.work))] if a.composites else []) + list(a.renders or [])
         argv += other_sources(a.work, sources) if sources else []
         if a.steps:
@@ -293,7 +293,8 @@ def cmd_folds(a) -> None:
                                       weights=[v["n_frames"] for v in results.values()])),
               "pck10_all": float(np.mean(errors <= 10)), "median_px_all": float(np.median(errors))}
     res = {"setting": {"net": a.net, "surface": a.surface, "steps": a.steps, "composites": a.composites,
-                       "lookalikes": a.lookalikes, "renders": a.renders, "seed": a.seed}, "folds": results, "pooled": pooled}
+                       "lookalikes": a.lookalikes, "renders": a.renders, "seed": a.seed,
+                       "in_size": a.in_size or 128}, "folds": results, "pooled": pooled}
     io.write_json(a.work / "study" / a.name / "folds.json", res, overwrite=True)
     print(json.dumps(res, indent=1))
 
@@ -392,6 +393,7 @@ def main(argv=None) -> int:
                    "--lookalikes`: pieces of the object's own pixels beside it)")
     f.add_argument("--only", nargs="+", help="train and score only these folds (e.g. 3-96), to run folds in "
                    "parallel processes; the others' scores are pooled when present")
+    f.add_argument("--in-size", type=int, help="the keypoint network's square crop side, px (default 128)")
     f.add_argument("--seed", type=int, default=0, help="the training's seed (batches, augmentation, head init)")
     f.add_argument("--renders", nargs="+", help="folders of --work with renders of the same keypoints: half of the "
                    "training set (with the composites)")
