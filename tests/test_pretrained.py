@@ -113,6 +113,22 @@ def trained(tmp_path_factory):
     return {"scene": scene, "kp": kp, "kp_file": kp_file, "out": out, "root": root}
 
 
+def test_a_preset_sets_the_crop_and_the_command_line_overrides_it(trained, tmp_path):
+    """A preset's "model" values reach the keypoint network's config (the shipped preset crops at 160 px), and
+    ``--in-size`` wins over them instead of clashing."""
+    from helpers.networks.cli import SAMPLE_PRESET, train_networks
+
+    assert SAMPLE_PRESET["efficientnet"]["model"]["in_size"] == 160
+    preset = {"efficientnet": {"model": {"in_size": 96}, "train": {"steps": 1, "val_every": 1, "batch_size": 2,
+                                                                   "threads": 1}}}
+    for model_config, expected in ((None, 96), ({"in_size": 64}, 64)):
+        out = tmp_path / f"crop{expected}"
+        train_networks(["efficientnet"], [trained["scene"]], out=out, preset=preset, model_config=model_config,
+                       pretrained=False, quick=False)
+        net, _ = load_checkpoint(out / "efficientnet.pt", kind="efficientnet")
+        assert net.config.in_size == expected
+
+
 def test_the_same_seed_trains_the_same_pretrained_networks(trained, tmp_path):
     """The new heads on the ImageNet backbone start from the training seed, so a command run again gives the same
     weights (what ``make checkpoints`` reproduces)."""
