@@ -266,7 +266,7 @@ def _source_args(scenes: dict, mix: str) -> list[str]:
 def train_mix(scenes: dict, mix: str, out, obj_id: int = OBJ_ID, final: bool = False, quick: bool = QUICK,
               overwrite: bool = False, keypoint_net: str = "hourglass", keypoints_file=None,
               steps: int | None = None, detector_net: str = "detector", detector_mix: str | None = None,
-              detector_scenes: dict | None = None) -> Path:
+              detector_scenes: dict | None = None, in_size: int | None = None) -> Path:
     """Train detector + hourglass on the sources of ``MIXES[mix]``; returns the checkpoint folder ``out``.
 
     ``final``: train on every labelled arrangement (no tuning set; the last step's weights) instead of the
@@ -275,7 +275,8 @@ def train_mix(scenes: dict, mix: str, out, obj_id: int = OBJ_ID, final: bool = F
     "detector" (the paper's) or "efficientnet_detector" (ImageNet-pretrained); ``detector_mix``: the detector's
     own mix (default ``mix``), trained on ``detector_scenes`` (default ``scenes``: e.g. the click labels while the
     keypoint network learns other keypoints); ``keypoints_file``: the 3D keypoints the labels project, recorded in
-    the checkpoint; ``steps``: instead of TRAIN_SETTINGS'.
+    the checkpoint; ``steps``: instead of TRAIN_SETTINGS'; ``in_size``: the keypoint network's crop side (px; None:
+    its default).
     """
     from .networks.cli import main as train
 
@@ -291,6 +292,7 @@ def train_mix(scenes: dict, mix: str, out, obj_id: int = OBJ_ID, final: bool = F
                 "--out", str(out), "--batch-size", str(TRAIN_SETTINGS["batch_size"]), *_source_args(sc, m),
                 "--steps", str(steps), "--val-every", str(steps if final or quick else TRAIN_SETTINGS["val_every"])]
         argv += [] if final else ["--val", str(sc["tune"])]
+        argv += ["--in-size", str(in_size)] if in_size and kind != detector_net else []
         return argv + (["--overwrite"] if overwrite else [])
 
     t0 = time.perf_counter()
@@ -433,6 +435,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--surface-keypoints", type=int, metavar="N",
                     help="train on N farthest-point surface keypoints of the mesh instead of LM-O's 11 semantic ones "
                     "(every source of every mix is relabelled)")
+    ap.add_argument("--in-size", type=int, help="the keypoint network's square crop side, px (default 128)")
     a = ap.parse_args(argv)
     mixes = [] if a.mixes == "none" else [m.strip() for m in a.mixes.split(",") if m.strip()]
     bad = [m for m in mixes if m not in MIXES]
@@ -442,6 +445,10 @@ def main(argv: list[str] | None = None) -> int:
         raise ValueError("--ship copies the --final networks: give --final MIX")
     if a.surface_keypoints is not None and a.surface_keypoints < 4:
         raise ValueError(f"--surface-keypoints must be at least 4 (PnP needs four); got {a.surface_keypoints}")
+    if a.in_size is not None:  # refused here, before anything is written, naming the value
+        from .networks.checkpoint import MODELS
+
+        MODELS[a.keypoint_net][1](n_keypoints=4, in_size=a.in_size)
     if a.final == "best" and len(mixes) < 2:
         raise ValueError("--final best chooses among the --mixes trained in this run: give two or more")
     if not (Path(a.data) / "scene_gt.json").is_file():
@@ -465,7 +472,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   overwrite=not a.skip_prepare)
     train_kw = {"keypoint_net": a.keypoint_net, "keypoints_file": kp_file, "detector_net": a.detector_net,
                 "steps": a.steps, "detector_mix": a.detector_mix,
-                "detector_scenes": own_scenes if a.detector_mix else None}
+                "detector_scenes": own_scenes if a.detector_mix else None, "in_size": a.in_size}
     scores, tuning = {}, {}
     for mix in mixes:
         ckpt = a.out / "networks" / mix

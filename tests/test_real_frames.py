@@ -226,10 +226,12 @@ def test_each_network_trains_on_its_own_mix(tmp_path, capsys):
         pytest.skip(f"the optional wheel {pretrained.IMAGENET_WHEEL} is not installed")
     with pytest.raises(ValueError, match="--surface-keypoints must be at least 4 .*; got 3"):
         real_frames.main(["--out", str(tmp_path), "--mixes", "lookalikes", "--surface-keypoints", "3"])
+    with pytest.raises(ValueError, match="in_size must be a multiple of 32, >= 64; got 100"):
+        real_frames.main(["--out", str(tmp_path), "--keypoint-net", "efficientnet", "--in-size", "100"])
     assert not any(tmp_path.iterdir())
     assert real_frames.main(["--out", str(tmp_path), "--mixes", "real", "--detector-net", "efficientnet_detector",
                              "--keypoint-net", "efficientnet", "--surface-keypoints", "12",
-                             "--detector-mix", "composites"]) == 0
+                             "--detector-mix", "composites", "--in-size", "96"]) == 0
     out = capsys.readouterr().out
     n_real = len(read_labelled_frames([tmp_path / "train"], obj_id=real_frames.OBJ_ID))
     n_comp = real_frames.QUICK_SIZES["composites"]
@@ -239,6 +241,7 @@ def test_each_network_trains_on_its_own_mix(tmp_path, capsys):
     det, _ = load_checkpoint(ck / "efficientnet_detector.pt", kind="efficientnet_detector")
     net, meta = load_checkpoint(ck / "efficientnet.pt", kind="efficientnet")
     assert det.config.obj_id == real_frames.OBJ_ID and net.config.n_keypoints == 12 and len(meta["keypoints_mm"]) == 12
+    assert net.config.in_size == 96  # --in-size: the keypoint network's crop
     assert not (ck / "detector.pt").exists() and not (ck / "hourglass.pt").exists()
     # both kinds of composites again with the surface keypoints (the lookalikes mix trains on these), 12 each
     for folder in ("composites", "composites_lookalike"):
