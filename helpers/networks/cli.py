@@ -47,7 +47,8 @@ SAMPLE_PRESET = {
     # chosen on held-out photos and look-alike textures (docs/results.md)
     "efficientnet_detector": {"n_composites": 600, "composites_from": ("lookalikes",),
                               "train": {"steps": 1500, "val_every": 250, "batch_size": 16, "threads": 1}},
-    # a 160 px crop (heatmaps 40 x 40): 128 px lost precision where the tool fills the frame (BG1's close orbit)
+    # a 160 px crop (heatmaps 40 x 40): on the held-out tuning videos PCK@5px 85.7 % against 80.9 % at 128 px
+    # (docs/results.md; the samples' BG1 alone is less precise with it)
     "efficientnet": {"composites_from": ("lookalikes",), "model": {"in_size": 160},
                      "train": {"steps": 2000, "val_every": 250, "batch_size": 16, "threads": 1}},
     "quick_steps": 6,
