@@ -864,3 +864,77 @@ def test_color_refinement_on_the_twin_lowers_the_yaw_error(tmp_path):
     with pytest.raises(ValueError, match="grey.ply: the mesh has no"):
         pose.main([str(GENERATED / "val_bg1"), "--gt-keypoints-noise", "1", "--keypoints", str(kp), "--color",
                    "--mesh", str(bad), "--out", str(tmp_path / "x.csv")])
+
+
+def _facing(kp, T):
+    """For keypoints on the box's faces: True where the face a keypoint lies on faces the camera (convex: visible)."""
+    ext = np.asarray(EXTENTS) / 2
+    axis = np.argmin(ext - np.abs(kp), axis=1)  # the face a keypoint lies on
+    normal = np.zeros_like(kp)
+    normal[np.arange(len(kp)), axis] = np.sign(kp[np.arange(len(kp)), axis])
+    centre = -T[:3, :3].T @ T[:3, 3]
+    return np.einsum("ij,ij->i", normal, centre - kp) > 0
+
+
+def test_self_occlusion_on_a_convex_box_is_facing_away(problems):
+    """On a convex mesh a surface point is hidden exactly when its face turns away from the camera."""
+    for box, kp, T, _ in problems[:12]:
+        hidden = pose.self_occluded(T, kp, pose.as_ray_caster(box))
+        np.testing.assert_array_equal(hidden, ~_facing(kp, T))
+    with pytest.raises(ValueError, match="mesh must be a trimesh.Trimesh or a RayCaster; got str"):
+        pose.as_ray_caster("box.ply")
+
+
+def test_pnp_on_the_visible_keypoints_undoes_a_shrink_of_the_hidden_ones(problems):
+    """The networks' error on the twin: hidden keypoints drawn 5 % towards the object's centre, visible ones exact.
+    Plain PnP turns the shrink into depth; the second solve, on the keypoints the first pose leaves unhidden, does
+    not. Where the box shows one face only (its keypoints in one plane) the first pose is kept."""
+    plain_t, visible_t, n_planar = [], [], 0
+    for box, kp, T, _ in problems:
+        uv = uv_of(kp, T)
+        hidden = ~_facing(kp, T)
+        centre = uv_of(np.zeros((1, 3)), T)[0]
+        uv[hidden] = centre + 0.95 * (uv[hidden] - centre)
+        plain = pose.pose_pnp(uv, kp, K, reprojection_error_px=8.0)
+        res = pose.pose_pnp_visible(uv, kp, K, pose.as_ray_caster(box), reprojection_error_px=8.0)
+        assert res.ok and res.info["n_hidden"] == hidden.sum()
+        if pose.coplanar(kp[~hidden]):
+            n_planar += 1
+            assert not res.info["visible_pass"] and res.method == "pnp-epnp"
+            continue
+        assert res.info["visible_pass"] and res.method == "pnp-epnp-visible" and not res.inliers[hidden].any()
+        plain_t.append(errs(plain, T)[0])
+        visible_t.append(errs(res, T)[0])
+    assert len(visible_t) >= 12 and n_planar >= 1
+    assert max(visible_t) < 1e-6 and np.median(plain_t) > 2e-3, (max(visible_t), np.median(plain_t))
+
+
+def test_pnp_on_the_visible_keypoints_keeps_the_first_pose_when_too_few_are_seen(problems):
+    box, kp, T, _ = next(p for p in problems if not pose.coplanar(p[1][_facing(p[1], p[2])]))
+    uv, caster = uv_of(kp, T), pose.as_ray_caster(box)
+    n_seen = int(_facing(kp, T).sum())
+    res = pose.pose_pnp_visible(uv, kp, K, caster, min_visible=n_seen + 1)
+    assert res.ok and not res.info["visible_pass"] and res.method == "pnp-epnp"
+    assert pose.pose_pnp_visible(uv, kp, K, caster, min_visible=n_seen).info["visible_pass"]
+    with pytest.raises(ValueError, match="min_visible must be >= 4 .*; got 3"):
+        pose.pose_pnp_visible(uv, kp, K, caster, min_visible=3)
+    assert pose.coplanar(np.c_[np.random.default_rng(0).normal(size=(9, 2)), np.zeros(9)])
+    assert not pose.coplanar(kp) and pose.coplanar(kp[:3])
+
+
+def test_cli_estimate_visible_only(tmp_path, problems, capsys):
+    root = tmp_path / "scene"
+    fids = _write_scene(root, problems, depth=False)
+    box_ply = root / "box.ply"  # the scene's box, in mm as model files are
+    out = tmp_path / "v.csv"
+    assert pose.main([str(root), "--gt-keypoints-noise", "1", "--keypoints", str(root / "kp.json"), "--visible-only",
+                      "--mesh", str(box_ply), "--out", str(out)]) == 0
+    rows = metrics.read_bop_results(out)
+    assert {r["im_id"] for r in rows} == set(fids)
+    s = metrics.summarize(metrics.evaluate_scene(rows, io.BopScene(root)))
+    assert s["median_t"] < 0.01, s
+    with pytest.raises(SystemExit):
+        pose.main([str(root), "--gt-keypoints-noise", "1", "--keypoints", str(root / "kp.json"), "--visible-only",
+                   "--method", "horn", "--mesh", str(box_ply), "--out", str(tmp_path / "h.csv")])
+    assert "--visible-only is for PnP; got --method horn" in capsys.readouterr().err
+    assert not (tmp_path / "h.csv").exists()

@@ -23,6 +23,7 @@ from . import add_scores, metrics
 from .color_turn import colored_surface
 from .estimate import estimate_scene, noisy_gt_keypoints, write_bop_results
 from .refinement import surface_points
+from .visible_pnp import as_ray_caster
 
 __all__ = ["main", "main_evaluate"]
 
@@ -67,6 +68,9 @@ def main(argv: list[str] | None = None, models: Path | None = None) -> int:
     p.add_argument("--px-noise", type=float, default=1.0,
                    help="Horn: the keypoints' expected pixel error, sets the rejection's per-point scale")
     p.add_argument("--ransac-px", type=float, default=6.0, help="PnP: RANSAC inlier threshold, px")
+    p.add_argument("--visible-only", action="store_true",
+                   help="PnP: solve again on the keypoints that the first pose leaves unhidden by the --mesh "
+                   "(self-occlusion; beyond the paper, helpers.pose.visible_pnp)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="results CSV (with --method both: _pnp/_horn suffixes)")
     p.add_argument("--overwrite", action="store_true")
@@ -74,15 +78,19 @@ def main(argv: list[str] | None = None, models: Path | None = None) -> int:
 
     scene = io.BopScene(args.scene)
     methods = ["pnp", "horn"] if args.method == "both" else [args.method]
+    if args.visible_only and "pnp" not in methods:
+        p.error(f"--visible-only is for PnP; got --method {args.method}")
     if "horn" in methods and not (scene.root / "depth").is_dir():
         raise ValueError(f"scene {scene.root} has no depth/ folder: --method {args.method} needs depth images "
                          "(Horn's method lifts the keypoints with them); use --method pnp")
     kp_path = _model_file(p, args.keypoints, models, f"obj_{args.obj_id:06d}_keypoints.json", "--keypoints")
     model_kp = io.read_keypoints(kp_path, obj_id=args.obj_id).points
     model_points, color = None, None
-    if args.icp or args.color:
+    caster = None
+    if args.icp or args.color or args.visible_only:
         mesh_path = _model_file(p, args.mesh, models, f"obj_{args.obj_id:06d}.ply", "--mesh")
         mesh = io.read_mesh(mesh_path)
+        caster = as_ray_caster(mesh) if args.visible_only else None
         model_points = surface_points(mesh, 3000, seed=args.seed) if args.icp else None
         if args.color:
             try:
@@ -99,7 +107,8 @@ def main(argv: list[str] | None = None, models: Path | None = None) -> int:
     scene_id = args.scene_id if args.scene_id is not None else int(scene.root.name) if scene.root.name.isdigit() else 0
     reject = None if args.reject == "none" else args.reject
     for m in methods:
-        kw = {"keypoint_noise_px": args.px_noise} if m == "horn" else {"reprojection_error_px": args.ransac_px}
+        kw = ({"keypoint_noise_px": args.px_noise} if m == "horn"
+              else {"reprojection_error_px": args.ransac_px, "visible": caster})
         results = estimate_scene(scene, preds, model_kp, method=m, icp=args.icp, model_points=model_points,
                                  reject=reject, obj_id=args.obj_id, seed=args.seed, min_conf=args.min_conf,
                                  color=color, **kw)

@@ -1,7 +1,8 @@
 """Poses of a scene's frames from their keypoints, and the BOP19 results file: the library behind ``python -m
 helpers estimate`` (``cli.main``).
 
-``estimate_pose`` runs PnP (``keypoint_pose.pose_pnp``) or the checked Horn estimator
+``estimate_pose`` runs PnP (``keypoint_pose.pose_pnp``, or with ``visible`` ``visible_pnp.pose_pnp_visible``: again
+on the keypoints the first pose leaves unhidden) or the checked Horn estimator
 (``horn_checks.pose_horn_checked``) on one frame, then optionally ICP and the color turn; ``estimate_scene`` runs
 it on every frame of a scene. ``keypoint_rows`` and ``noisy_gt_keypoints`` give the keypoints it reads;
 ``write_bop_results`` writes the poses.
@@ -20,20 +21,25 @@ from .color_turn import ColoredSurface, refine_roll_color
 from .horn_checks import pose_horn_checked
 from .keypoint_pose import PoseResult, as_keypoint_pixels, as_model_keypoints, failed_pose, pose_pnp
 from .refinement import depth_points_near, refine_icp
+from .visible_pnp import pose_pnp_visible
 
 __all__ = ["estimate_pose", "estimate_scene", "keypoint_rows", "noisy_gt_keypoints", "write_bop_results"]
 
 
 def estimate_pose(uv, K, model_kp, method: str = "pnp", depth=None, *, dist=None, conf=None, icp: bool = False,
                   model_points=None, reject: str | None = "eigen", seed: int = 0, color: ColoredSurface | None = None,
-                  image=None, **kwargs) -> PoseResult:
+                  image=None, visible=None, **kwargs) -> PoseResult:
     """One frame: ``method`` "pnp" (``pose_pnp``) or "horn" (``horn_checks.pose_horn_checked``, needs ``depth``,
     metres), then optionally ICP (``icp``, needs depth and ``model_points`` (M, 3); a failed ICP keeps the pose,
     ``info["icp"]``) and the turn about the long axis from the mesh's colors (``color``, a ``ColoredSurface``, with
-    ``image`` (H, W, 3) RGB; ICP once more after it). ``kwargs`` go to the solver. ``info["time_s"]``: the solver's
+    ``image`` (H, W, 3) RGB; ICP once more after it). ``visible``: the model's ``core.raycast.RayCaster``
+    (``visible_pnp.as_ray_caster``): PnP solves again on the keypoints its first pose leaves unhidden (PnP only;
+    None: the paper's PnP). ``kwargs`` go to the solver. ``info["time_s"]``: the solver's
     time, ``info["icp_time_s"]``: ICP's and the color step's."""
     t0 = time.perf_counter()
-    if method == "pnp":
+    if method == "pnp" and visible is not None:
+        res = pose_pnp_visible(uv, model_kp, K, visible, dist=dist, conf=conf, seed=seed, **kwargs)
+    elif method == "pnp":
         res = pose_pnp(uv, model_kp, K, dist=dist, conf=conf, seed=seed, **kwargs)
     elif method == "horn":
         if depth is None:
