@@ -12,12 +12,14 @@ and Horn + ICP + the colour turn estimate the poses (``python -m helpers estimat
 
 * detector: the fraction of frames with IoU >= 0.5 against the visible box;
 * keypoints: PCK@5px over the labelled visible keypoints;
-* ADD-0.1d of PnP (RGB only) and of HORN+ICP+COL;
+* ADD-0.1d of PnP (RGB only), of PnP on the keypoints its first pose leaves unhidden (``estimate --visible-only``:
+  the twin's PnP figure since the tuning videos chose it, docs/results.md) and of HORN+ICP+COL;
 * the largest turn about the tool's long axis (deg) and the frames turned more than 20 deg.
 
-``--set tuning``: 8 other videos for choosing between networks, on photos and look-alike textures that neither
+``--set tuning``: 12 other videos for choosing between networks, on photos and look-alike textures that neither
 training nor the test videos use (:data:`TUNING_PHOTOS`; ``tune_lookalike``: checks and rings in the tool's
-palette): flat, side and standing x 2 seeds, and 2 videos of ``tune_lookalike``.
+palette): each capture setting x 2 seeds, and 2 videos of ``tune_lookalike``. (Until the BG1 and BG2 settings joined
+them, 8 videos: rules written before then name those 8.)
 
 Beside them, the tuning videos of the samples (``val_bg1``, ``val_bg2``: what a choice between networks is made
 on): the detector's IoU >= 0.8 and >= 0.5 rates and PCK@5px.
@@ -49,7 +51,7 @@ from helpers.twin.cli import main as render
 SETTINGS = ("flat", "side", "standing", "bg1", "bg2")
 SEEDS = (9301, 9302, 9303, 9304)
 LOOKALIKE_SEEDS = (9401, 9402)
-TUNING_SETTINGS, TUNING_SEEDS, TUNING_LOOKALIKE_SEEDS = ("flat", "side", "standing"), (9501, 9502), (9511, 9512)
+TUNING_SETTINGS, TUNING_SEEDS, TUNING_LOOKALIKE_SEEDS = SETTINGS, (9501, 9502), (9511, 9512)
 MODELS = DATA_SAMPLES / "models"
 
 
@@ -94,9 +96,10 @@ def score_video(scene: Path, work: Path, checkpoints: Path, points: np.ndarray, 
     common = [str(scene), "--keypoints-from", str(pred), "--keypoints", str(MODELS / "obj_000001_keypoints.json"),
               "--mesh", str(MODELS / "obj_000001.ply"), "--overwrite"]
     pipeline.estimate([*common, "--method", "pnp", "--out", str(work / "pnp.csv")])
+    pipeline.estimate([*common, "--method", "pnp", "--visible-only", "--out", str(work / "pnp_visible.csv")])
     pipeline.estimate([*common, "--method", "horn", "--icp", "--color", "--out", str(work / "horn_icp_color.csv")])
     bop = io.BopScene(scene)
-    for name in ("pnp", "horn_icp_color"):
+    for name in ("pnp", "pnp_visible", "horn_icp_color"):
         rows = metrics.read_bop_results(work / f"{name}.csv")
         summary = add_scores.summarize_scores(add_scores.scene_scores(rows, bop, points), diameter)
         row[f"add_{name}"] = summary["add_rate"]
@@ -109,16 +112,18 @@ def score_video(scene: Path, work: Path, checkpoints: Path, points: np.ndarray, 
 
 
 def table(results: dict) -> str:
-    lines = ["| video | setting | IoU >= 0.5 | PCK@5px | PnP ADD-0.1d | HORN+ICP+COL ADD-0.1d | "
+    lines = ["| video | setting | IoU >= 0.5 | PCK@5px | PnP ADD-0.1d | PnP visible ADD-0.1d | HORN+ICP+COL ADD-0.1d | "
              "max long-axis turn (deg) |",
-             "|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|"]
     for name, r in results["videos"].items():
         lines.append(f"| {name} | {r['setting']} | {100 * r['iou50']:.0f} % | {100 * r['pck5']:.0f} % | "
-                     f"{100 * r['add_pnp']:.0f} % | {100 * r['add_horn_icp_color']:.0f} % | "
+                     f"{100 * r['add_pnp']:.0f} % | {100 * r['add_pnp_visible']:.0f} % | "
+                     f"{100 * r['add_horn_icp_color']:.0f} % | "
                      f"{r['max_turn_horn_icp_color']:.1f} |")
     p = results["pooled"]
     lines.append(f"| **pooled** ({p['n_videos']} videos) | | {100 * p['iou50']:.1f} % | {100 * p['pck5']:.1f} % | "
-                 f"{100 * p['add_pnp']:.1f} % | {100 * p['add_horn_icp_color']:.1f} % | "
+                 f"{100 * p['add_pnp']:.1f} % | {100 * p['add_pnp_visible']:.1f} % | "
+                 f"{100 * p['add_horn_icp_color']:.1f} % | "
                  f"{p['max_turn_horn_icp_color']:.1f} |")
     for name, r in results.get("tuning", {}).items():
         lines.append(f"\nTuning {name} ({GENERATED.name} samples): IoU >= 0.8 on {100 * r['iou80']:.0f} % of frames, "
@@ -169,7 +174,8 @@ def main(argv=None) -> int:
                **score_video(scene, work, a.checkpoints, points, diameter, axis)}
         results["videos"][name] = row
         print(f"{name}: IoU>=0.5 {100 * row['iou50']:.0f} %, PCK@5 {100 * row['pck5']:.0f} %, PnP ADD "
-              f"{100 * row['add_pnp']:.0f} %, HORN+ICP+COL ADD {100 * row['add_horn_icp_color']:.0f} % "
+              f"{100 * row['add_pnp']:.0f} % (visible {100 * row['add_pnp_visible']:.0f} %), "
+              f"HORN+ICP+COL ADD {100 * row['add_horn_icp_color']:.0f} % "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)
     rows = list(results["videos"].values())
     n_kp = np.array([r["n_keypoints"] for r in rows])
@@ -179,6 +185,7 @@ def main(argv=None) -> int:
         "iou50": float(np.average([r["iou50"] for r in rows], weights=n_fr)),
         "pck5": float(np.average([r["pck5"] for r in rows], weights=n_kp)),
         "add_pnp": float(np.average([r["add_pnp"] for r in rows], weights=n_fr)),
+        "add_pnp_visible": float(np.average([r["add_pnp_visible"] for r in rows], weights=n_fr)),
         "add_horn_icp_color": float(np.average([r["add_horn_icp_color"] for r in rows], weights=n_fr)),
         "max_turn_horn_icp_color": max(r["max_turn_horn_icp_color"] for r in rows),
         "n_horn_98": sum(r["add_horn_icp_color"] >= 0.98 for r in rows),
