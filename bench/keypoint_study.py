@@ -215,29 +215,36 @@ def fold_arrangements(work: Path) -> tuple[list[list[int]], list[list[int]]]:
 
 def true_box_scores(checkpoint: Path, scene: Path, kp_file: Path) -> dict:
     """The keypoint network alone on a held-out arrangement's click labels ``scene``: cropping at the labelled box,
-    the error of every keypoint (hidden ones included) and ADD-0.1d of PnP-RANSAC from them (default settings)."""
+    the error of every keypoint (hidden ones included) and ADD-0.1d of PnP-RANSAC from them (default settings), and
+    of PnP solved again on the keypoints its first pose leaves unhidden (``add_visible_pnp``: estimate
+    --visible-only)."""
     from helpers.networks.checkpoint import load_models
     from helpers.networks.data import read_labelled_frames
     from helpers.networks.inference import predict_frame_refined
     from helpers.pose.add_scores import add_error, model_points
     from helpers.pose.estimate import estimate_pose
+    from helpers.pose.visible_pnp import as_ray_caster
 
     data = real_frames.LMO
     kp = io.read_keypoints(kp_file, obj_id=real_frames.OBJ_ID)
-    pts = model_points(io.read_mesh(data / "models" / f"obj_{real_frames.OBJ_ID:06d}.ply"))
+    mesh = io.read_mesh(data / "models" / f"obj_{real_frames.OBJ_ID:06d}.ply")
+    pts, caster = model_points(mesh), as_ray_caster(mesh)
     diameter = io.read_models_info(data / "models" / "models_info.json")[real_frames.OBJ_ID]["diameter"]  # m
     det, net = load_models(checkpoint)
     bop = io.BopScene(scene)
-    errs, ok = [], []
+    errs, ok, ok_visible = [], [], []
     for it in read_labelled_frames([scene], obj_id=real_frames.OBJ_ID):
         pred = predict_frame_refined(io.read_image(it.rgb_path), det, net, bbox=it.bbox)["keypoints"]
         errs.append(np.linalg.norm(pred[:, :2] - it.keypoints[:, :2], axis=1))
         cam = bop.cameras[it.frame_id]
-        res = estimate_pose(pred[:, :2], cam.K, kp.points, "pnp", dist=cam.dist, conf=pred[:, 2], seed=it.frame_id)
         T_gt = next(g.T_cam_obj for g in bop.gt[it.frame_id] if g.obj_id == real_frames.OBJ_ID)
-        ok.append(res.ok and add_error(res.T_cam_obj, T_gt, pts) < 0.1 * diameter)
+        for hits, visible in ((ok, None), (ok_visible, caster)):
+            res = estimate_pose(pred[:, :2], cam.K, kp.points, "pnp", dist=cam.dist, conf=pred[:, 2], seed=it.frame_id,
+                                visible=visible)
+            hits.append(res.ok and add_error(res.T_cam_obj, T_gt, pts) < 0.1 * diameter)
     e = np.concatenate(errs)
-    return {"n_frames": len(ok), "add": float(np.mean(ok)), "pck10_all": float(np.mean(e <= 10)),
+    return {"n_frames": len(ok), "add": float(np.mean(ok)), "add_visible_pnp": float(np.mean(ok_visible)),
+            "pck10_all": float(np.mean(e <= 10)),
             "median_px_all": float(np.median(e)), "errors_px": [round(float(x), 2) for x in e]}
 
 
@@ -289,10 +296,16 @@ def cmd_folds(a) -> None:
         print(f"folds {missing} have no scores yet: run them (--only) before pooling")
         return
     errors = np.concatenate([v["errors_px"] for v in results.values()])  # every keypoint of every held-out frame
-    pooled = {"add": float(np.average([v["add"] for v in results.values()],
-                                      weights=[v["n_frames"] for v in results.values()])),
+    frames = [v["n_frames"] for v in results.values()]
+    pooled = {"add": float(np.average([v["add"] for v in results.values()], weights=frames)),
+              "add_visible_pnp": float(np.average([v.get("add_visible_pnp", np.nan) for v in results.values()],
+                                                  weights=frames)),
               "pck10_all": float(np.mean(errors <= 10)), "median_px_all": float(np.median(errors))}
-    res = {"setting": {"net": a.net, "surface": a.surface, "steps": a.steps, "composites": a.composites,
+    steps = a.steps
+    if not steps:  # --steps 0 scores the folds' networks again: their curves say how long they trained
+        curves = a.work / "study" / a.name / f"fold_{next(iter(results))}" / f"{a.net}_curves.csv"
+        steps = int(list(csv.DictReader(curves.open()))[-1]["step"]) if curves.is_file() else 0
+    res = {"setting": {"net": a.net, "surface": a.surface, "steps": steps, "composites": a.composites,
                        "lookalikes": a.lookalikes, "renders": a.renders, "seed": a.seed,
                        "in_size": a.in_size or 128}, "folds": results, "pooled": pooled}
     io.write_json(a.work / "study" / a.name / "folds.json", res, overwrite=True)

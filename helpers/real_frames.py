@@ -436,6 +436,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="train on N farthest-point surface keypoints of the mesh instead of LM-O's 11 semantic ones "
                     "(every source of every mix is relabelled)")
     ap.add_argument("--in-size", type=int, help="the keypoint network's square crop side, px (default 128)")
+    ap.add_argument("--visible-only", action="store_true",
+                    help="score with PnP solved again on the keypoints that the first pose leaves unhidden by the "
+                    "mesh (estimate --visible-only; beyond the paper)")
     a = ap.parse_args(argv)
     mixes = [] if a.mixes == "none" else [m.strip() for m in a.mixes.split(",") if m.strip()]
     bad = [m for m in mixes if m not in MIXES]
@@ -470,6 +473,7 @@ def main(argv: list[str] | None = None) -> int:
         own_scenes = scenes  # the click labels: the detector learns their boxes, from any mix
         scenes, kp_file = surface_keypoint_scenes(a.out, scenes, a.surface_keypoints, a.data,
                                                   overwrite=not a.skip_prepare)
+    pnp_args = ("--visible-only", "--mesh", str(a.data / "models" / f"obj_{OBJ_ID:06d}.ply")) if a.visible_only else ()
     train_kw = {"keypoint_net": a.keypoint_net, "keypoints_file": kp_file, "detector_net": a.detector_net,
                 "steps": a.steps, "detector_mix": a.detector_mix,
                 "detector_scenes": own_scenes if a.detector_mix else None, "in_size": a.in_size}
@@ -480,8 +484,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{mix}: reusing the networks in {ckpt} (--overwrite retrains them)")
         else:
             train_mix(scenes, mix, ckpt, overwrite=a.overwrite, **train_kw)
-        tuning[mix] = evaluate(ckpt, scenes["tune"], ckpt / "tune_pnp.csv", a.data, keypoints_file=kp_file)
-        scores[mix] = evaluate(ckpt, scenes["test"], ckpt / "test_pnp.csv", a.data, keypoints_file=kp_file)
+        tuning[mix] = evaluate(ckpt, scenes["tune"], ckpt / "tune_pnp.csv", a.data, keypoints_file=kp_file,
+                               pnp_args=pnp_args)
+        scores[mix] = evaluate(ckpt, scenes["test"], ckpt / "test_pnp.csv", a.data, keypoints_file=kp_file,
+                               pnp_args=pnp_args)
     if tuning:
         print("tuning arrangement (click labels; the mixes are compared here):\n" + format_scores(tuning))
     final = a.final
@@ -497,11 +503,12 @@ def main(argv: list[str] | None = None) -> int:
                 _ship(a.out / "networks" / final, SHIPPED_HELD_OUT)
     for folder in a.score:
         name = Path(folder).name
-        scores[name] = evaluate(folder, scenes["test"], a.out / f"test_{name}_pnp.csv", a.data)
+        scores[name] = evaluate(folder, scenes["test"], a.out / f"test_{name}_pnp.csv", a.data, pnp_args=pnp_args)
     if scores:
         text = "test arrangement (LM-O's poses; never trained or tuned on):\n" + format_scores(scores)
         print(text)
-        name = "_".join(mixes + ([f"final_{final}"] if final else []) + ([f"{len(a.score)}_scored"] if a.score else []))
+        name = "_".join(mixes + ([f"final_{final}"] if final else []) + ([f"{len(a.score)}_scored"] if a.score else [])
+                        + (["visible"] if a.visible_only else []))
         io.write_json(a.out / f"scores_{name}.json", {"tuning": tuning, "test": scores, "plan": plan}, overwrite=True)
     print(f"done in {time.perf_counter() - t0:.0f} s")
     return 0
