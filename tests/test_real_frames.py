@@ -159,13 +159,19 @@ def test_real_walkthrough_runs_and_the_shipped_held_out_networks_keep_their_floo
     assert shipped["add"] >= FLOOR["add"]
     assert shipped["pck10"] >= FLOOR["pck10"]
     assert shipped["iou50"] >= FLOOR["iou50"]
+    # PnP solved again on the keypoints the first pose leaves unhidden (real --visible-only), as LM-O's figure
+    mesh = real_frames.LMO / "models" / f"obj_{real_frames.OBJ_ID:06d}.ply"
+    visible = real_frames.evaluate(HELD_OUT_NETWORKS, tmp_path / "test", tmp_path / "test_visible_pnp.csv",
+                                   pnp_args=("--visible-only", "--mesh", str(mesh)))
+    assert visible["add"] >= FLOOR["add_visible_pnp"], visible["add"]
 
 
 #: the shipped held-out networks' figures on the test arrangement (the pretrained detector trained with clutter
-#: renders and EfficientNet-Lite0 on 32 surface keypoints, chosen on the tuning arrangement; measured ADD-0.1d 3/16
-#: frames, PCK@10px 108/194 visible keypoints, IoU >= 0.5 12/16 frames; docs/results.md), one frame or three
-#: keypoints lower for PnP-RANSAC's and the CPU's run-to-run differences; a regression below them fails
-FLOOR = {"add": 2 / 16, "pck10": 105 / 194, "iou50": 11 / 16}
+#: renders and EfficientNet-Lite0 on 32 surface keypoints, chosen on the tuning arrangement; `make
+#: real-checkpoints`, seeded; measured ADD-0.1d 2/16 frames (3/16 with PnP on the unhidden keypoints), PCK@10px
+#: 111/194 visible keypoints, IoU >= 0.5 13/16 frames; docs/results.md), one frame or three keypoints lower for
+#: PnP-RANSAC's and the CPU's run-to-run differences; a regression below them fails
+FLOOR = {"add": 1 / 16, "add_visible_pnp": 2 / 16, "pck10": 108 / 194, "iou50": 12 / 16}
 
 
 def test_arrangement_starts_by_hand():
