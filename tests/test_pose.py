@@ -918,6 +918,8 @@ def test_pnp_on_the_visible_keypoints_keeps_the_first_pose_when_too_few_are_seen
     assert pose.pose_pnp_visible(uv, kp, K, caster, min_visible=n_seen).info["visible_pass"]
     with pytest.raises(ValueError, match="min_visible must be >= 4 .*; got 3"):
         pose.pose_pnp_visible(uv, kp, K, caster, min_visible=3)
+    with pytest.raises(ValueError, match="visible is for method 'pnp'; got 'horn'"):
+        pose.estimate_pose(uv, K, kp, "horn", depth=problems[0][3], visible=caster)
     assert pose.coplanar(np.c_[np.random.default_rng(0).normal(size=(9, 2)), np.zeros(9)])
     assert not pose.coplanar(kp) and pose.coplanar(kp[:3])
 

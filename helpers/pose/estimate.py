@@ -36,6 +36,8 @@ def estimate_pose(uv, K, model_kp, method: str = "pnp", depth=None, *, dist=None
     (``visible_pnp.as_ray_caster``): PnP solves again on the keypoints its first pose leaves unhidden (PnP only;
     None: the paper's PnP). ``kwargs`` go to the solver. ``info["time_s"]``: the solver's
     time, ``info["icp_time_s"]``: ICP's and the color step's."""
+    if visible is not None and method != "pnp":
+        raise ValueError(f"visible is for method 'pnp'; got {method!r}")
     t0 = time.perf_counter()
     if method == "pnp" and visible is not None:
         res = pose_pnp_visible(uv, model_kp, K, visible, dist=dist, conf=conf, seed=seed, **kwargs)
