@@ -15,7 +15,7 @@ import numpy as np
 import trimesh
 
 from ..core.raycast import RayCaster
-from .keypoint_pose import PoseResult, as_keypoint_pixels, as_model_keypoints, pose_pnp
+from .keypoint_pose import PoseResult, as_keypoint_pixels, as_model_keypoints, pose_pnp, usable_keypoints
 
 __all__ = ["SELF_OCCLUSION_M", "MIN_VISIBLE", "PLANAR_RATIO", "as_ray_caster", "self_occluded", "coplanar",
            "pose_pnp_visible"]
@@ -80,10 +80,9 @@ def pose_pnp_visible(uv, model_kp, K, caster: RayCaster, dist=None, conf=None, m
         return first
     hidden = self_occluded(first.T_cam_obj, model_kp, caster, eps)
     first.info.update(n_hidden=int(hidden.sum()), visible_pass=False)
-    usable_seen = np.isfinite(uv).all(axis=1) & ~hidden
-    if conf is not None:
-        usable_seen &= np.asarray(conf, dtype=np.float64).reshape(-1) >= pnp_kwargs.get("min_conf", 0.0)
-    if usable_seen.sum() < int(min_visible) or coplanar(as_model_keypoints(model_kp)[usable_seen]):
+    model = as_model_keypoints(model_kp)
+    usable_seen = usable_keypoints(uv, model, conf, pnp_kwargs.get("min_conf", 0.0)) & ~hidden
+    if usable_seen.sum() < int(min_visible) or coplanar(model[usable_seen]):
         return first
     seen = uv.copy()
     seen[hidden] = np.nan
