@@ -17,6 +17,7 @@ from helpers.networks.checkpoint import detector_network_file, keypoint_network_
 from helpers.networks.cli import main as train
 from helpers.networks.detector import decode_detection
 from helpers.networks.inference import predict_frame_refined
+from helpers.networks.network_tools import for_inference
 from helpers.networks.pretrained import (
     EfficientNetCenterNet,
     EfficientNetDetectorConfig,
@@ -86,6 +87,24 @@ def test_the_detector_gives_centernet_shaped_outputs():
     assert len(boxes) == 2 and all(0.0 < b["score"] < 1.0 and min(b["bbox"][2:]) > 0 for b in boxes)
     with pytest.raises(ValueError, match=r"input must be \(B, 3, 128, 160\); got \(1, 3, 120, 160\)"):
         det(torch.rand(1, 3, 120, 160))
+
+
+def test_for_inference_folds_every_batchnorm_of_the_efficientnet_and_keeps_its_outputs():
+    torch.manual_seed(0)
+    det = EfficientNetCenterNet(in_w=160, in_h=128).train()
+    with torch.no_grad():
+        for _ in range(3):  # running statistics unlike the initial ones
+            det(torch.rand(2, 3, 128, 160) * 2 - 0.5)
+    det.eval()
+    x = torch.rand(2, 3, 128, 160)
+    with torch.no_grad():
+        ref = det(x)
+        for_inference(det)
+        out = det(x)
+    # the blocks' named pairs (conv_bn_pairs) as well as the heads' nn.Sequential ones
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in det.modules())
+    assert det.backbone._blocks[3]._bn1.__class__ is torch.nn.Identity
+    assert torch.allclose(out, ref, atol=1e-4, rtol=1e-4)
 
 
 @pytest.mark.parametrize("bad, message", [({"in_h": 120}, r"in_h must be a multiple of 32; got 120"),

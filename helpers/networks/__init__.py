@@ -84,7 +84,7 @@ from .hourglass import (  # noqa: F401
     heatmap_to_crop,
 )
 from .inference import PEAK_BLUR_SIGMA, predict_frame_refined, predict_scene_refined  # noqa: F401
-from .network_tools import count_flops, fuse_conv_bn, layer_table  # noqa: F401
+from .network_tools import count_flops, fold_conv_bn, for_inference, fuse_conv_bn, layer_table  # noqa: F401
 from .predict import (  # noqa: F401
     frame_keypoints,
     frame_prediction,

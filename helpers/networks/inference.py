@@ -1,7 +1,7 @@
 """Beyond the paper: the prediction the pipeline runs — the detector's second pass
 (:func:`~helpers.networks.zoom.detect_zoomed`), sub-pixel peaks
-(:func:`~helpers.networks.subpixel.decode_heatmaps_subpixel`), Conv+BN folded for speed
-(:func:`~helpers.networks.network_tools.fuse_conv_bn`). The crop, the keypoints in the frame and the predictions
+(:func:`~helpers.networks.subpixel.decode_heatmaps_subpixel`), Conv+BN folded and channels-last weights for speed
+(:func:`~helpers.networks.network_tools.for_inference`). The crop, the keypoints in the frame and the predictions
 file are the paper's (:mod:`.predict`); ``python -m helpers predict`` writes this prediction.
 """
 
@@ -18,7 +18,7 @@ from ..core import io
 from .checkpoint import load_models
 from .data import rgb_path, scene_frame_ids
 from .detector import image_to_tensor
-from .network_tools import fuse_conv_bn
+from .network_tools import for_inference
 from .predict import frame_keypoints, frame_prediction, keypoint_crop
 from .subpixel import decode_heatmaps_subpixel
 from .training import select_device
@@ -54,8 +54,8 @@ def predict_frame_refined(img: np.ndarray, detector: nn.Module, hourglass: nn.Mo
 
 def predict_scene_refined(scene_dir, checkpoint_dir_or_file, device=None, frame_ids=None,
                           progress: bool = False) -> dict:
-    """Run detector + keypoint network (:func:`predict_frame_refined`, Conv+BN folded) on every frame of a scene
-    folder (its rgb/ images).
+    """Run detector + keypoint network (:func:`predict_frame_refined`, the networks made
+    :func:`~helpers.networks.network_tools.for_inference`) on every frame of a scene folder (its rgb/ images).
 
     Returns {frame_id: {"bbox": [x, y, w, h], "score": float, "keypoints": (K, 3) u, v, confidence, "obj_id"}}.
     ``checkpoint_dir_or_file``: a folder with a detector and a keypoint network (e.g. detector.pt and
@@ -65,7 +65,7 @@ def predict_scene_refined(scene_dir, checkpoint_dir_or_file, device=None, frame_
     ids = scene_frame_ids(scene) if frame_ids is None else [int(f) for f in frame_ids]
     dev = select_device(device)
     det, hg = load_models(checkpoint_dir_or_file, device=dev)
-    det, hg = fuse_conv_bn(det), fuse_conv_bn(hg)
+    det, hg = for_inference(det), for_inference(hg)
     out = {}
     for fid in tqdm(ids, desc=f"predict {scene.name}", disable=not progress, leave=False):
         out[fid] = predict_frame_refined(io.read_image(rgb_path(scene, fid)), det, hg, device=dev)

@@ -1,5 +1,5 @@
-"""Tools for either network beyond the paper: Conv + BatchNorm folding for faster inference, a FLOP count and a
-layer-by-layer table of output shapes (notebook 05, ``bench/inference.py``)."""
+"""Tools for either network beyond the paper: Conv + BatchNorm folding and channels-last weights for faster
+inference, a FLOP count and a layer-by-layer table of output shapes (notebook 05, ``bench/inference.py``)."""
 
 from __future__ import annotations
 
@@ -7,33 +7,50 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-__all__ = ["fuse_conv_bn", "count_flops", "layer_table"]
+__all__ = ["fold_conv_bn", "fuse_conv_bn", "for_inference", "count_flops", "layer_table"]
+
+
+def fold_conv_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> nn.Conv2d:
+    """One Conv2d that computes ``bn(conv(x))`` of an eval-mode BatchNorm2d (its running statistics)."""
+    # w' = w * gamma / sqrt(var + eps), b' = (b - mean) * gamma / sqrt(var + eps) + beta
+    w = conv.weight.detach()
+    b = conv.bias.detach() if conv.bias is not None else torch.zeros(w.shape[0], device=w.device)
+    scale = bn.weight.detach() / torch.sqrt(bn.running_var + bn.eps)
+    fused = nn.Conv2d(conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding,
+                      conv.dilation, conv.groups, bias=True, device=w.device)
+    fused.weight.data = w * scale.view(-1, 1, 1, 1)
+    fused.bias.data = (b - bn.running_mean) * scale + bn.bias.detach()
+    return fused
 
 
 def fuse_conv_bn(model: nn.Module) -> nn.Module:
-    """Fold every Conv2d followed by BatchNorm2d in an ``nn.Sequential`` into one Conv2d (for inference).
+    """Fold every Conv2d followed by BatchNorm2d into one Conv2d (for inference): each such pair in an
+    ``nn.Sequential``, and each (conv, bn) attribute pair that a module names in its ``conv_bn_pairs`` (a block
+    whose ``forward`` calls the conv, then the bn, as the EfficientNet's do).
 
     Works in place on a model in eval mode and returns it; the outputs are unchanged up to rounding.
     """
     if model.training:
         raise ValueError("fuse_conv_bn needs a model in eval mode (call model.eval() first)")
     for module in model.modules():
-        if not isinstance(module, nn.Sequential):
-            continue
-        for j in range(len(module) - 1):
-            conv, bn = module[j], module[j + 1]
+        if isinstance(module, nn.Sequential):
+            for j in range(len(module) - 1):
+                conv, bn = module[j], module[j + 1]
+                if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
+                    module[j], module[j + 1] = fold_conv_bn(conv, bn), nn.Identity()
+        for conv_name, bn_name in getattr(module, "conv_bn_pairs", ()):
+            conv, bn = getattr(module, conv_name, None), getattr(module, bn_name, None)
             if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
-                # w' = w * gamma / sqrt(var + eps), b' = (b - mean) * gamma / sqrt(var + eps) + beta
-                w = conv.weight.detach()
-                b = conv.bias.detach() if conv.bias is not None else torch.zeros(w.shape[0])
-                scale = bn.weight.detach() / torch.sqrt(bn.running_var + bn.eps)
-                fused = nn.Conv2d(conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding,
-                                  conv.dilation, conv.groups, bias=True)
-                fused.weight.data = w * scale.view(-1, 1, 1, 1)
-                fused.bias.data = (b - bn.running_mean) * scale + bn.bias.detach()
-                module[j] = fused
-                module[j + 1] = nn.Identity()
+                setattr(module, conv_name, fold_conv_bn(conv, bn))
+                setattr(module, bn_name, nn.Identity())
     return model
+
+
+def for_inference(model: nn.Module) -> nn.Module:
+    """A model ready to predict on the CPU, in place: eval mode, Conv+BN folded (:func:`fuse_conv_bn`), weights
+    stored channels-last (NHWC), the layout that oneDNN's CPU convolutions run fastest (``bench/inference.py``).
+    The inputs may stay (B, 3, H, W) contiguous; the outputs are the same tensors up to rounding."""
+    return fuse_conv_bn(model.eval()).to(memory_format=torch.channels_last)
 
 
 def count_flops(model: nn.Module, x: torch.Tensor) -> int:

@@ -56,6 +56,9 @@ class MBConv(nn.Module):
     """Inverted residual block: 1x1 expansion, k x k depthwise convolution, 1x1 projection, each with
     BatchNorm (ReLU6 after the first two); the input is added back when the shapes allow."""
 
+    #: each conv and the BatchNorm that ``forward`` applies to its output (folded by ``fuse_conv_bn``)
+    conv_bn_pairs = (("_expand_conv", "_bn0"), ("_depthwise_conv", "_bn1"), ("_project_conv", "_bn2"))
+
     def __init__(self, cin: int, cout: int, expand: int, kernel: int, stride: int):
         super().__init__()
         mid = cin * expand
@@ -79,6 +82,8 @@ class EfficientNetLite0(nn.Module):
     {4: (B, 24, H/4, W/4), 8: (B, 40, ..), 16: (B, 112, ..), 32: (B, 320, ..)}; ``forward(x)``: the 1000 ImageNet
     logits (B, 1000), with the classifier head the weights include. ``classifier=False`` leaves that head out (1.7 M
     of its 4.7 M parameters): the networks below read ``features`` only, so their checkpoints need not carry it."""
+
+    conv_bn_pairs = (("_conv_stem", "_bn0"), ("_conv_head", "_bn1"))
 
     def __init__(self, classifier: bool = True):
         super().__init__()
