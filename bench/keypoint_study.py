@@ -216,7 +216,7 @@ def fold_arrangements(work: Path) -> tuple[list[list[int]], list[list[int]]]:
 def true_box_scores(checkpoint: Path, scene: Path, kp_file: Path) -> dict:
     """The keypoint network alone on a held-out arrangement's click labels ``scene``: cropping at the labelled box,
     the error of every keypoint (hidden ones included) and ADD-0.1d of PnP-RANSAC from them (default settings), and
-    of PnP solved again on the keypoints its first pose leaves unhidden (``add_visible_pnp``: estimate
+    of the PnP pose refined on the keypoints it leaves unhidden (``add_visible_pnp``: estimate
     --visible-only)."""
     from helpers.networks.checkpoint import load_models
     from helpers.networks.data import read_labelled_frames

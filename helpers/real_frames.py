@@ -437,7 +437,7 @@ def main(argv: list[str] | None = None) -> int:
                     "(every source of every mix is relabelled)")
     ap.add_argument("--in-size", type=int, help="the keypoint network's square crop side, px (default 128)")
     ap.add_argument("--visible-only", action="store_true",
-                    help="score with PnP solved again on the keypoints that the first pose leaves unhidden by the "
+                    help="score with the PnP pose refined on the keypoints that it leaves unhidden by the "
                     "mesh (estimate --visible-only; beyond the paper)")
     a = ap.parse_args(argv)
     mixes = [] if a.mixes == "none" else [m.strip() for m in a.mixes.split(",") if m.strip()]

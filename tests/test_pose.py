@@ -8,6 +8,7 @@ ray-cast. Real data: the LM-O frame with depth in ../shared/data (skipped where 
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 import trimesh
@@ -887,7 +888,7 @@ def test_self_occlusion_on_a_convex_box_is_facing_away(problems):
 
 def test_pnp_on_the_visible_keypoints_undoes_a_shrink_of_the_hidden_ones(problems):
     """The networks' error on the twin: hidden keypoints drawn 5 % towards the object's centre, visible ones exact.
-    Plain PnP turns the shrink into depth; the second solve, on the keypoints the first pose leaves unhidden, does
+    Plain PnP turns the shrink into depth; the refinement on the keypoints the first pose leaves unhidden does
     not. Where the box shows one face only (its keypoints in one plane) the first pose is kept."""
     plain_t, visible_t, n_planar = [], [], 0
     for box, kp, T, _ in problems:
@@ -907,6 +908,26 @@ def test_pnp_on_the_visible_keypoints_undoes_a_shrink_of_the_hidden_ones(problem
         visible_t.append(errs(res, T)[0])
     assert len(visible_t) >= 12 and n_planar >= 1
     assert max(visible_t) < 1e-6 and np.median(plain_t) > 2e-3, (max(visible_t), np.median(plain_t))
+
+
+def test_the_huber_refinement_recovers_the_pose_and_pulls_less_towards_an_outlier(problems):
+    """From a pose 2 deg and 1 cm off, exact keypoints give the pose back; with one keypoint 40 px off, the Huber
+    fit stays nearer the truth than OpenCV's plain least squares (cv2.solvePnPRefineLM) from the same start."""
+    rng = np.random.default_rng(3)
+    huber_t, plain_t = [], []
+    for _, kp, T, _ in problems[:10]:
+        start = T @ g.make_T(g.R_from_rpy(*np.deg2rad(rng.normal(0, 2, 3))), rng.normal(0, 0.01, 3))
+        uv = uv_of(kp, T)
+        assert np.abs(pose.refine_pose_huber(start, uv, kp, K) - T).max() < 1e-7
+        bad = uv.copy()
+        bad[0] += (40.0, -30.0)
+        huber_t.append(np.linalg.norm(pose.refine_pose_huber(start, bad, kp, K)[:3, 3] - T[:3, 3]))
+        rvec, tvec = g.rvec_tvec_from_T(start)
+        r, t = cv2.solvePnPRefineLM(kp, bad, K, np.zeros(5), rvec.reshape(3, 1).copy(), tvec.reshape(3, 1).copy())
+        plain_t.append(np.linalg.norm(t.ravel() - T[:3, 3]))
+    assert np.median(huber_t) < 0.5 * np.median(plain_t), (np.median(huber_t), np.median(plain_t))
+    with pytest.raises(ValueError, match="huber_px must be > 0; got 0"):
+        pose.refine_pose_huber(T, uv, kp, K, huber_px=0)
 
 
 def test_pnp_on_the_visible_keypoints_keeps_the_first_pose_when_too_few_are_seen(problems):

@@ -159,7 +159,7 @@ def test_real_walkthrough_runs_and_the_shipped_held_out_networks_keep_their_floo
     assert shipped["add"] >= FLOOR["add"]
     assert shipped["pck10"] >= FLOOR["pck10"]
     assert shipped["iou50"] >= FLOOR["iou50"]
-    # PnP solved again on the keypoints the first pose leaves unhidden (real --visible-only), as LM-O's figure
+    # the PnP pose refined on the keypoints it leaves unhidden (real --visible-only), as LM-O's figure
     mesh = real_frames.LMO / "models" / f"obj_{real_frames.OBJ_ID:06d}.ply"
     visible = real_frames.evaluate(HELD_OUT_NETWORKS, tmp_path / "test", tmp_path / "test_visible_pnp.csv",
                                    pnp_args=("--visible-only", "--mesh", str(mesh)))
@@ -168,10 +168,11 @@ def test_real_walkthrough_runs_and_the_shipped_held_out_networks_keep_their_floo
 
 #: the shipped held-out networks' figures on the test arrangement (the pretrained detector trained with clutter
 #: renders and EfficientNet-Lite0 on 32 surface keypoints, chosen on the tuning arrangement; `make
-#: real-checkpoints`, seeded; measured ADD-0.1d 2/16 frames (3/16 with PnP on the unhidden keypoints), PCK@10px
-#: 111/194 visible keypoints, IoU >= 0.5 13/16 frames; docs/results.md), one frame or three keypoints lower for
-#: PnP-RANSAC's and the CPU's run-to-run differences; a regression below them fails
-FLOOR = {"add": 1 / 16, "add_visible_pnp": 2 / 16, "pck10": 108 / 194, "iou50": 12 / 16}
+#: real-checkpoints`, seeded; measured ADD-0.1d 2/16 frames, PCK@10px 111/194 visible keypoints, IoU >= 0.5 13/16
+#: frames; docs/results.md), one frame or three keypoints lower for PnP-RANSAC's and the CPU's run-to-run
+#: differences; a regression below them fails. With the pose refined on the unhidden keypoints (the step the tuning
+#: data chose, docs/results.md) ADD-0.1d measured 1/16 frames: its floor is that frame
+FLOOR = {"add": 1 / 16, "add_visible_pnp": 1 / 16, "pck10": 108 / 194, "iou50": 12 / 16}
 
 
 def test_arrangement_starts_by_hand():

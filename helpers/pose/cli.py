@@ -69,8 +69,8 @@ def main(argv: list[str] | None = None, models: Path | None = None) -> int:
                    help="Horn: the keypoints' expected pixel error, sets the rejection's per-point scale")
     p.add_argument("--ransac-px", type=float, default=6.0, help="PnP: RANSAC inlier threshold, px")
     p.add_argument("--visible-only", action="store_true",
-                   help="PnP: solve again on the keypoints that the first pose leaves unhidden by the --mesh "
-                   "(self-occlusion; beyond the paper, helpers.pose.visible_pnp)")
+                   help="PnP: refine the pose on the keypoints that the first pose leaves unhidden by the "
+                   "--mesh (self-occlusion; beyond the paper, helpers.pose.visible_pnp)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="results CSV (with --method both: _pnp/_horn suffixes)")
     p.add_argument("--overwrite", action="store_true")

@@ -33,7 +33,7 @@ def estimate_pose(uv, K, model_kp, method: str = "pnp", depth=None, *, dist=None
     metres), then optionally ICP (``icp``, needs depth and ``model_points`` (M, 3); a failed ICP keeps the pose,
     ``info["icp"]``) and the turn about the long axis from the mesh's colors (``color``, a ``ColoredSurface``, with
     ``image`` (H, W, 3) RGB; ICP once more after it). ``visible``: the model's ``core.raycast.RayCaster``
-    (``visible_pnp.as_ray_caster``): PnP solves again on the keypoints its first pose leaves unhidden (PnP only;
+    (``visible_pnp.as_ray_caster``): PnP's pose is refined on the keypoints it leaves unhidden (PnP only;
     None: the paper's PnP). ``kwargs`` go to the solver. ``info["time_s"]``: the solver's
     time, ``info["icp_time_s"]``: ICP's and the color step's."""
     if visible is not None and method != "pnp":

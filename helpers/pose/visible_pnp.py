@@ -4,30 +4,46 @@ A network places a keypoint on the far side of the object less well than one it 
 the hidden keypoints' layout comes out 1-5 % smaller than the truth, which pushes PnP's depth away, and the
 network's confidence hardly tells hidden keypoints from visible ones (docs/results.md). The mesh does tell them
 apart: ``pose_pnp_visible`` solves once on every keypoint (``keypoint_pose.pose_pnp``), casts a ray from that pose's
-camera centre to each model keypoint (``self_occluded``), and solves again on those that no surface hides, when at
-least ``min_visible`` of them remain and they do not lie in one plane (one face of a box seen alone: EPnP's
-planar case, where RANSAC may find no consensus or a mirrored pose).
+camera centre to each model keypoint (``self_occluded``), and refines that pose on those that no surface hides
+(``refine_pose_huber``: a robust least-squares fit of their reprojection error, starting from the first pose), when
+at least ``min_visible`` of them remain and they do not lie in one plane (one face of a box seen alone). On the
+twin's tuning videos refining from the first pose beat a second RANSAC solve on the unhidden keypoints, 60.8
+against 57.1 % ADD-0.1d (docs/results.md).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import trimesh
+from scipy.optimize import least_squares
 
+from ..core.geometry import (
+    T_from_rvec_tvec,
+    as_camera_matrix,
+    as_dist,
+    project_points,
+    rvec_tvec_from_T,
+    transform_points,
+)
 from ..core.raycast import RayCaster
 from .keypoint_pose import PoseResult, as_keypoint_pixels, as_model_keypoints, pose_pnp, usable_keypoints
 
-__all__ = ["SELF_OCCLUSION_M", "MIN_VISIBLE", "PLANAR_RATIO", "as_ray_caster", "self_occluded", "coplanar",
-           "pose_pnp_visible"]
+__all__ = ["SELF_OCCLUSION_M", "MIN_VISIBLE", "PLANAR_RATIO", "HUBER_PX", "as_ray_caster", "self_occluded",
+           "coplanar", "refine_pose_huber", "pose_pnp_visible"]
 
 #: A keypoint is hidden when the mesh lies more than this in front of it along the camera's ray, metres (as the
 #: labels' visibility, ``labeling.visibility.SELF_OCCLUSION_EPS``: a keypoint on the surface is not hidden by it)
 SELF_OCCLUSION_M = 0.003
-#: Fewest unhidden keypoints for the second solve (PnP needs 4; RANSAC wants a margin); fewer keep the first pose
+#: Fewest unhidden keypoints for the refinement (6 pose parameters; a margin for noise); fewer keep the first pose
 MIN_VISIBLE = 6
 #: Unhidden keypoints count as coplanar when the smallest singular value of their centred model points is below
 #: this fraction of the largest (then the first pose is kept)
 PLANAR_RATIO = 0.05
+#: The refinement's Huber scale, px: a reprojection error beyond it weighs linearly, not squared (an outlier pulls
+#: less); about the RANSAC threshold's half (``pose_pnp``'s 6 px)
+HUBER_PX = 3.0
+#: The residual of a keypoint that a trial pose puts behind the camera, px (it has no pixel)
+BEHIND_PX = 1e4
 
 
 def as_ray_caster(mesh) -> RayCaster:
@@ -61,16 +77,42 @@ def coplanar(P) -> bool:
     return bool(s[0] < 1e-9 or s[2] / s[0] < PLANAR_RATIO)
 
 
+def refine_pose_huber(T_cam_obj, uv, model_kp, K, dist=None, huber_px: float = HUBER_PX) -> np.ndarray:
+    """The pose (4, 4) near ``T_cam_obj`` that minimises the Huber-robust reprojection error of model keypoints
+    (M, 3) m onto pixels ``uv`` (M, 2) as captured, all finite; ``K`` (3, 3), ``dist`` OpenCV's or None.
+
+    ``scipy.optimize.least_squares`` (trust-region reflective, ``loss="huber"``) over the 6 pose parameters
+    (rvec, tvec), from ``T_cam_obj``; a residual beyond ``huber_px`` counts linearly.
+    """
+    if not float(huber_px) > 0:
+        raise ValueError(f"huber_px must be > 0; got {huber_px}")
+    K, dist = as_camera_matrix(K), as_dist(dist)
+    uv, P = np.asarray(uv, dtype=np.float64), as_model_keypoints(model_kp)
+    rvec, tvec = rvec_tvec_from_T(T_cam_obj)
+
+    def residuals(x):
+        T = T_from_rvec_tvec(x[:3], x[3:])
+        r = (project_points(transform_points(T, P), K, dist, behind="nan") - uv).ravel()
+        return np.where(np.isfinite(r), r, BEHIND_PX)  # a trial pose with a keypoint behind the camera: far off
+
+    x0 = np.concatenate([rvec, tvec])
+    if not np.all(np.isfinite(residuals(x0))):
+        raise ValueError("refine_pose_huber: the starting pose puts keypoints behind the camera")
+    sol = least_squares(residuals, x0, loss="huber", f_scale=float(huber_px))
+    return T_from_rvec_tvec(sol.x[:3], sol.x[3:])
+
+
 def pose_pnp_visible(uv, model_kp, K, caster: RayCaster, dist=None, conf=None, min_visible: int = MIN_VISIBLE,
-                     eps: float = SELF_OCCLUSION_M, **pnp_kwargs) -> PoseResult:
-    """PnP twice: on every keypoint, then on those the first pose leaves unhidden by the mesh.
+                     eps: float = SELF_OCCLUSION_M, huber_px: float = HUBER_PX, **pnp_kwargs) -> PoseResult:
+    """PnP on every keypoint, then that pose refined on the keypoints it leaves unhidden by the mesh.
 
     uv (N, 2) px as captured (NaN = missing), model_kp (N, 3) m, K (3, 3), ``caster`` the model's RayCaster
-    (``as_ray_caster``), dist, conf (N,) and ``pnp_kwargs`` as ``pose_pnp`` takes them. Returns the second solve's
-    PoseResult (method "pnp-<solver>-visible"), or the first's when it failed, when fewer than ``min_visible``
-    usable keypoints are unhidden or they are ``coplanar``, or when the second solve fails.
-    ``info["n_hidden"]``: the keypoints the first pose hides; ``info["visible_pass"]``: whether the second solve's
-    pose was returned.
+    (``as_ray_caster``), dist, conf (N,) and ``pnp_kwargs`` as ``pose_pnp`` takes them. Returns the refined
+    PoseResult (method "pnp-<solver>-visible"; ``inliers``: the unhidden keypoints within ``pose_pnp``'s
+    ``reprojection_error_px`` of the refined pose), or the first solve's when it failed, when fewer than
+    ``min_visible`` usable keypoints are unhidden or they are ``coplanar``, or when the refined pose puts one of them
+    behind the camera. ``info["n_hidden"]``: the keypoints the first pose hides; ``info["visible_pass"]``: whether
+    the refined pose was returned.
     """
     if int(min_visible) < 4:
         raise ValueError(f"min_visible must be >= 4 (PnP needs four keypoints); got {min_visible}")
@@ -81,14 +123,17 @@ def pose_pnp_visible(uv, model_kp, K, caster: RayCaster, dist=None, conf=None, m
     hidden = self_occluded(first.T_cam_obj, model_kp, caster, eps)
     first.info.update(n_hidden=int(hidden.sum()), visible_pass=False)
     model = as_model_keypoints(model_kp)
-    usable_seen = usable_keypoints(uv, model, conf, pnp_kwargs.get("min_conf", 0.0)) & ~hidden
-    if usable_seen.sum() < int(min_visible) or coplanar(model[usable_seen]):
+    seen = usable_keypoints(uv, model, conf, pnp_kwargs.get("min_conf", 0.0)) & ~hidden
+    if seen.sum() < int(min_visible) or coplanar(model[seen]):
         return first
-    seen = uv.copy()
-    seen[hidden] = np.nan
-    second = pose_pnp(seen, model_kp, K, dist=dist, conf=conf, **pnp_kwargs)
-    if not second.ok:
+    T = refine_pose_huber(first.T_cam_obj, uv[seen], model[seen], K, dist, huber_px)
+    P = transform_points(T, model[seen])
+    if np.any(P[:, 2] <= 0):
         return first
-    second.method = f"{second.method}-visible"
-    second.info.update(n_hidden=int(hidden.sum()), visible_pass=True)
-    return second
+    err = np.linalg.norm(project_points(P, K, dist) - uv[seen], axis=1)
+    inliers = np.zeros(len(uv), dtype=bool)
+    inliers[np.flatnonzero(seen)[err <= float(pnp_kwargs.get("reprojection_error_px", 6.0))]] = True
+    rms = float(np.sqrt(np.mean(err[inliers[seen]] ** 2))) if inliers.any() else float("nan")
+    info = {"rms_px": rms, "n_usable": first.info.get("n_usable"), "n_inliers": int(inliers.sum()),
+            "n_hidden": int(hidden.sum()), "visible_pass": True}
+    return PoseResult(T, inliers, True, "", f"{first.method}-visible", info)
