@@ -12,8 +12,10 @@ and Horn + ICP + the colour turn estimate the poses (``python -m helpers estimat
 
 * detector: the fraction of frames with IoU >= 0.5 against the visible box;
 * keypoints: PCK@5px over the labelled visible keypoints;
-* ADD-0.1d of PnP (RGB only), of PnP on the keypoints its first pose leaves unhidden (``estimate --visible-only``:
-  the twin's PnP figure since the tuning videos chose it, docs/results.md) and of HORN+ICP+COL;
+* ADD-0.1d of PnP (RGB only), of PnP refined on the keypoints its first pose leaves unhidden (``estimate
+  --visible-only``: the twin's PnP figure since the tuning videos chose it, docs/results.md), of HORN+ICP+COL, and of
+  HORN+ICP+COL with Horn again on the unhidden keypoints (``--visible-only``: the twin's depth figure since the
+  tuning videos chose it);
 * the largest turn about the tool's long axis (deg) and the frames turned more than 20 deg.
 
 ``--set tuning``: 12 other videos for choosing between networks, on photos and look-alike textures that neither
@@ -25,6 +27,8 @@ Beside them, the tuning videos of the samples (``val_bg1``, ``val_bg2``: what a 
 on): the detector's IoU >= 0.8 and >= 0.5 rates and PCK@5px.
 
 Writes ``<out>/twin_generalisation.json`` and a markdown table. Nothing is chosen here: these videos only report.
+``--keep-predictions`` scores the keypoints that an earlier run with the same ``--checkpoints`` and ``--out`` left
+(``scores/<video>/keypoints.json``) instead of predicting again: the pose steps alone, re-scored.
 Not part of ``run_all.py`` (about 10 minutes on 2 cores).
 """
 
@@ -85,21 +89,27 @@ def videos(tuning: bool = False) -> list[tuple[str, str, int, bool]]:
     return rows + [(f"lookalike_{seed}", "test_lookalike", seed, False) for seed in LOOKALIKE_SEEDS]
 
 
+#: each pose estimate scored: results file stem -> ``estimate`` flags
+ESTIMATES = {"pnp": ["--method", "pnp"], "pnp_visible": ["--method", "pnp", "--visible-only"],
+             "horn_icp_color": ["--method", "horn", "--icp", "--color"],
+             "horn_icp_color_visible": ["--method", "horn", "--icp", "--color", "--visible-only"]}
+
+
 def score_video(scene: Path, work: Path, checkpoints: Path, points: np.ndarray, diameter: float,
-                axis: np.ndarray) -> dict:
+                axis: np.ndarray, keep_predictions: bool = False) -> dict:
     pred = work / "keypoints.json"
-    main_predict([str(scene), "--checkpoint", str(checkpoints), "--out", str(pred), "--overwrite"])
+    if not (keep_predictions and pred.is_file()):
+        main_predict([str(scene), "--checkpoint", str(checkpoints), "--out", str(pred), "--overwrite"])
     kp = {f: rows[0] for f, rows in io.read_scene_kpts(pred).items()}
     kp_eval = evaluate_scene(scene, kp)
     row = {"iou50": float(np.mean(kp_eval["iou"] >= 0.5)), "pck5": float(np.mean(kp_eval["errors"] <= 5.0)),
            "n_keypoints": int(kp_eval["errors"].size), "n_frames": int(len(kp_eval["iou"]))}
     common = [str(scene), "--keypoints-from", str(pred), "--keypoints", str(MODELS / "obj_000001_keypoints.json"),
               "--mesh", str(MODELS / "obj_000001.ply"), "--overwrite"]
-    pipeline.estimate([*common, "--method", "pnp", "--out", str(work / "pnp.csv")])
-    pipeline.estimate([*common, "--method", "pnp", "--visible-only", "--out", str(work / "pnp_visible.csv")])
-    pipeline.estimate([*common, "--method", "horn", "--icp", "--color", "--out", str(work / "horn_icp_color.csv")])
+    for name, flags in ESTIMATES.items():
+        pipeline.estimate([*common, *flags, "--out", str(work / f"{name}.csv")])
     bop = io.BopScene(scene)
-    for name in ("pnp", "pnp_visible", "horn_icp_color"):
+    for name in ESTIMATES:
         rows = metrics.read_bop_results(work / f"{name}.csv")
         summary = add_scores.summarize_scores(add_scores.scene_scores(rows, bop, points), diameter)
         row[f"add_{name}"] = summary["add_rate"]
@@ -113,23 +123,24 @@ def score_video(scene: Path, work: Path, checkpoints: Path, points: np.ndarray, 
 
 def table(results: dict) -> str:
     lines = ["| video | setting | IoU >= 0.5 | PCK@5px | PnP ADD-0.1d | PnP visible ADD-0.1d | HORN+ICP+COL ADD-0.1d | "
-             "max long-axis turn (deg) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "HORN+ICP+COL visible ADD-0.1d | max long-axis turn (deg, visible) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, r in results["videos"].items():
         lines.append(f"| {name} | {r['setting']} | {100 * r['iou50']:.0f} % | {100 * r['pck5']:.0f} % | "
                      f"{100 * r['add_pnp']:.0f} % | {100 * r['add_pnp_visible']:.0f} % | "
-                     f"{100 * r['add_horn_icp_color']:.0f} % | "
-                     f"{r['max_turn_horn_icp_color']:.1f} |")
+                     f"{100 * r['add_horn_icp_color']:.0f} % | {100 * r['add_horn_icp_color_visible']:.0f} % | "
+                     f"{r['max_turn_horn_icp_color_visible']:.1f} |")
     p = results["pooled"]
     lines.append(f"| **pooled** ({p['n_videos']} videos) | | {100 * p['iou50']:.1f} % | {100 * p['pck5']:.1f} % | "
                  f"{100 * p['add_pnp']:.1f} % | {100 * p['add_pnp_visible']:.1f} % | "
-                 f"{100 * p['add_horn_icp_color']:.1f} % | "
-                 f"{p['max_turn_horn_icp_color']:.1f} |")
+                 f"{100 * p['add_horn_icp_color']:.1f} % | {100 * p['add_horn_icp_color_visible']:.1f} % | "
+                 f"{p['max_turn_horn_icp_color_visible']:.1f} ({p['over20_horn_icp_color_visible']} frames > 20) |")
     for name, r in results.get("tuning", {}).items():
         lines.append(f"\nTuning {name} ({GENERATED.name} samples): IoU >= 0.8 on {100 * r['iou80']:.0f} % of frames, "
                      f">= 0.5 on {100 * r['iou50']:.0f} %, PCK@5px {100 * r['pck5']:.1f} %.")
-    lines.append(f"\nVideos with HORN+ICP+COL ADD-0.1d >= 98 %: {p['n_horn_98']} of {p['n_videos']}; with IoU >= 0.5 "
-                 f"on >= 95 % of frames: {p['n_iou_95']} of {p['n_videos']}.")
+    lines.append(f"\nVideos with HORN+ICP+COL ADD-0.1d >= 98 %: {p['n_horn_98']} of {p['n_videos']} with Horn again on "
+                 f"the unhidden keypoints ({p['n_horn_98_plain']} without); with IoU >= 0.5 on >= 95 % of frames: "
+                 f"{p['n_iou_95']} of {p['n_videos']}.")
     return "\n".join(lines)
 
 
@@ -140,6 +151,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=RESULTS / "twin_generalisation")
     ap.add_argument("--only", help="comma-separated video names (default: all)")
     ap.add_argument("--set", choices=["test", "tuning"], default="test", help="the videos: reported, or chosen on")
+    ap.add_argument("--keep-predictions", action="store_true",
+                    help="score the keypoints an earlier run left in --out instead of predicting again")
     a = ap.parse_args(argv)
     tuning = a.set == "tuning"
     photos = photo_files(tuning)
@@ -171,11 +184,12 @@ def main(argv=None) -> int:
             render(["--out", str(scene), "--frames", str(a.frames), "--seed", str(seed), "--setting", setting,
                     *(["--backgrounds", str(folder)] if on_photos else []), "--overwrite"])
         row = {"setting": setting, "seed": seed, "photos": on_photos,
-               **score_video(scene, work, a.checkpoints, points, diameter, axis)}
+               **score_video(scene, work, a.checkpoints, points, diameter, axis, a.keep_predictions)}
         results["videos"][name] = row
         print(f"{name}: IoU>=0.5 {100 * row['iou50']:.0f} %, PCK@5 {100 * row['pck5']:.0f} %, PnP ADD "
               f"{100 * row['add_pnp']:.0f} % (visible {100 * row['add_pnp_visible']:.0f} %), "
               f"HORN+ICP+COL ADD {100 * row['add_horn_icp_color']:.0f} % "
+              f"(visible {100 * row['add_horn_icp_color_visible']:.0f} %) "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)
     rows = list(results["videos"].values())
     n_kp = np.array([r["n_keypoints"] for r in rows])
@@ -187,8 +201,12 @@ def main(argv=None) -> int:
         "add_pnp": float(np.average([r["add_pnp"] for r in rows], weights=n_fr)),
         "add_pnp_visible": float(np.average([r["add_pnp_visible"] for r in rows], weights=n_fr)),
         "add_horn_icp_color": float(np.average([r["add_horn_icp_color"] for r in rows], weights=n_fr)),
+        "add_horn_icp_color_visible": float(np.average([r["add_horn_icp_color_visible"] for r in rows], weights=n_fr)),
         "max_turn_horn_icp_color": max(r["max_turn_horn_icp_color"] for r in rows),
-        "n_horn_98": sum(r["add_horn_icp_color"] >= 0.98 for r in rows),
+        "max_turn_horn_icp_color_visible": max(r["max_turn_horn_icp_color_visible"] for r in rows),
+        "over20_horn_icp_color_visible": sum(r["over20_horn_icp_color_visible"] for r in rows),
+        "n_horn_98": sum(r["add_horn_icp_color_visible"] >= 0.98 for r in rows),
+        "n_horn_98_plain": sum(r["add_horn_icp_color"] >= 0.98 for r in rows),
         "n_iou_95": sum(r["iou50"] >= 0.95 for r in rows),
     }
     stem = "twin_generalisation_tuning" if tuning else "twin_generalisation"

@@ -939,10 +939,35 @@ def test_pnp_on_the_visible_keypoints_keeps_the_first_pose_when_too_few_are_seen
     assert pose.pose_pnp_visible(uv, kp, K, caster, min_visible=n_seen).info["visible_pass"]
     with pytest.raises(ValueError, match="min_visible must be >= 4 .*; got 3"):
         pose.pose_pnp_visible(uv, kp, K, caster, min_visible=3)
-    with pytest.raises(ValueError, match="visible is for method 'pnp'; got 'horn'"):
-        pose.estimate_pose(uv, K, kp, "horn", depth=problems[0][3], visible=caster)
     assert pose.coplanar(np.c_[np.random.default_rng(0).normal(size=(9, 2)), np.zeros(9)])
     assert not pose.coplanar(kp) and pose.coplanar(kp[:3])
+
+
+def test_horn_on_the_visible_keypoints_drops_the_hidden_ones_that_read_the_near_surface(problems):
+    """Exact keypoints, rendered depth: a hidden keypoint's pixel reads the near face, so it back-projects a box
+    thickness too near. The second Horn pass never keeps such a keypoint, and where the first one did, it is nearer
+    the truth; with too few unhidden keypoints the first pose stays."""
+    improved, kept_first = 0, 0
+    for box, kp, T, depth in problems:
+        uv, hidden = uv_of(kp, T), ~_facing(kp, T)
+        plain = pose.pose_horn_checked(uv, depth, K, kp)
+        res = pose.pose_horn_visible(uv, depth, K, kp, pose.as_ray_caster(box))
+        # hidden as the first pose sees it
+        assert res.ok and res.info["n_hidden"] == pose.self_occluded(plain.T_cam_obj, kp, pose.as_ray_caster(box)).sum()
+        if not res.info["visible_pass"]:
+            kept_first += 1
+            assert res.method == plain.method and np.allclose(res.T_cam_obj, plain.T_cam_obj)
+            continue
+        assert res.method == "horn+eigen-visible" and not res.inliers[hidden].any()
+        assert errs(res, T)[0] < 1.5e-3, errs(res, T)
+        if plain.inliers[hidden].any() and errs(res, T)[0] < errs(plain, T)[0] - 4e-4:
+            improved += 1
+    assert improved >= 3 and kept_first >= 1, (improved, kept_first)
+    box, kp, T, depth = problems[0]
+    with pytest.raises(ValueError, match=r"min_visible must be >= 3 \(Horn needs three points\); got 2"):
+        pose.pose_horn_visible(uv_of(kp, T), depth, K, kp, pose.as_ray_caster(box), min_visible=2)
+    via = pose.estimate_pose(uv_of(kp, T), K, kp, "horn", depth=depth, visible=pose.as_ray_caster(box))
+    assert via.method == "horn+eigen-visible"
 
 
 def test_cli_estimate_visible_only(tmp_path, problems, capsys):
@@ -956,8 +981,16 @@ def test_cli_estimate_visible_only(tmp_path, problems, capsys):
     assert {r["im_id"] for r in rows} == set(fids)
     s = metrics.summarize(metrics.evaluate_scene(rows, io.BopScene(root)))
     assert s["median_t"] < 0.01, s
-    with pytest.raises(SystemExit):
+    # Horn too, on a scene with depth
+    root_d = tmp_path / "scene_depth"
+    _write_scene(root_d, problems, depth=True)
+    out_h = tmp_path / "h.csv"
+    assert pose.main([str(root_d), "--gt-keypoints-noise", "1", "--keypoints", str(root_d / "kp.json"),
+                      "--visible-only", "--method", "horn", "--mesh", str(root_d / "box.ply"),
+                      "--out", str(out_h)]) == 0
+    s = metrics.summarize(metrics.evaluate_scene(metrics.read_bop_results(out_h), io.BopScene(root_d)))
+    assert s["median_t"] < 0.01, s
+    with pytest.raises(ValueError, match="has no depth/ folder"):
         pose.main([str(root), "--gt-keypoints-noise", "1", "--keypoints", str(root / "kp.json"), "--visible-only",
-                   "--method", "horn", "--mesh", str(box_ply), "--out", str(tmp_path / "h.csv")])
-    assert "--visible-only is for PnP; got --method horn" in capsys.readouterr().err
-    assert not (tmp_path / "h.csv").exists()
+                   "--method", "horn", "--mesh", str(box_ply), "--out", str(tmp_path / "h2.csv")])
+    assert not (tmp_path / "h2.csv").exists()

@@ -5,7 +5,8 @@ rejection, Horn) and ``metrics`` (the paper's errors and Tables I and II); they 
 other only. Beyond the paper, each built on those: ``horn_checks`` (``pose_horn_checked``, the Horn estimator the
 pipeline runs: a sub-pixel depth read, retries, refit, 2D check and RGB-D refinement), ``refinement`` (keypoint
 depths, RGB-D Gauss-Newton, ICP), ``color_turn`` (the turn about the long axis from the mesh's colors),
-``visible_pnp`` (the PnP pose refined on the keypoints it leaves unhidden by the mesh), ``estimate`` (a frame's or
+``visible_pnp`` (the PnP pose refined on the keypoints it leaves unhidden by the mesh), ``visible_horn``
+(Horn again on those keypoints), ``estimate`` (a frame's or
 a scene's poses as the pipeline runs them, and the BOP19 results file), ``trials``
 (controlled corruptions) and ``add_scores`` (ADD, ADD-S, 2D error, 5 cm / 5 deg, added to the paper's tables);
 ``cli`` is ``python -m helpers estimate`` and ``evaluate``. Imports ``helpers.core`` and this folder only, so
@@ -94,6 +95,7 @@ from .refinement import (  # noqa: F401
     surface_points,
 )
 from .trials import SOLVERS, add_occluder, controlled_trials, perturb_keypoints, scene_frames  # noqa: F401
+from .visible_horn import pose_horn_visible  # noqa: F401
 from .visible_pnp import (  # noqa: F401
     HUBER_PX,
     MIN_VISIBLE,

@@ -69,8 +69,9 @@ def main(argv: list[str] | None = None, models: Path | None = None) -> int:
                    help="Horn: the keypoints' expected pixel error, sets the rejection's per-point scale")
     p.add_argument("--ransac-px", type=float, default=6.0, help="PnP: RANSAC inlier threshold, px")
     p.add_argument("--visible-only", action="store_true",
-                   help="PnP: refine the pose on the keypoints that the first pose leaves unhidden by the "
-                   "--mesh (self-occlusion; beyond the paper, helpers.pose.visible_pnp)")
+                   help="use the keypoints that the first pose leaves unhidden by the --mesh (self-occlusion; "
+                   "beyond the paper): PnP refines that pose on them (helpers.pose.visible_pnp), Horn solves "
+                   "again on them (helpers.pose.visible_horn)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="results CSV (with --method both: _pnp/_horn suffixes)")
     p.add_argument("--overwrite", action="store_true")
@@ -78,8 +79,6 @@ def main(argv: list[str] | None = None, models: Path | None = None) -> int:
 
     scene = io.BopScene(args.scene)
     methods = ["pnp", "horn"] if args.method == "both" else [args.method]
-    if args.visible_only and "pnp" not in methods:
-        p.error(f"--visible-only is for PnP; got --method {args.method}")
     if "horn" in methods and not (scene.root / "depth").is_dir():
         raise ValueError(f"scene {scene.root} has no depth/ folder: --method {args.method} needs depth images "
                          "(Horn's method lifts the keypoints with them); use --method pnp")
@@ -107,11 +106,10 @@ def main(argv: list[str] | None = None, models: Path | None = None) -> int:
     scene_id = args.scene_id if args.scene_id is not None else int(scene.root.name) if scene.root.name.isdigit() else 0
     reject = None if args.reject == "none" else args.reject
     for m in methods:
-        kw = ({"keypoint_noise_px": args.px_noise} if m == "horn"
-              else {"reprojection_error_px": args.ransac_px, "visible": caster})
+        kw = ({"keypoint_noise_px": args.px_noise} if m == "horn" else {"reprojection_error_px": args.ransac_px})
         results = estimate_scene(scene, preds, model_kp, method=m, icp=args.icp, model_points=model_points,
                                  reject=reject, obj_id=args.obj_id, seed=args.seed, min_conf=args.min_conf,
-                                 color=color, **kw)
+                                 color=color, visible=caster, **kw)
         rows = [{"scene_id": scene_id, "im_id": fid, "obj_id": args.obj_id, "score": r.n_inliers / len(model_kp),
                  "T_cam_obj": r.T_cam_obj, "time": r.info.get("time_s", -1.0) + r.info.get("icp_time_s", 0.0)}
                 for fid, r in results.items() if r.ok]

@@ -1,11 +1,11 @@
 """Poses of a scene's frames from their keypoints, and the BOP19 results file: the library behind ``python -m
 helpers estimate`` (``cli.main``).
 
-``estimate_pose`` runs PnP (``keypoint_pose.pose_pnp``, or with ``visible`` ``visible_pnp.pose_pnp_visible``: again
-on the keypoints the first pose leaves unhidden) or the checked Horn estimator
-(``horn_checks.pose_horn_checked``) on one frame, then optionally ICP and the color turn; ``estimate_scene`` runs
-it on every frame of a scene. ``keypoint_rows`` and ``noisy_gt_keypoints`` give the keypoints it reads;
-``write_bop_results`` writes the poses.
+``estimate_pose`` runs PnP (``keypoint_pose.pose_pnp``, or with ``visible`` ``visible_pnp.pose_pnp_visible``: the
+pose refined on the keypoints it leaves unhidden) or the checked Horn estimator (``horn_checks.pose_horn_checked``,
+or with ``visible`` ``visible_horn.pose_horn_visible``: again on those keypoints) on one frame, then optionally ICP
+and the color turn; ``estimate_scene`` runs it on every frame of a scene. ``keypoint_rows`` and
+``noisy_gt_keypoints`` give the keypoints it reads; ``write_bop_results`` writes the poses.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from .color_turn import ColoredSurface, refine_roll_color
 from .horn_checks import pose_horn_checked
 from .keypoint_pose import PoseResult, as_keypoint_pixels, as_model_keypoints, failed_pose, pose_pnp
 from .refinement import depth_points_near, refine_icp
+from .visible_horn import pose_horn_visible
 from .visible_pnp import pose_pnp_visible
 
 __all__ = ["estimate_pose", "estimate_scene", "keypoint_rows", "noisy_gt_keypoints", "write_bop_results"]
@@ -33,13 +34,14 @@ def estimate_pose(uv, K, model_kp, method: str = "pnp", depth=None, *, dist=None
     metres), then optionally ICP (``icp``, needs depth and ``model_points`` (M, 3); a failed ICP keeps the pose,
     ``info["icp"]``) and the turn about the long axis from the mesh's colors (``color``, a ``ColoredSurface``, with
     ``image`` (H, W, 3) RGB; ICP once more after it). ``visible``: the model's ``core.raycast.RayCaster``
-    (``visible_pnp.as_ray_caster``): PnP's pose is refined on the keypoints it leaves unhidden (PnP only;
-    None: the paper's PnP). ``kwargs`` go to the solver. ``info["time_s"]``: the solver's
-    time, ``info["icp_time_s"]``: ICP's and the color step's."""
-    if visible is not None and method != "pnp":
-        raise ValueError(f"visible is for method 'pnp'; got {method!r}")
+    (``visible_pnp.as_ray_caster``): PnP's pose is refined on the keypoints it leaves unhidden
+    (``visible_pnp``), Horn runs again on them (``visible_horn``); None: every keypoint. ``kwargs`` go to the
+    solver. ``info["time_s"]``: the solver's time, ``info["icp_time_s"]``: ICP's and the color step's."""
     t0 = time.perf_counter()
-    if method == "pnp" and visible is not None:
+    if method == "horn" and visible is not None and depth is not None:
+        res = pose_horn_visible(uv, depth, K, model_kp, visible, dist=dist, conf=conf, reject=reject, seed=seed,
+                                **kwargs)
+    elif method == "pnp" and visible is not None:
         res = pose_pnp_visible(uv, model_kp, K, visible, dist=dist, conf=conf, seed=seed, **kwargs)
     elif method == "pnp":
         res = pose_pnp(uv, model_kp, K, dist=dist, conf=conf, seed=seed, **kwargs)
