@@ -259,10 +259,10 @@ def test_relabelled_keypoints_match_the_scene_s_own_labels(tmp_path):
 
 
 PRETRAINED = DATA_SAMPLES / "checkpoints" / "pretrained"
-#: the shipped pretrained pair (``make checkpoints``) on the samples' tuning videos, measured minus about 4 points
-#: of PCK@5px: quick samples IoU >= 0.8 on 12 / 13 and 13 / 13 frames, PCK@5px 71.4 / 85.4 %; full samples
-#: 97 / 100 % and 69.3 / 86.1 % (docs/results.md)
-PRETRAINED_FLOOR = {"val_bg1": {"iou80": 12 / 13, "pck5": 0.67}, "val_bg2": {"iou80": 1.0, "pck5": 0.81}}
+#: the shipped pretrained pair (``make checkpoints``; keypoints of the 3 000-step recipe) on the samples' tuning
+#: videos, measured minus about 4 points of PCK@5px: quick samples IoU >= 0.8 on 12 / 13 and 13 / 13 frames,
+#: PCK@5px 63.7 / 91.7 %; full samples 97 / 100 % and 68.0 / 90.8 % (docs/results.md)
+PRETRAINED_FLOOR = {"val_bg1": {"iou80": 12 / 13, "pck5": 0.59}, "val_bg2": {"iou80": 1.0, "pck5": 0.87}}
 
 
 @pytest.mark.parametrize("video", sorted(PRETRAINED_FLOOR))

@@ -47,10 +47,11 @@ SAMPLE_PRESET = {
     # chosen on held-out photos and look-alike textures (docs/results.md)
     "efficientnet_detector": {"n_composites": 600, "composites_from": ("lookalikes",),
                               "train": {"steps": 1500, "val_every": 250, "batch_size": 16, "threads": 1}},
-    # a 160 px crop (heatmaps 40 x 40): on the held-out tuning videos PCK@5px 85.7 % against 80.9 % at 128 px
-    # (docs/results.md; the samples' BG1 alone is less precise with it)
+    # a 160 px crop (heatmaps 40 x 40): on the held-out tuning videos PCK@5px 85.7 % against 80.9 % at 128 px;
+    # 3 000 steps (about 42 min on one core): on the 12 tuning videos 82.8 % against 80.7 % for 2 000
+    # (docs/results.md; the samples' BG1 alone is less precise with either)
     "efficientnet": {"composites_from": ("lookalikes",), "model": {"in_size": 160},
-                     "train": {"steps": 2000, "val_every": 250, "batch_size": 16, "threads": 1}},
+                     "train": {"steps": 3000, "val_every": 250, "batch_size": 16, "threads": 1}},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
     "val_scenes": ["val_bg1", "val_bg2"],
