@@ -82,7 +82,8 @@ def refine_pose_huber(T_cam_obj, uv, model_kp, K, dist=None, huber_px: float = H
     (M, 3) m onto pixels ``uv`` (M, 2) as captured, all finite; ``K`` (3, 3), ``dist`` OpenCV's or None.
 
     ``scipy.optimize.least_squares`` (trust-region reflective, ``loss="huber"``) over the 6 pose parameters
-    (rvec, tvec), from ``T_cam_obj``; a residual beyond ``huber_px`` counts linearly.
+    (rvec, tvec), from ``T_cam_obj``; a residual beyond ``huber_px`` counts linearly, a keypoint behind the camera
+    as ``BEHIND_PX``.
     """
     if not float(huber_px) > 0:
         raise ValueError(f"huber_px must be > 0; got {huber_px}")
@@ -95,10 +96,7 @@ def refine_pose_huber(T_cam_obj, uv, model_kp, K, dist=None, huber_px: float = H
         r = (project_points(transform_points(T, P), K, dist, behind="nan") - uv).ravel()
         return np.where(np.isfinite(r), r, BEHIND_PX)  # a trial pose with a keypoint behind the camera: far off
 
-    x0 = np.concatenate([rvec, tvec])
-    if not np.all(np.isfinite(residuals(x0))):
-        raise ValueError("refine_pose_huber: the starting pose puts keypoints behind the camera")
-    sol = least_squares(residuals, x0, loss="huber", f_scale=float(huber_px))
+    sol = least_squares(residuals, np.concatenate([rvec, tvec]), loss="huber", f_scale=float(huber_px))
     return T_from_rvec_tvec(sol.x[:3], sol.x[3:])
 
 
