@@ -11,7 +11,7 @@ import torch
 
 from helpers import pipeline
 from helpers.core import io
-from helpers.core.config import DATA_SAMPLES, GENERATED
+from helpers.core.config import DATA_SAMPLES, GENERATED, QUICK
 from helpers.networks import pretrained
 from helpers.networks.checkpoint import detector_network_file, keypoint_network_file, load_checkpoint, load_models
 from helpers.networks.cli import main as train
@@ -259,10 +259,10 @@ def test_relabelled_keypoints_match_the_scene_s_own_labels(tmp_path):
 
 
 PRETRAINED = DATA_SAMPLES / "checkpoints" / "pretrained"
-#: the shipped pretrained pair (``make checkpoints``; keypoints of the 3 000-step recipe) on the samples' tuning
-#: videos, measured minus about 4 points of PCK@5px: quick samples IoU >= 0.8 on 12 / 13 and 13 / 13 frames,
-#: PCK@5px 63.7 / 91.7 %; full samples 97 / 100 % and 68.0 / 90.8 % (docs/results.md)
-PRETRAINED_FLOOR = {"val_bg1": {"iou80": 12 / 13, "pck5": 0.59}, "val_bg2": {"iou80": 1.0, "pck5": 0.87}}
+#: the shipped pretrained pair (``make checkpoints``; both networks with the renders of the tool) on the samples'
+#: tuning videos, measured minus about 4 points of PCK@5px: quick samples IoU >= 0.8 on 13 / 13 frames of each,
+#: PCK@5px 100 / 100 %; full samples 100 / 100 % and 99.7 / 99.5 % (docs/results.md)
+PRETRAINED_FLOOR = {"val_bg1": {"iou80": 1.0, "pck5": 0.96}, "val_bg2": {"iou80": 1.0, "pck5": 0.96}}
 
 
 @pytest.mark.parametrize("video", sorted(PRETRAINED_FLOOR))
@@ -279,7 +279,7 @@ def test_the_shipped_pretrained_pair_keeps_its_measured_floor(video):
 
 def test_the_preset_gives_each_network_its_own_composites(monkeypatch, tmp_path):
     """``--preset samples`` trains the paper's networks on the plain composites and the pretrained ones on the
-    look-alike ones; one command may mix the families. A preset naming
+    look-alike ones and the renders (the detector on the first 15 videos); one command may mix the families. A preset naming
     composites that do not exist is refused, naming them, before any training."""
     from helpers.networks import cli
 
@@ -288,15 +288,19 @@ def test_the_preset_gives_each_network_its_own_composites(monkeypatch, tmp_path)
     made, trained_on = [], {}
     monkeypatch.setattr(cli, "_sample_composites",
                         lambda scenes, lookalikes=False: made.append(lookalikes) or [tmp_path / f"look{lookalikes}"])
+    monkeypatch.setattr(cli, "_sample_renders",
+                        lambda n_videos: [tmp_path / f"render_{i:02d}" for i in range(n_videos)])
     monkeypatch.setattr(cli, "train_networks",
                         lambda kinds, train, comps, *a, **k: trained_on.update({kind: comps for kind in kinds}))
     out = tmp_path / "out"
     assert train(["--preset", "samples", "--keypoint-net", "efficientnet", "--jobs", "1", "--out", str(out)]) == 0
-    assert trained_on == {"detector": [tmp_path / "lookFalse"], "efficientnet": [tmp_path / "lookTrue"]}
+    renders = [tmp_path / f"render_{i:02d}" for i in range(cli.SAMPLE_PRESET["efficientnet"]["render_videos"])]
+    assert trained_on == {"detector": [tmp_path / "lookFalse"], "efficientnet": [tmp_path / "lookTrue", *renders]}
     trained_on.clear()
     assert train(["--preset", "samples", "--detector-net", "efficientnet_detector", "--kind", "efficientnet_detector",
                   "--out", str(out)]) == 0
-    assert trained_on == {"efficientnet_detector": [tmp_path / "lookTrue"]}
+    n_det = cli.SAMPLE_PRESET["efficientnet_detector"]["render_videos"]
+    assert trained_on == {"efficientnet_detector": [tmp_path / "lookTrue", *renders[:n_det]]}
     monkeypatch.setitem(cli.SAMPLE_PRESET, "hourglass", dict(cli.SAMPLE_PRESET["hourglass"], composites_from=("neon",)))
     trained_on.clear()
     with pytest.raises(ValueError, match=r"SAMPLE_PRESET\['hourglass'\] names composites 'neon'"):
@@ -322,3 +326,22 @@ def test_the_preset_trains_the_pretrained_pair_on_its_composites(tmp_path):
         stamp = io.read_json(GENERATED.parent / f"composites_{GENERATED.name}{suffix}" / ".made_from.json")
         assert stamp.get("lookalikes", False) is (source == "lookalikes")
         assert stamp["scenes"] == SAMPLE_PRESET["train_scenes"]
+    # the keypoint network's renders of the samples' tool, made by the renders step with the preset's seed
+    c = SAMPLE_PRESET["renders"]
+    renders = GENERATED.parent / f"renders_{GENERATED.name}"
+    stamp = io.read_json(renders / ".made_from.json")
+    videos, frames = (c["videos_quick"], c["frames_quick"]) if QUICK else (c["videos"], c["frames"])
+    assert (stamp["videos"], stamp["frames"], stamp["seed"]) == (videos, frames, c["seed"])
+    kpts = io.read_scene_kpts(renders / "render_00" / "scene_kpts.json")
+    n_kp = len(io.read_keypoints(DATA_SAMPLES / "models" / "obj_000001_keypoints.json").points)
+    assert len(kpts) == frames and all(np.asarray(rows[0]["keypoints"]).shape[0] == n_kp for rows in kpts.values())
+
+
+def test_the_preset_refuses_a_render_count_it_does_not_make(monkeypatch, tmp_path):
+    """A preset kind's ``render_videos`` outside 1..the preset's videos is refused, naming the value, before
+    anything is rendered."""
+    from helpers.networks import cli
+
+    for bad in (0, cli.SAMPLE_PRESET["renders"]["videos"] + 1):
+        with pytest.raises(ValueError, match=rf"render_videos must be in 1\.\.\d+ .*got {bad}"):
+            cli._sample_renders(bad)

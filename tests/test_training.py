@@ -82,6 +82,11 @@ def test_preset_items_keep_every_real_frame_and_the_first_composites():
     assert preset_items(real, dr, 0) == real
     with pytest.raises(ValueError, match="n_composites must be >= 0; got -1"):
         preset_items(real, dr, -1)
+    # the first n of each scene folder: a large composite folder is cut, short render videos beside it are kept
+    from types import SimpleNamespace as Item
+    comps = [Item(scene="composites", i=i) for i in range(10)]
+    videos = [Item(scene=f"render_{v:02d}", i=i) for v in range(2) for i in range(3)]
+    assert preset_items(real, comps + videos, 4) == real + comps[:4] + videos
 
 
 @pytest.mark.parametrize("augment", [False, True])

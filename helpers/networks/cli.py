@@ -9,6 +9,7 @@ CPU better than one process of two threads. ``python -m helpers predict`` (``mai
 from __future__ import annotations
 
 import argparse
+import hashlib
 import subprocess
 import sys
 import time
@@ -18,7 +19,7 @@ from pathlib import Path
 import torch
 
 from ..core import io
-from ..core.config import GENERATED, QUICK
+from ..core.config import DATA_SAMPLES, GENERATED, QUICK
 from .augment import AugmentedDetectionDataset, AugmentedKeypointDataset, CropAugment
 from .checkpoint import KEYPOINT_KINDS, MODELS, load_checkpoint
 from .data import DetectionDataset, KeypointDataset, mix_items, read_labelled_frames
@@ -43,14 +44,16 @@ SAMPLE_PRESET = {
     "detector": {"n_composites": 600, "train": {"steps": 1200, "val_every": 200, "threads": 1},
                  "continue": [{"steps": 2000, "lr": 1.5e-3}, {"steps": 2200, "lr": 1e-3}]},
     # beyond the paper (--detector-net efficientnet_detector --keypoint-net efficientnet, into checkpoints/pretrained):
-    # EfficientNet-Lite0 from ImageNet on look-alike composites (1-3 pieces of the object's own pixels beside it),
-    # chosen on held-out photos and look-alike textures (docs/results.md)
-    "efficientnet_detector": {"n_composites": 600, "composites_from": ("lookalikes",),
+    # EfficientNet-Lite0 from ImageNet on look-alike composites (1-3 pieces of the object's own pixels beside it)
+    # and renders of the tool in random settings (python -m helpers renders), chosen on held-out photos and
+    # look-alike textures (docs/results.md). The detector: the first 15 render videos (600 views; n_composites counts per folder): IoU >= 0.8 on 100 / 100 % of
+    # val_bg1 / val_bg2 for seed 0 (97 / 100 % without), the first seeded recipe to pass on two seeds
+    "efficientnet_detector": {"n_composites": 600, "composites_from": ("lookalikes",), "render_videos": 15,
                               "train": {"steps": 1500, "val_every": 250, "batch_size": 16, "threads": 1}},
     # a 160 px crop (heatmaps 40 x 40): on the held-out tuning videos PCK@5px 85.7 % against 80.9 % at 128 px;
     # 3 000 steps (about 42 min on one core): on the 12 tuning videos 82.8 % against 80.7 % for 2 000
-    # (docs/results.md; the samples' BG1 alone is less precise with either)
-    "efficientnet": {"composites_from": ("lookalikes",), "model": {"in_size": 160},
+    # (docs/results.md); with the 2 000 renders of the tool in random poses, lights and orbits: 96.1 % against 82.8 %
+    "efficientnet": {"composites_from": ("lookalikes",), "render_videos": 50, "model": {"in_size": 160},
                      "train": {"steps": 3000, "val_every": 250, "batch_size": 16, "threads": 1}},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
@@ -58,6 +61,9 @@ SAMPLE_PRESET = {
     # composites (python -m helpers composite): count (the paper's 2 000), background source, cut-outs drawn from
     # (every training frame of the full samples: each composite can show any of their views)
     "composites": {"n": 2000, "n_quick": 24, "backgrounds": "skimage", "max_cutouts": 900},
+    # renders of the samples' tool in random settings (python -m helpers renders): a kind's "render_videos" takes
+    # the first n of these videos
+    "renders": {"videos": 50, "frames": 40, "videos_quick": 2, "frames_quick": 4, "seed": 11},
 }
 #: the composites a preset kind may learn from (its "composites_from"; default plain): ``python -m helpers
 #: composite`` without and with ``--lookalikes``
@@ -68,11 +74,19 @@ OVERRIDES = ("steps", "batch_size", "lr", "val_every", "seed", "threads")
 
 
 def preset_items(real: list, dr: list, n_composites: int) -> list:
-    """All real items and the first ``n_composites`` of the composites (all of them when there are fewer), for a
-    network that learns from fewer composites than the other (``--dr-fraction`` overrides it)."""
+    """All real items and the first ``n_composites`` of each composite scene folder (all of a folder's items when
+    it has fewer; items without a ``scene`` count as one folder), for a network that learns from fewer composites
+    than the other while keeping every render video (40 frames each) it is given (``--dr-fraction`` overrides it)."""
     if int(n_composites) < 0:
         raise ValueError(f"n_composites must be >= 0; got {n_composites}")
-    return list(real) + list(dr[:int(n_composites)])
+    taken: dict = {}
+    kept = []
+    for item in dr:
+        folder = getattr(item, "scene", None)
+        taken[folder] = taken.get(folder, 0) + 1
+        if taken[folder] <= int(n_composites):
+            kept.append(item)
+    return list(real) + kept
 
 
 def train_networks(kinds, train_scenes, composite_scenes=(), val_scenes=(), out=None, preset: dict | None = None,
@@ -255,7 +269,9 @@ def _preset_composites(train_scenes, kind: str) -> list[Path]:
     bad = [s for s in sources if s not in COMPOSITE_SOURCES]
     if bad:
         raise ValueError(f"SAMPLE_PRESET[{kind!r}] names composites {bad[0]!r}; choose from {COMPOSITE_SOURCES}")
-    return [c for s in sources for c in _sample_composites(train_scenes, lookalikes=s == "lookalikes")]
+    comps = [c for s in sources for c in _sample_composites(train_scenes, lookalikes=s == "lookalikes")]
+    n_videos = SAMPLE_PRESET.get(kind, {}).get("render_videos", 0)
+    return comps + (_sample_renders(n_videos) if n_videos else [])
 
 
 def main_predict(argv: list[str] | None = None) -> int:
@@ -308,18 +324,55 @@ def _sample_composites(train_scenes, lookalikes: bool = False) -> list[Path]:
     cmd = [sys.executable, "-m", "helpers", "composite", *map(str, train_scenes), "--backgrounds", c["backgrounds"],
            "--n", str(n), "--max-cutouts", str(c["max_cutouts"]), "--seed", "0", "--out", str(out), "--overwrite",
            *(["--lookalikes"] if lookalikes else [])]
-    print("making composites: " + " ".join(cmd[1:]))
-    try:
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
-    except (OSError, subprocess.TimeoutExpired) as e:
-        print(f"composites not made ({e}); training on real frames only")
-        return []
-    if r.returncode != 0 or not (out / "scene_kpts.json").is_file():
-        print(f"composites not made (`{' '.join(cmd[1:])}` exited {r.returncode}: {r.stderr.strip()[-300:]}); "
-              "training on real frames only")
+    if not _run_step(cmd, "composites", "training on real frames only", lambda: (out / "scene_kpts.json").is_file()):
         return []
     io.write_json(stamp, made_from, overwrite=True)
     return [out]
+
+
+def _sample_renders(n_videos: int) -> list[Path]:
+    """The first ``n_videos`` of the preset's renders of the samples' tool (``GENERATED/../renders_<mode>``), made
+    by the renders step on first use (``python -m helpers renders`` on data_samples/models, seeded, so every run
+    makes the same ones); quick mode makes a few short videos. Read like the composites: labelled scene folders.
+    The renders step runs as its own command line, as the composite step does; when it is not available the
+    network trains without renders and says so.
+    """
+    c = SAMPLE_PRESET["renders"]
+    videos, frames = (c["videos_quick"], c["frames_quick"]) if QUICK else (c["videos"], c["frames"])
+    if not 0 < int(n_videos) <= c["videos"]:
+        raise ValueError(f"render_videos must be in 1..{c['videos']} (the preset's renders); got {n_videos}")
+    out = GENERATED.parent / f"renders_{GENERATED.name}"
+    models = DATA_SAMPLES / "models"
+    made_from = {"videos": videos, "frames": frames, "seed": c["seed"],
+                 "model": hashlib.sha256((models / "obj_000001.ply").read_bytes()).hexdigest()[:16]
+                 if (models / "obj_000001.ply").is_file() else None}
+    scenes = [out / f"render_{i:02d}" for i in range(min(int(n_videos), videos))]
+    stamp = out / ".made_from.json"
+    if stamp.is_file() and io.read_json(stamp) == made_from and all((s / "scene_kpts.json").is_file() for s in scenes):
+        return scenes
+    cmd = [sys.executable, "-m", "helpers", "renders", "--mesh", str(models / "obj_000001.ply"), "--keypoints",
+           str(models / "obj_000001_keypoints.json"), "--out", str(out), "--videos", str(videos), "--frames",
+           str(frames), "--seed", str(c["seed"]), "--overwrite"]
+    if not _run_step(cmd, "renders", "training without them",
+                     lambda: all((s / "scene_kpts.json").is_file() for s in scenes)):
+        return []
+    io.write_json(stamp, made_from, overwrite=True)
+    return scenes
+
+
+def _run_step(cmd: list[str], what: str, instead: str, made) -> bool:
+    """Run another stage's command line ``cmd`` (``python -m helpers ...``) that makes ``what``; False, having said
+    what happens ``instead``, when it is not available, fails, or leaves ``made()`` false."""
+    print(f"making {what}: " + " ".join(cmd[1:]))
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        print(f"{what} not made ({e}); {instead}")
+        return False
+    if r.returncode != 0 or not made():
+        print(f"{what} not made (`{' '.join(cmd[1:])}` exited {r.returncode}: {r.stderr.strip()[-300:]}); {instead}")
+        return False
+    return True
 
 
 if __name__ == "__main__":  # the processes of --jobs 2; report bad input as python -m helpers does
