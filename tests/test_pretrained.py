@@ -279,8 +279,8 @@ def test_the_shipped_pretrained_pair_keeps_its_measured_floor(video):
 
 def test_the_preset_gives_each_network_its_own_composites(monkeypatch, tmp_path):
     """``--preset samples`` trains the paper's networks on the plain composites and the pretrained ones on the
-    look-alike ones and the renders (the detector on the first 15 videos); one command may mix the families. A preset naming
-    composites that do not exist is refused, naming them, before any training."""
+    look-alike ones and the renders (the detector on the first 15 videos); one command may mix the families. A
+    preset naming composites that do not exist is refused, naming them, before any training."""
     from helpers.networks import cli
 
     if not all((GENERATED / s).is_dir() for s in cli.SAMPLE_PRESET["train_scenes"] + cli.SAMPLE_PRESET["val_scenes"]):

@@ -46,8 +46,9 @@ SAMPLE_PRESET = {
     # beyond the paper (--detector-net efficientnet_detector --keypoint-net efficientnet, into checkpoints/pretrained):
     # EfficientNet-Lite0 from ImageNet on look-alike composites (1-3 pieces of the object's own pixels beside it)
     # and renders of the tool in random settings (python -m helpers renders), chosen on held-out photos and
-    # look-alike textures (docs/results.md). The detector: the first 15 render videos (600 views; n_composites counts per folder): IoU >= 0.8 on 100 / 100 % of
-    # val_bg1 / val_bg2 for seed 0 (97 / 100 % without), the first seeded recipe to pass on two seeds
+    # look-alike textures (docs/results.md). The detector takes the first 15 render videos (600 views; n_composites
+    # counts per folder): IoU >= 0.8 on 100 / 100 % of val_bg1 / val_bg2 for seed 0 (97 / 100 % without), the first
+    # seeded recipe to pass on two seeds
     "efficientnet_detector": {"n_composites": 600, "composites_from": ("lookalikes",), "render_videos": 15,
                               "train": {"steps": 1500, "val_every": 250, "batch_size": 16, "threads": 1}},
     # a 160 px crop (heatmaps 40 x 40): on the held-out tuning videos PCK@5px 85.7 % against 80.9 % at 128 px;
