@@ -377,6 +377,36 @@ def test_the_lookalike_setting_dresses_the_table_in_the_object_s_palette():
     assert frame.rgb.shape == (480, 640, 3)
 
 
+def test_training_lookalike_renders_wear_the_palette_in_patterns_no_tuning_or_test_video_shows():
+    """``renders --lookalikes P`` dresses tables and surroundings in training-only look-alike textures; a plain
+    setting's draws stay as they were, and a probability outside [0, 1] is refused, naming it."""
+    from helpers.twin.cli import main_renders
+    from helpers.twin.training_views import random_setting
+
+    palette = twin.object_palette(twin.committed_object())
+    train = set(twin.TRAINING_LOOKALIKE_TEXTURES)
+    assert train.isdisjoint(twin.LOOKALIKE_TEXTURES) and train.isdisjoint(texture_names())
+    for name in sorted(train):
+        tex = twin.lookalike_texture(name, palette)
+        dist = np.linalg.norm(tex[:, :, None] - palette[None, None], axis=-1)
+        relative = dist.min(-1) / np.linalg.norm(palette, axis=1)[dist.argmin(-1)]
+        assert np.quantile(relative, 0.99) < 0.2, name  # palette colours, shaded
+        assert np.bincount(dist.argmin(-1).ravel(), minlength=3).min() / dist[..., 0].size > 0.05, name
+        np.testing.assert_array_equal(tex, twin.lookalike_texture(name, palette))
+    plain = random_setting(np.random.default_rng(5), "r")
+    assert random_setting(np.random.default_rng(5), "r", lookalikes=0.0) == plain
+    dressed = random_setting(np.random.default_rng(5), "r", lookalikes=1.0)
+    assert {dressed.table, dressed.surround} <= train
+    assert replace(dressed, table=plain.table, surround=plain.surround) == plain  # the rest as drawn before
+    draws = [random_setting(np.random.default_rng(s), "r", lookalikes=0.5) for s in range(40)]
+    assert 10 < sum(d.table in train for d in draws) < 30
+    with pytest.raises(ValueError, match=r"lookalikes must be a probability in \[0, 1\]; got 1.5"):
+        random_setting(np.random.default_rng(5), "r", lookalikes=1.5)
+    with pytest.raises(ValueError, match=r"--lookalikes must be a probability in \[0, 1\]; got -0.1"):
+        main_renders(["--mesh", str(config.DATA_SAMPLES / "models" / "obj_000001.ply"), "--out", "unused",
+                      "--lookalikes", "-0.1"])
+
+
 def test_orbit_keeps_board_and_object_in_view():
     for name, seed in twin.SAMPLE_SCENES.values():
         sc = twin.make_scene(name, seed, 100)

@@ -18,6 +18,7 @@ from .objects import (  # noqa: F401
     HELD_OUT_TEXTURES,
     LOOKALIKE_TEXTURES,
     N_KEYPOINTS,
+    TRAINING_LOOKALIKE_TEXTURES,
     TwinObject,
     default_object,
     face_albedo,

@@ -28,7 +28,7 @@ from ..core.raycast import RayCaster
 __all__ = ["TwinObject", "make_tool_mesh", "mesh_has_colors", "face_albedo", "surface_keypoints", "models_info_entry",
            "load_object", "default_object", "write_model_files", "N_KEYPOINTS", "obj_id_from_name", "load_texture",
            "texture_names", "background_files", "sample_texture", "HELD_OUT_TEXTURES", "held_out_texture",
-           "LOOKALIKE_TEXTURES", "object_palette", "lookalike_texture"]
+           "LOOKALIKE_TEXTURES", "TRAINING_LOOKALIKE_TEXTURES", "object_palette", "lookalike_texture"]
 
 N_KEYPOINTS = 20
 
@@ -392,6 +392,9 @@ def held_out_texture(name: str) -> np.ndarray:
 #: surroundings share the object's colours, on which a detector that learnt colours fires. Never a training texture
 #: (not in :func:`texture_names`); stripes and cells dress the test setting, checks and rings the tuning one.
 LOOKALIKE_TEXTURES = ("lookalike_stripes", "lookalike_cells", "lookalike_checks", "lookalike_rings")
+#: Look-alike textures for training renders only (``renders --lookalikes``): other patterns in the object's palette,
+#: never a tuning or test texture, so the look-alike settings above stay unseen.
+TRAINING_LOOKALIKE_TEXTURES = ("lookalike_blobs", "lookalike_dots", "lookalike_patches")
 
 
 def object_palette(obj: TwinObject, n: int = 3) -> np.ndarray:
@@ -410,9 +413,12 @@ def lookalike_texture(name: str, palette: np.ndarray, size: int = 512) -> np.nda
     """A look-alike texture (:data:`LOOKALIKE_TEXTURES`) in ``palette`` (n, 3) linear RGB: linear RGB float32 (size,
     size, 3) in [0, 1], the same for a name and palette on every run. "lookalike_stripes": diagonal bands of the
     palette's colours, as hazard tape; "lookalike_cells": irregular patches, each one of its colours;
-    "lookalike_checks": a turned checkerboard of random cell sizes; "lookalike_rings": concentric bands."""
-    if name not in LOOKALIKE_TEXTURES:
-        raise ValueError(f"unknown look-alike texture {name!r}; known: {list(LOOKALIKE_TEXTURES)}")
+    "lookalike_checks": a turned checkerboard of random cell sizes; "lookalike_rings": concentric bands. For training
+    only (:data:`TRAINING_LOOKALIKE_TEXTURES`): "lookalike_blobs", smooth noise cut into its colours;
+    "lookalike_dots", discs of its colours scattered on one of them; "lookalike_patches", overlapping rectangles."""
+    known = LOOKALIKE_TEXTURES + TRAINING_LOOKALIKE_TEXTURES
+    if name not in known:
+        raise ValueError(f"unknown look-alike texture {name!r}; known: {list(known)}")
     palette = np.asarray(palette, np.float32).reshape(-1, 3)
     rng = np.random.default_rng([sum(map(ord, name)), 0x1A1C])
     y, x = np.mgrid[0:size, 0:size].astype(np.float32) / size
@@ -429,6 +435,19 @@ def lookalike_texture(name: str, palette: np.ndarray, size: int = 512) -> np.nda
         widths = rng.uniform(0.02, 0.07, 64)
         r = np.hypot(x - rng.uniform(0.2, 0.8), y - rng.uniform(0.2, 0.8))
         colour = np.searchsorted(np.cumsum(widths), r) % len(palette)
+    elif name == "lookalike_blobs":  # smooth noise cut at its quantiles: irregular blobs, a colour each
+        field = _noise(rng, size, 18)
+        colour = np.searchsorted(np.quantile(field, np.linspace(0, 1, len(palette) + 1)[1:-1]), field)
+    elif name == "lookalike_dots":  # discs of random radii and colours on the first colour
+        colour = np.zeros((size, size), int)
+        for cx, cy, r, c in zip(rng.random(160), rng.random(160), rng.uniform(0.01, 0.05, 160),
+                                rng.integers(1, len(palette), 160)):
+            colour[np.hypot(x - cx, y - cy) < r] = c
+    elif name == "lookalike_patches":  # rectangles of random sizes and colours, each over the last
+        colour = np.zeros((size, size), int)
+        sizes = rng.uniform(0.05, 0.3, (2, 60))
+        for x0, y0, w, h, c in zip(rng.random(60), rng.random(60), *sizes, rng.integers(0, len(palette), 60)):
+            colour[(x >= x0) & (x < x0 + w) & (y >= y0) & (y < y0 + h)] = c
     else:  # cells: the nearest of jittered seeds (as the held-out "cells"), each a colour of the palette
         n = int(rng.integers(6, 10))
         small = rng.integers(0, len(palette), (n, n))

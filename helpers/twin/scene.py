@@ -21,6 +21,7 @@ from ..core.geometry import R_z, make_T, transform_points
 from ..core.raycast import RayCaster
 from .objects import (
     LOOKALIKE_TEXTURES,
+    TRAINING_LOOKALIKE_TEXTURES,
     TwinObject,
     background_files,
     default_object,
@@ -334,9 +335,9 @@ def make_scene(setting: str | Setting = "flat", seed: int = 0, n_frames: int = 1
 
 
 def scene_texture(name: str, obj: TwinObject | None) -> np.ndarray:
-    """A setting's texture: a look-alike one (:data:`.objects.LOOKALIKE_TEXTURES`) in the palette of ``obj`` (the
-    committed tool when None), else :func:`.objects.load_texture`'s."""
-    if name in LOOKALIKE_TEXTURES:
+    """A setting's texture: a look-alike one (:data:`.objects.LOOKALIKE_TEXTURES`, or a training one) in the palette
+    of ``obj`` (the committed tool when None), else :func:`.objects.load_texture`'s."""
+    if name in LOOKALIKE_TEXTURES + TRAINING_LOOKALIKE_TEXTURES:
         return lookalike_texture(name, object_palette(obj or committed_object()))
     return load_texture(name)
 
