@@ -289,7 +289,7 @@ def test_the_preset_gives_each_network_its_own_composites(monkeypatch, tmp_path)
     monkeypatch.setattr(cli, "_sample_composites",
                         lambda scenes, lookalikes=False: made.append(lookalikes) or [tmp_path / f"look{lookalikes}"])
     monkeypatch.setattr(cli, "_sample_renders",
-                        lambda n_videos: [tmp_path / f"render_{i:02d}" for i in range(n_videos)])
+                        lambda n_videos, lookalikes=0.0: [tmp_path / f"render_{i:02d}" for i in range(n_videos)])
     monkeypatch.setattr(cli, "train_networks",
                         lambda kinds, train, comps, *a, **k: trained_on.update({kind: comps for kind in kinds}))
     out = tmp_path / "out"
@@ -338,10 +338,12 @@ def test_the_preset_trains_the_pretrained_pair_on_its_composites(tmp_path):
 
 
 def test_the_preset_refuses_a_render_count_it_does_not_make(monkeypatch, tmp_path):
-    """A preset kind's ``render_videos`` outside 1..the preset's videos is refused, naming the value, before
-    anything is rendered."""
+    """A preset kind's ``render_videos`` outside 1..the preset's videos, or a ``render_lookalikes`` outside [0, 1],
+    is refused, naming the value, before anything is rendered."""
     from helpers.networks import cli
 
     for bad in (0, cli.SAMPLE_PRESET["renders"]["videos"] + 1):
         with pytest.raises(ValueError, match=rf"render_videos must be in 1\.\.\d+ .*got {bad}"):
             cli._sample_renders(bad)
+    with pytest.raises(ValueError, match=r"render_lookalikes must be a probability in \[0, 1\]; got 2"):
+        cli._sample_renders(1, lookalikes=2)

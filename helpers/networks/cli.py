@@ -271,8 +271,9 @@ def _preset_composites(train_scenes, kind: str) -> list[Path]:
     if bad:
         raise ValueError(f"SAMPLE_PRESET[{kind!r}] names composites {bad[0]!r}; choose from {COMPOSITE_SOURCES}")
     comps = [c for s in sources for c in _sample_composites(train_scenes, lookalikes=s == "lookalikes")]
-    n_videos = SAMPLE_PRESET.get(kind, {}).get("render_videos", 0)
-    return comps + (_sample_renders(n_videos) if n_videos else [])
+    p = SAMPLE_PRESET.get(kind, {})
+    n_videos = p.get("render_videos", 0)
+    return comps + (_sample_renders(n_videos, p.get("render_lookalikes", 0.0)) if n_videos else [])
 
 
 def main_predict(argv: list[str] | None = None) -> int:
@@ -331,10 +332,12 @@ def _sample_composites(train_scenes, lookalikes: bool = False) -> list[Path]:
     return [out]
 
 
-def _sample_renders(n_videos: int) -> list[Path]:
+def _sample_renders(n_videos: int, lookalikes: float = 0.0) -> list[Path]:
     """The first ``n_videos`` of the preset's renders of the samples' tool (``GENERATED/../renders_<mode>``), made
     by the renders step on first use (``python -m helpers renders`` on data_samples/models, seeded, so every run
     makes the same ones); quick mode makes a few short videos. Read like the composites: labelled scene folders.
+    ``lookalikes`` > 0 (a kind's "render_lookalikes"): renders with look-alike tables (``renders --lookalikes``),
+    in a folder of their own (``..._lookalikes``).
     The renders step runs as its own command line, as the composite step does; when it is not available the
     network trains without renders and says so.
     """
@@ -342,18 +345,22 @@ def _sample_renders(n_videos: int) -> list[Path]:
     videos, frames = (c["videos_quick"], c["frames_quick"]) if QUICK else (c["videos"], c["frames"])
     if not 0 < int(n_videos) <= c["videos"]:
         raise ValueError(f"render_videos must be in 1..{c['videos']} (the preset's renders); got {n_videos}")
-    out = GENERATED.parent / f"renders_{GENERATED.name}"
+    if not 0.0 <= float(lookalikes) <= 1.0:
+        raise ValueError(f"render_lookalikes must be a probability in [0, 1]; got {lookalikes}")
+    out = GENERATED.parent / f"renders_{GENERATED.name}{'_lookalikes' if lookalikes else ''}"
     models = DATA_SAMPLES / "models"
     made_from = {"videos": videos, "frames": frames, "seed": c["seed"],
                  "model": hashlib.sha256((models / "obj_000001.ply").read_bytes()).hexdigest()[:16]
-                 if (models / "obj_000001.ply").is_file() else None}
+                 if (models / "obj_000001.ply").is_file() else None,
+                 **({"lookalikes": lookalikes} if lookalikes else {})}
     scenes = [out / f"render_{i:02d}" for i in range(min(int(n_videos), videos))]
     stamp = out / ".made_from.json"
     if stamp.is_file() and io.read_json(stamp) == made_from and all((s / "scene_kpts.json").is_file() for s in scenes):
         return scenes
     cmd = [sys.executable, "-m", "helpers", "renders", "--mesh", str(models / "obj_000001.ply"), "--keypoints",
            str(models / "obj_000001_keypoints.json"), "--out", str(out), "--videos", str(videos), "--frames",
-           str(frames), "--seed", str(c["seed"]), "--overwrite"]
+           str(frames), "--seed", str(c["seed"]), "--overwrite",
+           *(["--lookalikes", str(lookalikes)] if lookalikes else [])]
     if not _run_step(cmd, "renders", "training without them",
                      lambda: all((s / "scene_kpts.json").is_file() for s in scenes)):
         return []
