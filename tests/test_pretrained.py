@@ -326,15 +326,19 @@ def test_the_preset_trains_the_pretrained_pair_on_its_composites(tmp_path):
         stamp = io.read_json(GENERATED.parent / f"composites_{GENERATED.name}{suffix}" / ".made_from.json")
         assert stamp.get("lookalikes", False) is (source == "lookalikes")
         assert stamp["scenes"] == SAMPLE_PRESET["train_scenes"]
-    # the keypoint network's renders of the samples' tool, made by the renders step with the preset's seed
+    # each kind's renders of the samples' tool, made by the renders step with the preset's seed (look-alike tables in
+    # a folder of their own)
     c = SAMPLE_PRESET["renders"]
-    renders = GENERATED.parent / f"renders_{GENERATED.name}"
-    stamp = io.read_json(renders / ".made_from.json")
     videos, frames = (c["videos_quick"], c["frames_quick"]) if QUICK else (c["videos"], c["frames"])
-    assert (stamp["videos"], stamp["frames"], stamp["seed"]) == (videos, frames, c["seed"])
-    kpts = io.read_scene_kpts(renders / "render_00" / "scene_kpts.json")
     n_kp = len(io.read_keypoints(DATA_SAMPLES / "models" / "obj_000001_keypoints.json").points)
-    assert len(kpts) == frames and all(np.asarray(rows[0]["keypoints"]).shape[0] == n_kp for rows in kpts.values())
+    for kind in ("efficientnet_detector", "efficientnet"):
+        lookalikes = SAMPLE_PRESET[kind].get("render_lookalikes", 0.0)
+        renders = GENERATED.parent / f"renders_{GENERATED.name}{'_lookalikes' if lookalikes else ''}"
+        stamp = io.read_json(renders / ".made_from.json")
+        assert (stamp["videos"], stamp["frames"], stamp["seed"]) == (videos, frames, c["seed"])
+        assert stamp.get("lookalikes", 0.0) == lookalikes
+        kpts = io.read_scene_kpts(renders / "render_00" / "scene_kpts.json")
+        assert len(kpts) == frames and all(np.asarray(rows[0]["keypoints"]).shape[0] == n_kp for rows in kpts.values())
 
 
 def test_the_preset_refuses_a_render_count_it_does_not_make(monkeypatch, tmp_path):
