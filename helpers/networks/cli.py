@@ -53,8 +53,10 @@ SAMPLE_PRESET = {
                               "train": {"steps": 1500, "val_every": 250, "batch_size": 16, "threads": 1}},
     # a 160 px crop (heatmaps 40 x 40): on the held-out tuning videos PCK@5px 85.7 % against 80.9 % at 128 px;
     # 3 000 steps (about 42 min on one core): on the 12 tuning videos 82.8 % against 80.7 % for 2 000
-    # (docs/results.md); with the 2 000 renders of the tool in random poses, lights and orbits: 96.1 % against 82.8 %
-    "efficientnet": {"composites_from": ("lookalikes",), "render_videos": 50, "model": {"in_size": 160},
+    # (docs/results.md); with the 2 000 renders of the tool in random poses, lights and orbits: 96.1 % against 82.8 %;
+    # with look-alike tables in half of them (renders --lookalikes 0.5): 98.3 % against 95.4 %
+    "efficientnet": {"composites_from": ("lookalikes",), "render_videos": 50, "render_lookalikes": 0.5,
+                     "model": {"in_size": 160},
                      "train": {"steps": 3000, "val_every": 250, "batch_size": 16, "threads": 1}},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
