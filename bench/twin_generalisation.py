@@ -54,7 +54,7 @@ from helpers.twin.cli import main as render
 
 SETTINGS = ("flat", "side", "standing", "bg1", "bg2")
 SEEDS = (9301, 9302, 9303, 9304)
-LOOKALIKE_SEEDS = (9401, 9402)
+LOOKALIKE_SEEDS = (9401, 9402)  # the first two; --lookalike-videos draws on
 TUNING_SETTINGS, TUNING_SEEDS, TUNING_LOOKALIKE_SEEDS = SETTINGS, (9501, 9502), (9511, 9512)
 MODELS = DATA_SAMPLES / "models"
 
@@ -80,13 +80,20 @@ PHOTOS = "sklearn china, flower; matplotlib grace_hopper; skimage motorcycle_lef
 TUNING_PHOTOS = "matplotlib Minduka_Present_Blue_Pack; skimage cell, microaneurysms, page"
 
 
-def videos(tuning: bool = False) -> list[tuple[str, str, int, bool]]:
-    """(name, setting, seed, on the photos) of every test video or, with ``tuning``, every tuning video."""
+def videos(tuning: bool = False, n_lookalikes: int = 2) -> list[tuple[str, str, int, bool]]:
+    """(name, setting, seed, on the photos) of every test video or, with ``tuning``, every tuning video.
+
+    ``n_lookalikes``: how many look-alike videos; their seeds run on from the first of :data:`LOOKALIKE_SEEDS`
+    (or :data:`TUNING_LOOKALIKE_SEEDS`), so the default 2 gives the sets as they always were."""
+    if n_lookalikes < 0:
+        raise ValueError(f"the number of look-alike videos must be >= 0; got {n_lookalikes}")
     if tuning:
         rows = [(f"tune_photos_{s}_{seed}", s, seed, True) for s in TUNING_SETTINGS for seed in TUNING_SEEDS]
-        return rows + [(f"tune_lookalike_{seed}", "tune_lookalike", seed, False) for seed in TUNING_LOOKALIKE_SEEDS]
-    rows = [(f"photos_{s}_{seed}", s, seed, True) for s in SETTINGS for seed in SEEDS]
-    return rows + [(f"lookalike_{seed}", "test_lookalike", seed, False) for seed in LOOKALIKE_SEEDS]
+        first, name, setting = TUNING_LOOKALIKE_SEEDS[0], "tune_lookalike", "tune_lookalike"
+    else:
+        rows = [(f"photos_{s}_{seed}", s, seed, True) for s in SETTINGS for seed in SEEDS]
+        first, name, setting = LOOKALIKE_SEEDS[0], "lookalike", "test_lookalike"
+    return rows + [(f"{name}_{seed}", setting, seed, False) for seed in range(first, first + n_lookalikes)]
 
 
 #: each pose estimate scored: results file stem -> ``estimate`` flags
@@ -102,7 +109,8 @@ def score_video(scene: Path, work: Path, checkpoints: Path, points: np.ndarray, 
         main_predict([str(scene), "--checkpoint", str(checkpoints), "--out", str(pred), "--overwrite"])
     kp = {f: rows[0] for f, rows in io.read_scene_kpts(pred).items()}
     kp_eval = evaluate_scene(scene, kp)
-    row = {"iou50": float(np.mean(kp_eval["iou"] >= 0.5)), "pck5": float(np.mean(kp_eval["errors"] <= 5.0)),
+    row = {"iou50": float(np.mean(kp_eval["iou"] >= 0.5)), "iou80": float(np.mean(kp_eval["iou"] >= 0.8)),
+           "iou_mean": float(np.mean(kp_eval["iou"])), "pck5": float(np.mean(kp_eval["errors"] <= 5.0)),
            "n_keypoints": int(kp_eval["errors"].size), "n_frames": int(len(kp_eval["iou"]))}
     common = [str(scene), "--keypoints-from", str(pred), "--keypoints", str(MODELS / "obj_000001_keypoints.json"),
               "--mesh", str(MODELS / "obj_000001.ply"), "--overwrite"]
@@ -140,7 +148,8 @@ def table(results: dict) -> str:
                      f">= 0.5 on {100 * r['iou50']:.0f} %, PCK@5px {100 * r['pck5']:.1f} %.")
     lines.append(f"\nVideos with HORN+ICP+COL ADD-0.1d >= 98 %: {p['n_horn_98']} of {p['n_videos']} with Horn again on "
                  f"the unhidden keypoints ({p['n_horn_98_plain']} without); with IoU >= 0.5 on >= 95 % of frames: "
-                 f"{p['n_iou_95']} of {p['n_videos']}.")
+                 f"{p['n_iou_95']} of {p['n_videos']}. Pooled box IoU >= 0.8 on {100 * p['iou80']:.1f} % of frames, "
+                 f"mean IoU {p['iou_mean']:.3f}.")
     return "\n".join(lines)
 
 
@@ -153,8 +162,11 @@ def main(argv=None) -> int:
     ap.add_argument("--set", choices=["test", "tuning"], default="test", help="the videos: reported, or chosen on")
     ap.add_argument("--keep-predictions", action="store_true",
                     help="score the keypoints an earlier run left in --out instead of predicting again")
+    ap.add_argument("--lookalike-videos", type=int, default=2,
+                    help="how many look-alike videos (default 2; more draw further seeds of the same setting)")
     a = ap.parse_args(argv)
     tuning = a.set == "tuning"
+    sets = videos(tuning, a.lookalike_videos)  # refuses a negative count before anything is written
     photos = photo_files(tuning)
     if len(photos) < 2:
         raise FileNotFoundError(f"fewer than 2 held-out photos found among the packages' "
@@ -175,7 +187,7 @@ def main(argv=None) -> int:
                                        "pck5": r["pck5"]}
             print(f"tuning {name}: IoU>=0.8 {100 * r['iou80']:.0f} %, PCK@5 {100 * r['pck5']:.1f} %", flush=True)
     t0 = time.perf_counter()
-    for name, setting, seed, on_photos in videos(tuning):
+    for name, setting, seed, on_photos in sets:
         if only and name not in only:
             continue
         scene, work = a.out / "videos" / name, a.out / "scores" / name
@@ -197,6 +209,8 @@ def main(argv=None) -> int:
     results["pooled"] = {
         "n_videos": len(rows),
         "iou50": float(np.average([r["iou50"] for r in rows], weights=n_fr)),
+        "iou80": float(np.average([r["iou80"] for r in rows], weights=n_fr)),
+        "iou_mean": float(np.average([r["iou_mean"] for r in rows], weights=n_fr)),
         "pck5": float(np.average([r["pck5"] for r in rows], weights=n_kp)),
         "add_pnp": float(np.average([r["add_pnp"] for r in rows], weights=n_fr)),
         "add_pnp_visible": float(np.average([r["add_pnp_visible"] for r in rows], weights=n_fr)),
