@@ -53,7 +53,8 @@ lab: $(STAMP)
 	$(BIN)/jupyter lab notebooks --no-browser --ip=127.0.0.1 --port=8888 $(if $(filter 0,$(shell id -u)),--allow-root)
 
 # The paper's pair (CenterNet + 2-stack hourglass from scratch), then beyond the paper the pretrained pair
-# (EfficientNet-Lite0 from ImageNet, look-alike composites) chosen on held-out photos (docs/results.md): about 40 min.
+# (EfficientNet-Lite0 from ImageNet, look-alike composites and renders) chosen on held-out photos (docs/results.md):
+# about 50 min.
 checkpoints: $(STAMP)
 	$(BIN)/python -m helpers samples
 	$(BIN)/python -m helpers train --preset samples --out data_samples/checkpoints --overwrite

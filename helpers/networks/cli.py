@@ -48,8 +48,10 @@ SAMPLE_PRESET = {
     # and renders of the tool in random settings (python -m helpers renders), chosen on held-out photos and
     # look-alike textures (docs/results.md). The detector takes the first 15 render videos (600 views; n_composites
     # counts per folder): IoU >= 0.8 on 100 / 100 % of val_bg1 / val_bg2 for seed 0 (97 / 100 % without), the first
-    # seeded recipe to pass on two seeds
+    # seeded recipe to pass on two seeds; taken from the look-alike renders (6 of the 15 on a table in the tool's
+    # palette), it boxes all 200 frames of 10 tuning look-alike videos on both seeds (192 with the plain renders)
     "efficientnet_detector": {"n_composites": 600, "composites_from": ("lookalikes",), "render_videos": 15,
+                              "render_lookalikes": 0.5,
                               "train": {"steps": 1500, "val_every": 250, "batch_size": 16, "threads": 1}},
     # a 160 px crop (heatmaps 40 x 40): on the held-out tuning videos PCK@5px 85.7 % against 80.9 % at 128 px;
     # 3 000 steps (about 42 min on one core): on the 12 tuning videos 82.8 % against 80.7 % for 2 000
