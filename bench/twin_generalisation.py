@@ -54,7 +54,7 @@ from helpers.twin.cli import main as render
 
 SETTINGS = ("flat", "side", "standing", "bg1", "bg2")
 SEEDS = (9301, 9302, 9303, 9304)
-LOOKALIKE_SEEDS = (9401, 9402)  # the first two; --lookalike-videos draws on
+LOOKALIKE_SEEDS = (9401, 9402)  # the default two; --lookalike-videos N takes N seeds from the first on
 TUNING_SETTINGS, TUNING_SEEDS, TUNING_LOOKALIKE_SEEDS = SETTINGS, (9501, 9502), (9511, 9512)
 MODELS = DATA_SAMPLES / "models"
 
