@@ -59,7 +59,9 @@ SAMPLE_PRESET = {
     # with look-alike tables in half of them (renders --lookalikes 0.5): 98.3 % against 95.4 %
     "efficientnet": {"composites_from": ("lookalikes",), "render_videos": 50, "render_lookalikes": 0.5,
                      "model": {"in_size": 160},
-                     "train": {"steps": 3000, "val_every": 250, "batch_size": 16, "threads": 1}},
+                     # the second core from step 1 400, when the detector beside it is done (about 21 min)
+                     "train": {"steps": 3000, "val_every": 250, "batch_size": 16, "threads": 1,
+                               "threads_later": ((1400, 2),)}},
     "quick_steps": 6,
     "train_scenes": ["train_a", "train_b", "train_c"],
     "val_scenes": ["val_bg1", "val_bg2"],

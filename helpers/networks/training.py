@@ -22,7 +22,7 @@ from .detector import detector_loss
 from .hourglass import heatmap_loss
 
 __all__ = ["TrainConfig", "select_device", "learning_rate", "Batches", "loss_of", "train_step", "prepare_model",
-           "make_room", "history_row", "train_model"]
+           "use_threads", "make_room", "history_row", "train_model"]
 
 
 @dataclass
@@ -34,6 +34,8 @@ class TrainConfig:
     every that many steps. threads: torch's CPU threads. fg_weight (hourglass): extra weight of the heatmap loss on
     the target's foreground (:func:`~helpers.networks.hourglass.heatmap_loss`). size_weight (detector): weight of
     the box-size term. channels_last: NHWC memory layout (the same maths, about 10 % faster on a CPU).
+    threads_later: ((step, threads), ...): from that 0-based step on, that many CPU threads (a network that shares
+    the CPU with another takes the freed core once the other is done; at fixed steps, so a run repeats).
     """
 
     steps: int = 2000
@@ -48,6 +50,12 @@ class TrainConfig:
     fg_weight: float = 10.0
     size_weight: float = 5.0
     channels_last: bool = True
+    threads_later: tuple = ()
+
+    def __post_init__(self):
+        for pair in self.threads_later:
+            if len(pair) != 2 or int(pair[0]) < 0 or int(pair[1]) < 1:
+                raise ValueError(f"threads_later takes (step >= 0, threads >= 1) pairs; got {pair!r}")
 
 
 def select_device(device=None) -> torch.device:
@@ -131,6 +139,13 @@ def prepare_model(kind: str, train_ds, config: TrainConfig, device: torch.device
     return model
 
 
+def use_threads(step: int, config: TrainConfig, device: torch.device) -> None:
+    """Set torch's CPU threads to what ``config.threads_later`` names for ``step`` (0-based), if it names it."""
+    for at, threads in config.threads_later:
+        if int(at) == step and device.type == "cpu":
+            torch.set_num_threads(int(threads))
+
+
 def make_room(path: Path | None, overwrite: bool) -> None:
     """Make the folder of a checkpoint ``path`` (None: nothing); FileExistsError if it exists, unless ``overwrite``."""
     if path is None:
@@ -165,6 +180,7 @@ def train_model(kind: str, train_ds, config: TrainConfig | None = None, out_dir=
     history, losses, t0 = [], [], time.perf_counter()
     bar = tqdm(range(cfg.steps), desc=f"train {kind}", disable=not progress, leave=False)
     for step in bar:
+        use_threads(step, cfg, dev)
         batch = batches.collate(batches.next_indices())
         losses.append(train_step(kind, model, opt, batch, learning_rate(step, cfg), cfg, dev))
         if (step + 1) % cfg.val_every == 0 or step == cfg.steps - 1:

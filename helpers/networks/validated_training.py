@@ -25,6 +25,7 @@ from .training import (
     prepare_model,
     select_device,
     train_step,
+    use_threads,
 )
 
 __all__ = ["train_model_validated"]
@@ -66,6 +67,7 @@ def train_model_validated(kind: str, train_ds, val_ds=None, config: TrainConfig 
     running, t0 = [], time.perf_counter()
     bar = tqdm(range(cfg.steps), desc=f"train {kind}", disable=not progress or rank != 0, leave=False)
     for step in bar:
+        use_threads(step, cfg, dev)
         # every rank draws the same global batch and takes its slice, so no sampler state is needed
         idx = batches.next_indices()
         batch = batches.collate(idx[rank * local_bs:(rank + 1) * local_bs])
