@@ -5,6 +5,8 @@ the shipped networks' measured floor. Scenes are tiny toy scenes written in tmp_
 import functools
 import json
 import os
+import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -208,6 +210,32 @@ def test_the_paper_loop_trains_as_the_validated_loop_without_validation(scenes, 
     assert drop_time == [{k: v for k, v in r.items() if k != "time_s"} for r in b["history"]]
     assert [r["step"] for r in a["history"]] == [2, 3]
     assert load_checkpoint(a["checkpoint"])[1]["last"]["step"] == 3
+
+
+def test_threads_later_sets_the_threads_from_its_step_and_keeps_the_maths(scenes, tmp_path):
+    """From its step on a run takes the threads that ``threads_later`` names; naming the threads it already has
+    changes no weight, and the setting is stored with the checkpoint. A bad pair is refused, naming it."""
+    ds = AugmentedKeypointDataset(read_labelled_frames([scenes[0]]), HourglassConfig(**HC), seed=0)
+    base = TrainConfig(steps=3, batch_size=4, val_every=3, threads=1)
+    before = torch.get_num_threads()
+    try:
+        a = train_model("hourglass", ds, base, progress=False)
+        assert torch.get_num_threads() == 1
+        same = replace(base, threads_later=((2, 1),))
+        b = train_model_validated("hourglass", ds, None, same, out_dir=tmp_path, progress=False)
+        wa, wb = a["model"].state_dict(), b["model"].state_dict()
+        assert all(torch.equal(wa[k], wb[k]) for k in wa)
+        assert tuple(map(tuple, load_checkpoint(b["checkpoint"])[1]["train"]["threads_later"])) == ((2, 1),)
+        train_model("hourglass", ds, replace(base, threads_later=((2, 2),)), progress=False)
+        assert torch.get_num_threads() == 2
+        torch.set_num_threads(1)
+        train_model("hourglass", ds, replace(base, threads_later=((5, 2),)), progress=False)  # after the last step
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
+    for bad in [((3, 0),), ((-1, 2),), ((3,),)]:
+        with pytest.raises(ValueError, match=re.escape(repr(bad[0]))):
+            TrainConfig(threads_later=bad)
 
 
 def test_two_jobs_train_both_networks_in_two_processes(scenes, tmp_path, capsys):
