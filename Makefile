@@ -54,7 +54,7 @@ lab: $(STAMP)
 
 # The paper's pair (CenterNet + 2-stack hourglass from scratch), then beyond the paper the pretrained pair
 # (EfficientNet-Lite0 from ImageNet, look-alike composites and renders) chosen on held-out photos (docs/results.md):
-# about 50 min.
+# about 17 + 44 min.
 checkpoints: $(STAMP)
 	$(BIN)/python -m helpers samples
 	$(BIN)/python -m helpers train --preset samples --out data_samples/checkpoints --overwrite

@@ -261,7 +261,7 @@ def test_relabelled_keypoints_match_the_scene_s_own_labels(tmp_path):
 PRETRAINED = DATA_SAMPLES / "checkpoints" / "pretrained"
 #: the shipped pretrained pair (``make checkpoints``; both networks with the renders of the tool, look-alike tables
 #: in half of them) on the samples' tuning videos, measured minus about 4 points of PCK@5px: quick samples IoU >= 0.8
-#: on 13 / 13 frames of each, PCK@5px 100 / 100 %; full samples 99 / 100 % and 100 / 99.6 % (docs/results.md)
+#: on 13 / 13 frames of each, PCK@5px 100 / 100 %; full samples 99 / 100 % and 100 / 100 % (docs/results.md)
 PRETRAINED_FLOOR = {v: {"iou80": 1.0 if QUICK else 0.98, "pck5": 0.96} for v in ("val_bg1", "val_bg2")}
 
 
