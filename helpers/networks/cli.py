@@ -1,9 +1,10 @@
 """``python -m helpers train`` (``main``): the detector and the hourglass trained on labelled scene folders (on
 augmented samples, :mod:`.augment`, validated as they train, :mod:`.validated_training`), with the configs'
 defaults (any object) or ``--preset samples`` (:data:`SAMPLE_PRESET`: the shipped checkpoints' data and step
-counts); ``--jobs 2`` trains both at once in two processes of a fixed thread count, which uses a 2-core
-CPU better than one process of two threads. ``python -m helpers predict`` (``main_predict``): run them on a scene
-(the refined prediction, :mod:`.inference`).
+counts); ``--jobs 2`` trains both at once in two processes of one thread each, which uses a 2-core CPU
+better than one process of two threads (a preset kind may take more threads from a fixed step,
+``threads_later``: the pretrained keypoint network takes the second core once the detector is done).
+``python -m helpers predict`` (``main_predict``): run them on a scene (the refined prediction, :mod:`.inference`).
 """
 
 from __future__ import annotations
@@ -216,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True, help="folder for <kind>.pt and <kind>_curves.csv")
     for flag, kind in (("--steps", int), ("--batch-size", int), ("--lr", float), ("--val-every", int), ("--seed", int)):
         ap.add_argument(flag, type=kind)
-    ap.add_argument("--threads", type=int, help="torch CPU threads (default 2; 1 per process with --jobs 2)")
+    ap.add_argument("--threads", type=int, help="torch CPU threads (default 2; 1 per process with --jobs 2); a "
+                    "preset's threads_later still adds threads from its step")
     ap.add_argument("--device", help="cpu, cuda, cuda:1 (default: CUDA when available)")
     ap.add_argument("--obj-id", type=int, default=1)
     ap.add_argument("--jobs", type=int, choices=[1, 2], help="with both kinds, 2 trains the two networks at once "
