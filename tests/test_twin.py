@@ -407,27 +407,6 @@ def test_training_lookalike_renders_wear_the_palette_in_patterns_no_tuning_or_te
                       "--lookalikes", "-0.1"])
 
 
-def test_renders_in_two_processes_are_the_videos_of_one(tmp_path):
-    """``renders --jobs 2`` renders the videos at once and writes every file byte for byte as one process does; a
-    count of jobs below 1 is refused, naming it, before anything is written."""
-    import filecmp
-
-    from helpers.twin.cli import main_renders
-
-    models = config.DATA_SAMPLES / "models"
-    args = ["--mesh", str(models / "obj_000001.ply"), "--keypoints", str(models / "obj_000001_keypoints.json"),
-            "--videos", "3", "--frames", "2", "--seed", "3", "--lookalikes", "0.5"]
-    for jobs in (1, 2):
-        assert main_renders([*args, "--out", str(tmp_path / f"jobs{jobs}"), "--jobs", str(jobs)]) == 0
-    files = sorted(p.relative_to(tmp_path / "jobs1") for p in (tmp_path / "jobs1").rglob("*") if p.is_file())
-    assert len(files) > 20 and files == sorted(p.relative_to(tmp_path / "jobs2")
-                                               for p in (tmp_path / "jobs2").rglob("*") if p.is_file())
-    assert all(filecmp.cmp(tmp_path / "jobs1" / f, tmp_path / "jobs2" / f, shallow=False) for f in files)
-    with pytest.raises(ValueError, match="--jobs must be a positive integer; got 0"):
-        main_renders([*args, "--out", str(tmp_path / "none"), "--jobs", "0"])
-    assert not (tmp_path / "none").exists()
-
-
 def test_orbit_keeps_board_and_object_in_view():
     for name, seed in twin.SAMPLE_SCENES.values():
         sc = twin.make_scene(name, seed, 100)

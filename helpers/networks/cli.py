@@ -69,9 +69,9 @@ SAMPLE_PRESET = {
     # composites (python -m helpers composite): count (the paper's 2 000), background source, cut-outs drawn from
     # (every training frame of the full samples: each composite can show any of their views)
     "composites": {"n": 2000, "n_quick": 24, "backgrounds": "skimage", "max_cutouts": 900},
-    # renders of the samples' tool in random settings (python -m helpers renders, two videos at once: the same
-    # videos as one at a time): a kind's "render_videos" takes the first n of these videos
-    "renders": {"videos": 50, "frames": 40, "videos_quick": 2, "frames_quick": 4, "seed": 11, "jobs": 2},
+    # renders of the samples' tool in random settings (python -m helpers renders): a kind's "render_videos" takes
+    # the first n of these videos
+    "renders": {"videos": 50, "frames": 40, "videos_quick": 2, "frames_quick": 4, "seed": 11},
 }
 #: the composites a preset kind may learn from (its "composites_from"; default plain): ``python -m helpers
 #: composite`` without and with ``--lookalikes``
@@ -367,7 +367,7 @@ def _sample_renders(n_videos: int, lookalikes: float = 0.0) -> list[Path]:
         return scenes
     cmd = [sys.executable, "-m", "helpers", "renders", "--mesh", str(models / "obj_000001.ply"), "--keypoints",
            str(models / "obj_000001_keypoints.json"), "--out", str(out), "--videos", str(videos), "--frames",
-           str(frames), "--seed", str(c["seed"]), "--jobs", str(c["jobs"]), "--overwrite",
+           str(frames), "--seed", str(c["seed"]), "--overwrite",
            *(["--lookalikes", str(lookalikes)] if lookalikes else [])]
     if not _run_step(cmd, "renders", "training without them",
                      lambda: all((s / "scene_kpts.json").is_file() for s in scenes)):

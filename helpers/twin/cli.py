@@ -82,20 +82,17 @@ def main_renders(argv: list[str] | None = None) -> int:
                     "noise, lens and motion blur as a consumer RGB-D camera's vary")
     ap.add_argument("--lookalikes", type=float, default=0.0, help="probability that a video's table, and on its own "
                     "draw its surroundings, wear a look-alike texture in the object's palette (training ones only)")
-    ap.add_argument("--jobs", type=int, default=1, help="videos rendered at once, one process each (default 1; "
-                    "any number gives the same videos)")
     ap.add_argument("--overwrite", action="store_true", help="replace existing videos")
     a = ap.parse_args(argv)
     if not 0.0 <= a.lookalikes <= 1.0:
         raise ValueError(f"--lookalikes must be a probability in [0, 1]; got {a.lookalikes}")
     positive_int(a.videos, "--videos")
     positive_int(a.frames, "--frames")
-    positive_int(a.jobs, "--jobs")
     obj = load_object(a.mesh, a.keypoints, obj_id=a.obj_id)
     t0 = time.perf_counter()
     scenes = render_training_views(a.out, obj, a.videos, a.frames, seed=a.seed, backgrounds=a.backgrounds,
                                    overwrite=a.overwrite, progress=True, distractors=a.distractors,
-                                   camera_effects=a.camera_effects, lookalikes=a.lookalikes, jobs=a.jobs)
+                                   camera_effects=a.camera_effects, lookalikes=a.lookalikes)
     print(f"wrote {len(scenes)} videos x {a.frames} frames of obj_id {obj.obj_id} to {a.out} "
           f"({time.perf_counter() - t0:.1f} s)")
     return 0

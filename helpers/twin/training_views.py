@@ -14,9 +14,7 @@ balance, sensor noise, lens blur and motion blur as a consumer RGB-D camera's (a
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -91,18 +89,16 @@ def random_setting(rng: np.random.Generator, name: str, distractors=(), camera_e
 
 def render_training_views(out, obj: TwinObject, n_videos: int = 6, n_frames: int = 50, seed: int = 0,
                           backgrounds=None, overwrite: bool = False, progress: bool = False, distractors=None,
-                          camera_effects: bool = False, lookalikes: float = 0.0, jobs: int = 1) -> list[Path]:
+                          camera_effects: bool = False, lookalikes: float = 0.0) -> list[Path]:
     """Render ``n_videos`` videos of ``n_frames`` frames of ``obj``, each in a :func:`random_setting`.
 
     Writes ``out/render_NN`` BOP scene folders (rgb, depth, masks, scene_gt, scene_gt_info, scene_kpts with
     the object's ``obj_id``) and ``out/models``. ``backgrounds``: a folder of photos for tables and
     surroundings (default: the built-in textures). ``distractors``: mesh files or folders of them
     (:func:`.clutter.distractor_files`; a file of the object's own obj_id is left out), ``camera_effects`` and
-    ``lookalikes``: see :func:`random_setting`. ``jobs``: videos rendered at once, in that many processes (the same
-    videos as one). Returns the scene folders.
+    ``lookalikes``: see :func:`random_setting`. Returns the scene folders.
     """
     positive_int(n_videos, "n_videos")
-    jobs = positive_int(jobs, "jobs")
     if not 0.0 <= float(lookalikes) <= 1.0:
         raise ValueError(f"lookalikes must be a probability in [0, 1]; got {lookalikes}")
     positive_int(n_frames, "n_frames")
@@ -112,19 +108,12 @@ def render_training_views(out, obj: TwinObject, n_videos: int = 6, n_frames: int
               "(composites and real frames still show its true colors)")
     pool = [] if distractors is None else distractor_files(distractors, exclude=obj.obj_id)
     rng = np.random.default_rng(seed)
-    # every video's setting and seed first, in one sequence: any number of jobs then renders the same videos
-    folders, settings, video_seeds = [], [], []
+    scenes = []
     for i in range(int(n_videos)):
         name = f"render_{i:02d}"
-        folders.append(out / name)
-        settings.append(random_setting(rng, name, pool, camera_effects, int(n_frames), float(lookalikes)))
-        video_seeds.append(int(rng.integers(1, 2**31 - 1)))
-    render = partial(render_scene, n_frames=int(n_frames), obj=obj, backgrounds=backgrounds, overwrite=overwrite,
-                     progress=progress and jobs == 1)
-    if jobs == 1:
-        scenes = list(map(render, folders, settings, video_seeds))
-    else:  # the videos are independent: one process each, jobs at a time
-        with ProcessPoolExecutor(jobs) as workers:
-            scenes = list(workers.map(render, folders, settings, video_seeds))
+        setting = random_setting(rng, name, pool, camera_effects, int(n_frames), float(lookalikes))
+        video_seed = int(rng.integers(1, 2**31 - 1))
+        scenes.append(render_scene(out / name, setting, video_seed, int(n_frames), obj=obj, backgrounds=backgrounds,
+                                   overwrite=overwrite, progress=progress))
     write_model_files(out / "models", obj, overwrite=True)
     return scenes
