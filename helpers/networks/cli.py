@@ -218,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     for flag, kind in (("--steps", int), ("--batch-size", int), ("--lr", float), ("--val-every", int), ("--seed", int)):
         ap.add_argument(flag, type=kind)
     ap.add_argument("--threads", type=int, help="torch CPU threads (default 2; 1 per process with --jobs 2); a "
-                    "preset's threads_later still adds threads from its step")
+                    "preset's threads_later still sets the threads from its step on")
     ap.add_argument("--device", help="cpu, cuda, cuda:1 (default: CUDA when available)")
     ap.add_argument("--obj-id", type=int, default=1)
     ap.add_argument("--jobs", type=int, choices=[1, 2], help="with both kinds, 2 trains the two networks at once "
