@@ -80,18 +80,26 @@ PHOTOS = "sklearn china, flower; matplotlib grace_hopper; skimage motorcycle_lef
 TUNING_PHOTOS = "matplotlib Minduka_Present_Blue_Pack; skimage cell, microaneurysms, page"
 
 
-def videos(tuning: bool = False, n_lookalikes: int = 2) -> list[tuple[str, str, int, bool]]:
+def videos(tuning: bool = False, n_lookalikes: int = 2, n_photo_seeds: int | None = None
+           ) -> list[tuple[str, str, int, bool]]:
     """(name, setting, seed, on the photos) of every test video or, with ``tuning``, every tuning video.
 
     ``n_lookalikes``: how many look-alike videos; their seeds run on from the first of :data:`LOOKALIKE_SEEDS`
-    (or :data:`TUNING_LOOKALIKE_SEEDS`), so the default 2 gives the sets as they always were."""
+    (or :data:`TUNING_LOOKALIKE_SEEDS`), so the default 2 gives the sets as they always were.
+    ``n_photo_seeds``: how many seeds of each capture setting on the photos; they run on from the first of
+    :data:`SEEDS` (or :data:`TUNING_SEEDS`). None: as many as those tuples hold (4 test, 2 tuning)."""
     if n_lookalikes < 0:
         raise ValueError(f"the number of look-alike videos must be >= 0; got {n_lookalikes}")
+    if n_photo_seeds is not None and n_photo_seeds < 0:
+        raise ValueError(f"the number of seeds per setting on the photos must be >= 0; got {n_photo_seeds}")
+    first_photo = TUNING_SEEDS[0] if tuning else SEEDS[0]
+    n_photo = n_photo_seeds if n_photo_seeds is not None else len(TUNING_SEEDS if tuning else SEEDS)
+    photo_seeds = range(first_photo, first_photo + n_photo)
     if tuning:
-        rows = [(f"tune_photos_{s}_{seed}", s, seed, True) for s in TUNING_SETTINGS for seed in TUNING_SEEDS]
+        rows = [(f"tune_photos_{s}_{seed}", s, seed, True) for s in TUNING_SETTINGS for seed in photo_seeds]
         first, name, setting = TUNING_LOOKALIKE_SEEDS[0], "tune_lookalike", "tune_lookalike"
     else:
-        rows = [(f"photos_{s}_{seed}", s, seed, True) for s in SETTINGS for seed in SEEDS]
+        rows = [(f"photos_{s}_{seed}", s, seed, True) for s in SETTINGS for seed in photo_seeds]
         first, name, setting = LOOKALIKE_SEEDS[0], "lookalike", "test_lookalike"
     return rows + [(f"{name}_{seed}", setting, seed, False) for seed in range(first, first + n_lookalikes)]
 
@@ -164,9 +172,12 @@ def main(argv=None) -> int:
                     help="score the keypoints an earlier run left in --out instead of predicting again")
     ap.add_argument("--lookalike-videos", type=int, default=2,
                     help="how many look-alike videos (default 2; more draw further seeds of the same setting)")
+    ap.add_argument("--photo-seeds", type=int, default=None,
+                    help="how many seeds of each capture setting on the photos (default 4 test, 2 tuning; more "
+                         "draw further seeds)")
     a = ap.parse_args(argv)
     tuning = a.set == "tuning"
-    sets = videos(tuning, a.lookalike_videos)  # refuses a negative count before anything is written
+    sets = videos(tuning, a.lookalike_videos, a.photo_seeds)  # refuses a negative count before anything is written
     photos = photo_files(tuning)
     if len(photos) < 2:
         raise FileNotFoundError(f"fewer than 2 held-out photos found among the packages' "

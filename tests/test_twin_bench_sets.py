@@ -43,3 +43,19 @@ def test_a_negative_lookalike_count_is_refused_naming_it(tmp_path):
     with pytest.raises(ValueError, match="got -1"):
         bench.main(["--lookalike-videos", "-1", "--out", str(tmp_path / "out")])
     assert not (tmp_path / "out").exists()  # refused before anything is written
+
+
+def test_more_photo_seeds_draw_further_seeds_of_each_setting_and_keep_the_first_ones(tmp_path):
+    bench = _bench()
+    tuning = bench.videos(tuning=True, n_photo_seeds=8)
+    assert len(tuning) == 5 * 8 + 2
+    assert set(bench.videos(tuning=True)) <= set(tuning)  # the 12 named by earlier rules stay as they were
+    flat = [v for v in tuning if v[1] == "flat"]
+    assert [v[2] for v in flat] == list(range(9501, 9509)) and all(v[3] for v in flat)
+    assert bench.videos(n_photo_seeds=4) == bench.videos()
+    assert {v[2] for v in bench.videos(n_photo_seeds=8)}.isdisjoint({v[2] for v in tuning})
+    with pytest.raises(ValueError, match="seeds per setting on the photos must be >= 0; got -2"):
+        bench.videos(n_photo_seeds=-2)
+    with pytest.raises(ValueError, match="got -1"):
+        bench.main(["--photo-seeds", "-1", "--out", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists()
