@@ -12,8 +12,8 @@ and Horn + ICP + the colour turn estimate the poses (``python -m helpers estimat
 
 * detector: the fraction of frames with IoU >= 0.5 against the visible box;
 * keypoints: PCK@5px over the labelled visible keypoints;
-* ADD-0.1d of PnP (RGB only), of PnP refined on the keypoints its first pose leaves unhidden (``estimate
-  --visible-only``: the twin's PnP figure since the tuning videos chose it, docs/results.md), of HORN+ICP+COL, and of
+* ADD-0.1d of PnP (RGB only; the twin's PnP figure, chosen again on 80 tuning videos, docs/results.md), of PnP
+  refined on the keypoints its first pose leaves unhidden (``estimate --visible-only``), of HORN+ICP+COL, and of
   HORN+ICP+COL with Horn again on the unhidden keypoints (``--visible-only``: the twin's depth figure since the
   tuning videos chose it);
 * the largest turn about the tool's long axis (deg) and the frames turned more than 20 deg.
